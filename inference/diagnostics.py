@@ -1,0 +1,80 @@
+"""arviz diagnostics for numpyro posteriors: summary tables, plots, convergence checks."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import arviz as az
+import numpy as np
+
+DEFAULT_MAX_RHAT = 1.01  # Vehtari et al. (2021): trust a chain only with R-hat below 1.01
+DEFAULT_MIN_ESS = 400  # bulk and tail effective sample size, same source
+
+
+def to_inference_data(mcmc) -> az.InferenceData:
+    """numpyro MCMC (after ``run``) to arviz InferenceData (posterior + sample stats)."""
+    return az.from_numpyro(mcmc)
+
+
+def summary_table(idata, var_names=None, hdi_prob: float = 0.94, path: Path | None = None):
+    """Mean, sd, HDI, ESS (bulk, tail) and R-hat per parameter (a pandas DataFrame).
+
+    Written as CSV to ``path`` when given (temp file + rename, so never half-written).
+    """
+    table = az.summary(idata, var_names=var_names, hdi_prob=hdi_prob, round_to="none")
+    if path is not None:
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.tmp")
+        table.to_csv(tmp, index_label="parameter")
+        os.replace(tmp, path)
+    return table
+
+
+def plot_trace(idata, var_names=None):
+    """Trace plot (density and draws per chain); returns the matplotlib figure."""
+    axes = az.plot_trace(idata, var_names=var_names, compact=True)
+    fig = np.asarray(axes).ravel()[0].figure
+    fig.tight_layout()
+    return fig
+
+
+def plot_posterior(idata, var_names=None, hdi_prob: float = 0.94):
+    """Posterior densities with HDI and mean; returns the matplotlib figure."""
+    axes = az.plot_posterior(idata, var_names=var_names, hdi_prob=hdi_prob)
+    fig = np.asarray(axes).ravel()[0].figure
+    fig.tight_layout()
+    return fig
+
+
+@dataclass(frozen=True)
+class ConvergenceReport:
+    problems: tuple[str, ...]
+    max_rhat: float
+    min_ess_bulk: float
+    min_ess_tail: float
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def check_convergence(
+    idata, var_names=None, max_rhat: float = DEFAULT_MAX_RHAT, min_ess: float = DEFAULT_MIN_ESS
+) -> ConvergenceReport:
+    """Flag every parameter with R-hat above ``max_rhat`` or bulk/tail ESS below ``min_ess``."""
+    table = summary_table(idata, var_names=var_names)
+    problems = []
+    for name, row in table.iterrows():
+        if not np.isfinite(row["r_hat"]) or row["r_hat"] > max_rhat:
+            problems.append(f"{name}: r_hat {row['r_hat']:.3f} > {max_rhat}")
+        for column in ("ess_bulk", "ess_tail"):
+            if not np.isfinite(row[column]) or row[column] < min_ess:
+                problems.append(f"{name}: {column} {row[column]:.0f} < {min_ess}")
+    return ConvergenceReport(
+        problems=tuple(problems),
+        max_rhat=float(table["r_hat"].max()),
+        min_ess_bulk=float(table["ess_bulk"].min()),
+        min_ess_tail=float(table["ess_tail"].min()),
+    )

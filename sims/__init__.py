@@ -1,0 +1,1 @@
+"""Environments only (OpenLock, bottles, scout game); they never import models/ or inference/."""

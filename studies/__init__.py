@@ -1,0 +1,1 @@
+"""Reproduced experiments, the `howwhy` command line and the run folder / HTML report."""

@@ -1,0 +1,15 @@
+"""Test settings: CPU JAX, one torch thread (small nets are 3-9x faster so on 2 cores)."""
+
+import os
+import warnings
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+os.environ.setdefault("MPLBACKEND", "Agg")
+warnings.filterwarnings("ignore", category=FutureWarning, module="arviz")
+
+try:
+    import torch
+except ImportError:  # torch is a runtime dependency; tolerate its absence only here
+    torch = None
+else:
+    torch.set_num_threads(1)

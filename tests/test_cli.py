@@ -1,0 +1,76 @@
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from studies import cli
+from studies.registry import all_studies
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "studies.cli", *args], capture_output=True, text=True, cwd=cwd
+    )
+
+
+def test_help_lists_every_subcommand():
+    result = run_cli("--help")
+    assert result.returncode == 0
+    for name in cli.SUBCOMMANDS:
+        assert name in result.stdout
+
+
+@pytest.mark.parametrize("name", list(cli.SUBCOMMANDS))
+def test_every_subcommand_has_help(name):
+    result = run_cli(name, "--help")
+    assert result.returncode == 0, result.stderr
+    assert "usage: howwhy" in result.stdout
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["reproduce", "--only", "no-such-study"], "unknown study 'no-such-study'"),
+        (["reproduce", "--scale", "huge"], "invalid choice: 'huge'"),
+        (["reproduce", "--out", "/proc/howwhy-cannot-write-here"], "not writable"),
+        (["reproduce", "--workers", "0"], "--workers must be at least 1"),
+        (["nonsense"], "invalid choice"),
+    ],
+)
+def test_bad_options_give_one_line_error_and_exit_2(args, message):
+    result = run_cli(*args)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert message in lines[0]
+
+
+def test_resume_refuses_a_different_seed(tmp_path):
+    (tmp_path / "config.json").write_text(json.dumps({"options": {"scale": "quick", "seed": 1}}))
+    result = run_cli("reproduce", "--resume", str(tmp_path), "--seed", "2")
+    assert result.returncode == 2
+    assert "seed=1" in result.stderr
+
+
+def test_unbuilt_subcommand_exits_2(monkeypatch, capsys):
+    monkeypatch.setattr(cli, "_command_module", lambda name: None)
+    assert cli.main(["scout"]) == 2
+    assert "not built yet" in capsys.readouterr().err
+
+
+def test_list_shows_registered_studies():
+    result = run_cli("reproduce", "--list")
+    assert result.returncode == 0
+    for name in all_studies():
+        assert name in result.stdout
+
+
+def test_package_data_is_found_from_another_directory(tmp_path):
+    code = "from sims.bottle.openbottle import load_sentences; print(len(load_sentences()))"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env
+    )
+    assert result.stdout.strip() == "65", result.stderr
