@@ -113,6 +113,9 @@ def reproduce(options, studies, quiet: bool = False) -> int:
     from studies.runfolder import run_study, write_config
 
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
+    # One thread per process (inherited by spawned workers, read by torch when it loads): the
+    # small nets here run several times faster so on 2 cores. Set OMP_NUM_THREADS to override.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
     console = Console(stderr=True, quiet=quiet)
     try:
         executor = make_executor(options.executor, options.workers, options.address)
