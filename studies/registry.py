@@ -11,7 +11,10 @@ if TYPE_CHECKING:
     from studies.runfolder import StudyContext
 
 # One line per study module; each module registers its studies with @study on import.
-STUDY_MODULES: tuple[str, ...] = ("studies.diagnostics_demo",)
+STUDY_MODULES: tuple[str, ...] = (
+    "studies.diagnostics_demo",
+    "studies.trust_study",
+)
 
 SCALES = ("quick", "paper")
 
