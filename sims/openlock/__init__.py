@@ -1,0 +1,23 @@
+"""OpenLock (dissertation chapter 3): exact FSM core, pymunk physics, gymnasium env.
+
+Importing the package registers ``gymnasium.make("howwhy/OpenLock-v1", ...)``.
+"""
+
+import gymnasium
+
+from sims.openlock.core import NUM_ACTIONS, OBS_SIZE, PUSH_DOOR, OpenLockCore, compile_room
+from sims.openlock.env import OpenLockEnv
+from sims.openlock.rewards import STRATEGIES, RewardValues
+from sims.openlock.rooms import FOUR_LEVER_ROOMS, POSITIONS, ROOMS, THREE_LEVER_ROOMS, Room
+from sims.openlock.schemas import SCHEMAS, Node, Schema
+
+ENV_ID = "howwhy/OpenLock-v1"
+
+if ENV_ID not in gymnasium.registry:
+    gymnasium.register(id=ENV_ID, entry_point="sims.openlock.env:OpenLockEnv")
+
+__all__ = [
+    "ENV_ID", "FOUR_LEVER_ROOMS", "NUM_ACTIONS", "OBS_SIZE", "POSITIONS", "PUSH_DOOR", "ROOMS",
+    "SCHEMAS", "STRATEGIES", "THREE_LEVER_ROOMS", "Node", "OpenLockCore", "OpenLockEnv",
+    "RewardValues", "Room", "Schema", "compile_room",
+]  # fmt: skip

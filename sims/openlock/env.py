@@ -1,0 +1,179 @@
+"""`OpenLockEnv`: the gymnasium API over the exact core, optionally driving the pymunk world.
+
+One gymnasium episode is one *attempt* (at most 3 actions): ``terminated`` is True when the
+attempt ends. The trial (room) persists across episodes: ``reset()`` starts the next attempt in
+the same room, and a fresh trial when the room is finished (every solution found or the attempt
+limit reached) or when ``options`` change the schema, room or limit (or say ``new_trial``).
+A reset in the middle of an attempt abandons it without counting it.
+
+Observation convention (MultiBinary(16)): 0-6 lever pushed (1) / pulled (0) per position,
+7-13 lever colour grey/active (1) / white (0), 14 door unlocked, 15 door open.
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields
+
+import gymnasium
+from gymnasium import spaces
+
+from sims.openlock.core import NUM_ACTIONS, OBS_SIZE, OpenLockCore, action_name, check_action
+from sims.openlock.rewards import RewardValues, check_strategy, flag_index, reward_table
+
+RESET_OPTIONS = ("schema", "room", "physics", "attempt_limit", "reward_strategy", "new_trial")
+
+
+def _reward_values(values) -> RewardValues:
+    if values is None or isinstance(values, RewardValues):
+        return values or RewardValues()
+    known = {f.name for f in fields(RewardValues)}
+    unknown = set(values) - known
+    if unknown:
+        raise ValueError(f"reward_values: unknown keys {sorted(unknown)} (known: {sorted(known)})")
+    return RewardValues(**values)
+
+
+class OpenLockEnv(gymnasium.Env):
+    """The OpenLock escape room (dissertation section 3.1, 3.3.3) as a gymnasium environment."""
+
+    metadata = {"render_modes": ["rgb_array", "ansi"], "render_fps": 4}
+
+    def __init__(
+        self,
+        schema="CE4",
+        room=7,
+        physics: bool = False,
+        attempt_limit: int = 30,
+        reward_strategy: str = "U",
+        render_mode: str | None = None,
+        reward_values: RewardValues | dict | None = None,
+    ):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode: {render_mode!r} is not one of {self.metadata['render_modes']}"
+            )
+        self.render_mode = render_mode
+        self.action_space = spaces.Discrete(NUM_ACTIONS)
+        self.observation_space = spaces.MultiBinary(OBS_SIZE)
+        self.reward_values = _reward_values(reward_values)
+        self.core = OpenLockCore(schema, room, attempt_limit)
+        self._set_strategy(reward_strategy)
+        self.physics = bool(physics)
+        self._world = None
+        self._needs_reset = True
+
+    def _set_strategy(self, strategy: str) -> None:
+        self.reward_strategy = check_strategy(strategy)
+        self._rewards = reward_table(strategy, self.reward_values).tolist()
+
+    @property
+    def world(self):
+        """The pymunk world of the current room (built on first use)."""
+        if self._world is None or self._world.tables is not self.core.tables:
+            from sims.openlock.physics import PhysicsWorld
+
+            self._world = PhysicsWorld(self.core.tables)
+        return self._world
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - set(RESET_OPTIONS)
+        if unknown:
+            raise ValueError(
+                f"reset options: unknown keys {sorted(unknown)} (known: {RESET_OPTIONS})"
+            )
+        if "reward_strategy" in options:
+            self._set_strategy(options["reward_strategy"])
+        if "physics" in options:
+            self.physics = bool(options["physics"])
+        core = self.core
+        if {"schema", "room", "attempt_limit"} & set(options):
+            core.configure(
+                options.get("schema", core.tables.schema),
+                options.get("room", core.tables.room),
+                options.get("attempt_limit", core.attempt_limit),
+            )
+        elif options.get("new_trial") or core.room_finished or seed is not None:
+            core.start_trial()
+        else:
+            core._start_attempt()  # abandon a partial attempt, keep the trial
+        if self.physics:
+            self.world.reset()
+        self._needs_reset = False
+        return core.observe(), self._info(changed=False)
+
+    def step(self, action):
+        if self._needs_reset:
+            raise RuntimeError("OpenLockEnv: call reset() before step() (the attempt has ended)")
+        action = check_action(action, "OpenLockEnv.step action")
+        core = self.core
+        before = core.state
+        outcome = core.step(action)
+        if self.physics:
+            self._check_physics(before, action, outcome)
+        reward = self._rewards[
+            flag_index(
+                outcome.changed,
+                outcome.unlocked,
+                outcome.opened,
+                outcome.new_solution,
+                outcome.prefix,
+                outcome.prefix_new,
+            )  # fmt: skip
+        ]
+        self._needs_reset = outcome.attempt_done
+        observation = core.tables.observation[outcome.state].copy()
+        return (
+            observation,
+            reward,
+            outcome.attempt_done,
+            False,
+            self._info(outcome.changed, outcome),
+        )
+
+    def _check_physics(self, before: int, action: int, outcome) -> None:
+        """Run the action in pymunk and insist that the world ends where the FSM says."""
+        expected = int(self.core.tables.next_state[before, action])
+        reached = self.world.act(before, action)
+        if reached != expected:
+            raise RuntimeError(
+                f"physics disagrees with the FSM on {action_name(action)} (action {action}) "
+                f"from state {before:#010b}: physics {reached:#010b}, FSM {expected:#010b}"
+            )
+        if outcome.attempt_done:
+            self.world.reset()
+
+    def _info(self, changed: bool, outcome=None) -> dict:
+        core = self.core
+        info = {
+            "attempts": len(core.attempts),
+            "solutions_found": core.solutions_found,
+            "num_solutions": core.tables.num_solutions,
+            "room_finished": core.room_finished,
+            "state_changed": bool(changed),
+            "schema": core.tables.schema.name,
+            "room": core.tables.room.name,
+        }
+        if outcome is not None:
+            info["solution"] = outcome.solution
+            info["new_solution"] = outcome.new_solution
+        return info
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        if self.render_mode == "ansi":
+            from sims.openlock.render import describe_state
+
+            return describe_state(self.core.tables, self.core.state)
+        from sims.openlock.render import render_rgb
+
+        if self.physics:
+            return render_rgb(self.core.tables, self.world.scene())
+        from sims.openlock.physics import resting_scene
+
+        return render_rgb(self.core.tables, resting_scene(self.core.tables, self.core.state))
+
+    def close(self):
+        self._world = None

@@ -1,0 +1,94 @@
+"""The OpenLock room: seven lever positions, the door, and the eleven room configurations.
+
+Positions are indexed 0 UPPERRIGHT .. 6 LOWERRIGHT everywhere (actions, observations, logs).
+A room configuration assigns lever roles (l0, l1, ...) of a schema to positions; every other
+position holds an inactive (white) lever that never moves.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+POSITIONS = (
+    "UPPERRIGHT", "UPPER", "UPPERLEFT", "LEFT", "LOWERLEFT", "LOWER", "LOWERRIGHT",
+)  # fmt: skip
+NUM_POSITIONS = len(POSITIONS)
+
+# (x, y, angle) of each lever position and of the door (spec, "The room").
+LEVER_POSES = (
+    (11.0, 11.0, -math.pi / 4),
+    (0.0, 15.0, 0.0),
+    (-11.0, 11.0, math.pi / 4),
+    (-15.0, 0.0, math.pi / 2),
+    (-11.0, -11.0, 3 * math.pi / 4),
+    (0.0, -15.0, -math.pi),
+    (11.0, -11.0, 5 * math.pi / 4),
+)
+DOOR_POSE = (15.0, 0.0, -math.pi / 2)
+DOOR_LENGTH = 10.0
+
+ACTIVE_COLOUR = (0.6, 0.6, 0.6)  # grey: the lever takes part in the room's solutions
+INACTIVE_COLOUR = (0.9, 0.9, 0.9)  # white
+
+
+@dataclass(frozen=True)
+class Room:
+    """A room configuration: ``roles[i]`` is the role at position i, or None when inactive."""
+
+    name: str
+    roles: tuple[str | None, ...]
+
+    def __post_init__(self):
+        if len(self.roles) != NUM_POSITIONS:
+            raise ValueError(
+                f"room {self.name!r}: {len(self.roles)} positions, expected {NUM_POSITIONS}"
+            )
+        named = [r for r in self.roles if r is not None]
+        if len(set(named)) != len(named):
+            raise ValueError(f"room {self.name!r}: a role appears at two positions: {named}")
+
+    @property
+    def num_levers(self) -> int:
+        return sum(r is not None for r in self.roles)
+
+    @property
+    def active(self) -> tuple[bool, ...]:
+        return tuple(r is not None for r in self.roles)
+
+    def position_of(self, role: str) -> int:
+        return self.roles.index(role)
+
+
+def _room(name: str, **assignment: str) -> Room:
+    roles = tuple(assignment.get(p) for p in POSITIONS)
+    return Room(name, roles)
+
+
+ROOMS: dict[int, Room] = {
+    1: _room("1", UPPERRIGHT="l0", UPPERLEFT="l2", LOWERLEFT="l1"),
+    2: _room("2", UPPER="l2", LEFT="l0", LOWER="l1"),
+    3: _room("3", UPPERLEFT="l1", LOWERLEFT="l2", LOWERRIGHT="l0"),
+    4: _room("4", UPPERRIGHT="l0", UPPER="l2", UPPERLEFT="l1"),
+    5: _room("5", UPPERLEFT="l2", LEFT="l0", LOWERLEFT="l1"),
+    6: _room("6", LOWERLEFT="l2", LOWER="l1", LOWERRIGHT="l0"),
+    7: _room("7", UPPERRIGHT="l1", UPPERLEFT="l3", LOWERLEFT="l0", LOWERRIGHT="l2"),
+    8: _room("8", UPPERRIGHT="l0", UPPER="l1", UPPERLEFT="l2", LEFT="l3"),
+    9: _room("9", UPPER="l1", UPPERLEFT="l0", LEFT="l2", LOWERLEFT="l3"),
+    10: _room("10", UPPERLEFT="l1", LEFT="l2", LOWERLEFT="l0", LOWER="l3"),
+    11: _room("11", LEFT="l1", LOWERLEFT="l2", LOWER="l3", LOWERRIGHT="l0"),
+}
+THREE_LEVER_ROOMS = (1, 2, 3, 4, 5, 6)
+FOUR_LEVER_ROOMS = (7, 8, 9, 10, 11)
+
+
+def get_room(room: int | str | Room, source: str = "room") -> Room:
+    """A room configuration by number 1-11 (or a Room passed through)."""
+    if isinstance(room, Room):
+        return room
+    try:
+        return ROOMS[int(room)]
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(
+            f"{source}: unknown room {room!r} (known: 1-{len(ROOMS)}, or a Room object)"
+        ) from None

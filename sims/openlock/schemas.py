@@ -1,0 +1,136 @@
+"""Causal schemas of OpenLock (dissertation figure 3.2) as small DAGs over lever roles and the door.
+
+A schema says, for every lever role ``l0..lk`` and for the door, which roles must be pushed
+before it can move (its *parents*) and whether one parent suffices (``"any"``) or all are
+needed (``"all"``). A node without parents is always free. The door is unlocked exactly when
+its own condition holds; it opens when pushed while unlocked. CC3, CE3, CC4 and CE4 are the
+dissertation's; a plain chain and five-lever schemas show that others are one definition away.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+DOOR = "door"
+GATES = ("any", "all")
+
+
+@dataclass(frozen=True)
+class Node:
+    """One lever role (or the door): what must be pushed before it can move."""
+
+    parents: tuple[str, ...] = ()
+    gate: str = "any"
+
+
+@dataclass(frozen=True)
+class Schema:
+    """A causal schema: lever roles, their lock conditions and the door's unlock condition.
+
+    ``attempt_length`` is the number of actions an attempt may take before the room resets
+    (3 in the dissertation); it must be long enough for the schema's solutions.
+    """
+
+    name: str
+    nodes: dict[str, Node]
+    attempt_length: int = 3
+
+    def __hash__(self):  # nodes is a dict; schemas key the compiled-table cache
+        return hash((self.name, tuple(sorted(self.nodes.items())), self.attempt_length))
+
+    def __post_init__(self):
+        if DOOR not in self.nodes:
+            raise ValueError(f"schema {self.name!r}: no {DOOR!r} node")
+        for node_name, node in self.nodes.items():
+            if node.gate not in GATES:
+                raise ValueError(
+                    f"schema {self.name!r}: node {node_name!r} has gate {node.gate!r} "
+                    f"(expected one of {GATES})"
+                )
+            for parent in node.parents:
+                if parent not in self.nodes or parent == DOOR:
+                    raise ValueError(
+                        f"schema {self.name!r}: node {node_name!r} has parent {parent!r}, "
+                        "which is not a lever role of the schema"
+                    )
+        if self.attempt_length < 1:
+            raise ValueError(f"schema {self.name!r}: attempt_length must be >= 1")
+        self._check_acyclic()
+
+    def _check_acyclic(self) -> None:
+        visiting, done = set(), set()
+
+        def visit(name: str) -> None:
+            if name in done:
+                return
+            if name in visiting:
+                raise ValueError(
+                    f"schema {self.name!r}: the lock conditions form a cycle at {name!r}"
+                )
+            visiting.add(name)
+            for parent in self.nodes[name].parents:
+                visit(parent)
+            visiting.discard(name)
+            done.add(name)
+
+        for name in self.nodes:
+            visit(name)
+
+    @property
+    def roles(self) -> tuple[str, ...]:
+        """The lever roles, sorted l0, l1, ..."""
+        return tuple(sorted((n for n in self.nodes if n != DOOR), key=_role_number))
+
+    @property
+    def num_levers(self) -> int:
+        return len(self.roles)
+
+
+def _role_number(role: str) -> int:
+    return int(role[1:]) if role[1:].isdigit() else 1_000
+
+
+def common_cause(name: str, followers: int) -> Schema:
+    """CC: l0 frees every follower; pushing any follower unlocks the door."""
+    roles = [f"l{i}" for i in range(1, followers + 1)]
+    nodes = {"l0": Node()} | {r: Node(("l0",)) for r in roles} | {DOOR: Node(tuple(roles))}
+    return Schema(name, nodes)
+
+
+def common_effect(name: str, leaders: int) -> Schema:
+    """CE: l0 moves once any leader is pushed; pushing l0 unlocks the door."""
+    roles = [f"l{i}" for i in range(1, leaders + 1)]
+    nodes = {r: Node() for r in roles} | {"l0": Node(tuple(roles))} | {DOOR: Node(("l0",))}
+    return Schema(name, nodes)
+
+
+def chain(name: str, levers: int) -> Schema:
+    """A plain causal chain l0 -> l1 -> ... -> door (one solution, levers + 1 actions)."""
+    nodes = {"l0": Node()}
+    for i in range(1, levers):
+        nodes[f"l{i}"] = Node((f"l{i - 1}",))
+    nodes[DOOR] = Node((f"l{levers - 1}",))
+    return Schema(name, nodes, attempt_length=levers + 1)
+
+
+SCHEMAS: dict[str, Schema] = {
+    "CC3": common_cause("CC3", 2),
+    "CE3": common_effect("CE3", 2),
+    "CC4": common_cause("CC4", 3),
+    "CE4": common_effect("CE4", 3),
+    "CC5": common_cause("CC5", 4),
+    "CE5": common_effect("CE5", 4),
+    "CH3": chain("CH3", 3),
+}
+
+
+def get_schema(schema: str | Schema, source: str = "schema") -> Schema:
+    """A built-in schema by name (or a Schema passed through); unknown names raise ValueError."""
+    if isinstance(schema, Schema):
+        return schema
+    try:
+        return SCHEMAS[schema]
+    except (KeyError, TypeError):
+        raise ValueError(
+            f"{source}: unknown schema {schema!r} (known: {', '.join(SCHEMAS)})"
+        ) from None
