@@ -1,0 +1,167 @@
+"""The bottles of chapter 2 as parameter sets, and the URDF text that builds each one.
+
+Every bottle is a fixed body with a three-joint cap chain, so the lock is a mechanism the gripper
+has to work, not a flag:
+
+- ``press`` (prismatic, down): the cap sits on a spring; pushing it down compresses the spring.
+- ``twist`` (revolute, about the bottle axis): unscrewing the cap. Lugs under the cap engage the
+  bottle's teeth; :mod:`sims.bottle.world` holds this joint with ``lock_torque`` while they are
+  engaged, which is how a real child-safe cap resists (the fingers slip instead of turning it).
+- ``lift`` (prismatic, up): held by the thread until the cap has turned ``unscrew_angle``; then
+  the cap can be pulled off. Success = the lift joint rises past ``off_height``.
+- pinch-twist caps add two ``tab`` joints (prismatic, radially inward) on springs at
+  ``tab_angle``; the lugs clear only while both tabs are squeezed in past ``tab_threshold``.
+
+Lock kinds: "none" (the lugs never engage), "push" (engaged unless the cap is pressed down past
+``press_threshold``), "pinch" (engaged unless both tabs are squeezed in; only over the first
+``pinch_span`` radians of turn, after which the lugs have cleared, as on real pinch caps).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+LOCKS = ("none", "push", "pinch")
+# Springs are applied as explicit joint forces once per 1/240 s step; a sprung link must be heavy
+# enough (m > k dt^2 / 4) for that to stay stable at the stiffnesses below.
+SPRING_MASS = 0.1
+
+
+@dataclass(frozen=True)
+class BottleSpec:
+    """Geometry, springs and lock of one bottle (SI units: m, N, N/m, N m, rad)."""
+
+    name: str
+    lock: str
+    body_radius: float = 0.030
+    body_height: float = 0.100
+    cap_radius: float = 0.032
+    cap_height: float = 0.022
+    press_stiffness: float = 3000.0  # spring under the cap (N/m)
+    press_preload: float = 4.0  # spring force at rest (N)
+    press_travel: float = 0.008  # how far the cap can be pushed down
+    press_threshold: float = 0.005  # push travel that clears the lugs (push lock)
+    lock_torque: float = 6.0  # torque the engaged lugs hold before anything gives
+    thread_torque: float = 0.04  # friction of the free thread
+    unscrew_angle: float = 1.0  # turn that frees the thread
+    off_height: float = 0.025  # lift that counts as "cap off"
+    cap_friction: float = 1.0
+    tab_angle: float = 0.0  # where the tabs sit around the cap (pinch lock)
+    tab_half_width: float = 0.010  # tab half-length along the cap circumference
+    tab_protrusion: float = 0.004
+    tab_stiffness: float = 10000.0
+    tab_threshold: float = 0.0025  # inward travel of each tab that clears the lugs
+    pinch_span: float = 0.6  # turn after which pinch lugs no longer engage
+    seen: bool = True  # used in the human demonstrations
+
+    def __post_init__(self):
+        if self.lock not in LOCKS:
+            raise ValueError(f"bottle {self.name}: lock {self.lock!r} not one of {LOCKS}")
+        if not 0 < self.press_threshold <= self.press_travel:
+            raise ValueError(f"bottle {self.name}: press_threshold must be in (0, press_travel]")
+        if self.lock == "pinch" and not 0 < self.tab_threshold <= self.tab_protrusion:
+            raise ValueError(f"bottle {self.name}: tab_threshold must be in (0, tab_protrusion]")
+
+
+BOTTLE_1 = BottleSpec("1", "none")
+BOTTLE_2 = BottleSpec("2", "push")
+BOTTLE_3 = BottleSpec("3", "pinch")
+# Generalisation bottles (figure 2.10B): same lock kinds, other size, stiffness and forces.
+BOTTLE_4 = BottleSpec(
+    "4", "none", body_radius=0.038, body_height=0.080, cap_radius=0.041, cap_height=0.018,
+    thread_torque=0.08, seen=False,
+)  # fmt: skip
+BOTTLE_5 = BottleSpec(
+    "5", "push", body_radius=0.024, body_height=0.120, cap_radius=0.026, cap_height=0.026,
+    press_stiffness=6500.0, press_preload=9.0, press_threshold=0.004, seen=False,
+)  # fmt: skip
+# Modified 3D-printed caps (figure 2.11): lock kinds from the demonstrations, forces far from them.
+BOTTLE_6 = replace(
+    BOTTLE_2, name="6", cap_radius=0.036, cap_height=0.030, press_stiffness=1200.0,
+    press_preload=1.5, press_travel=0.012, press_threshold=0.009, cap_friction=1.4, seen=False,
+)  # fmt: skip
+BOTTLE_7 = replace(
+    BOTTLE_3, name="7", body_radius=0.026, cap_radius=0.028, tab_protrusion=0.007, tab_stiffness=4000.0,
+    tab_threshold=0.005, tab_half_width=0.012, seen=False,
+)  # fmt: skip
+
+BOTTLES: dict[str, BottleSpec] = {
+    b.name: b for b in (BOTTLE_1, BOTTLE_2, BOTTLE_3, BOTTLE_4, BOTTLE_5, BOTTLE_6, BOTTLE_7)
+}
+DEMONSTRATION_BOTTLES = ("1", "2", "3")
+GENERALISATION_BOTTLES = ("4", "5")
+MODIFIED_CAP_BOTTLES = ("6", "7")
+
+
+def get_bottle(name: str | int) -> BottleSpec:
+    key = str(name)
+    if key not in BOTTLES:
+        raise KeyError(f"unknown bottle {name!r} (known: {', '.join(BOTTLES)})")
+    return BOTTLES[key]
+
+
+def _inertial(mass: float, size: float = 0.01) -> str:
+    i = mass * size * size / 6
+    return (
+        f'<inertial><mass value="{mass}"/>'
+        f'<inertia ixx="{i}" iyy="{i}" izz="{i}" ixy="0" ixz="0" iyz="0"/></inertial>'
+    )
+
+
+def _cylinder(radius: float, length: float, z: float, rgba: str) -> str:
+    geometry = f'<geometry><cylinder radius="{radius}" length="{length}"/></geometry>'
+    origin = f'<origin xyz="0 0 {z}"/>'
+    return (
+        f'<visual>{origin}{geometry}<material name="m{rgba}"><color rgba="{rgba}"/></material>'
+        f"</visual><collision>{origin}{geometry}</collision>"
+    )
+
+
+def _joint(name, kind, parent, child, axis, low, high, xyz="0 0 0"):
+    return (
+        f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
+        f'<origin xyz="{xyz}"/><axis xyz="{axis}"/>'
+        f'<limit lower="{low}" upper="{high}" effort="1000" velocity="10"/></joint>'
+    )
+
+
+def bottle_urdf(spec: BottleSpec) -> str:
+    """URDF of the bottle: body (fixed base) -> press -> twist -> cap (lift) [-> two tabs]."""
+    h, ch = spec.body_height, spec.cap_height
+    links = [
+        f'<link name="body">{_inertial(0.0)}{_cylinder(spec.body_radius, h, h / 2, "1 1 1 1")}'
+        "</link>",
+        f'<link name="press">{_inertial(SPRING_MASS)}</link>',
+        f'<link name="twist">{_inertial(0.01)}</link>',
+        f'<link name="cap">{_inertial(0.03)}'
+        f"{_cylinder(spec.cap_radius, ch, ch / 2, '0.9 0.5 0.1 1')}</link>",
+    ]
+    joints = [
+        _joint("press", "prismatic", "body", "press", "0 0 1", -spec.press_travel, 0.0, f"0 0 {h}"),
+        _joint("twist", "revolute", "press", "twist", "0 0 1", -20, 20),
+        _joint("lift", "prismatic", "twist", "cap", "0 0 1", 0.0, 0.08),
+    ]
+    if spec.lock == "pinch":
+        r, t, w = spec.cap_radius, spec.tab_protrusion, spec.tab_half_width
+        box = f'<geometry><box size="{2 * t} {2 * w} {ch * 0.8}"/></geometry>'
+        tab_link = (
+            f'{_inertial(SPRING_MASS)}<visual><origin xyz="0 0 0"/>{box}'
+            '<material name="tab"><color rgba="0.1 0.4 0.9 1"/></material></visual>'
+            f'<collision><origin xyz="0 0 0"/>{box}</collision>'
+        )
+        for side, sign in (("left", 1.0), ("right", -1.0)):
+            # The tab's outer face sits at r + t; pressing moves it inward along -sign * x.
+            links.append(f'<link name="tab_{side}">{tab_link}</link>')
+            joints.append(
+                _joint(
+                    f"tab_{side}",
+                    "prismatic",
+                    "cap",
+                    f"tab_{side}",
+                    f"{-sign} 0 0",
+                    0.0,
+                    t,
+                    f"{sign * r} 0 {ch / 2}",
+                )  # fmt: skip
+            )
+    return f'<robot name="bottle_{spec.name}">{"".join(links)}{"".join(joints)}</robot>'

@@ -1,0 +1,444 @@
+"""The pybullet bottle world: a gantry gripper, one bottle with a real lock, 10 action controllers.
+
+The world knows nothing of planners. A caller picks an action; :meth:`BottleWorld.execute` (or
+:meth:`BottleWorld.frames`, one physics frame at a time) drives the gripper's motors through that
+action's controller and records the robot's sensors every frame. Whether the action achieves
+anything is up to the physics: twisting a locked cap makes the fingers slip (or the wrist
+stall), pulling a cap whose thread still holds lifts nothing.
+
+Sensors per frame: gripper opening (1, m) and the gripper force vector (3, N) in the palm frame:
+``[squeeze, tangential, axial]`` = the fingers' mean closing force, the wrist's twist torque over
+a fixed 3 cm lever arm, and the z motor's force minus the carried weight (negative = pushing
+down, positive = pulling up). The robot's 4-d post-condition of an action is the mean of its
+last ``post_frames`` (10, section 2.2.1) frames of ``[opening, squeeze, tangential, axial]``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pybullet
+from pybullet_utils import bullet_client
+
+from sims.bottle import gripper as g
+from sims.bottle.bottles import BottleSpec, bottle_urdf, get_bottle
+
+ACTIONS = (
+    "approach", "grasp", "push", "pinch", "twist", "unpush", "unpinch", "ungrasp", "move", "pull",
+)  # fmt: skip
+PRESS, TWIST, LIFT, TAB_LEFT, TAB_RIGHT = range(5)
+TIME_STEP = 1.0 / 240.0
+LEVER_ARM = 0.03  # m: converts the wrist's twist torque into a tangential force
+HOME_HEIGHT = 0.06  # m above the cap top where an episode starts
+PALM_GAP = 0.003  # m between the palm and the cap top after approach
+# Frames per action (at 240 Hz): long enough for the motors to settle.
+ACTION_FRAMES = {
+    "approach": 120, "grasp": 60, "push": 70, "pinch": 60, "twist": 130, "unpush": 50,
+    "unpinch": 40, "ungrasp": 40, "move": 80, "pull": 90,
+}  # fmt: skip
+TWIST_TURN = 1.5  # rad the wrist turns per twist action
+PUSH_DEPTH = 0.014  # m below the approach height the push controller aims for
+PULL_HEIGHT = 0.06  # m the pull controller lifts
+
+
+@dataclass(frozen=True)
+class Variation:
+    """Per-run variation, all drawn from the episode seed (0 turns a source off)."""
+
+    position_noise: float = 0.002  # std of the bottle's xy placement (m)
+    yaw_noise: float = 0.05  # std of the bottle's yaw (rad)
+    perception_noise: float = 0.001  # std of the robot's estimate of the cap position (m)
+    perception_yaw_noise: float = 0.04  # std of its estimate of the cap's yaw (rad)
+    friction_spread: float = 0.15  # finger and cap friction scaled by U(1 - s, 1 + s)
+    force_noise: float = 0.3  # std of force sensor noise (N)
+    opening_noise: float = 0.0003  # std of opening sensor noise (m)
+
+
+@dataclass
+class Frame:
+    """One physics frame of sensor readings."""
+
+    index: int  # frame number within the episode
+    action: str
+    opening: float
+    force: np.ndarray  # (3,) squeeze, tangential, axial (N)
+
+
+@dataclass
+class ActionRecord:
+    """What one executed action left behind (its sensor trace and post-condition)."""
+
+    action: str
+    opening: np.ndarray  # (frames,)
+    force: np.ndarray  # (frames, 3)
+    post_condition: np.ndarray  # (4,) mean of the last post_frames frames
+    cap_turn: float  # the cap's twist angle after the action (rad)
+    cap_lift: float  # the cap's lift after the action (m)
+
+
+@dataclass
+class _Targets:
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    yaw: float = 0.0
+    finger: float = g.FINGER_OPEN  # finger joint target
+    finger_force: float = 20.0
+    z_force: float = 80.0
+
+
+_URDF_DIR: Path | None = None
+
+
+@contextmanager
+def _quiet_stdout():
+    """pybullet's C code prints to fd 1 on connect; keep it off stdout (``--json`` output)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def _urdf_file(name: str, text: str) -> str:
+    """pybullet loads URDF from files: write each generated one once per process."""
+    global _URDF_DIR
+    if _URDF_DIR is None:
+        _URDF_DIR = Path(tempfile.mkdtemp(prefix="howwhy-bottle-"))
+    path = _URDF_DIR / f"{name}.urdf"
+    if not path.exists():
+        path.write_text(text)
+    return str(path)
+
+
+@dataclass
+class BottleWorld:
+    """One bottle and the gripper in a headless (DIRECT) pybullet world.
+
+    ``gains`` are the embodiment's motor limits (the robot's by default; the demonstration
+    generator uses a human hand's). ``post_frames`` is N of the post-condition mean.
+    """
+
+    bottle: BottleSpec | str | int
+    variation: Variation = field(default_factory=Variation)
+    gains: g.GripperGains = field(default_factory=g.GripperGains)
+    post_frames: int = 10
+    seed: int = 0
+
+    def __post_init__(self):
+        if not isinstance(self.bottle, BottleSpec):
+            self.bottle = get_bottle(self.bottle)
+        if self.post_frames < 1:
+            raise ValueError(f"post_frames must be at least 1, got {self.post_frames}")
+        with _quiet_stdout():
+            self._client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        self.reset(self.seed)
+
+    # ----------------------------------------------------------------- episode
+    def reset(self, seed: int | None = None) -> None:
+        """Rebuild the scene with this seed's bottle pose, friction and sensor noise."""
+        if seed is not None:
+            self.seed = int(seed)
+        spec, v = self.bottle, self.variation
+        self._rng = np.random.default_rng(self.seed)
+        rng = self._rng
+        c = self._client
+        c.resetSimulation()
+        c.setGravity(0, 0, -9.81)
+        c.setTimeStep(TIME_STEP)
+        self._bottle_xy = rng.normal(0.0, v.position_noise, 2) if v.position_noise else np.zeros(2)
+        self._bottle_yaw = spec.tab_angle + (rng.normal(0, v.yaw_noise) if v.yaw_noise else 0.0)
+        orientation = c.getQuaternionFromEuler((0, 0, self._bottle_yaw))
+        self.bottle_id = c.loadURDF(
+            _urdf_file(f"bottle_{spec.name}_{abs(hash(spec))}", bottle_urdf(spec)),
+            basePosition=(*self._bottle_xy, 0.0),
+            baseOrientation=orientation,
+            useFixedBase=True,
+        )
+        self.gripper_id = c.loadURDF(_urdf_file("gripper", g.gripper_urdf()), useFixedBase=True)
+        spread = v.friction_spread
+        finger_mu, cap_mu = (1.0 + rng.uniform(-spread, spread, 2)) if spread else (1.0, 1.0)
+        for finger in g.FINGERS:
+            c.changeDynamics(self.gripper_id, finger, lateralFriction=float(finger_mu))
+        cap_links = [LIFT] + ([TAB_LEFT, TAB_RIGHT] if spec.lock == "pinch" else [])
+        for link in cap_links:
+            c.changeDynamics(
+                self.bottle_id, link, lateralFriction=float(cap_mu * spec.cap_friction)
+            )
+        # Joint motors default to a velocity motor; turn them off so torque control acts.
+        bottle_joints = list(range(c.getNumJoints(self.bottle_id)))
+        c.setJointMotorControlArray(
+            self.bottle_id,
+            bottle_joints,
+            pybullet.VELOCITY_CONTROL,
+            forces=[0.0] * len(bottle_joints),
+        )
+        self._bottle_joints = bottle_joints
+        cap_top = spec.body_height + spec.cap_height
+        # The robot perceives the cap slightly off (vision is not part of this study).
+        seen_xy = self._bottle_xy + (
+            rng.normal(0, v.perception_noise, 2) if v.perception_noise else 0.0
+        )
+        seen_yaw = self._bottle_yaw + (
+            rng.normal(0, v.perception_yaw_noise) if v.perception_yaw_noise else 0.0
+        )
+        self._reference = _Targets(
+            float(seen_xy[0]), float(seen_xy[1]), cap_top + PALM_GAP, float(seen_yaw)
+        )
+        self._targets = _Targets(
+            self._reference.x, self._reference.y, cap_top + HOME_HEIGHT, self._reference.yaw
+        )
+        for joint, value in zip(
+            (g.X, g.Y, g.Z, g.YAW, g.FINGER_LEFT, g.FINGER_RIGHT),
+            (self._targets.x, self._targets.y, self._targets.z, self._targets.yaw,
+             g.FINGER_OPEN, g.FINGER_OPEN),
+            strict=True,
+        ):  # fmt: skip
+            c.resetJointState(self.gripper_id, joint, value)
+        self._hold_angle = 0.0
+        self.frame_count = 0
+        self.history: list[ActionRecord] = []
+        self._last_sensors = (2 * g.FINGER_OPEN, np.zeros(3))
+        for _ in range(20):  # let the springs settle before the first action
+            self._physics_step()
+
+    def close(self) -> None:
+        self._client.disconnect()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # ----------------------------------------------------------------- state
+    def _bottle_state(self) -> np.ndarray:
+        return np.array(
+            [s[0] for s in self._client.getJointStates(self.bottle_id, self._bottle_joints)]
+        )
+
+    @property
+    def cap_turn(self) -> float:
+        """How far the cap has been unscrewed (rad)."""
+        return float(self._client.getJointState(self.bottle_id, TWIST)[0])
+
+    @property
+    def cap_lift(self) -> float:
+        return float(self._client.getJointState(self.bottle_id, LIFT)[0])
+
+    @property
+    def press_travel(self) -> float:
+        return float(-self._client.getJointState(self.bottle_id, PRESS)[0])
+
+    def tab_travel(self) -> tuple[float, float]:
+        if self.bottle.lock != "pinch":
+            return (0.0, 0.0)
+        states = self._client.getJointStates(self.bottle_id, [TAB_LEFT, TAB_RIGHT])
+        return (float(states[0][0]), float(states[1][0]))
+
+    def lugs_engaged(self) -> bool:
+        """Whether the lock's lugs hold the twist joint right now (from the joint positions)."""
+        spec = self.bottle
+        if spec.lock == "push":
+            return self.press_travel < spec.press_threshold
+        if spec.lock == "pinch":
+            return self.cap_turn < spec.pinch_span and min(self.tab_travel()) < spec.tab_threshold
+        return False
+
+    @property
+    def success(self) -> bool:
+        """The task's goal: the cap is off the bottle."""
+        return self.cap_lift >= self.bottle.off_height
+
+    def gripper_force(self) -> np.ndarray:
+        """The latest force vector [squeeze, tangential, axial] (N), as the sensor reads it."""
+        return self._last_sensors[1].copy()
+
+    def gripper_opening(self) -> float:
+        return float(self._last_sensors[0])
+
+    def gripper_pose(self) -> np.ndarray:
+        """[x, y, z, yaw] of the palm (z = the palm's underside)."""
+        states = self._client.getJointStates(self.gripper_id, [g.X, g.Y, g.Z, g.YAW])
+        return np.array([s[0] for s in states])
+
+    # ----------------------------------------------------------------- physics
+    def _apply_mechanism(self) -> None:
+        """Springs under the cap and tabs, the lugs' clutch on the twist joint, the thread."""
+        c, spec, bid = self._client, self.bottle, self.bottle_id
+        state = c.getJointStates(self.bottle_id, self._bottle_joints)
+        press, press_velocity = state[PRESS][0], state[PRESS][1]
+        spring = spec.press_preload + spec.press_stiffness * (-press) - 5.0 * press_velocity
+        c.setJointMotorControl2(bid, PRESS, pybullet.TORQUE_CONTROL, force=spring)
+        if spec.lock == "pinch":
+            for tab in (TAB_LEFT, TAB_RIGHT):
+                travel, velocity = state[tab][0], state[tab][1]
+                push_out = -(0.5 + spec.tab_stiffness * travel) - 2.0 * velocity
+                c.setJointMotorControl2(bid, tab, pybullet.TORQUE_CONTROL, force=push_out)
+        turn = state[TWIST][0]
+        if self.lugs_engaged():
+            # Engaged lugs: the cap holds its angle up to lock_torque (teeth against teeth).
+            c.setJointMotorControl2(
+                bid, TWIST, pybullet.POSITION_CONTROL, targetPosition=self._hold_angle,
+                force=spec.lock_torque, positionGain=1.0, velocityGain=1.0,
+            )  # fmt: skip
+        else:
+            self._hold_angle = turn
+            c.setJointMotorControl2(
+                bid, TWIST, pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=spec.thread_torque
+            )
+        if turn < spec.unscrew_angle:
+            c.setJointMotorControl2(
+                bid, LIFT, pybullet.POSITION_CONTROL, targetPosition=0.0, force=500.0
+            )
+        else:
+            c.setJointMotorControl2(
+                bid, LIFT, pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=0.05
+            )
+
+    def _drive_gripper(self, t: _Targets) -> None:
+        c, gid, gains = self._client, self.gripper_id, self.gains
+        c.setJointMotorControlArray(
+            gid, [g.X, g.Y], pybullet.POSITION_CONTROL, targetPositions=[t.x, t.y],
+            forces=[gains.xy_force] * 2, positionGains=[0.3, 0.3],
+        )  # fmt: skip
+        c.setJointMotorControl2(
+            gid, g.Z, pybullet.POSITION_CONTROL, targetPosition=t.z, force=t.z_force,
+            positionGain=0.3,
+        )  # fmt: skip
+        c.setJointMotorControl2(
+            gid, g.YAW, pybullet.POSITION_CONTROL, targetPosition=t.yaw, force=gains.yaw_torque,
+            positionGain=0.3,
+        )  # fmt: skip
+        c.setJointMotorControlArray(
+            gid, list(g.FINGERS), pybullet.POSITION_CONTROL, targetPositions=[t.finger] * 2,
+            forces=[t.finger_force] * 2, positionGains=[0.3, 0.3],
+        )  # fmt: skip
+
+    def _read_sensors(self) -> tuple[float, np.ndarray]:
+        c, gid, v = self._client, self.gripper_id, self.variation
+        states = c.getJointStates(gid, [g.Z, g.YAW, g.FINGER_LEFT, g.FINGER_RIGHT])
+        opening = states[2][0] + states[3][0]
+        squeeze = -0.5 * (states[2][3] + states[3][3])
+        tangential = states[1][3] / LEVER_ARM
+        axial = states[0][3] - g.Z_CARRIED_MASS * 9.81
+        force = np.array([squeeze, tangential, axial])
+        if v.force_noise:
+            force = force + self._rng.normal(0, v.force_noise, 3)
+        if v.opening_noise:
+            opening += self._rng.normal(0, v.opening_noise)
+        return float(opening), force
+
+    def _physics_step(self) -> tuple[float, np.ndarray]:
+        self._apply_mechanism()
+        self._drive_gripper(self._targets)
+        self._client.stepSimulation()
+        self.frame_count += 1
+        self._last_sensors = self._read_sensors()
+        return self._last_sensors
+
+    # ----------------------------------------------------------------- actions
+    def _controller(self, action: str) -> Callable[[float], None]:
+        """The target schedule of one action primitive: fn(progress in [0, 1]) sets targets."""
+        ref, gains, t = self._reference, self.gains, self._targets
+        start = _Targets(**vars(t))
+
+        def towards(**goal):
+            def schedule(s: float) -> None:
+                ease = min(1.0, 1.5 * s)  # reach the goal early, then hold while settling
+                for name, value in goal.items():
+                    setattr(t, name, getattr(start, name) + (value - getattr(start, name)) * ease)
+
+            return schedule
+
+        def hold(**settings):
+            def schedule(s: float) -> None:
+                for name, value in settings.items():
+                    setattr(t, name, value)
+
+            return schedule
+
+        if action == "approach":
+            t.finger, t.finger_force, t.z_force = g.FINGER_OPEN, gains.open_force, gains.z_force
+            return towards(x=ref.x, y=ref.y, z=ref.z, yaw=ref.yaw)
+        if action == "grasp":
+            return hold(finger=0.0, finger_force=gains.grasp_force)
+        if action == "pinch":
+            return hold(finger=0.0, finger_force=gains.pinch_force)
+        if action == "unpinch":
+            return hold(finger=0.0, finger_force=gains.grasp_force)
+        if action == "ungrasp":
+            return hold(finger=g.FINGER_OPEN, finger_force=gains.open_force)
+        if action == "push":
+            t.z_force = gains.push_force
+            return towards(z=ref.z - PUSH_DEPTH)
+        if action == "unpush":
+            t.z_force = gains.z_force
+            return towards(z=ref.z)
+        if action == "twist":
+            return towards(yaw=start.yaw + TWIST_TURN)
+        if action == "move":
+            # Re-position the open hand: rewind the wrist to where it started.
+            t.z_force = gains.z_force
+            return towards(yaw=ref.yaw, z=ref.z)
+        if action == "pull":
+            t.z_force = gains.z_force
+            return towards(z=start.z + PULL_HEIGHT)
+        raise ValueError(f"unknown action {action!r} (known: {', '.join(ACTIONS)})")
+
+    def frames(self, action: str) -> Iterator[Frame]:
+        """Run ``action``'s controller one physics frame at a time, yielding the sensors.
+
+        Exhausting the iterator finishes the action and appends its record to ``history``.
+        """
+        schedule = self._controller(action)
+        count = ACTION_FRAMES[action]
+        openings = np.empty(count)
+        forces = np.empty((count, 3))
+        for i in range(count):
+            schedule((i + 1) / count)
+            opening, force = self._physics_step()
+            openings[i], forces[i] = opening, force
+            yield Frame(self.frame_count, action, opening, force)
+        tail = slice(count - min(self.post_frames, count), None)
+        post = np.concatenate([[openings[tail].mean()], forces[tail].mean(axis=0)])
+        self.history.append(
+            ActionRecord(action, openings, forces, post, self.cap_turn, self.cap_lift)
+        )
+
+    def execute(self, action: str) -> ActionRecord:
+        """Run one action to its end; returns its record (also kept in ``history``)."""
+        for _ in self.frames(action):
+            pass
+        return self.history[-1]
+
+    def rest_condition(self) -> np.ndarray:
+        """The 4-d sensor vector before any action (what a planner sees at t = 0)."""
+        opening, force = self._last_sensors
+        return np.concatenate([[opening], force])
+
+    # ----------------------------------------------------------------- camera
+    def camera_image(
+        self, width: int = 160, height: int = 120, distance: float = 0.35, yaw: float = 35.0,
+        pitch: float = -25.0,
+    ) -> np.ndarray:  # fmt: skip
+        """An RGB frame (height, width, 3) uint8 from pybullet's software TinyRenderer."""
+        c = self._client
+        target = (*self._bottle_xy, self.bottle.body_height)
+        view = c.computeViewMatrixFromYawPitchRoll(target, distance, yaw, pitch, 0, 2)
+        projection = c.computeProjectionMatrixFOV(50, width / height, 0.01, 2.0)
+        _, _, rgba, _, _ = c.getCameraImage(
+            width, height, view, projection, renderer=pybullet.ER_TINY_RENDERER
+        )
+        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[..., :3].copy()
