@@ -1,0 +1,186 @@
+"""Theory-of-mind value alignment: expected fluents, level-1/level-2 updates, proposals.
+
+Implements section 4.2 of the dissertation with numpy on the enumerated joint plan space:
+the Monte Carlo fluent expectation (eq. 4.1), the Boltzmann policy (eq. 4.2), the closed-form
+gradient of the feedback log-likelihood (eq. 4.4) with projected gradient ascent, the
+cooperative level-2 update (eq. 4.5-4.6) and proposal generation by expected belief change
+(section 4.2.2.3). The same quantities are declared in numpyro in ``models.scout``; the tests
+check this closed form against ``jax.grad`` of that model's log density.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from models.scout import BETA_1, PROBABILITY_FLOOR
+
+
+@dataclass(frozen=True)
+class ToMConfig:
+    """Constants of the belief update the text leaves open; every one is a choice.
+
+    ``eta0`` / ``sqrt(t)`` is the learning rate eta_t; ``beta2`` the softmin sharpness of the
+    cooperative-commander model (eq. 4.5); ``threshold`` the expected belief change a plan
+    must exceed to be proposed; ``floor`` keeps every weight of thetabar positive.
+    """
+
+    beta1: float = BETA_1
+    beta2: float = 10.0
+    eta0: float = 0.02
+    threshold: float = 0.01
+    floor: float = 1e-3
+    level: int = 2
+
+    def __post_init__(self):
+        if self.level not in (1, 2):
+            raise ValueError(f"ToMConfig.level must be 1 or 2, got {self.level}")
+        for name in ("beta1", "beta2", "eta0", "threshold"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"ToMConfig.{name} must be >= 0, got {getattr(self, name)}")
+
+    def learning_rate(self, t: int) -> float:
+        return self.eta0 / np.sqrt(max(t, 1))
+
+
+def monte_carlo_fluents(sample_fluents: Callable[[], np.ndarray], n_samples: int) -> np.ndarray:
+    """fbar(tau) of eq. 4.1: the mean of f(tau, s_n) over ``n_samples`` draws s_n ~ b(s).
+
+    ``sample_fluents()`` returns f(tau, s) for all plans on one fresh state sample, (P, F).
+    """
+    if n_samples < 1:
+        raise ValueError(f"monte_carlo_fluents: n_samples must be at least 1, got {n_samples}")
+    return np.mean([sample_fluents() for _ in range(n_samples)], axis=0)
+
+
+def plan_probabilities(theta: np.ndarray, fbar: np.ndarray, beta1: float = BETA_1) -> np.ndarray:
+    """p(tau; thetabar) of eq. 4.2 over the P plans."""
+    logits = beta1 * fbar @ theta
+    weights = np.exp(logits - logits.max())
+    return weights / weights.sum()
+
+
+def all_feedbacks(n_scouts: int) -> np.ndarray:
+    """Every feedback message m^H(fb) in {0, 1}^K, (2^K, K)."""
+    return np.array(list(itertools.product((0, 1), repeat=n_scouts)), dtype=float)
+
+
+def conditional_fluents(theta, fbar, plans, beta1: float = BETA_1):
+    """The pieces of eq. 4.4 for every scout i and sub-goal g.
+
+    Returns ``(marginal, inside, outside, mean)``: marginal[i, g] = p(tau_i = g), inside[i, g]
+    and outside[i, g] the expected fluents over plans with / without tau_i = g, and mean the
+    expected fluents E_{tau ~ p}[fbar(tau)].
+    """
+    p = plan_probabilities(theta, fbar, beta1)
+    n_subgoals = int(plans.max()) + 1
+    member = plans[:, :, None] == np.arange(n_subgoals)  # (P, K, G)
+    marginal = np.einsum("p,pkg->kg", p, member)
+    weighted = np.einsum("p,pkg,pf->kgf", p, member, fbar)
+    mean = p @ fbar
+    inside = weighted / np.maximum(marginal, 1e-300)[..., None]
+    rest = np.maximum(1.0 - marginal, 1e-300)[..., None]
+    outside = (mean[None, None, :] - weighted) / rest
+    return np.clip(marginal, PROBABILITY_FLOOR, 1 - PROBABILITY_FLOOR), inside, outside, mean
+
+
+def feedback_gradients(theta, fbar, plans, proposals, feedbacks, beta1: float = BETA_1):
+    """g(m) = d log p(m | tau; thetabar) / d thetabar of eq. 4.4, in closed form.
+
+    ``proposals`` (N, K) joint proposals and ``feedbacks`` (M, K) messages; returns (N, M, F):
+    beta_1 sum_i [accept_i E(f | tau_i in tau) + reject_i E(f | tau_i not in tau) - E(f)].
+    """
+    _, inside, outside, mean = conditional_fluents(theta, fbar, plans, beta1)
+    scouts = np.arange(plans.shape[1])
+    chosen_in = inside[scouts, proposals]  # (N, K, F)
+    chosen_out = outside[scouts, proposals]
+    accept = feedbacks[None, :, :, None]  # (1, M, K, 1)
+    terms = accept * chosen_in[:, None] + (1 - accept) * chosen_out[:, None] - mean
+    return beta1 * terms.sum(axis=2)
+
+
+def feedback_probabilities(theta, fbar, plans, proposals, feedbacks, beta1: float = BETA_1):
+    """p(m | tau; thetabar) of eq. 4.3 for every proposal and message: (N, M)."""
+    marginal, _, _, _ = conditional_fluents(theta, fbar, plans, beta1)
+    p = marginal[np.arange(plans.shape[1]), proposals]  # (N, K)
+    accept = feedbacks[None]
+    return np.prod(np.where(accept == 1, p[:, None], 1 - p[:, None]), axis=2)
+
+
+def project_to_simplex(v: np.ndarray, floor: float = 0.0) -> np.ndarray:
+    """Euclidean projection of ``v`` (..., F) onto {theta >= floor, sum theta = 1}."""
+    v = np.asarray(v, dtype=float)
+    n = v.shape[-1]
+    if floor * n >= 1:
+        raise ValueError(f"project_to_simplex: floor {floor} too large for {n} weights")
+    scale = 1.0 - floor * n
+    u = (v - floor) / scale
+    ordered = -np.sort(-u, axis=-1)
+    cumulative = np.cumsum(ordered, axis=-1) - 1.0
+    index = np.arange(1, n + 1)
+    support = ordered - cumulative / index > 0
+    rho = n - 1 - np.argmax(support[..., ::-1], axis=-1)
+    shift = np.take_along_axis(cumulative, rho[..., None], axis=-1) / (rho[..., None] + 1)
+    return floor + scale * np.maximum(u - shift, 0.0)
+
+
+def updated_beliefs(theta, fbar, plans, proposals, feedbacks, t: int, config: ToMConfig):
+    """thetabar^{t+1} for every proposal and message (N, M, F): eq. 4.4 (level 1) or 4.6.
+
+    Level 2 approximates theta* by the level-1 step, weighs every alternative message by the
+    softmin q of eq. 4.5 and adds 2 beta_2 eta_t^2 (g(m) - E_q[g]) before projecting.
+    """
+    eta = config.learning_rate(t)
+    messages = all_feedbacks(plans.shape[1])
+    g_all = feedback_gradients(theta, fbar, plans, proposals, messages, config.beta1)  # (N,A,F)
+    index = _message_index(feedbacks)
+    g = g_all[:, index]  # (N, M, F)
+    step = theta + eta * g
+    if config.level == 1:
+        return project_to_simplex(step, config.floor)
+    # eq. 4.5 with theta* ~ thetabar + eta g(m): distance of every alternative's update to it.
+    alternatives = theta + eta * g_all  # (N, A, F)
+    distance = ((alternatives[:, None, :, :] - step[:, :, None, :]) ** 2).sum(-1)  # (N, M, A)
+    logits = -config.beta2 * distance
+    q = np.exp(logits - logits.max(-1, keepdims=True))
+    q /= q.sum(-1, keepdims=True)
+    expected_g = np.einsum("nma,naf->nmf", q, g_all)
+    return project_to_simplex(step + 2 * config.beta2 * eta**2 * (g - expected_g), config.floor)
+
+
+def _message_index(feedbacks: np.ndarray) -> np.ndarray:
+    """Row of each message in ``all_feedbacks`` (binary number, first scout most significant)."""
+    feedbacks = np.asarray(feedbacks)
+    bad = ~np.isin(feedbacks, (0, 1))
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise ValueError(f"feedback {row}: scout {col + 1} answer {feedbacks[row, col]} not 0/1")
+    weights = 2 ** np.arange(feedbacks.shape[-1])[::-1]
+    return (feedbacks.astype(int) * weights).sum(-1)
+
+
+def belief_update(theta, fbar, plans, proposal, feedback, t: int, config: ToMConfig):
+    """BU_2: thetabar after the commander's ``feedback`` (K,) on ``proposal`` (K,)."""
+    proposal = np.asarray(proposal, dtype=np.intp)[None]
+    feedback = np.asarray(feedback, dtype=float)[None]
+    return updated_beliefs(theta, fbar, plans, proposal, feedback, t, config)[0, 0]
+
+
+def expected_belief_change(theta, fbar, plans, t: int, config: ToMConfig) -> np.ndarray:
+    """delta(tau, thetabar) = E_{m ~ p(m | tau)} ||thetabar'_m - thetabar||_2 for every plan."""
+    messages = all_feedbacks(plans.shape[1])
+    updated = updated_beliefs(theta, fbar, plans, plans, messages, t, config)  # (P, M, F)
+    change = np.linalg.norm(updated - theta, axis=-1)
+    weights = feedback_probabilities(theta, fbar, plans, plans, messages, config.beta1)
+    return (weights * change).sum(-1)
+
+
+def choose_proposal(theta, fbar, plans, t: int, config: ToMConfig):
+    """Section 4.2.2.3: the plan with the largest expected belief change, or None when even
+    that change stays under ``config.threshold``. Returns ``(plan_index or None, delta)``."""
+    delta = expected_belief_change(theta, fbar, plans, t, config)
+    best = int(np.argmax(delta))
+    return (best if delta[best] > config.threshold else None), delta

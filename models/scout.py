@@ -1,0 +1,60 @@
+"""The scouts' model of the commander: value belief, Boltzmann plan model, feedback likelihood.
+
+theta is the commander's value function on the 4-simplex (weights of time, devices
+investigated, tiles explored, resources collected). Declared once in numpyro so that the
+closed-form level-1 gradient (inference.tom, eq. 4.4) can be checked against ``jax.grad`` of the
+log density, and a full posterior over theta can be sampled with NUTS.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpyro
+import numpyro.distributions as dist
+from jax.scipy.special import logsumexp
+
+# Boltzmann rationality beta_1 of eq. 4.2 (the text only says beta_1 >= 0). The fluents are
+# fractions, so a plan that investigates one more of 8 devices gains 0.125; with beta_1 = 40 a
+# plan that is better by 0.1 on a fluent weighted 0.5 is exp(2) ~ 7 times as likely.
+BETA_1 = 40.0
+# Clip probabilities away from 0 and 1 so that a certain accept/reject stays finite in logs.
+PROBABILITY_FLOOR = 1e-6
+
+
+def plan_log_probs(theta, fbar, beta1: float = BETA_1):
+    """log p(tau; theta) of eq. 4.2 for every plan: a softmax of beta_1 theta^T fbar(tau)."""
+    logits = beta1 * fbar @ theta
+    return logits - logsumexp(logits, axis=-1, keepdims=True)
+
+
+def proposal_marginals(log_p, plans, proposal):
+    """p(tau_i; theta) of eq. 4.3: the probability of the plans in which scout i does tau_i.
+
+    ``plans`` is (P, K) sub-goal indices, ``proposal`` (K,); returns (K,).
+    """
+    member = plans == proposal[None, :]
+    return jnp.clip(jnp.exp(log_p) @ member, PROBABILITY_FLOOR, 1.0 - PROBABILITY_FLOOR)
+
+
+def feedback_log_likelihood(theta, fbar, plans, proposal, feedback, beta1: float = BETA_1):
+    """log p(m^H(fb) | tau; theta) of eq. 4.3: independent accept/reject per scout."""
+    p = proposal_marginals(plan_log_probs(theta, fbar, beta1), plans, proposal)
+    return jnp.sum(feedback * jnp.log(p) + (1 - feedback) * jnp.log1p(-p))
+
+
+def value_model(fbars, plans, proposals, feedbacks=None, beta1: float = BETA_1, concentration=1.0):
+    """theta ~ Dirichlet(concentration); per round feedback_i ~ Bernoulli(p(tau_i; theta)).
+
+    ``fbars`` (R, P, 4) expected fluents of every plan in each round that had a proposal,
+    ``proposals`` (R, K), ``feedbacks`` (R, K) in {0, 1}. With ``concentration`` 1 the prior
+    is flat on the simplex, so the log density's gradient is the likelihood's (eq. 4.4).
+    """
+    n_fluents = fbars.shape[-1]
+    theta = numpyro.sample("theta", dist.Dirichlet(concentration * jnp.ones(n_fluents)))
+    log_p = plan_log_probs(theta, fbars, beta1)  # (R, P)
+    member = plans[None, :, :] == proposals[:, None, :]  # (R, P, K)
+    p = jnp.clip(
+        jnp.einsum("rp,rpk->rk", jnp.exp(log_p), member), PROBABILITY_FLOOR, 1 - PROBABILITY_FLOOR
+    )
+    with numpyro.plate("rounds", fbars.shape[0], dim=-2), numpyro.plate("scouts", plans.shape[1]):
+        numpyro.sample("feedback", dist.Bernoulli(probs=p), obs=feedbacks)
