@@ -81,8 +81,8 @@ BOTTLE_6 = replace(
     press_preload=1.5, press_travel=0.012, press_threshold=0.009, cap_friction=1.4, seen=False,
 )  # fmt: skip
 BOTTLE_7 = replace(
-    BOTTLE_3, name="7", body_radius=0.026, cap_radius=0.028, tab_protrusion=0.007, tab_stiffness=4000.0,
-    tab_threshold=0.005, tab_half_width=0.012, seen=False,
+    BOTTLE_3, name="7", body_radius=0.026, cap_radius=0.028, tab_protrusion=0.007,
+    tab_stiffness=4000.0, tab_threshold=0.005, tab_half_width=0.012, seen=False,
 )  # fmt: skip
 
 BOTTLES: dict[str, BottleSpec] = {
