@@ -58,8 +58,13 @@ def run_maml_protocol(config, env_factory, on_trial=None) -> dict:
     from inference.rl.agents import Hyperparameters
     from inference.rl.maml import MAML, episode_batch, mlp_policy, policy_gradient_loss
     from studies.rl_protocol import (
-        FOUR_LEVER_ROOMS, SOURCE_SCHEMA, THREE_LEVER_ROOMS, TrialRecord, final_value,
-        iteration_curves, room_order,
+        FOUR_LEVER_ROOMS,
+        SOURCE_SCHEMA,
+        THREE_LEVER_ROOMS,
+        TrialRecord,
+        final_value,
+        iteration_curves,
+        room_order,
     )  # fmt: skip
 
     torch.manual_seed(config.seed)
