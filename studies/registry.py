@@ -14,6 +14,7 @@ if TYPE_CHECKING:
 STUDY_MODULES: tuple[str, ...] = (
     "studies.diagnostics_demo",
     "studies.trust_study",
+    "studies.openlock_rl",
 )
 
 SCALES = ("quick", "paper")
