@@ -1,0 +1,421 @@
+"""Generalized Earley parser (GEP): grammar + per-frame label probabilities -> best sentence.
+
+Qi, Jia and Zhu (ICML 2018), as used in section 2.2.3 and figure 2.8.  Input: a grammar G and
+a T x K matrix y of per-frame label probabilities.  For a label prefix l = (l^-, k) with last
+label k and grammar transition g(k | l^-) = p(l... | G) / p(l^-... | G) (Earley-Stolcke):
+
+- parsing probability, frames 0..t are exactly the sentence l:
+  P(l, t) = y[t, k] (P(l, t-1) + g(k | l^-) P(l^-, t-1)),  P(l, 0) = y[0, k] g(k | eps) if |l| = 1;
+- prefix probability, l is a prefix of the labelling of frames 0..T-1:
+  Pre(l) = g(k | eps) y[0, k] [|l| = 1] + sum_{t >= 1} g(k | l^-) y[t, k] P(l^-, t-1).
+
+Best-first search over the grammar's prefix tree, ordered by Pre; since Pre(l) bounds the
+parsing probability of every extension of l (when no label repeats back to back in the
+language), the search stops once the best parsing probability found beats every open prefix.
+
+Everything runs in log space, so 100,000 frames do not underflow.  Per prefix, the recursion
+over t is a first-order linear recurrence h_t = a_t h_{t-1} + b_t; it is solved for all t at
+once by ``cumsum`` and ``logaddexp.accumulate`` (or, when a frame has probability exactly 0,
+by an associative scan).  Memory is one length-T array per evaluated prefix, never K x T x T;
+the segmentation of the best sentence is a Viterbi pass of the same form (max instead of sum).
+
+:class:`OnlinePlanner` is the robot's online use (eq. 2.7): one row per action, executed rows
+one-hot, the newest row the haptic model's softmax.
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from inference.earley import EarleyParser
+from inference.prefix_tree import PrefixTree
+from models.grammar import END, Grammar
+
+ROW_TOLERANCE = 1e-6
+
+
+class ProbabilityMatrixError(ValueError):
+    """A malformed probability matrix; the message names the row or column."""
+
+
+def validate_probabilities(
+    probs, labels: Sequence[str] | None, grammar: Grammar, source: str = "probs"
+) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Check a T x K matrix and its column labels; returns (float64 matrix, labels)."""
+    try:
+        matrix = np.asarray(probs, dtype=float)
+    except (TypeError, ValueError):
+        raise ProbabilityMatrixError(f"{source}: not a numeric matrix") from None
+    if matrix.ndim != 2 or matrix.shape[0] == 0 or matrix.shape[1] == 0:
+        raise ProbabilityMatrixError(f"{source}: expected a non-empty T x K matrix, got shape "
+                                     f"{matrix.shape}")  # fmt: skip
+    labels = tuple(grammar.terminals if labels is None else labels)
+    if len(labels) != matrix.shape[1]:
+        raise ProbabilityMatrixError(
+            f"{source}: {matrix.shape[1]} columns but {len(labels)} labels ({', '.join(labels)})"
+        )
+    known = set(grammar.terminals)
+    for column, label in enumerate(labels):
+        if label not in known:
+            raise ProbabilityMatrixError(
+                f"{source}: column {column} {label!r} is not a terminal of the grammar "
+                f"(terminals: {', '.join(grammar.terminals)})"
+            )
+    if len(set(labels)) != len(labels):
+        duplicate = next(x for x in labels if labels.count(x) > 1)
+        raise ProbabilityMatrixError(f"{source}: column {duplicate!r} appears twice")
+    bad = ~np.isfinite(matrix).all(axis=1) | (matrix < 0).any(axis=1)
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise ProbabilityMatrixError(
+            f"{source}: row {row} has a negative or non-finite value: {matrix[row].tolist()}"
+        )
+    sums = matrix.sum(axis=1)
+    off = np.abs(sums - 1.0) > ROW_TOLERANCE
+    if off.any():
+        row = int(np.flatnonzero(off)[0])
+        raise ProbabilityMatrixError(
+            f"{source}: row {row} sums to {sums[row]:.9g}, not 1 (tolerance {ROW_TOLERANCE:g})"
+        )
+    return matrix, labels
+
+
+# ----- scans over t ---------------------------------------------------------------------------
+def _log(x: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore"):
+        return np.log(x)
+
+
+def _logsumexp(x: np.ndarray) -> float:
+    top = float(np.max(x)) if len(x) else float("-inf")
+    if top == float("-inf"):
+        return top
+    return top + float(np.log(np.sum(np.exp(x - top))))
+
+
+def log_linear_scan(log_a: np.ndarray, log_b: np.ndarray) -> np.ndarray:
+    """log h_t for h_t = a_t h_{t-1} + b_t, h_{-1} = 0, all t at once.
+
+    h_t = sum_{s<=t} b_s exp(A_t - A_s) with A the cumulative sum of log a; a frame with
+    a_t = 0 breaks that identity, so then an associative (Hillis-Steele) scan is used.
+    """
+    if np.isfinite(log_a).all():
+        cumulative = np.cumsum(log_a)
+        return cumulative + np.logaddexp.accumulate(log_b - cumulative)
+    a, b, step = log_a.copy(), log_b.copy(), 1
+    while step < len(a):
+        b = np.concatenate([b[:step], np.logaddexp(a[step:] + b[:-step], b[step:])])
+        a = np.concatenate([a[:step], a[step:] + a[:-step]])
+        step *= 2
+    return b
+
+
+def log_max_scan(log_a: np.ndarray, log_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """h_t = max(a_t + h_{t-1}, b_t) in log space, with the s that attains each h_t.
+
+    h_t = max_{s<=t} (b_s + a_{s+1} + ... + a_t): s is where the segment ending at t starts.
+    """
+    n = len(log_a)
+    if np.isfinite(log_a).all():
+        cumulative = np.cumsum(log_a)
+        offset = log_b - cumulative
+        running = np.maximum.accumulate(offset)
+        start = np.maximum.accumulate(np.where(offset >= running, np.arange(n), 0))
+        return cumulative + running, start
+    a, b, start, step = log_a.copy(), log_b.copy(), np.arange(n), 1
+    while step < n:
+        extend = a[step:] + b[:-step]
+        take = extend > b[step:]
+        b = np.concatenate([b[:step], np.where(take, extend, b[step:])])
+        start = np.concatenate([start[:step], np.where(take, start[:-step], start[step:])])
+        a = np.concatenate([a[:step], a[step:] + a[:-step]])
+        step *= 2
+    return b, start
+
+
+# ----- offline parsing ------------------------------------------------------------------------
+@dataclass
+class GEPResult:
+    """The outcome of :meth:`GeneralizedEarleyParser.parse` (log-space inside, floats outside).
+
+    ``segmentation`` lists ``[label, start, end]`` with frames ``start .. end-1``.
+    """
+
+    best: tuple[str, ...]
+    log_probability: float
+    log_prefix_probability: dict[str, float]
+    log_parsing_probability: dict[str, np.ndarray] = field(repr=False)
+    segmentation: list[list]
+    frames: int
+    exhausted: bool  # False when max_prefixes stopped the search early
+
+    @property
+    def probability(self) -> float:
+        return float(np.exp(self.log_probability))
+
+    @property
+    def prefix_probability(self) -> dict[str, float]:
+        return {k: float(np.exp(v)) for k, v in self.log_prefix_probability.items()}
+
+    @property
+    def parsing_probability(self) -> dict[str, list[float]]:
+        return {k: np.exp(v).tolist() for k, v in self.log_parsing_probability.items()}
+
+    def to_json(self) -> dict:
+        return {
+            "best": list(self.best),
+            "probability": self.probability,
+            "prefix_probability": self.prefix_probability,
+            "parsing_probability": self.parsing_probability,
+            "segmentation": self.segmentation,
+        }
+
+    def prefix_tree(self) -> PrefixTree:
+        """Figure 2.8C: evaluated prefixes with prefix probabilities; e leaves with P(l, T-1)."""
+        tree = PrefixTree.empty(f"GEP prefix tree over {self.frames} frames")
+        nodes = {(): tree.root}
+        for key in sorted(self.log_prefix_probability, key=lambda k: (len(k.split()), k)):
+            if not key:
+                continue
+            prefix = tuple(key.split())
+            parent = nodes.get(prefix[:-1])
+            if parent is None:
+                continue
+            nodes[prefix] = parent.add(prefix[-1], np.exp(self.log_prefix_probability[key]))
+        for prefix, node in nodes.items():
+            if prefix:
+                final = float(np.exp(self.log_parsing_probability[" ".join(prefix)][-1]))
+                node.add(END, final, "end")
+        return tree
+
+
+class GeneralizedEarleyParser:
+    """Offline GEP over a grammar; grammar transitions come from a cached Earley parser."""
+
+    def __init__(self, grammar: Grammar, parser: EarleyParser | None = None):
+        self.grammar = grammar
+        self.parser = parser or EarleyParser(grammar)
+
+    def parse(
+        self,
+        probs,
+        labels: Sequence[str] | None = None,
+        *,
+        complete: bool = False,
+        exhaustive: bool = False,
+        max_prefixes: int = 100_000,
+    ) -> GEPResult:
+        """Best label sentence of the frames in ``probs`` (T x K, columns named ``labels``).
+
+        ``complete=False`` (the GEP's default, figure 2.8) lets the best sentence be a
+        grammatical prefix, as for a video that is still running; ``complete=True`` multiplies
+        in the probability that the sentence ends.  ``exhaustive=True`` evaluates every
+        grammatical prefix with non-zero prefix probability (the whole table of figure 2.8B).
+        """
+        matrix, labels = validate_probabilities(probs, labels, self.grammar)
+        frames = len(matrix)
+        terminals = self.grammar.terminals
+        log_y = np.full((len(terminals), frames), -np.inf)
+        column_of = {label: j for j, label in enumerate(labels)}
+        for k, terminal in enumerate(terminals):
+            if terminal in column_of:
+                log_y[k] = _log(matrix[:, column_of[terminal]])
+        parsing: dict[tuple[int, ...], np.ndarray] = {(): np.full(frames, -np.inf)}
+        prefix: dict[tuple[int, ...], float] = {(): 0.0}
+        heap: list[tuple[float, int, tuple[int, ...]]] = [(-0.0, 0, ())]
+        best, best_value, pushed, exhausted = (), -np.inf, 1, True
+        while heap:
+            negative_bound, _, node = heapq.heappop(heap)
+            if not exhaustive and -negative_bound <= best_value:
+                break
+            law = self.parser.next_distribution_codes(node)
+            if node:
+                value = parsing[node][-1]
+                if complete:
+                    value = value + np.log(law[-1]) if law[-1] > 0 else -np.inf
+                if value > best_value:
+                    best, best_value = node, value
+            for k in np.flatnonzero(law[:-1] > 0):
+                child = node + (int(k),)
+                if pushed >= max_prefixes:
+                    exhausted = False
+                    break
+                log_b = np.full(frames, -np.inf)
+                log_g = np.log(law[k])
+                if node:
+                    log_b[1:] = log_g + log_y[k, 1:] + parsing[node][:-1]
+                else:
+                    log_b[0] = log_g + log_y[k, 0]
+                parsing[child] = log_linear_scan(log_y[k], log_b)
+                prefix[child] = _logsumexp(log_b)
+                if prefix[child] > -np.inf:
+                    heapq.heappush(heap, (-prefix[child], pushed, child))
+                pushed += 1
+        words = {n: " ".join(terminals[c] for c in n) for n in prefix}
+        return GEPResult(
+            best=tuple(terminals[c] for c in best),
+            log_probability=float(best_value),
+            log_prefix_probability={words[n]: v for n, v in prefix.items()},
+            log_parsing_probability={words[n]: parsing[n] for n in prefix},
+            segmentation=self._segment(best, log_y) if best_value > -np.inf else [],
+            frames=frames,
+            exhausted=exhausted,
+        )
+
+    def _segment(self, sentence: tuple[int, ...], log_y: np.ndarray) -> list[list]:
+        """Viterbi frames -> labels of ``sentence``: one n x T start table, no K x T x T."""
+        frames = log_y.shape[1]
+        starts = []
+        previous = None
+        for position, k in enumerate(sentence):
+            log_b = np.full(frames, -np.inf)
+            if position == 0:
+                log_b[0] = log_y[k, 0]
+            else:
+                log_b[1:] = log_y[k, 1:] + previous[:-1]
+            previous, start = log_max_scan(log_y[k], log_b)
+            starts.append(start)
+        segments, end = [], frames
+        for position in range(len(sentence) - 1, -1, -1):
+            start = int(starts[position][end - 1])
+            segments.append([self.grammar.terminals[sentence[position]], start, end])
+            end = start
+        return segments[::-1]
+
+
+# ----- online planning ------------------------------------------------------------------------
+class OnlinePlanner:
+    """The robot's GEP planner (section 2.2.3, eq. 2.7): one probability row per action.
+
+    Row t of the GEP matrix is the haptic model's softmax over the next action; once the action
+    is executed its row becomes one-hot (the robot knows what it did).  Each row is one action
+    (one segment), so with the executed rows one-hot the GEP parse of the rows reduces to
+
+        p(a_{t+1} = k | a_{0:t}, f_t, G)  proportional to  g(k | a_{0:t}) * q_k      (eq. 2.7)
+
+    with g the grammar's next-symbol law and q the newest row; ``"<end>"`` gets
+    g(END | a_{0:t}) * q_END, with q_END = ``haptic_probs.get("<end>", 0)``.  A step costs one
+    cached Earley step for the executed prefix, whatever the history's length.
+    """
+
+    def __init__(self, grammar: Grammar, parser: EarleyParser | None = None):
+        self.grammar = grammar
+        self.parser = parser or EarleyParser(grammar)
+        self._index = {t: i for i, t in enumerate(grammar.terminals)}
+        self.reset()
+
+    def reset(self) -> None:
+        self.executed: tuple[str, ...] = ()
+        self._codes: tuple[int, ...] = ()
+        self._rows: list[np.ndarray] = []
+        self._pending: np.ndarray | None = None
+        self._last: dict[str, float] | None = None
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """The GEP rows so far (executed one-hot, then the pending haptic row if any)."""
+        rows = self._rows + ([self._pending] if self._pending is not None else [])
+        return np.array(rows).reshape(len(rows), len(self.grammar.terminals))
+
+    def grammar_law(self) -> dict[str, float]:
+        """g(. | a_{0:t}): the symbolic planner's next-action law for the executed prefix."""
+        names = self.grammar.terminals + (END,)
+        law = self.parser.next_distribution_codes(self._codes)
+        return dict(zip(names, law.tolist(), strict=True))
+
+    def next_action_distribution(self, haptic_probs: Mapping[str, float]) -> dict[str, float]:
+        """p(a_{t+1} | a_{0:t}, f_t, G) over the terminals and "<end>" (eq. 2.7); sums to 1."""
+        q = np.zeros(len(self.grammar.terminals) + 1)
+        for name, value in haptic_probs.items():
+            if name == END:
+                slot = -1
+            elif name in self._index:
+                slot = self._index[name]
+            else:
+                raise ValueError(
+                    f"haptic_probs: {name!r} is not a terminal of the grammar "
+                    f"(terminals: {', '.join(self.grammar.terminals)})"
+                )
+            value = float(value)
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"haptic_probs[{name!r}] = {value!r} is not a probability")
+            q[slot] = value
+        law = self.parser.next_distribution_codes(self._codes)
+        weights = law * q
+        total = weights.sum()
+        if total <= 0:
+            if law[-1] > 0 and law[:-1].sum() == 0:
+                weights, total = law, 1.0  # the sentence is complete: only ending is possible
+            else:
+                raise ValueError(
+                    f"step {len(self.executed)}: every grammatical next action has haptic "
+                    f"probability 0 after {' '.join(self.executed) or 'the empty prefix'!r}"
+                )
+        self._pending = q[:-1]
+        names = self.grammar.terminals + (END,)
+        self._last = {n: float(w / total) for n, w in zip(names, weights, strict=True)}
+        return dict(self._last)
+
+    def next_action(self, haptic_probs: Mapping[str, float]) -> str:
+        """a*_{t+1} = argmax p(a_{t+1} | a_{0:t}, f_t, G) (eq. 2.7)."""
+        law = self.next_action_distribution(haptic_probs)
+        return max(law, key=law.__getitem__)
+
+    def observe(self, action: str) -> None:
+        """Record the executed action: its row becomes one-hot."""
+        if action not in self._index:
+            raise ValueError(
+                f"step {len(self.executed)}: action {action!r} is not a terminal of the grammar"
+            )
+        code = self._index[action]
+        law = self.parser.next_distribution_codes(self._codes)
+        if law[code] <= 0:
+            raise ValueError(
+                f"step {len(self.executed)}: action {action!r} is ungrammatical after "
+                f"{' '.join(self.executed) or 'the empty prefix'!r}"
+            )
+        row = np.zeros(len(self.grammar.terminals))
+        row[code] = 1.0
+        self._rows.append(row)
+        self._pending = None
+        self._last = None
+        self.executed += (action,)
+        self._codes += (code,)
+
+    def prefix_tree(self, depth: int = 2) -> PrefixTree:
+        """The explanation panel's tree: executed path, candidates (eq. 2.7), grammar lookahead.
+
+        Executed nodes carry their grammar prefix probability; candidate children of the current
+        node carry the last :meth:`next_action_distribution` (the grammar law before any haptic
+        row); lookahead nodes ``depth - 1`` levels further carry p(next | path, G).
+        """
+        tree = PrefixTree.empty("GEP planner: executed (green), next-action candidates, lookahead")
+        node = tree.root
+        for i, action in enumerate(self.executed):
+            probability, _ = self.parser.chart_probabilities(self._codes[: i + 1])
+            node = node.add(action, probability, "executed")
+        candidates = self._last if self._last is not None else self.grammar_law()
+        for name, p in candidates.items():
+            if p <= 0:
+                continue
+            if name == END:
+                node.add(END, p, "end")
+                continue
+            child = node.add(name, p, "candidate")
+            self._lookahead(child, self._codes + (self._index[name],), depth - 1)
+        return tree
+
+    def _lookahead(self, node, codes: tuple[int, ...], depth: int) -> None:
+        if depth <= 0:
+            return
+        law = self.parser.next_distribution_codes(codes)
+        for k in np.flatnonzero(law > 0):
+            if k == len(law) - 1:
+                node.add(END, law[k], "end")
+            else:
+                child = node.add(self.grammar.terminals[k], law[k], "lookahead")
+                self._lookahead(child, codes + (int(k),), depth - 1)

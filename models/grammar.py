@@ -1,0 +1,542 @@
+"""Stochastic And-Or grammar (T-AOG) as a PCFG: file format, validation, size, eq. 2.4 posterior.
+
+A T-AOG is a probabilistic context-free grammar read as an And-Or graph: a nonterminal with one
+rule is an And-node (its right side is a sequence), a nonterminal with several rules is an
+Or-node (branch probabilities on the rules), and terminals are actions.  Files use NLTK's PCFG
+text format, one left side per line, alternatives separated by ``|``::
+
+    S -> 'grasp' X [1.0]
+    X -> 'push' 'twist' 'pull' [0.6] | 'pinch' 'twist' 'pull' [0.4]
+
+The first rule's left side is the start symbol.  Empty right sides are not supported (the
+dissertation's action grammars have none, and the parsers rely on it).
+
+The grammar posterior (eq. 2.4), p(G|X) = exp(-alpha |G|) prod_i p(x_i|G) / Z, is declared in
+numpyro by :func:`grammar_posterior_model`, with Dirichlet priors on each Or-node's branch
+probabilities; :func:`exact_branch_posterior` gives its conjugate closed form.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import defaultdict
+from dataclasses import dataclass
+from functools import cached_property
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+END = "<end>"  # reserved: the sentence-end symbol of next-symbol distributions
+SUM_TOLERANCE = 1e-6
+AND_COST = 1.0  # description length of one And-child (a symbol in a sequence)
+OR_COST = 1.0  # description length of one Or-branch
+
+_TOKEN = re.compile(
+    r"\s*(?:(?P<arrow>->)|(?P<bar>\|)|\[(?P<prob>[^\]]*)\]|'(?P<sq>[^']*)'|\"(?P<dq>[^\"]*)\""
+    r"|(?P<name>[A-Za-z_][\w.<>\-]*)|(?P<comment>#.*))"
+)
+
+
+class GrammarError(ValueError):
+    """A malformed or invalid grammar; the message names the source and line."""
+
+
+@dataclass(frozen=True)
+class Rule:
+    """One production ``lhs -> rhs [probability]``; ``line`` is where it was read (0: built)."""
+
+    lhs: str
+    rhs: tuple[str, ...]
+    terminal: tuple[bool, ...]  # per rhs symbol: True for a terminal (quoted in the file)
+    probability: float
+    line: int = 0
+
+    def __str__(self) -> str:
+        body = " ".join(f"'{s}'" if t else s for s, t in zip(self.rhs, self.terminal, strict=True))
+        return f"{self.lhs} -> {body} [{self.probability:.12g}]"
+
+    @property
+    def is_unit(self) -> bool:
+        """A unit production rewrites a nonterminal to a single nonterminal."""
+        return len(self.rhs) == 1 and not self.terminal[0]
+
+
+def _tokenize(text: str, where: str) -> list[tuple[str, str]]:
+    tokens, position = [], 0
+    text = text.rstrip()
+    while position < len(text):
+        match = _TOKEN.match(text, position)
+        if match is None or match.end() == position:
+            raise GrammarError(f"{where}: cannot read {text[position:].strip()[:30]!r}")
+        kind = match.lastgroup
+        if kind == "comment":
+            break
+        value = match.group(kind)
+        tokens.append(("terminal" if kind in ("sq", "dq") else kind, value))
+        position = match.end()
+    return tokens
+
+
+def _parse_probability(value: str, where: str) -> float:
+    try:
+        probability = float(value)
+    except ValueError:
+        raise GrammarError(f"{where}: probability [{value}] is not a number") from None
+    if not np.isfinite(probability) or probability < 0 or probability > 1:
+        raise GrammarError(f"{where}: probability [{value}] must be in [0, 1]")
+    return probability
+
+
+def _parse_rules(text: str, source: str) -> list[Rule]:
+    rules: list[Rule] = []
+    lhs = None
+    for number, raw in enumerate(text.splitlines(), start=1):
+        where = f"{source}:{number}"
+        tokens = _tokenize(raw, where)
+        if not tokens:
+            continue
+        line = raw
+        if tokens[0][0] == "bar":  # a continuation line adds alternatives to the previous rule
+            if lhs is None:
+                raise GrammarError(f"{where}: '|' continuation before any rule")
+            body = tokens
+        else:
+            if len(tokens) < 2 or tokens[0][0] != "name" or tokens[1][0] != "arrow":
+                raise GrammarError(f"{where}: expected 'Nonterminal -> ...', got {line.strip()!r}")
+            lhs = tokens[0][1]
+            if lhs == END:
+                raise GrammarError(f"{where}: {END!r} is reserved for the sentence end")
+            body = [("bar", "|")] + tokens[2:]
+        alternatives: list[list[tuple[str, str]]] = []
+        for kind, value in body:
+            if kind == "bar":
+                alternatives.append([])
+            elif kind == "arrow":
+                raise GrammarError(f"{where}: a second '->' (one rule per line)")
+            else:
+                alternatives[-1].append((kind, value))
+        for alternative in alternatives:
+            if not alternative or alternative[-1][0] != "prob":
+                raise GrammarError(f"{where}: alternative of {lhs} has no [probability]")
+            probability = _parse_probability(alternative[-1][1], where)
+            symbols = alternative[:-1]
+            if any(kind == "prob" for kind, _ in symbols):
+                raise GrammarError(f"{where}: a [probability] inside the right side of {lhs}")
+            if not symbols:
+                raise GrammarError(f"{where}: empty right side of {lhs} (not supported)")
+            for kind, value in symbols:
+                if kind == "terminal" and (value == END or not value.strip()):
+                    raise GrammarError(f"{where}: terminal {value!r} is not allowed")
+            rhs = tuple(value for _, value in symbols)
+            terminal = tuple(kind == "terminal" for kind, _ in symbols)
+            rules.append(Rule(lhs, rhs, terminal, probability, number))
+    if not rules:
+        raise GrammarError(f"{source}: no rules")
+    return rules
+
+
+class Grammar:
+    """A validated stochastic context-free grammar (T-AOG); immutable.
+
+    ``rules`` keep file order; ``start`` is the first rule's left side; ``terminals`` are the
+    quoted symbols in order of first appearance.
+    """
+
+    def __init__(self, rules, source: str = "<rules>"):
+        self.rules: tuple[Rule, ...] = tuple(rules)
+        self.source = source
+        if not self.rules:
+            raise GrammarError(f"{source}: no rules")
+        self.start = self.rules[0].lhs
+        self.nonterminals: tuple[str, ...] = tuple(dict.fromkeys(r.lhs for r in self.rules))
+        seen: dict[str, None] = {}
+        for rule in self.rules:
+            for symbol, is_terminal in zip(rule.rhs, rule.terminal, strict=True):
+                if is_terminal:
+                    seen.setdefault(symbol)
+        self.terminals: tuple[str, ...] = tuple(seen)
+        self._by_lhs: dict[str, list[int]] = defaultdict(list)
+        for index, rule in enumerate(self.rules):
+            self._by_lhs[rule.lhs].append(index)
+        self._validate()
+
+    # ----- construction -------------------------------------------------------------------
+    @classmethod
+    def from_string(cls, text: str, source: str = "<string>") -> Grammar:
+        return cls(_parse_rules(text, source), source)
+
+    @classmethod
+    def from_file(cls, path) -> Grammar:
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except OSError as error:
+            raise GrammarError(f"{path}: cannot read grammar ({error.strerror})") from None
+        return cls.from_string(text, source=str(path))
+
+    def to_string(self) -> str:
+        """NLTK PCFG text; ``Grammar.from_string(g.to_string())`` gives the same grammar."""
+        lines = []
+        for lhs in self.nonterminals:
+            bodies = []
+            for index in self._by_lhs[lhs]:
+                rule = self.rules[index]
+                body = " ".join(
+                    f"'{s}'" if t else s for s, t in zip(rule.rhs, rule.terminal, strict=True)
+                )
+                bodies.append(f"{body} [{rule.probability:.12g}]")
+            lines.append(f"{lhs} -> " + " | ".join(bodies))
+        return "\n".join(lines) + "\n"
+
+    def with_probabilities(self, probabilities) -> Grammar:
+        """The same rules with new probabilities (one per rule, in rule order)."""
+        probabilities = list(probabilities)
+        if len(probabilities) != len(self.rules):
+            raise GrammarError(f"{len(probabilities)} probabilities for {len(self.rules)} rules")
+        rules = [
+            Rule(r.lhs, r.rhs, r.terminal, float(p), r.line)
+            for r, p in zip(self.rules, probabilities, strict=True)
+        ]
+        return Grammar(rules, self.source)
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Grammar) and self.to_string() == other.to_string()
+
+    def __hash__(self) -> int:
+        return hash(self.to_string())
+
+    def __repr__(self) -> str:
+        return (
+            f"Grammar(start={self.start!r}, {len(self.rules)} rules, "
+            f"{len(self.terminals)} terminals, size {self.size:g})"
+        )
+
+    # ----- validation ---------------------------------------------------------------------
+    def _where(self, rule: Rule) -> str:
+        return f"{self.source}:{rule.line}" if rule.line else f"{self.source}: rule {rule}"
+
+    def _validate(self) -> None:
+        defined = set(self.nonterminals)
+        for rule in self.rules:
+            for symbol, is_terminal in zip(rule.rhs, rule.terminal, strict=True):
+                if not is_terminal and symbol not in defined:
+                    raise GrammarError(
+                        f"{self._where(rule)}: unknown symbol {symbol!r} in a rule of "
+                        f"{rule.lhs} (no rule defines it; quote terminals: '{symbol}')"
+                    )
+        for lhs in self.nonterminals:
+            total = sum(self.rules[i].probability for i in self._by_lhs[lhs])
+            if abs(total - 1.0) > SUM_TOLERANCE:
+                first = self.rules[self._by_lhs[lhs][0]]
+                raise GrammarError(
+                    f"{self._where(first)}: probabilities of {lhs}'s alternatives sum to "
+                    f"{total:.9g}, not 1 (tolerance {SUM_TOLERANCE:g})"
+                )
+        reachable = {self.start}
+        frontier = [self.start]
+        while frontier:
+            for index in self._by_lhs[frontier.pop()]:
+                rule = self.rules[index]
+                for symbol, is_terminal in zip(rule.rhs, rule.terminal, strict=True):
+                    if not is_terminal and symbol not in reachable:
+                        reachable.add(symbol)
+                        frontier.append(symbol)
+        for lhs in self.nonterminals:
+            if lhs not in reachable:
+                rule = self.rules[self._by_lhs[lhs][0]]
+                raise GrammarError(
+                    f"{self._where(rule)}: {lhs} is unreachable from the start symbol {self.start}"
+                )
+        generating: set[str] = set()
+        changed = True
+        while changed:
+            changed = False
+            for rule in self.rules:
+                if (
+                    rule.lhs not in generating
+                    and rule.probability > 0
+                    and all(
+                        t or s in generating for s, t in zip(rule.rhs, rule.terminal, strict=True)
+                    )
+                ):
+                    generating.add(rule.lhs)
+                    changed = True
+        for lhs in self.nonterminals:
+            if lhs not in generating:
+                rule = self.rules[self._by_lhs[lhs][0]]
+                raise GrammarError(
+                    f"{self._where(rule)}: {lhs} generates no finite sentence (non-generating)"
+                )
+        # A PCFG is consistent (its sentences' probabilities sum to 1) when the expected
+        # number of children per nonterminal has spectral radius at most 1 (Booth & Thompson).
+        radius = float(np.max(np.abs(np.linalg.eigvals(self.mean_matrix))))
+        if radius > 1 + 1e-9:
+            raise GrammarError(
+                f"{self.source}: inconsistent grammar (expected offspring matrix has spectral "
+                f"radius {radius:.4g} > 1; probability leaks to infinite derivations)"
+            )
+
+    # ----- structure ----------------------------------------------------------------------
+    def index(self, nonterminal: str) -> int:
+        return self._nonterminal_index[nonterminal]
+
+    @cached_property
+    def _nonterminal_index(self) -> dict[str, int]:
+        return {name: i for i, name in enumerate(self.nonterminals)}
+
+    def rules_for(self, lhs: str) -> list[Rule]:
+        return [self.rules[i] for i in self._by_lhs[lhs]]
+
+    def rule_indices(self, lhs: str) -> list[int]:
+        return list(self._by_lhs[lhs])
+
+    @cached_property
+    def mean_matrix(self) -> np.ndarray:
+        """M[A, B] = expected number of B's among the children of A."""
+        m = np.zeros((len(self.nonterminals),) * 2)
+        for rule in self.rules:
+            for symbol, is_terminal in zip(rule.rhs, rule.terminal, strict=True):
+                if not is_terminal:
+                    m[self.index(rule.lhs), self.index(symbol)] += rule.probability
+        return m
+
+    @property
+    def or_nodes(self) -> tuple[str, ...]:
+        """Nonterminals with more than one alternative (their rules are the branches)."""
+        return tuple(n for n in self.nonterminals if len(self._by_lhs[n]) > 1)
+
+    def node_counts(self) -> dict[str, int]:
+        """And-nodes, Or-nodes and terminals of the grammar read as an And-Or graph.
+
+        An And-node is a sequence of two or more symbols: a single-rule nonterminal with such
+        a right side, or one such branch of an Or-node.
+        """
+        and_nodes = sum(1 for r in self.rules if len(r.rhs) > 1)
+        return {
+            "and_nodes": and_nodes,
+            "or_nodes": len(self.or_nodes),
+            "terminals": len(self.terminals),
+            "rules": len(self.rules),
+        }
+
+    def description_length(self, and_cost: float = AND_COST, or_cost: float = OR_COST) -> float:
+        """|G| of eq. 2.4: ``and_cost`` per And-child plus ``or_cost`` per Or-branch.
+
+        Every right-side symbol is a child of an And-node (or the single child of a one-symbol
+        branch), and every alternative of an Or-node is one branch.
+        """
+        children = sum(len(r.rhs) for r in self.rules)
+        branches = sum(len(self._by_lhs[n]) for n in self.or_nodes)
+        return and_cost * children + or_cost * branches
+
+    @property
+    def size(self) -> float:
+        """The description length |G| with the default costs (1 per And-child and Or-branch)."""
+        return self.description_length()
+
+    # ----- likelihood ---------------------------------------------------------------------
+    @cached_property
+    def _unit_closure(self) -> np.ndarray:
+        """R_U = (I - P_U)^-1 with P_U[A, B] = total probability of the unit rules A -> B."""
+        p = np.zeros((len(self.nonterminals),) * 2)
+        for rule in self.rules:
+            if rule.is_unit:
+                p[self.index(rule.lhs), self.index(rule.rhs[0])] += rule.probability
+        return np.linalg.inv(np.eye(len(p)) - p)
+
+    def _chart(self, sentence, viterbi: bool):
+        """Inside (or Viterbi) probabilities chart[i][j][A] of A =>* sentence[i:j]."""
+        n, names = len(sentence), self.nonterminals
+        count = len(names)
+        chart = [[np.zeros(count) for _ in range(n + 1)] for _ in range(n + 1)]
+        back: dict[tuple[int, int, int], tuple] = {}
+
+        def symbol_value(symbol, is_terminal, i, j):
+            if is_terminal:
+                return 1.0 if j == i + 1 and sentence[i] == symbol else 0.0
+            return chart[i][j][self.index(symbol)]
+
+        for length in range(1, n + 1):
+            for i in range(n - length + 1):
+                j = i + length
+                direct = np.zeros(count)
+                for index, rule in enumerate(self.rules):
+                    if rule.is_unit or len(rule.rhs) > length:
+                        continue
+                    # paths[q] = best/total way for rhs[:p] to derive sentence[i:q], with splits
+                    paths = {i: (1.0, ())}
+                    for p, (symbol, is_terminal) in enumerate(
+                        zip(rule.rhs, rule.terminal, strict=True)
+                    ):
+                        remaining = len(rule.rhs) - p - 1
+                        nxt: dict[int, tuple[float, tuple]] = {}
+                        for q, (value, splits) in paths.items():
+                            for r in range(q + 1, j - remaining + 1):
+                                if p == len(rule.rhs) - 1 and r != j:
+                                    continue
+                                v = symbol_value(symbol, is_terminal, q, r)
+                                if v == 0.0:
+                                    continue
+                                total = value * v
+                                if viterbi:
+                                    if total > nxt.get(r, (0.0,))[0]:
+                                        nxt[r] = (total, splits + (r,))
+                                else:
+                                    nxt[r] = (nxt.get(r, (0.0,))[0] + total, ())
+                        paths = nxt
+                    if j in paths:
+                        value = paths[j][0] * rule.probability
+                        a = self.index(rule.lhs)
+                        if viterbi:
+                            if value > direct[a]:
+                                direct[a] = value
+                                back[(i, j, a)] = (index, paths[j][1])
+                        else:
+                            direct[a] += value
+                if viterbi:
+                    # max-product unit closure: a cycle never raises a derivation's probability,
+                    # so relaxing len(nonterminals) times reaches the optimum.
+                    best = direct.copy()
+                    for _ in range(count):
+                        changed = False
+                        for index, rule in enumerate(self.rules):
+                            if rule.is_unit:
+                                a, b = self.index(rule.lhs), self.index(rule.rhs[0])
+                                value = rule.probability * best[b]
+                                if value > best[a]:
+                                    best[a] = value
+                                    back[(i, j, a)] = (index, (j,))
+                                    changed = True
+                        if not changed:
+                            break
+                    chart[i][j] = best
+                else:
+                    chart[i][j] = self._unit_closure @ direct
+        return chart, back
+
+    def sentence_probability(self, sentence) -> float:
+        """p(x|G): the inside probability of the whole sentence from the start symbol."""
+        sentence = tuple(sentence)
+        if not sentence:
+            return 0.0
+        chart, _ = self._chart(sentence, viterbi=False)
+        return float(chart[0][len(sentence)][self.index(self.start)])
+
+    def log_likelihood(self, corpus) -> float:
+        """sum_i log p(x_i|G) over a corpus of sentences (-inf if one is ungrammatical)."""
+        total = 0.0
+        for sentence, count in _count_sentences(corpus).items():
+            p = self.sentence_probability(sentence)
+            if p <= 0.0:
+                return float("-inf")
+            total += count * np.log(p)
+        return float(total)
+
+    def log_posterior(self, corpus, alpha: float) -> float:
+        """Unnormalised log p(G|X) = -alpha |G| + sum_i log p(x_i|G) (eq. 2.4, without log Z)."""
+        return -alpha * self.size + self.log_likelihood(corpus)
+
+    def viterbi_rule_counts(self, sentence) -> np.ndarray:
+        """How often each rule is used in the most probable derivation of ``sentence``."""
+        sentence = tuple(sentence)
+        chart, back = self._chart(sentence, viterbi=True)
+        start = self.index(self.start)
+        if not sentence or chart[0][len(sentence)][start] <= 0.0:
+            raise GrammarError(f"{self.source}: sentence {' '.join(sentence)!r} is ungrammatical")
+        counts = np.zeros(len(self.rules))
+        stack = [(0, len(sentence), start)]
+        while stack:
+            i, j, a = stack.pop()
+            index, splits = back[(i, j, a)]
+            counts[index] += 1
+            rule = self.rules[index]
+            bounds = (i,) + tuple(splits)
+            for p, (symbol, is_terminal) in enumerate(zip(rule.rhs, rule.terminal, strict=True)):
+                if not is_terminal:
+                    stack.append((bounds[p], bounds[p + 1], self.index(symbol)))
+        return counts
+
+    def rule_counts(self, corpus) -> np.ndarray:
+        """Rule usage summed over the Viterbi derivations of a corpus (the parse counts)."""
+        total = np.zeros(len(self.rules))
+        for sentence, count in _count_sentences(corpus).items():
+            total += count * self.viterbi_rule_counts(sentence)
+        return total
+
+
+def _count_sentences(corpus) -> dict[tuple[str, ...], int]:
+    counts: dict[tuple[str, ...], int] = defaultdict(int)
+    for sentence in corpus:
+        counts[tuple(sentence.split() if isinstance(sentence, str) else sentence)] += 1
+    return dict(counts)
+
+
+def load_bottle_grammar() -> Grammar:
+    """The T-AOG induced from the 65 real OpenBottle demonstrations (data/openbottle.pcfg)."""
+    text = resources.files("models").joinpath("data/openbottle.pcfg").read_text()
+    return Grammar.from_string(text, source="models/data/openbottle.pcfg")
+
+
+# ----- the grammar posterior of eq. 2.4 in numpyro ----------------------------------------------
+@dataclass(frozen=True)
+class BranchCounts:
+    """Parse counts of each Or-node's branches (rule indices in grammar order)."""
+
+    or_nodes: tuple[str, ...]
+    rule_indices: tuple[tuple[int, ...], ...]
+    counts: tuple[np.ndarray, ...]
+
+
+def branch_counts(grammar: Grammar, corpus) -> BranchCounts:
+    """Viterbi parse counts of every Or-node's branches over ``corpus``."""
+    used = grammar.rule_counts(corpus)
+    indices = tuple(tuple(grammar.rule_indices(n)) for n in grammar.or_nodes)
+    return BranchCounts(grammar.or_nodes, indices, tuple(used[list(i)] for i in indices))
+
+
+def grammar_posterior_model(counts: BranchCounts, size: float, alpha: float, concentration=1.0):
+    """numpyro model of eq. 2.4 for a fixed structure G.
+
+    theta_A ~ Dirichlet(concentration) per Or-node A (its branch probabilities);
+    log p(X|G, theta) = sum_A sum_b n_Ab log theta_Ab from the parse counts n (unique
+    derivations; Viterbi counts otherwise); the size prior exp(-alpha |G|) enters as
+    ``numpyro.factor`` (constant in theta, it ranks structures).
+    """
+    import jax.numpy as jnp
+    import numpyro
+    import numpyro.distributions as dist
+
+    numpyro.factor("size_prior", -alpha * size)
+    for k, (name, n) in enumerate(zip(counts.or_nodes, counts.counts, strict=True)):
+        theta = numpyro.sample(f"theta_{k}", dist.Dirichlet(jnp.full(len(n), float(concentration))))
+        numpyro.factor(f"parses_{name}", jnp.sum(jnp.asarray(n) * jnp.log(theta)))
+
+
+def exact_branch_posterior(counts: BranchCounts, concentration: float = 1.0):
+    """Conjugate posterior Dirichlet(concentration + n) per Or-node: (mean, sd, MAP) lists.
+
+    MAP is (n + c - 1) / (N + K(c - 1)), defined for c >= 1.
+    """
+    means, sds, maps = [], [], []
+    for n in counts.counts:
+        a = concentration + np.asarray(n, dtype=float)
+        total = a.sum()
+        mean = a / total
+        means.append(mean)
+        sds.append(np.sqrt(mean * (1 - mean) / (total + 1)))
+        maps.append((a - 1) / (total - len(a)) if concentration >= 1 else None)
+    return means, sds, maps
+
+
+def map_grammar(grammar: Grammar, corpus, concentration: float = 1.0) -> Grammar:
+    """``grammar`` with each Or-node's branch probabilities set to their posterior MAP."""
+    if concentration < 1:
+        raise GrammarError(f"concentration {concentration} < 1: the Dirichlet MAP is undefined")
+    counts = branch_counts(grammar, corpus)
+    _, _, maps = exact_branch_posterior(counts, concentration)
+    probabilities = [r.probability for r in grammar.rules]
+    for indices, estimate in zip(counts.rule_indices, maps, strict=True):
+        for i, p in zip(indices, estimate, strict=True):
+            probabilities[i] = float(p)
+    return grammar.with_probabilities(probabilities)
