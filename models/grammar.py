@@ -54,7 +54,7 @@ class Rule:
 
     def __str__(self) -> str:
         body = " ".join(f"'{s}'" if t else s for s, t in zip(self.rhs, self.terminal, strict=True))
-        return f"{self.lhs} -> {body} [{self.probability:.12g}]"
+        return f"{self.lhs} -> {body} [{float(self.probability)!r}]"
 
     @property
     def is_unit(self) -> bool:
@@ -185,7 +185,7 @@ class Grammar:
                 body = " ".join(
                     f"'{s}'" if t else s for s, t in zip(rule.rhs, rule.terminal, strict=True)
                 )
-                bodies.append(f"{body} [{rule.probability:.12g}]")
+                bodies.append(f"{body} [{float(rule.probability)!r}]")
             lines.append(f"{lhs} -> " + " | ".join(bodies))
         return "\n".join(lines) + "\n"
 
@@ -463,6 +463,84 @@ class Grammar:
         for sentence, count in _count_sentences(corpus).items():
             total += count * self.viterbi_rule_counts(sentence)
         return total
+
+    # ----- drawing ------------------------------------------------------------------------
+    def figure(self, title: str = ""):
+        """The grammar as an And-Or graph (figure 2.6): And-nodes green, Or-nodes blue.
+
+        Or-edges are labelled with branch probabilities.  The graph is drawn as its spanning
+        tree from the start symbol: a nonterminal is expanded where it first appears, and later
+        uses are drawn as a dashed reference to it.
+        """
+        import matplotlib.pyplot as plt
+
+        expanded: set[str] = set()
+
+        def build(symbol: str, is_terminal: bool) -> dict:
+            if is_terminal:
+                return {"label": symbol, "kind": "terminal", "children": []}
+            if symbol in expanded:
+                return {"label": symbol, "kind": "reference", "children": []}
+            expanded.add(symbol)
+            rules = self.rules_for(symbol)
+            if len(rules) == 1 and len(rules[0].rhs) > 1:
+                children = [(build(s, t), "") for s, t in zip(rules[0].rhs, rules[0].terminal,
+                                                                strict=True)]  # fmt: skip
+                return {"label": symbol, "kind": "and", "children": children}
+            branches = []
+            for rule in rules:
+                pairs = list(zip(rule.rhs, rule.terminal, strict=True))
+                if len(pairs) == 1:
+                    child = build(*pairs[0])
+                else:
+                    child = {"label": "", "kind": "and",
+                             "children": [(build(s, t), "") for s, t in pairs]}  # fmt: skip
+                branches.append((child, f"{rule.probability:.2f}"))
+            return {"label": symbol, "kind": "or", "children": branches}
+
+        root = build(self.start, False)
+        leaves = [0]
+        placed: list[tuple[dict, float, int]] = []
+
+        def place(node: dict, depth: int) -> float:
+            if node["children"]:
+                xs = [place(child, depth + 1) for child, _ in node["children"]]
+                x = sum(xs) / len(xs)
+            else:
+                x = float(leaves[0])
+                leaves[0] += 1
+            node["xy"] = (x, -depth)
+            placed.append((node, x, depth))
+            return x
+
+        place(root, 0)
+        depth = max(d for _, _, d in placed) + 1
+        fig, ax = plt.subplots(figsize=(max(8.0, 0.45 * leaves[0]), max(3.0, 0.9 * depth)))
+        colours = {"and": "#74c476", "or": "#6baed6", "terminal": "#f0f0f0",
+                   "reference": "#ffffff"}  # fmt: skip
+        for node, x, d in placed:
+            for child, label in node["children"]:
+                cx, cy = child["xy"]
+                ax.plot([x, cx], [-d, cy], color="0.45", lw=0.8, zorder=1)
+                if label:
+                    ax.text(x + 0.6 * (cx - x), -d + 0.6 * (cy + d), label, fontsize=6,
+                            ha="center", va="center", color="navy",
+                            bbox={"fc": "white", "ec": "none", "pad": 0.3})  # fmt: skip
+            style = "dashed" if node["kind"] == "reference" else "solid"
+            ax.text(x, -d, node["label"] or "·", ha="center", va="center", fontsize=6,
+                    rotation=90 if node["kind"] == "terminal" else 0, zorder=2,
+                    bbox={"boxstyle": "round", "fc": colours[node["kind"]], "ec": "0.3",
+                          "ls": style})  # fmt: skip
+        ax.set_axis_off()
+        ax.set_xlim(-1, leaves[0])
+        ax.set_ylim(-depth + 0.3, 0.7)
+        counts = self.node_counts()
+        ax.set_title(
+            f"{title}  |G| = {self.size:g}, {counts['and_nodes']} And-nodes (green), "
+            f"{counts['or_nodes']} Or-nodes (blue)".strip(), fontsize=9,
+        )  # fmt: skip
+        fig.tight_layout()
+        return fig
 
 
 def _count_sentences(corpus) -> dict[tuple[str, ...], int]:

@@ -1,0 +1,314 @@
+"""T-AOG induction from action sentences by greedy And-Or fragment pursuit (eq. 2.4).
+
+After Tu, Pavlovskaia and Zhu (NeurIPS 2013), in its simplest form.  The search starts from
+the grammar that lists every distinct sentence (S -> sentence_1 | sentence_2 | ...), then
+repeatedly adds the And-Or fragment with the largest gain in the log posterior
+
+    log p(G | X) = -alpha |G| + sum_i log p(x_i | G) + const               (eq. 2.4)
+
+and reduces the corpus with it, until no fragment has a positive gain.  A fragment is a new
+And-node over two Or-nodes, ``F -> (a_1 | ... | a_m) (b_1 | ... | b_n)``: a bicluster of the
+corpus' symbol bigrams, grown greedily from one bigram by adding the row or column that raises
+the gain most.  Reducing replaces every occurrence of a bigram (a_i, b_j), left to right, by
+F; sentences that become equal merge, which is where generalisation and compression come from.
+An Or-node with a single branch is the symbol itself.
+
+The likelihood used in the search is the probability of each sentence's reduction derivation
+with maximum-likelihood branch probabilities (counts / totals).  It is exact for the
+derivations the search builds and a lower bound when the final grammar is ambiguous; the
+reported likelihoods of induced grammars come from the parser (all derivations summed).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from models.grammar import AND_COST, END, OR_COST, Grammar, Rule
+
+Symbol = str | int  # a terminal (str) or a fragment index (int)
+
+
+class CorpusError(ValueError):
+    """A malformed corpus file; the message names the file and line."""
+
+
+def read_corpus(path) -> list[tuple[str, ...]]:
+    """One sentence per non-empty line, actions separated by whitespace; '#' starts a comment."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise CorpusError(f"{path}: cannot read corpus ({error.strerror})") from None
+    sentences = []
+    for number, line in enumerate(text.splitlines(), start=1):
+        words = tuple(line.split("#", 1)[0].split())
+        if not words:
+            continue
+        for word in words:
+            if word == END or "'" in word or '"' in word or word in ("->", "|"):
+                raise CorpusError(f"{path}:{number}: {word!r} cannot be an action symbol")
+        sentences.append(words)
+    if not sentences:
+        raise CorpusError(f"{path}: no sentences")
+    return sentences
+
+
+@dataclass(frozen=True)
+class Fragment:
+    """F -> (left Or-node) (right Or-node); branch counts from the reduction."""
+
+    left: tuple[tuple[Symbol, int], ...]
+    right: tuple[tuple[Symbol, int], ...]
+
+    @property
+    def uses(self) -> int:
+        return sum(c for _, c in self.left)
+
+    def size(self, and_cost: float, or_cost: float) -> float:
+        size = 2 * and_cost
+        for side in (self.left, self.right):
+            if len(side) > 1:
+                size += len(side) * (and_cost + or_cost)
+        return size
+
+    def log_likelihood(self) -> float:
+        total = 0.0
+        for side in (self.left, self.right):
+            counts = np.array([c for _, c in side], dtype=float)
+            total += float(np.sum(counts * np.log(counts / counts.sum())))
+        return total
+
+
+@dataclass(frozen=True)
+class _State:
+    corpus: tuple[tuple[tuple[Symbol, ...], int], ...]  # distinct reduced sentences, counts
+    fragments: tuple[Fragment, ...]
+
+    def size(self, and_cost: float, or_cost: float) -> float:
+        lengths = [len(s) for s, _ in self.corpus]
+        top = sum(lengths) * and_cost + (len(lengths) * or_cost if len(lengths) > 1 else 0.0)
+        return top + sum(f.size(and_cost, or_cost) for f in self.fragments)
+
+    def log_likelihood(self) -> float:
+        counts = np.array([c for _, c in self.corpus], dtype=float)
+        top = float(np.sum(counts * np.log(counts / counts.sum())))
+        return top + sum(f.log_likelihood() for f in self.fragments)
+
+
+@dataclass
+class InductionStep:
+    fragment: str
+    gain: float
+    size: float
+    log_likelihood: float
+    log_posterior: float
+
+
+@dataclass
+class InductionResult:
+    """The induced grammar, the sentence-list grammar it started from, and every step."""
+
+    grammar: Grammar
+    initial: Grammar
+    alpha: float
+    steps: list[InductionStep] = field(default_factory=list)
+
+    def summary(self, corpus) -> dict:
+        rows = {}
+        for name, grammar in (("initial", self.initial), ("induced", self.grammar)):
+            log_likelihood = grammar.log_likelihood(corpus)
+            rows[name] = {
+                "size": grammar.size,
+                "log_likelihood": log_likelihood,
+                "log_posterior": -self.alpha * grammar.size + log_likelihood,
+                **grammar.node_counts(),
+            }
+        return rows
+
+
+def _start_state(corpus) -> _State:
+    counts = Counter(tuple(s) for s in corpus)
+    if not counts:
+        raise CorpusError("empty corpus")
+    return _State(tuple(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))), ())
+
+
+def _reduce(state: _State, left: frozenset, right: frozenset) -> _State | None:
+    """Replace bigrams in left x right by a new fragment; None if none occurs."""
+    symbol = len(state.fragments)
+    left_counts: Counter = Counter()
+    right_counts: Counter = Counter()
+    merged: Counter = Counter()
+    for sentence, count in state.corpus:
+        out, i = [], 0
+        while i < len(sentence):
+            if i + 1 < len(sentence) and sentence[i] in left and sentence[i + 1] in right:
+                left_counts[sentence[i]] += count
+                right_counts[sentence[i + 1]] += count
+                out.append(symbol)
+                i += 2
+            else:
+                out.append(sentence[i])
+                i += 1
+        merged[tuple(out)] += count
+    if not left_counts:
+        return None
+    fragment = Fragment(tuple(sorted(left_counts.items(), key=str)),
+                        tuple(sorted(right_counts.items(), key=str)))  # fmt: skip
+    corpus = tuple(sorted(merged.items(), key=lambda kv: (-kv[1], str(kv[0]))))
+    return _State(corpus, state.fragments + (fragment,))
+
+
+def _score(state: _State, alpha: float, and_cost: float, or_cost: float) -> float:
+    return -alpha * state.size(and_cost, or_cost) + state.log_likelihood()
+
+
+def _best_fragment(state: _State, alpha: float, and_cost: float, or_cost: float):
+    """The bicluster with the largest posterior gain, grown greedily from each bigram."""
+    bigrams: Counter = Counter()
+    for sentence, count in state.corpus:
+        for a, b in zip(sentence, sentence[1:], strict=False):
+            bigrams[(a, b)] += count
+    followers: dict = {}
+    leaders: dict = {}
+    for a, b in bigrams:
+        followers.setdefault(a, set()).add(b)
+        leaders.setdefault(b, set()).add(a)
+    base = _score(state, alpha, and_cost, or_cost)
+    cache: dict = {}
+
+    def evaluate(left: frozenset, right: frozenset):
+        key = (left, right)
+        if key not in cache:
+            reduced = _reduce(state, left, right)
+            gain = -np.inf if reduced is None else _score(reduced, alpha, and_cost, or_cost) - base
+            cache[key] = (gain, reduced)
+        return cache[key]
+
+    best = (-np.inf, None, None)
+    for a, b in sorted(bigrams, key=str):
+        left, right = frozenset([a]), frozenset([b])
+        gain, reduced = evaluate(left, right)
+        while True:
+            options = [(left | {x}, right) for r in right for x in leaders[r] if x not in left]
+            options += [(left, right | {x}) for l_ in left for x in followers[l_] if x not in right]
+            scored = [(evaluate(l_, r)[0], sorted(map(str, l_)), sorted(map(str, r)), l_, r)
+                      for l_, r in set(options)]  # fmt: skip
+            if not scored:
+                break
+            top = max(scored, key=lambda s: (s[0], s[1], s[2]))
+            if top[0] <= gain:
+                break
+            gain, left, right = top[0], top[3], top[4]
+            reduced = evaluate(left, right)[1]
+        if gain > best[0]:
+            best = (gain, reduced, (left, right))
+    return best
+
+
+def _name(symbol: Symbol) -> str:
+    return f"F{symbol + 1}" if isinstance(symbol, int) else symbol
+
+
+def _grammar(state: _State, source: str) -> Grammar:
+    """The grammar of a search state: S over the reduced sentences, then the fragments."""
+    rules: list[Rule] = []
+    total = sum(c for _, c in state.corpus)
+
+    def rule(lhs, symbols, probability):
+        rhs = tuple(_name(s) for s in symbols)
+        terminal = tuple(isinstance(s, str) for s in symbols)
+        rules.append(Rule(lhs, rhs, terminal, probability))
+
+    for sentence, count in state.corpus:
+        rule("S", sentence, count / total)
+    for index, fragment in enumerate(state.fragments):
+        name = _name(index)
+        rhs, terminal, or_nodes = [], [], []
+        for side, tag in ((fragment.left, "a"), (fragment.right, "b")):
+            if len(side) == 1:
+                rhs.append(_name(side[0][0]))
+                terminal.append(isinstance(side[0][0], str))
+            else:
+                rhs.append(name + tag)
+                terminal.append(False)
+                or_nodes.append((name + tag, side))
+        rules.append(Rule(name, tuple(rhs), tuple(terminal), 1.0))
+        for or_name, side in or_nodes:
+            uses = sum(c for _, c in side)
+            for symbol, count in side:
+                rule(or_name, (symbol,), count / uses)
+    return Grammar(rules, source)
+
+
+def sentence_list_grammar(corpus, source: str = "<sentence list>") -> Grammar:
+    """S -> one alternative per distinct sentence, probability = its relative frequency."""
+    return _grammar(_start_state(corpus), source)
+
+
+def induce_grammar(
+    corpus,
+    alpha: float = 1.0,
+    *,
+    and_cost: float = AND_COST,
+    or_cost: float = OR_COST,
+    max_fragments: int = 200,
+    source: str = "<induced>",
+) -> InductionResult:
+    """Greedy And-Or fragment pursuit maximising eq. 2.4; alpha trades size against fit."""
+    if not np.isfinite(alpha) or alpha < 0:
+        raise ValueError(f"alpha must be a non-negative number, got {alpha!r}")
+    state = _start_state(corpus)
+    initial = _grammar(state, "<sentence list>")
+    steps = []
+    for _ in range(max_fragments):
+        gain, reduced, bicluster = _best_fragment(state, alpha, and_cost, or_cost)
+        if reduced is None or gain <= 1e-9:
+            break
+        state = reduced
+        left, right = bicluster
+        described = (
+            f"F{len(state.fragments)} -> ({' | '.join(sorted(map(_name, left)))}) "
+            f"({' | '.join(sorted(map(_name, right)))})"
+        )
+        log_likelihood = state.log_likelihood()
+        size = state.size(and_cost, or_cost)
+        steps.append(
+            InductionStep(
+                described, float(gain), size, log_likelihood, -alpha * size + log_likelihood
+            )  # fmt: skip
+        )
+    return InductionResult(_grammar(state, source), initial, alpha, steps)
+
+
+def leave_one_out(corpus, alpha: float = 1.0, **options) -> dict:
+    """Held-out log p(x_i | G_{-i}) with G_{-i} induced without sentence i, for every i.
+
+    Identical sentences share one induction.  Returns the per-sentence values (``-inf`` where
+    the held-out grammar cannot generate the sentence) and their summaries.
+    """
+    corpus = [tuple(s) for s in corpus]
+    counts = Counter(corpus)
+    per_type = {}
+    for sentence in counts:
+        rest = list(corpus)
+        rest.remove(sentence)
+        if not rest:
+            raise ValueError("leave-one-out needs at least two sentences")
+        grammar = induce_grammar(rest, alpha, **options).grammar
+        p = grammar.sentence_probability(sentence)
+        per_type[sentence] = float(np.log(p)) if p > 0 else float("-inf")
+    values = np.array([per_type[s] for s in corpus])
+    finite = values[np.isfinite(values)]
+    return {
+        "per_sentence": values.tolist(),
+        "total": float(values.sum()),
+        "mean": float(values.mean()),
+        "zero_probability": int((~np.isfinite(values)).sum()),
+        "mean_over_generated": float(finite.mean()) if len(finite) else float("-inf"),
+        "sentences": len(values),
+    }
