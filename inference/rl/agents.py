@@ -83,5 +83,9 @@ def make_agent(algo: str, env, seed: int, h: Hyperparameters = Hyperparameters()
     if algo == "trpo":
         from sb3_contrib import TRPO
 
-        return TRPO("MlpPolicy", env, target_kl=h.max_kl, cg_damping=h.damping, **kwargs, **common)
+        critic_minibatch = min(128, h.batch_size)  # sb3-contrib's default, within the batch
+        return TRPO(
+            "MlpPolicy", env, target_kl=h.max_kl, cg_damping=h.damping,
+            batch_size=critic_minibatch, **kwargs, **common,
+        )  # fmt: skip
     raise ValueError(f"unknown algorithm {algo!r} (choose from {', '.join(ALGORITHMS)})")

@@ -1,0 +1,222 @@
+"""RL protocol: trial schedule, baseline / transfer runs, MAML on rooms, study tables, CLI."""
+
+import argparse
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from studies.commands import UsageError
+from studies.commands import rl as rl_command
+from studies.openlock_rl import MATRICES, Matrix, assess, final_table, smooth
+from studies.rl_protocol import (
+    ALGORITHMS,
+    PHASES,
+    REWARDS,
+    TARGET_SCHEMAS,
+    ProtocolConfig,
+    TrialSchedule,
+    final_value,
+    iteration_curves,
+    run_protocol,
+)  # fmt: skip
+
+TINY = {"batch_size": 32, "learning_starts": 16, "replay_size": 200, "hidden": (16,),
+        "maml_shots": 3}  # fmt: skip
+
+
+class ToyRoom(gym.Env):
+    """OpenLock's contract in miniature: one-action attempts, two solutions per room."""
+
+    observation_space = gym.spaces.MultiBinary(4)
+    action_space = gym.spaces.Discrete(4)
+
+    def __init__(self, schema, room, attempt_limit, reward_strategy):
+        self.schema, self.room, self.limit = schema, room, attempt_limit
+        self.trials_started = 0
+        self._new_trial()
+
+    def _new_trial(self):
+        self.found, self.attempts = [], 0
+        self.trials_started += 1
+
+    def _obs(self):
+        obs = np.zeros(4, np.int8)
+        obs[self.room % 4] = 1
+        return obs
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        if options:
+            self.schema, self.room = options["schema"], options["room"]
+            self.limit = options["attempt_limit"]
+            self._new_trial()
+        elif self.attempts >= self.limit or len(self.found) == 2:
+            self._new_trial()
+        return self._obs(), {}
+
+    def step(self, action):
+        self.attempts += 1
+        solutions = (self.room % 4, (self.room + 1) % 4)
+        new = action in solutions and action not in self.found
+        if new:
+            self.found.append(int(action))
+        finished = len(self.found) == 2 or self.attempts >= self.limit
+        info = {"attempts": self.attempts, "solutions_found": list(self.found),
+                "num_solutions": 2, "room_finished": finished, "state_changed": new}  # fmt: skip
+        return self._obs(), 10.0 * new, True, False, info
+
+
+def toy_factory(schema, room, attempt_limit, reward):
+    return ToyRoom(schema, room, attempt_limit, reward)
+
+
+def test_trial_schedule_plays_every_trial_in_order_and_records_it():
+    env = ToyRoom("CC4", 7, 5, "U")
+    schedule = TrialSchedule(env, "target", "CC4", (9, 7), iterations=2, attempt_limit=5, seed=3)
+    actions = iter([9 % 4, 0, 0, 10 % 4] + [0] * 200)  # room 9: solutions 1 and 2
+    schedule.reset()
+    while not schedule.done:
+        _, _, terminated, _, _ = schedule.step(next(actions))
+        if terminated and not schedule.done:
+            schedule.reset()
+    rooms = [(r.iteration, r.room) for r in schedule.records]
+    assert rooms == [(0, 9), (0, 7), (1, 9), (1, 7)]
+    first = schedule.records[0]
+    assert (first.attempts, first.solutions_found, first.reward_per_attempt) == (4, 1.0, 5.0)
+    assert all(r.attempts <= 5 for r in schedule.records)
+    curves = iteration_curves(schedule.records, 2)
+    assert curves["attempts"][0] == pytest.approx((4 + 5) / 2)
+    assert env.trials_started == 5  # the initial trial of __init__ + four scheduled ones
+
+
+@pytest.mark.parametrize("algo", ["ppo", "a2c", "trpo", "dqn", "dqn-per", "maml"])
+def test_every_algorithm_runs_both_phases_deterministically(algo):
+    config = ProtocolConfig(algo=algo, schema="CE4", phase="transfer", iterations=2,
+                            attempt_limit=6, seed=4, hyperparameters=TINY)  # fmt: skip
+    first = run_protocol(config, toy_factory)
+    assert len(first["attempts"]) == len(first["solutions_found"]) == 2
+    assert all(1 <= a <= 6 for a in first["attempts"])
+    assert first["final_attempts"] == final_value(first["attempts"])
+    assert sorted(first["room_order"]) == [7, 8, 9, 10, 11]
+    if algo != "maml":
+        assert len(first["source"]["attempts"]) == 2
+        assert sorted(first["source"]["room_order"]) == [1, 2, 3, 4, 5, 6]
+    second = run_protocol(config, toy_factory)
+    assert second["attempts"] == first["attempts"]
+    assert second["solutions_found"] == first["solutions_found"]
+
+
+def test_ppo_learns_the_toy_rooms():
+    config = ProtocolConfig(algo="ppo", schema="CC4", phase="baseline", iterations=40,
+                            attempt_limit=20, hyperparameters={**TINY, "batch_size": 64,
+                            "learning_rate": 1e-2})  # fmt: skip
+    attempts = run_protocol(config, toy_factory)["attempts"]
+    # uniform play needs 2 + 4 = 6 attempts for both solutions; a policy that cannot see which
+    # solution it already found does best splitting between the two: 1 + 2 = 3 attempts
+    assert np.mean(attempts[:5]) > 4.5
+    assert np.mean(attempts[-10:]) < 4.0
+
+
+def test_real_openlock_env_runs_through_the_protocol():
+    pytest.importorskip("sims.openlock")
+    result = run_protocol(ProtocolConfig(algo="ppo", schema="CC4", phase="transfer",
+                                         iterations=1, attempt_limit=4, hyperparameters=TINY))  # fmt: skip
+    assert result["attempts"] == [4.0]  # random play cannot solve a 4-lever room in 4 attempts
+    assert 0 <= result["solutions_found"][0] <= 1
+    assert result["env_steps"] == (6 + 5) * 4 * 3
+
+
+def test_bad_configurations_name_the_option():
+    with pytest.raises(ValueError, match="--algo: 'sac'"):
+        ProtocolConfig(algo="sac")
+    with pytest.raises(ValueError, match="--schema: 'CC3'"):
+        ProtocolConfig(schema="CC3")
+    with pytest.raises(ValueError, match="--iterations"):
+        ProtocolConfig(iterations=0)
+    with pytest.raises(ValueError, match="unknown hyper-parameter"):
+        run_protocol(ProtocolConfig(hyperparameters={"lr": 1}), toy_factory)
+
+
+def test_cli_names_match_the_protocol():
+    assert rl_command.ALGORITHMS == ALGORITHMS
+    assert rl_command.REWARDS == REWARDS
+    assert rl_command.SCHEMAS == TARGET_SCHEMAS
+    assert rl_command.PHASES == PHASES
+
+
+def test_matrix_runs_maml_with_reward_u_only():
+    matrix = Matrix(("ppo", "maml"), ("U", "B"), schemas=("CC4",), phases=("baseline",))
+    assert matrix.cells() == [("ppo", "U", "CC4", "baseline"), ("ppo", "B", "CC4", "baseline"),
+                              ("maml", "U", "CC4", "baseline")]  # fmt: skip
+    assert len(MATRICES["paper"].cells()) == 5 * 6 * 2 * 2 + 2 * 2
+
+
+def test_final_table_and_findings_read_the_numbers():
+    def cell(algo, schema, phase, attempts):
+        return {"algo": algo, "reward": "U", "schema": schema, "phase": phase,
+                "final_attempts": attempts, "final_solutions_found": 1.0}  # fmt: skip
+
+    results = {}
+    for algo, numbers in {"ppo": (9, 30, 24, 40), "a2c": (50, 40, 60, 70),
+                          "dqn": (600, 650, 690, 700)}.items():  # fmt: skip
+        for (schema, phase), value in zip(
+            [("CC4", "baseline"), ("CC4", "transfer"), ("CE4", "baseline"), ("CE4", "transfer")],
+            numbers,
+            strict=True,
+        ):
+            results[f"{algo}_U_{schema}_{phase}"] = cell(algo, schema, phase, value)
+    rows = final_table(results)
+    ppo_cc4 = next(r for r in rows if (r["algo"], r["schema"]) == ("ppo", "CC4"))
+    assert ppo_cc4["transfer_gap"] == 21
+    matrix = Matrix(("ppo", "a2c", "dqn"), ("U",), iterations=200, attempt_limit=700)
+    findings = assess(rows, matrix)
+    assert findings[0].startswith("PPO baseline ends near 10 (CC4) / 25 (CE4) attempts: holds")
+    assert "5/6 cells negative" in findings[1] and "a2c CC4 (-10.0)" in findings[1]
+    assert "DQN-type agents do poorly: holds" in findings[2]
+    assert "CE4 harder than CC4 (more final attempts): 3/3" in findings[3]
+
+
+def test_smooth_is_a_trailing_mean():
+    np.testing.assert_allclose(smooth([1, 2, 3, 4], 2), [1.5, 2.5, 3.5])
+    np.testing.assert_allclose(smooth([5.0], 50), [5.0])
+
+
+def _cli(argv):
+    parser = argparse.ArgumentParser()
+    rl_command.configure(parser)
+    return rl_command.run(parser.parse_args(argv))
+
+
+def test_rl_run_json_prints_the_contract_keys(capsys, monkeypatch):
+    monkeypatch.setattr("studies.rl_protocol.openlock_env", toy_factory)
+    monkeypatch.setattr("studies.rl_protocol.run_protocol.__defaults__", (toy_factory, None))
+    assert _cli(["run", "--algo", "a2c", "--scale", "quick", "--iterations", "2",
+                 "--attempt-limit", "5", "--json"]) == 0  # fmt: skip
+    printed = json.loads(capsys.readouterr().out)
+    assert set(printed) == {"attempts", "solutions_found", "final_attempts"}
+    assert len(printed["attempts"]) == 2
+
+
+def test_rl_sweep_resumes_from_finished_units(tmp_path, monkeypatch):
+    monkeypatch.setattr("studies.rl_protocol.run_protocol.__defaults__", (toy_factory, None))
+    out = tmp_path / "sweep"
+    argv = ["sweep", "--iterations", "1", "--attempt-limit", "3", "--algos", "a2c",
+            "--schemas", "CC4", "--workers", "1", "--quiet"]  # fmt: skip
+    assert _cli([*argv, "--out", str(out)]) == 0
+    units = out / "openlock-rl" / "units"
+    assert sorted(p.name for p in units.iterdir()) == [
+        "a2c_U_CC4_baseline.json", "a2c_U_CC4_transfer.json"]  # fmt: skip
+    kept = (units / "a2c_U_CC4_baseline.json").stat().st_mtime_ns
+    (units / "a2c_U_CC4_transfer.json").unlink()
+    (out / "openlock-rl" / "results.json").unlink()
+    assert _cli([*argv, "--resume", str(out)]) == 0
+    assert (units / "a2c_U_CC4_baseline.json").stat().st_mtime_ns == kept
+    assert (units / "a2c_U_CC4_transfer.json").exists()
+    results = json.loads((out / "openlock-rl" / "results.json").read_text())
+    assert results["data"] == "synthetic" and results["cells"] == 2
+    with pytest.raises(UsageError, match="different matrix"):
+        _cli([*argv[:-5], "--schemas", "CE4", "--workers", "1", "--quiet", "--resume", str(out)])
+    with pytest.raises(UsageError, match="--algos: foo"):
+        _cli(["sweep", "--algos", "foo", "--out", str(tmp_path / "x")])
