@@ -121,8 +121,15 @@ def test_ppo_learns_the_toy_rooms():
 
 def test_real_openlock_env_runs_through_the_protocol():
     pytest.importorskip("sims.openlock")
-    result = run_protocol(ProtocolConfig(algo="ppo", schema="CC4", phase="transfer",
-                                         iterations=1, attempt_limit=4, hyperparameters=TINY))  # fmt: skip
+    config = ProtocolConfig(
+        algo="ppo",
+        schema="CC4",
+        phase="transfer",
+        iterations=1,
+        attempt_limit=4,
+        hyperparameters=TINY,
+    )
+    result = run_protocol(config)
     assert result["attempts"] == [4.0]  # random play cannot solve a 4-lever room in 4 attempts
     assert 0 <= result["solutions_found"][0] <= 1
     assert result["env_steps"] == (6 + 5) * 4 * 3
