@@ -208,6 +208,7 @@ class GeneralizedEarleyParser:
         complete: bool = False,
         exhaustive: bool = False,
         max_prefixes: int = 100_000,
+        source: str = "probs",
     ) -> GEPResult:
         """Best label sentence of the frames in ``probs`` (T x K, columns named ``labels``).
 
@@ -216,7 +217,7 @@ class GeneralizedEarleyParser:
         in the probability that the sentence ends.  ``exhaustive=True`` evaluates every
         grammatical prefix with non-zero prefix probability (the whole table of figure 2.8B).
         """
-        matrix, labels = validate_probabilities(probs, labels, self.grammar)
+        matrix, labels = validate_probabilities(probs, labels, self.grammar, source)
         frames = len(matrix)
         terminals = self.grammar.terminals
         log_y = np.full((len(terminals), frames), -np.inf)

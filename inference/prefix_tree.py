@@ -104,7 +104,10 @@ class PrefixTree:
             x0, y0 = positions[id(node)]
             for child in node.children:
                 x1, y1 = positions[id(child)]
-                bold = child.prefix in on_path and node.prefix in on_path
+                if child.symbol == END:
+                    bold = highlight is not None and child.prefix == tuple(highlight)
+                else:
+                    bold = child.prefix in on_path
                 ax.plot([x0, x1], [y0, y1], color="firebrick" if bold else "0.5",
                         lw=2 if bold else 1, zorder=1)  # fmt: skip
                 ax.text((x0 + x1) / 2, (y0 + y1) / 2, format_probability(child.probability),
