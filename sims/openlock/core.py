@@ -185,6 +185,9 @@ class Outcome(NamedTuple):
     state: int  # the state the action reached (before the reset that ends an attempt)
 
 
+_new_outcome = tuple.__new__  # builds an Outcome without NamedTuple's keyword handling
+
+
 class Attempt(NamedTuple):
     """The record of one finished attempt."""
 
@@ -205,7 +208,16 @@ class OpenLockCore:
             raise ValueError(f"attempt_limit must be a positive integer, got {attempt_limit!r}")
         self.tables = compile_room(schema, room)
         self.attempt_limit = int(attempt_limit)
-        self._next = self.tables.next_state.ravel().tolist()  # Python ints: fastest lookup
+        # one tuple per (state, action), Python ints and bools: the fastest lookup there is
+        next_state = self.tables.next_state.ravel().tolist()
+        unlocked = self.tables.door_unlocked.tolist()
+        self._transitions = [
+            (after, after != before, bool(after & OPEN_BIT > before & OPEN_BIT),
+             unlocked[after] > unlocked[before])
+            for before, after in zip(np.repeat(np.arange(NUM_STATES), NUM_ACTIONS).tolist(),
+                                     next_state, strict=True)
+        ]  # fmt: skip
+        self._num_solutions = self.tables.num_solutions
         self._solution_index = self.tables.solution_index.tolist()
         self._prefix_mask = self.tables.prefix_mask.tolist()
         self._unlocked = self.tables.door_unlocked.tolist()
@@ -218,6 +230,7 @@ class OpenLockCore:
         self.attempts: list[Attempt] = []
         self.found: list[int] = []  # solution indices in the order they were found
         self._found_mask = 0
+        self._finished = False
         self._start_attempt()
 
     def _start_attempt(self) -> None:
@@ -228,9 +241,8 @@ class OpenLockCore:
 
     @property
     def room_finished(self) -> bool:
-        return (
-            len(self.found) == self.tables.num_solutions or len(self.attempts) >= self.attempt_limit
-        )
+        """Every solution found, or ``attempt_limit`` attempts made."""
+        return self._finished
 
     @property
     def solutions_found(self) -> list[tuple[int, ...]]:
@@ -246,30 +258,33 @@ class OpenLockCore:
 
     def step(self, action: int) -> Outcome:
         """Apply ``action`` (an int 0-14; checked by the caller) and return its outcome."""
-        if self.room_finished:
+        if self._finished:
             raise RuntimeError("the trial is finished; call start_trial() or configure()")
-        before = self.state
-        after = self._next[before * NUM_ACTIONS + action]
+        after, changed, opened, unlocked = self._transitions[self.state * NUM_ACTIONS + action]
         self.state = after
-        changed = after != before
-        k = len(self.actions)
-        self.actions.append(action)
+        actions = self.actions
+        code = self._code + (action - SLOT_EMPTY) * self._weights[len(actions)]
+        self._code = code
+        actions.append(action)
         self._changed.append(changed)
-        self._code += (action - SLOT_EMPTY) * self._weights[k]
-        opened = bool(after & OPEN_BIT) and not before & OPEN_BIT
-        unlocked = self._unlocked[after] and not self._unlocked[before]
-        solution = self._solution_index[self._code] if opened else -1
-        prefix = self._prefix_mask[self._code]
-        prefix_new = (prefix & ~self._found_mask) != 0
-        new = solution >= 0 and not self._found_mask >> solution & 1
-        if new:
-            self.found.append(solution)
-            self._found_mask |= 1 << solution
-        done = opened or k + 1 == self._length
+        prefix = self._prefix_mask[code]
+        found_mask = self._found_mask
+        solution, new = -1, False
+        if opened:
+            solution = self._solution_index[code]
+            new = solution >= 0 and not found_mask >> solution & 1
+            if new:
+                self.found.append(solution)
+                self._found_mask = found_mask | 1 << solution
+        done = opened or len(actions) == self._length
         if done:
-            self.attempts.append(Attempt(tuple(self.actions), tuple(self._changed), solution))
+            self.attempts.append(Attempt(tuple(actions), tuple(self._changed), solution))
+            self._finished = (
+                len(self.found) == self._num_solutions or len(self.attempts) >= self.attempt_limit
+            )
             self._start_attempt()
-        return Outcome(
-            changed, unlocked, opened, prefix != 0, prefix_new, solution, new, done,
-            self.room_finished, after,
+        return _new_outcome(
+            Outcome,
+            (changed, unlocked, opened, prefix != 0, prefix & ~found_mask != 0, solution, new,
+             done, self._finished, after),
         )  # fmt: skip

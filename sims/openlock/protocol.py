@@ -1,0 +1,131 @@
+"""Room sequences for OpenLock agents: the human protocol's conditions, a runner and its action log.
+
+`run_rooms` plays an agent through rooms in order (one trial each) and returns the attempts per
+room; it is the same loop for a person at the terminal (`howwhy openlock play`), the causal
+learner and any other agent. Every action can be logged as one JSON line (`ActionLog`).
+
+An agent is any object with ``act(observation, info) -> action``; it may also define
+``begin_room(observation, info)``, ``update(action, observation, reward, terminated, info)``
+and ``end_room(info)``. It sees what the env shows (observations incl. lever colours, rewards,
+``info``), never the room's solutions.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sims.openlock.core import action_name
+from sims.openlock.env import OpenLockEnv
+from sims.openlock.rooms import FOUR_LEVER_ROOMS, THREE_LEVER_ROOMS
+
+HUMAN_TRANSFER_ROOM = 7  # the 4-lever room the human protocol transferred to (spec, "Rooms")
+CONDITIONS = ("CC4", "CE4", "CC3-CC4", "CC3-CE4", "CE3-CC4", "CE3-CE4")
+
+
+def condition_rooms(condition: str, rng: np.random.Generator) -> list[tuple[str, int]]:
+    """The (schema, room) sequence of one agent in a human-protocol condition (section 3.3.1).
+
+    Baselines: the five 4-lever rooms of the schema in random order. Transfer ``A-B``: the six
+    3-lever rooms of schema A in random order, then room 7 with schema B.
+    """
+    if condition not in CONDITIONS:
+        raise ValueError(f"condition: unknown {condition!r} (known: {', '.join(CONDITIONS)})")
+    if "-" not in condition:
+        return [(condition, int(r)) for r in rng.permutation(FOUR_LEVER_ROOMS)]
+    train, test = condition.split("-")
+    return [(train, int(r)) for r in rng.permutation(THREE_LEVER_ROOMS)] + [
+        (test, HUMAN_TRANSFER_ROOM)
+    ]
+
+
+class ActionLog:
+    """Writes one JSON object per action to a JSON Lines file (the agents' and people's logs).
+
+    Keys: time (ISO-8601 UTC), elapsed_s, agent, room_index, schema, room, attempt, step,
+    action, action_name, reward, state_changed, terminated, solution, new_solution,
+    solutions_found, room_finished.
+    """
+
+    def __init__(self, path: str | Path, agent: str):
+        self.path = Path(path)
+        self.agent = agent
+        self._file = self.path.open("a", encoding="utf-8")
+        self._started = time.perf_counter()
+
+    def write(self, room_index: int, env: OpenLockEnv, step: int, action: int, reward, terminated,
+              info: dict) -> None:  # fmt: skip
+        record = {
+            "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "elapsed_s": round(time.perf_counter() - self._started, 4),
+            "agent": self.agent,
+            "room_index": room_index,
+            "schema": info["schema"],
+            "room": info["room"],
+            "attempt": info["attempts"] - (1 if terminated else 0),
+            "step": step,
+            "action": int(action),
+            "action_name": action_name(int(action)),
+            "reward": float(reward),
+            "state_changed": info["state_changed"],
+            "terminated": bool(terminated),
+            "solution": info.get("solution", -1),
+            "new_solution": info.get("new_solution", False),
+            "solutions_found": [list(s) for s in info["solutions_found"]],
+            "room_finished": info["room_finished"],
+        }
+        self._file.write(json.dumps(record) + "\n")
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+
+
+@dataclass
+class RoomResult:
+    schema: str
+    room: int
+    attempts: int
+    solutions_found: int
+    num_solutions: int
+
+    @property
+    def solved(self) -> bool:
+        return self.solutions_found == self.num_solutions
+
+
+def run_rooms(agent, rooms, attempt_limit: int = 30, reward_strategy: str = "U",
+              physics: bool = False, log: ActionLog | None = None,
+              seed: int | None = None) -> list[RoomResult]:  # fmt: skip
+    """Play ``agent`` through ``rooms`` ((schema, room) pairs), one trial per room, in order."""
+    env = OpenLockEnv(rooms[0][0], rooms[0][1], physics=physics, attempt_limit=attempt_limit,
+                      reward_strategy=reward_strategy)  # fmt: skip
+    results = []
+    for index, (schema, room) in enumerate(rooms):
+        options = {"schema": schema, "room": room, "attempt_limit": attempt_limit}
+        observation, info = env.reset(seed=seed if index == 0 else None, options=options)
+        if hasattr(agent, "begin_room"):
+            agent.begin_room(observation, info)
+        step = 0
+        while True:
+            action = agent.act(observation, info)
+            observation, reward, terminated, _, info = env.step(action)
+            if log is not None:
+                log.write(index, env, step, action, reward, terminated, info)
+            if hasattr(agent, "update"):
+                agent.update(action, observation, reward, terminated, info)
+            step = 0 if terminated else step + 1
+            if terminated:
+                if info["room_finished"]:
+                    break
+                observation, info = env.reset()
+        if hasattr(agent, "end_room"):
+            agent.end_room(info)
+        results.append(RoomResult(schema, int(room), info["attempts"],
+                                  len(info["solutions_found"]), info["num_solutions"]))  # fmt: skip
+    env.close()
+    return results
