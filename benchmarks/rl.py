@@ -1,0 +1,116 @@
+"""RL throughput on OpenLock: PPO steps/s (single vs vector env) and paper-scale cost estimates.
+
+Prints, each against a baseline timed in the same run:
+- PPO training with 8 envs in SB3's DummyVecEnv vs one env (environment steps per second);
+- each algorithm's training cost per environment step at table 3.2 settings vs a bare env step;
+- the resulting wall time of one paper-scale run and of the full paper matrix on 2 cores and
+  on a Ray cluster of N workers. A paper run's step count is bounded above by every trial
+  using all 700 attempts of 3 actions; solved rooms end sooner, so these are upper bounds.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import harness
+import numpy as np
+import torch
+
+torch.set_num_threads(1)
+
+from sims.openlock import OpenLockEnv  # noqa: E402
+from studies.openlock_rl import MATRICES  # noqa: E402
+from studies.rl_protocol import FOUR_LEVER_ROOMS, THREE_LEVER_ROOMS  # noqa: E402
+
+PAPER = MATRICES["paper"]
+
+
+def bare_env_step_s(steps: int = 20_000) -> float:
+    env = OpenLockEnv(schema="CE4", room=7, attempt_limit=700)
+    actions = np.random.default_rng(0).integers(0, 15, steps)
+
+    def play():
+        env.reset(seed=0)
+        for action in actions:
+            _, _, terminated, _, _ = env.step(int(action))
+            if terminated:
+                env.reset()
+
+    return harness.best_time(play, repeat=3) / steps
+
+
+def training_step_s(algo: str, n_envs: int, steps: int, **overrides) -> float:
+    """Seconds per environment step of ``algo``.learn() (after a warm-up of one update)."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from inference.rl.agents import Hyperparameters, make_agent
+
+    env = make_vec_env(
+        OpenLockEnv, n_envs=n_envs, seed=0,
+        env_kwargs={"schema": "CE4", "room": 7, "attempt_limit": 700},
+    )  # fmt: skip
+    hyper = Hyperparameters().with_overrides(**overrides)
+    model = make_agent(algo, env, seed=0, h=hyper)
+    model.learn(max(hyper.batch_size, hyper.learning_starts) + 64)  # warm-up: first update
+    started = time.perf_counter()
+    model.learn(steps, reset_num_timesteps=False)
+    return (time.perf_counter() - started) / steps
+
+
+def maml_step_s(iterations: int = 2) -> float:
+    from studies.rl_protocol import ProtocolConfig, run_protocol
+
+    config = ProtocolConfig(algo="maml", schema="CE4", iterations=iterations, attempt_limit=700)
+    result = run_protocol(config)
+    return result["seconds"] / result["env_steps"]
+
+
+def paper_run_steps(phase: str) -> int:
+    rooms = len(FOUR_LEVER_ROOMS) + (len(THREE_LEVER_ROOMS) if phase == "transfer" else 0)
+    return PAPER.iterations * rooms * PAPER.attempt_limit * 3
+
+
+def main():
+    bare = bare_env_step_s()
+    print(f"bare OpenLockEnv: {1 / bare:,.0f} steps/s")
+
+    quick = {"batch_size": 256}
+    single = training_step_s("ppo", 1, 4096, **quick)
+    vector = training_step_s("ppo", 8, 4096, **quick)
+    harness.report(
+        "PPO training, DummyVecEnv of 8 envs", vector, single, "1 env",
+        f"per env step; {1 / vector:,.0f} vs {1 / single:,.0f} steps/s, batch 256",
+    )  # fmt: skip
+
+    per_step = {}
+    for algo in ("ppo", "a2c", "trpo", "dqn", "dqn-per"):
+        per_step[algo] = training_step_s(algo, 1, 4096)  # table 3.2: batch 2048
+    per_step["maml"] = maml_step_s()
+    for algo, seconds in per_step.items():
+        # ratio = how many times a training step costs more than a bare env step
+        harness.report(
+            "bare env", bare * 1000, seconds * 1000, f"{algo} training (table 3.2)",
+            f"1000 env steps; {algo} trains at {1 / seconds:,.0f} steps/s",
+        )  # fmt: skip
+
+    baseline_h = paper_run_steps("baseline") * per_step["ppo"] / 3600
+    transfer_h = paper_run_steps("transfer") * per_step["ppo"] / 3600
+    print(
+        f"one paper-scale PPO run: <= {baseline_h:.1f} h baseline "
+        f"({paper_run_steps('baseline'):,} steps), <= {transfer_h:.1f} h transfer "
+        f"({paper_run_steps('transfer'):,} steps)"
+    )
+    cells = PAPER.cells()
+    total_h = sum(paper_run_steps(phase) * per_step[algo] for algo, _, _, phase in cells) / 3600
+    longest_h = max(paper_run_steps(phase) * per_step[algo] for algo, _, _, phase in cells) / 3600
+    print(f"full paper matrix: {len(cells)} runs, <= {total_h:.0f} CPU-hours")
+    for workers in (2, 16, 64, len(cells)):
+        wall = max(total_h / workers, longest_h)
+        label = "this machine (2 cores)" if workers == 2 else f"Ray cluster of {workers} workers"
+        print(f"  on {label}: <= {wall:.1f} h")
+    print(f"(measured on {os.cpu_count()} cores, torch threads 1)")
+
+
+if __name__ == "__main__":
+    main()
