@@ -115,8 +115,17 @@ def _run(args) -> int:
         )  # fmt: skip
     except ValueError as error:
         raise UsageError(str(error)) from None
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
     torch.set_num_threads(1)
-    result = run_protocol(config)
+    # MAML reports only its 4-lever adaptation trials (its meta-steps are not trials)
+    parts = config.parts()[-1:] if config.algo == "maml" else config.parts()
+    rooms = sum(len(rooms) for _, _, rooms in parts)
+    columns = ("{task.description}", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=Console(stderr=True), transient=True) as progress:
+        task = progress.add_task("trials", total=rooms * config.iterations)
+        result = run_protocol(config, on_trial=lambda: progress.advance(task))
     if args.json:
         keys = ("attempts", "solutions_found", "final_attempts")
         print(json.dumps({key: result[key] for key in keys}))
