@@ -15,6 +15,7 @@ chose each action from, the gripper's force and opening) and returns an RGB imag
 
 from __future__ import annotations
 
+import functools
 import textwrap
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -27,6 +28,7 @@ from matplotlib.patches import FancyBboxPatch, Rectangle
 GREEN, RED = np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])
 PATH_COLOUR, PLAN_COLOUR, OTHER_COLOUR = "#1f5fbf", "#e08a00", "#9a9a9a"
 DPI = 100
+GEP_SPLIT = 0.6  # share of the GEP panel's height given to the symbolic tree
 
 
 def palm_colour(force_magnitude: float, max_force: float) -> tuple[float, float, float]:
@@ -173,31 +175,34 @@ def symbolic_panel(
     fig = _figure(width, height)
     ax = fig.add_axes((0.02, 0.02, 0.96, 0.86))
     _draw_tree(ax, view, window)
-    step = len(view.executed)
-    fig.text(0.5, 0.95, f"symbolic planner: step {step}", ha="center", va="center", fontsize=8)
+    action = len(view.executed) + (view.chosen is not None)
+    fig.text(0.5, 0.95, f"symbolic planner: action {action}", ha="center", va="center", fontsize=8)
     return _to_rgb(fig)
 
 
 # --- haptic panel -----------------------------------------------------------------------------
 
 
-def _draw_gripper(ax, force: np.ndarray, opening: float, max_force: float, max_opening: float):
-    magnitude = float(np.linalg.norm(force))
-    colour = palm_colour(magnitude, max_force)
+OPENING_LEVELS = 32  # finger gaps are drawn at this many steps (the drawings are cached)
+SENTINEL = (0, 0, 255)  # the palm's fill in a cached drawing, replaced by the force colour
+BAR_BOX = (0.86, 0.12, 0.04, 0.7)  # colour bar axes (left, bottom, width, height) in the figure
+
+
+def _draw_gripper(ax, opening_fraction: float) -> None:
     ax.set_xlim(-1, 1)
     ax.set_ylim(-1.1, 1)
     ax.set_aspect("equal")
     ax.set_axis_off()
     ax.add_patch(Rectangle((-0.12, 0.55), 0.24, 0.35, fc="0.55", ec="k"))  # wrist
+    palm_fill = tuple(c / 255 for c in SENTINEL)
     ax.add_patch(FancyBboxPatch((-0.7, 0.25), 1.4, 0.3, boxstyle="round,pad=0.02",
-                                fc=colour, ec="k", lw=1.2))  # fmt: skip
-    half_gap = 0.1 + 0.45 * float(np.clip(opening / max_opening, 0, 1))
+                                fc=palm_fill, ec="k", lw=1.2, antialiased=False))  # fmt: skip
+    half_gap = 0.1 + 0.45 * opening_fraction
     for side in (-1, 1):
         x = side * half_gap - (0.12 if side > 0 else 0)
         ax.add_patch(Rectangle((x, -0.75), 0.12, 1.0, fc="0.75", ec="k"))
-    ax.text(0, -0.95, f"|f| = {magnitude:.1f} N ({min(magnitude / max_force, 1):.0%} of max)",
-            ha="center", va="center", fontsize=7)  # fmt: skip
-    return magnitude
+    ax.text(0, -0.95, "palm: green = no force, red = demonstrations' max", ha="center",
+            va="center", fontsize=6)  # fmt: skip
 
 
 def _draw_colour_bar(ax, max_force: float):
@@ -209,6 +214,20 @@ def _draw_colour_bar(ax, max_force: float):
     ax.set_ylabel("force (N)", fontsize=6)
 
 
+@functools.lru_cache(maxsize=256)
+def _haptic_drawing(level: int, max_force: float, width: int, height: int):
+    """The panel for one finger gap with the palm in SENTINEL, and the palm's pixel mask."""
+    fig = _figure(width, height)
+    _draw_gripper(fig.add_axes((0.02, 0.02, 0.78, 0.86)), level / (OPENING_LEVELS - 1))
+    _draw_colour_bar(fig.add_axes(BAR_BOX), max_force)
+    fig.text(0.5, 0.95, "haptic model: gripper force", ha="center", va="center", fontsize=8)
+    image = _to_rgb(fig)
+    mask = (image == SENTINEL).all(axis=-1)
+    image.setflags(write=False)
+    mask.setflags(write=False)
+    return image, mask
+
+
 def haptic_panel(
     force: np.ndarray, opening: float, max_force: float, max_opening: float = 0.08,
     width: int = 320, height: int = 240,
@@ -216,16 +235,25 @@ def haptic_panel(
     """The functional panel: the gripper, palm coloured by force magnitude (section 2.3).
 
     ``force`` is the gripper's force vector (3,), ``opening`` its finger opening (same unit
-    as ``max_opening``), ``max_force`` the largest force magnitude in the demonstrations.
+    as ``max_opening``), ``max_force`` the largest force magnitude in the demonstrations. A
+    needle beside the colour bar marks the force. The drawing of the gripper is cached per
+    finger gap (``OPENING_LEVELS`` steps); the palm colour is exact.
     """
     force = np.asarray(force, dtype=float)
     if force.shape != (3,) or not np.isfinite(force).all():
         raise ValueError(f"force must be 3 finite numbers, got {force!r}")
-    fig = _figure(width, height)
-    _draw_gripper(fig.add_axes((0.02, 0.02, 0.78, 0.86)), force, opening, max_force, max_opening)
-    _draw_colour_bar(fig.add_axes((0.86, 0.12, 0.04, 0.7)), max_force)
-    fig.text(0.5, 0.95, "haptic model: gripper force", ha="center", va="center", fontsize=8)
-    return _to_rgb(fig)
+    magnitude = float(np.linalg.norm(force))
+    colour = np.round(np.asarray(palm_colour(magnitude, max_force)) * 255).astype(np.uint8)
+    fraction = float(np.clip(opening / max_opening, 0, 1)) if max_opening > 0 else 0.0
+    level = round(fraction * (OPENING_LEVELS - 1))
+    drawing, palm = _haptic_drawing(level, float(max_force), int(width), int(height))
+    image = drawing.copy()
+    image[palm] = colour
+    left, bottom, _, bar_height = BAR_BOX
+    row = int(round(height * (1 - bottom - bar_height * min(magnitude / max_force, 1.0))))
+    column = int(width * left)
+    image[max(row - 1, 0) : row + 2, max(column - 8, 0) : column - 1] = 0
+    return image
 
 
 def gep_panel(
@@ -233,7 +261,7 @@ def gep_panel(
     max_opening: float = 0.08, width: int = 320, height: int = 240,
 ) -> np.ndarray:  # fmt: skip
     """The GEP group's panel: the symbolic panel above the haptic panel (figure 2.12B-C)."""
-    split = int(height * 0.6)
+    split = int(height * GEP_SPLIT)
     top = symbolic_panel(view, width, split)
     bottom = haptic_panel(force, opening, max_force, max_opening, width, height - split)
     return np.concatenate([top, bottom], axis=0)

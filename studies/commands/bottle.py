@@ -21,8 +21,10 @@ def configure_stimuli(parser):
     parser.add_argument("--seed", type=int, default=0, help="seed of the robot runs (default 0)")
     parser.add_argument(
         "--planner",
-        default="gep",
-        help="planner whose executions are filmed: symbolic, haptic or gep (default gep)",
+        choices=("auto", "symbolic", "haptic", "gep"),
+        default="auto",
+        help="planner whose executions are filmed; auto (default): gep when a trained haptic "
+        "model exists (`howwhy bottle train`), else symbolic",
     )
     parser.add_argument(
         "--format",
@@ -60,7 +62,12 @@ def run_stimuli(args) -> int:
         )  # fmt: skip
     except stimuli.StimulusError as error:
         raise UsageError(str(error)) from None
-    print(f"stimuli for bottle {args.bottle} in {args.out}: see {written['manifest']}")
+    runs = written["executions"]
+    print(
+        f"stimuli for bottle {args.bottle} ({written['planner']} planner; runs: success seed "
+        f"{runs['success']['seed']}, failure seed {runs['failure']['seed']}, prediction seed "
+        f"{runs['prediction']['seed']}) in {args.out}; files listed in {written['manifest']}"
+    )
     return 0
 
 

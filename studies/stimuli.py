@@ -1,0 +1,437 @@
+"""Stimuli of the trust study (section 2.4.2, figure 2.12): robot videos with each group's panel.
+
+For one bottle the robot is run (seeds ``seed, seed + 1, ...``) until there is one successful
+and one failed execution for familiarisation and a second, new successful execution for the
+prediction phase. Then:
+
+- ``familiarisation/<group>/{success,failure}.gif``: the camera view with the group's panel on
+  its right (baseline: camera only; symbolic, haptic, GEP: live panels from the planner's state
+  at every frame; text: a blank panel during the run, then the generated summary, held);
+- ``prediction/clip_NN.gif``: the new execution from its start up to its NN-th action boundary,
+  camera only, and ``prediction/questions.csv`` with each clip's correct answer among the 8
+  choices of figure 2.14 (clips before unpush / unpinch are left out: no choice names them);
+- ``explanation_steps/``: the GEP panel beside the camera at the end of every action of the
+  successful familiarisation run, for a report;
+- ``responses_template.csv``: the header of the participant-response CSV;
+- ``manifest.json``: bottle, planner, seeds, each execution's actions and outcome, every file.
+
+The panels are drawn by ``studies.explanation_panels`` from what the planner returns per step
+(the distribution it chose from) and the sensors; no other planner internals are needed.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sims.bottle.gripper import FINGER_OPEN
+from studies import atomic
+from studies import explanation_panels as ep
+from studies.synthetic_participants import prediction_questions
+from studies.trust_study import COLUMNS, GROUPS
+
+# A planner as the stimuli see it: (actions executed so far, the last action's 4-d robot
+# post-condition) -> (next action, or None to stop; the distribution it was chosen from).
+Chooser = Callable[[tuple[str, ...], np.ndarray], tuple[str | None, Mapping[str, float]]]
+
+VIDEO_FPS = 30
+TEXT_HOLD_SECONDS = 8  # how long the text group's summary stays up after the run
+END_HOLD_SECONDS = 1
+
+
+class StimulusError(RuntimeError):
+    """Stimuli could not be made (no success or no failure within the tries, bad option)."""
+
+
+@dataclass
+class VideoFrame:
+    camera: np.ndarray  # (H, W, 3) uint8
+    force: np.ndarray  # (3,) gripper force (N)
+    opening: float  # gripper opening (m)
+    step: int  # index of the action being executed (-1 before the first)
+
+
+@dataclass
+class Execution:
+    """One recorded robot run: actions, the distribution each came from, video frames."""
+
+    bottle: str
+    lock: str
+    seed: int
+    actions: list[str] = field(default_factory=list)
+    distributions: list[dict[str, float]] = field(default_factory=list)
+    frames: list[VideoFrame] = field(default_factory=list)
+    boundaries: list[int] = field(default_factory=list)  # frame count at each action's end
+    success: bool = False
+
+    def describe(self) -> dict:
+        return {
+            "seed": self.seed, "success": self.success, "actions": self.actions,
+            "distributions": self.distributions, "video_frames": len(self.frames),
+        }  # fmt: skip
+
+
+def record_execution(
+    bottle: str, seed: int, choose: Chooser, every: int = 8, max_actions: int = 20,
+    camera_size: tuple[int, int] = (400, 300),
+) -> Execution:  # fmt: skip
+    """Run the robot on ``bottle`` with ``choose`` picking each action; keep every N-th frame."""
+    from sims.bottle.world import BottleWorld
+
+    width, height = camera_size
+    with BottleWorld(bottle, seed=seed) as world:
+        run = Execution(str(bottle), world.bottle.lock, seed)
+        opening, *_ = world.rest_condition()
+        run.frames.append(
+            VideoFrame(world.camera_image(width, height), np.zeros(3), float(opening), -1)
+        )
+        condition = world.rest_condition()
+        while len(run.actions) < max_actions and not world.success:
+            action, distribution = choose(tuple(run.actions), condition)
+            if action is None:
+                break
+            run.actions.append(action)
+            run.distributions.append({a: float(p) for a, p in distribution.items()})
+            for index, frame in enumerate(world.frames(action)):
+                if index % every == every - 1:
+                    camera = world.camera_image(width, height)
+                    step = len(run.actions) - 1
+                    run.frames.append(VideoFrame(camera, frame.force.copy(), frame.opening, step))
+            run.boundaries.append(len(run.frames))
+            condition = world.history[-1].post_condition
+        run.success = bool(world.success)
+    return run
+
+
+def demonstration_max_force(
+    seed: int = 0, counts: Mapping[str, int] | None = None, every: int = 1
+) -> float:
+    """The largest gripper force magnitude while the robot replays the demonstration sentences.
+
+    The palm colour map runs from 0 to this value (section 2.3). The demonstrations are the
+    corpus sentences assigned to bottles 1-3 (``sims.bottle.demonstrations``), replayed with
+    the robot's own gains so that the forces are in the panel's units; SIMULATED.
+    """
+    from sims.bottle.demonstrations import assign_sentences
+    from sims.bottle.openbottle import load_sentences
+    from sims.bottle.world import BottleWorld
+
+    plan = assign_sentences(load_sentences(), dict(counts) if counts else None)
+    largest = 0.0
+    run = 0
+    for bottle, sentences in plan.items():
+        for sentence in sentences:
+            with BottleWorld(bottle, seed=seed + run) as world:
+                for action in sentence:
+                    for index, frame in enumerate(world.frames(action)):
+                        if index % every == 0:
+                            largest = max(largest, float(np.linalg.norm(frame.force)))
+                    if world.success:
+                        break
+            run += 1
+    if largest <= 0:
+        raise StimulusError("the demonstration replays recorded no force")
+    return largest
+
+
+# --- composing frames -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PanelStyle:
+    """Sizes and the force scale shared by every panel of one set of stimuli."""
+
+    max_force: float
+    max_opening: float = 2 * FINGER_OPEN  # both fingers fully open (m)
+    width: int = 320
+    height: int = 300
+
+
+class PanelRenderer:
+    """Each group's panel for each frame of an execution; symbolic panels cached per step."""
+
+    def __init__(self, run: Execution, style: PanelStyle):
+        self.run, self.style = run, style
+        self._symbolic: dict[tuple[int, int], np.ndarray] = {}
+
+    def view(self, step: int) -> ep.PrefixTreeView:
+        """During action ``step``: the path so far and the distribution it was chosen from."""
+        if step < 0:
+            return ep.PrefixTreeView((), ())
+        executed = tuple(self.run.actions[:step])
+        return ep.prefix_tree_view(
+            executed, self.run.distributions[: step + 1], chosen=self.run.actions[step]
+        )
+
+    def symbolic(self, step: int, height: int) -> np.ndarray:
+        key = (step, height)
+        if key not in self._symbolic:
+            self._symbolic[key] = ep.symbolic_panel(self.view(step), self.style.width, height)
+        return self._symbolic[key]
+
+    def haptic(self, frame: VideoFrame, height: int) -> np.ndarray:
+        s = self.style
+        return ep.haptic_panel(frame.force, frame.opening, s.max_force, s.max_opening, s.width,
+                               height)  # fmt: skip
+
+    def panel(self, group: str, frame: VideoFrame) -> np.ndarray | None:
+        height = self.style.height
+        if group == "baseline":
+            return None
+        if group == "symbolic":
+            return self.symbolic(frame.step, height)
+        if group == "haptic":
+            return self.haptic(frame, height)
+        if group == "gep":
+            split = int(height * ep.GEP_SPLIT)
+            return np.concatenate(
+                [self.symbolic(frame.step, split), self.haptic(frame, height - split)]
+            )
+        if group == "text":
+            return np.full((height, self.style.width, 3), 255, np.uint8)
+        raise ValueError(f"unknown group {group!r} (known: {', '.join(GROUPS)})")
+
+    def summary_panel(self) -> np.ndarray:
+        summary = ep.text_summary(self.run.actions, self.run.success, self.run.lock)
+        return ep.text_panel(summary, self.style.width, self.style.height)
+
+
+def _fit(image: np.ndarray, height: int) -> np.ndarray:
+    """Pad (white, bottom) or crop ``image`` to ``height`` rows so panels sit beside the camera."""
+    if len(image) >= height:
+        return image[:height]
+    pad = np.full((height - len(image), *image.shape[1:]), 255, np.uint8)
+    return np.concatenate([image, pad])
+
+
+def beside(camera: np.ndarray, panel: np.ndarray | None) -> np.ndarray:
+    """The camera view with the panel on its right (figure 2.12)."""
+    if panel is None:
+        return camera
+    height = max(len(camera), len(panel))
+    return np.concatenate([_fit(camera, height), _fit(panel, height)], axis=1)
+
+
+def group_video(run: Execution, group: str, renderer: PanelRenderer) -> tuple[list, float]:
+    """Every frame of ``run`` as the ``group`` sees it, and how long its last frame stays up.
+
+    The text group's last frame is the final camera view beside the generated summary.
+    """
+    frames = [beside(f.camera, renderer.panel(group, f)) for f in run.frames]
+    if group == "text":
+        frames.append(beside(run.frames[-1].camera, renderer.summary_panel()))
+        return frames, TEXT_HOLD_SECONDS
+    return frames, END_HOLD_SECONDS
+
+
+def _write_png(path: Path, image: np.ndarray) -> None:
+    from PIL import Image
+
+    atomic.write_atomically(path, lambda tmp: Image.fromarray(image).save(tmp, "PNG"))
+
+
+def write_video(
+    frames: Sequence[np.ndarray], path: Path, video_format: str, fps: int, hold: float
+) -> Path:
+    """An animated GIF ``path``.gif, or a folder ``path`` of PNG frames plus ``durations.csv``.
+
+    Every frame shows for 1/fps s, the last for ``hold`` s.
+    """
+    from PIL import Image
+
+    durations = [round(1000 / fps)] * (len(frames) - 1) + [round(1000 * hold)]
+    if video_format == "frames":
+        rows = []
+        for index, (frame, duration) in enumerate(zip(frames, durations, strict=True)):
+            _write_png(path / f"frame_{index:04d}.png", frame)
+            rows.append({"frame": f"frame_{index:04d}.png", "milliseconds": duration})
+        atomic.write_text(path / "durations.csv", _csv(rows, ["frame", "milliseconds"]))
+        return path
+    if video_format != "gif":
+        raise ValueError(f"video format {video_format!r} is not gif or frames")
+    # Fast octree quantisation: the default median cut takes most of the stimuli's time.
+    images = [
+        Image.fromarray(f).quantize(256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
+        for f in frames
+    ]
+    target = path.with_suffix(".gif")
+    atomic.write_atomically(
+        target,
+        lambda tmp: images[0].save(
+            tmp, "GIF", save_all=True, append_images=images[1:], duration=durations, loop=0
+        ),
+    )
+    return target
+
+
+# --- the whole set ----------------------------------------------------------------------------
+
+
+def scripted_chooser(actions: Sequence[str]) -> Chooser:
+    """A planner stand-in that replays ``actions`` with one-hot distributions (for tests)."""
+    actions = tuple(actions)
+
+    def choose(executed: tuple[str, ...], condition: np.ndarray):
+        if len(executed) >= len(actions):
+            return None, {}
+        return actions[len(executed)], {actions[len(executed)]: 1.0}
+
+    return choose
+
+
+PLANNERS = ("auto", "symbolic", "haptic", "gep")
+
+
+def resolve_planner(name: str) -> str:
+    """``auto`` is GEP when a trained haptic model is on disk (`howwhy bottle train`), else the
+    symbolic planner, which needs only the shipped grammar."""
+    if name not in PLANNERS:
+        raise StimulusError(f"--planner {name!r} is not one of {', '.join(PLANNERS)}")
+    if name != "auto":
+        return name
+    from inference.planners import default_haptic_weights
+
+    return "gep" if default_haptic_weights().exists() else "symbolic"
+
+
+def planner_chooser(name: str, bottle: str, seed: int) -> Chooser:
+    """One of chapter 2's planners (``inference.planners``) as a seeded ``Chooser``."""
+    from inference import planners
+
+    try:
+        return planners.stimulus_chooser(name, bottle, seed)
+    except FileNotFoundError as error:
+        raise StimulusError(f"--planner {name}: {error}") from None
+
+
+def find_executions(
+    bottle: str, seed: int, new_chooser: Callable[[int], Chooser], max_tries: int, every: int,
+    camera_size: tuple[int, int] = (400, 300), progress: Callable[[], None] = lambda: None,
+) -> dict[str, Execution]:  # fmt: skip
+    """Run seeds ``seed, seed + 1, ...`` until one failure and two successes are recorded."""
+    found: dict[str, Execution] = {}
+    for run_seed in range(seed, seed + max_tries):
+        run = record_execution(bottle, run_seed, new_chooser(run_seed), every,
+                               camera_size=camera_size)  # fmt: skip
+        progress()
+        if run.success:
+            slot = "success" if "success" not in found else "prediction"
+        else:
+            slot = "failure"
+        found.setdefault(slot, run)
+        if len(found) == 3:
+            return found
+    missing = [s for s in ("success", "failure", "prediction") if s not in found]
+    outcomes = {"success": "a success", "failure": "a failure", "prediction": "a second success"}
+    raise StimulusError(
+        f"bottle {bottle}: no {' or '.join(outcomes[m] for m in missing)} in {max_tries} robot "
+        f"runs (seeds {seed}-{seed + max_tries - 1}); raise --max-tries or pick another bottle"
+    )
+
+
+def step_images(run: Execution, renderer: PanelRenderer) -> list[tuple[str, np.ndarray]]:
+    """The GEP panel beside the camera at the end of every action of ``run``."""
+    images = []
+    for number, (action, boundary) in enumerate(zip(run.actions, run.boundaries, strict=True)):
+        frame = run.frames[boundary - 1]
+        image = beside(frame.camera, renderer.panel("gep", frame))
+        images.append((f"step_{number + 1:02d}_{action}", image))
+    return images
+
+
+def step_sheet(images: Sequence[tuple[str, np.ndarray]], columns: int = 3):
+    """A matplotlib figure of the step images in a grid, for the report."""
+    from matplotlib.figure import Figure
+
+    rows = -(-len(images) // columns)
+    fig = Figure(figsize=(4.2 * columns, 1.7 * rows))
+    for index, (name, image) in enumerate(images):
+        ax = fig.add_subplot(rows, columns, index + 1)
+        ax.imshow(image)
+        ax.set_axis_off()
+        ax.set_title(name.replace("_", " "), fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def _csv(rows: list[dict], fieldnames: Sequence[str]) -> str:
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(fieldnames), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buffer.getvalue()
+
+
+def write_stimuli(
+    found: Mapping[str, Execution], out: Path, style: PanelStyle, video_format: str = "gif",
+    fps: int = VIDEO_FPS, groups: Sequence[str] = GROUPS, planner: str = "",
+) -> dict:  # fmt: skip
+    """Write every video, clip, step image and table of the module docstring into ``out``."""
+    out = Path(out)
+    files: dict[str, str] = {}
+    renderers = {slot: PanelRenderer(run, style) for slot, run in found.items()}
+    for group in groups:
+        for slot in ("success", "failure"):
+            frames, hold = group_video(found[slot], group, renderers[slot])
+            folder = out / "familiarisation" / group / slot
+            path = write_video(frames, folder, video_format, fps, hold)
+            files[str(path.relative_to(out))] = f"familiarisation, {group} group, {slot}"
+    prediction = found["prediction"]
+    questions = []
+    for question, answer in prediction_questions(prediction.actions):
+        frames = [f.camera for f in prediction.frames[: prediction.boundaries[question - 1]]]
+        folder = out / "prediction" / f"clip_{question:02d}"
+        path = write_video(frames, folder, video_format, fps, END_HOLD_SECONDS)
+        files[str(path.relative_to(out))] = f"prediction clip {question}: up to action {question}"
+        questions.append({"question": question, "clip": str(path.relative_to(out)),
+                          "shown_actions": " ".join(prediction.actions[:question]),
+                          "correct_action": answer})  # fmt: skip
+    atomic.write_text(out / "prediction" / "questions.csv",
+                      _csv(questions, list(questions[0])))  # fmt: skip
+    atomic.write_text(out / "responses_template.csv", _csv([], COLUMNS))
+    steps = step_images(found["success"], renderers["success"])
+    for name, image in steps:
+        _write_png(out / "explanation_steps" / f"{name}.png", image)
+    manifest = {
+        "data": "simulated robot executions (pybullet)",
+        "bottle": found["success"].bottle, "lock": found["success"].lock, "planner": planner,
+        "max_force": style.max_force,
+        "executions": {slot: run.describe() for slot, run in found.items()},
+        "text_summaries": {slot: ep.text_summary(run.actions, run.success, run.lock)
+                           for slot, run in found.items()},
+        "questions": questions, "files": files,
+        "steps": [f"explanation_steps/{name}.png" for name, _ in steps],
+    }  # fmt: skip
+    atomic.write_json(out / "manifest.json", manifest)
+    return manifest
+
+
+def make_stimuli(
+    bottle: str = "2", out: Path = Path("stimuli"), seed: int = 0, planner: str = "gep",
+    video_format: str = "gif", every: int = 8, max_tries: int = 40,
+    max_force: float | None = None, new_chooser: Callable[[int], Chooser] | None = None,
+) -> dict:  # fmt: skip
+    """`howwhy bottle stimuli`: find the executions and write the stimuli (module docstring)."""
+    from sims.bottle.bottles import get_bottle
+
+    try:
+        get_bottle(bottle)
+    except KeyError as error:
+        raise StimulusError(f"--bottle: {error.args[0]}") from None
+    if new_chooser is None:
+        planner = resolve_planner(planner)
+        planner_chooser(planner, bottle, seed)  # fail on a bad planner before any robot runs
+        new_chooser = lambda run_seed: planner_chooser(planner, bottle, run_seed)  # noqa: E731
+    found = find_executions(bottle, seed, new_chooser, max_tries, every)
+    style = PanelStyle(max_force if max_force is not None else demonstration_max_force(seed))
+    from sims.bottle.world import TIME_STEP
+
+    fps = max(1, round(1 / (TIME_STEP * every)))
+    manifest = write_stimuli(found, Path(out), style, video_format, fps, planner=planner)
+    manifest["manifest"] = str(Path(out) / "manifest.json")
+    return manifest
