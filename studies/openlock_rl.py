@@ -160,6 +160,9 @@ def figure_3_6(results: dict, matrix: Matrix):
                 cell = results.get(cell_key(algo, reward, schema, phase))
                 if cell:
                     ax.plot(smooth(cell["attempts"], window), color=colour, label=phase)
+            ax.axhline(matrix.attempt_limit, color="grey", ls=":", lw=0.8)
+            ax.axhline(4, color="green", ls=":", lw=0.8)  # optimal: N + 1 for 3 solutions
+            ax.set_ylim(0, 1.05 * matrix.attempt_limit)
             ax.set_title(f"{algo} {schema}", fontsize=9)
             if row == len(matrix.schemas) - 1:
                 ax.set_xlabel("iteration")
@@ -175,7 +178,8 @@ def figure_reading(matrix: Matrix) -> str:
     window = max(1, matrix.iterations // 4)
     return (
         f"Like figure 3.6: attempts per 4-lever room, moving average over {window} iterations, "
-        "baseline (from scratch) vs transfer (after 3-lever training), per algorithm and schema"
+        "baseline (from scratch) vs transfer (after 3-lever training), per algorithm and schema; "
+        "dotted: the attempt limit (grey) and the optimal 4 attempts (green)"
     )
 
 
