@@ -1,0 +1,112 @@
+"""inference.earley: Earley-Stolcke prefix probabilities and the symbolic planner (eq. 2.5-2.6)."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from test_grammar_helpers import FIGURE_2_8, finite_grammars, language
+
+from inference.earley import EarleyParser, SymbolicPlanner, UngrammaticalPrefixError
+from models.grammar import END, Grammar, load_bottle_grammar
+from sims.bottle.openbottle import load_sentences
+
+
+def test_figure_2_7_best_sentence_has_probability_0_6():
+    g = Grammar.from_string(FIGURE_2_8)
+    parser = EarleyParser(g)
+    sentences = language(g)
+    best = max(sentences, key=sentences.get)
+    assert best == ("grasp", "push", "twist", "pull")
+    assert parser.sentence_probability(best) == pytest.approx(0.6)
+    # the grammar prefix tree of figure 2.7B
+    assert parser.prefix_probability(["grasp"]) == pytest.approx(1.0)
+    assert parser.prefix_probability(["grasp", "push"]) == pytest.approx(0.6)
+    assert parser.prefix_probability(["grasp", "pinch", "twist"]) == pytest.approx(0.4)
+    assert parser.next_symbol_distribution(["grasp"]) == pytest.approx(
+        {"grasp": 0, "push": 0.6, "twist": 0, "pull": 0, "pinch": 0.4, END: 0}
+    )
+    law = parser.next_symbol_distribution("grasp push twist pull".split())
+    assert law[END] == pytest.approx(1.0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(finite_grammars(), st.data())
+def test_prefix_probabilities_match_brute_force(grammar, data):
+    parser = EarleyParser(grammar)
+    sentences = language(grammar)
+    prefixes = {s[:i] for s in sentences for i in range(len(s) + 1)}
+    for prefix in prefixes:
+        brute = sum(p for s, p in sentences.items() if s[: len(prefix)] == prefix)
+        assert parser.prefix_probability(prefix) == pytest.approx(brute, rel=1e-9, abs=1e-15)
+        assert parser.sentence_probability(prefix) == pytest.approx(
+            sentences.get(prefix, 0.0), rel=1e-9, abs=1e-15
+        )
+        law = parser.next_symbol_distribution(prefix)
+        assert sum(law.values()) == pytest.approx(1.0)
+        assert set(law) == set(grammar.terminals) | {END}
+        for symbol, p in law.items():
+            if symbol != END:
+                extended = sum(
+                    q for s, q in sentences.items() if s[: len(prefix) + 1] == prefix + (symbol,)
+                )
+                assert p * parser.prefix_probability(prefix) == pytest.approx(extended, abs=1e-12)
+    other = data.draw(st.lists(st.sampled_from(grammar.terminals), max_size=5))
+    if tuple(other) not in prefixes:
+        assert parser.prefix_probability(other) == 0.0
+
+
+def test_left_recursion_and_unit_cycles():
+    # sentences (b | c) a^n; S -> B -> S is a unit cycle, S -> S 'a' left recursion
+    g = Grammar.from_string("S -> S 'a' [0.3] | B [0.5] | 'b' [0.2]\nB -> S [0.4] | 'c' [0.6]")
+    parser = EarleyParser(g)
+    # the leftmost terminal is b with weight 0.2 against c with 0.5 * 0.6
+    assert parser.prefix_probability(["b"]) == pytest.approx(0.4)
+    assert parser.prefix_probability(["c"]) == pytest.approx(0.6)
+    for sentence in (("b",), ("c",), ("b", "a"), ("c", "a", "a", "a")):
+        assert parser.sentence_probability(sentence) == pytest.approx(
+            g.sentence_probability(sentence)
+        )
+        total = sum(g.sentence_probability(sentence + ("a",) * n) for n in range(60))
+        assert parser.prefix_probability(sentence) == pytest.approx(total, rel=1e-9)
+        assert sum(parser.next_symbol_distribution(sentence).values()) == pytest.approx(1.0)
+
+
+def test_right_recursion_and_ambiguity():
+    g = Grammar.from_string("S -> S S [0.2] | 'a' [0.5] | 'b' [0.3]")
+    parser = EarleyParser(g)
+    for sentence in (("a",), ("a", "b"), ("a", "b", "a"), ("b", "b", "a", "a")):
+        assert parser.sentence_probability(sentence) == pytest.approx(
+            g.sentence_probability(sentence), rel=1e-9
+        )
+    for prefix in ((), ("a",), ("b", "a")):
+        assert sum(parser.next_symbol_distribution(prefix).values()) == pytest.approx(1.0)
+
+
+def test_bad_prefixes_are_named():
+    parser = EarleyParser(Grammar.from_string(FIGURE_2_8))
+    with pytest.raises(ValueError, match="'grsp' at position 1 is not a terminal"):
+        parser.prefix_probability(["grasp", "grsp"])
+    assert parser.prefix_probability(["push"]) == 0.0
+    with pytest.raises(UngrammaticalPrefixError, match="'push' has probability 0"):
+        parser.next_symbol_distribution(["push"])
+
+
+def test_bottle_corpus_prefixes():
+    parser = EarleyParser(load_bottle_grammar())
+    for sentence in load_sentences():
+        assert parser.sentence_probability(sentence) > 0
+        for i in range(len(sentence)):
+            law = parser.next_symbol_distribution(sentence[:i])
+            assert law[sentence[i]] > 0
+            assert sum(law.values()) == pytest.approx(1.0)
+
+
+def test_symbolic_planner_argmax_and_sampling():
+    g = Grammar.from_string(FIGURE_2_8)
+    planner = SymbolicPlanner(g)
+    assert planner.next_action(["grasp"]) == "push"  # eq. 2.5
+    draws = [planner.sample(["grasp"], np.random.default_rng(seed)) for seed in range(200)]
+    assert set(draws) == {"push", "pinch"}  # eq. 2.6
+    assert 0.5 < draws.count("push") / len(draws) < 0.7
+    again = [planner.sample(["grasp"], np.random.default_rng(seed)) for seed in range(200)]
+    assert draws == again

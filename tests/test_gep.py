@@ -1,0 +1,306 @@
+"""inference.gep: the generalized Earley parser (figure 2.8) and online planning (eq. 2.7)."""
+
+import itertools
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from test_grammar_helpers import FIGURE_2_8, finite_grammars, language
+
+from inference.earley import EarleyParser
+from inference.gep import (
+    GeneralizedEarleyParser,
+    OnlinePlanner,
+    ProbabilityMatrixError,
+    log_linear_scan,
+    log_max_scan,
+)
+from inference.prefix_tree import format_probability
+from models.grammar import END, Grammar, load_bottle_grammar
+from studies.cli import main
+
+LABELS = ("grasp", "push", "pinch", "twist", "pull")
+
+
+def figure_matrix():
+    y = np.full((6, 5), 0.1)
+    y[0:2, 0] = y[2:4, 2] = y[4:6, 3] = 0.6
+    return y
+
+
+# Figure 2.8B, as printed (3 decimals, or 1 digit of scientific notation below 1e-3).
+FIGURE_TABLE = {
+    "grasp": ["0.600", "0.360", "0.036", "0.004", "3.6e-04", "3.6e-05"],
+    "grasp push": ["0.000", "0.036", "0.025", "0.005", "6.8e-04", "9.0e-05"],
+    "grasp pinch": ["0.000", "0.024", "0.101", "0.069", "0.007", "7.2e-04"],
+    "grasp push twist": ["0.000", "0.000", "0.004", "0.003", "0.005", "0.003"],
+    "grasp pinch twist": ["0.000", "0.000", "0.002", "0.010", "0.048", "0.033"],
+    "grasp push twist pull": ["0.000", "0.000", "0.000", "3.6e-04", "3.2e-04", "4.9e-04"],
+    "grasp pinch twist pull": ["0.000", "0.000", "0.000", "2.4e-04", "0.001", "0.005"],
+}
+FIGURE_PREFIX = {
+    "": "1.000", "grasp": "0.600", "grasp push": "0.060", "grasp pinch": "0.119",
+    "grasp push twist": "0.009", "grasp pinch twist": "0.058", "grasp push twist pull": "0.001",
+    "grasp pinch twist pull": "0.006",
+}  # fmt: skip
+
+
+def printed(p: float) -> str:
+    return "0.000" if p == 0 else (f"{p:.3f}" if p >= 1e-3 else f"{p:.1e}")
+
+
+def test_figure_2_8_cached_table_and_prefix_row():
+    gep = GeneralizedEarleyParser(Grammar.from_string(FIGURE_2_8))
+    result = gep.parse(figure_matrix(), LABELS, exhaustive=True)
+    assert set(result.parsing_probability) == set(FIGURE_TABLE) | {""}
+    assert result.parsing_probability[""] == [0.0] * 6  # the epsilon column
+    for prefix, row in FIGURE_TABLE.items():
+        assert [printed(p) for p in result.parsing_probability[prefix]] == row, prefix
+    for prefix, value in FIGURE_PREFIX.items():
+        assert printed(result.prefix_probability[prefix]) == value, prefix
+    assert result.parsing_probability["grasp pinch"][2] == pytest.approx(0.1008)
+    assert result.best == ("grasp", "pinch", "twist")
+    assert result.probability == pytest.approx(0.032832)
+    assert result.segmentation == [["grasp", 0, 2], ["pinch", 2, 4], ["twist", 4, 6]]
+
+
+def test_best_first_search_stops_early_with_the_same_answer():
+    gep = GeneralizedEarleyParser(Grammar.from_string(FIGURE_2_8))
+    result = gep.parse(figure_matrix(), LABELS)
+    assert result.best == ("grasp", "pinch", "twist")
+    # "grasp push twist" (prefix 0.009 < 0.033) is bounded, so its child is never evaluated
+    assert "grasp push twist pull" not in result.prefix_probability
+    full = gep.parse(figure_matrix(), LABELS, exhaustive=True)
+    for prefix, row in result.parsing_probability.items():
+        assert row == pytest.approx(full.parsing_probability[prefix])
+    complete = gep.parse(figure_matrix(), LABELS, complete=True)
+    assert complete.best == ("grasp", "pinch", "twist", "pull")
+    whole = full.parsing_probability["grasp pinch twist pull"][-1]
+    assert complete.probability == pytest.approx(whole)
+
+
+def test_json_and_prefix_tree():
+    result = GeneralizedEarleyParser(Grammar.from_string(FIGURE_2_8)).parse(figure_matrix(), LABELS)
+    payload = json.loads(json.dumps(result.to_json()))
+    assert set(payload) == {"best", "probability", "prefix_probability",
+                            "parsing_probability", "segmentation"}  # fmt: skip
+    tree = result.prefix_tree()
+    node = tree.find(("grasp", "pinch", "twist"))
+    assert format_probability(node.probability) == "0.058"
+    ends = [c for c in node.children if c.symbol == END]
+    assert format_probability(ends[0].probability) == "0.033"
+
+
+def brute_force(grammar, y, labels):
+    """P(l, T-1) for every grammatical l by enumerating all segmentations."""
+    parser = EarleyParser(grammar)
+    column = {name: j for j, name in enumerate(labels)}
+    frames = len(y)
+    sentences = language(grammar)
+    prefixes = {s[:i] for s in sentences for i in range(1, len(s) + 1)}
+    out = {}
+    for prefix in prefixes:
+        if len(prefix) > frames:
+            continue
+        grammar_factor = 1.0
+        for i, symbol in enumerate(prefix):
+            grammar_factor *= parser.next_symbol_distribution(prefix[:i])[symbol]
+        total = 0.0
+        for cuts in itertools.combinations(range(1, frames), len(prefix) - 1):
+            bounds = (0,) + cuts + (frames,)
+            p = grammar_factor
+            for symbol, a, b in zip(prefix, bounds, bounds[1:], strict=False):
+                for t in range(a, b):
+                    p *= y[t, column[symbol]] if symbol in column else 0.0
+            total += p
+        out[prefix] = total
+    return out
+
+
+@settings(max_examples=30, deadline=None)
+@given(finite_grammars(terminals=("a", "b", "c")), st.integers(1, 5), st.data())
+def test_best_parse_equals_brute_force(grammar, frames, data):
+    sentences = language(grammar)
+    # The prefix bound, and so the early stop, holds when no label repeats back to back;
+    # otherwise only the exhaustive search is exact.
+    repeats = any(x == y for s in sentences for x, y in zip(s, s[1:], strict=False))
+    labels = grammar.terminals
+    raw = data.draw(
+        st.lists(
+            st.lists(st.integers(0, 9), min_size=len(labels), max_size=len(labels)),
+            min_size=frames,
+            max_size=frames,
+        )  # fmt: skip
+    )
+    y = np.array(raw, dtype=float)
+    y[y.sum(axis=1) == 0] = 1.0
+    y /= y.sum(axis=1, keepdims=True)
+    truth = brute_force(grammar, y, labels)
+    result = GeneralizedEarleyParser(grammar).parse(y, labels, exhaustive=repeats)
+    best_truth = max(truth.values(), default=0.0)
+    assert result.probability == pytest.approx(best_truth, rel=1e-9, abs=1e-300)
+    if best_truth > 0:
+        assert truth[result.best] == pytest.approx(best_truth, rel=1e-9)
+        # the Viterbi segmentation covers the frames with the best sentence's labels
+        assert [s[0] for s in result.segmentation] == list(result.best)
+        assert result.segmentation[0][1] == 0 and result.segmentation[-1][2] == frames
+    for prefix, row in result.parsing_probability.items():
+        if prefix:
+            expected = truth.get(tuple(prefix.split()), 0.0)
+            assert row[-1] == pytest.approx(expected, rel=1e-9, abs=1e-300)
+
+
+def test_scans_match_loops_with_and_without_zeros():
+    rng = np.random.default_rng(0)
+    for zero in (None, 7, 0):
+        log_a, log_b = np.log(rng.random(40)), np.log(rng.random(40))
+        log_b[5] = -np.inf
+        if zero is not None:
+            log_a[zero] = -np.inf
+        h, running, starts, start = -np.inf, -np.inf, [], 0
+        expected, expected_max = [], []
+        for t, (a, b) in enumerate(zip(log_a, log_b, strict=True)):
+            h = np.logaddexp(a + h, b)
+            expected.append(h)
+            if a + running >= b:
+                running = a + running
+            else:
+                running, start = b, t
+            expected_max.append(running)
+            starts.append(start)
+        assert log_linear_scan(log_a, log_b) == pytest.approx(expected)
+        values, found = log_max_scan(log_a, log_b)
+        assert values == pytest.approx(expected_max)
+        finite = np.isfinite(values)
+        assert (found[finite] == np.array(starts)[finite]).all()
+
+
+def test_zero_probabilities_and_long_inputs():
+    grammar = load_bottle_grammar()
+    gep = GeneralizedEarleyParser(grammar)
+    sentence = "approach grasp pinch twist unpinch ungrasp move grasp twist pull".split()
+    y = np.zeros((3 * len(sentence), len(grammar.terminals)))
+    for i, symbol in enumerate(sentence):
+        y[3 * i : 3 * i + 3, grammar.terminals.index(symbol)] = 1.0
+    result = gep.parse(y, complete=True)
+    assert result.best == tuple(sentence)
+    assert result.probability == pytest.approx(EarleyParser(grammar).sentence_probability(sentence))
+    assert result.segmentation[1] == ["grasp", 3, 6]
+    rng = np.random.default_rng(1)
+    y = rng.dirichlet(np.ones(len(grammar.terminals)), size=5000)
+    result = gep.parse(y)
+    assert math.isfinite(result.log_probability) and result.probability == 0.0
+    assert sum(end - start for _, start, end in result.segmentation) == 5000
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda y: y.__setitem__((2, 1), -0.1), "row 2 has a negative or non-finite value"),
+        (lambda y: y.__setitem__((3, 0), np.nan), "row 3 has a negative or non-finite value"),
+        (lambda y: y.__setitem__((4, 4), 0.2), "row 4 sums to 1.1"),
+    ],
+)
+def test_bad_rows_are_named(change, message):
+    y = figure_matrix()
+    change(y)
+    gep = GeneralizedEarleyParser(Grammar.from_string(FIGURE_2_8))
+    with pytest.raises(ProbabilityMatrixError, match=message):
+        gep.parse(y, LABELS)
+
+
+def test_bad_columns_are_named():
+    gep = GeneralizedEarleyParser(Grammar.from_string(FIGURE_2_8))
+    with pytest.raises(ProbabilityMatrixError, match="column 4 'pul' is not a terminal"):
+        gep.parse(figure_matrix(), LABELS[:4] + ("pul",))
+    with pytest.raises(ProbabilityMatrixError, match="5 columns but 4 labels"):
+        gep.parse(figure_matrix(), LABELS[:4])
+    with pytest.raises(ProbabilityMatrixError, match="'grasp' appears twice"):
+        gep.parse(figure_matrix(), ("grasp",) + LABELS[:4])
+    with pytest.raises(ProbabilityMatrixError, match="non-empty T x K"):
+        gep.parse(np.zeros((0, 5)), LABELS)
+
+
+def test_online_planner_is_eq_2_7():
+    grammar = load_bottle_grammar()
+    planner = OnlinePlanner(grammar)
+    parser = EarleyParser(grammar)
+    rng = np.random.default_rng(3)
+    executed = []
+    while True:
+        q = dict(zip(grammar.terminals, rng.dirichlet(np.ones(len(grammar.terminals))),
+                     strict=True))  # fmt: skip
+        law = planner.next_action_distribution(q)
+        assert sum(law.values()) == pytest.approx(1.0)
+        g = parser.next_symbol_distribution(executed)
+        weights = {k: g[k] * q[k] for k in grammar.terminals}
+        total = sum(weights.values())
+        if total == 0:
+            assert law == {**{k: 0.0 for k in grammar.terminals}, END: 1.0}
+            break
+        for k in grammar.terminals:
+            assert law[k] == pytest.approx(weights[k] / total)
+        action = planner.next_action(q)
+        assert action == max(weights, key=weights.get)
+        planner.observe(action)
+        executed.append(action)
+    assert parser.sentence_probability(executed) > 0
+    matrix = planner.matrix  # executed rows one-hot, then the last (pending) haptic row
+    assert matrix.shape == (len(executed) + 1, len(grammar.terminals))
+    assert set(np.unique(matrix[:-1])) == {0.0, 1.0}
+    assert [grammar.terminals[i] for i in matrix[:-1].argmax(axis=1)] == executed
+    assert matrix[-1] == pytest.approx(list(q.values()))
+
+
+def test_online_planner_errors_and_tree():
+    planner = OnlinePlanner(Grammar.from_string(FIGURE_2_8))
+    with pytest.raises(ValueError, match="'open' is not a terminal"):
+        planner.next_action_distribution({"open": 1.0})
+    with pytest.raises(ValueError, match=r"haptic_probs\['grasp'\] = -1.0"):
+        planner.next_action_distribution({"grasp": -1.0})
+    with pytest.raises(ValueError, match="step 0: action 'push' is ungrammatical"):
+        planner.observe("push")
+    planner.observe("grasp")
+    law = planner.next_action_distribution({"push": 0.2, "pinch": 0.6, "twist": 0.2})
+    assert law["pinch"] == pytest.approx(0.4 * 0.6 / (0.4 * 0.6 + 0.6 * 0.2))
+    tree = planner.prefix_tree(depth=2)
+    current = tree.find(("grasp",))
+    assert current.kind == "executed"
+    candidates = {c.symbol: c for c in current.children}
+    assert candidates["pinch"].probability == pytest.approx(law["pinch"])
+    assert [c.symbol for c in candidates["pinch"].children] == ["twist"]
+    assert planner.matrix.shape == (2, 5)  # one executed row and the pending haptic row
+    with pytest.raises(ValueError, match="every grammatical next action has haptic probability 0"):
+        planner.next_action_distribution({"grasp": 1.0})
+    planner.reset()
+    assert planner.executed == () and planner.matrix.shape == (0, 5)
+
+
+def test_cli_parse(tmp_path, capsys):
+    grammar = tmp_path / "g.pcfg"
+    grammar.write_text(FIGURE_2_8)
+    probs = tmp_path / "p.csv"
+    rows = [",".join(LABELS)] + [",".join(str(v) for v in row) for row in figure_matrix()]
+    probs.write_text("\n".join(rows) + "\n")
+    tree = tmp_path / "tree.png"
+    assert main(["gep", "parse", "--grammar", str(grammar), "--probs", str(probs), "--json",
+                 "--tree-png", str(tree)]) == 0  # fmt: skip
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["best"] == ["grasp", "pinch", "twist"]
+    assert payload["probability"] == pytest.approx(0.032832)
+    assert payload["parsing_probability"]["grasp pinch"][2] == pytest.approx(0.1008)
+    assert payload["segmentation"][0] == ["grasp", 0, 2]
+    assert tree.stat().st_size > 0
+    bad = tmp_path / "bad.csv"
+    bad.write_text("\n".join(rows[:3] + ["0.5,0.5,0.5,0,0"]) + "\n")
+    assert main(["gep", "parse", "--grammar", str(grammar), "--probs", str(bad)]) == 2
+    assert "row 2 sums to 1.5" in capsys.readouterr().err
+    bad.write_text("grasp,open\n0.5,0.5\n")
+    assert main(["gep", "parse", "--grammar", str(grammar), "--probs", str(bad)]) == 2
+    assert "'open' is not a terminal" in capsys.readouterr().err
+    bad.write_text("grasp,push\n0.5,x\n")
+    assert main(["gep", "parse", "--grammar", str(grammar), "--probs", str(bad)]) == 2
+    assert "bad.csv:2: non-numeric" in capsys.readouterr().err

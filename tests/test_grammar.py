@@ -1,0 +1,175 @@
+"""models.grammar: the PCFG file format, validation, size, likelihood and the eq. 2.4 posterior."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from test_grammar_helpers import FIGURE_2_8, finite_grammars, language
+
+from models.grammar import (
+    END,
+    Grammar,
+    GrammarError,
+    branch_counts,
+    exact_branch_posterior,
+    grammar_posterior_model,
+    load_bottle_grammar,
+    map_grammar,
+)
+from sims.bottle.openbottle import load_sentences
+
+
+def test_reads_the_figure_grammar():
+    g = Grammar.from_string(FIGURE_2_8)
+    assert g.start == "S"
+    assert g.terminals == ("grasp", "push", "twist", "pull", "pinch")
+    assert g.nonterminals == ("S", "X")
+    assert g.or_nodes == ("X",)
+    # 2 + 3 + 3 And-children, 2 Or-branches
+    assert g.size == 10
+    assert g.node_counts() == {"and_nodes": 3, "or_nodes": 1, "terminals": 5, "rules": 3}
+    assert g.description_length(and_cost=2.0, or_cost=0.5) == 17
+
+
+def test_round_trips_through_text():
+    g = Grammar.from_string(FIGURE_2_8)
+    again = Grammar.from_string(g.to_string())
+    assert again == g
+    assert [r.probability for r in again.rules] == [1.0, 0.6, 0.4]
+
+
+def test_comments_continuations_and_double_quotes():
+    g = Grammar.from_string(
+        "# a comment\nS -> \"a\" B [0.5]  # trailing\n   | 'b' [0.5]\nB -> 'c' [1.0]\n"
+    )
+    assert [r.rhs for r in g.rules_for("S")] == [("a", "B"), ("b",)]
+
+
+@pytest.mark.parametrize(
+    "text, fragment",
+    [
+        ("S -> 'a' X [1.0]", ":1: unknown symbol 'X'"),
+        ("S -> 'a' [0.5] | 'b' [0.4]", ":1: probabilities of S's alternatives sum to 0.9"),
+        ("S -> 'a' [1.0]\nS -> 'b' [0.2]", ":1: probabilities of S's alternatives sum to 1.2"),
+        ("S -> 'a' [-0.5] | 'b' [1.5]", ":1: probability [-0.5] must be in [0, 1]"),
+        ("S -> 'a' [1.0]\nT -> 'b' 'a'", ":2: alternative of T has no [probability]"),
+        ("S -> 'a' [1.0]\nT -> 'b' [1.0]", ":2: T is unreachable"),
+        ("S -> 'a' [0.5] | T [0.5]\nT -> T 'b' [1.0]", ":2: T generates no finite sentence"),
+        ("S -> [1.0]", ":1: empty right side"),
+        ("S -> 'a' [x]", ":1: probability [x] is not a number"),
+        ("'S' -> 'a' [1.0]", ":1: expected 'Nonterminal -> ...'"),
+        ("S -> 'a' [1.0] -> 'b'", ":1: a second '->'"),
+        ("S -> S S [0.7] | 'a' [0.3]", "inconsistent grammar"),
+        ("S -> '<end>' [1.0]", ":1: terminal '<end>' is not allowed"),
+        ("", "no rules"),
+    ],
+)
+def test_invalid_grammars_name_the_line(text, fragment):
+    with pytest.raises(GrammarError) as error:
+        Grammar.from_string(text, source="g.pcfg")
+    assert fragment in str(error.value)
+    assert str(error.value).startswith("g.pcfg")
+    assert isinstance(error.value, ValueError)
+
+
+def test_from_file_names_the_path(tmp_path):
+    path = tmp_path / "bad.pcfg"
+    path.write_text("S -> 'a' [1.0]\nS -> Y [0.0]\n")
+    with pytest.raises(GrammarError, match=r"bad\.pcfg:2: unknown symbol 'Y'"):
+        Grammar.from_file(path)
+    with pytest.raises(GrammarError, match="cannot read"):
+        Grammar.from_file(tmp_path / "missing.pcfg")
+
+
+def test_inside_probability_sums_derivations_and_unit_cycles():
+    # S -> S 'a' | B | 'b'; B -> S | 'c': sentences (b|c) a^n, with a unit cycle S -> B -> S.
+    g = Grammar.from_string("S -> S 'a' [0.3] | B [0.5] | 'b' [0.2]\nB -> S [0.4] | 'c' [0.6]")
+    # p(b) = 0.2 / (1 - 0.5 * 0.4) * (1 - q) with q the left-recursion share: solve exactly.
+    # Let s(x) = p(S => x): s(b) = 0.2 + 0.2 s(b)  (through S -> B -> S), so s(b) = 0.25.
+    assert g.sentence_probability(("b",)) == pytest.approx(0.25)
+    assert g.sentence_probability(("c",)) == pytest.approx(0.5 * 0.6 / 0.8)
+    # s(b a) = 0.3 s(b) + 0.2 s(b a)  ->  s(b a) = 0.3 * 0.25 / 0.8
+    assert g.sentence_probability(("b", "a")) == pytest.approx(0.3 * 0.25 / 0.8)
+    assert g.sentence_probability(("a",)) == 0.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(finite_grammars())
+def test_inside_probabilities_match_enumeration(grammar):
+    for sentence, p in language(grammar).items():
+        assert grammar.sentence_probability(sentence) == pytest.approx(p, rel=1e-9)
+    assert sum(language(grammar).values()) == pytest.approx(1.0)
+
+
+def test_viterbi_counts_and_log_posterior():
+    g = Grammar.from_string(FIGURE_2_8)
+    corpus = ["grasp push twist pull"] * 3 + ["grasp pinch twist pull"]
+    assert g.rule_counts(corpus).tolist() == [4, 3, 1]
+    expected = 3 * math.log(0.6) + math.log(0.4)
+    assert g.log_likelihood(corpus) == pytest.approx(expected)
+    assert g.log_posterior(corpus, alpha=2.0) == pytest.approx(expected - 20.0)
+    assert g.log_likelihood(["grasp twist"]) == -math.inf
+    with pytest.raises(GrammarError, match="ungrammatical"):
+        g.viterbi_rule_counts(("grasp", "twist"))
+
+
+def test_exact_branch_posterior_and_map():
+    g = Grammar.from_string(FIGURE_2_8)
+    corpus = ["grasp push twist pull"] * 3 + ["grasp pinch twist pull"]
+    counts = branch_counts(g, corpus)
+    means, sds, maps = exact_branch_posterior(counts, concentration=2.0)
+    assert means[0] == pytest.approx([5 / 8, 3 / 8])
+    assert maps[0] == pytest.approx([4 / 6, 2 / 6])
+    assert sds[0][0] == pytest.approx(math.sqrt(5 / 8 * 3 / 8 / 9))
+    fitted = map_grammar(g, corpus, concentration=1.0)
+    assert [r.probability for r in fitted.rules] == pytest.approx([1.0, 0.75, 0.25])
+
+
+def test_nuts_agrees_with_the_conjugate_posterior():
+    from inference.diagnostics import summary_table
+    from inference.mcmc import run_nuts
+
+    g = Grammar.from_string(FIGURE_2_8)
+    corpus = ["grasp push twist pull"] * 7 + ["grasp pinch twist pull"] * 3
+    counts = branch_counts(g, corpus)
+    _, idata = run_nuts(
+        grammar_posterior_model, counts, g.size, 1.0, seed=1, num_warmup=400,
+        num_samples=1000, num_chains=2,
+    )  # fmt: skip
+    summary = summary_table(idata)
+    means, sds, _ = exact_branch_posterior(counts)
+    for k in range(2):
+        row = summary.loc[f"theta_0[{k}]"]
+        assert row["mean"] == pytest.approx(means[0][k], abs=0.02)
+        assert row["sd"] == pytest.approx(sds[0][k], abs=0.02)
+        assert row["r_hat"] < 1.02
+
+
+def test_shipped_bottle_grammar_is_the_induced_one():
+    from inference.induction import induce_grammar, sentence_list_grammar
+
+    corpus = load_sentences()
+    shipped = load_bottle_grammar()
+    assert shipped == induce_grammar(corpus, alpha=1.0).grammar
+    assert all(shipped.sentence_probability(s) > 0 for s in corpus)
+    assert shipped.size < sentence_list_grammar(corpus).size
+    assert set(shipped.terminals) == {w for s in corpus for w in s}
+    assert END not in shipped.terminals
+
+
+def test_figure_draws_and_or_nodes():
+    import matplotlib.pyplot as plt
+
+    fig = load_bottle_grammar().figure(title="bottle")
+    labels = {t.get_text() for t in fig.axes[0].texts}
+    assert {"S", "approach", "pull", "0.49"} <= labels
+    assert "And-nodes" in fig.axes[0].get_title()
+    plt.close(fig)
+
+
+def test_with_probabilities_validates():
+    g = Grammar.from_string(FIGURE_2_8)
+    with pytest.raises(GrammarError, match="sum to"):
+        g.with_probabilities([1.0, 0.5, 0.6])
+    assert np.isclose(g.with_probabilities([1.0, 0.1, 0.9]).rules[2].probability, 0.9)
