@@ -327,9 +327,9 @@ def find_executions(
         if len(found) == 3:
             return found
     missing = [s for s in ("success", "failure", "prediction") if s not in found]
-    outcomes = {"success": "a success", "failure": "a failure", "prediction": "a second success"}
+    outcomes = {"success": "success", "failure": "failure", "prediction": "second success"}
     raise StimulusError(
-        f"bottle {bottle}: no {' or '.join(outcomes[m] for m in missing)} in {max_tries} robot "
+        f"bottle {bottle}: no {' and no '.join(outcomes[m] for m in missing)} in {max_tries} robot "
         f"runs (seeds {seed}-{seed + max_tries - 1}); raise --max-tries or pick another bottle"
     )
 

@@ -1,0 +1,109 @@
+import csv
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from studies import stimuli
+
+OPENS = "approach grasp push twist unpush pull".split()  # opens bottle 2 (push-twist)
+FORGETS_PUSH = "approach grasp twist pull".split()  # the lock holds the cap
+CAMERA = (80, 60)
+STYLE = stimuli.PanelStyle(max_force=100.0, width=120, height=90)
+
+
+def alternating(seed):
+    return stimuli.scripted_chooser(OPENS if seed % 2 == 0 else FORGETS_PUSH)
+
+
+@pytest.fixture(scope="module")
+def found():
+    return stimuli.find_executions("2", 0, alternating, max_tries=4, every=40, camera_size=CAMERA)
+
+
+def test_find_executions_records_success_failure_and_a_new_success(found):
+    assert {k: (r.seed, r.success) for k, r in found.items()} == {
+        "success": (0, True), "failure": (1, False), "prediction": (2, True),
+    }  # fmt: skip
+    run = found["success"]
+    assert run.actions == OPENS and run.lock == "push"
+    assert len(run.boundaries) == len(OPENS) and run.boundaries[-1] == len(run.frames)
+    assert all(f.camera.shape == (60, 80, 3) for f in run.frames)
+    # each frame belongs to the action being executed; frame 0 is before the first action
+    assert [f.step for f in run.frames[:2]] == [-1, 0]
+    assert run.distributions[2] == {"push": 1.0}
+
+
+def test_missing_outcome_is_a_clear_error():
+    with pytest.raises(stimuli.StimulusError, match="bottle 2: no failure in 2 robot runs"):
+        stimuli.find_executions(
+            "2", 0, lambda seed: stimuli.scripted_chooser(OPENS), 2, 40, camera_size=CAMERA
+        )
+
+
+def test_panels_per_group(found):
+    renderer = stimuli.PanelRenderer(found["success"], STYLE)
+    frame = found["success"].frames[5]
+    assert renderer.panel("baseline", frame) is None
+    for group in ("symbolic", "haptic", "gep", "text"):
+        assert renderer.panel(group, frame).shape == (90, 120, 3)
+    assert (renderer.panel("text", frame) == 255).all()  # blank until the run is over
+    view = renderer.view(frame.step)
+    assert view.chosen == found["success"].actions[frame.step]
+    assert view.executed == tuple(found["success"].actions[: frame.step])
+
+
+def test_write_stimuli_gif(found, tmp_path):
+    manifest = stimuli.write_stimuli(found, tmp_path, STYLE, "gif", fps=6)
+    for group in ("baseline", "symbolic", "haptic", "gep", "text"):
+        for slot in ("success", "failure"):
+            assert (tmp_path / "familiarisation" / group / f"{slot}.gif").is_file()
+    with Image.open(tmp_path / "familiarisation" / "baseline" / "success.gif") as gif:
+        assert gif.size == CAMERA  # the baseline group sees the camera only
+    with Image.open(tmp_path / "familiarisation" / "gep" / "success.gif") as gif:
+        assert gif.size == (CAMERA[0] + STYLE.width, STYLE.height)
+    with Image.open(tmp_path / "familiarisation" / "text" / "failure.gif") as gif:
+        gif.seek(gif.n_frames - 1)
+        assert gif.info["duration"] == 1000 * stimuli.TEXT_HOLD_SECONDS
+        last = np.asarray(gif.convert("RGB"))
+        assert (last[:, CAMERA[0] :] < 100).any()  # the summary's text is up at the end
+
+    with (tmp_path / "prediction" / "questions.csv").open() as handle:
+        questions = list(csv.DictReader(handle))
+    # clip 4 (before unpush) is skipped; the last clip's answer is "nothing"
+    assert [(q["question"], q["correct_action"]) for q in questions] == [
+        ("1", "grasp"), ("2", "push"), ("3", "twist"), ("5", "pull"), ("6", "nothing"),
+    ]  # fmt: skip
+    for question in questions:
+        with Image.open(tmp_path / question["clip"]) as clip:
+            assert clip.size == CAMERA  # no panels in the prediction phase
+    header = (tmp_path / "responses_template.csv").read_text().strip()
+    assert header == "participant_id,group,trust_rating,question,chosen_action,correct_action"
+    assert len(manifest["steps"]) == len(OPENS)
+    on_disk = json.loads((tmp_path / "manifest.json").read_text())
+    assert on_disk["executions"]["failure"]["actions"] == FORGETS_PUSH
+    assert "without pushing" in on_disk["text_summaries"]["failure"]
+    assert all((tmp_path / name).exists() for name in on_disk["files"])
+
+
+def test_write_stimuli_frame_folders(found, tmp_path):
+    stimuli.write_stimuli(found, tmp_path, STYLE, "frames", fps=6, groups=("text",))
+    folder = tmp_path / "familiarisation" / "text" / "success"
+    with (folder / "durations.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == len(found["success"].frames) + 1
+    assert rows[-1]["milliseconds"] == str(1000 * stimuli.TEXT_HOLD_SECONDS)
+    assert all((folder / row["frame"]).is_file() for row in rows)
+
+
+def test_beside_pads_the_shorter_image():
+    image = stimuli.beside(np.zeros((60, 80, 3), np.uint8), np.zeros((90, 10, 3), np.uint8))
+    assert image.shape == (90, 90, 3) and (image[60:, :80] == 255).all()
+
+
+def test_bad_bottle_and_planner_are_named():
+    with pytest.raises(stimuli.StimulusError, match="unknown bottle '9'"):
+        stimuli.make_stimuli(bottle="9")
+    with pytest.raises(stimuli.StimulusError, match="--planner 'random'"):
+        stimuli.resolve_planner("random")
