@@ -155,3 +155,16 @@ def rollout(
         unknown &= ~windows[position]
     tiles += [position] * (n_steps - len(tiles))  # a stuck or arrived scout stays put
     return np.asarray(tiles, dtype=np.intp)
+
+
+def subgoal_target(state: GameState, scout: int, subgoal: int) -> int | None:
+    """The tile scout ``scout`` is heading for under ``subgoal`` (None when it cannot move)."""
+    config = state.config
+    near, _, windows_f = geometry(config.size, config.sensing_radius)
+    view = state.observed_tiles()
+    targets = subgoal_targets(
+        subgoal, view, state.investigated, state.collected, ~state.known, windows_f,
+        config.destination,
+    )  # fmt: skip
+    path = path_to_nearest(view != OBSTACLE, int(state.positions[scout]), targets, near)
+    return path[-1] if path else None

@@ -1,0 +1,144 @@
+"""Online explanation choice: jitted HMM forward filter, expected score (eq. 4.8-4.11), eq. 4.7.
+
+The forward filter is written by hand with ``jax.lax.scan`` (numpyro 0.22's infer_discrete
+does not work with scan); its log marginal likelihood is checked in the tests against the
+enumerated numpyro model ``models.explanation.explanation_hmm``. Fitting that model to logged
+sequences is MAP by SVI with TraceEnum_ELBO, which sums the utility state out with funsor.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.scipy.special import logsumexp
+
+from models.explanation import (
+    SCORES,
+    UtilityHMM,
+    explanation_hmm,
+    log_emission,
+    log_transition,
+)
+
+
+@jax.jit
+def _filter(initial, log_k, log_f, scores, length):
+    """Normalised alpha_t (eq. 4.10) and log p(ss_{1:T}) for one sequence."""
+
+    def step(carry, xs):
+        log_alpha, log_z = carry
+        t, log_k_t, log_f_t, score_t = xs
+        predicted = jnp.where(
+            t == 0, jnp.log(initial), logsumexp(log_alpha[:, None] + log_k_t, axis=0)
+        )  # eq. 4.9
+        joint = predicted + log_f_t[:, score_t]  # eq. 4.10 before normalising
+        norm = logsumexp(joint)
+        valid = t < length
+        log_alpha = jnp.where(valid, joint - norm, log_alpha)
+        return (log_alpha, log_z + jnp.where(valid, norm, 0.0)), log_alpha
+
+    n_states = initial.shape[0]
+    start = (jnp.full(n_states, -jnp.log(n_states)), 0.0)
+    xs = (jnp.arange(scores.shape[0]), log_k, log_f, scores)
+    (_, log_z), log_alphas = jax.lax.scan(step, start, xs)
+    return log_alphas, log_z
+
+
+def _sequence_arrays(params, attributes, common_mind):
+    attributes = jnp.asarray(attributes, dtype=jnp.float32)
+    previous = jnp.concatenate([jnp.zeros_like(attributes[..., :1, :]), attributes[..., :-1, :]], -2)
+    log_k = log_transition(params, previous, jnp.asarray(common_mind, dtype=jnp.float32))
+    return log_k, log_emission(params, attributes)
+
+
+def forward_filter(params: UtilityHMM, attributes, common_mind, scores, lengths=None):
+    """alpha_t for every step and the log marginal likelihood of each sequence.
+
+    ``attributes`` (N, T, A), ``common_mind`` (N, T), ``scores`` (N, T) ss - 1, ``lengths``
+    (N,) or None for full length. Returns ``(alphas (N, T, V), log_likelihood (N,))``.
+    """
+    scores = jnp.asarray(scores, dtype=jnp.int32)
+    n, t_max = scores.shape
+    lengths = jnp.full(n, t_max) if lengths is None else jnp.asarray(lengths)
+    log_k, log_f = _sequence_arrays(params, attributes, common_mind)
+    initial = jnp.asarray(params.initial, dtype=jnp.float32)
+    log_alphas, log_z = jax.vmap(_filter, in_axes=(None, 0, 0, 0, 0))(
+        initial, log_k, log_f, scores, lengths
+    )
+    return np.exp(np.asarray(log_alphas)), np.asarray(log_z)
+
+
+class ExplanationChooser:
+    """Algorithm 2: keeps alpha_t of one commander and picks each round's explanation (eq. 4.7).
+
+    ``candidates`` (C, A) attribute vectors, ``costs`` (C,), ``cost_weight`` lambda_c.
+    """
+
+    def __init__(self, params: UtilityHMM, candidates, costs, cost_weight: float):
+        self.params = params
+        self.candidates = np.asarray(candidates, dtype=float)
+        self.costs = np.asarray(costs, dtype=float)
+        if self.costs.shape != (self.candidates.shape[0],):
+            raise ValueError(f"need one cost per candidate, got {self.costs.shape}")
+        self.cost_weight = cost_weight
+        self.alpha = None  # p(v_{t-1} | history); None before the first score
+        self.previous = np.zeros(self.candidates.shape[1])
+        self._log_f = np.asarray(log_emission(params, jnp.asarray(self.candidates)))  # (C,V,S)
+
+    def predicted_state(self, common_mind: float) -> np.ndarray:
+        """p(v_t | ss_{1:t-1}, a^E_{1:t-1}, o_{1:t}) of eq. 4.9."""
+        if self.alpha is None:
+            return np.asarray(self.params.initial)
+        k = np.exp(np.asarray(log_transition(self.params, self.previous, common_mind)))
+        return self.alpha @ k
+
+    def expected_scores(self, common_mind: float) -> np.ndarray:
+        """E[ss(a^E)] of eq. 4.8 / 4.11 for every candidate."""
+        p_score = np.einsum("v,cvs->cs", self.predicted_state(common_mind), np.exp(self._log_f))
+        return p_score @ np.asarray(SCORES, dtype=float)
+
+    def choose(self, common_mind: float) -> int:
+        """eq. 4.7: argmax of expected score minus lambda_c cost (index into candidates)."""
+        return int(np.argmax(self.expected_scores(common_mind) - self.cost_weight * self.costs))
+
+    def observe(self, index: int, score: int, common_mind: float) -> None:
+        """Fold the commander's score ss (1..5) of candidate ``index`` into alpha (eq. 4.10)."""
+        if score not in SCORES:
+            raise ValueError(f"satisfaction score must be one of {SCORES}, got {score!r}")
+        joint = self.predicted_state(common_mind) * np.exp(self._log_f[index, :, score - 1])
+        self.alpha = joint / joint.sum()
+        self.previous = self.candidates[index]
+
+
+def fit_utility_hmm(attributes, common_mind, scores, lengths, seed: int = 0, steps: int = 1500):
+    """MAP fit of the HMM parameters to logged sequences (SVI, AutoDelta, TraceEnum_ELBO).
+
+    Returns ``(UtilityHMM, final loss)``; the loss is the negative log joint at the MAP.
+    """
+    from numpyro.handlers import block
+    from numpyro.infer import SVI, TraceEnum_ELBO
+    from numpyro.infer.autoguide import AutoDelta
+    from numpyro.infer.initialization import init_to_sample
+    from numpyro.optim import Adam
+
+    from models.explanation import UtilityHMMArrays
+
+    data = (
+        jnp.asarray(attributes, dtype=jnp.float32), jnp.asarray(common_mind, dtype=jnp.float32),
+        jnp.asarray(scores, dtype=jnp.int32), jnp.asarray(lengths),
+    )  # fmt: skip
+    # A random start breaks the symmetry between utility states (a median start would not).
+    guide = AutoDelta(block(explanation_hmm, hide=["utility"]), init_loc_fn=init_to_sample)
+    svi = SVI(explanation_hmm, guide, Adam(0.05), TraceEnum_ELBO())
+    result = svi.run(jax.random.PRNGKey(seed), steps, *data, progress_bar=False)
+    median = guide.median(result.params)
+    cut_base, gaps = median["cut_base"], median["cut_gaps"]
+    arrays = UtilityHMMArrays(
+        initial=median["initial"], transition=median["transition"], drift=median["drift"],
+        weights=median["weights"], bias=median["bias"],
+        cutpoints=jnp.concatenate([cut_base[None], cut_base + jnp.cumsum(gaps)]),
+    )  # fmt: skip
+    fitted = UtilityHMM(**{k: np.asarray(v, dtype=float) for k, v in vars(arrays).items()})
+    return fitted, float(result.losses[-1])
+
