@@ -130,8 +130,196 @@ def run_analyze(args) -> int:
     return 0
 
 
+# --- train: the embodied haptic model on real and on simulated data --------------------------
+
+
+def _positive(value: int, option: str) -> int:
+    if value < 1:
+        raise UsageError(f"{option} must be at least 1, got {value}")
+    return value
+
+
+def configure_train(parser):
+    parser.add_argument(
+        "--epochs", type=int, default=150, help="training epochs (default 150, table 2.4)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    parser.add_argument(
+        "--glove-size",
+        type=int,
+        default=80,
+        metavar="N",
+        help="size of the simulated glove vector (26 force + N-26 pose; default 80)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        metavar="PATH",
+        help="where to save the simulated-data model's weights (default: the user cache, "
+        "$HOWWHY_HAPTIC_WEIGHTS or ~/.cache/howwhy/haptic-sim.pt, which `bottle study` reads)",
+    )
+    parser.add_argument("--skip-real", action="store_true", help="do not train on the real data")
+    parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
+
+
+def run_train(args) -> int:
+    from inference.planners import default_haptic_weights
+    from studies import bottle_robot
+
+    _positive(args.epochs, "--epochs")
+    if args.glove_size <= 26:
+        raise UsageError(f"--glove-size must exceed the 26 force sensors, got {args.glove_size}")
+    out = args.out or default_haptic_weights()
+    report = {}
+    if not args.skip_real:
+        report["real"] = bottle_robot.evaluate_real_haptic(seed=args.seed, epochs=args.epochs)
+    model, history, info = bottle_robot.train_simulated_haptic(
+        seed=args.seed, epochs=args.epochs, glove_size=args.glove_size
+    )
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        model.save(out)
+    except OSError as error:
+        raise UsageError(f"--out {out}: cannot write ({error.strerror})") from None
+    report["simulated"] = {**info, "weights": str(out)}
+    if args.json:
+        json.dump(report, sys.stdout, indent=2, allow_nan=False)
+        print()
+        return 0
+    if "real" in report:
+        real = report["real"]
+        base = real["baselines"]
+        print(
+            "real OpenBottle data: held-out next-action accuracy "
+            f"{real['next_action_accuracy']:.3f} (majority {base['majority_class']:.3f},"
+            f" current-action only {base['current_action_only']:.3f}); held-out "
+            f"Baxter run {real['robot_next_action_accuracy']:.3f} (current-action only "
+            f"{real['robot_baselines']['current_action_only']:.3f}); reconstruction error "
+            f"{real['reconstruction_error']:.2f} vs {real['reconstruction_error_train_mean']:.2f}"
+            " for the training mean"
+        )
+    print(
+        f"SIMULATED demonstrations: {info['demonstrations']} demonstrations, "
+        f"{info['robot_executions']} robot replays; training next-action accuracy "
+        f"{info['train_next_action_accuracy']:.3f}; weights in {out}"
+    )
+    return 0
+
+
+# --- study: every bottle x planner, success rates, chi-square (section 2.4.1) ---------------
+
+
+def _names(text: str, known, option: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in names if n not in known]
+    if unknown or not names:
+        raise UsageError(f"{option}: {', '.join(unknown) or 'empty'} not in {', '.join(known)}")
+    return list(dict.fromkeys(names))
+
+
+def configure_study(parser):
+    parser.add_argument(
+        "--runs", type=int, default=31, help="runs per bottle and planner (default 31)"
+    )
+    parser.add_argument(
+        "--bottles", default="1,2,3,4,5", help="comma-separated bottles 1-7 (default 1,2,3,4,5)"
+    )
+    parser.add_argument(
+        "--planners", default="symbolic,haptic,gep", help="comma-separated planners (default all)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    parser.add_argument(
+        "--weights",
+        type=Path,
+        metavar="PATH",
+        help="haptic model weights (default: the `bottle train` cache; trained there if absent)",
+    )
+    parser.add_argument(
+        "--epochs", type=int, default=150, help="epochs if the haptic model must be trained"
+    )
+    parser.add_argument(
+        "--max-actions", type=int, default=20, metavar="N", help="action limit per run (20)"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=None, help="worker processes (default: one per core)"
+    )
+    parser.add_argument(
+        "--out", type=Path, metavar="DIR", help="write every run (actions, forces, outcome) here"
+    )
+    parser.add_argument("--json", action="store_true", help="print success rates and chi2 as JSON")
+
+
+def run_study(args) -> int:
+    from inference.planners import PLANNER_NAMES, default_haptic_weights
+    from sims.bottle.bottles import BOTTLES
+    from studies import atomic, bottle_robot
+    from studies.executor import LocalExecutor
+
+    _positive(args.runs, "--runs")
+    _positive(args.max_actions, "--max-actions")
+    bottles = _names(args.bottles, tuple(BOTTLES), "--bottles")
+    planners = _names(args.planners, PLANNER_NAMES, "--planners")
+    weights = args.weights or default_haptic_weights()
+    if args.weights and not weights.exists():
+        raise UsageError(f"--weights {weights}: no such file")
+    if not weights.exists() and set(planners) - {"symbolic"}:
+        print(f"training the haptic model ({args.epochs} epochs) into {weights}", file=sys.stderr)
+        model, _, _ = bottle_robot.train_simulated_haptic(seed=args.seed, epochs=args.epochs)
+        weights.parent.mkdir(parents=True, exist_ok=True)
+        model.save(weights)
+    try:
+        executor = LocalExecutor(args.workers)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+
+    def run_units(fn, arguments):
+        keys = list(arguments)
+        results = {}
+        for index, result in executor.run(fn, (arguments[k] for k in keys)):
+            results[keys[index]] = result
+            if args.out:
+                atomic.write_json(args.out / "runs" / f"{keys[index]}.json", result)
+        return {k: results[k] for k in keys}
+
+    try:
+        episodes = bottle_robot.run_matrix(
+            bottles, planners, args.runs, args.seed, str(weights), run_units, args.max_actions
+        )
+    except ValueError as error:
+        raise UsageError(f"--weights {weights}: {error}") from None
+    finally:
+        executor.close()
+    rates = bottle_robot.success_rates(episodes)
+    tests = bottle_robot.chi_square_tests(episodes, [b for b in bottles if b in "12345"])
+    payload = {"data": "simulated", "runs": args.runs, "success": rates, "chi2": tests}
+    if args.out:
+        atomic.write_json(args.out / "summary.json", payload)
+    if args.json:
+        json.dump(payload, sys.stdout, indent=2, allow_nan=False)
+        print()
+        return 0
+    print(f"SIMULATED success rates over {args.runs} runs:")
+    print("planner   " + "".join(f"bottle {b:>3}" for b in bottles))
+    for planner in planners:
+        print(f"{planner:9s} " + "".join(f"{rates[planner][b]:10.2f}" for b in bottles))
+    for name, test in tests.items():
+        print(f"{name}: chi2({test['dof']}) = {test['chi2']:.3f}, p = {test['p']:.4g}")
+    return 0
+
+
 # name -> (one-line help, configure(parser), run(args)); one entry per `howwhy bottle` subcommand.
 SUBCOMMANDS = {
+    "train": (
+        "train the embodied haptic model (tables 2.1-2.4) on the real OpenBottle data and on "
+        "simulated demonstrations",
+        configure_train,
+        run_train,
+    ),
+    "study": (
+        "robot study: every bottle x planner (symbolic, haptic, GEP), success rates, chi-square",
+        configure_study,
+        run_study,
+    ),
     "stimuli": (
         "render the trust study's stimuli: success/failure videos with each group's panel, "
         "prediction clips",

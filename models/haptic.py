@@ -1,0 +1,316 @@
+"""The embodied haptic model (section 2.2.1): autoencoder, embodiment mapping, action predictor.
+
+- :class:`Autoencoder` (table 2.1): human post-condition s_h -> 8-d human embedding z_h -> s'_h,
+  trained on L_reconstruct = 1/2 (s'_h - s_h)^2 (eq. 2.2).
+- :class:`EmbodimentMapping` (table 2.2): robot forces (3) and gripper position (1), each through
+  its own Linear to 128 and a ReLU, concatenated (the text's 256-d latent), then Linear to the
+  8-d imagined human embedding z_r.
+- :class:`ActionPredictor` (table 2.3): z (8) and the current action's one-hot each through a
+  Linear to 64 and a ReLU, concatenated (128), then Linear to the next-action logits.
+- Training (eq. 2.3, two steps per batch): (i) the autoencoder on eq. 2.2; (ii) mapping and
+  predictor jointly on L_planning = L_mapping + beta * L_prediction with L_mapping =
+  1/2 (z_r - z_h)^2, z_h the (fixed) embedding of a human post-condition of the same action,
+  and L_prediction the cross-entropy of the predicted next action. Table 2.4 defaults.
+- The robot's next-action distribution p(a_{t+1} | f_t, a_t) (eq. 2.1) is
+  ``softmax(predictor(mapping(f_t), a_t))``.
+
+Choices the text leaves open, stated here: inputs are standardised with the training set's mean
+and standard deviation (stored in the weights); the embedding is the 8-unit layer before its
+ReLU; the current action -1 means "nothing done yet" and is an all-zero one-hot; Adam is the
+optimiser; next-action label -1 ("no next action recorded") is left out of L_prediction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+EMBEDDING = 8
+
+
+@dataclass(frozen=True)
+class HapticConfig:
+    """Sizes and training settings; defaults are tables 2.1-2.4 (input size 80, 10 actions)."""
+
+    input_size: int = 80
+    actions: int = 10
+    embedding: int = EMBEDDING
+    mapping_hidden: int = 128
+    predictor_hidden: int = 64
+    learning_rate: float = 5e-5  # table 2.4
+    beta: float = 1.0  # table 2.4
+    batch_size: int = 16  # table 2.4
+    epochs: int = 150  # table 2.4
+    action_names: tuple[str, ...] = ()  # names of the action indices (optional)
+
+    def __post_init__(self):
+        object.__setattr__(self, "action_names", tuple(self.action_names))
+        if self.action_names and len(self.action_names) != self.actions:
+            raise ValueError(
+                f"HapticConfig: {len(self.action_names)} action names for {self.actions} actions"
+            )
+        for name in ("input_size", "actions", "embedding", "batch_size"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"HapticConfig.{name} must be at least 1")
+        if self.epochs < 0 or self.learning_rate <= 0 or self.beta < 0:
+            raise ValueError("HapticConfig: epochs >= 0, learning_rate > 0 and beta >= 0")
+
+
+class _Standardise(nn.Module):
+    def __init__(self, size: int):
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(size))
+        self.register_buffer("scale", torch.ones(size))
+
+    def fit(self, x: torch.Tensor) -> None:
+        self.mean.copy_(x.mean(dim=0))
+        self.scale.copy_(x.std(dim=0).clamp_min(1e-6))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.mean) / self.scale
+
+
+class Autoencoder(nn.Module):
+    """Table 2.1: input -> 64 -> 16 -> 8 -> 16 -> 64 -> input, ReLU between layers."""
+
+    def __init__(self, input_size: int = 80, embedding: int = EMBEDDING):
+        super().__init__()
+        self.standardise = _Standardise(input_size)
+        self.encoder = nn.Sequential(
+            nn.Linear(input_size, 64), nn.ReLU(), nn.Linear(64, 16), nn.ReLU(),
+            nn.Linear(16, embedding),
+        )  # fmt: skip
+        self.decoder = nn.Sequential(
+            nn.ReLU(), nn.Linear(embedding, 16), nn.ReLU(), nn.Linear(16, 64), nn.ReLU(),
+            nn.Linear(64, input_size),
+        )  # fmt: skip
+
+    def encode(self, s_h: torch.Tensor) -> torch.Tensor:
+        return self.encoder(self.standardise(s_h))
+
+    def forward(self, s_h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(reconstruction in standardised units, embedding z_h)."""
+        z = self.encode(s_h)
+        return self.decoder(z), z
+
+    def reconstruction_loss(self, s_h: torch.Tensor) -> torch.Tensor:
+        """Eq. 2.2, 1/2 (s'_h - s_h)^2, summed over features and averaged over the batch."""
+        reconstruction, _ = self(s_h)
+        return 0.5 * ((reconstruction - self.standardise(s_h)) ** 2).sum(dim=1).mean()
+
+
+class EmbodimentMapping(nn.Module):
+    """Table 2.2: force (3) and gripper position (1) -> 128 + 128 -> z_r (8)."""
+
+    def __init__(self, force_size: int = 3, position_size: int = 1, hidden: int = 128,
+                 embedding: int = EMBEDDING):  # fmt: skip
+        super().__init__()
+        self.force_size, self.position_size = force_size, position_size
+        self.standardise = _Standardise(position_size + force_size)
+        self.force = nn.Sequential(nn.Linear(force_size, hidden), nn.ReLU())
+        self.position = nn.Sequential(nn.Linear(position_size, hidden), nn.ReLU())
+        self.out = nn.Linear(2 * hidden, embedding)
+
+    def forward(self, robot_post: torch.Tensor) -> torch.Tensor:
+        """``robot_post`` is (n, position + force): [opening, fx, fy, fz] as the robot records."""
+        x = self.standardise(robot_post)
+        position, force = x[:, : self.position_size], x[:, self.position_size :]
+        return self.out(torch.cat([self.force(force), self.position(position)], dim=1))
+
+
+class ActionPredictor(nn.Module):
+    """Table 2.3: z (8) and current-action one-hot -> 64 + 64 -> next-action logits."""
+
+    def __init__(self, actions: int = 10, embedding: int = EMBEDDING, hidden: int = 64):
+        super().__init__()
+        self.actions = actions
+        self.embedding = nn.Sequential(nn.Linear(embedding, hidden), nn.ReLU())
+        self.action = nn.Sequential(nn.Linear(actions, hidden), nn.ReLU())
+        self.out = nn.Linear(2 * hidden, actions)
+
+    def one_hot(self, current: torch.Tensor) -> torch.Tensor:
+        """One-hot rows; -1 ("nothing done yet") gives an all-zero row."""
+        hot = torch.zeros(len(current), self.actions)
+        valid = current >= 0
+        hot[valid, current[valid]] = 1.0
+        return hot
+
+    def forward(self, z: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
+        return self.out(torch.cat([self.embedding(z), self.action(self.one_hot(current))], dim=1))
+
+
+@dataclass
+class HapticData:
+    """Training arrays. Human: post-conditions (n, input_size), their action and the next
+    action (indices; -1 = none). Robot: post-conditions (m, 4) and their action. Without keys a
+    robot sample is paired with any human sample of the same action (section 2.2.1)."""
+
+    human_post: np.ndarray
+    human_action: np.ndarray
+    human_next: np.ndarray
+    robot_post: np.ndarray
+    robot_action: np.ndarray
+    # Optional pairing keys: a robot sample is paired only with human samples of the same action
+    # and the same key (for example the same step of the same sentence on the same bottle).
+    human_key: np.ndarray | None = None
+    robot_key: np.ndarray | None = None
+
+    def check(self, config: HapticConfig) -> None:
+        n = len(self.human_post)
+        if self.human_post.ndim != 2 or self.human_post.shape[1] != config.input_size:
+            raise ValueError(
+                f"human_post has shape {self.human_post.shape}, expected (n, {config.input_size})"
+            )
+        if len(self.human_action) != n or len(self.human_next) != n:
+            raise ValueError("human_post, human_action and human_next differ in length")
+        if self.robot_post.ndim != 2 or self.robot_post.shape[1] != 4:
+            raise ValueError(f"robot_post has shape {self.robot_post.shape}, expected (m, 4)")
+        if len(self.robot_action) != len(self.robot_post):
+            raise ValueError("robot_post and robot_action differ in length")
+        for name in ("human_action", "human_next", "robot_action"):
+            values = getattr(self, name)
+            bad = np.flatnonzero((values < -1) | (values >= config.actions))
+            if len(bad):
+                raise ValueError(
+                    f"{name}[{bad[0]}] = {values[bad[0]]} is not an action index in "
+                    f"[-1, {config.actions})"
+                )
+        for name in ("human_post", "robot_post"):
+            if not np.isfinite(getattr(self, name)).all():
+                raise ValueError(f"{name} has non-finite values")
+
+
+class HapticModel(nn.Module):
+    """The three networks together, with eq. 2.1 as :meth:`next_action_probabilities`."""
+
+    def __init__(self, config: HapticConfig | None = None):
+        super().__init__()
+        self.config = config or HapticConfig()
+        c = self.config
+        self.autoencoder = Autoencoder(c.input_size, c.embedding)
+        self.mapping = EmbodimentMapping(hidden=c.mapping_hidden, embedding=c.embedding)
+        self.predictor = ActionPredictor(c.actions, c.embedding, c.predictor_hidden)
+
+    @torch.no_grad()
+    def next_action_probabilities(self, robot_post, current) -> np.ndarray:
+        """Eq. 2.1: p(a_{t+1} | f_t, a_t) for robot post-conditions (n, 4) or one (4,)."""
+        post = torch.as_tensor(np.atleast_2d(robot_post), dtype=torch.float32)
+        current = torch.as_tensor(np.atleast_1d(current), dtype=torch.long)
+        logits = self.predictor(self.mapping(post), current)
+        probs = torch.softmax(logits, dim=1).numpy()
+        return probs[0] if np.ndim(robot_post) == 1 else probs
+
+    @torch.no_grad()
+    def human_next_action_probabilities(self, human_post, current) -> np.ndarray:
+        """The predictor on human embeddings: p(a_{t+1} | z_h(s_h), a_t)."""
+        post = torch.as_tensor(np.atleast_2d(human_post), dtype=torch.float32)
+        current = torch.as_tensor(np.atleast_1d(current), dtype=torch.long)
+        return torch.softmax(self.predictor(self.autoencoder.encode(post), current), 1).numpy()
+
+    @torch.no_grad()
+    def reconstruction_error(self, human_post) -> float:
+        """Mean eq. 2.2 loss per sample (standardised units)."""
+        post = torch.as_tensor(np.atleast_2d(human_post), dtype=torch.float32)
+        return float(self.autoencoder.reconstruction_loss(post))
+
+    def save(self, path: str | Path) -> None:
+        torch.save({"config": asdict(self.config), "state": self.state_dict()}, Path(path))
+
+    @classmethod
+    def load(cls, path: str | Path) -> HapticModel:
+        """Load weights saved by :meth:`save` (``weights_only=True``: no pickled code runs)."""
+        try:
+            saved = torch.load(Path(path), weights_only=True)
+            model = cls(HapticConfig(**saved["config"]))
+            model.load_state_dict(saved["state"])
+        except (KeyError, TypeError, RuntimeError, OSError) as error:
+            raise ValueError(f"{path}: not a haptic model weights file ({error})") from None
+        model.eval()
+        return model
+
+
+def _pairing_pools(data: HapticData) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Per robot sample, the group of human samples it may be paired with (same action, key)."""
+    use_keys = data.human_key is not None and data.robot_key is not None
+    human_key = data.human_key if use_keys else np.zeros(len(data.human_action), dtype=int)
+    robot_key = data.robot_key if use_keys else np.zeros(len(data.robot_action), dtype=int)
+    groups: dict[tuple[int, int], int] = {}
+    pools: list[np.ndarray] = []
+    robot_group = np.empty(len(data.robot_action), dtype=int)
+    for i, (action, key) in enumerate(zip(data.robot_action, robot_key, strict=True)):
+        pair = (int(action), int(key))
+        if pair not in groups:
+            pool = np.flatnonzero((data.human_action == action) & (human_key == key))
+            if not len(pool):
+                raise ValueError(
+                    f"robot sample {i} (action {action}, key {key}) has no human "
+                    "post-condition of the same action to pair with"
+                )
+            groups[pair] = len(pools)
+            pools.append(pool)
+        robot_group[i] = groups[pair]
+    return robot_group, pools
+
+
+def train_haptic_model(
+    data: HapticData, config: HapticConfig | None = None, seed: int = 0
+) -> tuple[HapticModel, list[dict[str, float]]]:
+    """Train with the two-step scheme of eq. 2.2-2.3; returns the model and per-epoch losses."""
+    config = config or HapticConfig()
+    data.check(config)
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    model = HapticModel(config)
+    human = torch.as_tensor(data.human_post, dtype=torch.float32)
+    robot = torch.as_tensor(data.robot_post, dtype=torch.float32)
+    human_action = torch.as_tensor(data.human_action, dtype=torch.long)
+    human_next = torch.as_tensor(data.human_next, dtype=torch.long)
+    robot_group, pools = _pairing_pools(data)
+    model.autoencoder.standardise.fit(human)
+    model.mapping.standardise.fit(robot)
+    reconstruct_opt = torch.optim.Adam(model.autoencoder.parameters(), lr=config.learning_rate)
+    planning_opt = torch.optim.Adam(
+        [*model.mapping.parameters(), *model.predictor.parameters()], lr=config.learning_rate
+    )
+    cross_entropy = nn.CrossEntropyLoss(ignore_index=-1)
+    n, m = len(human), len(robot)
+    batches = max(1, -(-n // config.batch_size))
+    history = []
+    for _ in range(config.epochs):
+        order = rng.permutation(n)
+        robot_order = rng.integers(0, m, size=batches * config.batch_size)
+        totals = np.zeros(3)
+        for b in range(batches):
+            rows = torch.as_tensor(order[b * config.batch_size : (b + 1) * config.batch_size])
+            # (i) eq. 2.2 on the autoencoder alone.
+            loss = model.autoencoder.reconstruction_loss(human[rows])
+            reconstruct_opt.zero_grad()
+            loss.backward()
+            reconstruct_opt.step()
+            # (ii) eq. 2.3 on mapping + predictor; z_h is a fixed target here.
+            robot_rows = robot_order[b * config.batch_size : (b + 1) * config.batch_size]
+            partners = [rng.choice(pools[group]) for group in robot_group[robot_rows]]
+            with torch.no_grad():
+                z_target = model.autoencoder.encode(human[torch.as_tensor(partners)])
+                z_human = model.autoencoder.encode(human[rows])
+            z_robot = model.mapping(robot[torch.as_tensor(robot_rows)])
+            mapping_loss = 0.5 * ((z_robot - z_target) ** 2).sum(dim=1).mean()
+            keep = human_next[rows] >= 0
+            prediction_loss = (
+                cross_entropy(model.predictor(z_human, human_action[rows]), human_next[rows])
+                if bool(keep.any())
+                else torch.zeros(())
+            )
+            planning = mapping_loss + config.beta * prediction_loss
+            planning_opt.zero_grad()
+            planning.backward()
+            planning_opt.step()
+            totals += [loss.item(), mapping_loss.item(), prediction_loss.item()]
+        totals /= batches
+        history.append({"reconstruct": totals[0], "mapping": totals[1], "prediction": totals[2]})
+    model.eval()
+    return model, history
