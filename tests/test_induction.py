@@ -1,0 +1,120 @@
+"""inference.induction: greedy And-Or fragment pursuit (eq. 2.4) and `howwhy grammar`."""
+
+import json
+
+import pytest
+
+from inference.induction import (
+    CorpusError,
+    induce_grammar,
+    leave_one_out,
+    read_corpus,
+    sentence_list_grammar,
+)
+from models.grammar import Grammar
+from sims.bottle.openbottle import DATA_DIR, load_sentences
+from studies.cli import main
+
+TOY = ["go a x b c d"] * 3 + ["go a y b c d"] * 2 + ["stop a x b c d"] * 2 + ["stop a y b c d"]
+
+
+def split(corpus):
+    return [tuple(s.split()) for s in corpus]
+
+
+def test_sentence_list_grammar_lists_every_sentence():
+    g = sentence_list_grammar(split(TOY))
+    assert len(g.rules) == 4
+    assert g.sentence_probability(tuple("go a x b c d".split())) == pytest.approx(3 / 8)
+    assert g.size == 4 * 6 + 4
+
+
+def test_fragments_compress_and_keep_every_sentence():
+    corpus = split(TOY)
+    result = induce_grammar(corpus, alpha=1.0)
+    before, after = result.summary(corpus)["initial"], result.summary(corpus)["induced"]
+    assert after["size"] < before["size"]
+    assert after["log_posterior"] > before["log_posterior"]
+    assert all(result.grammar.sentence_probability(s) > 0 for s in corpus)
+    posteriors = [s.log_posterior for s in result.steps]
+    assert posteriors == sorted(posteriors) and all(s.gain > 0 for s in result.steps)
+    # the search's own bookkeeping of |G| is the grammar's description length
+    assert result.steps[-1].size == result.grammar.size
+    assert result.steps[-1].log_likelihood <= after["log_likelihood"] + 1e-9
+    # Or-nodes over go | stop and x | y generalise to a sentence never seen
+    assert result.grammar.or_nodes
+    unseen = split(TOY[:-1])
+    assert induce_grammar(unseen, 1.0).grammar.sentence_probability(corpus[-1]) > 0
+
+
+def test_alpha_zero_keeps_the_sentence_list():
+    corpus = split(TOY)
+    result = induce_grammar(corpus, alpha=0.0)
+    assert result.grammar == sentence_list_grammar(corpus, source="<induced>")
+    assert not result.steps
+    with pytest.raises(ValueError, match="alpha must be a non-negative number"):
+        induce_grammar(corpus, alpha=-1.0)
+
+
+def test_larger_alpha_never_gives_a_larger_grammar():
+    corpus = load_sentences()
+    sizes = [induce_grammar(corpus, alpha).grammar.size for alpha in (0.25, 1.0, 4.0)]
+    assert sizes == sorted(sizes, reverse=True)
+
+
+def test_openbottle_induction():
+    corpus = load_sentences()
+    result = induce_grammar(corpus, alpha=1.0)
+    assert len(corpus) == 65
+    assert all(result.grammar.sentence_probability(s) > 0 for s in corpus)
+    assert result.grammar.size < result.initial.size
+    Grammar.from_string(result.grammar.to_string())  # writes a valid file
+
+
+def test_leave_one_out():
+    corpus = split(TOY)
+    held = leave_one_out(corpus, alpha=1.0)
+    assert held["sentences"] == len(corpus) == len(held["per_sentence"])
+    # "stop a y b c d" occurs once: without it the sentence list cannot generate it
+    baseline = leave_one_out(corpus, alpha=0.0)
+    assert baseline["zero_probability"] >= 1
+    assert held["zero_probability"] <= baseline["zero_probability"]
+
+
+def test_read_corpus_errors(tmp_path):
+    path = tmp_path / "c.txt"
+    path.write_text("a b\n\n# comment\nb 'c'\n")
+    with pytest.raises(CorpusError, match=r"c\.txt:4: \"'c'\" cannot be an action symbol"):
+        read_corpus(path)
+    path.write_text("\n# nothing\n")
+    with pytest.raises(CorpusError, match="no sentences"):
+        read_corpus(path)
+    path.write_text("a b  # trailing comment\nb a\n")
+    assert read_corpus(path) == [("a", "b"), ("b", "a")]
+
+
+def test_cli_induce_prefix_render(tmp_path, capsys):
+    out, png = tmp_path / "g.pcfg", tmp_path / "g.png"
+    corpus = DATA_DIR / "sentences_labeled.txt"
+    assert main(["grammar", "induce", "--corpus", str(corpus), "--alpha", "1",
+                 "--out", str(out), "--png", str(png)]) == 0  # fmt: skip
+    text = capsys.readouterr().out
+    assert "before (sentence list)" in text and "|G| = 86" in text and "log posterior" in text
+    assert Grammar.from_file(out).size < 86 and png.stat().st_size > 0
+    assert main(["grammar", "prefix", "--grammar", str(out), "--sentence",
+                 "approach grasp", "--json"]) == 0  # fmt: skip
+    payload = json.loads(capsys.readouterr().out)
+    assert set(payload) == {"prefix_probability", "sentence_probability", "next"}
+    assert payload["prefix_probability"] == pytest.approx(1.0)
+    assert sum(payload["next"].values()) == pytest.approx(1.0)
+    assert payload["next"]["push"] > payload["next"]["pinch"] > 0
+    assert main(["grammar", "prefix", "--sentence", "pull", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["next"] is None
+    assert main(["grammar", "prefix", "--sentence", "grasp opn"]) == 2
+    assert "'opn' at position 1" in capsys.readouterr().err
+    bad = tmp_path / "bad.pcfg"
+    bad.write_text("S -> 'a' [0.5]\n")
+    assert main(["grammar", "render", "--grammar", str(bad), "--out", str(png)]) == 2
+    assert "bad.pcfg:1" in capsys.readouterr().err
+    assert main(["grammar", "induce", "--corpus", str(tmp_path / "none.txt")]) == 2
+    assert main(["grammar", "render", "--out", str(png)]) == 0
