@@ -1,0 +1,132 @@
+"""Causal theory induction (dissertation section 3.2): the bottom-up beta and top-down gamma theories.
+
+Bottom-up (instance level, section 3.2.1): independent Dirichlet beliefs over which attribute
+values (lever position, lever colour) and which action kinds take part in causal events. A
+global Dirichlet ``alpha^G`` persists across rooms; each room starts a local one scaled into
+[1, 10] from it (`local_from_global`). The subchain likelihood is the naive-Bayes product of
+eq. 3.8, each factor the Dirichlet's predictive mean (the conjugate posterior mean; the text
+draws a sample instead, the mean keeps the agent deterministic given its seed).
+
+Top-down (abstract level, section 3.2.2): a Dirichlet over atomic schemas (CC, CE, chain),
+p(g^A | g^M) = exp(-D(g^A, g^M)) / Z (eq. 3.10) with D the graph edit distance, the abstract
+prior p(g^A) = sum_M p(g^A | g^M) p(g^M) (eq. 3.9), and the flow down to instantiated schemas
+(eq. 3.11, uniform over instantiations consistent with the solutions found), chains (eq. 3.12)
+and subchains (eq. 3.13). `subchain_posterior` is eq. 3.14.
+
+The numpyro models declare the same Dirichlet-multinomial beliefs so that MCMC can check the
+closed-form conjugate updates the agent uses (tests/test_causal_model.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpyro
+import numpyro.distributions as dist
+
+ATOMIC_SCHEMAS = ("CC", "CE", "chain")
+ACTION_KINDS = ("push lever", "pull lever", "push door")
+COLOURS = ("white", "grey")  # observation bit 0 / 1
+
+
+def bottom_up_model(position_alpha, colour_alpha, action_alpha, position_counts=None,
+                    colour_counts=None, action_counts=None):  # fmt: skip
+    """Dirichlet priors over attribute values and actions in causal events, multinomial counts.
+
+    ``*_alpha`` are the prior (global or local) Dirichlet parameters; ``*_counts`` the number
+    of causal events observed with each value. The posterior of each ``theta`` is
+    Dirichlet(alpha + counts) (`dirichlet_posterior`).
+    """
+    for name, alpha, counts in (
+        ("position", position_alpha, position_counts),
+        ("colour", colour_alpha, colour_counts),
+        ("action", action_alpha, action_counts),
+    ):
+        theta = numpyro.sample(f"theta_{name}", dist.Dirichlet(np.asarray(alpha, dtype=float)))
+        if counts is not None:
+            counts = np.asarray(counts)
+            numpyro.sample(f"events_{name}", dist.Multinomial(int(counts.sum()), theta), obs=counts)
+
+
+def top_down_model(atomic_alpha, schema_counts=None):
+    """The gamma theory's root: a Dirichlet over atomic schemas, one count per finished room."""
+    gamma = numpyro.sample("gamma", dist.Dirichlet(np.asarray(atomic_alpha, dtype=float)))
+    if schema_counts is not None:
+        counts = np.asarray(schema_counts)
+        numpyro.sample("rooms", dist.Multinomial(int(counts.sum()), gamma), obs=counts)
+
+
+def dirichlet_posterior(alpha, counts) -> np.ndarray:
+    """Conjugate update of a Dirichlet by multinomial counts."""
+    return np.asarray(alpha, dtype=float) + np.asarray(counts, dtype=float)
+
+
+def dirichlet_mean(alpha) -> np.ndarray:
+    alpha = np.asarray(alpha, dtype=float)
+    return alpha / alpha.sum(axis=-1, keepdims=True)
+
+
+def local_from_global(alpha_global, low: float = 1.0, high: float = 10.0) -> np.ndarray:
+    """The room's local Dirichlet: ``k * alpha^G`` mapped into [low, high] (section 3.2.1).
+
+    The largest global parameter maps to ``high`` and the others keep their ratio to it,
+    floored at ``low`` so that no value is ruled out; a flat global belief gives all ``low``.
+    """
+    alpha = np.asarray(alpha_global, dtype=float)
+    top = alpha.max(axis=-1, keepdims=True)
+    flat = np.isclose(alpha.min(axis=-1, keepdims=True), top)
+    scaled = np.maximum(low, alpha * (high / top))
+    return np.where(flat, low, scaled)
+
+
+def subchain_likelihood(position_alpha, colour_alpha, action_alpha, positions, colours,
+                        actions) -> np.ndarray:  # fmt: skip
+    """Eq. 3.8: p(rho_i | c_i; beta) ~ p(rho | a_i) * prod_j p(rho | phi_ij), per subchain.
+
+    ``positions``, ``colours``, ``actions`` are integer arrays (one entry per subchain); with
+    p(rho) uniform, p(rho | value) is proportional to that value's Dirichlet predictive mean.
+    """
+    return (
+        dirichlet_mean(position_alpha)[positions]
+        * dirichlet_mean(colour_alpha)[colours]
+        * dirichlet_mean(action_alpha)[actions]
+    )
+
+
+def abstract_given_atomic(distances) -> np.ndarray:
+    """Eq. 3.10: p(g^A | g^M) = exp(-D(g^A, g^M)) / Z; ``distances`` is (abstract, atomic)."""
+    weights = np.exp(-np.asarray(distances, dtype=float))
+    return weights / weights.sum(axis=0, keepdims=True)
+
+
+def abstract_schema_prior(distances, atomic_alpha) -> np.ndarray:
+    """Eq. 3.9: p(g^A; gamma) = sum_M p(g^A | g^M) p(g^M; gamma) (gamma's predictive mean)."""
+    return abstract_given_atomic(distances) @ dirichlet_mean(atomic_alpha)
+
+
+def instantiated_schema_prior(abstract_of, consistent, abstract_prior) -> np.ndarray:
+    """Eq. 3.11: p(g^I | do(q)) = sum_A p(g^I | g^A, do(q)) p(g^A), uniform within each g^A.
+
+    ``abstract_of[i]`` is the abstract schema of instantiated schema i and ``consistent[i]``
+    whether it contains the solutions found so far (and nothing pruned). Unnormalised when
+    some abstract schema has no consistent instantiation left (its mass is dropped).
+    """
+    abstract_of = np.asarray(abstract_of)
+    consistent = np.asarray(consistent, dtype=bool)
+    per_abstract = np.bincount(abstract_of[consistent], minlength=len(abstract_prior))
+    share = np.divide(abstract_prior, per_abstract, out=np.zeros(len(abstract_prior)),
+                      where=per_abstract > 0)  # fmt: skip
+    return np.where(consistent, share[abstract_of], 0.0)
+
+
+def chain_prior(schema_chains, schema_prior, num_chains: int) -> np.ndarray:
+    """Eq. 3.12: p(c | do(q)) = sum_I p(c | g^I) p(g^I), uniform over the chains of each g^I."""
+    schema_chains = np.asarray(schema_chains)
+    weights = np.repeat(np.asarray(schema_prior) / schema_chains.shape[1], schema_chains.shape[1])
+    return np.bincount(schema_chains.ravel(), weights=weights, minlength=num_chains)
+
+
+def subchain_posterior(likelihood, prior) -> np.ndarray:
+    """Eq. 3.14: p(c_i | rho, do(tau, q)) ~ p(rho | c_i; beta) p(c_i | do(tau, q); gamma)."""
+    joint = np.asarray(likelihood, dtype=float) * np.asarray(prior, dtype=float)
+    total = joint.sum()
+    return joint / total if total > 0 else joint
