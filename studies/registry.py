@@ -14,6 +14,7 @@ if TYPE_CHECKING:
 STUDY_MODULES: tuple[str, ...] = (
     "studies.diagnostics_demo",
     "studies.trust_study",
+    "studies.stimuli",
     "studies.openlock_rl",
 )
 

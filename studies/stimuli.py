@@ -32,6 +32,7 @@ import numpy as np
 from sims.bottle.gripper import FINGER_OPEN
 from studies import atomic
 from studies import explanation_panels as ep
+from studies.registry import study
 from studies.synthetic_participants import prediction_questions
 from studies.trust_study import COLUMNS, GROUPS
 
@@ -42,6 +43,7 @@ Chooser = Callable[[tuple[str, ...], np.ndarray], tuple[str | None, Mapping[str,
 VIDEO_FPS = 30
 TEXT_HOLD_SECONDS = 8  # how long the text group's summary stays up after the run
 END_HOLD_SECONDS = 1
+CAMERA_DISTANCE = 0.27  # m from the bottle: closer than the world's default, the cap fills more
 
 
 class StimulusError(RuntimeError):
@@ -87,9 +89,8 @@ def record_execution(
     with BottleWorld(bottle, seed=seed) as world:
         run = Execution(str(bottle), world.bottle.lock, seed)
         opening, *_ = world.rest_condition()
-        run.frames.append(
-            VideoFrame(world.camera_image(width, height), np.zeros(3), float(opening), -1)
-        )
+        camera = world.camera_image(width, height, distance=CAMERA_DISTANCE)
+        run.frames.append(VideoFrame(camera, np.zeros(3), float(opening), -1))
         condition = world.rest_condition()
         while len(run.actions) < max_actions and not world.success:
             action, distribution = choose(tuple(run.actions), condition)
@@ -99,7 +100,7 @@ def record_execution(
             run.distributions.append({a: float(p) for a, p in distribution.items()})
             for index, frame in enumerate(world.frames(action)):
                 if index % every == every - 1:
-                    camera = world.camera_image(width, height)
+                    camera = world.camera_image(width, height, distance=CAMERA_DISTANCE)
                     step = len(run.actions) - 1
                     run.frames.append(VideoFrame(camera, frame.force.copy(), frame.opening, step))
             run.boundaries.append(len(run.frames))
@@ -344,18 +345,20 @@ def step_images(run: Execution, renderer: PanelRenderer) -> list[tuple[str, np.n
     return images
 
 
-def step_sheet(images: Sequence[tuple[str, np.ndarray]], columns: int = 3):
+def step_sheet(images: Sequence[tuple[str, np.ndarray]], title: str, columns: int = 3):
     """A matplotlib figure of the step images in a grid, for the report."""
     from matplotlib.figure import Figure
 
     rows = -(-len(images) // columns)
-    fig = Figure(figsize=(4.2 * columns, 1.7 * rows))
+    height, width = images[0][1].shape[:2]
+    fig = Figure(figsize=(4.6 * columns, 4.6 * rows * height / width + 0.5))
     for index, (name, image) in enumerate(images):
         ax = fig.add_subplot(rows, columns, index + 1)
         ax.imshow(image)
         ax.set_axis_off()
-        ax.set_title(name.replace("_", " "), fontsize=8)
-    fig.tight_layout()
+        ax.set_title(name.replace("_", " "), fontsize=9)
+    fig.suptitle(title, fontsize=10, color="firebrick")
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     return fig
 
 
@@ -435,3 +438,80 @@ def make_stimuli(
     manifest = write_stimuli(found, Path(out), style, video_format, fps, planner=planner)
     manifest["manifest"] = str(Path(out) / "manifest.json")
     return manifest
+
+
+# --- the report's step-by-step explanation ------------------------------------------------------
+
+
+@study(
+    "explanation-panels",
+    title="Explanation panels of one simulated execution, step by step (section 2.3, fig. 2.9)",
+    chapter="chapter 2",
+    synthetic=True,
+)
+def explanation_panels_study(ctx):
+    bottle = "2"
+    planner = resolve_planner("auto")
+    tries = 40
+    first_seed = ctx.seed_for("runs") % 1_000_000
+    with ctx.bar(tries, f"robot runs on bottle {bottle} ({planner})") as advance:
+        found = find_executions(
+            bottle, first_seed, lambda s: planner_chooser(planner, bottle, s), tries, every=8,
+            progress=advance,
+        )  # fmt: skip
+    # Quick scale replays 5 demonstrations per bottle for the force scale, paper scale all 64.
+    counts = {"1": 5, "2": 5, "3": 5} if ctx.quick else None
+    style = PanelStyle(demonstration_max_force(first_seed, counts))
+    manifest = write_stimuli(found, ctx.folder / "stimuli", style, "gif", planner=planner)
+    renderer = PanelRenderer(found["success"], style)
+    steps = step_images(found["success"], renderer)
+    ctx.figure(
+        "success_steps", step_sheet(steps, f"SIMULATED robot run on bottle {bottle}: success"),
+        f"the GEP group's panel beside the camera at the end of each of the {len(steps)} actions "
+        f"of a successful run on bottle {bottle} (seed {found['success'].seed}, {planner} "
+        "planner): prefix tree with the planner's probabilities, executed path in blue, the "
+        "current action in orange; palm green (no force) to red (demonstrations' max "
+        f"{style.max_force:.0f} N)",
+    )  # fmt: skip
+    failure = found["failure"]
+    ctx.figure(
+        "failure_steps",
+        step_sheet(step_images(failure, PanelRenderer(failure, style)),
+                   f"SIMULATED robot run on bottle {bottle}: failure"),
+        f"the same panels for the failed run (seed {failure.seed}): {' '.join(failure.actions)}",
+    )  # fmt: skip
+    rows = []
+    run = found["success"]
+    for number, (action, distribution, boundary) in enumerate(
+        zip(run.actions, run.distributions, run.boundaries, strict=True), start=1
+    ):
+        ranked = sorted((i for i in distribution.items() if i[1] > 0), key=lambda i: -i[1])[:3]
+        force = float(np.linalg.norm(run.frames[boundary - 1].force))
+        rows.append({
+            "action": number, "executed": action, "p_executed": round(distribution[action], 4),
+            "top_choices": ", ".join(f"{a} {p:.2f}" for a, p in ranked),
+            "force_at_end_N": round(force, 2),
+            "palm_red_level": round(min(force / style.max_force, 1.0), 3),
+        })  # fmt: skip
+    ctx.table("success_steps", rows, "per action of the successful run: the planner's "
+              "distribution it chose from and the force the palm colour shows")  # fmt: skip
+    for slot in ("success", "failure"):
+        ctx.note(f"text panel ({slot}): {manifest['text_summaries'][slot]}")
+    ctx.note(
+        f"stimuli/ holds the full trust-study stimuli of these runs: {len(manifest['files'])} "
+        "videos (familiarisation per group, prediction clips), questions.csv, manifest.json"
+    )
+    return {
+        "headline": (
+            f"simulated bottle {bottle}, {planner} planner: success in {len(run.actions)} actions "
+            f"(seed {run.seed}), failure (seed {failure.seed}); "
+            f"{len(manifest['files'])} stimulus videos"
+        ),
+        "planner": planner,
+        "bottle": bottle,
+        "success_actions": run.actions,
+        "failure_actions": failure.actions,
+        "prediction_actions": found["prediction"].actions,
+        "max_force": style.max_force,
+        "stimulus_files": len(manifest["files"]),
+    }

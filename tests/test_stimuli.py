@@ -107,3 +107,20 @@ def test_bad_bottle_and_planner_are_named():
         stimuli.make_stimuli(bottle="9")
     with pytest.raises(stimuli.StimulusError, match="--planner 'random'"):
         stimuli.resolve_planner("random")
+
+
+@pytest.mark.slow
+def test_explanation_panels_study_runs(tmp_path):
+    from studies.executor import make_executor
+    from studies.registry import _STUDIES
+    from studies.runfolder import RunOptions, run_study
+
+    options = RunOptions(scale="quick", seed=0, out=tmp_path)
+    executor = make_executor("local", 1, None)
+    try:
+        results = run_study(_STUDIES["explanation-panels"], tmp_path, options, executor, None)
+    finally:
+        executor.close()
+    assert results["data"] == "synthetic" and results["stimulus_files"] > 10
+    assert (tmp_path / "success_steps.png").is_file()
+    assert (tmp_path / "stimuli" / "familiarisation" / "gep" / "success.gif").is_file()
