@@ -148,6 +148,7 @@ class RobotExecution:
     sentence: tuple[str, ...]
     post_conditions: np.ndarray  # (len(sentence), 4)
     success: bool
+    rest: np.ndarray  # (4,) the reading before the first action
     simulated: bool = True
 
 
@@ -215,6 +216,7 @@ def robot_executions(
     runs = []
     for demo, run_seed in zip(demonstrations, seeds, strict=True):
         with BottleWorld(demo.bottle, variation or Variation(), seed=int(run_seed)) as world:
+            rest = world.rest_condition()
             posts = []
             for action in demo.sentence:
                 posts.append(world.execute(action).post_condition)
@@ -222,7 +224,9 @@ def robot_executions(
                     break
             if world.success:
                 runs.append(
-                    RobotExecution(demo.bottle, demo.sentence[: len(posts)], np.array(posts), True)
+                    RobotExecution(
+                        demo.bottle, demo.sentence[: len(posts)], np.array(posts), True, rest
+                    )
                 )
     return runs
 
@@ -235,7 +239,8 @@ def training_arrays(
     Human side: every action's post-condition with its action and the next action (-1 after
     the last action: no next action to predict); the first action also appears with its
     pre-condition and action -1 ("nothing done yet").
-    Robot side: each action's 4-d post-condition with its action. Indices are into ACTIONS.
+    Robot side: each action's 4-d post-condition with its action, and the rest reading with
+    action -1. Indices are into ACTIONS.
     Keys pair a robot step with human post-conditions of the same step of the same sentence on
     the same bottle (the states the dissertation calls equivalent).
     """
@@ -248,7 +253,7 @@ def training_arrays(
         human_post.append(steps[0].pre)
         human_action.append(-1)
         human_next.append(index[steps[0].action])
-        human_key.append(-1)
+        human_key.append(_pair_key(demo.bottle, demo.sentence, -1))
         for position, step in enumerate(steps):
             human_post.append(step.post)
             human_action.append(index[step.action])
@@ -257,6 +262,9 @@ def training_arrays(
             human_key.append(_pair_key(demo.bottle, demo.sentence, position))
     robot_post, robot_action, robot_key = [], [], []
     for run in executions:
+        robot_post.append(run.rest)
+        robot_action.append(-1)
+        robot_key.append(_pair_key(run.bottle, run.sentence, -1))
         for position, (action, post) in enumerate(
             zip(run.sentence, run.post_conditions, strict=True)
         ):

@@ -1,0 +1,148 @@
+"""The pybullet bottle world: lock mechanics, sensors, camera, determinism."""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from sims.bottle.bottles import BOTTLES, BottleSpec, bottle_urdf, get_bottle
+from sims.bottle.world import ACTIONS, BottleWorld, Variation
+
+OPENS = {
+    "none": "approach grasp twist pull",
+    "push": "approach grasp push twist unpush pull",
+    "pinch": "approach grasp pinch twist unpinch pull",
+}
+
+
+def run(bottle, sentence, seed=0, **kwargs):
+    world = BottleWorld(bottle, seed=seed, **kwargs)
+    for action in sentence.split():
+        world.execute(action)
+        if world.success:
+            break
+    return world
+
+
+@pytest.mark.parametrize("name", sorted(BOTTLES))
+def test_every_bottle_opens_with_the_procedure_of_its_lock(name):
+    world = run(name, OPENS[get_bottle(name).lock])
+    assert world.success, [(r.action, r.cap_turn) for r in world.history]
+    world.close()
+
+
+@pytest.mark.parametrize("name", ["2", "5", "6"])
+def test_push_twist_cap_does_not_turn_under_twist_alone(name):
+    world = run(name, "approach grasp twist")
+    assert world.lugs_engaged()
+    assert abs(world.cap_turn) < 0.1
+    # The fingers slipped against the held cap: the wrist felt a large tangential force.
+    twist = world.history[-1]
+    assert np.abs(twist.force[:, 1]).max() > 5.0
+    world.execute("pull")
+    assert not world.success
+    world.close()
+
+
+@pytest.mark.parametrize("name", ["3", "7"])
+def test_pinch_twist_cap_needs_both_tabs_squeezed(name):
+    world = run(name, "approach grasp twist pull")
+    assert not world.success and abs(world.cap_turn) < 0.1
+    world.close()
+    world = run(name, "approach grasp pinch")
+    assert min(world.tab_travel()) >= world.bottle.tab_threshold
+    assert not world.lugs_engaged()
+    world.execute("twist")
+    assert world.cap_turn > world.bottle.unscrew_angle
+    world.close()
+
+
+def test_push_unlocks_only_past_the_threshold_travel():
+    world = run("2", "approach grasp")
+    assert world.press_travel < world.bottle.press_threshold and world.lugs_engaged()
+    world.execute("push")
+    assert world.press_travel >= world.bottle.press_threshold and not world.lugs_engaged()
+    world.execute("unpush")  # the spring pushes the cap back up and the lugs re-engage
+    assert world.lugs_engaged()
+    world.close()
+
+
+def test_thread_holds_the_cap_until_it_is_unscrewed():
+    world = run("1", "approach grasp pull")
+    assert not world.success and world.cap_lift < 0.002
+    world.close()
+
+
+def test_ungrasped_twist_does_nothing():
+    world = run("1", "approach twist")
+    assert abs(world.cap_turn) < 0.05
+    world.close()
+
+
+def test_sensors_and_post_condition_is_mean_of_last_frames():
+    world = BottleWorld("2", seed=3, post_frames=10)
+    world.execute("approach")
+    frames = list(world.frames("grasp"))
+    record = world.history[-1]
+    assert len(frames) == len(record.opening) and record.force.shape == (len(frames), 3)
+    expected = np.concatenate([[record.opening[-10:].mean()], record.force[-10:].mean(axis=0)])
+    np.testing.assert_allclose(record.post_condition, expected)
+    # Grasping: fingers closed on the cap (opening ~ cap diameter), squeezing ~ grasp force.
+    assert record.post_condition[0] == pytest.approx(2 * world.bottle.cap_radius, abs=0.004)
+    assert record.post_condition[1] == pytest.approx(world.gains.grasp_force, rel=0.1)
+    np.testing.assert_allclose(world.gripper_force(), frames[-1].force)
+    world.execute("push")
+    assert world.history[-1].post_condition[3] < -15  # pushing down on the spring
+    world.close()
+
+
+def test_camera_image_is_rgb_and_shows_the_scene():
+    with BottleWorld("1", seed=0) as world:
+        image = world.camera_image(64, 48)
+        assert image.shape == (48, 64, 3) and image.dtype == np.uint8
+        assert image.std() > 5
+
+
+def test_same_seed_same_run_and_seeds_vary_the_run():
+    a = run("1", "approach grasp twist", seed=5)
+    b = run("1", "approach grasp twist", seed=5)
+    c = run("1", "approach grasp twist", seed=6)
+    np.testing.assert_array_equal(a.history[-1].force, b.history[-1].force)
+    assert not np.array_equal(a.history[-1].force, c.history[-1].force)
+    for w in (a, b, c):
+        w.close()
+
+
+def test_no_variation_is_noise_free():
+    quiet = Variation(0, 0, 0, 0, 0, 0, 0)
+    a = run("1", "approach grasp", seed=1, variation=quiet)
+    b = run("1", "approach grasp", seed=2, variation=quiet)
+    np.testing.assert_allclose(a.history[-1].post_condition, b.history[-1].post_condition)
+
+
+def test_bad_inputs_are_named():
+    with pytest.raises(ValueError, match="unknown action 'wiggle'"):
+        with BottleWorld("1") as world:
+            world.execute("wiggle")
+    with pytest.raises(KeyError, match="unknown bottle '9'"):
+        BottleWorld("9")
+    with pytest.raises(ValueError, match="lock 'magnet'"):
+        BottleSpec("x", "magnet")
+    with pytest.raises(ValueError, match="post_frames"):
+        BottleWorld("1", post_frames=0)
+
+
+def test_pinch_bottle_urdf_has_two_tab_joints():
+    text = bottle_urdf(get_bottle("3"))
+    assert text.count('type="prismatic"') == 4  # press, lift, two tabs
+    assert "tab_left" in bottle_urdf(get_bottle("3")) and "tab_" not in bottle_urdf(BOTTLES["1"])
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.sampled_from([a for a in ACTIONS if a != "push"]), min_size=1, max_size=8))
+def test_push_lock_never_opens_without_a_push(actions):
+    with BottleWorld("2", seed=0) as world:
+        for action in ["approach", "grasp", *actions]:
+            world.execute(action)
+        assert not world.success
+        assert world.cap_turn < world.bottle.unscrew_angle
