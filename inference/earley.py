@@ -156,6 +156,10 @@ class EarleyParser:
         chart = self._chart(prefix)
         return chart.prefix_probability, chart.end_probability
 
+    def clear_cache(self) -> None:
+        """Forget every chart set except the empty prefix's (the next query reparses)."""
+        self._sets = {(): self._sets[()]}
+
     # ----- the algorithm ----------------------------------------------------------------
     def _chart(self, prefix: tuple[int, ...]) -> _ChartSet:
         chart = self._sets.get(prefix)

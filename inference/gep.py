@@ -90,13 +90,6 @@ def _log(x: np.ndarray) -> np.ndarray:
         return np.log(x)
 
 
-def _logsumexp(x: np.ndarray) -> float:
-    top = float(np.max(x)) if len(x) else float("-inf")
-    if top == float("-inf"):
-        return top
-    return top + float(np.log(np.sum(np.exp(x - top))))
-
-
 def log_linear_scan(log_a: np.ndarray, log_b: np.ndarray) -> np.ndarray:
     """log h_t for h_t = a_t h_{t-1} + b_t, h_{-1} = 0, all t at once.
 
@@ -218,14 +211,9 @@ class GeneralizedEarleyParser:
         grammatical prefix with non-zero prefix probability (the whole table of figure 2.8B).
         """
         matrix, labels = validate_probabilities(probs, labels, self.grammar, source)
-        frames = len(matrix)
         terminals = self.grammar.terminals
-        log_y = np.full((len(terminals), frames), -np.inf)
-        column_of = {label: j for j, label in enumerate(labels)}
-        for k, terminal in enumerate(terminals):
-            if terminal in column_of:
-                log_y[k] = _log(matrix[:, column_of[terminal]])
-        parsing: dict[tuple[int, ...], np.ndarray] = {(): np.full(frames, -np.inf)}
+        frames = _Frames(matrix, labels, terminals)
+        parsing: dict[tuple[int, ...], np.ndarray] = {(): np.full(frames.count, -np.inf)}
         prefix: dict[tuple[int, ...], float] = {(): 0.0}
         heap: list[tuple[float, int, tuple[int, ...]]] = [(-0.0, 0, ())]
         best, best_value, pushed, exhausted = (), -np.inf, 1, True
@@ -240,21 +228,23 @@ class GeneralizedEarleyParser:
                     value = value + np.log(law[-1]) if law[-1] > 0 else -np.inf
                 if value > best_value:
                     best, best_value = node, value
-            for k in np.flatnonzero(law[:-1] > 0):
-                child = node + (int(k),)
-                if pushed >= max_prefixes:
-                    exhausted = False
-                    break
-                log_b = np.full(frames, -np.inf)
-                log_g = np.log(law[k])
-                if node:
-                    log_b[1:] = log_g + log_y[k, 1:] + parsing[node][:-1]
-                else:
-                    log_b[0] = log_g + log_y[k, 0]
-                parsing[child] = log_linear_scan(log_y[k], log_b)
-                prefix[child] = _logsumexp(log_b)
-                if prefix[child] > -np.inf:
-                    heapq.heappush(heap, (-prefix[child], pushed, child))
+            children = np.flatnonzero(law[:-1] > 0)
+            if pushed + len(children) > max_prefixes:
+                children = children[: max(0, max_prefixes - pushed)]
+                exhausted = False
+            if not len(children):
+                continue
+            log_g = np.log(law[children])
+            parent = parsing[node] if node else None
+            bounds = frames.prefix_probabilities(parent, children, log_g)
+            for k, g, bound in zip(children.tolist(), log_g, bounds, strict=True):
+                child = node + (k,)
+                prefix[child] = float(bound)
+                if bound > -np.inf:
+                    parsing[child] = frames.parsing_probabilities(parent, k, g)
+                    heapq.heappush(heap, (-bound, pushed, child))
+                else:  # Pre(l) = sum_t b_t = 0, so every P(l, t) is 0 too
+                    parsing[child] = np.full(frames.count, -np.inf)
                 pushed += 1
         words = {n: " ".join(terminals[c] for c in n) for n in prefix}
         return GEPResult(
@@ -262,28 +252,85 @@ class GeneralizedEarleyParser:
             log_probability=float(best_value),
             log_prefix_probability={words[n]: v for n, v in prefix.items()},
             log_parsing_probability={words[n]: parsing[n] for n in prefix},
-            segmentation=self._segment(best, log_y) if best_value > -np.inf else [],
-            frames=frames,
+            segmentation=frames.segment(best, terminals) if best_value > -np.inf else [],
+            frames=frames.count,
             exhausted=exhausted,
         )
 
-    def _segment(self, sentence: tuple[int, ...], log_y: np.ndarray) -> list[list]:
-        """Viterbi frames -> labels of ``sentence``: one n x T start table, no K x T x T."""
-        frames = log_y.shape[1]
-        starts = []
+
+class _Frames:
+    """One parse's probability matrix in the grammar's terminal order, with per-label sums.
+
+    ``log_y[k]`` and its cumulative sum are computed once per parse and shared by every prefix
+    ending in k.
+    """
+
+    def __init__(self, matrix: np.ndarray, labels: Sequence[str], terminals: Sequence[str]):
+        self.count = len(matrix)
+        column_of = {label: j for j, label in enumerate(labels)}
+        self.y_by_label = np.zeros((len(terminals), self.count))
+        for k, terminal in enumerate(terminals):
+            if terminal in column_of:
+                self.y_by_label[k] = matrix[:, column_of[terminal]]
+        self.log_y = _log(self.y_by_label)
+        self.finite = np.isfinite(self.log_y).all(axis=1)
+        self.cumulative = np.cumsum(self.log_y, axis=1)
+
+    def parsing_probabilities(self, parent: np.ndarray | None, k: int, log_g: float):
+        """log P(l, t) for all t, l = parent's prefix + k (the recursion of figure 2.8B)."""
+        log_y, cumulative = self.log_y[k], self.cumulative[k]
+        if not self.finite[k]:
+            log_b = np.full(self.count, -np.inf)
+            if parent is None:
+                log_b[0] = log_g + log_y[0]
+            else:
+                log_b[1:] = log_g + log_y[1:] + parent[:-1]
+            return log_linear_scan(log_y, log_b)
+        # log b_s - A_s with A the cumulative log y: the recursion's closed form (see scan)
+        offset = np.full(self.count, -np.inf)
+        if parent is None:
+            offset[0] = log_g
+        else:
+            offset[1:] = parent[:-1] - cumulative[:-1]
+            offset[1:] += log_g
+        return cumulative + np.logaddexp.accumulate(offset)
+
+    def prefix_probabilities(self, parent: np.ndarray | None, children, log_g) -> np.ndarray:
+        """log Pre(l) of every child l = parent + k, as one matrix-vector product over t."""
+        if parent is None:
+            return log_g + self.log_y[children, 0]
+        top = float(np.max(parent[:-1])) if self.count > 1 else -np.inf
+        if top == -np.inf:
+            return np.full(len(children), -np.inf)
+        weights = np.exp(parent[:-1] - top)
+        # elementwise product and sum, not BLAS dot: no thread start-up on a busy machine
+        sums = np.array([np.sum(self.y_by_label[k, 1:] * weights) for k in children])
+        with np.errstate(divide="ignore"):
+            return log_g + top + np.log(sums)
+
+    def segment(self, sentence: tuple[int, ...], terminals) -> list[list]:
+        """Viterbi frames -> labels of ``sentence`` (n length-T arrays, never K x T x T)."""
+        backtrack = []
         previous = None
         for position, k in enumerate(sentence):
-            log_b = np.full(frames, -np.inf)
+            log_b = np.full(self.count, -np.inf)
             if position == 0:
-                log_b[0] = log_y[k, 0]
+                log_b[0] = self.log_y[k, 0]
             else:
-                log_b[1:] = log_y[k, 1:] + previous[:-1]
-            previous, start = log_max_scan(log_y[k], log_b)
-            starts.append(start)
-        segments, end = [], frames
+                log_b[1:] = self.log_y[k, 1:] + previous[:-1]
+            if self.finite[k]:
+                # h_t = A_t + max_{s<=t} (b_s - A_s): the segment ending at t starts at the argmax
+                offset = log_b - self.cumulative[k]
+                previous = self.cumulative[k] + np.maximum.accumulate(offset)
+                backtrack.append(("offset", offset))
+            else:
+                previous, start = log_max_scan(self.log_y[k], log_b)
+                backtrack.append(("start", start))
+        segments, end = [], self.count
         for position in range(len(sentence) - 1, -1, -1):
-            start = int(starts[position][end - 1])
-            segments.append([self.grammar.terminals[sentence[position]], start, end])
+            kind, values = backtrack[position]
+            start = int(np.argmax(values[:end])) if kind == "offset" else int(values[end - 1])
+            segments.append([terminals[sentence[position]], start, end])
             end = start
         return segments[::-1]
 
