@@ -47,7 +47,9 @@ def _filter(initial, log_k, log_f, scores, length):
 
 def _sequence_arrays(params, attributes, common_mind):
     attributes = jnp.asarray(attributes, dtype=jnp.float32)
-    previous = jnp.concatenate([jnp.zeros_like(attributes[..., :1, :]), attributes[..., :-1, :]], -2)
+    previous = jnp.concatenate(
+        [jnp.zeros_like(attributes[..., :1, :]), attributes[..., :-1, :]], -2
+    )
     log_k = log_transition(params, previous, jnp.asarray(common_mind, dtype=jnp.float32))
     return log_k, log_emission(params, attributes)
 
@@ -125,9 +127,11 @@ def fit_utility_hmm(attributes, common_mind, scores, lengths, seed: int = 0, ste
     from models.explanation import UtilityHMMArrays
 
     data = (
-        jnp.asarray(attributes, dtype=jnp.float32), jnp.asarray(common_mind, dtype=jnp.float32),
-        jnp.asarray(scores, dtype=jnp.int32), jnp.asarray(lengths),
-    )  # fmt: skip
+        jnp.asarray(attributes, dtype=jnp.float32),
+        jnp.asarray(common_mind, dtype=jnp.float32),
+        jnp.asarray(scores, dtype=jnp.int32),
+        jnp.asarray(lengths),
+    )
     # A random start breaks the symmetry between utility states (a median start would not).
     guide = AutoDelta(block(explanation_hmm, hide=["utility"]), init_loc_fn=init_to_sample)
     svi = SVI(explanation_hmm, guide, Adam(0.05), TraceEnum_ELBO())
@@ -135,10 +139,12 @@ def fit_utility_hmm(attributes, common_mind, scores, lengths, seed: int = 0, ste
     median = guide.median(result.params)
     cut_base, gaps = median["cut_base"], median["cut_gaps"]
     arrays = UtilityHMMArrays(
-        initial=median["initial"], transition=median["transition"], drift=median["drift"],
-        weights=median["weights"], bias=median["bias"],
+        initial=median["initial"],
+        transition=median["transition"],
+        drift=median["drift"],
+        weights=median["weights"],
+        bias=median["bias"],
         cutpoints=jnp.concatenate([cut_base[None], cut_base + jnp.cumsum(gaps)]),
-    )  # fmt: skip
+    )
     fitted = UtilityHMM(**{k: np.asarray(v, dtype=float) for k, v in vars(arrays).items()})
     return fitted, float(result.losses[-1])
-

@@ -47,10 +47,15 @@ CLAUSE_TEMPLATES = {
 }
 # Slot values of a typical round, to price every attribute form once (the cost of eq. 4.7).
 TYPICAL_SLOTS = {
-    "time_verb": "saves", "time_rounds": 2, "devices": 0.5, "explored": 12, "resources": 0.5,
-    "seen_devices": 3, "seen_resources": 3,
+    "time_verb": "saves",
+    "time_rounds": 2,
+    "devices": 0.5,
+    "explored": 12,
+    "resources": 0.5,
+    "seen_devices": 3,
+    "seen_resources": 3,
     "belief_text": "time 25%, devices 25%, explored 25%, resources 25%",
-}  # fmt: skip
+}
 
 
 def attribute_vector(names) -> np.ndarray:
@@ -115,8 +120,14 @@ class UtilityHMM:
 
     def __post_init__(self):
         v, a = len(UTILITY_STATES), len(ATTRIBUTES)
-        shapes = {"initial": (v,), "transition": (v, v), "drift": (2, v), "weights": (v, a),
-                  "bias": (v,), "cutpoints": (len(SCORES) - 1,)}  # fmt: skip
+        shapes = {
+            "initial": (v,),
+            "transition": (v, v),
+            "drift": (2, v),
+            "weights": (v, a),
+            "bias": (v,),
+            "cutpoints": (len(SCORES) - 1,),
+        }
         for name, shape in shapes.items():
             value = np.asarray(getattr(self, name), dtype=float)
             if value.shape != shape:
@@ -165,9 +176,11 @@ def log_transition(params, previous_attributes, common_mind):
 def log_emission(params, attributes):
     """log F(a^E) = log p(ss | v, a^E): (..., V, S) by an ordered logistic per state."""
     return _log_emission(
-        jnp.asarray(params.weights), jnp.asarray(params.bias), jnp.asarray(params.cutpoints),
+        jnp.asarray(params.weights),
+        jnp.asarray(params.bias),
+        jnp.asarray(params.cutpoints),
         attributes,
-    )  # fmt: skip
+    )
 
 
 @jax.jit
@@ -179,19 +192,21 @@ def _log_transition(transition, drift, previous_attributes, common_mind):
 @jax.jit
 def _log_emission(weights, bias, cutpoints, attributes):
     predictor = attributes @ weights.T + bias  # (..., V)
-    return dist.OrderedLogistic(predictor[..., None], cutpoints).log_prob(
-        jnp.arange(len(SCORES))
-    )
+    return dist.OrderedLogistic(predictor[..., None], cutpoints).log_prob(jnp.arange(len(SCORES)))
 
 
 def utility_prior():
     """Priors of the HMM parameters for fitting: sticky Dirichlet rows, normal weights."""
     v, a = len(UTILITY_STATES), len(ATTRIBUTES)
     cut_base = numpyro.sample("cut_base", dist.Normal(-1.5, 1.0))
-    cut_gaps = numpyro.sample("cut_gaps", dist.LogNormal(0.0, 0.5).expand([len(SCORES) - 2]).to_event(1))
+    cut_gaps = numpyro.sample(
+        "cut_gaps", dist.LogNormal(0.0, 0.5).expand([len(SCORES) - 2]).to_event(1)
+    )
     return UtilityHMMArrays(
         initial=numpyro.sample("initial", dist.Dirichlet(jnp.ones(v))),
-        transition=numpyro.sample("transition", dist.Dirichlet(jnp.ones((v, v)) + 3 * jnp.eye(v)).to_event(1)),
+        transition=numpyro.sample(
+            "transition", dist.Dirichlet(jnp.ones((v, v)) + 3 * jnp.eye(v)).to_event(1)
+        ),
         drift=numpyro.sample("drift", dist.Normal(0.0, 1.0).expand([2, v]).to_event(2)),
         weights=numpyro.sample("weights", dist.Normal(0.0, 1.0).expand([v, a]).to_event(2)),
         bias=numpyro.sample("bias", dist.Normal(0.0, 2.0).expand([v]).to_event(1)),
@@ -238,9 +253,10 @@ def explanation_hmm(attributes, common_mind, scores, lengths, params=None):
             # count every state with probability 1 and inflate the marginal by V per step.
             with numpyro.handlers.mask(mask=(t < lengths)[:, None]):
                 numpyro.sample(
-                    "score", dist.Categorical(logits=Vindex(log_f_t)[rows, state]),
+                    "score",
+                    dist.Categorical(logits=Vindex(log_f_t)[rows, state]),
                     obs=score_t[:, None],
-                )  # fmt: skip
+                )
         return state, None
 
     xs = (jnp.arange(t_max), jnp.swapaxes(log_k, 0, 1), jnp.swapaxes(log_f, 0, 1), scores.T)

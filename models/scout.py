@@ -14,9 +14,11 @@ import numpyro.distributions as dist
 from jax.scipy.special import logsumexp
 
 # Boltzmann rationality beta_1 of eq. 4.2 (the text only says beta_1 >= 0). The fluents are
-# fractions, so a plan that investigates one more of 8 devices gains 0.125; with beta_1 = 40 a
-# plan that is better by 0.1 on a fluent weighted 0.5 is exp(2) ~ 7 times as likely.
-BETA_1 = 40.0
+# fractions, so a plan that investigates one more of 8 devices gains 0.125; with beta_1 = 100
+# a plan better by 0.05 on a fluent weighted 0.3 is exp(1.5) ~ 4.5 times as likely. Chosen
+# (with eta0 of inference.tom) on a noise-free synthetic commander before any group comparison:
+# beta_1 = 40 left the accept probabilities of the 4 sub-goals nearly flat.
+BETA_1 = 100.0
 # Clip probabilities away from 0 and 1 so that a certain accept/reject stays finite in logs.
 PROBABILITY_FLOOR = 1e-6
 

@@ -66,9 +66,14 @@ class SyntheticCommander:
     """A SYNTHETIC commander / participant with value function ``theta_star``."""
 
     def __init__(
-        self, theta_star, seed: int, kind: str = "boltzmann", noise: PerceptionNoise | None = None,
-        utility: UtilityHMM = SYNTHETIC_UTILITY, settings: TeamSettings | None = None,
-    ):  # fmt: skip
+        self,
+        theta_star,
+        seed: int,
+        kind: str = "boltzmann",
+        noise: PerceptionNoise | None = None,
+        utility: UtilityHMM = SYNTHETIC_UTILITY,
+        settings: TeamSettings | None = None,
+    ):
         if kind not in ("boltzmann", "cooperative"):
             raise ValueError(f"unknown commander kind {kind!r} (known: boltzmann, cooperative)")
         self.theta_star = np.asarray(theta_star, dtype=float)
@@ -106,9 +111,14 @@ class SyntheticCommander:
         """eq. 4.5: sample the message whose induced update lands closest to theta*."""
         messages = all_feedbacks(view.plans.shape[1])
         updated = updated_beliefs(
-            view.theta_bar, perceived, view.plans, view.proposal[None], messages, view.round,
+            view.theta_bar,
+            perceived,
+            view.plans,
+            view.proposal[None],
+            messages,
+            view.round,
             self.settings.tom,
-        )[0]  # fmt: skip
+        )[0]
         logits = -self.settings.tom.beta2 * ((updated - self.theta_star) ** 2).sum(-1)
         q = np.exp(logits - logits.max())
         return messages[self.rng.choice(len(messages), p=q / q.sum())].astype(int).tolist()

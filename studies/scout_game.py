@@ -42,10 +42,26 @@ from sims.scout.paths import subgoal_target
 GROUPS = ("proposal", "explanation", "ritualized")
 QUESTIONS = ("value", "behavior")
 ROUND_KEYS = (
-    "participant", "group", "question", "round", "theta_star", "theta_bar_before", "theta_bar",
-    "proposal", "explanation", "attributes", "common_mind", "feedback", "satisfaction",
-    "executed", "answer", "fluents", "score", "done", "synthetic",
-)  # fmt: skip
+    "participant",
+    "group",
+    "question",
+    "round",
+    "theta_star",
+    "theta_bar_before",
+    "theta_bar",
+    "proposal",
+    "explanation",
+    "attributes",
+    "common_mind",
+    "feedback",
+    "satisfaction",
+    "executed",
+    "answer",
+    "fluents",
+    "score",
+    "done",
+    "synthetic",
+)
 # Rounds of explaining a fluent after which it is common ground (o_t of the utility HMM).
 COMMON_MIND_ROUNDS = 4
 
@@ -118,7 +134,9 @@ class ScoutTeam:
         if group != "proposal":
             forms = full_forms() if group == "explanation" else ritualized_forms()
             costs = [explanation_cost(a, TYPICAL_SLOTS) for a in forms]
-            self.chooser = ExplanationChooser(settings.explainer, forms, costs, settings.cost_weight)
+            self.chooser = ExplanationChooser(
+                settings.explainer, forms, costs, settings.cost_weight
+            )
 
     def forecast(self, state: GameState) -> np.ndarray:
         """fbar(tau) of eq. 4.1 for every joint plan."""
@@ -182,10 +200,13 @@ def play_game(
     settings: TeamSettings | None = None,
     synthetic: bool = True,
     on_round=None,
+    include_forecast: bool = False,
 ) -> list[dict]:
     """Play one game to the end; returns one record per round (``ROUND_KEYS``).
 
     ``on_round(record, state)`` is called after every round (the play command prints there).
+    ``include_forecast`` adds the round's fbar (P, 4) as "forecast", which the NUTS posterior
+    over theta needs.
     """
     config = config or GameConfig()
     settings = settings or TeamSettings()
@@ -203,17 +224,27 @@ def play_game(
         best, _ = choose_proposal(team.theta, fbar, team.plans, t, settings.tom)
         proposal = None if best is None else team.plans[best]
         view = RoundView(
-            state, t, group, team.plans, fbar, before, proposal, None, None,
-            common_mind_level(team.explained), team.explained.copy(),
-        )  # fmt: skip
+            state,
+            t,
+            group,
+            team.plans,
+            fbar,
+            before,
+            proposal,
+            None,
+            None,
+            common_mind_level(team.explained),
+            team.explained.copy(),
+        )
         feedback = satisfaction = index = None
         if proposal is not None:
             if team.chooser is not None:
                 index, view.attributes, view.explanations = team.explain(state, fbar, proposal)
             feedback = [int(b) for b in commander.feedback(view)]
             view.feedback = feedback
-            team.theta = belief_update(team.theta, fbar, team.plans, proposal, feedback, t,
-                                       settings.tom)  # fmt: skip
+            team.theta = belief_update(
+                team.theta, fbar, team.plans, proposal, feedback, t, settings.tom
+            )
             if team.chooser is not None:
                 satisfaction = int(commander.satisfaction(view))
                 team.chooser.observe(index, satisfaction, view.common_mind)
@@ -223,19 +254,30 @@ def play_game(
         view.theta_bar = team.theta.copy()
         answer = commander.answer(view, executed) if question else None
         record = {
-            "participant": participant, "group": group, "question": question, "round": t,
-            "theta_star": theta_star.tolist(), "theta_bar_before": before.tolist(),
+            "participant": participant,
+            "group": group,
+            "question": question,
+            "round": t,
+            "theta_star": theta_star.tolist(),
+            "theta_bar_before": before.tolist(),
             "theta_bar": team.theta.tolist(),
             "proposal": None if proposal is None else [SUBGOALS[g] for g in proposal],
             "explanation": view.explanations,
-            "attributes": None if view.attributes is None else [
-                a for a, used in zip(ATTRIBUTES, view.attributes, strict=True) if used
-            ],
-            "common_mind": view.common_mind, "feedback": feedback, "satisfaction": satisfaction,
-            "executed": [SUBGOALS[g] for g in executed], "answer": answer,
-            "fluents": state.fluents().tolist(), "score": state.score(theta_star),
-            "done": state.done, "synthetic": synthetic,
-        }  # fmt: skip
+            "attributes": None
+            if view.attributes is None
+            else [a for a, used in zip(ATTRIBUTES, view.attributes, strict=True) if used],
+            "common_mind": view.common_mind,
+            "feedback": feedback,
+            "satisfaction": satisfaction,
+            "executed": [SUBGOALS[g] for g in executed],
+            "answer": answer,
+            "fluents": state.fluents().tolist(),
+            "score": state.score(theta_star),
+            "done": state.done,
+            "synthetic": synthetic,
+        }
+        if include_forecast:
+            record["forecast"] = np.round(fbar, 6).tolist()
         records.append(record)
         if on_round is not None:
             on_round(record, state)

@@ -5,6 +5,15 @@ from sims.scout.paths import execute_round
 from sims.scout.world import FLUENTS, SUBGOALS, GameConfig, GameState, generate_map, new_game
 
 __all__ = [
-    "FLUENTS", "SUBGOALS", "GameConfig", "GameState", "execute_round", "generate_map",
-    "joint_plans", "new_game", "plan_fluents", "sample_world", "sampled_plan_fluents",
-]  # fmt: skip
+    "FLUENTS",
+    "SUBGOALS",
+    "GameConfig",
+    "GameState",
+    "execute_round",
+    "generate_map",
+    "joint_plans",
+    "new_game",
+    "plan_fluents",
+    "sample_world",
+    "sampled_plan_fluents",
+]

@@ -103,9 +103,15 @@ def plan_fluents(
     for scout in range(k):
         for subgoal in range(n_subgoals):
             tiles = rollout(
-                kinds, int(state.positions[scout]), subgoal, state.investigated, state.collected,
-                ~state.known, n_steps, config,
-            )  # fmt: skip
+                kinds,
+                int(state.positions[scout]),
+                subgoal,
+                state.investigated,
+                state.collected,
+                ~state.known,
+                n_steps,
+                config,
+            )
             np.minimum.at(first_visit[scout, subgoal], tiles, steps)
             first_seen[scout, subgoal] = np.where(windows[tiles], steps[:, None], never).min(0)
             end_tile[scout, subgoal] = tiles[-1]
@@ -137,9 +143,9 @@ def sampled_plan_fluents(
     n_samples: int,
     horizon: int = HORIZON_ROUNDS,
 ) -> np.ndarray:
-    """f(tau, s_n) for ``n_samples`` state samples s_n ~ b(s): (n_samples, P, 4)."""  # fmt: skip
+    """f(tau, s_n) for ``n_samples`` state samples s_n ~ b(s): (n_samples, P, 4)."""
     if n_samples < 1:
         raise ValueError(f"n_samples must be at least 1, got {n_samples}")
-    return np.stack([
-        plan_fluents(state, sample_world(state, rng), plans, horizon) for _ in range(n_samples)
-    ])  # fmt: skip
+    return np.stack(
+        [plan_fluents(state, sample_world(state, rng), plans, horizon) for _ in range(n_samples)]
+    )

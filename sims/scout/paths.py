@@ -101,9 +101,14 @@ def execute_round(state: GameState, subgoals) -> None:
             view = state.observed_tiles()
             passable = view != OBSTACLE  # unknown tiles are assumed passable
             targets = subgoal_targets(
-                subgoal, view, state.investigated, state.collected, ~state.known, windows_f,
+                subgoal,
+                view,
+                state.investigated,
+                state.collected,
+                ~state.known,
+                windows_f,
                 config.destination,
-            )  # fmt: skip
+            )
             path = path_to_nearest(passable, int(state.positions[scout]), targets, near)
             if path:
                 arrive(state, scout, path[0])
@@ -163,8 +168,13 @@ def subgoal_target(state: GameState, scout: int, subgoal: int) -> int | None:
     near, _, windows_f = geometry(config.size, config.sensing_radius)
     view = state.observed_tiles()
     targets = subgoal_targets(
-        subgoal, view, state.investigated, state.collected, ~state.known, windows_f,
+        subgoal,
+        view,
+        state.investigated,
+        state.collected,
+        ~state.known,
+        windows_f,
         config.destination,
-    )  # fmt: skip
+    )
     path = path_to_nearest(view != OBSTACLE, int(state.positions[scout]), targets, near)
     return path[-1] if path else None

@@ -164,12 +164,14 @@ class GameState:
     def fluents(self) -> np.ndarray:
         """The fluent vector f in [0, 1]^4 (section 4.1), each normalised by its maximum."""
         c = self.config
-        return np.array([
-            1.0 - self.round / c.max_rounds,
-            self.investigated.sum() / c.n_devices,
-            self.known.sum() / c.n_tiles,
-            self.collected.sum() / c.n_resources,
-        ])  # fmt: skip
+        return np.array(
+            [
+                1.0 - self.round / c.max_rounds,
+                self.investigated.sum() / c.n_devices,
+                self.known.sum() / c.n_tiles,
+                self.collected.sum() / c.n_resources,
+            ]
+        )
 
     def score(self, theta) -> float:
         """The team's score: 100 x the theta-weighted sum of normalised fluents."""

@@ -1,0 +1,67 @@
+"""ASCII and PNG pictures of the scout map, as the scouts see it and as it truly is."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sims.scout.world import DEVICE, OBSTACLE, RESOURCE, UNKNOWN, GameState
+
+SYMBOLS = {UNKNOWN: "?", 0: ".", OBSTACLE: "#", DEVICE: "!", RESOURCE: "$"}
+LEGEND = (
+    "? unknown  . free  # obstacle  ! suspicious device  x investigated device  $ resource  "
+    "B base  D destination  1-3 scouts"
+)
+
+
+def _grid(state: GameState, tiles: np.ndarray) -> list[list[str]]:
+    c = state.config
+    cells = [SYMBOLS[int(t)] for t in tiles]
+    for tile in np.flatnonzero(state.investigated):
+        if tiles[tile] != UNKNOWN:
+            cells[tile] = "x"
+    cells[c.base] = "B" if tiles[c.base] != UNKNOWN else "?"
+    cells[c.destination] = "D"
+    for scout, tile in enumerate(state.positions):
+        cells[int(tile)] = str(scout + 1)
+    return [cells[r * c.size : (r + 1) * c.size] for r in range(c.size)]
+
+
+def ascii_map(state: GameState, truth: bool = False) -> str:
+    """The map as the scouts see it (unknown tiles as '?') and, with ``truth``, beside it the
+    true map."""
+    seen = _grid(state, state.observed_tiles())
+    rows = [" ".join(row) for row in seen]
+    if truth:
+        true = _grid(state, state.tiles)
+        width = len(rows[0])
+        header = f"{'scouts see':<{width}}   {'true map'}"
+        rows = [header] + [f"{a}   {' '.join(b)}" for a, b in zip(rows, true, strict=True)]
+    return "\n".join(rows)
+
+
+def plot_map(state: GameState, title: str = ""):
+    """A matplotlib figure with two panels: the scouts' view and the true map."""
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+
+    colours = ListedColormap(["#bbbbbb", "#f4f1e8", "#333333", "#d62728", "#2ca02c"])
+    c = state.config
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4.6))
+    for ax, tiles, name in (
+        (axes[0], state.observed_tiles(), "as the scouts see it"),
+        (axes[1], state.tiles, "true map"),
+    ):
+        ax.imshow((tiles.reshape(c.size, c.size) + 1), cmap=colours, vmin=0, vmax=4)
+        rows, cols = np.divmod(np.flatnonzero(state.investigated), c.size)
+        ax.scatter(cols, rows, marker="x", color="white", s=30, label="investigated")
+        for step in np.asarray(state.history).reshape(-1, c.n_scouts).T if state.history else []:
+            r, col = np.divmod(step, c.size)
+            ax.plot(col, r, lw=1, alpha=0.7)
+        r, col = np.divmod(state.positions, c.size)
+        ax.scatter(col, r, marker="o", color="royalblue", s=50, zorder=3)
+        ax.text(c.size - 1, c.size - 1, "B", ha="center", va="center", color="navy")
+        ax.text(0, 0, "D", ha="center", va="center", color="navy")
+        ax.set(title=name, xticks=[], yticks=[])
+    fig.suptitle(title or f"round {state.round}", fontsize=10)
+    fig.tight_layout()
+    return fig
