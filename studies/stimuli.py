@@ -22,6 +22,7 @@ The panels are drawn by ``studies.explanation_panels`` from what the planner ret
 from __future__ import annotations
 
 import csv
+import functools
 import io
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -288,16 +289,16 @@ def scripted_chooser(actions: Sequence[str]) -> Chooser:
 PLANNERS = ("auto", "symbolic", "haptic", "gep")
 
 
-def resolve_planner(name: str) -> str:
-    """``auto`` is GEP when a trained haptic model is on disk (`howwhy bottle train`), else the
-    symbolic planner, which needs only the shipped grammar."""
+def candidate_planners(name: str) -> list[str]:
+    """The planners to try in order: ``auto`` is GEP when a trained haptic model is on disk
+    (`howwhy bottle train`), then the symbolic planner, which needs only the shipped grammar."""
     if name not in PLANNERS:
         raise StimulusError(f"--planner {name!r} is not one of {', '.join(PLANNERS)}")
     if name != "auto":
-        return name
+        return [name]
     from inference.planners import default_haptic_weights
 
-    return "gep" if default_haptic_weights().exists() else "symbolic"
+    return ["gep", "symbolic"] if default_haptic_weights().exists() else ["symbolic"]
 
 
 def planner_chooser(name: str, bottle: str, seed: int) -> Chooser:
@@ -333,6 +334,34 @@ def find_executions(
         f"bottle {bottle}: no {' and no '.join(outcomes[m] for m in missing)} in {max_tries} robot "
         f"runs (seeds {seed}-{seed + max_tries - 1}); raise --max-tries or pick another bottle"
     )
+
+
+def find_planned_executions(
+    bottle: str, seed: int, planner: str, max_tries: int, every: int,
+    progress: Callable[[], None] = lambda: None,
+) -> tuple[str, dict[str, Execution], list[str]]:  # fmt: skip
+    """``find_executions`` with a named planner, or under ``auto`` with the first candidate
+    that yields a success, a failure and a second success.
+
+    Under ``auto`` every candidate but the last gets a quarter of ``max_tries`` (GEP picks the
+    argmax, so its runs differ only by the physics' noise). Returns the planner used, the
+    executions and one line per candidate that fell short.
+    """
+    candidates = candidate_planners(planner)
+    shortfalls = []
+    for position, name in enumerate(candidates):
+        last = position == len(candidates) - 1
+        tries = max_tries if last else max(2, max_tries // 4)
+        planner_chooser(name, bottle, seed)  # fail on a missing model before any robot runs
+        new_chooser = functools.partial(planner_chooser, name, bottle)
+        try:
+            return name, find_executions(bottle, seed, new_chooser, tries, every,
+                                         progress=progress), shortfalls  # fmt: skip
+        except StimulusError as error:
+            if last:
+                raise StimulusError(f"{name} planner: {error}") from None
+            shortfalls.append(f"{name} planner: {error}")
+    raise AssertionError("unreachable: the last candidate returns or raises")
 
 
 def step_images(run: Execution, renderer: PanelRenderer) -> list[tuple[str, np.ndarray]]:
@@ -372,7 +401,8 @@ def _csv(rows: list[dict], fieldnames: Sequence[str]) -> str:
 
 def write_stimuli(
     found: Mapping[str, Execution], out: Path, style: PanelStyle, video_format: str = "gif",
-    fps: int = VIDEO_FPS, groups: Sequence[str] = GROUPS, planner: str = "",
+    fps: int = VIDEO_FPS, planner: str = "", shortfalls: Sequence[str] = (),
+    groups: Sequence[str] = GROUPS,
 ) -> dict:  # fmt: skip
     """Write every video, clip, step image and table of the module docstring into ``out``."""
     out = Path(out)
@@ -403,6 +433,7 @@ def write_stimuli(
     manifest = {
         "data": "simulated robot executions (pybullet)",
         "bottle": found["success"].bottle, "lock": found["success"].lock, "planner": planner,
+        "planners_that_fell_short": list(shortfalls),
         "max_force": style.max_force,
         "executions": {slot: run.describe() for slot, run in found.items()},
         "text_summaries": {slot: ep.text_summary(run.actions, run.success, run.lock)
@@ -427,15 +458,16 @@ def make_stimuli(
     except KeyError as error:
         raise StimulusError(f"--bottle: {error.args[0]}") from None
     if new_chooser is None:
-        planner = resolve_planner(planner)
-        planner_chooser(planner, bottle, seed)  # fail on a bad planner before any robot runs
-        new_chooser = lambda run_seed: planner_chooser(planner, bottle, run_seed)  # noqa: E731
-    found = find_executions(bottle, seed, new_chooser, max_tries, every)
+        planner, found, shortfalls = find_planned_executions(
+            bottle, seed, planner, max_tries, every
+        )
+    else:
+        found, shortfalls = find_executions(bottle, seed, new_chooser, max_tries, every), []
     style = PanelStyle(max_force if max_force is not None else demonstration_max_force(seed))
     from sims.bottle.world import TIME_STEP
 
     fps = max(1, round(1 / (TIME_STEP * every)))
-    manifest = write_stimuli(found, Path(out), style, video_format, fps, planner=planner)
+    manifest = write_stimuli(found, Path(out), style, video_format, fps, planner, shortfalls)
     manifest["manifest"] = str(Path(out) / "manifest.json")
     return manifest
 
@@ -451,18 +483,19 @@ def make_stimuli(
 )
 def explanation_panels_study(ctx):
     bottle = "2"
-    planner = resolve_planner("auto")
     tries = 40
     first_seed = ctx.seed_for("runs") % 1_000_000
-    with ctx.bar(tries, f"robot runs on bottle {bottle} ({planner})") as advance:
-        found = find_executions(
-            bottle, first_seed, lambda s: planner_chooser(planner, bottle, s), tries, every=8,
-            progress=advance,
-        )  # fmt: skip
+    with ctx.bar(tries, f"robot runs on bottle {bottle}") as advance:
+        planner, found, shortfalls = find_planned_executions(
+            bottle, first_seed, "auto", tries, every=8, progress=advance
+        )
     # Quick scale replays 5 demonstrations per bottle for the force scale, paper scale all 64.
     counts = {"1": 5, "2": 5, "3": 5} if ctx.quick else None
     style = PanelStyle(demonstration_max_force(first_seed, counts))
-    manifest = write_stimuli(found, ctx.folder / "stimuli", style, "gif", planner=planner)
+    manifest = write_stimuli(found, ctx.folder / "stimuli", style, "gif", planner=planner,
+                             shortfalls=shortfalls)  # fmt: skip
+    for line in shortfalls:
+        ctx.note(f"not filmed: {line}")
     renderer = PanelRenderer(found["success"], style)
     steps = step_images(found["success"], renderer)
     ctx.figure(

@@ -106,7 +106,7 @@ def test_bad_bottle_and_planner_are_named():
     with pytest.raises(stimuli.StimulusError, match="unknown bottle '9'"):
         stimuli.make_stimuli(bottle="9")
     with pytest.raises(stimuli.StimulusError, match="--planner 'random'"):
-        stimuli.resolve_planner("random")
+        stimuli.candidate_planners("random")
 
 
 @pytest.mark.slow

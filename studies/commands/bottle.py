@@ -63,6 +63,8 @@ def run_stimuli(args) -> int:
     except stimuli.StimulusError as error:
         raise UsageError(str(error)) from None
     runs = written["executions"]
+    for line in written["planners_that_fell_short"]:
+        print(f"not filmed: {line}")
     print(
         f"stimuli for bottle {args.bottle} ({written['planner']} planner; runs: success seed "
         f"{runs['success']['seed']}, failure seed {runs['failure']['seed']}, prediction seed "
