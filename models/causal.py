@@ -1,4 +1,4 @@
-"""Causal theory induction (dissertation section 3.2): the bottom-up beta and top-down gamma theories.
+"""Causal theory induction (section 3.2): the bottom-up beta and top-down gamma theories.
 
 Bottom-up (instance level, section 3.2.1): independent Dirichlet beliefs over which attribute
 values (lever position, lever colour) and which action kinds take part in causal events. A

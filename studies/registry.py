@@ -13,9 +13,12 @@ if TYPE_CHECKING:
 # One line per study module; each module registers its studies with @study on import.
 STUDY_MODULES: tuple[str, ...] = (
     "studies.diagnostics_demo",
+    "studies.grammar_induction",
+    "studies.scout_alignment",
     "studies.trust_study",
     "studies.stimuli",
     "studies.openlock_rl",
+    "studies.openlock_transfer",
 )
 
 SCALES = ("quick", "paper")
