@@ -25,6 +25,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from inference.prefix_tree import PrefixTree
 from models.grammar import END, Grammar
 
 Key = tuple[int, int, int]  # (rule index, dot position, origin position)
@@ -259,3 +260,28 @@ class SymbolicPlanner:
         names = list(law)
         weights = np.array([law[n] for n in names])
         return names[int(rng.choice(len(names), p=weights / weights.sum()))]
+
+    def prefix_tree(self, executed: Sequence[str] = (), depth: int = 8) -> PrefixTree:
+        """Figure 2.7B: the grammar prefix tree below ``executed``, up to ``depth`` levels.
+
+        An action node carries the prefix probability p(path ... | G); an END leaf (the parsing
+        terminal e) carries the sentence probability p(path | G).
+        """
+        tree = PrefixTree.empty("grammar prefix tree: prefix probabilities, e = sentence ends")
+        node = tree.root
+        executed = tuple(executed)
+        for i, action in enumerate(executed):
+            node = node.add(action, self.parser.prefix_probability(executed[: i + 1]), "executed")
+        self._grow(node, self.parser.encode(executed), depth)
+        return tree
+
+    def _grow(self, node, codes: tuple[int, ...], depth: int) -> None:
+        prefix, sentence = self.parser.chart_probabilities(codes)
+        if sentence > 0:
+            node.add(END, sentence, "end")
+        if depth <= 0 or prefix <= 0:
+            return
+        law = self.parser.next_distribution_codes(codes)
+        for k in np.flatnonzero(law[:-1] > 0):
+            child = node.add(self.grammar.terminals[k], prefix * law[k], "prefix")
+            self._grow(child, codes + (int(k),), depth - 1)

@@ -285,12 +285,19 @@ def induce_grammar(
     return InductionResult(_grammar(state, source), initial, alpha, steps)
 
 
-def leave_one_out(corpus, alpha: float = 1.0, **options) -> dict:
+def leave_one_out(corpus, alpha: float = 1.0, *, learn=None, **options) -> dict:
     """Held-out log p(x_i | G_{-i}) with G_{-i} induced without sentence i, for every i.
 
-    Identical sentences share one induction.  Returns the per-sentence values (``-inf`` where
-    the held-out grammar cannot generate the sentence) and their summaries.
+    ``learn(rest) -> Grammar`` replaces the induction (for example
+    :func:`sentence_list_grammar` as a baseline).  Identical sentences share one grammar.
+    Returns the per-sentence values (``-inf`` where the held-out grammar cannot generate the
+    sentence) and their summaries.
     """
+    if learn is None:
+
+        def learn(rest):
+            return induce_grammar(rest, alpha, **options).grammar
+
     corpus = [tuple(s) for s in corpus]
     counts = Counter(corpus)
     per_type = {}
@@ -299,8 +306,7 @@ def leave_one_out(corpus, alpha: float = 1.0, **options) -> dict:
         rest.remove(sentence)
         if not rest:
             raise ValueError("leave-one-out needs at least two sentences")
-        grammar = induce_grammar(rest, alpha, **options).grammar
-        p = grammar.sentence_probability(sentence)
+        p = learn(rest).sentence_probability(sentence)
         per_type[sentence] = float(np.log(p)) if p > 0 else float("-inf")
     values = np.array([per_type[s] for s in corpus])
     finite = values[np.isfinite(values)]
