@@ -11,6 +11,10 @@
   predictor jointly on L_planning = L_mapping + beta * L_prediction with L_mapping =
   1/2 (z_r - z_h)^2, z_h the (fixed) embedding of a human post-condition of the same action,
   and L_prediction the cross-entropy of the predicted next action. Table 2.4 defaults.
+  L_prediction has the human term (predictor on z_h, human next action) and, when the robot
+  samples come with next actions, the term of the forward pass through mapping and predictor
+  (predictor on z_r): the text describes both, and only the second lets the prediction loss
+  shape the mapping, which is what makes L_planning one loss rather than two.
 - The robot's next-action distribution p(a_{t+1} | f_t, a_t) (eq. 2.1) is
   ``softmax(predictor(mapping(f_t), a_t))``.
 
@@ -22,6 +26,7 @@ optimiser; next-action label -1 ("no next action recorded") is left out of L_pre
 
 from __future__ import annotations
 
+import pickle
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -158,6 +163,8 @@ class HapticData:
     # and the same key (for example the same step of the same sentence on the same bottle).
     human_key: np.ndarray | None = None
     robot_key: np.ndarray | None = None
+    # Optional next action after each robot sample (-1 = none): adds the robot path's term.
+    robot_next: np.ndarray | None = None
 
     def check(self, config: HapticConfig) -> None:
         n = len(self.human_post)
@@ -171,8 +178,12 @@ class HapticData:
             raise ValueError(f"robot_post has shape {self.robot_post.shape}, expected (m, 4)")
         if len(self.robot_action) != len(self.robot_post):
             raise ValueError("robot_post and robot_action differ in length")
-        for name in ("human_action", "human_next", "robot_action"):
+        if self.robot_next is not None and len(self.robot_next) != len(self.robot_post):
+            raise ValueError("robot_post and robot_next differ in length")
+        for name in ("human_action", "human_next", "robot_action", "robot_next"):
             values = getattr(self, name)
+            if values is None:
+                continue
             bad = np.flatnonzero((values < -1) | (values >= config.actions))
             if len(bad):
                 raise ValueError(
@@ -227,7 +238,8 @@ class HapticModel(nn.Module):
             saved = torch.load(Path(path), weights_only=True)
             model = cls(HapticConfig(**saved["config"]))
             model.load_state_dict(saved["state"])
-        except (KeyError, TypeError, RuntimeError, OSError) as error:
+        except (KeyError, TypeError, ValueError, RuntimeError, EOFError, OSError,
+                pickle.UnpicklingError) as error:  # fmt: skip
             raise ValueError(f"{path}: not a haptic model weights file ({error})") from None
         model.eval()
         return model
@@ -256,6 +268,11 @@ def _pairing_pools(data: HapticData) -> tuple[np.ndarray, list[np.ndarray]]:
     return robot_group, pools
 
 
+def _cross_entropy(loss, logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+    """Mean cross-entropy over labelled rows (label -1 = none); 0 when no row is labelled."""
+    return loss(logits, labels) if bool((labels >= 0).any()) else torch.zeros(())
+
+
 def train_haptic_model(
     data: HapticData, config: HapticConfig | None = None, seed: int = 0
 ) -> tuple[HapticModel, list[dict[str, float]]]:
@@ -269,6 +286,8 @@ def train_haptic_model(
     robot = torch.as_tensor(data.robot_post, dtype=torch.float32)
     human_action = torch.as_tensor(data.human_action, dtype=torch.long)
     human_next = torch.as_tensor(data.human_next, dtype=torch.long)
+    robot_action = torch.as_tensor(data.robot_action, dtype=torch.long)
+    robot_next = None if data.robot_next is None else torch.as_tensor(data.robot_next)
     robot_group, pools = _pairing_pools(data)
     model.autoencoder.standardise.fit(human)
     model.mapping.standardise.fit(robot)
@@ -297,14 +316,19 @@ def train_haptic_model(
             with torch.no_grad():
                 z_target = model.autoencoder.encode(human[torch.as_tensor(partners)])
                 z_human = model.autoencoder.encode(human[rows])
-            z_robot = model.mapping(robot[torch.as_tensor(robot_rows)])
+            robot_rows = torch.as_tensor(robot_rows)
+            z_robot = model.mapping(robot[robot_rows])
             mapping_loss = 0.5 * ((z_robot - z_target) ** 2).sum(dim=1).mean()
-            keep = human_next[rows] >= 0
-            prediction_loss = (
-                cross_entropy(model.predictor(z_human, human_action[rows]), human_next[rows])
-                if bool(keep.any())
-                else torch.zeros(())
+            prediction_loss = _cross_entropy(
+                cross_entropy, model.predictor(z_human, human_action[rows]), human_next[rows]
             )
+            if robot_next is not None:
+                # The same forward pass through mapping and predictor (eq. 2.3's single loss).
+                prediction_loss = prediction_loss + _cross_entropy(
+                    cross_entropy,
+                    model.predictor(z_robot, robot_action[robot_rows]),
+                    robot_next[robot_rows],
+                )
             planning = mapping_loss + config.beta * prediction_loss
             planning_opt.zero_grad()
             planning.backward()

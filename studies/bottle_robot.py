@@ -105,7 +105,10 @@ def _baselines(train_action, train_next, test_action, test_next) -> dict[str, fl
     }
 
 
-def evaluate_real_haptic(seed: int = 0, epochs: int = PAPER_EPOCHS, hold_out: float = HOLD_OUT):
+def evaluate_real_haptic(
+    seed: int = 0, epochs: int = PAPER_EPOCHS, hold_out: float = HOLD_OUT,
+    learning_rate: float = 5e-5,
+):  # fmt: skip
     """Train on the real OpenBottle data and score held-out windows and a held-out robot run.
 
     A random ``hold_out`` share of the glove windows is held out (seeded); of the Baxter runs,
@@ -129,11 +132,11 @@ def evaluate_real_haptic(seed: int = 0, epochs: int = PAPER_EPOCHS, hold_out: fl
     robot_next = np.array([r[3] for r in robot])
     data = HapticData(
         post[~test], action[~test], following[~test], robot_post[~robot_test],
-        robot_action[~robot_test],
+        robot_action[~robot_test], robot_next=robot_next[~robot_test],
     )  # fmt: skip
     config = HapticConfig(
         input_size=post.shape[1], actions=len(ob.GLOVE_LABELS), epochs=epochs,
-        action_names=ob.GLOVE_LABELS,
+        learning_rate=learning_rate, action_names=ob.GLOVE_LABELS,
     )  # fmt: skip
     model, history = train_haptic_model(data, config, seed=seed)
     human_probs = model.human_next_action_probabilities(post[test], action[test])

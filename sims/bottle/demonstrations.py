@@ -239,8 +239,8 @@ def training_arrays(
     Human side: every action's post-condition with its action and the next action (-1 after
     the last action: no next action to predict); the first action also appears with its
     pre-condition and action -1 ("nothing done yet").
-    Robot side: each action's 4-d post-condition with its action, and the rest reading with
-    action -1. Indices are into ACTIONS.
+    Robot side: each action's 4-d post-condition with its action and the next action of the
+    sentence, and the rest reading with action -1. Indices are into ACTIONS.
     Keys pair a robot step with human post-conditions of the same step of the same sentence on
     the same bottle (the states the dissertation calls equivalent).
     """
@@ -260,17 +260,18 @@ def training_arrays(
             last = position + 1 == len(steps)
             human_next.append(-1 if last else index[steps[position + 1].action])
             human_key.append(_pair_key(demo.bottle, demo.sentence, position))
-    robot_post, robot_action, robot_key = [], [], []
+    robot_post, robot_action, robot_key, robot_next = [], [], [], []
     for run in executions:
+        codes = [index[a] for a in run.sentence]
         robot_post.append(run.rest)
         robot_action.append(-1)
         robot_key.append(_pair_key(run.bottle, run.sentence, -1))
-        for position, (action, post) in enumerate(
-            zip(run.sentence, run.post_conditions, strict=True)
-        ):
+        robot_next.append(codes[0])
+        for position, post in enumerate(run.post_conditions):
             robot_post.append(post)
-            robot_action.append(index[action])
+            robot_action.append(codes[position])
             robot_key.append(_pair_key(run.bottle, run.sentence, position))
+            robot_next.append(codes[position + 1] if position + 1 < len(codes) else -1)
     if not human_post or not robot_post:
         raise ValueError("no successful demonstrations or robot executions to train on")
     return {
@@ -281,6 +282,7 @@ def training_arrays(
         "robot_action": np.asarray(robot_action),
         "human_key": np.asarray(human_key),
         "robot_key": np.asarray(robot_key),
+        "robot_next": np.asarray(robot_next),
     }
 
 
