@@ -207,7 +207,7 @@ def load_responses(path: str | Path) -> Responses:
     """Read and validate a participant-response CSV file (see ``parse_responses``)."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # spreadsheets often write a BOM
     except FileNotFoundError:
         raise ResponseFormatError(f"{path}: no such file") from None
     except UnicodeDecodeError as error:

@@ -125,9 +125,10 @@ def test_malformed_csv_is_rejected_with_row_and_column(text, message):
 
 def test_extra_columns_and_column_order_are_accepted(tmp_path):
     path = tmp_path / "r.csv"
-    path.write_text(
-        "group,age,participant_id,correct_action,chosen_action,question,trust_rating\n"
-        "gep,20,p1,push,push,1,80\ngep,20,p1,pull,twist,2,80\n"
+    path.write_text(  # with a byte-order mark and Windows line ends, as spreadsheets export
+        "\ufeffgroup,age,participant_id,correct_action,chosen_action,question,trust_rating\r\n"
+        "gep,20,p1,push,push,1,80\r\ngep,20,p1,pull,twist,2,80\r\n",
+        encoding="utf-8",
     )
     (participant,) = ts.load_responses(path).participants
     assert (participant.trust_rating, participant.prediction_accuracy) == (80, 0.5)
