@@ -39,9 +39,9 @@ PROPOSAL_TEMPLATES = {
 }
 CLAUSE_TEMPLATES = {
     "time": "it {time_verb} about {time_rounds} rounds on the way to the destination",
-    "devices": "it investigates about {devices} more suspicious devices",
-    "explored": "it reveals about {explored} more tiles",
-    "resources": "it collects about {resources} more resources",
+    "devices": "it investigates about {devices} suspicious devices",
+    "explored": "it reveals about {explored} tiles",
+    "resources": "it collects about {resources} resources",
     "observation": "we have seen {seen_devices} suspicious devices and {seen_resources} resources",
     "belief": "we think your priorities are {belief_text}",
 }
@@ -49,9 +49,9 @@ CLAUSE_TEMPLATES = {
 TYPICAL_SLOTS = {
     "time_verb": "saves",
     "time_rounds": 2,
-    "devices": 0.5,
-    "explored": 12,
-    "resources": 0.5,
+    "devices": "0.5 more",
+    "explored": "12 more",
+    "resources": "0.5 more",
     "seen_devices": 3,
     "seen_resources": 3,
     "belief_text": "time 25%, devices 25%, explored 25%, resources 25%",

@@ -111,6 +111,11 @@ def common_mind_level(explained_counts: np.ndarray) -> float:
     return float(np.mean(np.minimum(explained_counts / COMMON_MIND_ROUNDS, 1.0)))
 
 
+def _more_or_fewer(amount: float, digits: int) -> str:
+    """An explanation slot value such as "0.4 more" or "3 fewer"."""
+    return f"{abs(amount):.{digits}f} {'more' if amount >= 0 else 'fewer'}"
+
+
 def tile_text(state: GameState, tile: int | None) -> str:
     if tile is None:
         return "its position"
@@ -164,9 +169,9 @@ class ScoutTeam:
                 "target": tile_text(state, subgoal_target(state, scout, int(subgoal))),
                 "time_verb": "saves" if rounds >= 0 else "costs",
                 "time_rounds": f"{abs(rounds):.0f}",
-                "devices": f"{gain[1] * c.n_devices:.1f}",
-                "explored": f"{gain[2] * c.n_tiles:.0f}",
-                "resources": f"{gain[3] * c.n_resources:.1f}",
+                "devices": _more_or_fewer(gain[1] * c.n_devices, 1),
+                "explored": _more_or_fewer(gain[2] * c.n_tiles, 0),
+                "resources": _more_or_fewer(gain[3] * c.n_resources, 1),
                 "seen_devices": int(((state.tiles == 2) & seen).sum()),
                 "seen_resources": int((((state.tiles == 3) | state.collected) & seen).sum()),
                 "belief_text": ", ".join(

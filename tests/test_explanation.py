@@ -1,0 +1,132 @@
+"""Explanation HMM: the jitted forward filter against the enumerated numpyro model; eq. 4.7."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from numpyro.contrib.funsor import enum, log_density
+
+from inference.hmm import ExplanationChooser, fit_utility_hmm, forward_filter
+from models.explanation import (
+    ATTRIBUTES,
+    DEFAULT_EXPLAINER,
+    SCORES,
+    TYPICAL_SLOTS,
+    UtilityHMM,
+    attribute_vector,
+    explanation_cost,
+    explanation_hmm,
+    fill_explanation,
+    full_forms,
+    log_emission,
+    log_transition,
+    ritualized_forms,
+)
+
+RNG = np.random.default_rng(0)
+PARAMS = UtilityHMM(
+    initial=[0.5, 0.3, 0.2],
+    transition=np.full((3, 3), 0.1) + 0.7 * np.eye(3),
+    drift=RNG.normal(size=(2, 3)),
+    weights=RNG.normal(size=(3, 6)),
+    bias=RNG.normal(size=3),
+    cutpoints=[-2.0, -0.5, 0.5, 2.0],
+)
+
+
+def random_sequences(n=4, t=7, seed=1):
+    rng = np.random.default_rng(seed)
+    attributes = rng.integers(0, 2, (n, t, len(ATTRIBUTES))).astype(float)
+    return attributes, rng.random((n, t)), rng.integers(0, 5, (n, t))
+
+
+def test_forward_filter_marginal_matches_the_enumerated_numpyro_model():
+    attributes, common_mind, scores = random_sequences()
+    lengths = np.array([7, 5, 3, 1])
+    _, log_z = forward_filter(PARAMS, attributes, common_mind, scores, lengths)
+    model = enum(explanation_hmm, first_available_dim=-3)
+    data = tuple(jnp.asarray(x) for x in (attributes, common_mind, scores, lengths))
+    reference, _ = log_density(model, data, {"params": PARAMS}, {})
+    np.testing.assert_allclose(log_z.sum(), float(reference), rtol=1e-5)
+
+
+def test_forward_filter_matches_brute_force_enumeration():
+    attributes, common_mind, scores = random_sequences(n=1, t=4, seed=2)
+    _, log_z = forward_filter(PARAMS, attributes, common_mind, scores)
+    log_f = np.asarray(log_emission(PARAMS, attributes[0]))
+    previous = np.vstack([np.zeros((1, 6)), attributes[0, :-1]])
+    log_k = np.asarray(log_transition(PARAMS, previous, common_mind[0]))
+    total = 0.0
+    for path in np.ndindex(3, 3, 3, 3):
+        lp = np.log(PARAMS.initial[path[0]]) + log_f[0, path[0], scores[0, 0]]
+        for t in range(1, 4):
+            lp += log_k[t, path[t - 1], path[t]] + log_f[t, path[t], scores[0, t]]
+        total += np.exp(lp)
+    np.testing.assert_allclose(log_z[0], np.log(total), rtol=1e-5)
+
+
+def test_chooser_expected_scores_follow_eq_4_8_and_its_filter_matches():
+    forms = full_forms()
+    costs = [explanation_cost(a, TYPICAL_SLOTS) for a in forms]
+    chooser = ExplanationChooser(PARAMS, forms, costs, cost_weight=0.0)
+    attributes, common_mind, scores = [], [], []
+    for t, score in enumerate([4, 2, 5]):
+        index = chooser.choose(0.1 * t)
+        expected = chooser.expected_scores(0.1 * t)
+        predicted = chooser.predicted_state(0.1 * t)
+        p_score = np.exp(np.asarray(log_emission(PARAMS, forms[index])))
+        assert expected[index] == pytest.approx(predicted @ p_score @ np.array(SCORES), rel=1e-5)
+        assert index == int(np.argmax(expected))
+        chooser.observe(index, score, 0.1 * t)
+        attributes.append(forms[index])
+        common_mind.append(0.1 * t)
+        scores.append(score - 1)
+    alphas, _ = forward_filter(
+        PARAMS, np.array([attributes]), np.array([common_mind]), np.array([scores])
+    )
+    np.testing.assert_allclose(chooser.alpha, alphas[0, -1], rtol=1e-5)
+
+
+def test_a_large_cost_weight_picks_the_shortest_form():
+    forms = ritualized_forms()
+    costs = np.array([explanation_cost(a, TYPICAL_SLOTS) for a in forms])
+    chooser = ExplanationChooser(DEFAULT_EXPLAINER, forms, costs, cost_weight=100.0)
+    assert costs[chooser.choose(0.0)] == costs.min()
+    with pytest.raises(ValueError, match="satisfaction score"):
+        chooser.observe(0, 9, 0.0)
+
+
+def test_templates_fill_slots_and_longer_forms_cost_more():
+    slots = {"scout": 2, "target": "(3, 4)", **TYPICAL_SLOTS}
+    text = fill_explanation("device", attribute_vector(["devices", "belief"]), slots)
+    assert text.startswith("Scout 2: we can investigate the suspicious device near (3, 4)")
+    assert "0.5 more suspicious devices" in text and "priorities" in text
+    assert explanation_cost(attribute_vector(["time", "devices"]), slots) > explanation_cost(
+        attribute_vector(["time"]), slots
+    )
+    with pytest.raises(ValueError, match="slot 'belief_text'"):
+        fill_explanation("device", attribute_vector(["belief"]), {"scout": 1, "target": "x"})
+    with pytest.raises(ValueError, match="attribute 'colour'"):
+        attribute_vector(["colour"])
+    assert len(ritualized_forms()) == 2 ** len(ATTRIBUTES) - 1
+    assert np.all(full_forms()[:, :4] == 1)
+
+
+def test_bad_parameters_are_refused_with_the_field_name():
+    values = PARAMS.as_dict()
+    values["transition"] = [[0.5, 0.5, 0.5]] * 3
+    with pytest.raises(ValueError, match="transition"):
+        UtilityHMM.from_dict(values)
+    values = PARAMS.as_dict()
+    values["cutpoints"] = [0, 0, 1, 2]
+    with pytest.raises(ValueError, match="cutpoints"):
+        UtilityHMM.from_dict(values)
+
+
+@pytest.mark.slow
+def test_fit_raises_the_likelihood_over_the_prior_guess():
+    attributes, common_mind, scores = random_sequences(n=12, t=10, seed=3)
+    lengths = np.full(12, 10)
+    fitted, _ = fit_utility_hmm(attributes, common_mind, scores, lengths, steps=800)
+    fit_ll = forward_filter(fitted, attributes, common_mind, scores)[1].sum()
+    prior_ll = forward_filter(DEFAULT_EXPLAINER, attributes, common_mind, scores)[1].sum()
+    assert fit_ll > prior_ll

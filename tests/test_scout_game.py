@@ -1,0 +1,115 @@
+"""The scout game world: seeded maps, sensing, movement, rollouts, fluents, rendering."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sims.scout import GameConfig, execute_round, joint_plans, new_game, plan_fluents
+from sims.scout.forecast import sample_world
+from sims.scout.paths import check_subgoals
+from sims.scout.render import ascii_map
+from sims.scout.world import DEVICE, OBSTACLE, RESOURCE, generate_map, neighbours, reachable
+
+CONFIG = GameConfig()
+
+
+def test_map_is_seeded_connected_and_has_the_configured_contents():
+    tiles = generate_map(CONFIG, 7)
+    assert np.array_equal(tiles, generate_map(CONFIG, 7))
+    assert not np.array_equal(tiles, generate_map(CONFIG, 8))
+    assert (tiles == DEVICE).sum() == CONFIG.n_devices
+    assert (tiles == RESOURCE).sum() == CONFIG.n_resources
+    assert reachable(tiles != OBSTACLE, CONFIG.base, neighbours(CONFIG.size))[CONFIG.destination]
+    assert tiles[CONFIG.base] != OBSTACLE and tiles[CONFIG.destination] != OBSTACLE
+
+
+@pytest.mark.parametrize(
+    "kwargs, word",
+    [
+        ({"size": 3}, "size"),
+        ({"obstacle_density": 0.7}, "obstacle_density"),
+        ({"steps_per_round": 0}, "steps_per_round"),
+        ({"n_devices": 300}, "do not fit"),
+    ],
+)
+def test_bad_config_names_the_field(kwargs, word):
+    with pytest.raises(ValueError, match=word):
+        GameConfig(**kwargs)
+
+
+def test_first_observation_reveals_the_sensing_window_only():
+    state = new_game(CONFIG, 1)
+    rows, cols = np.divmod(np.flatnonzero(state.known), CONFIG.size)
+    assert rows.min() >= CONFIG.size - 1 - CONFIG.sensing_radius - 1
+    assert cols.min() >= CONFIG.size - 1 - CONFIG.sensing_radius - 1
+    assert state.known[CONFIG.base] and not state.known[CONFIG.destination]
+
+
+def test_scouts_move_on_passable_tiles_and_heading_home_ends_the_game():
+    state = new_game(CONFIG, 3)
+    while not state.done:
+        before = state.positions.copy()
+        execute_round(state, [0, 0, 0])
+        assert np.all(state.tiles[state.positions] != OBSTACLE)
+        r0, c0 = np.divmod(before, CONFIG.size)
+        r1, c1 = np.divmod(state.positions, CONFIG.size)
+        assert np.all(np.abs(r1 - r0) + np.abs(c1 - c0) <= CONFIG.steps_per_round)
+    assert state.reached and state.round < CONFIG.max_rounds
+    f = state.fluents()
+    assert 0 < f[0] < 1 and np.all((0 <= f) & (f <= 1))
+
+
+def test_visiting_a_device_investigates_it():
+    state = new_game(CONFIG, 3)
+    for _ in range(12):
+        execute_round(state, [1, 1, 1])
+    assert state.investigated.sum() >= 1
+    assert np.all(state.tiles[state.investigated] == DEVICE)
+
+
+def test_bad_subgoals_name_the_scout():
+    with pytest.raises(ValueError, match="scout 2 sub-goal 7"):
+        check_subgoals([0, 7, 1], 3, "test")
+    with pytest.raises(ValueError, match="need 3 integer"):
+        check_subgoals([0, 1], 3, "test")
+
+
+def test_state_samples_keep_what_was_seen_and_the_totals():
+    state = new_game(CONFIG, 5)
+    execute_round(state, [2, 2, 2])
+    sample = sample_world(state, np.random.default_rng(0))
+    assert np.array_equal(sample[state.known], state.tiles[state.known])
+    assert (sample == DEVICE).sum() == CONFIG.n_devices
+    assert (sample == RESOURCE).sum() == CONFIG.n_resources
+
+
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 10_000), rounds=st.integers(0, 4))
+def test_plan_fluents_are_fractions_that_never_fall_below_the_present(seed, rounds):
+    state = new_game(CONFIG, seed)
+    for _ in range(rounds):
+        execute_round(state, [0, 2, 1])
+    plans = joint_plans(CONFIG.n_scouts)
+    f = plan_fluents(state, sample_world(state, np.random.default_rng(seed)), plans)
+    assert f.shape == (len(plans), 4)
+    assert np.all((0 <= f) & (f <= 1))
+    now = state.fluents()
+    assert np.all(f[:, 1:] >= now[1:] - 1e-12)  # counts only grow along a plan
+
+
+def test_device_plans_forecast_more_devices_than_going_home():
+    state = new_game(CONFIG, 11)
+    plans = joint_plans(CONFIG.n_scouts)
+    rng = np.random.default_rng(0)
+    f = np.mean([plan_fluents(state, sample_world(state, rng), plans) for _ in range(4)], 0)
+    all_devices = np.flatnonzero((plans == 1).all(1))[0]
+    all_home = np.flatnonzero((plans == 0).all(1))[0]
+    assert f[all_devices, 1] > f[all_home, 1]
+
+
+def test_ascii_map_shows_both_views():
+    text = ascii_map(new_game(CONFIG, 2), truth=True)
+    lines = text.splitlines()
+    assert len(lines) == CONFIG.size + 1 and "true map" in lines[0]
+    assert "?" in lines[1] and "D" in lines[1]
