@@ -1,0 +1,186 @@
+"""Symbolic (eq. 2.6), haptic (eq. 2.1) and GEP (eq. 2.7) planners, episodes and statistics."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from inference.earley import EarleyParser
+from inference.planners import (
+    END,
+    GEPPlanner,
+    HapticPlanner,
+    HapticPolicy,
+    SymbolicPlanner,
+    as_chooser,
+    make_planner,
+    stimulus_chooser,
+)
+from models.grammar import load_bottle_grammar
+from models.haptic import HapticConfig, HapticModel
+from sims.bottle.world import ACTIONS
+from studies import bottle_robot as br
+
+REST = np.array([0.11, 0.0, 0.0, 0.0])
+
+
+@pytest.fixture(scope="module")
+def grammar():
+    return load_bottle_grammar()
+
+
+class FixedModel(HapticModel):
+    """A haptic model whose softmax is a fixed table: next-action law per current action."""
+
+    def __init__(self, table):
+        super().__init__(HapticConfig(action_names=ACTIONS))
+        self.table = table
+
+    def next_action_probabilities(self, robot_post, current):
+        return self.table(int(np.atleast_1d(current)[0]))
+
+
+def prefer(action, weight=0.9):
+    row = np.full(len(ACTIONS), (1 - weight) / (len(ACTIONS) - 1))
+    row[ACTIONS.index(action)] = weight
+    return row
+
+
+def test_symbolic_samples_the_grammar_prior(grammar):
+    planner = SymbolicPlanner(grammar)
+    parser = EarleyParser(grammar)
+    rng = np.random.default_rng(0)
+    decision = planner.choose(("approach", "grasp"), REST, rng)
+    assert decision.distribution == pytest.approx(
+        parser.next_symbol_distribution(("approach", "grasp"))
+    )
+    draws = [planner.choose(("approach", "grasp"), REST, rng).action for _ in range(400)]
+    law = decision.distribution
+    for action in ("push", "twist", "pinch"):
+        assert draws.count(action) / 400 == pytest.approx(law[action], abs=0.07)
+    assert planner.choose((), REST, rng).action == "approach"
+
+
+def test_symbolic_stops_at_the_end_of_a_sentence(grammar):
+    planner = SymbolicPlanner(grammar)
+    done = tuple("approach grasp push twist unpush pull".split())
+    decision = planner.choose(done, REST, np.random.default_rng(0))
+    assert decision.action is None and decision.distribution[END] == pytest.approx(1.0)
+
+
+def test_haptic_planner_samples_eq_2_1():
+    model = FixedModel(lambda current: prefer("pinch", 1.0) if current == 1 else prefer("grasp"))
+    planner = HapticPlanner(HapticPolicy(model))
+    decision = planner.choose(("approach", "grasp"), REST, np.random.default_rng(0))
+    assert decision.action == "pinch" and decision.distribution["pinch"] == 1.0
+    assert sum(decision.distribution.values()) == pytest.approx(1.0)
+
+
+def test_haptic_policy_checks_its_inputs():
+    policy = HapticPolicy(FixedModel(lambda c: prefer("grasp")))
+    with pytest.raises(ValueError, match="step 1: robot post-condition must be 4 finite"):
+        policy.distribution(("approach",), np.zeros(3))
+    with pytest.raises(ValueError, match="action 'dance' unknown to the haptic model"):
+        policy.distribution(("dance",), REST)
+    with pytest.raises(ValueError, match="predicts 10 actions, got 2 action names"):
+        HapticPolicy(FixedModel(lambda c: prefer("grasp")), ("a", "b"))
+
+
+def test_gep_is_grammar_law_times_haptic_row(grammar):
+    """Eq. 2.7 with executed rows one-hot: p(k) proportional to g(k | a_0:t) q_k."""
+    row = prefer("pinch", 0.6)
+    planner = GEPPlanner(grammar, HapticPolicy(FixedModel(lambda c: row)))
+    executed = ("approach", "grasp")
+    decision = planner.choose(executed, REST, np.random.default_rng(0))
+    law = EarleyParser(grammar).next_symbol_distribution(executed)
+    weights = {a: law[a] * row[ACTIONS.index(a)] for a in ACTIONS}
+    total = sum(weights.values())
+    for action in ACTIONS:
+        assert decision.distribution[action] == pytest.approx(weights[action] / total)
+    assert decision.action == "pinch"  # the haptic row overrides the grammar's favourite, push
+    # A weak haptic preference leaves the grammar's argmax in place.
+    planner = GEPPlanner(grammar, HapticPolicy(FixedModel(lambda c: prefer("pinch", 0.2))))
+    assert planner.choose(executed, REST, np.random.default_rng(0)).action == "push"
+
+
+def test_gep_never_leaves_the_grammar_and_stops_at_the_end(grammar):
+    planner = GEPPlanner(grammar, HapticPolicy(FixedModel(lambda c: prefer("ungrasp", 0.99))))
+    executed: tuple[str, ...] = ()
+    parser = EarleyParser(grammar)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        decision = planner.choose(executed, REST, rng)
+        if decision.action is None:
+            break
+        assert parser.next_symbol_distribution(executed)[decision.action] > 0
+        executed += (decision.action,)
+    assert decision.action is None
+    assert parser.sentence_probability(executed) > 0
+
+
+def test_gep_resyncs_when_a_new_episode_starts(grammar):
+    planner = GEPPlanner(grammar, HapticPolicy(FixedModel(lambda c: prefer("push"))))
+    rng = np.random.default_rng(0)
+    planner.choose(("approach", "grasp"), REST, rng)
+    assert planner.choose((), REST, rng).action == "approach"
+
+
+def test_make_planner_and_chooser(grammar, tmp_path, monkeypatch):
+    with pytest.raises(ValueError, match="unknown planner 'oracle'"):
+        make_planner("oracle")
+    with pytest.raises(ValueError, match="needs a trained haptic model"):
+        make_planner("gep", grammar)
+    choose = as_chooser(make_planner("symbolic", grammar), seed=1)
+    action, law = choose((), REST)
+    assert action == "approach" and law["approach"] == pytest.approx(1.0)
+    monkeypatch.setenv("HOWWHY_HAPTIC_WEIGHTS", str(tmp_path / "absent.pt"))
+    with pytest.raises(FileNotFoundError, match="howwhy bottle train"):
+        stimulus_chooser("gep", "2", 0)
+    torch.manual_seed(0)
+    HapticModel(HapticConfig(action_names=ACTIONS)).save(tmp_path / "absent.pt")
+    action, law = stimulus_chooser("gep", "2", 0)((), REST)
+    assert action == "approach"
+
+
+def test_episode_records_actions_forces_and_outcome(grammar):
+    planner = GEPPlanner(grammar, HapticPolicy(FixedModel(lambda c: prefer("twist", 0.5))))
+    episode = br.run_episode("1", planner, seed=0)
+    assert episode["success"] and episode["data"] == "simulated"
+    assert episode["actions"][0] == "approach" and episode["actions"][-1] == "pull"
+    n = len(episode["actions"])
+    assert len(episode["distributions"]) == len(episode["post_conditions"]) == n
+    assert len(episode["peak_force"]) == n and all(len(p) == 4 for p in episode["post_conditions"])
+    json.dumps(episode)
+    # A planner blind to the push lock fails bottle 2 and says why in its actions.
+    failed = br.run_episode("2", planner, seed=0)
+    assert not failed["success"] and "push" not in failed["actions"]
+
+
+def test_success_rates_and_chi_square_match_scipy():
+    from scipy.stats import chi2_contingency
+
+    episodes = {}
+    for planner, wins in (("gep", 9), ("symbolic", 5), ("haptic", 4)):
+        for r in range(10):
+            episodes[f"{planner}{r}"] = {"planner": planner, "bottle": "1", "success": r < wins}
+    rates = br.success_rates(episodes)
+    assert rates == {"gep": {"1": 0.9}, "symbolic": {"1": 0.5}, "haptic": {"1": 0.4}}
+    tests = br.chi_square_tests(episodes)
+    chi2, p, dof, _ = chi2_contingency([[9, 1], [5, 5]], correction=False)
+    assert tests["gep_vs_symbolic"]["chi2"] == pytest.approx(chi2)
+    assert (
+        tests["gep_vs_symbolic"]["p"] == pytest.approx(p) and tests["gep_vs_symbolic"]["dof"] == 1
+    )
+    assert set(tests) == {"gep_vs_symbolic", "gep_vs_haptic", "symbolic_vs_haptic"}
+
+
+def test_trends_are_checked_from_rates():
+    rates = {
+        "gep": {b: 1.0 for b in "12345"},
+        "symbolic": {"1": 0.9, "2": 0.6, "3": 0.2, "4": 0.9, "5": 0.6},
+        "haptic": {"1": 0.8, "2": 0.6, "3": 0.5, "4": 0.3, "5": 0.2},
+    }
+    assert all(br.trends(rates).values())
+    rates["haptic"]["1"] = 1.0
+    assert not br.trends(rates)["symbolic_ahead_of_haptic_on_bottle_1"]
