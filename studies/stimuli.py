@@ -110,9 +110,7 @@ def record_execution(
     return run
 
 
-def demonstration_max_force(
-    seed: int = 0, counts: Mapping[str, int] | None = None, every: int = 1
-) -> float:
+def demonstration_max_force(seed: int = 0, counts: Mapping[str, int] | None = None) -> float:
     """The largest gripper force magnitude while the robot replays the demonstration sentences.
 
     The palm colour map runs from 0 to this value (section 2.3). The demonstrations are the
@@ -130,9 +128,8 @@ def demonstration_max_force(
         for sentence in sentences:
             with BottleWorld(bottle, seed=seed + run) as world:
                 for action in sentence:
-                    for index, frame in enumerate(world.frames(action)):
-                        if index % every == 0:
-                            largest = max(largest, float(np.linalg.norm(frame.force)))
+                    for frame in world.frames(action):
+                        largest = max(largest, float(np.linalg.norm(frame.force)))
                     if world.success:
                         break
             run += 1
@@ -189,7 +186,7 @@ class PanelRenderer:
             return self.symbolic(frame.step, height)
         if group == "haptic":
             return self.haptic(frame, height)
-        if group == "gep":
+        if group == "gep":  # ep.gep_panel's layout, from the cached symbolic half
             split = int(height * ep.GEP_SPLIT)
             return np.concatenate(
                 [self.symbolic(frame.step, split), self.haptic(frame, height - split)]
@@ -204,9 +201,9 @@ class PanelRenderer:
 
 
 def _fit(image: np.ndarray, height: int) -> np.ndarray:
-    """Pad (white, bottom) or crop ``image`` to ``height`` rows so panels sit beside the camera."""
+    """Pad ``image`` (white, at the bottom) to ``height`` rows so panels sit beside the camera."""
     if len(image) >= height:
-        return image[:height]
+        return image
     pad = np.full((height - len(image), *image.shape[1:]), 255, np.uint8)
     return np.concatenate([image, pad])
 

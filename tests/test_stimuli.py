@@ -124,3 +124,12 @@ def test_explanation_panels_study_runs(tmp_path):
     assert results["data"] == "synthetic" and results["stimulus_files"] > 10
     assert (tmp_path / "success_steps.png").is_file()
     assert (tmp_path / "stimuli" / "familiarisation" / "gep" / "success.gif").is_file()
+
+
+def test_symbolic_planner_drives_a_recorded_run():
+    choose = stimuli.planner_chooser("symbolic", "2", seed=0)
+    run = stimuli.record_execution("2", 0, choose, every=60, camera_size=CAMERA)
+    assert run.actions and len(run.distributions) == len(run.actions)
+    for action, distribution in zip(run.actions, run.distributions, strict=True):
+        assert distribution[action] > 0
+        assert sum(distribution.values()) == pytest.approx(1.0)
