@@ -202,7 +202,10 @@ def grammar_induction(ctx):
     for a, u in zip(alphas, units.values(), strict=True):
         right.annotate(f"{u['loo_zero_probability']} zero", (a, u["loo_mean_over_generated"]),
                        fontsize=7, textcoords="offset points", xytext=(0, 5))  # fmt: skip
-    right.set(xscale="log", xlabel="alpha", ylabel="held-out log p(x|G), generated sentences")
+    right.set(xscale="log", xlabel="alpha", ylabel="held-out log p(x|G)\n(generated sentences)")
+    for axis in (left, right):
+        axis.set_xticks(alphas, [f"{a:g}" for a in alphas])
+        axis.minorticks_off()
     fig.suptitle("T-AOG induction on the 65 real OpenBottle sentences", fontsize=10)
     fig.tight_layout()
     ctx.figure("alpha_sweep", fig, "Grammar size and leave-one-out fit against alpha")

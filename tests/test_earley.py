@@ -110,3 +110,16 @@ def test_symbolic_planner_argmax_and_sampling():
     assert 0.5 < draws.count("push") / len(draws) < 0.7
     again = [planner.sample(["grasp"], np.random.default_rng(seed)) for seed in range(200)]
     assert draws == again
+
+
+def test_figure_2_7_prefix_tree():
+    tree = SymbolicPlanner(Grammar.from_string(FIGURE_2_8)).prefix_tree()
+    node = tree.find(("grasp", "push", "twist", "pull"))
+    assert node.probability == pytest.approx(0.6)
+    ends = [c for c in node.children if c.symbol == END]
+    assert len(ends) == 1 and ends[0].probability == pytest.approx(0.6)
+    assert tree.find(("grasp", "pinch")).probability == pytest.approx(0.4)
+    assert tree.to_dict()["root"]["children"][0]["symbol"] == "grasp"
+    walked = SymbolicPlanner(Grammar.from_string(FIGURE_2_8)).prefix_tree(["grasp"], depth=1)
+    assert walked.find(("grasp",)).kind == "executed"
+    assert {c.symbol for c in walked.find(("grasp",)).children} == {"push", "pinch"}

@@ -304,3 +304,11 @@ def test_cli_parse(tmp_path, capsys):
     bad.write_text("grasp,push\n0.5,x\n")
     assert main(["gep", "parse", "--grammar", str(grammar), "--probs", str(bad)]) == 2
     assert "bad.csv:2: non-numeric" in capsys.readouterr().err
+
+
+def test_prefix_tree_renders(tmp_path):
+    result = GeneralizedEarleyParser(Grammar.from_string(FIGURE_2_8)).parse(figure_matrix(), LABELS)
+    path = tmp_path / "tree.png"
+    result.prefix_tree().render_png(path, highlight=result.best)
+    assert path.read_bytes()[:4] == b"\x89PNG"
+    assert json.loads(json.dumps(result.prefix_tree().to_dict()))["root"]["symbol"] == "ε"

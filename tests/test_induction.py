@@ -118,3 +118,24 @@ def test_cli_induce_prefix_render(tmp_path, capsys):
     assert "bad.pcfg:1" in capsys.readouterr().err
     assert main(["grammar", "induce", "--corpus", str(tmp_path / "none.txt")]) == 2
     assert main(["grammar", "render", "--out", str(png)]) == 0
+
+
+def test_reference_java_grammar_is_sized_with_the_same_measure():
+    from studies.grammar_induction import reference_grammar
+
+    grammar, counts = reference_grammar()
+    assert counts == {"and_nodes": 17, "or_nodes": 33, "or_nodes_with_branches": 7}
+    assert grammar.start == "N59" and len(grammar.terminals) == 10
+    assert grammar.node_counts()["and_nodes"] == 17
+    assert grammar.size == 92  # 36 And-children + 33 Or-children + 23 single-branch wrappers
+
+
+@pytest.mark.slow
+def test_grammar_induction_study(tmp_path):
+    assert main(["reproduce", "--only", "grammar-induction", "--out", str(tmp_path),
+                 "--quiet", "--workers", "1"]) == 0  # fmt: skip
+    results = json.loads((tmp_path / "grammar-induction" / "results.json").read_text())
+    assert results["figure_2_8_cells_matching"] == results["figure_2_8_cells"] == 49
+    assert results["corpus_sentences_generated"] == 65
+    assert results["induced_size"] < results["sentence_list_size"]
+    assert results["nuts_mean_gap"] < 0.02
