@@ -39,15 +39,18 @@ def simulated_haptic_data(seed: int = 0, glove_size: int = 80, counts=None):
     return HapticData(**demo.training_arrays(demos, executions)), demos, executions
 
 
-def train_simulated_haptic(seed: int = 0, epochs: int = PAPER_EPOCHS, glove_size: int = 80):
-    """The robot's haptic model: trained (eq. 2.2-2.3) on the SIMULATED demonstrations."""
+def train_simulated_haptic(
+    seed: int = 0, epochs: int = PAPER_EPOCHS, glove_size: int = 80, counts=None
+):  # fmt: skip
+    """The robot's haptic model: trained (eq. 2.2-2.3) on the SIMULATED demonstrations
+    (``counts`` per bottle, 29 / 23 / 12 by default)."""
     import torch
 
     from models.haptic import HapticConfig, train_haptic_model
     from sims.bottle.world import ACTIONS
 
     torch.set_num_threads(1)
-    data, demos, executions = simulated_haptic_data(seed, glove_size)
+    data, demos, executions = simulated_haptic_data(seed, glove_size, counts)
     config = HapticConfig(input_size=glove_size, epochs=epochs, action_names=ACTIONS)
     model, history = train_haptic_model(data, config, seed=seed)
     keep = data.human_next >= 0

@@ -160,6 +160,12 @@ def configure_train(parser):
         help="where to save the simulated-data model's weights (default: the user cache, "
         "$HOWWHY_HAPTIC_WEIGHTS or ~/.cache/howwhy/haptic-sim.pt, which `bottle study` reads)",
     )
+    parser.add_argument(
+        "--demonstrations",
+        default="29,23,12",
+        metavar="N1,N2,N3",
+        help="simulated demonstrations for bottles 1, 2, 3 (default 29,23,12)",
+    )
     parser.add_argument("--skip-real", action="store_true", help="do not train on the real data")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
 
@@ -171,13 +177,22 @@ def run_train(args) -> int:
     _positive(args.epochs, "--epochs")
     if args.glove_size <= 26:
         raise UsageError(f"--glove-size must exceed the 26 force sensors, got {args.glove_size}")
+    try:
+        counts = [int(n) for n in args.demonstrations.split(",")]
+    except ValueError:
+        counts = []
+    if len(counts) != 3 or min(counts) < 1:
+        raise UsageError(
+            f"--demonstrations {args.demonstrations!r}: give three positive counts N1,N2,N3"
+        )
     out = args.out or default_haptic_weights()
     report = {}
     if not args.skip_real:
         report["real"] = bottle_robot.evaluate_real_haptic(seed=args.seed, epochs=args.epochs)
     model, history, info = bottle_robot.train_simulated_haptic(
-        seed=args.seed, epochs=args.epochs, glove_size=args.glove_size
-    )
+        seed=args.seed, epochs=args.epochs, glove_size=args.glove_size,
+        counts=dict(zip("123", counts, strict=True)),
+    )  # fmt: skip
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         model.save(out)

@@ -1,0 +1,93 @@
+"""Simulated demonstrations, glove model, robot replays, and the `howwhy bottle` train/study CLI."""
+
+import json
+
+import numpy as np
+import pytest
+
+from sims.bottle import demonstrations as demo
+from sims.bottle.openbottle import load_sentences
+from studies.cli import main
+
+
+def test_corpus_sentences_are_assigned_29_23_12_by_lock():
+    plan = demo.assign_sentences(load_sentences())
+    assert {b: len(s) for b, s in plan.items()} == {"1": 29, "2": 23, "3": 12}
+    assert all("pinch" in s for s in plan["3"])
+    assert all("push" in s and "pinch" not in s for s in plan["2"])
+    assert not any("pinch" in s for s in plan["1"])
+    assert sum(1 for s in plan["1"] if "push" not in s) == 12
+    with pytest.raises(ValueError, match="unknown bottles \\['4'\\]"):
+        demo.assign_sentences(load_sentences(), {"4": 3})
+
+
+def test_glove_model_size_is_a_parameter_and_forces_follow_contact():
+    rng = np.random.default_rng(0)
+    hand = np.array([[0.11, 0.0, 0.0, 0.0, 0.0, 0.06], [0.065, 40.0, 0.0, -30.0, 0.0, 0.0]])
+    for size in (80, 159):
+        reading = demo.GloveModel(size=size).reading(hand, rng)
+        assert reading.shape == (2, size)
+    reading = demo.GloveModel().reading(hand, rng)
+    assert reading[1, :26].sum() > 20 * max(reading[0, :26].sum(), 1.0)  # squeeze and push
+    with pytest.raises(ValueError, match="must exceed the 26 force sensors"):
+        demo.GloveModel(size=20)
+
+
+def test_simulated_demonstrations_and_robot_replays_make_training_arrays():
+    demos = demo.simulate_demonstrations({"1": 1, "2": 1, "3": 1}, glove_size=80, seed=0)
+    assert [d.bottle for d in demos] == ["1", "2", "3"]
+    assert all(d.simulated and d.success for d in demos)
+    assert all(step.post.shape == (80,) and step.pre.shape == (80,) for step in demos[0].steps)
+    runs = demo.robot_executions(demos, seed=1)
+    assert len(runs) == 3 and all(r.simulated for r in runs)
+    assert runs[0].post_conditions.shape == (len(runs[0].sentence), 4)
+    arrays = demo.training_arrays(demos, runs)
+    n_steps = sum(len(d.steps) for d in demos)
+    assert arrays["human_post"].shape == (n_steps + 3, 80)
+    assert arrays["robot_post"].shape == (sum(len(r.sentence) for r in runs) + 3, 4)
+    assert set(arrays["human_next"]) >= {-1} and arrays["human_action"].min() == -1
+    # Every robot step has an equivalent human step (same key and action).
+    human = set(zip(arrays["human_key"], arrays["human_action"], strict=True))
+    assert all(
+        (k, a) in human for k, a in zip(arrays["robot_key"], arrays["robot_action"], strict=True)
+    )
+
+
+def test_bottle_train_and_study_cli(tmp_path, capsys):
+    weights = tmp_path / "haptic.pt"
+    code = main(
+        ["bottle", "train", "--epochs", "2", "--skip-real", "--demonstrations", "1,1,1",
+         "--out", str(weights), "--json"]
+    )  # fmt: skip
+    assert code == 0 and weights.exists()
+    report = json.loads(capsys.readouterr().out)
+    assert report["simulated"]["data"] == "simulated"
+    assert report["simulated"]["demonstrations"] == 3
+    code = main(
+        ["bottle", "study", "--runs", "1", "--bottles", "1,2", "--weights", str(weights),
+         "--workers", "1", "--json", "--out", str(tmp_path / "study")]
+    )  # fmt: skip
+    assert code == 0
+    result = json.loads(capsys.readouterr().out)
+    assert set(result["success"]) == {"symbolic", "haptic", "gep"}
+    assert set(result["success"]["gep"]) == {"1", "2"}
+    assert set(result["chi2"]) == {"gep_vs_symbolic", "gep_vs_haptic", "symbolic_vs_haptic"}
+    assert {"chi2", "p", "dof"} <= set(result["chi2"]["gep_vs_haptic"])
+    run = json.loads((tmp_path / "study" / "runs" / "b1_gep_r00.json").read_text())
+    assert run["actions"] and "peak_force" in run and isinstance(run["success"], bool)
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["bottle", "study", "--bottles", "1,9"], "--bottles: 9 not in"),
+        (["bottle", "study", "--planners", "oracle"], "--planners: oracle not in"),
+        (["bottle", "study", "--runs", "0"], "--runs must be at least 1"),
+        (["bottle", "study", "--weights", "/nonexistent.pt"], "--weights /nonexistent.pt: no such"),
+        (["bottle", "train", "--demonstrations", "1,2"], "give three positive counts"),
+        (["bottle", "train", "--glove-size", "10"], "--glove-size must exceed"),
+    ],
+)
+def test_bad_options_exit_2_with_the_option_named(argv, message, capsys):
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
