@@ -51,15 +51,24 @@ def attempts_matrix(units: list[dict], condition: str) -> np.ndarray:
     return np.array(rows, dtype=float)
 
 
-def ttest(congruent: np.ndarray, incongruent: np.ndarray) -> dict:
-    """Two-sample t-test of incongruent vs congruent attempts (t > 0: congruent easier)."""
+def _ttest_ind(a, b, equal_var: bool = True) -> tuple[float, float]:
+    import warnings
+
     from scipy import stats
 
-    result = stats.ttest_ind(incongruent, congruent)
+    with warnings.catch_warnings():  # identical groups (tiny runs): t is undefined, not an error
+        warnings.simplefilter("ignore", RuntimeWarning)
+        result = stats.ttest_ind(a, b, equal_var=equal_var)
+    return float(result.statistic), float(result.pvalue)
+
+
+def ttest(congruent: np.ndarray, incongruent: np.ndarray) -> dict:
+    """Two-sample t-test of incongruent vs congruent attempts (t > 0: congruent easier)."""
+    t, p = _ttest_ind(incongruent, congruent)
     return {
-        "t": round(float(result.statistic), 3),
+        "t": round(t, 3) if np.isfinite(t) else None,
         "df": int(len(congruent) + len(incongruent) - 2),
-        "p": round(float(result.pvalue), 5),
+        "p": round(p, 5) if np.isfinite(p) else None,
     }
 
 
@@ -87,18 +96,16 @@ def summarise(units: list[dict]) -> dict:
 
 def findings(by_ablation: dict[str, list[dict]]) -> dict[str, dict]:
     """Section 3.4.1's claims, each checked on the full model: holds true/false and the numbers."""
-    from scipy import stats
-
     full = by_ablation["none"]
     checks: dict[str, dict] = {}
     present = {u["condition"] for u in full}
     if {"CC4", "CE4"} <= present:
         cc, ce = attempts_matrix(full, "CC4"), attempts_matrix(full, "CE4")
-        welch = stats.ttest_ind(ce.mean(axis=1), cc.mean(axis=1), equal_var=False)
+        welch_t, welch_p = _ttest_ind(ce.mean(axis=1), cc.mean(axis=1), equal_var=False)
         checks["CE4 harder than CC4"] = {
             "holds": bool(ce.mean() > cc.mean()),
             "detail": f"mean attempts per room CE4 {ce.mean():.2f} vs CC4 {cc.mean():.2f}; "
-            f"Welch t {welch.statistic:.2f}, p {welch.pvalue:.3g}",
+            f"Welch t {welch_t:.2f}, p {welch_p:.3g}",
         }
         checks["attempts fall over rooms"] = {
             "holds": bool(
@@ -112,7 +119,7 @@ def findings(by_ablation: dict[str, list[dict]]) -> dict[str, dict]:
             attempts_matrix(full, "CE3-CE4")[:, -1], attempts_matrix(full, "CC3-CE4")[:, -1]
         )
         checks["transfer to CE4: congruent easier than incongruent, p < .01"] = {
-            "holds": bool(test["t"] > 0 and test["p"] < 0.01),
+            "holds": test["t"] is not None and test["t"] > 0 and test["p"] < 0.01,
             "detail": f"t({test['df']}) = {test['t']}, p = {test['p']}",
         }
     for ablation in ("top-down", "bottom-up"):
@@ -137,7 +144,8 @@ def _plot_baseline(ax, units, title):
                     color=colour, label=condition)  # fmt: skip
     ax.set(title=title, xlabel="room (trial) in order", ylabel="attempts", ylim=(0, ATTEMPT_LIMIT),
            xticks=np.arange(1, 6))  # fmt: skip
-    ax.legend()
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend()
 
 
 def _plot_transfer(ax, units, title):
@@ -153,7 +161,8 @@ def _plot_transfer(ax, units, title):
                     color=colour, label=condition)  # fmt: skip
     ax.set(title=title, xlabel="room (1-6 training, 7 transfer)", ylabel="attempts",
            ylim=(0, ATTEMPT_LIMIT), xticks=np.arange(1, 8))  # fmt: skip
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
 
 
 def transfer_study(ctx, agents: int, conditions=CONDITIONS, ablations=ABLATIONS) -> dict:
