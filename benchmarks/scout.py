@@ -1,0 +1,156 @@
+"""Benchmark of one scout round (target: under 50 ms) and of the study's games.
+
+Each piece is timed against a straightforward baseline in the same run: the forecast of all
+64 joint plans from 12 shared rollouts against rolling out every plan's scouts separately;
+the expected belief change of all plans in one array pass against one belief update per
+(plan, message); the explanation choice with the emission table cached against recomputing
+it per candidate; the study's games on 2 worker processes against 1.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from harness import best_time, report
+
+from inference.hmm import ExplanationChooser
+from inference.tom import (
+    ToMConfig,
+    all_feedbacks,
+    belief_update,
+    choose_proposal,
+    feedback_probabilities,
+)
+from models.explanation import (
+    DEFAULT_EXPLAINER,
+    SCORES,
+    TYPICAL_SLOTS,
+    explanation_cost,
+    log_emission,
+    ritualized_forms,
+)
+from sims.scout import GameConfig, execute_round, joint_plans, new_game, plan_fluents
+from sims.scout.forecast import HORIZON_ROUNDS, distance_field, sample_world
+from sims.scout.paths import geometry, rollout
+from sims.scout.world import DEVICE, OBSTACLE, RESOURCE
+
+
+def per_plan_fluents(state, kinds, plans):
+    """Baseline f(tau, s): roll out the K scouts of every plan on its own."""
+    c = state.config
+    near, windows, _ = geometry(c.size, c.sensing_radius)
+    n_steps = HORIZON_ROUNDS * c.steps_per_round
+    to_home = distance_field(kinds != OBSTACLE, c.destination, near)
+    rows = []
+    for plan in plans:
+        paths = [
+            rollout(kinds, int(state.positions[k]), int(g), state.investigated, state.collected,
+                    ~state.known, n_steps, c)
+            for k, g in enumerate(plan)
+        ]  # fmt: skip
+        arrivals = [int(np.argmax(p == c.destination)) for p in paths if c.destination in p]
+        last = min(arrivals) if arrivals else n_steps - 1
+        visited = np.zeros(c.n_tiles, bool)
+        known = state.known.copy()
+        for p in paths:
+            visited[p[: last + 1]] = True
+            known |= windows[p[: last + 1]].any(0)
+        if arrivals:
+            rounds = state.round + np.ceil((last + 1) / c.steps_per_round)
+        else:
+            remaining = min(to_home[p[-1]] for p in paths)
+            rounds = state.round + HORIZON_ROUNDS + np.ceil(remaining / c.steps_per_round)
+        rows.append([
+            np.clip(1 - rounds / c.max_rounds, 0, 1),
+            ((visited & (kinds == DEVICE)) | state.investigated).sum() / c.n_devices,
+            known.sum() / c.n_tiles,
+            ((visited & (kinds == RESOURCE)) | state.collected).sum() / c.n_resources,
+        ])  # fmt: skip
+    return np.array(rows)
+
+
+def looped_belief_change(theta, fbar, plans, t, config):
+    """Baseline delta(tau): one belief update per plan and message."""
+    messages = all_feedbacks(plans.shape[1])
+    weights = feedback_probabilities(theta, fbar, plans, plans, messages, config.beta1)
+    delta = np.zeros(len(plans))
+    for i, plan in enumerate(plans):
+        for j, message in enumerate(messages):
+            new = belief_update(theta, fbar, plans, plan, message, t, config)
+            delta[i] += weights[i, j] * np.linalg.norm(new - theta)
+    return delta
+
+
+def uncached_choice(chooser, common_mind):
+    """Baseline eq. 4.7: the emission table of every candidate recomputed each time."""
+    predicted = chooser.predicted_state(common_mind)
+    values = []
+    for attributes, cost in zip(chooser.candidates, chooser.costs, strict=True):
+        p_score = predicted @ np.exp(np.asarray(log_emission(chooser.params, attributes)))
+        values.append(p_score @ np.array(SCORES) - chooser.cost_weight * cost)
+    return int(np.argmax(values))
+
+
+def main():
+    config = GameConfig()
+    state = new_game(config, 4)
+    for _ in range(3):
+        execute_round(state, [0, 2, 1])
+    plans = joint_plans(config.n_scouts)
+    kinds = sample_world(state, np.random.default_rng(0))
+    assert np.allclose(plan_fluents(state, kinds, plans), per_plan_fluents(state, kinds, plans))
+    fast = best_time(lambda: plan_fluents(state, kinds, plans))
+    slow = best_time(lambda: per_plan_fluents(state, kinds, plans), repeat=2)
+    report("forecast f(tau, s) of 64 plans, one state sample", fast, slow, "per-plan rollouts")
+
+    rng = np.random.default_rng(1)
+    fbar = np.mean([plan_fluents(state, sample_world(state, rng), plans) for _ in range(4)], 0)
+    theta, tom = np.array([0.3, 0.3, 0.2, 0.2]), ToMConfig()
+    _, delta = choose_proposal(theta, fbar, plans, 4, tom)
+    assert np.allclose(delta, looped_belief_change(theta, fbar, plans, 4, tom))
+    fast = best_time(lambda: choose_proposal(theta, fbar, plans, 4, tom))
+    slow = best_time(lambda: looped_belief_change(theta, fbar, plans, 4, tom), repeat=2)
+    report("proposal: expected belief change of 64 plans x 8 messages", fast, slow,
+           "one update per (plan, message)")  # fmt: skip
+    level1 = ToMConfig(level=1)
+    fast = best_time(lambda: belief_update(theta, fbar, plans, plans[5], [1, 0, 1], 4, tom))
+    slow = best_time(lambda: belief_update(theta, fbar, plans, plans[5], [1, 0, 1], 4, level1))
+    report("belief update, level 2 (eq. 4.6)", fast, slow, "level 1 (eq. 4.4)")
+
+    forms = ritualized_forms()
+    costs = [explanation_cost(a, TYPICAL_SLOTS) for a in forms]
+    chooser = ExplanationChooser(DEFAULT_EXPLAINER, forms, costs, 0.02)
+    chooser.observe(3, 4, 0.2)
+    assert chooser.choose(0.3) == uncached_choice(chooser, 0.3)
+    fast = best_time(lambda: chooser.choose(0.3))
+    slow = best_time(lambda: uncached_choice(chooser, 0.3), repeat=2)
+    report("explanation choice over 63 ritualised forms (eq. 4.7)", fast, slow,
+           "emission recomputed per candidate")  # fmt: skip
+
+    from studies.scout_commander import SyntheticCommander
+    from studies.scout_game import play_game
+
+    theta_star = [0.1, 0.4, 0.1, 0.4]
+    started = time.perf_counter()
+    records = play_game(SyntheticCommander(theta_star, 0), "ritualized", theta_star, 4, 4)
+    per_round = (time.perf_counter() - started) / len(records)
+    report("one full round (ritualised format, N_S = 4)", per_round, 0.050,
+           "the 50 ms target", f"{len(records)} rounds")  # fmt: skip
+
+    from studies.executor import make_executor
+    from studies.scout_alignment import simulate
+
+    timings = {}
+    for workers in (1, 2):
+        executor = make_executor("local", workers)
+        started = time.perf_counter()
+        simulate(4, 0, executor)
+        timings[workers] = time.perf_counter() - started
+        executor.close()
+    report("study games, 4 participants x 3 formats", timings[2], timings[1], "1 worker",
+           "2 workers")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
