@@ -449,7 +449,8 @@ def plot_figure_2_15(analysis: dict[str, Any]):
         anova = analysis[measure]["anova"]
         if anova is not None and anova["f"] is not None:
             dfs = f"{anova['df_between']},{anova['df_within']}"
-            title += f"\nF({dfs}) = {anova['f']:.2f}, p = {anova['p']:.3f}"
+            p = "p < .001" if anova["p"] < 0.001 else f"p = {anova['p']:.3f}"
+            title += f"\nF({dfs}) = {anova['f']:.2f}, {p}"
         ax.set(title=title, ylabel=ylabel, ylim=ylim)
         ax.title.set_fontsize(10)
     synthetic = analysis["data"] == "synthetic"
