@@ -14,6 +14,7 @@ if TYPE_CHECKING:
 STUDY_MODULES: tuple[str, ...] = (
     "studies.diagnostics_demo",
     "studies.grammar_induction",
+    "studies.bottle_robot",
     "studies.scout_alignment",
     "studies.trust_study",
     "studies.stimuli",
