@@ -76,7 +76,10 @@ def test_anova_and_t_test_match_scipy_on_random_groups(groups):
         return
     ours, theirs = ts.one_way_anova(samples), stats.f_oneway(*samples)
     assert ours.f == pytest.approx(theirs.statistic, rel=1e-8, abs=1e-10)
-    assert ours.p == pytest.approx(theirs.pvalue, rel=1e-6, abs=1e-12)
+    if np.isnan(theirs.pvalue):  # equal group means: scipy's F rounds below 0, ours is 0
+        assert ours.p == pytest.approx(1.0)
+    else:
+        assert ours.p == pytest.approx(theirs.pvalue, rel=1e-6, abs=1e-12)
     test, reference = ts.independent_t_test(samples[0], samples[1]), stats.ttest_ind(*samples[:2])
     assert test.t == pytest.approx(reference.statistic, rel=1e-8, abs=1e-10)
     assert test.p == pytest.approx(reference.pvalue, rel=1e-6, abs=1e-12)
