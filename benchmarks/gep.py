@@ -95,8 +95,8 @@ def offline(grammar):
             f"a K*T*T table would be {terminals * frames**2 * 8 / 2**20:,.0f} MiB",
         )  # fmt: skip
         rates.append(frames / fast)
-    print(f"frames/s from T=1,000 to T=100,000: {rates[1]:,.0f} -> {rates[3]:,.0f} "
-          "(constant throughput = linear time in T)")  # fmt: skip
+    print(f"throughput T=1,000 -> T=100,000: {rates[1]:,.0f} -> {rates[3]:,.0f} frames/s "
+          "(equal throughput would mean time linear in T)")  # fmt: skip
 
 
 def online(grammar):

@@ -200,7 +200,7 @@ class GeneralizedEarleyParser:
         *,
         complete: bool = False,
         exhaustive: bool = False,
-        max_prefixes: int = 100_000,
+        max_prefixes: int = 10_000,
         source: str = "probs",
     ) -> GEPResult:
         """Best label sentence of the frames in ``probs`` (T x K, columns named ``labels``).
@@ -209,7 +209,11 @@ class GeneralizedEarleyParser:
         grammatical prefix, as for a video that is still running; ``complete=True`` multiplies
         in the probability that the sentence ends.  ``exhaustive=True`` evaluates every
         grammatical prefix with non-zero prefix probability (the whole table of figure 2.8B).
+        At most ``max_prefixes`` prefixes are evaluated (each keeps a length-T array); when
+        that stops the search, ``result.exhausted`` is False and ``best`` is the best so far.
         """
+        if max_prefixes < 1:
+            raise ValueError(f"max_prefixes must be at least 1, got {max_prefixes}")
         matrix, labels = validate_probabilities(probs, labels, self.grammar, source)
         terminals = self.grammar.terminals
         frames = _Frames(matrix, labels, terminals)

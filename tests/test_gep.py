@@ -312,3 +312,14 @@ def test_prefix_tree_renders(tmp_path):
     result.prefix_tree().render_png(path, highlight=result.best)
     assert path.read_bytes()[:4] == b"\x89PNG"
     assert json.loads(json.dumps(result.prefix_tree().to_dict()))["root"]["symbol"] == "ε"
+
+
+def test_max_prefixes_stops_a_recursive_search():
+    grammar = Grammar.from_string("S -> 'a' S [0.5] | 'b' [0.5]")
+    y = np.tile([0.5, 0.5], (20, 1))
+    gep = GeneralizedEarleyParser(grammar)
+    assert gep.parse(y, exhaustive=True).exhausted
+    stopped = gep.parse(y, exhaustive=True, max_prefixes=5)
+    assert not stopped.exhausted and len(stopped.prefix_probability) == 5
+    with pytest.raises(ValueError, match="max_prefixes must be at least 1"):
+        gep.parse(y, max_prefixes=0)

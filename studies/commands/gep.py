@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import sys
 from pathlib import Path
 
 from studies.commands import UsageError
@@ -36,6 +37,8 @@ def configure(parser):
                        help="frames hold whole sentences (default: a prefix may win)")  # fmt: skip
     parse.add_argument("--exhaustive", action="store_true",
                        help="evaluate every grammatical prefix, not just best-first")  # fmt: skip
+    parse.add_argument("--max-prefixes", type=int, default=10_000, metavar="N",
+                       help="stop after evaluating N prefixes (default 10000)")  # fmt: skip
     parse.add_argument("--tree-png", type=Path, metavar="PNG",
                        help="draw the evaluated prefix tree (figure 2.8C)")  # fmt: skip
 
@@ -72,16 +75,21 @@ def _parse(args) -> int:
     from inference.gep import GeneralizedEarleyParser, ProbabilityMatrixError
     from studies.commands.grammar import load_grammar
 
+    if args.max_prefixes < 1:
+        raise UsageError(f"--max-prefixes must be at least 1, got {args.max_prefixes}")
     grammar = load_grammar(args.grammar)
     labels, matrix = read_probability_csv(args.probs)
     try:
         result = GeneralizedEarleyParser(grammar).parse(
             matrix, labels, complete=args.complete, exhaustive=args.exhaustive,
-            source=str(args.probs),
+            max_prefixes=args.max_prefixes, source=str(args.probs),
         )  # fmt: skip
     except ProbabilityMatrixError as error:
         where = " (row 0 is file line 2)" if ": row " in str(error) else ""
         raise UsageError(f"--probs {error}{where}") from None
+    if not result.exhausted:
+        print(f"howwhy gep: warning: stopped after {args.max_prefixes} prefixes; the best "
+              "sentence is the best found so far", file=sys.stderr)  # fmt: skip
     if args.tree_png:
         result.prefix_tree().render_png(args.tree_png, highlight=result.best)
     if args.json:
