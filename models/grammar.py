@@ -437,25 +437,37 @@ class Grammar:
         """Unnormalised log p(G|X) = -alpha |G| + sum_i log p(x_i|G) (eq. 2.4, without log Z)."""
         return -alpha * self.size + self.log_likelihood(corpus)
 
-    def viterbi_rule_counts(self, sentence) -> np.ndarray:
-        """How often each rule is used in the most probable derivation of ``sentence``."""
+    def viterbi_derivation(self, sentence) -> tuple[list[int], list[tuple[int, int]]]:
+        """The most probable derivation of ``sentence``: rules used (pre-order) and leaves.
+
+        ``leaves[t]`` is the (rule index, right-side position) that produced sentence[t].
+        """
         sentence = tuple(sentence)
         chart, back = self._chart(sentence, viterbi=True)
         start = self.index(self.start)
         if not sentence or chart[0][len(sentence)][start] <= 0.0:
             raise GrammarError(f"{self.source}: sentence {' '.join(sentence)!r} is ungrammatical")
-        counts = np.zeros(len(self.rules))
-        stack = [(0, len(sentence), start)]
-        while stack:
-            i, j, a = stack.pop()
+        used: list[int] = []
+        leaves: list[tuple[int, int]] = []
+
+        def visit(i: int, j: int, a: int) -> None:
             index, splits = back[(i, j, a)]
-            counts[index] += 1
+            used.append(index)
             rule = self.rules[index]
             bounds = (i,) + tuple(splits)
             for p, (symbol, is_terminal) in enumerate(zip(rule.rhs, rule.terminal, strict=True)):
-                if not is_terminal:
-                    stack.append((bounds[p], bounds[p + 1], self.index(symbol)))
-        return counts
+                if is_terminal:
+                    leaves.append((index, p))
+                else:
+                    visit(bounds[p], bounds[p + 1], self.index(symbol))
+
+        visit(0, len(sentence), start)
+        return used, leaves
+
+    def viterbi_rule_counts(self, sentence) -> np.ndarray:
+        """How often each rule is used in the most probable derivation of ``sentence``."""
+        used, _ = self.viterbi_derivation(sentence)
+        return np.bincount(used, minlength=len(self.rules)).astype(float)
 
     def rule_counts(self, corpus) -> np.ndarray:
         """Rule usage summed over the Viterbi derivations of a corpus (the parse counts)."""
@@ -465,16 +477,30 @@ class Grammar:
         return total
 
     # ----- drawing ------------------------------------------------------------------------
-    def figure(self, title: str = ""):
+    def figure(self, title: str = "", highlight=None):
         """The grammar as an And-Or graph (figure 2.6): And-nodes green, Or-nodes blue.
 
         Or-edges are labelled with branch probabilities.  The graph is drawn as its spanning
         tree from the start symbol: a nonterminal is expanded where it first appears, and later
-        uses are drawn as a dashed reference to it.
+        uses are drawn as a dashed reference to it.  ``highlight`` (a sentence) draws its most
+        probable parse graph in red, with red numbers giving the order of its actions (2.6C).
         """
         import matplotlib.pyplot as plt
 
+        used: set[int] = set()
+        order: dict[tuple[int, int], list[int]] = defaultdict(list)
+        if highlight is not None:
+            rules_used, leaves = self.viterbi_derivation(highlight)
+            used = set(rules_used)
+            for time, leaf in enumerate(leaves, start=1):
+                order[leaf].append(time)
         expanded: set[str] = set()
+
+        def leaf(symbol, is_terminal, index, position) -> dict:
+            node = build(symbol, is_terminal)
+            if is_terminal:
+                node["times"] = order.get((index, position), [])
+            return node
 
         def build(symbol: str, is_terminal: bool) -> dict:
             if is_terminal:
@@ -482,20 +508,25 @@ class Grammar:
             if symbol in expanded:
                 return {"label": symbol, "kind": "reference", "children": []}
             expanded.add(symbol)
-            rules = self.rules_for(symbol)
-            if len(rules) == 1 and len(rules[0].rhs) > 1:
-                children = [(build(s, t), "") for s, t in zip(rules[0].rhs, rules[0].terminal,
-                                                                strict=True)]  # fmt: skip
+            indices = self._by_lhs[symbol]
+            if len(indices) == 1 and len(self.rules[indices[0]].rhs) > 1:
+                index = indices[0]
+                rule = self.rules[index]
+                children = [(leaf(s, t, index, p), "", index in used)
+                            for p, (s, t) in enumerate(zip(rule.rhs, rule.terminal,
+                                                            strict=True))]  # fmt: skip
                 return {"label": symbol, "kind": "and", "children": children}
             branches = []
-            for rule in rules:
+            for index in indices:
+                rule = self.rules[index]
                 pairs = list(zip(rule.rhs, rule.terminal, strict=True))
                 if len(pairs) == 1:
-                    child = build(*pairs[0])
+                    child = leaf(*pairs[0], index, 0)
                 else:
                     child = {"label": "", "kind": "and",
-                             "children": [(build(s, t), "") for s, t in pairs]}  # fmt: skip
-                branches.append((child, f"{rule.probability:.2f}"))
+                             "children": [(leaf(s, t, index, p), "", index in used)
+                                          for p, (s, t) in enumerate(pairs)]}  # fmt: skip
+                branches.append((child, f"{rule.probability:.2f}", index in used))
             return {"label": symbol, "kind": "or", "children": branches}
 
         root = build(self.start, False)
@@ -504,7 +535,7 @@ class Grammar:
 
         def place(node: dict, depth: int) -> float:
             if node["children"]:
-                xs = [place(child, depth + 1) for child, _ in node["children"]]
+                xs = [place(child, depth + 1) for child, _, _ in node["children"]]
                 x = sum(xs) / len(xs)
             else:
                 x = float(leaves[0])
@@ -519,13 +550,17 @@ class Grammar:
         colours = {"and": "#74c476", "or": "#6baed6", "terminal": "#f0f0f0",
                    "reference": "#ffffff"}  # fmt: skip
         for node, x, d in placed:
-            for child, label in node["children"]:
+            for child, label, on_parse in node["children"]:
                 cx, cy = child["xy"]
-                ax.plot([x, cx], [-d, cy], color="0.45", lw=0.8, zorder=1)
+                ax.plot([x, cx], [-d, cy], color="red" if on_parse else "0.45",
+                        lw=1.8 if on_parse else 0.8, zorder=1)  # fmt: skip
                 if label:
                     ax.text(x + 0.6 * (cx - x), -d + 0.6 * (cy + d), label, fontsize=6,
                             ha="center", va="center", color="navy",
                             bbox={"fc": "white", "ec": "none", "pad": 0.3})  # fmt: skip
+            if node.get("times"):
+                ax.text(x, -d - 0.42, ",".join(map(str, node["times"])), color="red",
+                        fontsize=6, ha="center", va="top")  # fmt: skip
             style = "dashed" if node["kind"] == "reference" else "solid"
             ax.text(x, -d, node["label"] or "·", ha="center", va="center", fontsize=6,
                     rotation=90 if node["kind"] == "terminal" else 0, zorder=2,

@@ -225,13 +225,18 @@ def grammar_induction(ctx):
 
     # ----- figure 2.6: grammars from 5, 36 and all demonstrations ---------------------------
     growth = []
+    most_common = max(set(corpus), key=corpus.count)
     for n in DEMONSTRATIONS:
         grammar = induce_grammar(corpus[:n], DEFAULT_ALPHA).grammar
         growth.append({"demonstrations": n, "description_length": grammar.size,
                        **grammar.node_counts()})  # fmt: skip
-        ctx.figure(f"grammar_{n}_demonstrations",
-                   grammar.figure(title=f"induced from the first {n} demonstrations"),
-                   f"Figure 2.6: the T-AOG induced from {n} real demonstrations")  # fmt: skip
+        last = n == DEMONSTRATIONS[-1]
+        fig = grammar.figure(title=f"induced from the first {n} demonstrations",
+                             highlight=most_common if last else None)  # fmt: skip
+        reading = f"Figure 2.6: the T-AOG induced from {n} real demonstrations"
+        if last:
+            reading += "; red: the parse graph of the most common demonstration, numbered in order"
+        ctx.figure(f"grammar_{n}_demonstrations", fig, reading)
     ctx.table("demonstrations", growth, "Grammar size as demonstrations accumulate (fig. 2.6)")
     (ctx.folder / "openbottle.pcfg").write_text(induced.to_string())
     ctx.attach("grammar", "openbottle.pcfg", "The induced grammar in NLTK PCFG format")

@@ -168,6 +168,22 @@ def test_figure_draws_and_or_nodes():
     plt.close(fig)
 
 
+def test_parse_graph_highlight():
+    import matplotlib.pyplot as plt
+
+    g = load_bottle_grammar()
+    sentence = "approach grasp twist ungrasp move grasp twist pull".split()
+    used, leaves = g.viterbi_derivation(sentence)
+    assert [g.rules[r].rhs[p] for r, p in leaves] == sentence
+    assert g.viterbi_rule_counts(sentence).sum() == len(used)
+    fig = g.figure(highlight=sentence)
+    numbers = [t.get_text() for t in fig.axes[0].texts if t.get_color() == "red"]
+    assert sorted(int(n) for text in numbers for n in text.split(",")) == list(range(1, 9))
+    plt.close(fig)
+    with pytest.raises(GrammarError, match="ungrammatical"):
+        g.figure(highlight=["pull"])
+
+
 def test_with_probabilities_validates():
     g = Grammar.from_string(FIGURE_2_8)
     with pytest.raises(GrammarError, match="sum to"):

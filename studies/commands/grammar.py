@@ -47,6 +47,8 @@ def configure(parser):
     render.add_argument("--grammar", type=Path, metavar="G.pcfg",
                         help="grammar file (default: the shipped OpenBottle grammar)")  # fmt: skip
     render.add_argument("--out", type=Path, required=True, metavar="G.png")
+    render.add_argument("--highlight", metavar="WORDS",
+                        help="draw this sentence's most probable parse graph in red")  # fmt: skip
 
 
 def load_grammar(path: Path | None):
@@ -145,8 +147,15 @@ def _prefix(args) -> int:
 
 
 def _render(args) -> int:
+    from models.grammar import GrammarError
+
     grammar = load_grammar(args.grammar)
-    _save(grammar.figure(title=str(args.grammar or "OpenBottle grammar")), args.out)
+    highlight = args.highlight.split() if args.highlight else None
+    try:
+        fig = grammar.figure(title=str(args.grammar or "OpenBottle grammar"), highlight=highlight)
+    except GrammarError as error:
+        raise UsageError(f"--highlight: {error}") from None
+    _save(fig, args.out)
     print(f"wrote {args.out}")
     return 0
 
