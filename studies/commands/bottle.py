@@ -46,6 +46,13 @@ def configure_stimuli(parser):
         metavar="N",
         help="robot runs to try while looking for one success and one failure (default 40)",
     )
+    parser.add_argument(
+        "--max-force",
+        type=float,
+        metavar="NEWTONS",
+        help="force shown pure red on the palm (default: the largest force magnitude while the "
+        "robot replays the 64 demonstration sentences, about 20 s)",
+    )
 
 
 def run_stimuli(args) -> int:
@@ -55,10 +62,13 @@ def run_stimuli(args) -> int:
         raise UsageError(f"--every must be at least 1, got {args.every}")
     if args.max_tries < 2:
         raise UsageError(f"--max-tries must be at least 2, got {args.max_tries}")
+    if args.max_force is not None and not args.max_force > 0:
+        raise UsageError(f"--max-force must be positive, got {args.max_force}")
     try:
         written = stimuli.make_stimuli(
             bottle=args.bottle, out=args.out, seed=args.seed, planner=args.planner,
             video_format=args.format, every=args.every, max_tries=args.max_tries,
+            max_force=args.max_force,
         )  # fmt: skip
     except stimuli.StimulusError as error:
         raise UsageError(str(error)) from None
