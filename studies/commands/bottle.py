@@ -51,7 +51,7 @@ def configure_stimuli(parser):
         type=float,
         metavar="NEWTONS",
         help="force shown pure red on the palm (default: the largest force magnitude while the "
-        "robot replays the 64 demonstration sentences, about 20 s)",
+        "robot replays the 64 demonstration sentences in the simulator)",
     )
 
 
