@@ -9,12 +9,13 @@ Hypothesis spaces, in compact array form:
 - An instantiated schema g^I is a set of N distinct chains (N = the room's number of
   solutions): 861 for N = 2 and 11,480 for N = 3, held as an (I, N) array of chain indices.
 - An abstract schema g^A is an isomorphism class of instantiated schemas (the directed graph
-  p1 -> p2 -> door of their chains, positions unlabelled). `canonical_form` labels nodes by
+  p1 -> p2 -> door of their chains, positions unlabelled). `canonical_codes` labels nodes by
   first appearance over every order of the chains, which is exact for these graphs and
   agrees with networkx isomorphism (tested); this gives 5 classes for N = 2 and 17 for
   N = 3 (the authors' code reports 6 and 21 for its richer chain space).
-- Atomic schemas g^M: CC, CE and a plain chain as networkx graphs; D(g^A, g^M) is networkx's
-  exact graph edit distance, computed once per class.
+- Atomic schemas g^M: CC, CE and a plain chain as networkx graphs; D(g^A, g^M) is the exact
+  graph edit distance (networkx's definition, searched over node maps with numpy), computed
+  once per class.
 
 After each action the agent prunes (the environment is deterministic): a push that moved
 nothing removes every chain with that prefix, a door push that failed after two moves removes
@@ -47,15 +48,41 @@ ABLATIONS = ("none", "top-down", "bottom-up")
 CHAIN_PAIRS = tuple((a, b) for a in range(NUM_POSITIONS) for b in range(NUM_POSITIONS) if a != b)
 
 
-def canonical_form(pairs) -> tuple[int, ...]:
-    """A label-free code of a set of chains (p1, p2): equal exactly for isomorphic schemas."""
-    best = None
-    for order in itertools.permutations(pairs):
-        labels: dict[int, int] = {}
-        code = tuple(labels.setdefault(x, len(labels)) for pair in order for x in pair)
-        if best is None or code < best:
-            best = code
-    return best
+def _first_appearance_codes(flat: np.ndarray) -> np.ndarray:
+    """Relabel each row by first appearance (3, 5, 3, 1 -> 0, 1, 0, 2) and encode in base W."""
+    width = flat.shape[1]
+    first = (flat[:, :, None] == flat[:, None, :]).argmax(axis=2)  # first index of each value
+    rank = np.cumsum(first == np.arange(width), axis=1) - 1
+    labels = np.take_along_axis(rank, first, axis=1)
+    return labels @ (width ** np.arange(width - 1, -1, -1, dtype=np.int64))
+
+
+def canonical_codes(pairs: np.ndarray) -> np.ndarray:
+    """Label-free codes of chain sets, shape (S, N, 2) -> (S,): equal exactly when isomorphic.
+
+    For every order of a set's chains, positions are relabelled by first appearance in the
+    flattened sequence p1, p2, p1', p2', ...; the code is the smallest such sequence (as a
+    base-2N integer). Two sets are isomorphic iff some relabelling maps one onto the other,
+    i.e. iff their smallest sequences agree. The minimum depends only on the set's pattern of
+    equal positions, so it is taken once per distinct pattern.
+    """
+    pairs = np.asarray(pairs)
+    count, chains = pairs.shape[:2]
+    patterns, first, inverse = np.unique(
+        _first_appearance_codes(pairs.reshape(count, 2 * chains)),
+        return_index=True, return_inverse=True,
+    )  # fmt: skip
+    distinct = pairs[first]
+    best = np.full(len(patterns), np.iinfo(np.int64).max)
+    for order in itertools.permutations(range(chains)):
+        flat = distinct[:, list(order), :].reshape(len(distinct), 2 * chains)
+        best = np.minimum(best, _first_appearance_codes(flat))
+    return best[inverse.ravel()]
+
+
+def canonical_form(pairs) -> int:
+    """`canonical_codes` of one set of chains (p1, p2)."""
+    return int(canonical_codes(np.array([pairs]))[0])
 
 
 def schema_graph(pairs) -> nx.DiGraph:
@@ -70,26 +97,71 @@ def schema_graph(pairs) -> nx.DiGraph:
     return graph
 
 
-def atomic_graph(name: str, num_solutions: int) -> nx.DiGraph:
-    """The atomic schema ``name`` (CC, CE, chain) with ``num_solutions`` paths to the door."""
+def atomic_pairs(name: str, num_solutions: int) -> list[tuple[str, str]]:
+    """The chains of atomic schema ``name`` (CC, CE, chain) with ``num_solutions`` paths."""
     if name == "CC":
-        return schema_graph([("l0", f"l{i}") for i in range(1, num_solutions + 1)])
+        return [("l0", f"l{i}") for i in range(1, num_solutions + 1)]
     if name == "CE":
-        return schema_graph([(f"l{i}", "l0") for i in range(1, num_solutions + 1)])
+        return [(f"l{i}", "l0") for i in range(1, num_solutions + 1)]
     if name == "chain":
-        return schema_graph([("l0", "l1")])
+        return [("l0", "l1")]
     raise ValueError(f"unknown atomic schema {name!r} (known: {causal.ATOMIC_SCHEMAS})")
 
 
-def _same_kind(a, b) -> bool:
-    return a["kind"] == b["kind"]
+def atomic_graph(name: str, num_solutions: int) -> nx.DiGraph:
+    """The atomic schema ``name`` as a networkx graph."""
+    return schema_graph(atomic_pairs(name, num_solutions))
+
+
+def schema_arrays(pairs) -> tuple[np.ndarray, np.ndarray]:
+    """`schema_graph` as arrays: is-door flag per node (door last) and the adjacency matrix."""
+    levers = sorted({x for pair in pairs for x in pair}, key=str)
+    index = {lever: i for i, lever in enumerate(levers)}
+    door = len(levers)
+    adjacency = np.zeros((door + 1, door + 1), dtype=np.int8)
+    for first, second in pairs:
+        adjacency[index[first], index[second]] = 1
+        adjacency[index[second], door] = 1
+    return np.arange(door + 1) == door, adjacency
+
+
+@lru_cache(maxsize=64)
+def _partial_injections(n1: int, n2: int) -> np.ndarray:
+    """Every map from n1 nodes into n2 nodes that is one-to-one where defined (-1: deleted)."""
+    maps = np.zeros((1, 0), dtype=np.int64)
+    for _ in range(n1):  # extend every map by one source node: deleted, or an unused target
+        grown = [np.hstack([maps, np.full((len(maps), 1), -1)])]
+        for target in range(n2):
+            free = maps[~(maps == target).any(axis=1)]
+            grown.append(np.hstack([free, np.full((len(free), 1), target)]))
+        maps = np.vstack(grown)
+    return maps
+
+
+def exact_graph_edit_distance(kinds1, a1, kinds2, a2) -> int:
+    """networkx's graph edit distance (unit costs; a node substitution costs 1 when its kind
+    differs; edge substitution free), by vectorised search over all node maps.
+
+    Exact like ``nx.graph_edit_distance(g1, g2, node_match=same kind)`` (tested), but
+    milliseconds instead of up to a second for the 7-node schema graphs.
+    """
+    maps = _partial_injections(len(kinds1), len(kinds2))
+    mapped = maps >= 0
+    target = np.where(mapped, maps, len(kinds2))  # deleted nodes point at an empty row
+    node_cost = ((kinds1[None, :] != np.append(kinds2, False)[target]) & mapped).sum(axis=1)
+    node_cost += (~mapped).sum(axis=1) + len(kinds2) - mapped.sum(axis=1)
+    padded = np.zeros((len(kinds2) + 1,) * 2, dtype=np.int8)
+    padded[:-1, :-1] = a2
+    image = padded[target[:, :, None], target[:, None, :]]
+    edge_cost = np.abs(a1[None] - image).sum(axis=(1, 2)) + a2.sum() - image.sum(axis=(1, 2))
+    return int((node_cost + edge_cost).min())
 
 
 def graph_edit_distance(pairs, atomic: str) -> float:
-    """Exact D(g, g^M) between the graph of ``pairs`` and an atomic schema of the same size."""
+    """D(g, g^M) of eq. 3.10 between the graph of ``pairs`` and an atomic schema of its size."""
     return float(
-        nx.graph_edit_distance(
-            schema_graph(pairs), atomic_graph(atomic, len(pairs)), node_match=_same_kind
+        exact_graph_edit_distance(
+            *schema_arrays(pairs), *schema_arrays(atomic_pairs(atomic, len(pairs)))
         )
     )
 
@@ -109,25 +181,34 @@ class SchemaSpace:
         return len(self.representatives)
 
 
+def combinations(n: int, k: int) -> np.ndarray:
+    """All k-subsets of range(n) as rows, in itertools.combinations order, built with numpy."""
+    rows = np.arange(n)[:, None]
+    for _ in range(k - 1):
+        last = rows[:, -1]
+        counts = n - 1 - last  # values left above each row's last element
+        starts = np.repeat(np.cumsum(counts) - counts, counts)
+        following = np.repeat(last, counts) + 1 + np.arange(counts.sum()) - starts
+        rows = np.hstack([np.repeat(rows, counts, axis=0), following[:, None]])
+    return rows
+
+
 @lru_cache(maxsize=8)
 def schema_space(num_solutions: int) -> SchemaSpace:
-    """Enumerate g^I and group them into g^A (cached per process: ~1 s, mostly GED)."""
+    """Enumerate g^I and group them into g^A (cached per process)."""
     if not 1 <= num_solutions <= 4:
         raise ValueError(f"num_solutions must be 1-4 for a 7-position room, got {num_solutions}")
-    classes: dict[tuple, int] = {}
-    representatives, chains, abstract_of = [], [], []
-    for pairs in itertools.combinations(CHAIN_PAIRS, num_solutions):
-        code = canonical_form(pairs)
-        if code not in classes:
-            classes[code] = len(representatives)
-            representatives.append(pairs)
-        abstract_of.append(classes[code])
-        chains.append([a * NUM_POSITIONS + b for a, b in pairs])
+    pairs = np.array(CHAIN_PAIRS, dtype=np.int32)[combinations(len(CHAIN_PAIRS), num_solutions)]
+    _, first, abstract_of = np.unique(
+        canonical_codes(pairs), return_index=True, return_inverse=True
+    )
+    representatives = [tuple(map(tuple, pairs[i].tolist())) for i in first]
+    chains = pairs[:, :, 0] * NUM_POSITIONS + pairs[:, :, 1]
     distances = np.array(
         [[graph_edit_distance(r, m) for m in causal.ATOMIC_SCHEMAS] for r in representatives]
     )
     return SchemaSpace(
-        num_solutions, np.array(chains, dtype=np.int32), np.array(abstract_of, dtype=np.int32),
+        num_solutions, chains.astype(np.int32), abstract_of.astype(np.int32).ravel(),
         tuple(representatives), distances,
     )  # fmt: skip
 

@@ -20,8 +20,6 @@ closed-form conjugate updates the agent uses (tests/test_causal_model.py).
 from __future__ import annotations
 
 import numpy as np
-import numpyro
-import numpyro.distributions as dist
 
 ATOMIC_SCHEMAS = ("CC", "CE", "chain")
 ACTION_KINDS = ("push lever", "pull lever", "push door")
@@ -36,6 +34,9 @@ def bottom_up_model(position_alpha, colour_alpha, action_alpha, position_counts=
     of causal events observed with each value. The posterior of each ``theta`` is
     Dirichlet(alpha + counts) (`dirichlet_posterior`).
     """
+    import numpyro  # here, not at module level: the agent's exact path needs only numpy
+    import numpyro.distributions as dist
+
     for name, alpha, counts in (
         ("position", position_alpha, position_counts),
         ("colour", colour_alpha, colour_counts),
@@ -49,6 +50,9 @@ def bottom_up_model(position_alpha, colour_alpha, action_alpha, position_counts=
 
 def top_down_model(atomic_alpha, schema_counts=None):
     """The gamma theory's root: a Dirichlet over atomic schemas, one count per finished room."""
+    import numpyro
+    import numpyro.distributions as dist
+
     gamma = numpyro.sample("gamma", dist.Dirichlet(np.asarray(atomic_alpha, dtype=float)))
     if schema_counts is not None:
         counts = np.asarray(schema_counts)

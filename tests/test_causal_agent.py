@@ -8,7 +8,9 @@ import pytest
 
 from inference.causal_agent import (
     CausalAgent,
+    atomic_graph,
     canonical_form,
+    combinations,
     graph_edit_distance,
     nearest_atomic,
     schema_graph,
@@ -25,6 +27,22 @@ def test_canonical_form_agrees_with_networkx_isomorphism():
     for left, right in itertools.combinations(sets, 2):
         iso = nx.is_isomorphic(schema_graph(left), schema_graph(right), node_match=match)
         assert (canonical_form(left) == canonical_form(right)) == iso
+
+
+def test_graph_edit_distance_equals_networkx():
+    match = lambda a, b: a["kind"] == b["kind"]  # noqa: E731
+    three = schema_space(3).representatives
+    for pairs in [*schema_space(2).representatives, three[0], three[5], three[-2]]:
+        for atomic in ("CC", "CE", "chain"):
+            reference = nx.graph_edit_distance(
+                schema_graph(pairs), atomic_graph(atomic, len(pairs)), node_match=match
+            )
+            assert graph_edit_distance(pairs, atomic) == reference, (pairs, atomic)
+
+
+def test_combinations_match_itertools():
+    for n, k in ((42, 3), (42, 2), (6, 1), (7, 4)):
+        assert combinations(n, k).tolist() == [list(c) for c in itertools.combinations(range(n), k)]
 
 
 def test_schema_spaces_sizes_and_distances():
