@@ -24,7 +24,7 @@ STUDY_BOTTLES = ("1", "2", "3", "4", "5", "6", "7")
 CHI_SQUARE_BOTTLES = ("1", "2", "3", "4", "5")  # the five bottles of the dissertation's test
 MAX_ACTIONS = 20
 PAPER_RUNS, QUICK_RUNS = 31, 4
-PAPER_EPOCHS, QUICK_EPOCHS = 150, 40
+PAPER_EPOCHS, QUICK_EPOCHS = 150, 100
 HOLD_OUT = 0.2
 
 
@@ -167,6 +167,16 @@ def evaluate_real_haptic(
         "reconstruction_error_train_mean": mean_error,
         "final_losses": history[-1] if history else {},
     }
+
+
+def training_unit(kind: str, seed: int, epochs: int, weights: str) -> dict:
+    """One training as an executor unit: "real" returns the evaluation; "simulated" saves the
+    model to ``weights`` and returns its summary with the per-epoch losses."""
+    if kind == "real":
+        return evaluate_real_haptic(seed=seed, epochs=epochs)
+    model, history, info = train_simulated_haptic(seed=seed, epochs=epochs)
+    model.save(weights)
+    return {**info, "history": history}
 
 
 # ----- episodes ----------------------------------------------------------------------------
@@ -371,18 +381,22 @@ def headline(rates, tests) -> str:
 @study("bottle-robot", "Robot opens medicine bottles: symbolic vs haptic vs GEP", "chapter 2",
        synthetic=True)  # fmt: skip
 def bottle_robot(ctx) -> dict[str, Any]:
-    """Section 2.4.1 in the simulator; quick scale: 4 runs per cell and 40 training epochs."""
+    """Section 2.4.1 in the simulator; quick scale: 4 runs per cell and 100 training epochs."""
     runs = QUICK_RUNS if ctx.quick else PAPER_RUNS
     epochs = QUICK_EPOCHS if ctx.quick else PAPER_EPOCHS
-    with ctx.bar(2, "haptic training (real, simulated)") as advance:
-        real = evaluate_real_haptic(seed=ctx.seed_for("real-haptic") % 2**31, epochs=epochs)
-        advance()
-        model, history, info = train_simulated_haptic(
-            seed=ctx.seed_for("sim-haptic") % 2**31, epochs=epochs
-        )
-        advance()
     weights = ctx.folder / "haptic_simulated.pt"
-    model.save(weights)
+    # The two trainings are independent units: they run side by side on the executor.
+    trained = ctx.units(
+        training_unit,
+        {
+            "haptic_real": ("real", ctx.seed_for("real-haptic") % 2**31, epochs, ""),
+            "haptic_simulated": ("simulated", ctx.seed_for("sim-haptic") % 2**31, epochs,
+                                 str(weights)),
+        },
+        "haptic training",
+    )  # fmt: skip
+    real, info = trained["haptic_real"], trained["haptic_simulated"]
+    history = info.pop("history")
     ctx.attach("weights", weights.name, "haptic model trained on SIMULATED demonstrations")
     ctx.table(
         "haptic_real",

@@ -24,11 +24,29 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import pybullet
-from pybullet_utils import bullet_client
 
 from sims.bottle import gripper as g
 from sims.bottle.bottles import BottleSpec, bottle_urdf, get_bottle
+
+
+@contextmanager
+def _quiet_stdout():
+    """pybullet's C code prints to fd 1 (on import and connect); keep it off stdout, where
+    `--json` output goes."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+with _quiet_stdout():
+    import pybullet
+    from pybullet_utils import bullet_client
 
 ACTIONS = (
     "approach", "grasp", "push", "pinch", "twist", "unpush", "unpinch", "ungrasp", "move", "pull",
@@ -95,20 +113,6 @@ class _Targets:
 
 
 _URDF_DIR: Path | None = None
-
-
-@contextmanager
-def _quiet_stdout():
-    """pybullet's C code prints to fd 1 on connect; keep it off stdout (``--json`` output)."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 1)
-            yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
 
 
 def _urdf_file(name: str, text: str) -> str:
