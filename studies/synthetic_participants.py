@@ -138,10 +138,16 @@ def synthetic_csv(
     participants_per_group: int = 30,
     execution: Sequence[str] = DEFAULT_EXECUTION,
     models: Mapping[str, GroupModel] = DEFAULT_GROUP_MODELS,
+    questions: Sequence[tuple[int, str]] | None = None,
 ) -> str:
-    """A complete response CSV of synthetic participants, marked ``# data: synthetic``."""
+    """A complete response CSV of synthetic participants (``data`` column = ``synthetic``).
+
+    They answer the clips of ``execution``, or ``questions`` (question, correct answer) when
+    given, for example those of a set of stimuli.
+    """
     rng = np.random.default_rng(seed)
-    rows = synthetic_rows(rng, prediction_questions(execution), participants_per_group, models)
+    questions = prediction_questions(execution) if questions is None else list(questions)
+    rows = synthetic_rows(rng, questions, participants_per_group, models)
     return responses_csv(rows, synthetic=True)
 
 

@@ -36,7 +36,7 @@ import csv
 import io
 import itertools
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -110,8 +110,14 @@ class Responses:
         return tuple(g for g in GROUPS if g in present)
 
 
-def parse_responses(text: str, source: str = "<responses>") -> Responses:
+def parse_responses(
+    text: str, source: str = "<responses>", answers: Mapping[int, str] | None = None
+) -> Responses:
     """Validate a participant-response CSV (format in the module docstring).
+
+    ``answers`` (question -> correct answer, from the stimuli's ``prediction/questions.csv``,
+    see ``load_answers``) also checks every row's question and ``correct_action`` against the
+    stimuli that were shown.
 
     Every error names ``source``, the data row (1 = first row after the header), its file line
     and the column, for example ``responses.csv: row 4 (line 5), column 'group': unknown group
@@ -167,6 +173,8 @@ def parse_responses(text: str, source: str = "<responses>") -> Responses:
                 f"{where}, column 'question': participant {pid!r} answered question "
                 f"{record['question']} twice"
             )
+        if answers is not None:
+            _check_answer(record, answers, where)
         entry["answers"][record["question"]] = record["chosen_action"] == record["correct_action"]
     if not seen:
         raise ResponseFormatError(f"{source}: no response rows after the header")
@@ -203,16 +211,54 @@ def _parse_row(row: dict[str, str], where: str) -> dict[str, Any]:
     return {**row, "trust_rating": rating, "question": question}
 
 
-def load_responses(path: str | Path) -> Responses:
-    """Read and validate a participant-response CSV file (see ``parse_responses``)."""
-    path = Path(path)
+def _check_answer(record: dict[str, Any], answers: Mapping[int, str], where: str) -> None:
+    if record["question"] not in answers:
+        raise ResponseFormatError(
+            f"{where}, column 'question': the stimuli have no question {record['question']} "
+            f"(they have {', '.join(map(str, sorted(answers)))})"
+        )
+    expected = answers[record["question"]]
+    if record["correct_action"] != expected:
+        raise ResponseFormatError(
+            f"{where}, column 'correct_action': {record['correct_action']!r}, but the robot's "
+            f"next action after clip {record['question']} is {expected!r}"
+        )
+
+
+def _read(path: Path) -> str:
     try:
-        text = path.read_text(encoding="utf-8-sig")  # spreadsheets often write a BOM
+        return path.read_text(encoding="utf-8-sig")  # spreadsheets often write a BOM
     except FileNotFoundError:
         raise ResponseFormatError(f"{path}: no such file") from None
     except UnicodeDecodeError as error:
         raise ResponseFormatError(f"{path}: not UTF-8 text ({error.reason})") from None
-    return parse_responses(text, str(path))
+
+
+def load_answers(path: str | Path) -> dict[int, str]:
+    """Question -> correct answer from the stimuli's ``prediction/questions.csv``."""
+    path = Path(path)
+    reader = csv.DictReader(io.StringIO(_read(path)))
+    if not reader.fieldnames or not {"question", "correct_action"} <= set(reader.fieldnames):
+        raise ResponseFormatError(f"{path}: line 1: needs columns 'question' and 'correct_action'")
+    answers = {}
+    for row_number, row in enumerate(reader, start=1):
+        where = f"{path}: row {row_number} (line {reader.line_num})"
+        try:
+            question = int(row["question"])
+        except (TypeError, ValueError):
+            raise ResponseFormatError(f"{where}, column 'question': not a whole number") from None
+        if row["correct_action"] not in CHOICES:
+            raise ResponseFormatError(
+                f"{where}, column 'correct_action': unknown choice {row['correct_action']!r}"
+            )
+        answers[question] = row["correct_action"]
+    return answers
+
+
+def load_responses(path: str | Path, answers: Mapping[int, str] | None = None) -> Responses:
+    """Read and validate a participant-response CSV file (see ``parse_responses``)."""
+    path = Path(path)
+    return parse_responses(_read(path), str(path), answers)
 
 
 def csv_text(rows: list[dict[str, Any]], synthetic: bool) -> str:

@@ -216,3 +216,19 @@ def test_registered_study_runs_and_labels_everything(tmp_path):
     assert all("SYNTHETIC" in a["reading"] for a in manifest["artifacts"])
     for path in tmp_path.glob("*.csv"):
         assert path.read_text().splitlines()[1].endswith(",synthetic"), path.name
+
+
+def test_answers_from_the_stimuli_are_checked(tmp_path):
+    questions = tmp_path / "questions.csv"
+    questions.write_text("question,clip,correct_action\n1,clip_01.gif,push\n2,clip_02.gif,twist\n")
+    answers = ts.load_answers(questions)
+    assert answers == {1: "push", 2: "twist"}
+    good = HEADER + "p1,gep,50,1,pull,push\np1,gep,50,2,twist,twist\n"
+    assert ts.parse_responses(good, "r.csv", answers).participants[0].correct == 1
+    with pytest.raises(ts.ResponseFormatError, match="row 2 .*'correct_action': 'pull', but"):
+        ts.parse_responses(HEADER + "p1,gep,50,1,pull,push\np1,gep,50,2,twist,pull\n", "r", answers)
+    with pytest.raises(ts.ResponseFormatError, match="the stimuli have no question 3"):
+        ts.parse_responses(HEADER + "p1,gep,50,3,pull,push\n", "r.csv", answers)
+    questions.write_text("question,correct_action\n1,jump\n")
+    with pytest.raises(ts.ResponseFormatError, match="row 1 .*unknown choice 'jump'"):
+        ts.load_answers(questions)

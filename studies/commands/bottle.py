@@ -102,6 +102,13 @@ def configure_analyze(parser):
         help="instead of a CSV, analyse N synthetic participants per group (labelled synthetic)",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of --synthetic (default 0)")
+    parser.add_argument(
+        "--questions",
+        type=Path,
+        metavar="CSV",
+        help="the stimuli's prediction/questions.csv: check every row's question and "
+        "correct_action against the clips shown (with --synthetic: answer these questions)",
+    )
 
 
 def run_analyze(args) -> int:
@@ -114,11 +121,17 @@ def run_analyze(args) -> int:
 
         if args.synthetic < 2:
             raise UsageError(f"--synthetic needs at least 2 per group, got {args.synthetic}")
-        text = synthetic_participants.synthetic_csv(args.seed, args.synthetic)
-        responses = trust_study.parse_responses(text, "responses_synthetic.csv")
+        try:
+            answers = trust_study.load_answers(args.questions) if args.questions else None
+        except trust_study.ResponseFormatError as error:
+            raise UsageError(str(error)) from None
+        questions = sorted(answers.items()) if answers else None
+        text = synthetic_participants.synthetic_csv(args.seed, args.synthetic, questions=questions)
+        responses = trust_study.parse_responses(text, "responses_synthetic.csv", answers)
     else:
         try:
-            responses = trust_study.load_responses(args.responses)
+            answers = trust_study.load_answers(args.questions) if args.questions else None
+            responses = trust_study.load_responses(args.responses, answers)
         except trust_study.ResponseFormatError as error:
             raise UsageError(str(error)) from None
     try:
