@@ -100,6 +100,14 @@ def run_matrix(ctx, matrix: Matrix) -> dict:
     )  # fmt: skip
     ctx.figure("attempts_per_iteration", figure_3_6(results, matrix), figure_reading(matrix))
     findings = assess(rows, matrix)
+    paper = MATRICES["paper"]
+    if matrix.iterations < paper.iterations or matrix.attempt_limit < paper.attempt_limit:
+        findings.insert(0, (
+            f"Scale caveat: {matrix.iterations} iterations x {matrix.attempt_limit} attempts per "
+            f"room, against the dissertation's {paper.iterations} x {paper.attempt_limit}; at this "
+            "size a random policy rarely finds a 4-lever solution, so the claims below are "
+            "tested only at paper scale (`howwhy rl sweep --scale paper`)"
+        ))  # fmt: skip
     for finding in findings:
         ctx.note(finding)
     return {
