@@ -116,6 +116,13 @@ def test_cli_induce_prefix_render(tmp_path, capsys):
     bad.write_text("S -> 'a' [0.5]\n")
     assert main(["grammar", "render", "--grammar", str(bad), "--out", str(png)]) == 2
     assert "bad.pcfg:1" in capsys.readouterr().err
+    assert main(["grammar", "induce", "--corpus", str(corpus), "--alpha", "2", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["sentences"] == 65 and summary["initial"]["size"] == 86
+    assert summary["induced"]["log_posterior"] > summary["initial"]["log_posterior"]
+    assert summary["steps"] and all(step["gain"] > 0 for step in summary["steps"])
+    assert main(["grammar", "induce", "--corpus", str(corpus), "--alpha", "-1"]) == 2
+    assert "--alpha must be a non-negative number" in capsys.readouterr().err
     assert main(["grammar", "induce", "--corpus", str(tmp_path / "none.txt")]) == 2
     assert main(["grammar", "render", "--out", str(png)]) == 0
 
