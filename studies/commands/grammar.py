@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -77,7 +78,7 @@ def _save(fig, path: Path) -> None:
 def _induce(args) -> int:
     from inference.induction import CorpusError, induce_grammar, read_corpus
 
-    if not args.alpha >= 0:
+    if not (math.isfinite(args.alpha) and args.alpha >= 0):
         raise UsageError(f"--alpha must be a non-negative number, got {args.alpha}")
     try:
         corpus = read_corpus(args.corpus)
