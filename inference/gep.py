@@ -351,7 +351,9 @@ class OnlinePlanner:
 
     with g the grammar's next-symbol law and q the newest row; ``"<end>"`` gets
     g(END | a_{0:t}) * q_END, with q_END = ``haptic_probs.get("<end>", 0)``.  A step costs one
-    cached Earley step for the executed prefix, whatever the history's length.
+    cached Earley step for the executed prefix: its work is bounded by the grammar, not by the
+    history, whenever the chart stays bounded (no right recursion, as in the bottle grammar;
+    a right-recursive grammar makes Earley completion grow with the prefix).
     """
 
     def __init__(self, grammar: Grammar, parser: EarleyParser | None = None):
