@@ -92,15 +92,17 @@ def main():
 
     for label, condition in (("3-lever room (CE3)", "CE3-CE4"), ("4-lever room (CE4)", "CE4")):
         rooms = condition_rooms(condition, np.random.default_rng(0))
+        causal_agent.schema_space.cache_clear()  # the room start builds its space, cold
         timed = TimedAgent(CausalAgent(seed=0))
         run_rooms(timed, rooms[:1] if condition == "CE4" else rooms[:6])
         acts = np.array([t for kind, t in timed.decisions if kind == "act"])
         updates = np.array([t for kind, t in timed.decisions if kind == "update"])
         begins = np.array([t for kind, t in timed.decisions if kind == "begin_room"])
-        print(f"{label}: {len(acts)} decisions, median {np.median(acts) * 1e3:.3f} ms, max "
-              f"{acts.max() * 1e3:.3f} ms; update median {np.median(updates) * 1e3:.3f} ms, max "
-              f"{updates.max() * 1e3:.3f} ms; room start max {begins.max() * 1e3:.2f} ms "
-              "(space already built)")  # fmt: skip
+        later = begins[1:].max(initial=0) * 1e3
+        print(f"{label}: {len(acts)} decisions, median {np.median(acts) * 1e3:.3f} ms, "
+              f"max {acts.max() * 1e3:.3f} ms; update median {np.median(updates) * 1e3:.3f} ms, "
+              f"max {updates.max() * 1e3:.3f} ms; first room start {begins[0] * 1e3:.1f} ms "
+              f"(builds the space, cold), later room starts max {later:.2f} ms")  # fmt: skip
 
     agent = CausalAgent(seed=0)
     observation = np.zeros(16, dtype=np.int8)
