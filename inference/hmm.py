@@ -2,8 +2,9 @@
 
 The forward filter is written by hand with ``jax.lax.scan`` (numpyro 0.22's infer_discrete
 does not work with scan); its log marginal likelihood is checked in the tests against the
-enumerated numpyro model ``models.explanation.explanation_hmm``. Fitting that model to logged
-sequences is MAP by SVI with TraceEnum_ELBO, which sums the utility state out with funsor.
+enumerated numpyro model ``models.explanation.explanation_hmm``. Fitting the model to logged
+sequences is MAP by SVI, either with TraceEnum_ELBO (funsor sums the utility state out) or,
+by default, through the forward filter (the same density, much faster to compile).
 """
 
 from __future__ import annotations
@@ -11,14 +12,17 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpyro
 from jax.scipy.special import logsumexp
 
 from models.explanation import (
     SCORES,
     UtilityHMM,
+    UtilityHMMArrays,
     explanation_hmm,
     log_emission,
     log_transition,
+    utility_prior,
 )
 
 
@@ -113,18 +117,50 @@ class ExplanationChooser:
         self.previous = self.candidates[index]
 
 
-def fit_utility_hmm(attributes, common_mind, scores, lengths, seed: int = 0, steps: int = 1500):
-    """MAP fit of the HMM parameters to logged sequences (SVI, AutoDelta, TraceEnum_ELBO).
+def marginal_explanation_hmm(attributes, common_mind, scores, lengths):
+    """``explanation_hmm`` with v summed out by the forward filter instead of by funsor.
 
-    Returns ``(UtilityHMM, final loss)``; the loss is the negative log joint at the MAP.
+    The same priors and the same density (the tests check the two marginals agree); it is
+    one jitted function, where funsor's enumerated scan takes tens of seconds to compile.
+    """
+    p = utility_prior()
+    log_z = _log_marginal(
+        p.initial, p.transition, p.drift, p.weights, p.bias, p.cutpoints,
+        attributes, common_mind, scores, lengths,
+    )  # fmt: skip
+    numpyro.factor("scores", log_z)
+
+
+@jax.jit
+def _log_marginal(initial, transition, drift, weights, bias, cutpoints, *data):
+    attributes, common_mind, scores, lengths = data
+    params = UtilityHMMArrays(initial, transition, drift, weights, bias, cutpoints)
+    log_k, log_f = _sequence_arrays(params, attributes, common_mind)
+    _, log_z = jax.vmap(_filter, in_axes=(None, 0, 0, 0, 0))(initial, log_k, log_f, scores, lengths)
+    return log_z.sum()
+
+
+def fit_utility_hmm(
+    attributes,
+    common_mind,
+    scores,
+    lengths,
+    seed: int = 0,
+    steps: int = 1500,
+    enumerate_states: bool = False,
+):
+    """MAP fit of the HMM parameters to logged sequences (SVI with an AutoDelta guide).
+
+    ``enumerate_states`` fits ``models.explanation.explanation_hmm`` with TraceEnum_ELBO
+    (funsor sums v out); the default fits the same density through the forward filter, which
+    compiles far faster. Returns ``(UtilityHMM, final loss)``, the loss being the negative log
+    joint at the MAP.
     """
     from numpyro.handlers import block
-    from numpyro.infer import SVI, TraceEnum_ELBO
+    from numpyro.infer import SVI, Trace_ELBO, TraceEnum_ELBO
     from numpyro.infer.autoguide import AutoDelta
-    from numpyro.infer.initialization import init_to_sample
+    from numpyro.infer.initialization import init_to_value
     from numpyro.optim import Adam
-
-    from models.explanation import UtilityHMMArrays
 
     data = (
         jnp.asarray(attributes, dtype=jnp.float32),
@@ -132,19 +168,41 @@ def fit_utility_hmm(attributes, common_mind, scores, lengths, seed: int = 0, ste
         jnp.asarray(scores, dtype=jnp.int32),
         jnp.asarray(lengths),
     )
-    # A random start breaks the symmetry between utility states (a median start would not).
-    guide = AutoDelta(block(explanation_hmm, hide=["utility"]), init_loc_fn=init_to_sample)
-    svi = SVI(explanation_hmm, guide, Adam(0.05), TraceEnum_ELBO())
+    if enumerate_states:
+        model, elbo = explanation_hmm, TraceEnum_ELBO()
+        guided = block(explanation_hmm, hide=["utility"])
+    else:
+        model, elbo = marginal_explanation_hmm, Trace_ELBO()
+        guided = marginal_explanation_hmm
+    guide = AutoDelta(guided, init_loc_fn=init_to_value(values=_start(seed)))
+    svi = SVI(model, guide, Adam(0.05), elbo)
     result = svi.run(jax.random.PRNGKey(seed), steps, *data, progress_bar=False)
     median = guide.median(result.params)
     cut_base, gaps = median["cut_base"], median["cut_gaps"]
-    arrays = UtilityHMMArrays(
-        initial=median["initial"],
-        transition=median["transition"],
-        drift=median["drift"],
-        weights=median["weights"],
-        bias=median["bias"],
-        cutpoints=jnp.concatenate([cut_base[None], cut_base + jnp.cumsum(gaps)]),
+    fitted = UtilityHMM(
+        initial=np.asarray(median["initial"], dtype=float),
+        transition=np.asarray(median["transition"], dtype=float),
+        drift=np.asarray(median["drift"], dtype=float),
+        weights=np.asarray(median["weights"], dtype=float),
+        bias=np.asarray(median["bias"], dtype=float),
+        cutpoints=np.asarray(jnp.concatenate([cut_base[None], cut_base + jnp.cumsum(gaps)])),
     )
-    fitted = UtilityHMM(**{k: np.asarray(v, dtype=float) for k, v in vars(arrays).items()})
     return fitted, float(result.losses[-1])
+
+
+def _start(seed: int) -> dict:
+    """Starting point of the MAP search: sticky, uniform, with random slot weights that break
+    the symmetry between utility states (drawn with numpy: no eager JAX sampling to compile)."""
+    rng = np.random.default_rng(seed)
+    v, a = UtilityHMMArrays.shape()
+    return {
+        "initial": jnp.full(v, 1.0 / v),
+        "transition": jnp.asarray(
+            np.full((v, v), 0.3 / (v - 1)) + (0.7 - 0.3 / (v - 1)) * np.eye(v)
+        ),
+        "drift": jnp.zeros((2, v)),
+        "weights": jnp.asarray(0.5 * rng.normal(size=(v, a))),
+        "bias": jnp.zeros(v),
+        "cut_base": jnp.asarray(-1.5),
+        "cut_gaps": jnp.ones(len(SCORES) - 2),
+    }

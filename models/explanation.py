@@ -218,6 +218,11 @@ def utility_prior():
 class UtilityHMMArrays:
     """UtilityHMM's fields as traced jax arrays (no validation), for use inside models."""
 
+    @staticmethod
+    def shape() -> tuple[int, int]:
+        """(number of utility states V, number of attribute slots A)."""
+        return len(UTILITY_STATES), len(ATTRIBUTES)
+
     initial: jnp.ndarray
     transition: jnp.ndarray
     drift: jnp.ndarray

@@ -280,7 +280,7 @@ def _value_posterior(ctx, game: list[dict]) -> dict:
     from models.scout import value_model
 
     fbars, plans, proposals, feedbacks = value_posterior_inputs(game)
-    samples = 300 if ctx.quick else 1000
+    samples = 200 if ctx.quick else 1000
     with ctx.bar(1, "NUTS over theta") as advance:
         _, idata = run_nuts(
             value_model,
@@ -329,7 +329,7 @@ def _fit_utility(ctx, games: list[list[dict]]) -> dict:
     data = satisfaction_sequences(games)
     with ctx.bar(1, "fit utility HMM") as advance:
         fitted, _ = fit_utility_hmm(
-            *data, seed=ctx.seed_for("hmm"), steps=600 if ctx.quick else 2000
+            *data, seed=ctx.seed_for("hmm"), steps=400 if ctx.quick else 2000
         )
         advance()
     n_scores = int(data[3].sum())
