@@ -130,3 +130,36 @@ def test_fit_raises_the_likelihood_over_the_prior_guess():
     fit_ll = forward_filter(fitted, attributes, common_mind, scores)[1].sum()
     prior_ll = forward_filter(DEFAULT_EXPLAINER, attributes, common_mind, scores)[1].sum()
     assert fit_ll > prior_ll
+
+
+def test_the_filtered_model_has_the_density_of_the_enumerated_one():
+    from numpyro.infer.util import log_density as plain_log_density
+
+    from inference.hmm import marginal_explanation_hmm
+
+    attributes, common_mind, scores = random_sequences(n=3, t=5, seed=4)
+    data = tuple(jnp.asarray(x) for x in (attributes, common_mind, scores, np.array([5, 4, 2])))
+    sites = {
+        "initial": jnp.array([0.2, 0.5, 0.3]),
+        "transition": jnp.asarray(PARAMS.transition),
+        "drift": jnp.asarray(PARAMS.drift),
+        "weights": jnp.asarray(PARAMS.weights),
+        "bias": jnp.asarray(PARAMS.bias),
+        "cut_base": jnp.asarray(-1.0),
+        "cut_gaps": jnp.array([0.5, 1.0, 0.7]),
+    }
+    enumerated, _ = log_density(enum(explanation_hmm, first_available_dim=-3), data, {}, sites)
+    filtered, _ = plain_log_density(marginal_explanation_hmm, data, {}, sites)
+    np.testing.assert_allclose(float(filtered), float(enumerated), rtol=1e-5)
+
+
+@pytest.mark.slow
+def test_the_enumerated_fit_runs_and_beats_the_prior_guess():
+    attributes, common_mind, scores = random_sequences(n=6, t=6, seed=5)
+    lengths = np.full(6, 6)
+    fitted, _ = fit_utility_hmm(
+        attributes, common_mind, scores, lengths, steps=300, enumerate_states=True
+    )
+    fit_ll = forward_filter(fitted, attributes, common_mind, scores)[1].sum()
+    prior_ll = forward_filter(DEFAULT_EXPLAINER, attributes, common_mind, scores)[1].sum()
+    assert fit_ll > prior_ll
