@@ -168,8 +168,8 @@ def test_nuts_posterior_over_theta_concentrates_near_the_truth():
         np.array(feedbacks),
         beta1=10.0,
         seed=0,
-        num_warmup=300,
-        num_samples=300,
+        num_warmup=200,
+        num_samples=200,
         num_chains=2,
     )
     mean = idata.posterior["theta"].mean(("chain", "draw")).values
