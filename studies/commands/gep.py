@@ -46,7 +46,7 @@ def configure(parser):
 def read_probability_csv(path: Path) -> tuple[list[str], list[list[float]]]:
     """Header of labels and rows of floats; errors name the file line."""
     try:
-        handle = path.open(newline="")
+        handle = path.open(newline="", encoding="utf-8-sig")
     except OSError as error:
         raise UsageError(f"--probs {path}: cannot read ({error.strerror})") from None
     with handle:
