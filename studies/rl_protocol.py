@@ -100,7 +100,7 @@ def found_count(info: dict) -> int:
 
 
 class TrialSchedule(gym.Wrapper):
-    """Runs a fixed list of trials (schema, room) through one env and records each trial.
+    """Plays ``iterations`` loops over ``rooms`` of one schema through one env, recording trials.
 
     ``reset`` continues the current trial with a new attempt, or opens the next trial once
     the current one is finished; after the last trial ``done`` is True.
