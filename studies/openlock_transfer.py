@@ -68,7 +68,7 @@ def ttest(congruent: np.ndarray, incongruent: np.ndarray) -> dict:
     return {
         "t": round(t, 3) if np.isfinite(t) else None,
         "df": int(len(congruent) + len(incongruent) - 2),
-        "p": round(p, 5) if np.isfinite(p) else None,
+        "p": float(f"{p:.3g}") if np.isfinite(p) else None,  # 3 significant digits
     }
 
 
@@ -122,6 +122,22 @@ def findings(by_ablation: dict[str, list[dict]]) -> dict[str, dict]:
             "holds": test["t"] is not None and test["t"] > 0 and test["p"] < 0.01,
             "detail": f"t({test['df']}) = {test['t']}, p = {test['p']}",
         }
+    if {"CC3-CC4", "CE3-CC4"} <= present:
+        test = summarise(full)["ttests"]["CC4"]
+        checks["transfer to CC4: no significant difference (p >= .05)"] = {
+            "holds": test["p"] is not None and test["p"] >= 0.05,
+            "detail": f"t({test['df']}) = {test['t']}, p = {test['p']}",
+        }
+    if "top-down" in by_ablation:
+        tests = summarise(by_ablation["top-down"])["ttests"]
+        if tests:
+            checks["top-down ablation: no transfer difference between training groups"] = {
+                "holds": all(t["p"] is not None and t["p"] >= 0.05 for t in tests.values()),
+                "detail": "; ".join(
+                    f"to {target}: t({t['df']}) = {t['t']}, p = {t['p']}"
+                    for target, t in tests.items()
+                ),
+            }
     for ablation in ("top-down", "bottom-up"):
         if ablation in by_ablation:
             full_mean = np.mean([r["attempts"] for u in full for r in u["rooms"]])
