@@ -43,6 +43,8 @@ def read_corpus(path) -> list[tuple[str, ...]]:
         text = path.read_text()
     except OSError as error:
         raise CorpusError(f"{path}: cannot read corpus ({error.strerror})") from None
+    except UnicodeDecodeError:
+        raise CorpusError(f"{path}: not a text file") from None
     sentences = []
     for number, line in enumerate(text.splitlines(), start=1):
         words = tuple(line.split("#", 1)[0].split())

@@ -173,6 +173,8 @@ class Grammar:
             text = path.read_text()
         except OSError as error:
             raise GrammarError(f"{path}: cannot read grammar ({error.strerror})") from None
+        except UnicodeDecodeError:
+            raise GrammarError(f"{path}: not a text file") from None
         return cls.from_string(text, source=str(path))
 
     def to_string(self) -> str:

@@ -50,7 +50,10 @@ def read_probability_csv(path: Path) -> tuple[list[str], list[list[float]]]:
     except OSError as error:
         raise UsageError(f"--probs {path}: cannot read ({error.strerror})") from None
     with handle:
-        rows = list(csv.reader(handle))
+        try:
+            rows = list(csv.reader(handle))
+        except (UnicodeDecodeError, csv.Error) as error:
+            raise UsageError(f"--probs {path}: not a readable CSV file ({error})") from None
     if not rows:
         raise UsageError(f"--probs {path}: empty file (expected a header of terminal names)")
     labels = [name.strip() for name in rows[0]]
