@@ -136,3 +136,23 @@ def test_prioritized_dqn_learns_and_updates_priorities():
     q = model.q_net(torch.tensor([[1.0, 0.0]])).detach().numpy()[0]
     assert q[1] > q[0]
     assert model.predict(np.array([1.0, 0.0], np.float32), deterministic=True)[0] == 1
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(1, 8), st.lists(st.floats(0.0, 50.0), min_size=8, max_size=8))
+def test_partial_buffers_sample_only_stored_transitions_with_weights_at_most_one(n, errors):
+    buffer = _buffer(alpha=0.7, beta=0.5)
+    _fill(buffer, n)
+    buffer.update_priorities(np.arange(n), np.asarray(errors[:n]))
+    batch = buffer.sample(32)
+    assert batch.indices.max() < n
+    weights = batch.weights.numpy()
+    assert np.all(weights > 0) and np.all(weights <= 1 + 1e-6)
+
+
+def test_exponential_epsilon_follows_table_3_2():
+    from inference.rl.exploration import exponential_epsilon
+
+    assert exponential_epsilon(0, 0.9, 0.05, 50) == pytest.approx(0.9)
+    assert exponential_epsilon(50, 0.9, 0.05, 50) == pytest.approx(0.05 + 0.85 / np.e)
+    assert exponential_epsilon(10_000, 0.9, 0.05, 50) == pytest.approx(0.05)
