@@ -1,8 +1,9 @@
 """Bottle world speed: physics frames per second, one episode, the full 465-run robot study.
 
 Each figure is printed next to a baseline timed in the same run:
-- frames: the world's frames (mechanism + motor control + sensors + physics) against bare
-  ``stepSimulation`` calls on the same scene, so the ratio is what the Python layer costs;
+- frames: the world's frames (mechanism + motor control + sensors + physics with contacts)
+  against bare ``stepSimulation`` calls on the freshly reset scene (gripper in the air, no
+  contacts), so the ratio is what the world costs over pybullet's cheapest step;
 - episode: one GEP episode on bottle 2 against replaying its action sequence with no planner;
 - study: 5 bottles x 3 planners x 31 runs on the local process pool (2 workers) against the same
   units in one process (``--runs`` scales it down). Target: under 15 minutes on 2 cores.

@@ -52,6 +52,7 @@ ACTIONS = (
     "approach", "grasp", "push", "pinch", "twist", "unpush", "unpinch", "ungrasp", "move", "pull",
 )  # fmt: skip
 PRESS, TWIST, LIFT, TAB_LEFT, TAB_RIGHT = range(5)
+GRIPPER_JOINTS = [g.X, g.Y, g.Z, g.YAW, g.FINGER_LEFT, g.FINGER_RIGHT]
 TIME_STEP = 1.0 / 240.0
 LEVER_ARM = 0.03  # m: converts the wrist's twist torque into a tangential force
 HOME_HEIGHT = 0.06  # m above the cap top where an episode starts
@@ -253,11 +254,14 @@ class BottleWorld:
 
     def lugs_engaged(self) -> bool:
         """Whether the lock's lugs hold the twist joint right now (from the joint positions)."""
+        return self._engaged(self.press_travel, self.cap_turn, self.tab_travel())
+
+    def _engaged(self, press_travel: float, turn: float, tabs: tuple[float, float]) -> bool:
         spec = self.bottle
         if spec.lock == "push":
-            return self.press_travel < spec.press_threshold
+            return press_travel < spec.press_threshold
         if spec.lock == "pinch":
-            return self.cap_turn < spec.pinch_span and min(self.tab_travel()) < spec.tab_threshold
+            return turn < spec.pinch_span and min(tabs) < spec.tab_threshold
         return False
 
     @property
@@ -283,15 +287,20 @@ class BottleWorld:
         c, spec, bid = self._client, self.bottle, self.bottle_id
         state = c.getJointStates(self.bottle_id, self._bottle_joints)
         press, press_velocity = state[PRESS][0], state[PRESS][1]
-        spring = spec.press_preload + spec.press_stiffness * (-press) - 5.0 * press_velocity
-        c.setJointMotorControl2(bid, PRESS, pybullet.TORQUE_CONTROL, force=spring)
+        sprung, forces = (
+            [PRESS],
+            [spec.press_preload + spec.press_stiffness * (-press) - 5.0 * press_velocity],
+        )
+        tabs = (0.0, 0.0)
         if spec.lock == "pinch":
+            tabs = (state[TAB_LEFT][0], state[TAB_RIGHT][0])
             for tab in (TAB_LEFT, TAB_RIGHT):
                 travel, velocity = state[tab][0], state[tab][1]
-                push_out = -(0.5 + spec.tab_stiffness * travel) - 2.0 * velocity
-                c.setJointMotorControl2(bid, tab, pybullet.TORQUE_CONTROL, force=push_out)
+                sprung.append(tab)
+                forces.append(-(0.5 + spec.tab_stiffness * travel) - 2.0 * velocity)
+        c.setJointMotorControlArray(bid, sprung, pybullet.TORQUE_CONTROL, forces=forces)
         turn = state[TWIST][0]
-        if self.lugs_engaged():
+        if self._engaged(-press, turn, tabs):
             # Engaged lugs: the cap holds its angle up to lock_torque (teeth against teeth).
             c.setJointMotorControl2(
                 bid, TWIST, pybullet.POSITION_CONTROL, targetPosition=self._hold_angle,
@@ -312,22 +321,13 @@ class BottleWorld:
             )
 
     def _drive_gripper(self, t: _Targets) -> None:
-        c, gid, gains = self._client, self.gripper_id, self.gains
-        c.setJointMotorControlArray(
-            gid, [g.X, g.Y], pybullet.POSITION_CONTROL, targetPositions=[t.x, t.y],
-            forces=[gains.xy_force] * 2, positionGains=[0.3, 0.3],
-        )  # fmt: skip
-        c.setJointMotorControl2(
-            gid, g.Z, pybullet.POSITION_CONTROL, targetPosition=t.z, force=t.z_force,
-            positionGain=0.3,
-        )  # fmt: skip
-        c.setJointMotorControl2(
-            gid, g.YAW, pybullet.POSITION_CONTROL, targetPosition=t.yaw, force=gains.yaw_torque,
-            positionGain=0.3,
-        )  # fmt: skip
-        c.setJointMotorControlArray(
-            gid, list(g.FINGERS), pybullet.POSITION_CONTROL, targetPositions=[t.finger] * 2,
-            forces=[t.finger_force] * 2, positionGains=[0.3, 0.3],
+        gains = self.gains
+        self._client.setJointMotorControlArray(
+            self.gripper_id, GRIPPER_JOINTS, pybullet.POSITION_CONTROL,
+            targetPositions=[t.x, t.y, t.z, t.yaw, t.finger, t.finger],
+            forces=[gains.xy_force, gains.xy_force, t.z_force, gains.yaw_torque, t.finger_force,
+                    t.finger_force],
+            positionGains=[0.3] * 6, velocityGains=[1.0] * 6,
         )  # fmt: skip
 
     def _read_sensors(self) -> tuple[float, np.ndarray]:
