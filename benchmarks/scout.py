@@ -4,7 +4,8 @@ Each piece is timed against a straightforward baseline in the same run: the fore
 64 joint plans from 12 shared rollouts against rolling out every plan's scouts separately;
 the expected belief change of all plans in one array pass against one belief update per
 (plan, message); the explanation choice with the emission table cached against recomputing
-it per candidate; the study's games on 2 worker processes against 1.
+it per candidate; a full round against the 50 ms target; the study's games on 2 worker
+processes against 1.
 """
 
 from __future__ import annotations

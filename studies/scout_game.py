@@ -38,6 +38,7 @@ from models.explanation import (
 from sims.scout import FLUENTS, SUBGOALS, GameConfig, GameState, execute_round, new_game
 from sims.scout.forecast import HORIZON_ROUNDS, joint_plans, plan_fluents, sample_world
 from sims.scout.paths import subgoal_target
+from sims.scout.world import DEVICE, RESOURCE
 
 GROUPS = ("proposal", "explanation", "ritualized")
 QUESTIONS = ("value", "behavior")
@@ -172,8 +173,8 @@ class ScoutTeam:
                 "devices": _more_or_fewer(gain[1] * c.n_devices, 1),
                 "explored": _more_or_fewer(gain[2] * c.n_tiles, 0),
                 "resources": _more_or_fewer(gain[3] * c.n_resources, 1),
-                "seen_devices": int(((state.tiles == 2) & seen).sum()),
-                "seen_resources": int((((state.tiles == 3) | state.collected) & seen).sum()),
+                "seen_devices": int(((state.tiles == DEVICE) & seen).sum()),
+                "seen_resources": int((((state.tiles == RESOURCE) | state.collected) & seen).sum()),
                 "belief_text": ", ".join(
                     f"{name} {100 * w:.0f}%" for name, w in zip(FLUENTS, self.theta, strict=True)
                 ),

@@ -12,9 +12,16 @@ from studies.scout_game import ROUND_KEYS
 
 
 def record(participant, group, round_, theta_bar, theta_star=(0.25, 0.25, 0.25, 0.25), **extra):
-    return {"participant": participant, "group": group, "round": round_,
-            "theta_star": list(theta_star), "theta_bar": list(theta_bar),
-            "executed": ["destination"] * 3, "score": 50.0, **extra}
+    return {
+        "participant": participant,
+        "group": group,
+        "round": round_,
+        "theta_star": list(theta_star),
+        "theta_bar": list(theta_bar),
+        "executed": ["destination"] * 3,
+        "score": 50.0,
+        **extra,
+    }
 
 
 def test_play_reads_answers_from_stdin_and_logs_every_round(tmp_path, monkeypatch, capsys):
@@ -28,8 +35,7 @@ def test_play_reads_answers_from_stdin_and_logs_every_round(tmp_path, monkeypatc
     assert records and all(set(ROUND_KEYS) <= set(r) for r in records)
     assert records[-1]["done"] and not records[-1]["synthetic"]
     proposed = [r for r in records if r["proposal"]]
-    assert proposed and all(r["feedback"] == [1, 0, 1] and r["satisfaction"] == 4
-                            for r in proposed)
+    assert proposed and all(r["feedback"] == [1, 0, 1] and r["satisfaction"] == 4 for r in proposed)
     assert main(["scout", "analyze", str(log), "--json"]) == 0
     payload = json.loads(capsys.readouterr().out)
     assert len(payload["l2"]["explanation"]) == 10 and payload["data"] == "logged games"
@@ -53,8 +59,10 @@ def test_study_json_has_the_contracted_keys(capsys):
 
 @pytest.mark.parametrize(
     "argv, message",
-    [(["scout", "play", "--theta", "0.5,0.5,0.5,0.5"], "sum to 1"),
-     (["scout", "study", "--participants", "1"], "at least 2")],
+    [
+        (["scout", "play", "--theta", "0.5,0.5,0.5,0.5"], "sum to 1"),
+        (["scout", "study", "--participants", "1"], "at least 2"),
+    ],
 )
 def test_bad_options_exit_2_with_one_line(argv, message, capsys):
     assert main(argv) == 2
@@ -73,16 +81,26 @@ def test_a_bad_log_line_is_named(tmp_path, capsys):
 
 
 def test_deciles_pick_the_round_at_each_tenth_of_the_game():
-    game = [record("a", "proposal", t + 1, [0.25 + 0.01 * t, 0.25 - 0.01 * t, 0.25, 0.25])
-            for t in range(20)]
+    game = [
+        record("a", "proposal", t + 1, [0.25 + 0.01 * t, 0.25 - 0.01 * t, 0.25, 0.25])
+        for t in range(20)
+    ]
     l2 = l2_at_deciles(game)
     np.testing.assert_allclose(l2, [np.sqrt(2) * 0.01 * t for t in range(1, 20, 2)])
 
 
 def test_behavior_accuracy_compares_with_the_next_round():
-    game = [record("a", "proposal", 1, [0.25] * 4, question="behavior",
-                   answer={"behavior": ["destination", "device", "destination"]}),
-            record("a", "proposal", 2, [0.25] * 4)]
+    game = [
+        record(
+            "a",
+            "proposal",
+            1,
+            [0.25] * 4,
+            question="behavior",
+            answer={"behavior": ["destination", "device", "destination"]},
+        ),
+        record("a", "proposal", 2, [0.25] * 4),
+    ]
     assert behavior_accuracy(game) == pytest.approx(2 / 3)
 
 
@@ -98,3 +116,21 @@ def test_analysis_t_tests_compare_groups_per_decile():
     assert all(t["t"] < 0 and t["p"] < 0.01 for t in result["ttests"]["explanation_vs_proposal"])
     with pytest.raises(ValueError, match="repeat"):
         split_games(records + [records[0]])
+
+
+def test_synthetic_games_are_deterministic_and_labelled():
+    from studies.scout_alignment import simulate_participant
+
+    first = simulate_participant("ritualized", 3, 11)
+    assert first == simulate_participant("ritualized", 3, 11)
+    assert all(r["synthetic"] for r in first)
+    scored = [r for r in first if r["satisfaction"] is not None]
+    assert scored and all(1 <= r["satisfaction"] <= 5 and r["attributes"] for r in scored)
+
+
+def test_the_cooperative_teacher_plays_a_game():
+    from studies.scout_alignment import simulate_participant
+
+    records = simulate_participant("explanation", 1, 5, kind="cooperative")
+    assert records[-1]["done"]
+    assert all(r["feedback"] is None or set(r["feedback"]) <= {0, 1} for r in records)
