@@ -184,3 +184,24 @@ def test_trends_are_checked_from_rates():
     assert all(br.trends(rates).values())
     rates["haptic"]["1"] = 1.0
     assert not br.trends(rates)["symbolic_ahead_of_haptic_on_bottle_1"]
+
+
+def test_bottle_robot_study_is_registered_as_simulated():
+    from studies.registry import select_studies
+
+    (found,) = select_studies(["bottle-robot"])
+    assert found.synthetic and found.chapter == "chapter 2"
+
+
+@pytest.mark.slow
+def test_quick_reproduce_of_the_robot_study(tmp_path):
+    from studies.cli import main
+
+    out = tmp_path / "run"
+    assert main(["reproduce", "--only", "bottle-robot", "--out", str(out), "--quiet"]) == 0
+    results = json.loads((out / "bottle-robot" / "results.json").read_text())
+    assert results["data"] == "synthetic" and set(results["success"]) == set(br.PLANNERS)
+    assert set(results["chi2"]) == {"gep_vs_symbolic", "gep_vs_haptic", "symbolic_vs_haptic"}
+    assert (out / "bottle-robot" / "success.png").exists()
+    units = list((out / "bottle-robot" / "units").glob("b*_gep_r*.json"))
+    assert len(units) == br.QUICK_RUNS * len(br.STUDY_BOTTLES)
