@@ -190,3 +190,13 @@ def test_vector_env_mixes_rooms():
         obs, reward, terminated, truncated, info = venv.step(np.array([s[k] for s in solutions]))
     assert terminated.all() and (reward == 50).all() and (info["final_obs"][:, 15] == 1).all()
     assert (obs[:, 15] == 0).all()
+
+
+def test_make_vec_builds_the_batched_env():
+    mode = "vector_entry_point"
+    venv = gymnasium.make_vec("howwhy/OpenLock-v1", 3, mode, schema="CC3", room=2)
+    obs, _ = venv.reset(seed=0)
+    assert isinstance(venv, OpenLockVectorEnv) and obs.shape == (3, 16)
+    for action in (3, 1, 14):
+        obs, reward, terminated, _, info = venv.step(np.full(3, action))
+    assert terminated.all() and (reward == 50).all() and (info["solution"] >= 0).all()

@@ -1,6 +1,7 @@
 """OpenLock (dissertation chapter 3): exact FSM core, pymunk physics, gymnasium env.
 
-Importing the package registers ``gymnasium.make("howwhy/OpenLock-v1", ...)``.
+Importing the package registers ``gymnasium.make("howwhy/OpenLock-v1", ...)`` and, batched,
+``gymnasium.make_vec("howwhy/OpenLock-v1", n, vectorization_mode="vector_entry_point")``.
 """
 
 import gymnasium
@@ -14,7 +15,11 @@ from sims.openlock.schemas import SCHEMAS, Node, Schema
 ENV_ID = "howwhy/OpenLock-v1"
 
 if ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=ENV_ID, entry_point="sims.openlock.env:OpenLockEnv")
+    gymnasium.register(
+        id=ENV_ID,
+        entry_point="sims.openlock.env:OpenLockEnv",
+        vector_entry_point="sims.openlock.batched:OpenLockVectorEnv",
+    )
 
 __all__ = [
     "ENV_ID", "FOUR_LEVER_ROOMS", "NUM_ACTIONS", "OBS_SIZE", "POSITIONS", "PUSH_DOOR", "ROOMS",
