@@ -15,9 +15,12 @@ last ``post_frames`` (10, section 2.2.1) frames of ``[opening, squeeze, tangenti
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import sys
 import tempfile
+import zlib
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -116,12 +119,13 @@ class _Targets:
 _URDF_DIR: Path | None = None
 
 
-def _urdf_file(name: str, text: str) -> str:
+def _urdf_file(text: str) -> str:
     """pybullet loads URDF from files: write each generated one once per process."""
     global _URDF_DIR
     if _URDF_DIR is None:
         _URDF_DIR = Path(tempfile.mkdtemp(prefix="howwhy-bottle-"))
-    path = _URDF_DIR / f"{name}.urdf"
+        atexit.register(shutil.rmtree, _URDF_DIR, True)
+    path = _URDF_DIR / f"{zlib.crc32(text.encode()):08x}.urdf"
     if not path.exists():
         path.write_text(text)
     return str(path)
@@ -166,12 +170,12 @@ class BottleWorld:
         self._bottle_yaw = spec.tab_angle + (rng.normal(0, v.yaw_noise) if v.yaw_noise else 0.0)
         orientation = c.getQuaternionFromEuler((0, 0, self._bottle_yaw))
         self.bottle_id = c.loadURDF(
-            _urdf_file(f"bottle_{spec.name}_{abs(hash(spec))}", bottle_urdf(spec)),
+            _urdf_file(bottle_urdf(spec)),
             basePosition=(*self._bottle_xy, 0.0),
             baseOrientation=orientation,
             useFixedBase=True,
         )
-        self.gripper_id = c.loadURDF(_urdf_file("gripper", g.gripper_urdf()), useFixedBase=True)
+        self.gripper_id = c.loadURDF(_urdf_file(g.gripper_urdf()), useFixedBase=True)
         spread = v.friction_spread
         finger_mu, cap_mu = (1.0 + rng.uniform(-spread, spread, 2)) if spread else (1.0, 1.0)
         for finger in g.FINGERS:
