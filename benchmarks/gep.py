@@ -128,15 +128,16 @@ def online(grammar):
     slow = harness.best_time(run_uncached, repeat=20) / steps
     harness.report("online planning step", fast, slow, "reparsing the history each step",
                    f"{steps}-action sentence, mean per step")  # fmt: skip
-    # per-step cost against history length, with a cold cache for each new prefix
-    fresh = OnlinePlanner(grammar)
-    times = []
-    for action, q in zip(longest, rows, strict=False):
-        started = time.perf_counter()
-        fresh.next_action_distribution(q)
-        fresh.observe(action)
-        times.append(time.perf_counter() - started)
-    print("online step (cold cache) by history length: "
+    # per-step cost against history length, with a cold cache for each new prefix (best of 5)
+    times = [float("inf")] * len(longest)
+    for _ in range(5):
+        fresh = OnlinePlanner(grammar)
+        for step, (action, q) in enumerate(zip(longest, rows, strict=False)):
+            started = time.perf_counter()
+            fresh.next_action_distribution(q)
+            fresh.observe(action)
+            times[step] = min(times[step], time.perf_counter() - started)
+    print("online step (cold cache, best of 5) by history length: "
           + ", ".join(f"{i}: {t * 1e3:.3f} ms" for i, t in enumerate(times)))  # fmt: skip
 
 
