@@ -230,4 +230,4 @@ def transfer_study(ctx, agents: int, conditions=CONDITIONS, ablations=ABLATIONS)
     synthetic=True,
 )
 def openlock_transfer(ctx):
-    return transfer_study(ctx, agents=8 if ctx.quick else 40)
+    return transfer_study(ctx, agents=16 if ctx.quick else 40)
