@@ -20,7 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sims.openlock.rooms import NUM_POSITIONS, Room, get_room
+from sims.openlock.rooms import NUM_POSITIONS, POSITIONS, Room, get_room
 from sims.openlock.schemas import DOOR, Schema, get_schema
 
 NUM_ACTIONS = 2 * NUM_POSITIONS + 1  # 15
@@ -33,8 +33,6 @@ SLOT_EMPTY = 15  # an attempt's action sequence is coded in base 16, empty slots
 
 def action_name(action: int) -> str:
     """'push UPPER', 'pull LEFT', 'push door'."""
-    from sims.openlock.rooms import POSITIONS
-
     if action == PUSH_DOOR:
         return "push door"
     verb = "push" if action < NUM_POSITIONS else "pull"

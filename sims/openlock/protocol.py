@@ -57,7 +57,7 @@ class ActionLog:
         self._file = self.path.open("a", encoding="utf-8")
         self._started = time.perf_counter()
 
-    def write(self, room_index: int, env: OpenLockEnv, step: int, action: int, reward, terminated,
+    def write(self, room_index: int, step: int, action: int, reward, terminated,
               info: dict) -> None:  # fmt: skip
         record = {
             "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
@@ -115,7 +115,7 @@ def run_rooms(agent, rooms, attempt_limit: int = 30, reward_strategy: str = "U",
             action = agent.act(observation, info)
             observation, reward, terminated, _, info = env.step(action)
             if log is not None:
-                log.write(index, env, step, action, reward, terminated, info)
+                log.write(index, step, action, reward, terminated, info)
             if hasattr(agent, "update"):
                 agent.update(action, observation, reward, terminated, info)
             step = 0 if terminated else step + 1

@@ -63,9 +63,8 @@ def configure(parser):
 class TerminalPlayer:
     """A person at the terminal as a `sims.openlock.protocol` agent."""
 
-    def __init__(self, env_tables, read=input, write=print):
+    def __init__(self, read=input, write=print):
         self.read, self.write = read, write
-        self._tables = env_tables
 
     def begin_room(self, observation, info) -> None:
         self.write(f"Room {info['room']} ({info['num_solutions']} solutions to find).")
@@ -188,7 +187,7 @@ def run(args) -> int:
 
     try:
         room = int(args.room)
-        tables = compile_room(args.schema, room)
+        compile_room(args.schema, room)  # validates both before the game starts
     except ValueError as error:
         raise UsageError(f"--schema/--room: {error}") from None
     if args.attempt_limit < 1:
@@ -198,7 +197,7 @@ def run(args) -> int:
         log = ActionLog(path, args.player)
     except OSError as error:
         raise UsageError(f"--log {path}: cannot write ({error.strerror})") from None
-    player = TerminalPlayer(tables)
+    player = TerminalPlayer()
     try:
         [result] = run_rooms(player, [(args.schema, room)], args.attempt_limit,
                              physics=args.physics, log=log)  # fmt: skip
