@@ -229,9 +229,10 @@ class OpenLockCore:
         self.found: list[int] = []  # solution indices in the order they were found
         self._found_mask = 0
         self._finished = False
-        self._start_attempt()
+        self.start_attempt()
 
-    def _start_attempt(self) -> None:
+    def start_attempt(self) -> None:
+        """Levers pulled, door locked; a partial attempt is dropped without being counted."""
         self.state = 0
         self.actions: list[int] = []
         self._changed: list[bool] = []
@@ -280,7 +281,7 @@ class OpenLockCore:
             self._finished = (
                 len(self.found) == self._num_solutions or len(self.attempts) >= self.attempt_limit
             )
-            self._start_attempt()
+            self.start_attempt()
         return _new_outcome(
             Outcome,
             (changed, unlocked, opened, prefix != 0, prefix & ~found_mask != 0, solution, new,

@@ -97,7 +97,7 @@ class OpenLockEnv(gymnasium.Env):
         elif options.get("new_trial") or core.room_finished or seed is not None:
             core.start_trial()
         else:
-            core._start_attempt()  # abandon a partial attempt, keep the trial
+            core.start_attempt()  # abandons a partial attempt, keeps the trial
         if self.physics:
             self.world.reset()
         self._needs_reset = False
