@@ -90,3 +90,11 @@ def test_play_command_logs_every_action(tmp_path, monkeypatch, capsys):
     assert records[-1]["room_finished"] and records[2]["new_solution"]
     assert "out of range" in capsys.readouterr().out
     assert main(["openlock", "play", "--room", "12"]) == 2
+
+
+def test_physics_disagreeing_with_the_fsm_is_an_error(monkeypatch):
+    env = OpenLockEnv("CC3", 1, physics=True)
+    env.reset()
+    monkeypatch.setattr(env.world, "act", lambda state, action: state)  # a lever that sticks
+    with pytest.raises(RuntimeError, match="physics disagrees with the FSM on push UPPERRIGHT"):
+        env.step(0)
