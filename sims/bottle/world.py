@@ -30,6 +30,7 @@ import numpy as np
 
 from sims.bottle import gripper as g
 from sims.bottle.bottles import BottleSpec, bottle_urdf, get_bottle
+from sims.bottle.openbottle import ACTIONS  # the corpus's 10 action symbols
 
 
 @contextmanager
@@ -51,9 +52,6 @@ with _quiet_stdout():
     import pybullet
     from pybullet_utils import bullet_client
 
-ACTIONS = (
-    "approach", "grasp", "push", "pinch", "twist", "unpush", "unpinch", "ungrasp", "move", "pull",
-)  # fmt: skip
 PRESS, TWIST, LIFT, TAB_LEFT, TAB_RIGHT = range(5)
 GRIPPER_JOINTS = [g.X, g.Y, g.Z, g.YAW, g.FINGER_LEFT, g.FINGER_RIGHT]
 TIME_STEP = 1.0 / 240.0
