@@ -439,6 +439,20 @@ class Grammar:
         """Unnormalised log p(G|X) = -alpha |G| + sum_i log p(x_i|G) (eq. 2.4, without log Z)."""
         return -alpha * self.size + self.log_likelihood(corpus)
 
+    def posterior_model(self, corpus, alpha: float, concentration: float = 1.0):
+        """The numpyro model of eq. 2.4 for this structure and ``corpus`` (no arguments).
+
+        ``inference.mcmc.run_nuts(grammar.posterior_model(X, alpha))`` samples the Or-node
+        branch probabilities; see :func:`grammar_posterior_model`.
+        """
+        counts = branch_counts(self, corpus)
+        size = self.size
+
+        def model():
+            grammar_posterior_model(counts, size, alpha, concentration)
+
+        return model
+
     def viterbi_derivation(self, sentence) -> tuple[list[int], list[tuple[int, int]]]:
         """The most probable derivation of ``sentence``: rules used (pre-order) and leaves.
 
