@@ -280,7 +280,7 @@ def _value_posterior(ctx, game: list[dict]) -> dict:
     from models.scout import value_model
 
     fbars, plans, proposals, feedbacks = value_posterior_inputs(game)
-    samples = 200 if ctx.quick else 1000
+    samples = 500 if ctx.quick else 1500
     with ctx.bar(1, "NUTS over theta") as advance:
         _, idata = run_nuts(
             value_model,
