@@ -134,3 +134,15 @@ def test_the_cooperative_teacher_plays_a_game():
     records = simulate_participant("explanation", 1, 5, kind="cooperative")
     assert records[-1]["done"]
     assert all(r["feedback"] is None or set(r["feedback"]) <= {0, 1} for r in records)
+
+
+def test_logged_forecasts_give_the_inputs_of_the_theta_posterior():
+    from studies.scout_alignment import simulate_participant, value_posterior_inputs
+
+    game = simulate_participant("explanation", 0, 2, include_forecast=True)
+    fbars, plans, proposals, feedbacks = value_posterior_inputs(game)
+    rounds = sum(1 for r in game if r["proposal"])
+    assert fbars.shape == (rounds, 64, 4) and plans.shape == (64, 3)
+    assert proposals.shape == feedbacks.shape == (rounds, 3)
+    with pytest.raises(ValueError, match="no rounds with a forecast"):
+        value_posterior_inputs(simulate_participant("explanation", 0, 2))

@@ -66,6 +66,12 @@ def configure(parser):
     analyze = sub.add_parser("analyze", help="figure 4.6 and t-tests from a JSON Lines log")
     analyze.add_argument("log", type=Path, help="game log from `scout play --log` or `study --log`")
     analyze.add_argument("--json", action="store_true", help="print the results as JSON")
+    analyze.add_argument(
+        "--posterior",
+        action="store_true",
+        help="also sample the NUTS posterior over theta of every game whose log has forecasts"
+        " (`scout play` logs do)",
+    )
 
     show = sub.add_parser("map", help="print a seeded map as the scouts see it and as it is")
     show.add_argument("--seed", type=int, default=0, help="map seed (default 0)")
@@ -280,8 +286,52 @@ def _analyze(args) -> int:
         raise UsageError(f"{args.log}: cannot read ({error.strerror})") from None
     except ValueError as error:
         raise UsageError(str(error)) from None
-    _print_analysis(analysis, args.json, summary_json)
+    posteriors = _posteriors(records) if args.posterior else None
+    if args.json:
+        payload = summary_json(analysis)
+        if not analysis["synthetic"]:
+            payload["data"] = "logged games"
+        if posteriors is not None:
+            payload["posterior"] = posteriors
+        print(json.dumps(payload))
+        return 0
+    _print_analysis(analysis, False, summary_json)
+    for participant, result in (posteriors or {}).items():
+        print(
+            f"NUTS posterior over theta, {participant}: mean "
+            + ", ".join(f"{w:.3f}" for w in result["posterior_mean"])
+            + f" (L2 to theta* {result['l2_to_theta_star']:.3f}; thetabar's "
+            f"{result['theta_bar_l2_to_theta_star']:.3f}; max R-hat {result['max_rhat']:.3f})"
+        )
     return 0
+
+
+def _posteriors(records) -> dict:
+    """NUTS posterior over theta per game that logged its forecasts."""
+    import numpy as np
+
+    from inference.diagnostics import check_convergence
+    from inference.mcmc import run_nuts
+    from models.scout import value_model
+    from studies.scout_alignment import value_posterior_inputs
+    from studies.scout_analysis import split_games
+
+    results = {}
+    for participant, game in split_games(records).items():
+        try:
+            inputs = value_posterior_inputs(game)
+        except ValueError:
+            continue  # no proposal with a forecast in this game
+        _, idata = run_nuts(value_model, *inputs, seed=0, num_warmup=500, num_samples=500)
+        mean = idata.posterior["theta"].mean(("chain", "draw")).values
+        star, bar = np.asarray(game[-1]["theta_star"]), np.asarray(game[-1]["theta_bar"])
+        results[participant] = {
+            "posterior_mean": mean.tolist(),
+            "l2_to_theta_star": float(np.linalg.norm(mean - star)),
+            "theta_bar_l2_to_theta_star": float(np.linalg.norm(bar - star)),
+            "max_rhat": check_convergence(idata).max_rhat,
+        }
+    return results
 
 
 def _print_analysis(analysis: dict, as_json: bool, summary_json) -> None:
