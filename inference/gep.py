@@ -297,7 +297,9 @@ class _Frames:
         else:
             offset[1:] = parent[:-1] - cumulative[:-1]
             offset[1:] += log_g
-        return cumulative + np.logaddexp.accumulate(offset)
+        np.logaddexp.accumulate(offset, out=offset)
+        offset += cumulative
+        return offset
 
     def prefix_probabilities(self, parent: np.ndarray | None, children, log_g) -> np.ndarray:
         """log Pre(l) of every child l = parent + k, as one matrix-vector product over t."""
