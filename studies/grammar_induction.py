@@ -244,10 +244,11 @@ def grammar_induction(ctx):
     # ----- branch posterior: conjugate closed form against NUTS --------------------------------
     counts = branch_counts(induced, corpus)
     means, sds, _ = exact_branch_posterior(counts)
-    samples = 400 if ctx.quick else 3000
+    # Compilation dominates NUTS here; 800 draws per chain keep bulk and tail ESS above 400.
+    warmup, samples = (400, 800) if ctx.quick else (2000, 3000)
     with ctx.bar(1, "NUTS over Or-node branches") as advance:
         _, idata = run_nuts(grammar_posterior_model, counts, induced.size, DEFAULT_ALPHA,
-                            seed=ctx.seed_for("nuts"), num_warmup=samples, num_samples=samples,
+                            seed=ctx.seed_for("nuts"), num_warmup=warmup, num_samples=samples,
                             num_chains=2)  # fmt: skip
         advance()
     summary = diagnostics.summary_table(idata, path=ctx.folder / "nuts_summary.csv")
@@ -267,7 +268,8 @@ def grammar_induction(ctx):
     check = diagnostics.check_convergence(idata)
     ctx.table("branch_posterior", posterior_rows,
               f"Dirichlet(1 + parse counts) per Or-node against NUTS on eq. 2.4: mean gap "
-              f"{gap:.4f}, max R-hat {check.max_rhat:.3f}")  # fmt: skip
+              f"{gap:.4f}, max R-hat {check.max_rhat:.3f}, min tail ESS {check.min_ess_tail:.0f}"
+              + ("" if check.ok else f"; flagged: {'; '.join(check.problems)}"))  # fmt: skip
     ctx.netcdf("branch_posterior", idata, "NUTS posterior over the Or-node branch probabilities")
 
     # ----- figures 2.7 and 2.8: the worked examples ----------------------------------------
