@@ -227,3 +227,11 @@ def test_rl_sweep_resumes_from_finished_units(tmp_path, monkeypatch):
         _cli([*argv[:-5], "--schemas", "CE4", "--workers", "1", "--quiet", "--resume", str(out)])
     with pytest.raises(UsageError, match="--algos: foo"):
         _cli(["sweep", "--algos", "foo", "--out", str(tmp_path / "x")])
+
+
+def test_howwhy_rl_bad_input_is_one_line_and_exit_2(capsys, tmp_path):
+    from studies.cli import main
+
+    assert main(["rl", "sweep", "--algos", "ppo,sac", "--out", str(tmp_path / "x")]) == 2
+    error = capsys.readouterr().err.strip()
+    assert error == "howwhy rl: error: --algos: sac not in dqn,dqn-per,a2c,trpo,ppo,maml"

@@ -55,7 +55,9 @@ def configure(parser):
     run = sub.add_parser("run", help="run one agent through the protocol and print its curves")
     run.add_argument("--algo", choices=ALGORITHMS, default="ppo", help="learner (default ppo)")
     run.add_argument("--reward", choices=REWARDS, default="U", help="reward strategy (default U)")
-    run.add_argument("--schema", choices=SCHEMAS, default="CE4", help="4-lever target schema")
+    run.add_argument(
+        "--schema", choices=SCHEMAS, default="CE4", help="4-lever target schema (default CE4)"
+    )
     run.add_argument(
         "--phase", choices=PHASES, default="baseline",
         help="baseline: 4-lever rooms from scratch; transfer: 3-lever rooms then 4-lever rooms",
