@@ -43,7 +43,9 @@ def simulate_participant(
     from studies.scout_game import play_game
 
     setup = participant_setup(index, seed)
-    commander = SyntheticCommander(setup["theta_star"], setup["commander_seed"], kind=kind)
+    commander = SyntheticCommander(
+        setup["theta_star"], setup["commander_seed"], kind=kind, question=setup["question"]
+    )
     return play_game(
         commander,
         group,

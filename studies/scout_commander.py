@@ -73,11 +73,13 @@ class SyntheticCommander:
         noise: PerceptionNoise | None = None,
         utility: UtilityHMM = SYNTHETIC_UTILITY,
         settings: TeamSettings | None = None,
+        question: str | None = None,
     ):
         if kind not in ("boltzmann", "cooperative"):
             raise ValueError(f"unknown commander kind {kind!r} (known: boltzmann, cooperative)")
         self.theta_star = np.asarray(theta_star, dtype=float)
         self.kind = kind
+        self.question = question
         self.noise = noise or PerceptionNoise()
         self.utility = utility
         self.settings = settings or TeamSettings()
@@ -137,13 +139,19 @@ class SyntheticCommander:
         return int(SCORES[self.rng.choice(len(SCORES), p=row / row.sum())])
 
     def answer(self, view: RoundView, executed) -> dict:
-        """The participant's answer after the round: both questions are computed, the study
-        records the one its between-subject condition asks."""
+        """The participant's answer after the round to its between-subject question (both
+        answers when ``question`` is None): its estimate of thetabar, or each scout's next
+        sub-goal, predicted as the one its estimate values most by the perceived fluents."""
         self._update_estimate(view)
-        perceived = self.perceive(view)
-        _, inside, _, mean = conditional_fluents(self.estimate, perceived, view.plans)
-        predicted = np.argmax((inside - mean) @ self.estimate, axis=1)
-        return {"value": self.estimate.tolist(), "behavior": [SUBGOALS[g] for g in predicted]}
+        answer = {}
+        if self.question in (None, "value"):
+            answer["value"] = self.estimate.tolist()
+        if self.question in (None, "behavior"):
+            perceived = self.perceive(view)
+            _, inside, _, mean = conditional_fluents(self.estimate, perceived, view.plans)
+            predicted = np.argmax((inside - mean) @ self.estimate, axis=1)
+            answer["behavior"] = [SUBGOALS[g] for g in predicted]
+        return answer
 
     def _update_estimate(self, view: RoundView) -> None:
         """The participant's running estimate of the scouts' thetabar.
