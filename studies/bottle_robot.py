@@ -330,6 +330,57 @@ def success_figure(rates: dict[str, dict[str, float]], runs: int):
     return fig
 
 
+def force_traces(bottle: str = "2", sentence: Sequence[str] | None = None, seed: int = 0):
+    """Per-frame SIMULATED forces of one sentence on ``bottle``: the demonstrator's 26 glove
+    force readings and the robot's 3-d gripper force, each with its action segments."""
+    from sims.bottle import demonstrations as demo
+    from sims.bottle.world import BottleWorld
+
+    sentence = tuple(sentence or "approach grasp push twist unpush pull".split())
+    glove, rng = demo.GloveModel(), np.random.default_rng(seed)
+    traces = {}
+    for who, gains in (("human", demo.HUMAN_GAINS), ("robot", None)):
+        extra = {"gains": gains} if gains else {}
+        with BottleWorld(bottle, seed=seed, **extra) as world:
+            top = world.bottle.body_height + world.bottle.cap_height
+            turn0 = world.gripper_pose()[3]
+            rows, segments = [], []
+            for action in sentence:
+                start = len(rows)
+                for frame in world.frames(action):
+                    pose = world.gripper_pose()
+                    rows.append([frame.opening, *frame.force, pose[3] - turn0, pose[2] - top])
+                segments.append((action, start, len(rows)))
+            hand = np.asarray(rows)
+            force = glove.reading(hand, rng)[:, :26] if who == "human" else hand[:, 1:4]
+            traces[who] = {"force": force, "segments": segments}
+    return traces
+
+
+def force_figure(traces):
+    """Figure 2.5 A and C: glove forces and robot forces, background colour = action."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 4.6), sharex=False)
+    palette = plt.get_cmap("tab10")
+    titles = {
+        "human": "A: simulated demonstrator, 26 glove force sensors",
+        "robot": "C: robot gripper force [squeeze, tangential, axial] (N)",
+    }
+    for ax, who in zip(axes, ("human", "robot"), strict=True):
+        trace = traces[who]
+        ax.plot(trace["force"], linewidth=0.7)
+        for i, (action, start, stop) in enumerate(trace["segments"]):
+            ax.axvspan(start, stop, color=palette(i % 10), alpha=0.15, linewidth=0)
+            ax.text((start + stop) / 2, 1.01, action, transform=ax.get_xaxis_transform(),
+                    ha="center", va="bottom", fontsize=7)  # fmt: skip
+        ax.set_title(titles[who], fontsize=9, pad=14)
+        ax.set_xlabel("frame (240 Hz)", fontsize=8)
+    fig.suptitle("SIMULATED forces of one sentence on bottle 2 (figure 2.5)", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
 def trends(rates: dict[str, dict[str, float]]) -> dict[str, bool | None]:
     """The dissertation's expected trends, checked on these rates (None: not measured)."""
 
@@ -439,6 +490,10 @@ def bottle_robot(ctx) -> dict[str, Any]:
         "every SIMULATED run: its actions and outcome (forces per run in units/*.json)",
     )  # fmt: skip
     ctx.figure("success", success_figure(rates, runs), "success rates (figure 2.10 A/B, 2.11)")
+    ctx.figure(
+        "forces", force_figure(force_traces("2", seed=ctx.seed)),
+        "glove and robot force traces of one push-twist sentence, by action (figure 2.5)",
+    )  # fmt: skip
     checks = trends(rates)
     for name, held in checks.items():
         verdict = "holds" if held else "does NOT hold"

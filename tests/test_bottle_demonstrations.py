@@ -91,3 +91,16 @@ def test_bottle_train_and_study_cli(tmp_path, capsys):
 def test_bad_options_exit_2_with_the_option_named(argv, message, capsys):
     assert main(argv) == 2
     assert message in capsys.readouterr().err
+
+
+def test_force_traces_for_figure_2_5():
+    from studies.bottle_robot import force_figure, force_traces
+
+    traces = force_traces("2", ["approach", "grasp", "push"], seed=0)
+    human, robot = traces["human"], traces["robot"]
+    assert human["force"].shape[1] == 26 and robot["force"].shape[1] == 3
+    assert [s[0] for s in robot["segments"]] == ["approach", "grasp", "push"]
+    assert robot["segments"][-1][2] == len(robot["force"])
+    push = slice(*robot["segments"][2][1:])
+    assert robot["force"][push, 2].min() < -15  # the push is felt as axial force
+    force_figure(traces)
