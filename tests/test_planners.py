@@ -5,6 +5,8 @@ import json
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from inference.earley import EarleyParser
 from inference.planners import (
@@ -205,3 +207,19 @@ def test_quick_reproduce_of_the_robot_study(tmp_path):
     assert (out / "bottle-robot" / "success.png").exists()
     units = list((out / "bottle-robot" / "units").glob("b*_gep_r*.json"))
     assert len(units) == br.QUICK_RUNS * len(br.STUDY_BOTTLES)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.lists(st.floats(0.01, 1.0), min_size=len(ACTIONS), max_size=len(ACTIONS)),
+    st.sampled_from([(), ("approach",), ("approach", "grasp"), ("approach", "grasp", "pinch")]),
+)
+def test_gep_law_is_a_distribution_on_grammatical_actions(row, executed):
+    grammar = load_bottle_grammar()
+    row = np.asarray(row) / np.sum(row)
+    planner = GEPPlanner(grammar, HapticPolicy(FixedModel(lambda c: row)))
+    decision = planner.choose(executed, REST, np.random.default_rng(0))
+    law = EarleyParser(grammar).next_symbol_distribution(executed)
+    assert sum(decision.distribution.values()) == pytest.approx(1.0)
+    assert all(decision.distribution[a] == 0 for a in law if law[a] == 0)
+    assert law[decision.action] > 0
