@@ -26,7 +26,6 @@ optimiser; next-action label -1 ("no next action recorded") is left out of L_pre
 
 from __future__ import annotations
 
-import pickle
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -238,8 +237,7 @@ class HapticModel(nn.Module):
             saved = torch.load(Path(path), weights_only=True)
             model = cls(HapticConfig(**saved["config"]))
             model.load_state_dict(saved["state"])
-        except (KeyError, TypeError, ValueError, RuntimeError, EOFError, OSError,
-                pickle.UnpicklingError) as error:  # fmt: skip
+        except Exception as error:  # torch raises many types for corrupt or foreign files
             raise ValueError(f"{path}: not a haptic model weights file ({error})") from None
         model.eval()
         return model

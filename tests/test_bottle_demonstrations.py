@@ -93,6 +93,16 @@ def test_bad_options_exit_2_with_the_option_named(argv, message, capsys):
     assert message in capsys.readouterr().err
 
 
+def test_study_rejects_weights_that_are_not_a_robot_model(tmp_path, capsys):
+    from models.haptic import HapticConfig, HapticModel
+
+    HapticModel(HapticConfig(actions=2, action_names=("a", "b"))).save(tmp_path / "two.pt")
+    (tmp_path / "junk.pt").write_text("junk")
+    for name, message in (("two.pt", "not the robot's actions"), ("junk.pt", "not a haptic")):
+        assert main(["bottle", "study", "--weights", str(tmp_path / name)]) == 2
+        assert message in capsys.readouterr().err
+
+
 def test_force_traces_for_figure_2_5():
     from studies.bottle_robot import force_figure, force_traces
 

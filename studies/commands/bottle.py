@@ -257,6 +257,23 @@ def _names(text: str, known, option: str) -> list[str]:
     return list(dict.fromkeys(names))
 
 
+def _check_robot_weights(weights: Path) -> None:
+    """The robot's planners need a model over the world's 10 actions (not the 13 glove labels
+    of a real-data model)."""
+    from models.haptic import HapticModel
+    from sims.bottle.world import ACTIONS
+
+    try:
+        names = HapticModel.load(weights).config.action_names
+    except ValueError as error:
+        raise UsageError(f"--weights: {error}") from None
+    if set(names) != set(ACTIONS):
+        raise UsageError(
+            f"--weights {weights}: the model predicts {', '.join(names) or 'unnamed actions'}, "
+            f"not the robot's actions ({', '.join(ACTIONS)})"
+        )
+
+
 def configure_study(parser):
     parser.add_argument(
         "--runs", type=int, default=31, help="runs per bottle and planner (default 31)"
@@ -307,6 +324,8 @@ def run_study(args) -> int:
         model, _, _ = bottle_robot.train_simulated_haptic(seed=args.seed, epochs=args.epochs)
         weights.parent.mkdir(parents=True, exist_ok=True)
         model.save(weights)
+    if set(planners) - {"symbolic"}:
+        _check_robot_weights(weights)
     try:
         executor = LocalExecutor(args.workers)
     except ValueError as error:
