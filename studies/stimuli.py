@@ -483,8 +483,10 @@ def explanation_panels_study(ctx):
     tries = 40
     first_seed = ctx.seed_for("runs") % 1_000_000
     with ctx.bar(tries, f"robot runs on bottle {bottle}") as advance:
+        # The symbolic planner needs only the shipped grammar: "auto" would depend on whether
+        # this machine happens to hold a trained haptic model, and the run would not reproduce.
         planner, found, shortfalls = find_planned_executions(
-            bottle, first_seed, "auto", tries, every=8, progress=advance
+            bottle, first_seed, "symbolic", tries, every=8, progress=advance
         )
     # Quick scale replays 5 demonstrations per bottle for the force scale, paper scale all 64.
     counts = {"1": 5, "2": 5, "3": 5} if ctx.quick else None
