@@ -22,6 +22,16 @@ figure { margin: 0 0 1.5em; }
 """
 
 
+def _cell(text: str) -> str:
+    """Long floats shown to 4 significant digits (the CSV keeps full precision)."""
+    if "." in text or "e" in text.lower():
+        try:
+            return f"{float(text):.4g}"
+        except ValueError:
+            pass
+    return text
+
+
 def _table_html(path: Path) -> str:
     with path.open(newline="") as handle:
         rows = list(csv.reader(handle))
@@ -29,7 +39,7 @@ def _table_html(path: Path) -> str:
     cells = "".join(f"<th>{html.escape(h)}</th>" for h in header)
     lines = [f"<tr>{cells}</tr>"]
     for row in body[:MAX_TABLE_ROWS]:
-        lines.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>")
+        lines.append("<tr>" + "".join(f"<td>{html.escape(_cell(c))}</td>" for c in row) + "</tr>")
     more = len(body) - MAX_TABLE_ROWS
     tail = f"<p class='meta'>{more} more rows in {path.name}</p>" if more > 0 else ""
     return "<table>" + "".join(lines) + "</table>" + tail
