@@ -226,7 +226,7 @@ def transfer_study(ctx, agents: int, conditions=CONDITIONS, ablations=ABLATIONS)
 @study(
     "openlock-transfer",
     title="Causal theory induction learner on the OpenLock human protocol (simulated agents)",
-    chapter="3",
+    chapter="chapter 3",
     synthetic=True,
 )
 def openlock_transfer(ctx):

@@ -60,7 +60,8 @@ def _study_html(folder: Path) -> str:
             parts.append(f"<figure><img src='{href}' alt='{artifact['path']}'>{reading}</figure>")
         elif artifact["kind"] == "table":
             parts.append(reading + f"<p class='meta'><a href='{href}'>{artifact['path']}</a></p>")
-            parts.append(_table_html(folder / artifact["path"]))
+            if artifact["path"].endswith(".csv"):  # other files (JSON Lines logs) stay links
+                parts.append(_table_html(folder / artifact["path"]))
         elif artifact["kind"] == "netcdf":
             parts.append(reading + f"<p class='meta'>posterior: <a href='{href}'>{href}</a></p>")
         else:

@@ -128,7 +128,7 @@ def satisfaction_sequences(games: list[list[dict]]):
 @study(
     "scout-alignment",
     title="Robot scouts: value alignment with SYNTHETIC commanders under 3 explanation formats",
-    chapter="4",
+    chapter="chapter 4",
     synthetic=True,
 )
 def scout_alignment(ctx):
