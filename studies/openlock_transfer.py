@@ -149,36 +149,31 @@ def findings(by_ablation: dict[str, list[dict]]) -> dict[str, dict]:
     return checks
 
 
-def _plot_baseline(ax, units, title):
-    for condition, colour in (("CC4", "tab:blue"), ("CE4", "tab:red")):
-        matrix = attempts_matrix(units, condition)
-        if matrix.size == 0:
-            continue
-        rooms = np.arange(1, matrix.shape[1] + 1)
-        sem = matrix.std(axis=0, ddof=1) / np.sqrt(len(matrix)) if len(matrix) > 1 else 0
-        ax.errorbar(rooms, matrix.mean(axis=0), yerr=sem, marker="o", capsize=3,
-                    color=colour, label=condition)  # fmt: skip
-    ax.set(title=title, xlabel="room (trial) in order", ylabel="attempts", ylim=(0, ATTEMPT_LIMIT),
-           xticks=np.arange(1, 6))  # fmt: skip
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend()
+BASELINE_COLOURS = {"CC4": "tab:blue", "CE4": "tab:red"}
+TRANSFER_COLOURS = {"CC3-CC4": "tab:blue", "CE3-CC4": "tab:cyan", "CC3-CE4": "tab:orange",
+                    "CE3-CE4": "tab:red"}  # fmt: skip
 
 
-def _plot_transfer(ax, units, title):
-    colours = {"CC3-CC4": "tab:blue", "CE3-CC4": "tab:cyan", "CC3-CE4": "tab:orange",
-               "CE3-CE4": "tab:red"}  # fmt: skip
+def _plot_attempts(ax, units, title, colours, xlabel):
+    """Mean attempts per room (± s.e.m.) of each condition in ``colours``."""
+    rooms_shown = 0
     for condition, colour in colours.items():
         matrix = attempts_matrix(units, condition)
         if matrix.size == 0:
             continue
         rooms = np.arange(1, matrix.shape[1] + 1)
+        rooms_shown = max(rooms_shown, len(rooms))
         sem = matrix.std(axis=0, ddof=1) / np.sqrt(len(matrix)) if len(matrix) > 1 else 0
         ax.errorbar(rooms, matrix.mean(axis=0), yerr=sem, marker="o", capsize=3,
                     color=colour, label=condition)  # fmt: skip
-    ax.set(title=title, xlabel="room (1-6 training, 7 transfer)", ylabel="attempts",
-           ylim=(0, ATTEMPT_LIMIT), xticks=np.arange(1, 8))  # fmt: skip
+    ax.set(title=title, xlabel=xlabel, ylabel="attempts", ylim=(0, ATTEMPT_LIMIT),
+           xticks=np.arange(1, rooms_shown + 1))  # fmt: skip
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
+
+
+BASELINE_XLABEL = "room (trial) in order"
+TRANSFER_XLABEL = "room (1-6 training, 7 transfer)"
 
 
 def transfer_study(ctx, agents: int, conditions=CONDITIONS, ablations=ABLATIONS) -> dict:
@@ -203,16 +198,32 @@ def transfer_study(ctx, agents: int, conditions=CONDITIONS, ablations=ABLATIONS)
     summaries = {a: summarise(by_ablation[a]) for a in ablations}
     if "none" in by_ablation:
         fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-        _plot_baseline(axes[0], by_ablation["none"], "(a) model baseline")
-        _plot_transfer(axes[1], by_ablation["none"], "(c) model transfer")
+        _plot_attempts(
+            axes[0], by_ablation["none"], "(a) model baseline", BASELINE_COLOURS, BASELINE_XLABEL
+        )
+        _plot_attempts(
+            axes[1], by_ablation["none"], "(c) model transfer", TRANSFER_COLOURS, TRANSFER_XLABEL
+        )
         fig.tight_layout()
         ctx.figure("figure_3_4", fig, "Fig. 3.4a,c: mean attempts per room (± s.e.m.), full model")
     ablated = [a for a in ablations if a != "none"]
     if ablated:
         fig, axes = plt.subplots(len(ablated), 2, figsize=(10, 4 * len(ablated)), squeeze=False)
         for row, ablation in enumerate(ablated):
-            _plot_baseline(axes[row, 0], by_ablation[ablation], f"{ablation} ablation: baseline")
-            _plot_transfer(axes[row, 1], by_ablation[ablation], f"{ablation} ablation: transfer")
+            _plot_attempts(
+                axes[row, 0],
+                by_ablation[ablation],
+                f"{ablation} ablation: baseline",
+                BASELINE_COLOURS,
+                BASELINE_XLABEL,
+            )
+            _plot_attempts(
+                axes[row, 1],
+                by_ablation[ablation],
+                f"{ablation} ablation: transfer",
+                TRANSFER_COLOURS,
+                TRANSFER_XLABEL,
+            )
         fig.tight_layout()
         ctx.figure("figure_3_5", fig, "Fig. 3.5: the ablated models, baseline and transfer")
     checks = findings(by_ablation) if "none" in by_ablation else {}

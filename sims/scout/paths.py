@@ -98,18 +98,7 @@ def execute_round(state: GameState, subgoals) -> None:
         for scout, subgoal in enumerate(subgoals):
             if state.reached:
                 break
-            view = state.observed_tiles()
-            passable = view != OBSTACLE  # unknown tiles are assumed passable
-            targets = subgoal_targets(
-                subgoal,
-                view,
-                state.investigated,
-                state.collected,
-                ~state.known,
-                windows_f,
-                config.destination,
-            )
-            path = path_to_nearest(passable, int(state.positions[scout]), targets, near)
+            path = _path_toward(state, scout, subgoal, near, windows_f)
             if path:
                 arrive(state, scout, path[0])
                 sense(state, windows)
@@ -166,15 +155,16 @@ def subgoal_target(state: GameState, scout: int, subgoal: int) -> int | None:
     """The tile scout ``scout`` is heading for under ``subgoal`` (None when it cannot move)."""
     config = state.config
     near, _, windows_f = geometry(config.size, config.sensing_radius)
+    path = _path_toward(state, scout, subgoal, near, windows_f)
+    return path[-1] if path else None
+
+
+def _path_toward(state: GameState, scout: int, subgoal: int, near, windows_f) -> list[int]:
+    """Shortest path over the scouts' view from scout ``scout`` to its sub-goal's nearest tile."""
     view = state.observed_tiles()
     targets = subgoal_targets(
-        subgoal,
-        view,
-        state.investigated,
-        state.collected,
-        ~state.known,
-        windows_f,
-        config.destination,
-    )
-    path = path_to_nearest(view != OBSTACLE, int(state.positions[scout]), targets, near)
-    return path[-1] if path else None
+        subgoal, view, state.investigated, state.collected, ~state.known, windows_f,
+        state.config.destination,
+    )  # fmt: skip
+    passable = view != OBSTACLE  # unknown tiles are assumed passable
+    return path_to_nearest(passable, int(state.positions[scout]), targets, near)
