@@ -207,10 +207,11 @@ def assess(rows: list[dict], matrix: Matrix) -> list[str]:
         cc4, ce4 = _final(rows, algo, "CC4", "baseline"), _final(rows, algo, "CE4", "baseline")
         if cc4 is None or ce4 is None:
             continue
-        ok = cc4 <= 15 and ce4 <= 35
+        ok = cc4 <= 15 and ce4 <= 35  # "about 10 / 25", with some slack for one seed
         findings.append(
-            f"{algo.upper()} baseline ends near 10 (CC4) / 25 (CE4) attempts: "
-            f"{'holds' if ok else 'does not hold'} (CC4 {cc4:.1f}, CE4 {ce4:.1f}, limit {limit})"
+            f"{algo.upper()} baseline ends at or below about 10 (CC4) / 25 (CE4) attempts: "
+            f"{'holds' if ok else 'does not hold'} (CC4 {cc4:.1f}, CE4 {ce4:.1f}, limit {limit}; "
+            f"CE4/CC4 ratio {ce4 / cc4:.2f}, about 2.5 in the dissertation)"
         )
     gaps = [(r["algo"], r["schema"], r["transfer_gap"]) for r in rows if r["transfer_gap"] != ""]
     if gaps:

@@ -179,7 +179,8 @@ def test_final_table_and_findings_read_the_numbers():
     assert ppo_cc4["transfer_gap"] == 21
     matrix = Matrix(("ppo", "a2c", "dqn"), ("U",), iterations=200, attempt_limit=700)
     findings = assess(rows, matrix)
-    assert findings[0].startswith("PPO baseline ends near 10 (CC4) / 25 (CE4) attempts: holds")
+    assert findings[0].startswith("PPO baseline ends at or below about 10 (CC4) / 25 (CE4)")
+    assert "attempts: holds (CC4 9.0, CE4 24.0" in findings[0]
     assert "5/6 cells negative" in findings[1] and "a2c CC4 (-10.0)" in findings[1]
     assert "DQN-type agents do poorly: holds" in findings[2]
     assert "CE4 harder than CC4 (more final attempts): 3/3" in findings[3]
