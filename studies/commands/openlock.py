@@ -63,8 +63,9 @@ def configure(parser):
 class TerminalPlayer:
     """A person at the terminal as a `sims.openlock.protocol` agent."""
 
-    def __init__(self, read=input, write=print):
-        self.read, self.write = read, write
+    def __init__(self, read=None, write=print):
+        # looked up at construction, not definition, so a test (or a GUI) can replace input()
+        self.read, self.write = read or input, write
 
     def begin_room(self, observation, info) -> None:
         self.write(f"Room {info['room']} ({info['num_solutions']} solutions to find).")
