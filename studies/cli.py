@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 import warnings
 
@@ -81,6 +82,9 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as error:
         print(f"howwhy {args.command}: error: {error}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `howwhy ... | head`: the reader left; not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print(f"howwhy {args.command}: interrupted", file=sys.stderr)
         return 130
