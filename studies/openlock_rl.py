@@ -261,7 +261,7 @@ def headline(rows: list[dict], matrix: Matrix) -> str:
 @study(
     "openlock-rl",
     title="Model-free RL baselines (DQN, DQN-PE, A2C, TRPO, PPO, MAML) on simulated OpenLock",
-    chapter="3",
+    chapter="chapter 3",
     synthetic=True,
 )
 def openlock_rl(ctx):
