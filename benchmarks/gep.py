@@ -4,6 +4,8 @@ Offline: the OpenBottle grammar against random T x K probability matrices (T = 1
 the vectorised log-space scans of inference.gep against a straightforward pure-Python version
 of the same recursions (a loop over t per prefix, same search, same grammar transitions).
 Memory is the peak traced allocation of one parse, next to what a K x T x T table would take.
+The per-prefix running log-sum (blocked linear-space cumsum) is also timed on its own against
+np.logaddexp.accumulate, which it replaces.
 Online: one planning step (eq. 2.7) of inference.gep.OnlinePlanner with its prefix cache,
 against the same step recomputing the Earley chart of the whole history.
 """
@@ -19,7 +21,7 @@ import harness
 import numpy as np
 
 from inference.earley import EarleyParser
-from inference.gep import GeneralizedEarleyParser, OnlinePlanner
+from inference.gep import GeneralizedEarleyParser, OnlinePlanner, log_cumsum_exp
 from models.grammar import load_bottle_grammar
 from sims.bottle.openbottle import load_sentences
 
@@ -99,6 +101,16 @@ def offline(grammar):
           "(equal throughput would mean time linear in T)")  # fmt: skip
 
 
+def scan():
+    # offsets shaped like a parse's: drifting upward by a few nats per frame, some -inf at the start
+    x = np.cumsum(np.random.default_rng(2).normal(2.6, 3.0, 100_000))
+    x[:3] = -np.inf
+    assert np.allclose(log_cumsum_exp(x)[3:], np.logaddexp.accumulate(x)[3:], rtol=1e-12)
+    fast = harness.best_time(lambda: log_cumsum_exp(x), repeat=20)
+    slow = harness.best_time(lambda: np.logaddexp.accumulate(x), repeat=20)
+    harness.report("running log-sum T=100000", fast, slow, "np.logaddexp.accumulate")
+
+
 def online(grammar):
     sentences = sorted(set(load_sentences()), key=len)
     longest = sentences[-1]
@@ -145,6 +157,7 @@ def main():
     grammar = load_bottle_grammar()
     print(f"OpenBottle grammar: {len(grammar.rules)} rules, {len(grammar.terminals)} terminals")
     offline(grammar)
+    scan()
     online(grammar)
 
 

@@ -15,7 +15,7 @@ language), the search stops once the best parsing probability found beats every 
 
 Everything runs in log space, so 100,000 frames do not underflow.  Per prefix, the recursion
 over t is a first-order linear recurrence h_t = a_t h_{t-1} + b_t; it is solved for all t at
-once by ``cumsum`` and ``logaddexp.accumulate`` (or, when a frame has probability exactly 0,
+once by ``cumsum`` and a log-space running sum (or, when a frame has probability exactly 0,
 by an associative scan).  Memory is one length-T array per evaluated prefix, never K x T x T;
 the segmentation of the best sentence is a Viterbi pass of the same form (max instead of sum).
 
@@ -98,13 +98,66 @@ def log_linear_scan(log_a: np.ndarray, log_b: np.ndarray) -> np.ndarray:
     """
     if np.isfinite(log_a).all():
         cumulative = np.cumsum(log_a)
-        return cumulative + np.logaddexp.accumulate(log_b - cumulative)
+        return cumulative + log_cumsum_exp(log_b - cumulative)
     a, b, step = log_a.copy(), log_b.copy(), 1
     while step < len(a):
         b = np.concatenate([b[:step], np.logaddexp(a[step:] + b[:-step], b[step:])])
         a = np.concatenate([a[:step], a[step:] + a[:-step]])
         step *= 2
     return b
+
+
+# Block length for log_cumsum_exp: short enough that the terms of one block rarely span the
+# ~700 nats of float64 range (a block where they do is redone exactly), long enough that the
+# per-block work (one logaddexp per block) is small next to the per-frame exp / cumsum / log.
+_BLOCK = 64
+_TINY = 1e-290  # a scaled running sum below this may have lost digits to underflow: redo it
+
+
+def log_cumsum_exp(x: np.ndarray) -> np.ndarray:
+    """log sum_{s<=t} exp(x_s) for all t: ``np.logaddexp.accumulate(x)``, about 3x faster.
+
+    logaddexp.accumulate costs an exp and a log1p per element, one element after another.
+    Here the sum runs in linear space instead, per block of _BLOCK frames: each block is
+    scaled by ref = max(its largest term, log-sum of all earlier blocks), so that every scaled
+    term is at most 1 (no overflow) and one plain ``cumsum`` per row does the sum; the block
+    totals are chained by a short logaddexp.accumulate.  A block whose scaled running sum falls
+    below _TINY (terms more than ~650 nats under ref, which may underflow) is recomputed with
+    logaddexp.accumulate, so the result stays exact to rounding for any input, T = 100,000
+    included.  Runs of -inf (zero probability) give exact -inf.
+    """
+    n = len(x)
+    if n <= _BLOCK:
+        return np.logaddexp.accumulate(x)
+    rows = -(-n // _BLOCK)
+    blocks = np.full(rows * _BLOCK, -np.inf)
+    blocks[:n] = x
+    blocks = blocks.reshape(rows, _BLOCK)
+    top = blocks.max(axis=1)
+    live = top > -np.inf  # a block of only -inf contributes nothing
+    top_safe = np.where(live, top, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore", under="ignore", over="ignore"):
+        # running sums within each block, relative to the block's own maximum (largest term 1)
+        sums = np.subtract(blocks, top_safe[:, None])
+        np.exp(sums, out=sums)
+        np.cumsum(sums, axis=1, out=sums)
+        totals = np.where(live, top_safe + np.log(sums[:, -1]), -np.inf)
+        # log-sum of every block before this one
+        before = np.empty(rows)
+        before[0] = -np.inf
+        np.logaddexp.accumulate(totals[:-1], out=before[1:])
+        ref = np.maximum(top, before)
+        ref_safe = np.where(ref > -np.inf, ref, 0.0)
+        scale = np.where(live, np.exp(top_safe - ref_safe), 0.0)  # <= 1
+        carry = np.exp(before - ref_safe)  # <= 1, 0 for the first block
+        sums *= scale[:, None]
+        sums += carry[:, None]
+        redo = np.flatnonzero(~(sums >= _TINY).all(axis=1))
+        np.log(sums, out=sums)
+    sums += ref_safe[:, None]
+    for j in redo.tolist():  # exact, for the rare blocks that span too wide a range
+        sums[j] = np.logaddexp(before[j], np.logaddexp.accumulate(blocks[j]))
+    return sums.reshape(-1)[:n]
 
 
 def log_max_scan(log_a: np.ndarray, log_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -290,14 +343,13 @@ class _Frames:
             else:
                 log_b[1:] = log_g + log_y[1:] + parent[:-1]
             return log_linear_scan(log_y, log_b)
+        if parent is None:  # b = (g y[0, k], 0, 0, ...): P(l, t) = g(k | eps) y[0..t, k]
+            return log_g + cumulative
         # log b_s - A_s with A the cumulative log y: the recursion's closed form (see scan)
         offset = np.full(self.count, -np.inf)
-        if parent is None:
-            offset[0] = log_g
-        else:
-            offset[1:] = parent[:-1] - cumulative[:-1]
-            offset[1:] += log_g
-        np.logaddexp.accumulate(offset, out=offset)
+        offset[1:] = parent[:-1] - cumulative[:-1]
+        offset[1:] += log_g
+        offset = log_cumsum_exp(offset)
         offset += cumulative
         return offset
 
