@@ -50,6 +50,30 @@ def test_sum_tree_update_propagates_and_rejects_bad_values():
         SumTree(3).sample(4, np.random.default_rng(0))
 
 
+@settings(max_examples=30, deadline=None)
+@given(
+    st.integers(1, 37), st.lists(st.lists(st.integers(0, 36), max_size=12), max_size=8), st.data()
+)
+def test_sum_tree_nodes_stay_the_sums_of_their_children(capacity, batches, data):
+    """Single-leaf and batched updates (repeated leaves included) keep every parent exact."""
+    tree = SumTree(capacity)
+    expected = np.zeros(capacity)
+    for batch in batches:
+        leaves = [leaf % capacity for leaf in batch]
+        values = data.draw(
+            st.lists(st.floats(0.0, 50.0), min_size=len(leaves), max_size=len(leaves))
+        )
+        tree.update(leaves, values)
+        for leaf, value in zip(leaves, values, strict=True):
+            expected[leaf] = value  # the last write wins
+        np.testing.assert_array_equal(tree.leaves, expected)
+        parents = np.arange(1, tree.first_leaf)
+        np.testing.assert_allclose(
+            tree.nodes[parents], tree.nodes[2 * parents] + tree.nodes[2 * parents + 1], rtol=1e-12
+        )
+        assert tree.total == pytest.approx(expected.sum())
+
+
 def _buffer(size=8, **kwargs):
     obs_space = gym.spaces.Box(-10, 10, (1,), np.float32)
     return PrioritizedReplayBuffer(size, obs_space, gym.spaces.Discrete(2), "cpu", seed=0, **kwargs)

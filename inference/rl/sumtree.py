@@ -43,11 +43,21 @@ class SumTree:
         if not np.all(np.isfinite(values)) or values.min() < 0:
             bad = values[~np.isfinite(values) | (values < 0)][0]
             raise ValueError(f"priority {bad} is not a finite non-negative number")
+        if indices.size == 1:  # one new transition per env step: a plain walk up the tree
+            tree = self.nodes
+            node = int(indices[0]) + self.first_leaf
+            tree[node] = values[0]
+            while node > 1:
+                node >>= 1
+                tree[node] = tree[2 * node] + tree[2 * node + 1]
+            return
         nodes = indices + self.first_leaf
         self.nodes[nodes] = values
-        # Recompute each touched parent from its two children, one level at a time.
+        # Recompute each touched parent from its two children, one level at a time. A parent
+        # listed twice gets the same sum twice (its children are final by then), so no
+        # np.unique per level: that sort cost about two thirds of a 2048-leaf update.
         for _ in range(self.depth):
-            nodes = np.unique(nodes >> 1)
+            nodes >>= 1
             self.nodes[nodes] = self.nodes[2 * nodes] + self.nodes[2 * nodes + 1]
 
     def find(self, masses) -> np.ndarray:
