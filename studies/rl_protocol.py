@@ -199,9 +199,22 @@ def run_protocol(config: ProtocolConfig, env_factory: EnvFactory = openlock_env,
         from studies.rl_maml import run_maml_protocol
 
         return run_maml_protocol(config, env_factory, on_trial)
+    torch.manual_seed(config.seed)
+    # Long DQN runs drift into subnormal floats (weights and Adam moments that the L2 term
+    # shrinks towards 0, tiny TD errors once rewards are rare), and CPU arithmetic on subnormals
+    # is 20-40x slower (a 2048-batch step with subnormal gradients: 5 ms -> 120-200 ms), so the
+    # step cost grew with the number of steps. Flushing to 0 changes values below 1.2e-38 only.
+    flush_supported = torch.set_flush_denormal(True)
+    try:
+        return _run_learners(config, env_factory, on_trial)
+    finally:
+        if flush_supported:
+            torch.set_flush_denormal(False)
+
+
+def _run_learners(config: ProtocolConfig, env_factory: EnvFactory, on_trial) -> dict:
     from inference.rl.agents import Hyperparameters, make_agent
 
-    torch.manual_seed(config.seed)
     hyper = Hyperparameters().with_overrides(**config.hyperparameters)
     started = time.perf_counter()
     model = None

@@ -108,6 +108,31 @@ def test_every_algorithm_runs_both_phases_deterministically(algo):
     assert second["solutions_found"] == first["solutions_found"]
 
 
+@pytest.mark.parametrize("algo", ["dqn", "dqn-per"])
+def test_learners_run_with_subnormals_flushed_and_the_flag_is_restored(algo):
+    """Subnormal floats (which long DQN runs drift into) make CPU arithmetic 20-40x slower."""
+    import torch
+
+    seen = []
+
+    def factory(*args):
+        env = toy_factory(*args)
+        step = env.step
+
+        def probing_step(action):  # runs inside learn(): is 1e-40 flushed to zero there?
+            seen.append(float(torch.tensor(1e-20) * torch.tensor(1e-20)))
+            return step(action)
+
+        env.step = probing_step
+        return env
+
+    config = ProtocolConfig(algo=algo, schema="CC4", iterations=1, attempt_limit=4, seed=1,
+                            hyperparameters=TINY)  # fmt: skip
+    run_protocol(config, factory)
+    assert seen and set(seen) == {0.0}
+    assert float(torch.tensor(1e-20) * torch.tensor(1e-20)) > 0  # the process default is back
+
+
 def test_ppo_learns_the_toy_rooms():
     config = ProtocolConfig(algo="ppo", schema="CC4", phase="baseline", iterations=40,
                             attempt_limit=20, hyperparameters={**TINY, "batch_size": 64,
