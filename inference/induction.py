@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from models.grammar import AND_COST, END, OR_COST, Grammar, Rule
+from models.grammar import AND_COST, END, OR_COST, Grammar, Rule, read_text_file
 
 Symbol = str | int  # a terminal (str) or a fragment index (int)
 
@@ -39,12 +39,7 @@ class CorpusError(ValueError):
 def read_corpus(path) -> list[tuple[str, ...]]:
     """One sentence per non-empty line, actions separated by whitespace; '#' starts a comment."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as error:
-        raise CorpusError(f"{path}: cannot read corpus ({error.strerror})") from None
-    except UnicodeDecodeError:
-        raise CorpusError(f"{path}: not a text file") from None
+    text = read_text_file(path, "corpus", CorpusError)
     sentences = []
     for number, line in enumerate(text.splitlines(), start=1):
         words = tuple(line.split("#", 1)[0].split())

@@ -42,6 +42,16 @@ class GrammarError(ValueError):
     """A malformed or invalid grammar; the message names the source and line."""
 
 
+def read_text_file(path: Path, what: str, error: type[ValueError]) -> str:
+    """The text of ``path``, or ``error`` naming the file when it is unreadable or binary."""
+    try:
+        return Path(path).read_text()
+    except OSError as failure:
+        raise error(f"{path}: cannot read {what} ({failure.strerror})") from None
+    except UnicodeDecodeError:
+        raise error(f"{path}: not a text file") from None
+
+
 @dataclass(frozen=True)
 class Rule:
     """One production ``lhs -> rhs [probability]``; ``line`` is where it was read (0: built)."""
@@ -169,13 +179,7 @@ class Grammar:
     @classmethod
     def from_file(cls, path) -> Grammar:
         path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as error:
-            raise GrammarError(f"{path}: cannot read grammar ({error.strerror})") from None
-        except UnicodeDecodeError:
-            raise GrammarError(f"{path}: not a text file") from None
-        return cls.from_string(text, source=str(path))
+        return cls.from_string(read_text_file(path, "grammar", GrammarError), source=str(path))
 
     def to_string(self) -> str:
         """NLTK PCFG text; ``Grammar.from_string(g.to_string())`` gives the same grammar."""
