@@ -195,10 +195,6 @@ def run_protocol(config: ProtocolConfig, env_factory: EnvFactory = openlock_env,
     """Play ``config``'s protocol; returns the target-room curves (and the source ones)."""
     import torch
 
-    if config.algo == "maml":
-        from studies.rl_maml import run_maml_protocol
-
-        return run_maml_protocol(config, env_factory, on_trial)
     torch.manual_seed(config.seed)
     # Long DQN runs drift into subnormal floats (weights and Adam moments that the L2 term
     # shrinks towards 0, tiny TD errors once rewards are rare), and CPU arithmetic on subnormals
@@ -206,6 +202,10 @@ def run_protocol(config: ProtocolConfig, env_factory: EnvFactory = openlock_env,
     # step cost grew with the number of steps. Flushing to 0 changes values below 1.2e-38 only.
     flush_supported = torch.set_flush_denormal(True)
     try:
+        if config.algo == "maml":
+            from studies.rl_maml import run_maml_protocol
+
+            return run_maml_protocol(config, env_factory, on_trial)
         return _run_learners(config, env_factory, on_trial)
     finally:
         if flush_supported:

@@ -108,7 +108,7 @@ def test_every_algorithm_runs_both_phases_deterministically(algo):
     assert second["solutions_found"] == first["solutions_found"]
 
 
-@pytest.mark.parametrize("algo", ["dqn", "dqn-per"])
+@pytest.mark.parametrize("algo", ["dqn", "dqn-per", "maml"])
 def test_learners_run_with_subnormals_flushed_and_the_flag_is_restored(algo):
     """Subnormal floats (which long DQN runs drift into) make CPU arithmetic 20-40x slower."""
     import torch
@@ -131,6 +131,16 @@ def test_learners_run_with_subnormals_flushed_and_the_flag_is_restored(algo):
     run_protocol(config, factory)
     assert seen and set(seen) == {0.0}
     assert float(torch.tensor(1e-20) * torch.tensor(1e-20)) > 0  # the process default is back
+
+
+def test_learners_leave_no_sb3_log_folders(tmp_path, monkeypatch):
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where SB3 would put SB3-<time>
+    for algo in ("ppo", "dqn"):
+        run_protocol(ProtocolConfig(algo=algo, schema="CC4", phase="transfer", iterations=1,
+                                    attempt_limit=3, hyperparameters=TINY), toy_factory)  # fmt: skip
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_ppo_learns_the_toy_rooms():

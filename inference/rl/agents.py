@@ -57,7 +57,19 @@ def _policy_kwargs(h: Hyperparameters, on_policy: bool) -> dict:
 
 
 def make_agent(algo: str, env, seed: int, h: Hyperparameters = Hyperparameters()):
-    """A fresh SB3 model of ``algo`` on ``env`` with table 3.2 hyper-parameters."""
+    """A fresh SB3 model of ``algo`` on ``env`` with table 3.2 hyper-parameters.
+
+    The model logs nowhere: left to itself SB3 creates an empty ``SB3-<time>`` folder in the
+    temp directory at every ``learn()`` call, even with verbose 0.
+    """
+    from stable_baselines3.common.logger import Logger
+
+    model = _build(algo, env, seed, h)
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
+
+
+def _build(algo: str, env, seed: int, h: Hyperparameters):
     common = {"learning_rate": h.learning_rate, "gamma": h.gamma, "seed": seed, "verbose": 0}
     if algo in ("dqn", "dqn-per"):
         from inference.rl.exploration import EpsilonDQN
