@@ -138,8 +138,9 @@ def test_learners_leave_no_sb3_log_folders(tmp_path, monkeypatch):
 
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where SB3 would put SB3-<time>
     for algo in ("ppo", "dqn"):
-        run_protocol(ProtocolConfig(algo=algo, schema="CC4", phase="transfer", iterations=1,
-                                    attempt_limit=3, hyperparameters=TINY), toy_factory)  # fmt: skip
+        config = ProtocolConfig(algo=algo, schema="CC4", phase="transfer", iterations=1,
+                                attempt_limit=3, hyperparameters=TINY)  # fmt: skip
+        run_protocol(config, toy_factory)
     assert list(tmp_path.iterdir()) == []
 
 
