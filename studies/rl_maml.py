@@ -12,7 +12,8 @@ Each protocol iteration does one meta-step and one evaluation sweep:
   up to ``attempt_limit`` attempts starting from theta, taking one inner policy-gradient step
   on the last N attempts after every N attempts. These trials give the protocol's metrics.
 
-Deviation: the meta-optimiser is Adam on the meta-gradient, not TRPO (see `inference.rl.maml`).
+The meta-optimiser is TRPO on the adapted policies (table 3.2: max KL 0.01, damping 0.01; see
+`MAML.trpo_meta_step`); the meta-loss curve is the surrogate after each accepted step.
 """
 
 from __future__ import annotations
@@ -81,8 +82,7 @@ def run_maml_protocol(config, env_factory, on_trial=None) -> dict:
     env = env_factory(config.schema, target_rooms[0], config.attempt_limit, config.reward)
     env.reset(seed=config.seed)
     model = mlp_policy(env.observation_space.shape[0], env.action_space.n, h.hidden)
-    maml = MAML(model, policy_gradient_loss, inner_lr=h.maml_inner_lr,
-                outer_lr=h.learning_rate, weight_decay=h.l2)  # fmt: skip
+    maml = MAML(model, policy_gradient_loss, inner_lr=h.maml_inner_lr)
 
     def batch(steps):
         return episode_batch(steps[0], steps[1], steps[2], steps[3], h.gamma)
@@ -100,7 +100,8 @@ def run_maml_protocol(config, env_factory, on_trial=None) -> dict:
             query = play_attempts(env, model, adapted, h.maml_shots, rng, options)
             task_batches.append((batch(support), batch(query)))
             steps += len(support[0]) + len(query[0])
-        meta_losses.append(round(maml.meta_step(task_batches), 5))
+        step = maml.trpo_meta_step(task_batches, max_kl=h.max_kl, damping=h.damping)
+        meta_losses.append(round(step["loss_after"], 5))
         theta = maml.params()
         for room in target_rooms:
             record, played = adaptation_trial(env, maml, theta, config, room, h, rng)

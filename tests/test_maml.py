@@ -6,7 +6,13 @@ import torch
 from torch import nn
 from torch.func import functional_call
 
-from inference.rl.maml import MAML, episode_batch, policy_gradient_loss, sample_actions
+from inference.rl.maml import (
+    MAML,
+    conjugate_gradient,
+    episode_batch,
+    policy_gradient_loss,
+    sample_actions,
+)
 
 
 class Scalar(nn.Module):
@@ -103,3 +109,61 @@ def test_episode_batch_discounts_within_episodes_only():
 def test_bad_settings_are_rejected():
     with pytest.raises(ValueError, match="inner_steps"):
         MAML(nn.Linear(1, 1), _regression_loss, inner_steps=0)
+
+
+def test_conjugate_gradient_solves_a_positive_definite_system():
+    rng = np.random.default_rng(0)
+    m = rng.normal(size=(6, 6))
+    a = torch.tensor(m @ m.T + 6 * np.eye(6))
+    b = torch.tensor(rng.normal(size=6))
+    x = conjugate_gradient(lambda v: a @ v, b, iterations=20)
+    np.testing.assert_allclose(x.numpy(), np.linalg.solve(a.numpy(), b.numpy()), rtol=1e-6)
+
+
+def _bandit_tasks(model, maml, rng, rewarded=(2, 1)):
+    """(support, query) pairs of a 3-armed bandit per task; task k rewards arm rewarded[k]."""
+    tasks = []
+    for k, arm in enumerate(rewarded):
+        observation = np.tile(np.eye(2)[k], (40, 1))
+        batches = []
+        for _ in range(2):
+            actions = sample_actions(model, maml.params(), observation, rng)
+            rewards = (actions == arm).astype(float)
+            batches.append(episode_batch(observation, actions, rewards, np.arange(40), 0.99))
+        tasks.append(tuple(batches))
+    return tasks
+
+
+def test_trpo_meta_step_moves_the_adapted_policies_by_the_kl_bound():
+    """Natural-gradient step of the adapted policies: its KL matches the bound (so the
+    third-order Fisher-vector products are right) and the surrogate improves."""
+    torch.manual_seed(0)
+    model = nn.Sequential(nn.Linear(2, 8), nn.Tanh(), nn.Linear(8, 3))
+    maml = MAML(model, policy_gradient_loss, inner_lr=0.5)
+    tasks = _bandit_tasks(model, maml, np.random.default_rng(0))
+    before = {name: p.clone() for name, p in maml.params().items()}
+    result = maml.trpo_meta_step(tasks, max_kl=1e-4, damping=1e-5, cg_iterations=30)
+    assert result["step"] and result["loss_after"] < result["loss_before"]
+    # the full step has 0.5 s'Fs = max_kl, so the KL of the step taken is max_kl * fraction^2
+    assert result["kl"] <= 1e-4
+    assert result["kl"] == pytest.approx(1e-4 * result["fraction"] ** 2, rel=0.25)
+    assert any(not torch.equal(before[n], p) for n, p in maml.params().items())
+
+
+def test_trpo_meta_training_raises_the_adapted_probability_of_each_tasks_arm():
+    torch.manual_seed(1)
+    model = nn.Sequential(nn.Linear(2, 8), nn.Tanh(), nn.Linear(8, 3))
+    maml = MAML(model, policy_gradient_loss, inner_lr=0.5)
+    rng = np.random.default_rng(1)
+
+    def adapted_arm_probability():
+        total = 0.0
+        for (support, _), arm in zip(_bandit_tasks(model, maml, rng), (2, 1), strict=True):
+            logits = functional_call(model, maml.adapt(maml.params(), support), (support[0],))
+            total += float(torch.softmax(logits, -1)[:, arm].mean()) / 2
+        return total
+
+    start = adapted_arm_probability()
+    for _ in range(30):
+        maml.trpo_meta_step(_bandit_tasks(model, maml, rng), max_kl=0.01, damping=0.01)
+    assert adapted_arm_probability() > start + 0.2

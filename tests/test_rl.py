@@ -144,6 +144,34 @@ def test_learners_leave_no_sb3_log_folders(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("algo", ["ppo", "a2c", "trpo"])
+def test_l2_decays_the_value_network_only(algo):
+    """Table 3.2's L2 as in the reference agents: on the value network, not on the policy."""
+    import torch
+
+    from inference.rl.agents import Hyperparameters, make_agent, value_parameters
+
+    model = make_agent(algo, ToyRoom("CC4", 7, 5, "U"), seed=0, h=Hyperparameters(hidden=(8,)))
+    value_ids = {id(p) for p in value_parameters(model.policy)}
+    assert value_ids and len(value_ids) < len(list(model.policy.parameters()))
+    with torch.no_grad():
+        for p in model.policy.parameters():
+            p.fill_(1.0)  # (biases start at 0, where decay cannot move them)
+            p.grad = torch.zeros_like(p)  # no loss gradient: only the L2 term moves a weight
+    before = {name: p.detach().clone() for name, p in model.policy.named_parameters()}
+    model.policy.optimizer.step()
+    for name, p in model.policy.named_parameters():
+        moved = not torch.equal(before[name], p.detach())
+        assert moved == (id(p) in value_ids), name
+
+
+def test_dqn_l2_decays_the_q_network():
+    from inference.rl.agents import Hyperparameters, make_agent
+
+    model = make_agent("dqn", ToyRoom("CC4", 7, 5, "U"), seed=0, h=Hyperparameters(l2=0.004))
+    assert [g["weight_decay"] for g in model.policy.optimizer.param_groups] == [0.008]
+
+
 def test_ppo_learns_the_toy_rooms():
     config = ProtocolConfig(algo="ppo", schema="CC4", phase="baseline", iterations=40,
                             attempt_limit=20, hyperparameters={**TINY, "batch_size": 64,

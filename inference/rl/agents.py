@@ -1,7 +1,12 @@
 """The table 3.2 model-free agents: SB3 DQN, DQN-PE, A2C, PPO and sb3-contrib TRPO.
 
 Shared (table 3.2): Adam, learning rate 3e-4, gamma 0.99, policy and value networks (128, 128)
-with tanh, batch 2048, L2 0.001 (Adam weight decay). "Batch 2048" is read as the environment
+with tanh, batch 2048, L2 0.001. L2 is the loss term 0.001 * sum(w^2) on the *value* network
+(for DQN the Q-network) only, as in the dissertation's reference agents (OpenLockLearner-AAAI20,
+`update_params` of A2C / PPO / TRPO / DQN), i.e. Adam weight decay 2 * 0.001 on those parameters
+and none on the policy. (Decaying the policy too stops PPO from learning at all: with sparse
+rewards its 320 Adam steps per batch are then driven by the decay term; see the README.)
+"Batch 2048" is read as the environment
 steps collected per policy update for A2C, PPO and TRPO (``n_steps``) and as the replay
 minibatch for DQN; PPO splits its batch into SB3's default minibatches of 64 for 10 epochs.
 DQN / DQN-PE: replay 10000, epsilon 0.9 -> 0.05 exponentially with interval 50 (see
@@ -52,8 +57,27 @@ def _policy_kwargs(h: Hyperparameters, on_policy: bool) -> dict:
         "net_arch": {"pi": arch, "vf": arch} if on_policy else arch,
         "activation_fn": nn.Tanh,
         "optimizer_class": torch.optim.Adam,
-        "optimizer_kwargs": {"weight_decay": h.l2},
+        # d/dw of l2 * sum(w^2); actor-critic policies get value-only groups in `_value_only_l2`
+        "optimizer_kwargs": {"weight_decay": 0.0 if on_policy else 2 * h.l2},
     }
+
+
+def value_parameters(policy) -> list[nn.Parameter]:
+    """The value head's parameters of an SB3 actor-critic policy (separate pi / vf networks)."""
+    return [*policy.mlp_extractor.value_net.parameters(), *policy.value_net.parameters()]
+
+
+def _value_only_l2(model, h: Hyperparameters) -> None:
+    """Replace the actor-critic optimiser by Adam with L2 on the value network only."""
+    policy = model.policy
+    value_ids = {id(p) for p in value_parameters(policy)}
+    groups = [
+        {"params": [p for p in policy.parameters() if id(p) in value_ids],
+         "weight_decay": 2 * h.l2},
+        {"params": [p for p in policy.parameters() if id(p) not in value_ids],
+         "weight_decay": 0.0},
+    ]  # fmt: skip
+    policy.optimizer = torch.optim.Adam(groups, lr=h.learning_rate)
 
 
 def make_agent(algo: str, env, seed: int, h: Hyperparameters = Hyperparameters()):
@@ -65,6 +89,8 @@ def make_agent(algo: str, env, seed: int, h: Hyperparameters = Hyperparameters()
     from stable_baselines3.common.logger import Logger
 
     model = _build(algo, env, seed, h)
+    if algo in ("a2c", "ppo", "trpo"):
+        _value_only_l2(model, h)
     model.set_logger(Logger(folder=None, output_formats=[]))
     return model
 

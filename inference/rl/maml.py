@@ -9,10 +9,12 @@ data give good parameters for that task (Finn et al. eq. 1-2):
 The meta-gradient differentiates through the inner step (second order) with
 ``torch.func.grad`` over ``torch.func.functional_call``; ``first_order=True`` drops the
 second-order term (FOMAML). In the dissertation (table 3.1-3.2) tasks are OpenLock rooms, the
-loss is a policy-gradient surrogate, and the meta-optimiser is TRPO. Here the meta-optimiser is
-Adam on the exact meta-gradient (documented deviation: a TRPO meta-step needs a conjugate-gradient
-solve through second-order meta-gradients for every Fisher-vector product, which is beyond the
-CPU budget of this project's sweeps).
+loss is a policy-gradient surrogate, and the meta-optimiser is TRPO (max KL 0.01, damping 0.01):
+`MAML.trpo_meta_step` is that step for categorical policies, as in Finn et al.'s RL experiments:
+the surrogate and the KL are both taken of the *adapted* policies theta'_T(theta) on the query
+sets, so every Fisher-vector product differentiates through the inner step (third order, by
+forward-over-reverse ``torch.func.jvp`` of ``grad``). `MAML.meta_step` (Adam on the meta-gradient)
+serves losses that are not policies, such as the sine-regression check.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
-from torch.func import functional_call, grad
+from torch.func import functional_call, grad, jvp
 
 Params = dict[str, torch.Tensor]
 LossFn = Callable[[nn.Module, Params, Any], torch.Tensor]
@@ -88,6 +90,95 @@ class MAML:
             p.grad = grads[name].detach().clone()
         self.optimizer.step()
         return loss
+
+    def trpo_meta_step(self, tasks: Sequence[tuple[Any, Any]], max_kl: float = 0.01,
+                       damping: float = 0.01, cg_iterations: int = 10, backtracks: int = 10,
+                       shrink: float = 0.8) -> dict:  # fmt: skip
+        """One TRPO update of theta on the MAML objective (Schulman et al. 2015, Finn et al. 2017).
+
+        ``tasks`` are (support, query) policy batches (observations, actions, advantages) and
+        ``model`` gives action logits. Maximises the importance-weighted query advantage of the
+        adapted policies subject to mean KL(pi_old' || pi') <= ``max_kl``: direction
+        x = (F + damping I)^-1 g by conjugate gradients, step sqrt(2 max_kl / x'Fx) x, then a
+        backtracking line search (steps shrink**k) that needs an improvement and the KL bound.
+        Returns the surrogate loss before / after, the KL reached, whether a step was taken and
+        the fraction of the full step used.
+        """
+        theta = self.params()
+        names = list(theta)
+        old = [self._query_log_probs(self.adapt(theta, s), q).detach() for s, q in tasks]
+
+        def surrogate(params):  # minus the mean importance-weighted advantage
+            losses = []
+            for (support, query), old_log_probs in zip(tasks, old, strict=True):
+                log_probs = self._query_log_probs(self.adapt(params, support), query)
+                actions, advantages = query[1], query[2]
+                ratio = torch.exp(log_probs - old_log_probs).gather(1, actions[:, None])[:, 0]
+                losses.append(-(ratio * advantages).mean())
+            return torch.stack(losses).mean()
+
+        def mean_kl(params):
+            kls = []
+            for (support, query), old_log_probs in zip(tasks, old, strict=True):
+                log_probs = self._query_log_probs(self.adapt(params, support), query)
+                kls.append((old_log_probs.exp() * (old_log_probs - log_probs)).sum(1).mean())
+            return torch.stack(kls).mean()
+
+        def flat(tree):
+            return torch.cat([tree[name].reshape(-1) for name in names])
+
+        def unflat(vector):
+            parts = torch.split(vector, [theta[name].numel() for name in names])
+            return {
+                name: part.view_as(theta[name]) for name, part in zip(names, parts, strict=True)
+            }
+
+        kl_grad = grad(mean_kl)
+
+        def fisher_vector(vector):
+            return flat(jvp(kl_grad, (theta,), (unflat(vector),))[1]) + damping * vector
+
+        loss_before, gradient = float(surrogate(theta)), flat(grad(surrogate)(theta))
+        direction = conjugate_gradient(fisher_vector, -gradient, cg_iterations)
+        curvature = float(direction @ fisher_vector(direction))
+        result = {"loss_before": loss_before, "loss_after": loss_before, "kl": 0.0, "step": False,
+                  "fraction": 0.0}  # fmt: skip
+        if not np.isfinite(curvature) or curvature <= 0:
+            return result
+        full_step = direction * np.sqrt(2 * max_kl / curvature)
+        start = flat(theta)
+        for k in range(backtracks):
+            candidate = unflat((start + shrink**k * full_step).detach())
+            loss, kl = float(surrogate(candidate)), float(mean_kl(candidate))
+            if np.isfinite(loss) and loss < loss_before and kl <= max_kl:
+                with torch.no_grad():
+                    for name, p in self.model.named_parameters():
+                        p.copy_(candidate[name])
+                return {"loss_before": loss_before, "loss_after": loss, "kl": kl, "step": True,
+                        "fraction": shrink**k}  # fmt: skip
+        return result
+
+    def _query_log_probs(self, params: Params, query) -> torch.Tensor:
+        return torch.log_softmax(functional_call(self.model, params, (query[0],)), dim=-1)
+
+
+def conjugate_gradient(matvec, b: torch.Tensor, iterations: int = 10, tolerance=1e-10):
+    """Approximate solution x of A x = b for symmetric positive-definite A given as matvec."""
+    x = torch.zeros_like(b)
+    residual = b.clone()
+    direction = b.clone()
+    rr = residual @ residual
+    for _ in range(iterations):
+        if rr < tolerance:
+            break
+        a_direction = matvec(direction)
+        alpha = rr / (direction @ a_direction)
+        x = x + alpha * direction
+        residual = residual - alpha * a_direction
+        rr_new = residual @ residual
+        direction = residual + (rr_new / rr) * direction
+        rr = rr_new
+    return x
 
 
 def mlp_policy(observation_size: int, actions: int, hidden=(128, 128)) -> nn.Module:
