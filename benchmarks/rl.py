@@ -6,10 +6,15 @@ Prints, each against a baseline timed in the same run:
 - the resulting wall time of one paper-scale run and of the full paper matrix on 2 cores and
   on a Ray cluster of N workers. A paper run's step count is bounded above by every trial
   using all 700 attempts of 3 actions; solved rooms end sooner, so these are upper bounds.
+
+``--dqn-drift STEPS`` instead times one long DQN run (table 3.2 settings) in windows, with
+subnormal floats flushed to zero (as `studies.rl_protocol` trains) and without, to show
+whether the cost per step grows with the length of the run.
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import time
 
@@ -66,6 +71,40 @@ def maml_step_s(iterations: int = 2) -> float:
     return result["seconds"] / result["env_steps"]
 
 
+def dqn_window_ms(steps: int, windows: int, flush: bool) -> list[float]:
+    """ms per env step of each of ``windows`` consecutive windows of one DQN training run."""
+    from inference.rl.agents import make_agent
+
+    env = OpenLockEnv(schema="CC4", room=7, attempt_limit=700)
+    model = make_agent("dqn", env, seed=0)
+    torch.set_flush_denormal(flush)
+    try:
+        model.learn(model.learning_starts + 64)  # warm-up: random play, then the first updates
+        per_window = steps // windows
+        times = []
+        for _ in range(windows):
+            started = time.perf_counter()
+            model.learn(per_window, reset_num_timesteps=False)
+            times.append((time.perf_counter() - started) / per_window * 1000)
+        return times
+    finally:
+        torch.set_flush_denormal(False)  # the process default
+
+
+def dqn_drift(steps: int, windows: int = 8) -> None:
+    flushed = dqn_window_ms(steps, windows, flush=True)
+    plain = dqn_window_ms(steps, windows, flush=False)
+    print(f"DQN, table 3.2, {steps:,} steps in {windows} windows (ms per env step):")
+    print("  flushed:    " + " ".join(f"{t:.2f}" for t in flushed))
+    print("  subnormals: " + " ".join(f"{t:.2f}" for t in plain))
+    harness.report(
+        "last window, subnormals flushed", flushed[-1] / 1000, plain[-1] / 1000, "not flushed",
+        "per env step",
+    )  # fmt: skip
+    print(f"growth first -> last window: flushed {flushed[-1] / flushed[0]:.2f}x, "
+          f"not flushed {plain[-1] / plain[0]:.2f}x")  # fmt: skip
+
+
 def paper_run_steps(phase: str) -> int:
     rooms = len(FOUR_LEVER_ROOMS) + (len(THREE_LEVER_ROOMS) if phase == "transfer" else 0)
     return PAPER.iterations * rooms * PAPER.attempt_limit * 3
@@ -113,4 +152,11 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dqn-drift", type=int, metavar="STEPS",
+                        help="time one long DQN run in windows instead (e.g. 40000)")  # fmt: skip
+    arguments = parser.parse_args()
+    if arguments.dqn_drift:
+        dqn_drift(arguments.dqn_drift)
+    else:
+        main()
