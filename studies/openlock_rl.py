@@ -213,7 +213,10 @@ def assess(rows: list[dict], matrix: Matrix) -> list[str]:
             f"{'holds' if ok else 'does not hold'} (CC4 {cc4:.1f}, CE4 {ce4:.1f}, limit {limit}; "
             f"CE4/CC4 ratio {ce4 / cc4:.2f}, about 2.5 in the dissertation)"
         )
-    gaps = [(r["algo"], r["schema"], r["transfer_gap"]) for r in rows if r["transfer_gap"] != ""]
+    gaps = [
+        (r["algo"], r["schema"], r["transfer_gap"]) for r in rows
+        if r["transfer_gap"] != "" and r["algo"] != "maml"  # not fine-tuning: its own claim
+    ]  # fmt: skip
     if gaps:
         negative = [g for g in gaps if g[2] > 0]
         positive = [f"{a} {s} ({g:+.1f})" for a, s, g in gaps if g < 0]
@@ -231,6 +234,17 @@ def assess(rows: list[dict], matrix: Matrix) -> list[str]:
         findings.append(
             f"DQN-type agents do poorly: {'holds' if poor else 'does not hold'} "
             f"(mean final baseline attempts {np.mean(dqn):.1f} of {limit})"
+        )
+    for schema in matrix.schemas:  # section 3.4.2, "Empirical results of MAML"
+        maml = _final(rows, "maml", schema, "transfer")
+        tuned, oracle = (_final(rows, "trpo", schema, phase) for phase in PHASES[::-1])
+        if maml is None or tuned is None or oracle is None:
+            continue
+        findings.append(
+            f"MAML adapts better than fine-tuned TRPO on {schema}: "
+            f"{'holds' if maml < tuned else 'does not hold'} (MAML {maml:.1f} vs TRPO transfer "
+            f"{tuned:.1f}); and stays worse than TRPO trained on the 4-lever rooms: "
+            f"{'holds' if maml > oracle else 'does not hold'} (TRPO baseline {oracle:.1f})"
         )
     pairs = [
         (_final(rows, r["algo"], "CC4", "baseline", r["reward"]),

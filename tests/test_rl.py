@@ -231,7 +231,8 @@ def test_final_table_and_findings_read_the_numbers():
 
     results = {}
     for algo, numbers in {"ppo": (9, 30, 24, 40), "a2c": (50, 40, 60, 70),
-                          "dqn": (600, 650, 690, 700)}.items():  # fmt: skip
+                          "dqn": (600, 650, 690, 700), "trpo": (5, 12, 6, 6),
+                          "maml": (600, 8, 650, 30)}.items():  # fmt: skip
         for (schema, phase), value in zip(
             [("CC4", "baseline"), ("CC4", "transfer"), ("CE4", "baseline"), ("CE4", "transfer")],
             numbers,
@@ -241,13 +242,20 @@ def test_final_table_and_findings_read_the_numbers():
     rows = final_table(results)
     ppo_cc4 = next(r for r in rows if (r["algo"], r["schema"]) == ("ppo", "CC4"))
     assert ppo_cc4["transfer_gap"] == 21
-    matrix = Matrix(("ppo", "a2c", "dqn"), ("U",), iterations=200, attempt_limit=700)
+    matrix = Matrix(("ppo", "a2c", "dqn", "trpo", "maml"), ("U",), iterations=200,
+                    attempt_limit=700)  # fmt: skip
     findings = assess(rows, matrix)
     assert findings[0].startswith("PPO baseline ends at or below about 10 (CC4) / 25 (CE4)")
     assert "attempts: holds (CC4 9.0, CE4 24.0" in findings[0]
-    assert "5/6 cells negative" in findings[1] and "a2c CC4 (-10.0)" in findings[1]
-    assert "DQN-type agents do poorly: holds" in findings[2]
-    assert "CE4 harder than CC4 (more final attempts): 3/3" in findings[3]
+    assert findings[1].startswith("TRPO baseline") and "holds (CC4 5.0, CE4 6.0" in findings[1]
+    assert "6/8 cells negative" in findings[2] and "positive: a2c CC4 (-10.0) (" in findings[2]
+    assert "DQN-type agents do poorly: holds" in findings[3]
+    assert findings[4] == (
+        "MAML adapts better than fine-tuned TRPO on CC4: holds (MAML 8.0 vs TRPO transfer 12.0);"
+        " and stays worse than TRPO trained on the 4-lever rooms: holds (TRPO baseline 5.0)"
+    )
+    assert "on CE4: does not hold (MAML 30.0 vs TRPO transfer 6.0)" in findings[5]
+    assert "CE4 harder than CC4 (more final attempts): 5/5" in findings[6]
 
 
 def test_smooth_is_a_trailing_mean():
