@@ -6,9 +6,9 @@ with tanh, batch 2048, L2 0.001. L2 is the loss term 0.001 * sum(w^2) on the *va
 `update_params` of A2C / PPO / TRPO / DQN), i.e. Adam weight decay 2 * 0.001 on those parameters
 and none on the policy. (Decaying the policy too stops PPO from learning at all: with sparse
 rewards its 320 Adam steps per batch are then driven by the decay term; see the README.)
-"Batch 2048" is read as the environment
-steps collected per policy update for A2C, PPO and TRPO (``n_steps``) and as the replay
-minibatch for DQN; PPO splits its batch into SB3's default minibatches of 64 for 10 epochs.
+"Batch 2048" is read as the environment steps collected per policy update for A2C, PPO and
+TRPO (``n_steps``) and as the replay minibatch for DQN; PPO splits its batch into SB3's default
+minibatches of 64 for 10 epochs.
 DQN / DQN-PE: replay 10000, epsilon 0.9 -> 0.05 exponentially with interval 50 (see
 `inference.rl.exploration`). TRPO: max KL 0.01, damping 0.01.
 """
