@@ -96,7 +96,7 @@ def run_matrix(ctx, matrix: Matrix) -> dict:
         "final_performance", rows,
         f"Final attempts per room (mean of the last 10% of {matrix.iterations} iterations, "
         f"limit {matrix.attempt_limit}) on 4-lever rooms; transfer_gap = transfer - baseline, "
-        "> 0 is negative transfer",
+        "> 0 is negative transfer; *_mean_attempts and mean_gap: the same over all iterations",
     )  # fmt: skip
     ctx.figure("attempts_per_iteration", figure_3_6(results, matrix), figure_reading(matrix))
     findings = assess(rows, matrix)
@@ -144,9 +144,14 @@ def final_table(results: dict) -> list[dict]:
             cell = results.get(cell_key(algo, reward, schema, phase))
             row[f"{phase}_attempts"] = cell["final_attempts"] if cell else ""
             row[f"{phase}_solutions"] = cell["final_solutions_found"] if cell else ""
+            # mean over every iteration: how fast it learnt, where the final level cannot tell
+            row[f"{phase}_mean_attempts"] = (
+                round(float(np.mean(cell["attempts"])), 4) if cell else ""
+            )
         both = row["baseline_attempts"] != "" and row["transfer_attempts"] != ""
-        gap = row["transfer_attempts"] - row["baseline_attempts"] if both else ""
-        row["transfer_gap"] = round(gap, 4) if both else ""
+        for name, key in (("transfer_gap", "attempts"), ("mean_gap", "mean_attempts")):
+            gap = row[f"transfer_{key}"] - row[f"baseline_{key}"] if both else ""
+            row[name] = round(gap, 4) if both else ""
         rows.append(row)
     return rows
 
@@ -220,10 +225,12 @@ def assess(rows: list[dict], matrix: Matrix) -> list[str]:
     if gaps:
         negative = [g for g in gaps if g[2] > 0]
         positive = [f"{a} {s} ({g:+.1f})" for a, s, g in gaps if g < 0]
+        slower = sum(r["mean_gap"] > 0 for r in rows if r["mean_gap"] != "" and r["algo"] != "maml")
         findings.append(
             f"Transfer negative in nearly every cell: {len(negative)}/{len(gaps)} cells negative "
             f"(transfer needs more attempts); positive: {', '.join(positive) or 'none'}"
-            " (dissertation: only A2C on CC4 positive)"
+            f" (dissertation: only A2C on CC4 positive); over all iterations (mean attempts) "
+            f"{slower}/{len(gaps)} negative"
         )
     dqn = [
         r["baseline_attempts"] for r in rows

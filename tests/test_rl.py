@@ -227,7 +227,8 @@ def test_matrix_runs_maml_with_reward_u_only():
 def test_final_table_and_findings_read_the_numbers():
     def cell(algo, schema, phase, attempts):
         return {"algo": algo, "reward": "U", "schema": schema, "phase": phase,
-                "final_attempts": attempts, "final_solutions_found": 1.0}  # fmt: skip
+                "final_attempts": attempts, "final_solutions_found": 1.0,
+                "attempts": [2 * attempts, attempts, 0]}  # fmt: skip
 
     results = {}
     for algo, numbers in {"ppo": (9, 30, 24, 40), "a2c": (50, 40, 60, 70),
@@ -241,7 +242,8 @@ def test_final_table_and_findings_read_the_numbers():
             results[f"{algo}_U_{schema}_{phase}"] = cell(algo, schema, phase, value)
     rows = final_table(results)
     ppo_cc4 = next(r for r in rows if (r["algo"], r["schema"]) == ("ppo", "CC4"))
-    assert ppo_cc4["transfer_gap"] == 21
+    assert ppo_cc4["transfer_gap"] == 21 and ppo_cc4["mean_gap"] == 21
+    assert ppo_cc4["baseline_mean_attempts"] == 9
     matrix = Matrix(("ppo", "a2c", "dqn", "trpo", "maml"), ("U",), iterations=200,
                     attempt_limit=700)  # fmt: skip
     findings = assess(rows, matrix)
@@ -249,6 +251,7 @@ def test_final_table_and_findings_read_the_numbers():
     assert "attempts: holds (CC4 9.0, CE4 24.0" in findings[0]
     assert findings[1].startswith("TRPO baseline") and "holds (CC4 5.0, CE4 6.0" in findings[1]
     assert "6/8 cells negative" in findings[2] and "positive: a2c CC4 (-10.0) (" in findings[2]
+    assert findings[2].endswith("over all iterations (mean attempts) 6/8 negative")
     assert "DQN-type agents do poorly: holds" in findings[3]
     assert findings[4] == (
         "MAML adapts better than fine-tuned TRPO on CC4: holds (MAML 8.0 vs TRPO transfer 12.0);"
