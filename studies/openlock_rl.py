@@ -156,6 +156,11 @@ def final_table(results: dict) -> list[dict]:
     return rows
 
 
+def smoothing_window(matrix: Matrix) -> int:
+    """Iterations per moving-average point of the figure (10 at paper scale)."""
+    return max(1, matrix.iterations // 20)
+
+
 def figure_3_6(results: dict, matrix: Matrix):
     import matplotlib.pyplot as plt
 
@@ -165,7 +170,7 @@ def figure_3_6(results: dict, matrix: Matrix):
         len(matrix.schemas), len(algos), figsize=(2.6 * len(algos) + 1, 2.4 * len(matrix.schemas)),
         sharey=True, squeeze=False,
     )  # fmt: skip
-    window = max(1, matrix.iterations // 4)
+    window = smoothing_window(matrix)
     for row, schema in enumerate(matrix.schemas):
         for col, algo in enumerate(algos):
             ax = axes[row, col]
@@ -188,7 +193,7 @@ def figure_3_6(results: dict, matrix: Matrix):
 
 
 def figure_reading(matrix: Matrix) -> str:
-    window = max(1, matrix.iterations // 4)
+    window = smoothing_window(matrix)
     return (
         f"Like figure 3.6: attempts per 4-lever room, moving average over {window} iterations, "
         "baseline (from scratch) vs transfer (after 3-lever training), per algorithm and schema; "
