@@ -223,14 +223,13 @@ def assess(rows: list[dict], matrix: Matrix) -> list[str]:
             f"{'holds' if ok else 'does not hold'} (CC4 {cc4:.1f}, CE4 {ce4:.1f}, limit {limit}; "
             f"CE4/CC4 ratio {ce4 / cc4:.2f}, about 2.5 in the dissertation)"
         )
-    gaps = [
-        (r["algo"], r["schema"], r["transfer_gap"]) for r in rows
-        if r["transfer_gap"] != "" and r["algo"] != "maml"  # not fine-tuning: its own claim
-    ]  # fmt: skip
+    # MAML is not fine-tuning: it has its own claim below
+    tuned = [r for r in rows if r["transfer_gap"] != "" and r["algo"] != "maml"]
+    gaps = [(r["algo"], r["schema"], r["transfer_gap"]) for r in tuned]
     if gaps:
         negative = [g for g in gaps if g[2] > 0]
         positive = [f"{a} {s} ({g:+.1f})" for a, s, g in gaps if g < 0]
-        slower = sum(r["mean_gap"] > 0 for r in rows if r["mean_gap"] != "" and r["algo"] != "maml")
+        slower = sum(r["mean_gap"] > 0 for r in tuned)
         findings.append(
             f"Transfer negative in nearly every cell: {len(negative)}/{len(gaps)} cells negative "
             f"(transfer needs more attempts); positive: {', '.join(positive) or 'none'}"

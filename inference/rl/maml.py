@@ -106,22 +106,24 @@ class MAML:
         """
         theta = self.params()
         names = list(theta)
-        old = [self._query_log_probs(self.adapt(theta, s), q).detach() for s, q in tasks]
 
-        def surrogate(params):  # minus the mean importance-weighted advantage
+        def adapted_log_probs(params):  # per task: log pi_theta'(.|s) on its query states
+            return [self._query_log_probs(self.adapt(params, s), q) for s, q in tasks]
+
+        old = [log_probs.detach() for log_probs in adapted_log_probs(theta)]
+
+        def surrogate_of(log_probs_per_task):  # minus the mean importance-weighted advantage
             losses = []
-            for (support, query), old_log_probs in zip(tasks, old, strict=True):
-                log_probs = self._query_log_probs(self.adapt(params, support), query)
+            for (_, query), log_probs, old_log_probs in zip(tasks, log_probs_per_task, old,
+                                                            strict=True):  # fmt: skip
                 actions, advantages = query[1], query[2]
                 ratio = torch.exp(log_probs - old_log_probs).gather(1, actions[:, None])[:, 0]
                 losses.append(-(ratio * advantages).mean())
             return torch.stack(losses).mean()
 
-        def mean_kl(params):
-            kls = []
-            for (support, query), old_log_probs in zip(tasks, old, strict=True):
-                log_probs = self._query_log_probs(self.adapt(params, support), query)
-                kls.append((old_log_probs.exp() * (old_log_probs - log_probs)).sum(1).mean())
+        def kl_of(log_probs_per_task):
+            kls = [(o.exp() * (o - lp)).sum(1).mean()
+                   for lp, o in zip(log_probs_per_task, old, strict=True)]  # fmt: skip
             return torch.stack(kls).mean()
 
         def flat(tree):
@@ -133,12 +135,15 @@ class MAML:
                 name: part.view_as(theta[name]) for name, part in zip(names, parts, strict=True)
             }
 
-        kl_grad = grad(mean_kl)
+        kl_grad = grad(lambda params: kl_of(adapted_log_probs(params)))
 
         def fisher_vector(vector):
             return flat(jvp(kl_grad, (theta,), (unflat(vector),))[1]) + damping * vector
 
-        loss_before, gradient = float(surrogate(theta)), flat(grad(surrogate)(theta))
+        gradient, loss = torch.func.grad_and_value(
+            lambda params: surrogate_of(adapted_log_probs(params))
+        )(theta)
+        loss_before, gradient = float(loss), flat(gradient)
         direction = conjugate_gradient(fisher_vector, -gradient, cg_iterations)
         curvature = float(direction @ fisher_vector(direction))
         result = {"loss_before": loss_before, "loss_after": loss_before, "kl": 0.0, "step": False,
@@ -149,7 +154,8 @@ class MAML:
         start = flat(theta)
         for k in range(backtracks):
             candidate = unflat((start + shrink**k * full_step).detach())
-            loss, kl = float(surrogate(candidate)), float(mean_kl(candidate))
+            log_probs = adapted_log_probs(candidate)  # one inner step per task per candidate
+            loss, kl = float(surrogate_of(log_probs)), float(kl_of(log_probs))
             if np.isfinite(loss) and loss < loss_before and kl <= max_kl:
                 with torch.no_grad():
                     for name, p in self.model.named_parameters():
