@@ -19,12 +19,11 @@ import time
 from pathlib import Path
 
 from harness import best_time, report
-
-from inference.planners import default_haptic_weights, make_planner
-from models.haptic import HapticConfig, HapticModel
-from sims.bottle.world import ACTION_FRAMES, ACTIONS, BottleWorld
-from studies import bottle_robot as br
-from studies.executor import LocalExecutor
+from howwhy.inference.planners import default_haptic_weights, make_planner
+from howwhy.models.haptic import HapticConfig, HapticModel
+from howwhy.sims.bottle.world import ACTION_FRAMES, ACTIONS, BottleWorld
+from howwhy.studies.bottle import robot as br
+from howwhy.studies.run.executor import LocalExecutor
 
 SENTENCE = "approach grasp push twist unpush ungrasp move grasp push twist unpush pull".split()
 

@@ -19,12 +19,11 @@ import tracemalloc
 import harness  # noqa: F401  (puts the project on sys.path)
 import numpy as np
 from harness import best_time, report
-
-from inference import causal_agent
-from inference.causal_agent import CausalAgent, schema_space
-from sims.openlock.protocol import CONDITIONS, condition_rooms, run_rooms
-from studies.executor import LocalExecutor
-from studies.openlock_transfer import run_agent
+from howwhy.inference import causal_agent
+from howwhy.inference.causal_agent import CausalAgent, schema_space
+from howwhy.sims.openlock.protocol import CONDITIONS, condition_rooms, run_rooms
+from howwhy.studies.openlock.transfer import run_agent
+from howwhy.studies.run.executor import LocalExecutor
 
 
 class TimedAgent:

@@ -6,8 +6,7 @@ import os
 
 import harness  # noqa: F401  (sets sys.path)
 import numpy as np
-
-from studies.executor import LocalExecutor
+from howwhy.studies.run.executor import LocalExecutor
 
 
 def unit(seed: int) -> float:

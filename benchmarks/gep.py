@@ -1,12 +1,12 @@
 """Generalized Earley parser: offline throughput and memory, online planning latency.
 
 Offline: the OpenBottle grammar against random T x K probability matrices (T = 100 ... 100,000),
-the vectorised log-space scans of inference.gep against a straightforward pure-Python version
+the vectorised log-space scans of howwhy.inference.gep against a straightforward pure-Python version
 of the same recursions (a loop over t per prefix, same search, same grammar transitions).
 Memory is the peak traced allocation of one parse, next to what a K x T x T table would take.
 The per-prefix running log-sum (blocked linear-space cumsum) is also timed on its own against
 np.logaddexp.accumulate, which it replaces.
-Online: one planning step (eq. 2.7) of inference.gep.OnlinePlanner with its prefix cache,
+Online: one planning step (eq. 2.7) of howwhy.inference.gep.OnlinePlanner with its prefix cache,
 against the same step recomputing the Earley chart of the whole history.
 """
 
@@ -19,11 +19,10 @@ import tracemalloc
 
 import harness
 import numpy as np
-
-from inference.earley import EarleyParser
-from inference.gep import GeneralizedEarleyParser, OnlinePlanner, log_cumsum_exp
-from models.grammar import load_bottle_grammar
-from sims.bottle.openbottle import load_sentences
+from howwhy.inference.earley import EarleyParser
+from howwhy.inference.gep import GeneralizedEarleyParser, OnlinePlanner, log_cumsum_exp
+from howwhy.models.grammar import load_bottle_grammar
+from howwhy.sims.bottle.openbottle import load_sentences
 
 
 def _logaddexp(x: float, y: float) -> float:

@@ -14,12 +14,11 @@ from __future__ import annotations
 import harness  # noqa: F401  (puts the project on sys.path)
 import numpy as np
 from harness import best_time, report
-
-from sims.openlock import OpenLockCore, OpenLockEnv, compile_room
-from sims.openlock.batched import BatchedOpenLock
-from sims.openlock.physics import PhysicsWorld
-from sims.openlock.rooms import POSITIONS
-from sims.openlock.schemas import DOOR, get_schema
+from howwhy.sims.openlock import OpenLockCore, OpenLockEnv, compile_room
+from howwhy.sims.openlock.batched import BatchedOpenLock
+from howwhy.sims.openlock.physics import PhysicsWorld
+from howwhy.sims.openlock.rooms import POSITIONS
+from howwhy.sims.openlock.schemas import DOOR, get_schema
 
 
 class NaiveOpenLock:
@@ -30,7 +29,7 @@ class NaiveOpenLock:
     """
 
     def __init__(self, schema: str, room: int):
-        from sims.openlock.rooms import get_room
+        from howwhy.sims.openlock.rooms import get_room
 
         self.schema = get_schema(schema)
         self.roles = dict(zip(POSITIONS, get_room(room).roles, strict=True))

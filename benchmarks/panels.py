@@ -1,10 +1,10 @@
 """Explanation-panel rendering for the trust-study stimuli: the two costs that dominate a video.
 
 1. The haptic panel per video frame: the cached gripper drawing recoloured in numpy (what
-   ``studies.explanation_panels.haptic_panel`` does) against drawing the whole panel with
+   ``howwhy.studies.bottle.panels.haptic_panel`` does) against drawing the whole panel with
    matplotlib every frame.
 2. GIF encoding of a 60-frame familiarisation video: fast-octree quantisation (what
-   ``studies.stimuli.write_video`` does) against Pillow's default median cut.
+   ``howwhy.studies.bottle.stimuli.write_video`` does) against Pillow's default median cut.
 """
 
 from __future__ import annotations
@@ -13,9 +13,8 @@ import io
 
 import numpy as np
 from harness import best_time, report
+from howwhy.studies.bottle import panels as ep
 from PIL import Image
-
-from studies import explanation_panels as ep
 
 MAX_FORCE, MAX_OPENING = 85.0, 0.11
 

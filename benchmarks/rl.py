@@ -8,7 +8,7 @@ Prints, each against a baseline timed in the same run:
   using all 700 attempts of 3 actions; solved rooms end sooner, so these are upper bounds.
 
 ``--dqn-drift STEPS`` instead times one long DQN run (table 3.2 settings) in windows, with
-subnormal floats flushed to zero (as `studies.rl_protocol` trains) and without, to show
+subnormal floats flushed to zero (as `studies.openlock.rl_protocol` trains) and without, to show
 whether the cost per step grows with the length of the run.
 """
 
@@ -24,9 +24,9 @@ import torch
 
 torch.set_num_threads(1)
 
-from sims.openlock import OpenLockEnv  # noqa: E402
-from studies.openlock_rl import MATRICES  # noqa: E402
-from studies.rl_protocol import FOUR_LEVER_ROOMS, THREE_LEVER_ROOMS  # noqa: E402
+from howwhy.sims.openlock import OpenLockEnv  # noqa: E402
+from howwhy.studies.openlock.rl import MATRICES  # noqa: E402
+from howwhy.studies.openlock.rl_protocol import FOUR_LEVER_ROOMS, THREE_LEVER_ROOMS  # noqa: E402
 
 PAPER = MATRICES["paper"]
 
@@ -47,9 +47,8 @@ def bare_env_step_s(steps: int = 20_000) -> float:
 
 def training_step_s(algo: str, n_envs: int, steps: int, **overrides) -> float:
     """Seconds per environment step of ``algo``.learn() (after a warm-up of one update)."""
+    from howwhy.inference.rl.agents import Hyperparameters, make_agent
     from stable_baselines3.common.env_util import make_vec_env
-
-    from inference.rl.agents import Hyperparameters, make_agent
 
     env = make_vec_env(
         OpenLockEnv, n_envs=n_envs, seed=0,
@@ -64,7 +63,7 @@ def training_step_s(algo: str, n_envs: int, steps: int, **overrides) -> float:
 
 
 def maml_step_s(iterations: int = 2) -> float:
-    from studies.rl_protocol import ProtocolConfig, run_protocol
+    from howwhy.studies.openlock.rl_protocol import ProtocolConfig, run_protocol
 
     config = ProtocolConfig(algo="maml", schema="CE4", iterations=iterations, attempt_limit=700)
     result = run_protocol(config)
@@ -73,7 +72,7 @@ def maml_step_s(iterations: int = 2) -> float:
 
 def dqn_window_ms(steps: int, windows: int, flush: bool) -> list[float]:
     """ms per env step of each of ``windows`` consecutive windows of one DQN training run."""
-    from inference.rl.agents import make_agent
+    from howwhy.inference.rl.agents import make_agent
 
     env = OpenLockEnv(schema="CC4", room=7, attempt_limit=700)
     model = make_agent("dqn", env, seed=0)

@@ -14,16 +14,15 @@ import time
 
 import numpy as np
 from harness import best_time, report
-
-from inference.hmm import ExplanationChooser
-from inference.tom import (
+from howwhy.inference.hmm import ExplanationChooser
+from howwhy.inference.tom import (
     ToMConfig,
     all_feedbacks,
     belief_update,
     choose_proposal,
     feedback_probabilities,
 )
-from models.explanation import (
+from howwhy.models.explanation import (
     DEFAULT_EXPLAINER,
     SCORES,
     TYPICAL_SLOTS,
@@ -31,10 +30,10 @@ from models.explanation import (
     log_emission,
     ritualized_forms,
 )
-from sims.scout import GameConfig, execute_round, joint_plans, new_game, plan_fluents
-from sims.scout.forecast import HORIZON_ROUNDS, distance_field, sample_world
-from sims.scout.paths import geometry, rollout
-from sims.scout.world import DEVICE, OBSTACLE, RESOURCE
+from howwhy.sims.scout import GameConfig, execute_round, joint_plans, new_game, plan_fluents
+from howwhy.sims.scout.forecast import HORIZON_ROUNDS, distance_field, sample_world
+from howwhy.sims.scout.paths import geometry, rollout
+from howwhy.sims.scout.world import DEVICE, OBSTACLE, RESOURCE
 
 
 def per_plan_fluents(state, kinds, plans):
@@ -129,8 +128,8 @@ def main():
     report("explanation choice over 63 ritualised forms (eq. 4.7)", fast, slow,
            "emission recomputed per candidate")  # fmt: skip
 
-    from studies.scout_commander import SyntheticCommander
-    from studies.scout_game import play_game
+    from howwhy.studies.scout.commander import SyntheticCommander
+    from howwhy.studies.scout.game import play_game
 
     theta_star = [0.1, 0.4, 0.1, 0.4]
     started = time.perf_counter()
@@ -139,8 +138,8 @@ def main():
     report("one full round (ritualised format, N_S = 4)", per_round, 0.050,
            "the 50 ms target", f"{len(records)} rounds")  # fmt: skip
 
-    from studies.executor import make_executor
-    from studies.scout_alignment import simulate
+    from howwhy.studies.run.executor import make_executor
+    from howwhy.studies.scout.alignment import simulate
 
     timings = {}
     for workers in (1, 2):

@@ -38,8 +38,7 @@ from functools import lru_cache
 
 import networkx as nx
 import numpy as np
-
-from models import causal
+from howwhy.models import causal
 
 NUM_POSITIONS = 7
 NUM_CHAINS = NUM_POSITIONS * NUM_POSITIONS
@@ -256,7 +255,7 @@ class BottomUpBelief:
 
 
 class CausalAgent:
-    """An OpenLock agent (sims.openlock.protocol interface) learning causal theories."""
+    """An OpenLock agent (howwhy.sims.openlock.protocol interface) learning causal theories."""
 
     def __init__(self, ablation: str = "none", seed: int = 0, low: float = 1.0,
                  high: float = 10.0, atomic_alpha=(1.0, 1.0, 1.0)):  # fmt: skip

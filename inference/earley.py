@@ -24,9 +24,8 @@ from collections import defaultdict
 from collections.abc import Sequence
 
 import numpy as np
-
-from inference.prefix_tree import PrefixTree
-from models.grammar import END, Grammar
+from howwhy.inference.prefix_tree import PrefixTree
+from howwhy.models.grammar import END, Grammar
 
 Key = tuple[int, int, int]  # (rule index, dot position, origin position)
 
@@ -50,7 +49,7 @@ class _ChartSet:
 
 
 class EarleyParser:
-    """Stolcke's probabilistic Earley parser over a :class:`models.grammar.Grammar`."""
+    """Stolcke's probabilistic Earley parser over a :class:`howwhy.models.grammar.Grammar`."""
 
     def __init__(self, grammar: Grammar):
         self.grammar = grammar

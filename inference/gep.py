@@ -30,10 +30,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from inference.earley import EarleyParser
-from inference.prefix_tree import PrefixTree
-from models.grammar import END, Grammar
+from howwhy.inference.earley import EarleyParser
+from howwhy.inference.prefix_tree import PrefixTree
+from howwhy.models.grammar import END, Grammar
 
 ROW_TOLERANCE = 1e-6
 

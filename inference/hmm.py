@@ -2,7 +2,7 @@
 
 The forward filter is written by hand with ``jax.lax.scan`` (numpyro 0.22's infer_discrete
 does not work with scan); its log marginal likelihood is checked in the tests against the
-enumerated numpyro model ``models.explanation.explanation_hmm``. Fitting the model to logged
+enumerated numpyro model ``howwhy.models.explanation.explanation_hmm``. Fitting the model to logged
 sequences is MAP by SVI, either with TraceEnum_ELBO (funsor sums the utility state out) or,
 by default, through the forward filter (the same density, much faster to compile).
 """
@@ -13,9 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import numpyro
-from jax.scipy.special import logsumexp
-
-from models.explanation import (
+from howwhy.models.explanation import (
     SCORES,
     UtilityHMM,
     UtilityHMMArrays,
@@ -24,6 +22,7 @@ from models.explanation import (
     log_transition,
     utility_prior,
 )
+from jax.scipy.special import logsumexp
 
 
 @jax.jit
@@ -151,7 +150,7 @@ def fit_utility_hmm(
 ):
     """MAP fit of the HMM parameters to logged sequences (SVI with an AutoDelta guide).
 
-    ``enumerate_states`` fits ``models.explanation.explanation_hmm`` with TraceEnum_ELBO
+    ``enumerate_states`` fits ``howwhy.models.explanation.explanation_hmm`` with TraceEnum_ELBO
     (funsor sums v out); the default fits the same density through the forward filter, which
     compiles far faster. Returns ``(UtilityHMM, final loss)``, the loss being the negative log
     joint at the MAP.

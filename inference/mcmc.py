@@ -21,7 +21,7 @@ def run_nuts(
     Chains run one after another (``chain_method="sequential"``): on a 2-core CPU that avoids
     asking JAX for extra host devices, and R-hat still needs at least two chains.
     """
-    from inference.diagnostics import to_inference_data
+    from howwhy.inference.diagnostics import to_inference_data
 
     mcmc = MCMC(
         NUTS(model),

@@ -27,11 +27,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from inference.earley import EarleyParser
-from inference.gep import OnlinePlanner
-from models.grammar import Grammar, load_bottle_grammar
-from models.haptic import HapticModel
+from howwhy.inference.earley import EarleyParser
+from howwhy.inference.gep import OnlinePlanner
+from howwhy.models.grammar import Grammar, load_bottle_grammar
+from howwhy.models.haptic import HapticModel
 
 END = "<end>"
 PLANNER_NAMES = ("symbolic", "haptic", "gep")

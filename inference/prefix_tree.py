@@ -13,7 +13,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from models.grammar import END
+from howwhy.models.grammar import END
 
 KINDS = ("root", "prefix", "executed", "candidate", "lookahead", "end")
 

@@ -4,7 +4,7 @@ Implements section 4.2 of the dissertation with numpy on the enumerated joint pl
 the Monte Carlo fluent expectation (eq. 4.1), the Boltzmann policy (eq. 4.2), the closed-form
 gradient of the feedback log-likelihood (eq. 4.4) with projected gradient ascent, the
 cooperative level-2 update (eq. 4.5-4.6) and proposal generation by expected belief change
-(section 4.2.2.3). The same quantities are declared in numpyro in ``models.scout``; the tests
+(section 4.2.2.3). The same quantities are declared in numpyro in ``howwhy.models.scout``; the tests
 check this closed form against ``jax.grad`` of that model's log density.
 """
 
@@ -15,8 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-
-from models.scout import BETA_1, PROBABILITY_FLOOR
+from howwhy.models.scout import BETA_1, PROBABILITY_FLOOR
 
 
 @dataclass(frozen=True)

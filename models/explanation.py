@@ -6,7 +6,7 @@ cost (its length in words). The commander's mental utility v of explanations is 
 Markov chain: transition K(a^E_{t-1}, o_t) = p(v_t | v_{t-1}, a^E_{t-1}, o_t), emission
 F(a^E) = p(ss | v_t, a^E) over a satisfaction score ss in 1..5. ``explanation_hmm`` declares
 it in numpyro with the discrete state enumerated (funsor), for fitting and as the reference
-for the hand-written forward filter in ``inference.hmm``.
+for the hand-written forward filter in ``howwhy.inference.hmm``.
 """
 
 from __future__ import annotations

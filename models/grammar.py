@@ -446,7 +446,7 @@ class Grammar:
     def posterior_model(self, corpus, alpha: float, concentration: float = 1.0):
         """The numpyro model of eq. 2.4 for this structure and ``corpus`` (no arguments).
 
-        ``inference.mcmc.run_nuts(grammar.posterior_model(X, alpha))`` samples the Or-node
+        ``howwhy.inference.mcmc.run_nuts(grammar.posterior_model(X, alpha))`` samples the Or-node
         branch probabilities; see :func:`grammar_posterior_model`.
         """
         counts = branch_counts(self, corpus)

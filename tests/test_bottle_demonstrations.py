@@ -4,10 +4,9 @@ import json
 
 import numpy as np
 import pytest
-
-from sims.bottle import demonstrations as demo
-from sims.bottle.openbottle import load_sentences
-from studies.cli import main
+from howwhy.sims.bottle import demonstrations as demo
+from howwhy.sims.bottle.openbottle import load_sentences
+from howwhy.studies.cli.main import main
 
 
 def test_corpus_sentences_are_assigned_29_23_12_by_lock():
@@ -94,7 +93,7 @@ def test_bad_options_exit_2_with_the_option_named(argv, message, capsys):
 
 
 def test_study_rejects_weights_that_are_not_a_robot_model(tmp_path, capsys):
-    from models.haptic import HapticConfig, HapticModel
+    from howwhy.models.haptic import HapticConfig, HapticModel
 
     HapticModel(HapticConfig(actions=2, action_names=("a", "b"))).save(tmp_path / "two.pt")
     (tmp_path / "junk.pt").write_text("junk")
@@ -104,7 +103,7 @@ def test_study_rejects_weights_that_are_not_a_robot_model(tmp_path, capsys):
 
 
 def test_force_traces_for_figure_2_5():
-    from studies.bottle_robot import force_figure, force_traces
+    from howwhy.studies.bottle.robot import force_figure, force_traces
 
     traces = force_traces("2", ["approach", "grasp", "push"], seed=0)
     human, robot = traces["human"], traces["robot"]

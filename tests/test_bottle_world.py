@@ -2,11 +2,10 @@
 
 import numpy as np
 import pytest
+from howwhy.sims.bottle.bottles import BOTTLES, BottleSpec, bottle_urdf, get_bottle
+from howwhy.sims.bottle.world import ACTIONS, BottleWorld, Variation
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from sims.bottle.bottles import BOTTLES, BottleSpec, bottle_urdf, get_bottle
-from sims.bottle.world import ACTIONS, BottleWorld, Variation
 
 OPENS = {
     "none": "approach grasp twist pull",

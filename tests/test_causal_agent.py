@@ -5,8 +5,7 @@ import itertools
 import networkx as nx
 import numpy as np
 import pytest
-
-from inference.causal_agent import (
+from howwhy.inference.causal_agent import (
     CausalAgent,
     atomic_graph,
     canonical_form,
@@ -16,7 +15,7 @@ from inference.causal_agent import (
     schema_graph,
     schema_space,
 )  # fmt: skip
-from sims.openlock.protocol import condition_rooms, run_rooms
+from howwhy.sims.openlock.protocol import condition_rooms, run_rooms
 
 
 def test_canonical_form_agrees_with_networkx_isomorphism():

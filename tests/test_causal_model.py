@@ -2,10 +2,9 @@
 
 import numpy as np
 import pytest
-
-from inference import diagnostics
-from inference.mcmc import run_nuts
-from models import causal
+from howwhy.inference import diagnostics
+from howwhy.inference.mcmc import run_nuts
+from howwhy.models import causal
 
 
 def test_nuts_agrees_with_the_conjugate_bottom_up_posterior():

@@ -7,9 +7,8 @@ import sys
 from dataclasses import dataclass
 
 import pytest
-
-from studies import cli
-from studies.registry import all_studies
+from howwhy.studies.cli import main as cli
+from howwhy.studies.run.registry import all_studies
 
 
 @dataclass
@@ -83,7 +82,7 @@ def test_list_shows_registered_studies():
 
 
 def test_package_data_is_found_from_another_directory(tmp_path):
-    code = "from sims.bottle.openbottle import load_sentences; print(len(load_sentences()))"
+    code = "from howwhy.sims.bottle.openbottle import load_sentences; print(len(load_sentences()))"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     result = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env

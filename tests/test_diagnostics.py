@@ -2,10 +2,9 @@ import jax.numpy as jnp
 import numpy as np
 import numpyro
 import numpyro.distributions as dist
-
-from inference import diagnostics
-from inference.mcmc import run_nuts
-from models.sentence_frequencies import exact_posterior, sentence_frequency_model
+from howwhy.inference import diagnostics
+from howwhy.inference.mcmc import run_nuts
+from howwhy.models.sentence_frequencies import exact_posterior, sentence_frequency_model
 
 
 def normal_mean_model(y):

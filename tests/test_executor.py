@@ -2,11 +2,10 @@ import importlib.util
 import sys
 
 import pytest
-
-from studies.commands.reproduce import reproduce
-from studies.executor import LocalExecutor, make_executor
-from studies.registry import Study
-from studies.runfolder import RunOptions
+from howwhy.studies.run.driver import run_studies
+from howwhy.studies.run.executor import LocalExecutor, make_executor
+from howwhy.studies.run.folder import RunOptions
+from howwhy.studies.run.registry import Study
 
 
 def cube(x):
@@ -41,7 +40,7 @@ def test_tiny_study_through_local_ray(tmp_path):
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")
     try:
         options = RunOptions(scale="quick", seed=0, out=tmp_path, executor="ray")
-        reproduce(options, [Study("cubes", "Cubes", "tests", cube_study)], quiet=True)
+        run_studies(options, [Study("cubes", "Cubes", "tests", cube_study)], quiet=True)
     finally:
         ray.shutdown()
     assert (tmp_path / "cubes" / "results.json").read_text().count('"sum": 9') == 1

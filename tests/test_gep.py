@@ -6,21 +6,20 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from test_grammar_helpers import FIGURE_2_8, finite_grammars, language
-
-from inference.earley import EarleyParser
-from inference.gep import (
+from howwhy.inference.earley import EarleyParser
+from howwhy.inference.gep import (
     GeneralizedEarleyParser,
     OnlinePlanner,
     ProbabilityMatrixError,
     log_linear_scan,
     log_max_scan,
 )
-from inference.prefix_tree import format_probability
-from models.grammar import END, Grammar, load_bottle_grammar
-from studies.cli import main
+from howwhy.inference.prefix_tree import format_probability
+from howwhy.models.grammar import END, Grammar, load_bottle_grammar
+from howwhy.studies.cli.main import main
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from test_grammar_helpers import FIGURE_2_8, finite_grammars, language
 
 LABELS = ("grasp", "push", "pinch", "twist", "pull")
 

@@ -4,10 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from test_grammar_helpers import FIGURE_2_8, finite_grammars, language
-
-from models.grammar import (
+from howwhy.models.grammar import (
     END,
     Grammar,
     GrammarError,
@@ -17,7 +14,9 @@ from models.grammar import (
     load_bottle_grammar,
     map_grammar,
 )
-from sims.bottle.openbottle import load_sentences
+from howwhy.sims.bottle.openbottle import load_sentences
+from hypothesis import given, settings
+from test_grammar_helpers import FIGURE_2_8, finite_grammars, language
 
 
 def test_reads_the_figure_grammar():
@@ -141,8 +140,8 @@ def test_exact_branch_posterior_and_map():
 
 
 def test_nuts_agrees_with_the_conjugate_posterior():
-    from inference.diagnostics import summary_table
-    from inference.mcmc import run_nuts
+    from howwhy.inference.diagnostics import summary_table
+    from howwhy.inference.mcmc import run_nuts
 
     g = Grammar.from_string(FIGURE_2_8)
     corpus = ["grasp push twist pull"] * 7 + ["grasp pinch twist pull"] * 3
@@ -159,7 +158,7 @@ def test_nuts_agrees_with_the_conjugate_posterior():
 
 
 def test_shipped_bottle_grammar_is_the_induced_one():
-    from inference.induction import induce_grammar, sentence_list_grammar
+    from howwhy.inference.induction import induce_grammar, sentence_list_grammar
 
     corpus = load_sentences()
     shipped = load_bottle_grammar()

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 from collections import defaultdict
 
+from howwhy.models.grammar import Grammar
 from hypothesis import strategies as st
-
-from models.grammar import Grammar
 
 FIGURE_2_8 = """
 S -> 'grasp' X [1.0]

@@ -3,9 +3,7 @@
 import numpy as np
 import pytest
 import torch
-from torch import nn
-
-from models.haptic import (
+from howwhy.models.haptic import (
     ActionPredictor,
     Autoencoder,
     EmbodimentMapping,
@@ -14,6 +12,7 @@ from models.haptic import (
     HapticModel,
     train_haptic_model,
 )
+from torch import nn
 
 
 def linear_shapes(module):
@@ -130,7 +129,7 @@ def test_bad_training_data_is_named():
 
 
 def test_training_on_the_real_openbottle_data_beats_the_majority_baseline():
-    from studies.bottle_robot import evaluate_real_haptic
+    from howwhy.studies.bottle.robot import evaluate_real_haptic
 
     result = evaluate_real_haptic(seed=0, epochs=15, learning_rate=1e-3)
     total = result["human_train"] + result["human_test"]

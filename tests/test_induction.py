@@ -1,19 +1,18 @@
-"""inference.induction: greedy And-Or fragment pursuit (eq. 2.4) and `howwhy grammar`."""
+"""howwhy.inference.induction: greedy And-Or fragment pursuit (eq. 2.4) and `howwhy grammar`."""
 
 import json
 
 import pytest
-
-from inference.induction import (
+from howwhy.inference.induction import (
     CorpusError,
     induce_grammar,
     leave_one_out,
     read_corpus,
     sentence_list_grammar,
 )
-from models.grammar import Grammar
-from sims.bottle.openbottle import DATA_DIR, load_sentences
-from studies.cli import main
+from howwhy.models.grammar import Grammar
+from howwhy.sims.bottle.openbottle import DATA_DIR, load_sentences
+from howwhy.studies.cli.main import main
 
 TOY = ["go a x b c d"] * 3 + ["go a y b c d"] * 2 + ["stop a x b c d"] * 2 + ["stop a y b c d"]
 
@@ -128,7 +127,7 @@ def test_cli_induce_prefix_render(tmp_path, capsys):
 
 
 def test_reference_java_grammar_is_sized_with_the_same_measure():
-    from studies.grammar_induction import reference_grammar
+    from howwhy.studies.bottle.grammar_induction import reference_grammar
 
     grammar, counts = reference_grammar()
     assert counts == {"and_nodes": 17, "or_nodes": 33, "or_nodes_with_branches": 7}

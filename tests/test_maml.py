@@ -3,16 +3,15 @@
 import numpy as np
 import pytest
 import torch
-from torch import nn
-from torch.func import functional_call
-
-from inference.rl.maml import (
+from howwhy.inference.rl.maml import (
     MAML,
     conjugate_gradient,
     episode_batch,
     policy_gradient_loss,
     sample_actions,
 )
+from torch import nn
+from torch.func import functional_call
 
 
 class Scalar(nn.Module):

@@ -1,7 +1,6 @@
 import numpy as np
 import pytest
-
-from sims.bottle import openbottle as ob
+from howwhy.sims.bottle import openbottle as ob
 
 
 def test_sentences_match_the_corpus_description():

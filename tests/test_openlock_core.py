@@ -3,16 +3,15 @@
 import itertools
 
 import gymnasium
+import howwhy.sims.openlock  # noqa: F401  (registers howwhy/OpenLock-v1)
 import numpy as np
 import pytest
+from howwhy.sims.openlock import ROOMS, OpenLockCore, OpenLockEnv, compile_room
+from howwhy.sims.openlock.batched import BatchedOpenLock, OpenLockVectorEnv
+from howwhy.sims.openlock.core import PUSH_DOOR
+from howwhy.sims.openlock.rewards import RewardValues, reward_table
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-import sims.openlock  # noqa: F401  (registers howwhy/OpenLock-v1)
-from sims.openlock import ROOMS, OpenLockCore, OpenLockEnv, compile_room
-from sims.openlock.batched import BatchedOpenLock, OpenLockVectorEnv
-from sims.openlock.core import PUSH_DOOR
-from sims.openlock.rewards import RewardValues, reward_table
 
 THREE = range(1, 7)
 FOUR = range(7, 12)
@@ -62,7 +61,7 @@ def test_inactive_levers_never_move_and_pulling_is_never_needed(schema, room):
 
 
 def test_other_schemas_are_one_definition_away():
-    from sims.openlock import Node, Room, Schema
+    from howwhy.sims.openlock import Node, Room, Schema
 
     assert compile_room("CH3", 1).solutions == ((0, 4, 2, 14),)
     room = Room("five", ("l0", "l1", "l2", "l3", "l4", None, None))

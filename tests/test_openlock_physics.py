@@ -4,10 +4,9 @@ import json
 
 import numpy as np
 import pytest
-
-from sims.openlock import OpenLockEnv, compile_room
-from sims.openlock.physics import PhysicsWorld
-from sims.openlock.render import render_rgb
+from howwhy.sims.openlock import OpenLockEnv, compile_room
+from howwhy.sims.openlock.physics import PhysicsWorld
+from howwhy.sims.openlock.render import render_rgb
 
 CASES = [(s, r) for s in ("CC3", "CE3") for r in range(1, 7)] + [
     (s, r) for s in ("CC4", "CE4") for r in range(7, 12)
@@ -79,7 +78,7 @@ def test_rgb_render_shows_levers_and_lock_indicator():
 
 
 def test_play_command_logs_every_action(tmp_path, monkeypatch, capsys):
-    from studies.cli import main
+    from howwhy.studies.cli.main import main
 
     log = tmp_path / "play.jsonl"
     moves = iter(["0", "2", "14", "20", "0", "4", "14"])

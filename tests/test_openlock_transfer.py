@@ -3,9 +3,8 @@
 import json
 
 import numpy as np
-
-from sims.openlock.protocol import CONDITIONS, condition_rooms
-from studies.cli import main
+from howwhy.sims.openlock.protocol import CONDITIONS, condition_rooms
+from howwhy.studies.cli.main import main
 
 
 def test_condition_rooms_follow_the_human_protocol():

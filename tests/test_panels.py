@@ -1,8 +1,7 @@
 import numpy as np
 import pytest
+from howwhy.studies.bottle import panels as ep
 from matplotlib.colors import to_rgb
-
-from studies import explanation_panels as ep
 
 
 @pytest.mark.parametrize(

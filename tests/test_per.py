@@ -4,11 +4,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from howwhy.inference.rl.per import PrioritizedDQN, PrioritizedReplayBuffer
+from howwhy.inference.rl.sumtree import SumTree
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from inference.rl.per import PrioritizedDQN, PrioritizedReplayBuffer
-from inference.rl.sumtree import SumTree
 
 
 @settings(max_examples=30, deadline=None)
@@ -175,7 +174,7 @@ def test_partial_buffers_sample_only_stored_transitions_with_weights_at_most_one
 
 
 def test_exponential_epsilon_follows_table_3_2():
-    from inference.rl.exploration import exponential_epsilon
+    from howwhy.inference.rl.exploration import exponential_epsilon
 
     assert exponential_epsilon(0, 0.9, 0.05, 50) == pytest.approx(0.9)
     assert exponential_epsilon(50, 0.9, 0.05, 50) == pytest.approx(0.05 + 0.85 / np.e)

@@ -5,11 +5,8 @@ import json
 import numpy as np
 import pytest
 import torch
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
-from inference.earley import EarleyParser
-from inference.planners import (
+from howwhy.inference.earley import EarleyParser
+from howwhy.inference.planners import (
     END,
     GEPPlanner,
     HapticPlanner,
@@ -19,10 +16,12 @@ from inference.planners import (
     make_planner,
     stimulus_chooser,
 )
-from models.grammar import load_bottle_grammar
-from models.haptic import HapticConfig, HapticModel
-from sims.bottle.world import ACTIONS
-from studies import bottle_robot as br
+from howwhy.models.grammar import load_bottle_grammar
+from howwhy.models.haptic import HapticConfig, HapticModel
+from howwhy.sims.bottle.world import ACTIONS
+from howwhy.studies.bottle import robot as br
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 REST = np.array([0.11, 0.0, 0.0, 0.0])
 
@@ -189,7 +188,7 @@ def test_trends_are_checked_from_rates():
 
 
 def test_bottle_robot_study_is_registered_as_simulated():
-    from studies.registry import select_studies
+    from howwhy.studies.run.registry import select_studies
 
     (found,) = select_studies(["bottle-robot"])
     assert found.synthetic and found.chapter == "chapter 2"
@@ -197,7 +196,7 @@ def test_bottle_robot_study_is_registered_as_simulated():
 
 @pytest.mark.slow
 def test_quick_reproduce_of_the_robot_study(tmp_path):
-    from studies.cli import main
+    from howwhy.studies.cli.main import main
 
     out = tmp_path / "run"
     assert main(["reproduce", "--only", "bottle-robot", "--out", str(out), "--quiet"]) == 0

@@ -6,11 +6,10 @@ import json
 import gymnasium as gym
 import numpy as np
 import pytest
-
-from studies.commands import UsageError
-from studies.commands import rl as rl_command
-from studies.openlock_rl import MATRICES, Matrix, assess, final_table, smooth
-from studies.rl_protocol import (
+from howwhy.studies.cli import UsageError
+from howwhy.studies.cli import rl as rl_command
+from howwhy.studies.openlock.rl import MATRICES, Matrix, assess, final_table, smooth
+from howwhy.studies.openlock.rl_protocol import (
     ALGORITHMS,
     PHASES,
     REWARDS,
@@ -148,8 +147,7 @@ def test_learners_leave_no_sb3_log_folders(tmp_path, monkeypatch):
 def test_l2_decays_the_value_network_only(algo):
     """Table 3.2's L2 as in the reference agents: on the value network, not on the policy."""
     import torch
-
-    from inference.rl.agents import Hyperparameters, make_agent, value_parameters
+    from howwhy.inference.rl.agents import Hyperparameters, make_agent, value_parameters
 
     model = make_agent(algo, ToyRoom("CC4", 7, 5, "U"), seed=0, h=Hyperparameters(hidden=(8,)))
     value_ids = {id(p) for p in value_parameters(model.policy)}
@@ -166,7 +164,7 @@ def test_l2_decays_the_value_network_only(algo):
 
 
 def test_dqn_l2_decays_the_q_network():
-    from inference.rl.agents import Hyperparameters, make_agent
+    from howwhy.inference.rl.agents import Hyperparameters, make_agent
 
     model = make_agent("dqn", ToyRoom("CC4", 7, 5, "U"), seed=0, h=Hyperparameters(l2=0.004))
     assert [g["weight_decay"] for g in model.policy.optimizer.param_groups] == [0.008]
@@ -184,7 +182,7 @@ def test_ppo_learns_the_toy_rooms():
 
 
 def test_real_openlock_env_runs_through_the_protocol():
-    pytest.importorskip("sims.openlock")
+    pytest.importorskip("howwhy.sims.openlock")
     config = ProtocolConfig(
         algo="ppo",
         schema="CC4",
@@ -273,8 +271,10 @@ def _cli(argv):
 
 
 def test_rl_run_json_prints_the_contract_keys(capsys, monkeypatch):
-    monkeypatch.setattr("studies.rl_protocol.openlock_env", toy_factory)
-    monkeypatch.setattr("studies.rl_protocol.run_protocol.__defaults__", (toy_factory, None))
+    monkeypatch.setattr("howwhy.studies.openlock.rl_protocol.openlock_env", toy_factory)
+    monkeypatch.setattr(
+        "howwhy.studies.openlock.rl_protocol.run_protocol.__defaults__", (toy_factory, None)
+    )
     assert _cli(["run", "--algo", "a2c", "--scale", "quick", "--iterations", "2",
                  "--attempt-limit", "5", "--json"]) == 0  # fmt: skip
     printed = json.loads(capsys.readouterr().out)
@@ -283,7 +283,9 @@ def test_rl_run_json_prints_the_contract_keys(capsys, monkeypatch):
 
 
 def test_rl_sweep_resumes_from_finished_units(tmp_path, monkeypatch):
-    monkeypatch.setattr("studies.rl_protocol.run_protocol.__defaults__", (toy_factory, None))
+    monkeypatch.setattr(
+        "howwhy.studies.openlock.rl_protocol.run_protocol.__defaults__", (toy_factory, None)
+    )
     out = tmp_path / "sweep"
     argv = ["sweep", "--iterations", "1", "--attempt-limit", "3", "--algos", "a2c",
             "--schemas", "CC4", "--workers", "1", "--quiet"]  # fmt: skip
@@ -306,7 +308,7 @@ def test_rl_sweep_resumes_from_finished_units(tmp_path, monkeypatch):
 
 
 def test_howwhy_rl_bad_input_is_one_line_and_exit_2(capsys, tmp_path):
-    from studies.cli import main
+    from howwhy.studies.cli.main import main
 
     assert main(["rl", "sweep", "--algos", "ppo,sac", "--out", str(tmp_path / "x")]) == 2
     error = capsys.readouterr().err.strip()

@@ -1,11 +1,10 @@
 import json
 
 import pytest
-
-from studies import registry
-from studies.commands.reproduce import reproduce
-from studies.executor import LocalExecutor
-from studies.runfolder import RunOptions, StudyContext
+from howwhy.studies.run import registry
+from howwhy.studies.run.driver import run_studies
+from howwhy.studies.run.executor import LocalExecutor
+from howwhy.studies.run.folder import RunOptions, StudyContext
 
 CALLS = []
 
@@ -31,7 +30,7 @@ def toy(monkeypatch):
 
 def test_run_writes_folder_and_report(tmp_path, toy):
     options = RunOptions(scale="quick", seed=3, out=tmp_path, workers=1)
-    assert reproduce(options, [toy], quiet=True) == 0
+    assert set(run_studies(options, [toy], quiet=True)) == {"toy"}
     config = json.loads((tmp_path / "config.json").read_text())
     assert config["options"]["seed"] == 3 and config["packages"]["numpy"]
     results = json.loads((tmp_path / "toy" / "results.json").read_text())
@@ -49,9 +48,9 @@ def test_resume_skips_finished_units_and_studies(tmp_path, toy, monkeypatch):
     # a unit left by an interrupted run: its stored value must be used, not recomputed
     (tmp_path / "toy" / "units" / "unit3.json").write_text('{"x": 3, "square": 100}')
     options = RunOptions(scale="quick", seed=0, out=tmp_path, workers=1, resume=True)
-    reproduce(options, [toy], quiet=True)
+    run_studies(options, [toy], quiet=True)
     assert json.loads((tmp_path / "toy" / "results.json").read_text())["total"] == 105
-    reproduce(options, [toy], quiet=True)
+    run_studies(options, [toy], quiet=True)
     assert CALLS == ["toy"]  # the finished study was not run again
 
 

@@ -2,14 +2,13 @@
 
 import numpy as np
 import pytest
+from howwhy.sims.scout import GameConfig, execute_round, joint_plans, new_game, plan_fluents
+from howwhy.sims.scout.forecast import sample_world
+from howwhy.sims.scout.paths import check_subgoals
+from howwhy.sims.scout.render import ascii_map
+from howwhy.sims.scout.world import DEVICE, OBSTACLE, RESOURCE, generate_map, neighbours, reachable
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from sims.scout import GameConfig, execute_round, joint_plans, new_game, plan_fluents
-from sims.scout.forecast import sample_world
-from sims.scout.paths import check_subgoals
-from sims.scout.render import ascii_map
-from sims.scout.world import DEVICE, OBSTACLE, RESOURCE, generate_map, neighbours, reachable
 
 CONFIG = GameConfig()
 

@@ -5,10 +5,9 @@ import json
 
 import numpy as np
 import pytest
-
-from studies.cli import main
-from studies.scout_analysis import analyze, behavior_accuracy, l2_at_deciles, split_games
-from studies.scout_game import ROUND_KEYS
+from howwhy.studies.cli.main import main
+from howwhy.studies.scout.analysis import analyze, behavior_accuracy, l2_at_deciles, split_games
+from howwhy.studies.scout.game import ROUND_KEYS
 
 
 def record(participant, group, round_, theta_bar, theta_star=(0.25, 0.25, 0.25, 0.25), **extra):
@@ -119,7 +118,7 @@ def test_analysis_t_tests_compare_groups_per_decile():
 
 
 def test_synthetic_games_are_deterministic_and_labelled():
-    from studies.scout_alignment import simulate_participant
+    from howwhy.studies.scout.alignment import simulate_participant
 
     first = simulate_participant("ritualized", 3, 11)
     assert first == simulate_participant("ritualized", 3, 11)
@@ -129,7 +128,7 @@ def test_synthetic_games_are_deterministic_and_labelled():
 
 
 def test_the_cooperative_teacher_plays_a_game():
-    from studies.scout_alignment import simulate_participant
+    from howwhy.studies.scout.alignment import simulate_participant
 
     records = simulate_participant("explanation", 1, 5, kind="cooperative")
     assert records[-1]["done"]
@@ -137,7 +136,7 @@ def test_the_cooperative_teacher_plays_a_game():
 
 
 def test_logged_forecasts_give_the_inputs_of_the_theta_posterior():
-    from studies.scout_alignment import simulate_participant, value_posterior_inputs
+    from howwhy.studies.scout.alignment import simulate_participant, value_posterior_inputs
 
     game = simulate_participant("explanation", 0, 2, include_forecast=True)
     fbars, plans, proposals, feedbacks = value_posterior_inputs(game)

@@ -3,9 +3,8 @@ import json
 
 import numpy as np
 import pytest
+from howwhy.studies.bottle import stimuli
 from PIL import Image
-
-from studies import stimuli
 
 OPENS = "approach grasp push twist unpush pull".split()  # opens bottle 2 (push-twist)
 FORGETS_PUSH = "approach grasp twist pull".split()  # the lock holds the cap
@@ -111,9 +110,9 @@ def test_bad_bottle_and_planner_are_named():
 
 @pytest.mark.slow
 def test_explanation_panels_study_runs(tmp_path):
-    from studies.executor import make_executor
-    from studies.registry import _STUDIES
-    from studies.runfolder import RunOptions, run_study
+    from howwhy.studies.run.executor import make_executor
+    from howwhy.studies.run.folder import RunOptions, run_study
+    from howwhy.studies.run.registry import _STUDIES
 
     options = RunOptions(scale="quick", seed=0, out=tmp_path)
     executor = make_executor("local", 1, None)

@@ -4,11 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from numpyro.infer.util import log_density
-
-from inference.tom import (
+from howwhy.inference.tom import (
     ToMConfig,
     all_feedbacks,
     belief_update,
@@ -18,8 +14,11 @@ from inference.tom import (
     monte_carlo_fluents,
     project_to_simplex,
 )
-from models.scout import feedback_log_likelihood, value_model
-from sims.scout import joint_plans
+from howwhy.models.scout import feedback_log_likelihood, value_model
+from howwhy.sims.scout import joint_plans
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpyro.infer.util import log_density
 
 jax.config.update("jax_enable_x64", True)
 PLANS = joint_plans(3)
@@ -146,7 +145,7 @@ def test_bad_feedback_names_the_scout():
 
 
 def test_nuts_posterior_over_theta_concentrates_near_the_truth():
-    from inference.mcmc import run_nuts
+    from howwhy.inference.mcmc import run_nuts
 
     rng = np.random.default_rng(9)
     truth = np.array([0.1, 0.6, 0.1, 0.2])

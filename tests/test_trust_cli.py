@@ -7,7 +7,9 @@ HEADER = "participant_id,group,trust_rating,question,chosen_action,correct_actio
 
 def howwhy(*args):
     return subprocess.run(
-        [sys.executable, "-m", "studies.cli", "bottle", *args], capture_output=True, text=True
+        [sys.executable, "-m", "howwhy.studies.cli.main", "bottle", *args],
+        capture_output=True,
+        text=True,
     )
 
 

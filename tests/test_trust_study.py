@@ -3,12 +3,11 @@ import math
 
 import numpy as np
 import pytest
+from howwhy.studies.bottle import synthetic_participants as sp
+from howwhy.studies.bottle import trust_study as ts
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
-
-from studies import synthetic_participants as sp
-from studies import trust_study as ts
 
 HEADER = "participant_id,group,trust_rating,question,chosen_action,correct_action\n"
 
@@ -200,9 +199,9 @@ def test_undefined_statistics_are_null_not_nan():
 
 
 def test_registered_study_runs_and_labels_everything(tmp_path):
-    from studies.executor import make_executor
-    from studies.registry import _STUDIES
-    from studies.runfolder import RunOptions, run_study
+    from howwhy.studies.run.executor import make_executor
+    from howwhy.studies.run.folder import RunOptions, run_study
+    from howwhy.studies.run.registry import _STUDIES
 
     options = RunOptions(scale="quick", seed=0, out=tmp_path)
     executor = make_executor("local", 1, None)

@@ -10,7 +10,7 @@ rewards its 320 Adam steps per batch are then driven by the decay term; see the 
 TRPO (``n_steps``) and as the replay minibatch for DQN; PPO splits its batch into SB3's default
 minibatches of 64 for 10 epochs.
 DQN / DQN-PE: replay 10000, epsilon 0.9 -> 0.05 exponentially with interval 50 (see
-`inference.rl.exploration`). TRPO: max KL 0.01, damping 0.01.
+`howwhy.inference.rl.exploration`). TRPO: max KL 0.01, damping 0.01.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from typing import Any
 import torch
 from torch import nn
 
-ALGORITHMS = ("dqn", "dqn-per", "a2c", "trpo", "ppo")  # MAML: inference.rl.maml
+ALGORITHMS = ("dqn", "dqn-per", "a2c", "trpo", "ppo")  # MAML: howwhy.inference.rl.maml
 
 
 @dataclass(frozen=True)
@@ -98,8 +98,8 @@ def make_agent(algo: str, env, seed: int, h: Hyperparameters = Hyperparameters()
 def _build(algo: str, env, seed: int, h: Hyperparameters):
     common = {"learning_rate": h.learning_rate, "gamma": h.gamma, "seed": seed, "verbose": 0}
     if algo in ("dqn", "dqn-per"):
-        from inference.rl.exploration import EpsilonDQN
-        from inference.rl.per import PrioritizedDQN
+        from howwhy.inference.rl.exploration import EpsilonDQN
+        from howwhy.inference.rl.per import PrioritizedDQN
 
         cls = PrioritizedDQN if algo == "dqn-per" else EpsilonDQN
         return cls(

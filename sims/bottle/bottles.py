@@ -5,7 +5,7 @@ has to work, not a flag:
 
 - ``press`` (prismatic, down): the cap sits on a spring; pushing it down compresses the spring.
 - ``twist`` (revolute, about the bottle axis): unscrewing the cap. Lugs under the cap engage the
-  bottle's teeth; :mod:`sims.bottle.world` holds this joint with ``lock_torque`` while they are
+  bottle's teeth; :mod:`.world` holds this joint with ``lock_torque`` while they are
   engaged, which is how a real child-safe cap resists (the fingers slip instead of turning it).
 - ``lift`` (prismatic, up): held by the thread until the cap has turned ``unscrew_angle``; then
   the cap can be pulled off. Success = the lift joint rises past ``off_height``.

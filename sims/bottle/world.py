@@ -27,10 +27,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-
-from sims.bottle import gripper as g
-from sims.bottle.bottles import BottleSpec, bottle_urdf, get_bottle
-from sims.bottle.openbottle import ACTIONS  # the corpus's 10 action symbols
+from howwhy.sims.bottle import gripper as g
+from howwhy.sims.bottle.bottles import BottleSpec, bottle_urdf, get_bottle
+from howwhy.sims.bottle.openbottle import ACTIONS  # the corpus's 10 action symbols
 
 
 @contextmanager

@@ -5,20 +5,19 @@ Importing the package registers ``gymnasium.make("howwhy/OpenLock-v1", ...)`` an
 """
 
 import gymnasium
-
-from sims.openlock.core import NUM_ACTIONS, OBS_SIZE, PUSH_DOOR, OpenLockCore, compile_room
-from sims.openlock.env import OpenLockEnv
-from sims.openlock.rewards import STRATEGIES, RewardValues
-from sims.openlock.rooms import FOUR_LEVER_ROOMS, POSITIONS, ROOMS, THREE_LEVER_ROOMS, Room
-from sims.openlock.schemas import SCHEMAS, Node, Schema
+from howwhy.sims.openlock.core import NUM_ACTIONS, OBS_SIZE, PUSH_DOOR, OpenLockCore, compile_room
+from howwhy.sims.openlock.env import OpenLockEnv
+from howwhy.sims.openlock.rewards import STRATEGIES, RewardValues
+from howwhy.sims.openlock.rooms import FOUR_LEVER_ROOMS, POSITIONS, ROOMS, THREE_LEVER_ROOMS, Room
+from howwhy.sims.openlock.schemas import SCHEMAS, Node, Schema
 
 ENV_ID = "howwhy/OpenLock-v1"
 
 if ENV_ID not in gymnasium.registry:
     gymnasium.register(
         id=ENV_ID,
-        entry_point="sims.openlock.env:OpenLockEnv",
-        vector_entry_point="sims.openlock.batched:OpenLockVectorEnv",
+        entry_point="howwhy.sims.openlock.env:OpenLockEnv",
+        vector_entry_point="howwhy.sims.openlock.batched:OpenLockVectorEnv",
     )
 
 __all__ = [

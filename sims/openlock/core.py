@@ -19,9 +19,8 @@ from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
-
-from sims.openlock.rooms import NUM_POSITIONS, POSITIONS, Room, get_room
-from sims.openlock.schemas import DOOR, Schema, get_schema
+from howwhy.sims.openlock.rooms import NUM_POSITIONS, POSITIONS, Room, get_room
+from howwhy.sims.openlock.schemas import DOOR, Schema, get_schema
 
 NUM_ACTIONS = 2 * NUM_POSITIONS + 1  # 15
 PUSH_DOOR = 2 * NUM_POSITIONS  # 14

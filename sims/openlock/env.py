@@ -16,9 +16,8 @@ from dataclasses import fields
 
 import gymnasium
 from gymnasium import spaces
-
-from sims.openlock.core import NUM_ACTIONS, OBS_SIZE, OpenLockCore, action_name, check_action
-from sims.openlock.rewards import RewardValues, check_strategy, flag_index, reward_table
+from howwhy.sims.openlock.core import NUM_ACTIONS, OBS_SIZE, OpenLockCore, action_name, check_action
+from howwhy.sims.openlock.rewards import RewardValues, check_strategy, flag_index, reward_table
 
 RESET_OPTIONS = ("schema", "room", "physics", "attempt_limit", "reward_strategy", "new_trial")
 
@@ -70,7 +69,7 @@ class OpenLockEnv(gymnasium.Env):
     def world(self):
         """The pymunk world of the current room (built on first use)."""
         if self._world is None or self._world.tables is not self.core.tables:
-            from sims.openlock.physics import PhysicsWorld
+            from howwhy.sims.openlock.physics import PhysicsWorld
 
             self._world = PhysicsWorld(self.core.tables)
         return self._world
@@ -164,14 +163,14 @@ class OpenLockEnv(gymnasium.Env):
         if self.render_mode is None:
             return None
         if self.render_mode == "ansi":
-            from sims.openlock.render import describe_state
+            from howwhy.sims.openlock.render import describe_state
 
             return describe_state(self.core.tables, self.core.state)
-        from sims.openlock.render import render_rgb
+        from howwhy.sims.openlock.render import render_rgb
 
         if self.physics:
             return render_rgb(self.core.tables, self.world.scene())
-        from sims.openlock.physics import resting_scene
+        from howwhy.sims.openlock.physics import resting_scene
 
         return render_rgb(self.core.tables, resting_scene(self.core.tables, self.core.state))
 

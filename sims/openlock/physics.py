@@ -20,9 +20,8 @@ import math
 
 import numpy as np
 import pymunk
-
-from sims.openlock.core import NUM_POSITIONS, OPEN_BIT, PUSH_DOOR, RoomTables
-from sims.openlock.rooms import DOOR_LENGTH, DOOR_POSE, LEVER_POSES
+from howwhy.sims.openlock.core import NUM_POSITIONS, OPEN_BIT, PUSH_DOOR, RoomTables
+from howwhy.sims.openlock.rooms import DOOR_LENGTH, DOOR_POSE, LEVER_POSES
 
 LINK_LENGTH = 5.0
 INITIAL_JOINTS = (math.pi, math.pi / 2, math.pi / 2, 0.0, math.pi / 2)

@@ -18,10 +18,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from sims.openlock.core import action_name
-from sims.openlock.env import OpenLockEnv
-from sims.openlock.rooms import FOUR_LEVER_ROOMS, THREE_LEVER_ROOMS
+from howwhy.sims.openlock.core import action_name
+from howwhy.sims.openlock.env import OpenLockEnv
+from howwhy.sims.openlock.rooms import FOUR_LEVER_ROOMS, THREE_LEVER_ROOMS
 
 HUMAN_TRANSFER_ROOM = 7  # the 4-lever room the human protocol transferred to (spec, "Rooms")
 CONDITIONS = ("CC4", "CE4", "CC3-CC4", "CC3-CE4", "CE3-CC4", "CE3-CE4")

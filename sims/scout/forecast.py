@@ -12,9 +12,8 @@ import itertools
 from collections import deque
 
 import numpy as np
-
-from sims.scout.paths import geometry, rollout
-from sims.scout.world import (
+from howwhy.sims.scout.paths import geometry, rollout
+from howwhy.sims.scout.world import (
     DEVICE,
     FREE,
     OBSTACLE,

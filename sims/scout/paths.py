@@ -12,8 +12,7 @@ from collections import deque
 from functools import lru_cache
 
 import numpy as np
-
-from sims.scout.world import (
+from howwhy.sims.scout.world import (
     DEVICE,
     OBSTACLE,
     RESOURCE,

@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-
-from sims.scout.world import DEVICE, OBSTACLE, RESOURCE, UNKNOWN, GameState
+from howwhy.sims.scout.world import DEVICE, OBSTACLE, RESOURCE, UNKNOWN, GameState
 
 SYMBOLS = {UNKNOWN: "?", 0: ".", OBSTACLE: "#", DEVICE: "!", RESOURCE: "$"}
 LEGEND = (

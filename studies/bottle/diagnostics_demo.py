@@ -1,0 +1,75 @@
+"""Diagnostics demo: NUTS vs the exact conjugate posterior on the real OpenBottle corpus."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+from howwhy.studies.run.registry import study
+
+
+@study(
+    "diagnostics-demo",
+    title="Sentence frequencies of the 65 real OpenBottle demonstrations: NUTS vs exact posterior",
+    chapter="toolkit",
+)
+def diagnostics_demo(ctx):
+    import matplotlib.pyplot as plt
+    from howwhy.inference import diagnostics
+    from howwhy.inference.mcmc import run_nuts
+    from howwhy.models.sentence_frequencies import exact_posterior, sentence_frequency_model
+    from howwhy.sims.bottle.openbottle import load_sentences
+
+    corpus = Counter(" ".join(s) for s in load_sentences())
+    sentences, counts = zip(*corpus.most_common(), strict=True)
+    counts = np.asarray(counts)
+    samples = 1000 if ctx.quick else 4000
+    with ctx.bar(1, "NUTS") as advance:
+        _, idata = run_nuts(
+            sentence_frequency_model, counts, seed=ctx.seed_for("nuts"), num_warmup=samples,
+            num_samples=samples, num_chains=2,
+        )  # fmt: skip
+        advance()
+    summary = diagnostics.summary_table(idata, path=ctx.folder / "nuts_summary.csv")
+    exact_mean, exact_sd = exact_posterior(counts)
+    rows = []
+    for k, sentence in enumerate(sentences):
+        row = summary.loc[f"pi[{k}]"]
+        rows.append({
+            "sentence": sentence, "count": int(counts[k]),
+            "exact_mean": round(float(exact_mean[k]), 4), "nuts_mean": round(float(row["mean"]), 4),
+            "exact_sd": round(float(exact_sd[k]), 4), "nuts_sd": round(float(row["sd"]), 4),
+            "r_hat": round(float(row["r_hat"]), 4), "ess_bulk": int(row["ess_bulk"]),
+        })  # fmt: skip
+    gap = max(abs(r["exact_mean"] - r["nuts_mean"]) for r in rows)
+    check = diagnostics.check_convergence(idata)
+    ctx.table(
+        "posterior_vs_exact",
+        rows,
+        f"{len(rows)} distinct sentences; NUTS and conjugate means differ by at most {gap:.4f}",
+    )
+    ctx.attach(
+        "table", "nuts_summary.csv",
+        f"arviz summary: max R-hat {check.max_rhat:.3f}, min bulk ESS {check.min_ess_bulk:.0f}"
+        + ("" if check.ok else f"; problems: {'; '.join(check.problems)}"),
+    )  # fmt: skip
+    ctx.figure("trace", diagnostics.plot_trace(idata), "Trace of pi per chain: chains overlap")
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    x = np.arange(len(rows))
+    ax.bar(x - 0.2, exact_mean, 0.4, yerr=exact_sd, label="exact (conjugate)")
+    ax.bar(x + 0.2, [r["nuts_mean"] for r in rows], 0.4, yerr=[r["nuts_sd"] for r in rows],
+           label="NUTS")  # fmt: skip
+    ax.set(xlabel="distinct sentence (by frequency)", ylabel="posterior of pi", xticks=x)
+    ax.legend()
+    fig.tight_layout()
+    ctx.figure("posterior_means", fig, "Posterior mean ± sd of each sentence's frequency")
+    ctx.netcdf("posterior", idata, "NUTS posterior over pi (arviz InferenceData)")
+    return {
+        "headline": f"max |NUTS - exact| mean gap {gap:.4f}, max R-hat {check.max_rhat:.3f}",
+        "distinct_sentences": len(rows),
+        "max_mean_gap": gap,
+        "max_rhat": check.max_rhat,
+        "min_ess_bulk": check.min_ess_bulk,
+        "converged": check.ok,
+    }

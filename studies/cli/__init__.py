@@ -1,0 +1,94 @@
+"""The `howwhy` command: argument parsing and printing only, one module per subcommand.
+
+``main.py`` builds the parser. A subcommand module defines ``HELP`` (one line),
+``configure(parser)`` (adds its options; imports stay light so that `howwhy --help` is fast) and
+``run(args) -> int`` (the exit code). A subcommand that produces results adds the shared run
+options (``add_run_options``) and runs its registered study through ``run_study_command``: the
+same run-folder path as `howwhy reproduce`.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+
+class UsageError(Exception):
+    """A bad option or input file: `howwhy` prints it on one line and exits 2."""
+
+
+def add_run_options(parser, default_scale: str | None = "quick") -> None:
+    """--scale, --out, --resume, --seed, --executor, --workers, --address, --quiet."""
+    from howwhy.studies.run.executor import EXECUTOR_KINDS
+    from howwhy.studies.run.registry import SCALES
+
+    parser.add_argument(
+        "--scale",
+        choices=SCALES,
+        default=default_scale,
+        help="quick: minutes on 2 cores; paper: the dissertation's protocol"
+        + (f" (default {default_scale})" if default_scale else " (default: quick, or as resumed)"),
+    )
+    parser.add_argument(
+        "--out", metavar="DIR", type=Path, help="run folder to create (default: runs/<date>-<time>)"
+    )
+    parser.add_argument(
+        "--resume",
+        metavar="DIR",
+        type=Path,
+        help="continue the run in DIR, skipping finished studies and units",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    parser.add_argument(
+        "--executor",
+        choices=EXECUTOR_KINDS,
+        default="local",
+        help="where independent units run: local process pool (default) or ray",
+    )
+    parser.add_argument(
+        "--workers", type=int, default=None, help="local worker processes (default: one per core)"
+    )
+    parser.add_argument("--address", help="Ray cluster address (with --executor ray)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def run_options(args, study_options: dict[str, Any] | None = None, prefix: str = ""):
+    """``RunOptions`` from the shared run options of ``add_run_options``."""
+    from howwhy.studies.run.folder import RunOptions
+
+    if args.resume and args.out and args.resume != args.out:
+        raise UsageError("give either --out or --resume, not both")
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers must be at least 1, got {args.workers}")
+    if args.seed < 0:
+        raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")
+    folder = args.resume or args.out or Path("runs") / time.strftime(f"{prefix}%Y%m%d-%H%M%S")
+    scale = args.scale
+    if scale is None:  # a resumed run keeps its scale unless told otherwise
+        config = folder / "config.json"
+        scale = json.loads(config.read_text())["options"]["scale"] if config.exists() else "quick"
+    return RunOptions(
+        scale=scale,
+        seed=args.seed,
+        out=folder,
+        only=getattr(args, "only_names", None),
+        executor=args.executor,
+        workers=args.workers,
+        address=args.address,
+        resume=args.resume is not None,
+        study_options=study_options or {},
+    )
+
+
+def run_study_command(options, studies, quiet: bool = False) -> dict:
+    """Run ``studies`` (registered Study objects) into the run folder of ``options``."""
+    from howwhy.studies.run.driver import prepare_folder, run_studies
+    from howwhy.studies.run.folder import RunError
+
+    try:
+        prepare_folder(options)
+        return run_studies(options, studies, quiet=quiet)
+    except RunError as error:
+        raise UsageError(str(error)) from None

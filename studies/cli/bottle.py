@@ -1,0 +1,407 @@
+"""`howwhy bottle`: chapter 2's bottle-opening robot, its explanations and the trust study."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from howwhy.studies.cli import UsageError
+
+HELP = "chapter 2: the pybullet bottle-opening robot, its explanations, the trust study"
+DESCRIPTION = HELP + "\n\nEach subcommand has its own --help."
+
+
+# --- stimuli: familiarisation videos with each group's panel, prediction clips ----------------
+
+
+def configure_stimuli(parser):
+    parser.add_argument("--bottle", default="2", help="bottle to film (1-7; default 2)")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder to write")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the robot runs (default 0)")
+    parser.add_argument(
+        "--planner",
+        choices=("auto", "symbolic", "haptic", "gep"),
+        default="auto",
+        help="planner whose executions are filmed; auto (default): gep when a trained haptic "
+        "model exists (`howwhy bottle train`), else symbolic",
+    )
+    parser.add_argument(
+        "--format",
+        choices=("gif", "frames"),
+        default="gif",
+        help="animated GIF per video (default) or a folder of PNG frames per video",
+    )
+    parser.add_argument(
+        "--every",
+        type=int,
+        default=8,
+        metavar="N",
+        help="keep one video frame per N physics frames (240 Hz; default 8 = 30 fps)",
+    )
+    parser.add_argument(
+        "--max-tries",
+        type=int,
+        default=40,
+        metavar="N",
+        help="robot runs to try while looking for one success and one failure (default 40)",
+    )
+    parser.add_argument(
+        "--max-force",
+        type=float,
+        metavar="NEWTONS",
+        help="force shown pure red on the palm (default: the largest force magnitude while the "
+        "robot replays the 64 demonstration sentences in the simulator)",
+    )
+
+
+def run_stimuli(args) -> int:
+    from howwhy.studies.bottle import stimuli
+
+    if args.every < 1:
+        raise UsageError(f"--every must be at least 1, got {args.every}")
+    if args.max_tries < 2:
+        raise UsageError(f"--max-tries must be at least 2, got {args.max_tries}")
+    if args.max_force is not None and not args.max_force > 0:
+        raise UsageError(f"--max-force must be positive, got {args.max_force}")
+    try:
+        written = stimuli.make_stimuli(
+            bottle=args.bottle, out=args.out, seed=args.seed, planner=args.planner,
+            video_format=args.format, every=args.every, max_tries=args.max_tries,
+            max_force=args.max_force,
+        )  # fmt: skip
+    except stimuli.StimulusError as error:
+        raise UsageError(str(error)) from None
+    runs = written["executions"]
+    for line in written["planners_that_fell_short"]:
+        print(f"not filmed: {line}")
+    print(
+        f"stimuli for bottle {args.bottle} ({written['planner']} planner; runs: success seed "
+        f"{runs['success']['seed']}, failure seed {runs['failure']['seed']}, prediction seed "
+        f"{runs['prediction']['seed']}) in {args.out}; files listed in {written['manifest']}"
+    )
+    return 0
+
+
+# --- analyze: the trust study's statistics from participant responses -------------------------
+
+
+def configure_analyze(parser):
+    parser.add_argument(
+        "responses",
+        nargs="?",
+        type=Path,
+        help="participant-response CSV"
+        " (format: README, or `pydoc howwhy.studies.bottle.trust_study`)",
+    )
+    parser.add_argument("--out", type=Path, metavar="DIR", help="write tables and figure 2.15 here")
+    parser.add_argument("--json", action="store_true", help="print the analysis as JSON")
+    parser.add_argument(
+        "--synthetic",
+        type=int,
+        metavar="N",
+        help="instead of a CSV, analyse N synthetic participants per group (labelled synthetic)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of --synthetic (default 0)")
+    parser.add_argument(
+        "--questions",
+        type=Path,
+        metavar="CSV",
+        help="the stimuli's prediction/questions.csv: check every row's question and "
+        "correct_action against the clips shown (with --synthetic: answer these questions)",
+    )
+
+
+def run_analyze(args) -> int:
+    from howwhy.studies.bottle import trust_study
+
+    if (args.responses is None) == (args.synthetic is None):
+        raise UsageError("give a responses CSV or --synthetic N (one of them)")
+    if args.synthetic is not None:
+        from howwhy.studies.bottle import synthetic_participants
+
+        if args.synthetic < 2:
+            raise UsageError(f"--synthetic needs at least 2 per group, got {args.synthetic}")
+        try:
+            answers = trust_study.load_answers(args.questions) if args.questions else None
+        except trust_study.ResponseFormatError as error:
+            raise UsageError(str(error)) from None
+        questions = sorted(answers.items()) if answers else None
+        text = synthetic_participants.synthetic_csv(args.seed, args.synthetic, questions=questions)
+        responses = trust_study.parse_responses(text, "responses_synthetic.csv", answers)
+    else:
+        try:
+            answers = trust_study.load_answers(args.questions) if args.questions else None
+            responses = trust_study.load_responses(args.responses, answers)
+        except trust_study.ResponseFormatError as error:
+            raise UsageError(str(error)) from None
+    try:
+        if args.out and args.synthetic is not None:
+            from howwhy.studies.run import atomic
+
+            atomic.write_text(args.out / "responses_synthetic.csv", text)
+        if args.out:
+            analysis = trust_study.write_analysis(responses, args.out)
+        else:
+            analysis = trust_study.analyze(responses)
+    except OSError as error:
+        raise UsageError(f"--out {args.out}: cannot write ({error.strerror})") from None
+    if args.json:
+        json.dump(analysis, sys.stdout, indent=2, allow_nan=False)
+        print()
+    else:
+        print(trust_study.headline(analysis))
+        if args.out:
+            print(f"tables and figure 2.15 in {args.out}")
+    return 0
+
+
+# --- train: the embodied haptic model on real and on simulated data --------------------------
+
+
+def _positive(value: int, option: str) -> int:
+    if value < 1:
+        raise UsageError(f"{option} must be at least 1, got {value}")
+    return value
+
+
+def configure_train(parser):
+    parser.add_argument(
+        "--epochs", type=int, default=150, help="training epochs (default 150, table 2.4)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    parser.add_argument(
+        "--glove-size",
+        type=int,
+        default=80,
+        metavar="N",
+        help="size of the simulated glove vector (26 force + N-26 pose; default 80)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        metavar="PATH",
+        help="where to save the simulated-data model's weights (default: the user cache, "
+        "$HOWWHY_HAPTIC_WEIGHTS or ~/.cache/howwhy/haptic-sim.pt, which `bottle study` reads)",
+    )
+    parser.add_argument(
+        "--demonstrations",
+        default="29,23,12",
+        metavar="N1,N2,N3",
+        help="simulated demonstrations for bottles 1, 2, 3 (default 29,23,12)",
+    )
+    parser.add_argument("--skip-real", action="store_true", help="do not train on the real data")
+    parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
+
+
+def run_train(args) -> int:
+    from howwhy.inference.planners import default_haptic_weights
+    from howwhy.studies.bottle import robot as bottle_robot
+
+    _positive(args.epochs, "--epochs")
+    if args.glove_size <= 26:
+        raise UsageError(f"--glove-size must exceed the 26 force sensors, got {args.glove_size}")
+    try:
+        counts = [int(n) for n in args.demonstrations.split(",")]
+    except ValueError:
+        counts = []
+    if len(counts) != 3 or min(counts) < 1:
+        raise UsageError(
+            f"--demonstrations {args.demonstrations!r}: give three positive counts N1,N2,N3"
+        )
+    out = args.out or default_haptic_weights()
+    report = {}
+    if not args.skip_real:
+        report["real"] = bottle_robot.evaluate_real_haptic(seed=args.seed, epochs=args.epochs)
+    model, history, info = bottle_robot.train_simulated_haptic(
+        seed=args.seed, epochs=args.epochs, glove_size=args.glove_size,
+        counts=dict(zip("123", counts, strict=True)),
+    )  # fmt: skip
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        model.save(out)
+    except OSError as error:
+        raise UsageError(f"--out {out}: cannot write ({error.strerror})") from None
+    report["simulated"] = {**info, "weights": str(out)}
+    if args.json:
+        json.dump(report, sys.stdout, indent=2, allow_nan=False)
+        print()
+        return 0
+    if "real" in report:
+        real = report["real"]
+        base = real["baselines"]
+        print(
+            "real OpenBottle data: held-out next-action accuracy "
+            f"{real['next_action_accuracy']:.3f} (majority {base['majority_class']:.3f},"
+            f" current-action only {base['current_action_only']:.3f}); held-out "
+            f"Baxter run {real['robot_next_action_accuracy']:.3f} (current-action only "
+            f"{real['robot_baselines']['current_action_only']:.3f}); reconstruction error "
+            f"{real['reconstruction_error']:.2f} vs {real['reconstruction_error_train_mean']:.2f}"
+            " for the training mean"
+        )
+    print(
+        f"SIMULATED demonstrations: {info['demonstrations']} demonstrations, "
+        f"{info['robot_executions']} robot replays; training next-action accuracy "
+        f"{info['train_next_action_accuracy']:.3f}; weights in {out}"
+    )
+    return 0
+
+
+# --- study: every bottle x planner, success rates, chi-square (section 2.4.1) ---------------
+
+
+def _names(text: str, known, option: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in names if n not in known]
+    if unknown or not names:
+        raise UsageError(f"{option}: {', '.join(unknown) or 'empty'} not in {', '.join(known)}")
+    return list(dict.fromkeys(names))
+
+
+def _check_robot_weights(weights: Path) -> None:
+    """The robot's planners need a model over the world's 10 actions (not the 13 glove labels
+    of a real-data model)."""
+    from howwhy.models.haptic import HapticModel
+    from howwhy.sims.bottle.world import ACTIONS
+
+    try:
+        names = HapticModel.load(weights).config.action_names
+    except ValueError as error:
+        raise UsageError(f"--weights: {error}") from None
+    if set(names) != set(ACTIONS):
+        raise UsageError(
+            f"--weights {weights}: the model predicts {', '.join(names) or 'unnamed actions'}, "
+            f"not the robot's actions ({', '.join(ACTIONS)})"
+        )
+
+
+def configure_study(parser):
+    parser.add_argument(
+        "--runs", type=int, default=31, help="runs per bottle and planner (default 31)"
+    )
+    parser.add_argument(
+        "--bottles", default="1,2,3,4,5", help="comma-separated bottles 1-7 (default 1,2,3,4,5)"
+    )
+    parser.add_argument(
+        "--planners", default="symbolic,haptic,gep", help="comma-separated planners (default all)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    parser.add_argument(
+        "--weights",
+        type=Path,
+        metavar="PATH",
+        help="haptic model weights (default: the `bottle train` cache; trained there if absent)",
+    )
+    parser.add_argument(
+        "--epochs", type=int, default=150, help="epochs if the haptic model must be trained"
+    )
+    parser.add_argument(
+        "--max-actions", type=int, default=20, metavar="N", help="action limit per run (20)"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=None, help="worker processes (default: one per core)"
+    )
+    parser.add_argument(
+        "--out", type=Path, metavar="DIR", help="write every run (actions, forces, outcome) here"
+    )
+    parser.add_argument("--json", action="store_true", help="print success rates and chi2 as JSON")
+
+
+def run_study(args) -> int:
+    from howwhy.inference.planners import PLANNER_NAMES, default_haptic_weights
+    from howwhy.sims.bottle.bottles import BOTTLES
+    from howwhy.studies.bottle import robot as bottle_robot
+    from howwhy.studies.run import atomic
+    from howwhy.studies.run.executor import LocalExecutor
+
+    _positive(args.runs, "--runs")
+    _positive(args.max_actions, "--max-actions")
+    bottles = _names(args.bottles, tuple(BOTTLES), "--bottles")
+    planners = _names(args.planners, PLANNER_NAMES, "--planners")
+    weights = args.weights or default_haptic_weights()
+    if args.weights and not weights.exists():
+        raise UsageError(f"--weights {weights}: no such file")
+    if not weights.exists() and set(planners) - {"symbolic"}:
+        print(f"training the haptic model ({args.epochs} epochs) into {weights}", file=sys.stderr)
+        model, _, _ = bottle_robot.train_simulated_haptic(seed=args.seed, epochs=args.epochs)
+        weights.parent.mkdir(parents=True, exist_ok=True)
+        model.save(weights)
+    if set(planners) - {"symbolic"}:
+        _check_robot_weights(weights)
+    try:
+        executor = LocalExecutor(args.workers)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+
+    def run_units(fn, arguments):
+        keys = list(arguments)
+        results = {}
+        for index, result in executor.run(fn, (arguments[k] for k in keys)):
+            results[keys[index]] = result
+            if args.out:
+                atomic.write_json(args.out / "runs" / f"{keys[index]}.json", result)
+        return {k: results[k] for k in keys}
+
+    try:
+        episodes = bottle_robot.run_matrix(
+            bottles, planners, args.runs, args.seed, str(weights), run_units, args.max_actions
+        )
+    except ValueError as error:
+        raise UsageError(f"--weights {weights}: {error}") from None
+    finally:
+        executor.close()
+    rates = bottle_robot.success_rates(episodes)
+    tests = bottle_robot.chi_square_tests(episodes, [b for b in bottles if b in "12345"])
+    payload = {"data": "simulated", "runs": args.runs, "success": rates, "chi2": tests}
+    if args.out:
+        atomic.write_json(args.out / "summary.json", payload)
+    if args.json:
+        json.dump(payload, sys.stdout, indent=2, allow_nan=False)
+        print()
+        return 0
+    print(f"SIMULATED success rates over {args.runs} runs:")
+    print("planner   " + "".join(f"bottle {b:>3}" for b in bottles))
+    for planner in planners:
+        print(f"{planner:9s} " + "".join(f"{rates[planner][b]:10.2f}" for b in bottles))
+    for name, test in tests.items():
+        print(f"{name}: chi2({test['dof']}) = {test['chi2']:.3f}, p = {test['p']:.4g}")
+    return 0
+
+
+# name -> (one-line help, configure(parser), run(args)); one entry per `howwhy bottle` subcommand.
+SUBCOMMANDS = {
+    "train": (
+        "train the embodied haptic model (tables 2.1-2.4) on the real OpenBottle data and on "
+        "simulated demonstrations",
+        configure_train,
+        run_train,
+    ),
+    "study": (
+        "robot study: every bottle x planner (symbolic, haptic, GEP), success rates, chi-square",
+        configure_study,
+        run_study,
+    ),
+    "stimuli": (
+        "render the trust study's stimuli: success/failure videos with each group's panel, "
+        "prediction clips",
+        configure_stimuli,
+        run_stimuli,
+    ),
+    "analyze": (
+        "trust-study statistics (ANOVA, t-tests, 95%% CIs, figure 2.15) from participant responses",
+        configure_analyze,
+        run_analyze,
+    ),
+}
+
+
+def configure(parser):
+    subparsers = parser.add_subparsers(dest="bottle_command", required=True, metavar="SUBCOMMAND")
+    for name, (summary, configure_one, run_one) in SUBCOMMANDS.items():
+        sub = subparsers.add_parser(name, help=summary, description=summary.replace("%%", "%"))
+        configure_one(sub)
+        sub.set_defaults(bottle_run=run_one)
+
+
+def run(args) -> int:
+    return args.bottle_run(args)

@@ -1,0 +1,164 @@
+"""`howwhy grammar`: induce a T-AOG from a corpus, query prefix probabilities, render grammars."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+from howwhy.studies.cli import UsageError
+
+HELP = "And-Or grammars: induce from a corpus, prefix probabilities, render"
+DESCRIPTION = (
+    HELP + "\n\nsubcommands:"
+    "\n  induce  greedy And-Or fragment pursuit (eq. 2.4) from one sentence per line"
+    "\n  prefix  Earley-Stolcke prefix / sentence probability and next-symbol law of a prefix"
+    "\n  render  draw a grammar as an And-Or graph PNG (figure 2.6)"
+    "\n\nGrammars use NLTK's PCFG text format; without --grammar the shipped OpenBottle grammar"
+    "\n(induced from the 65 real demonstrations) is used."
+)
+
+
+def configure(parser):
+    commands = parser.add_subparsers(dest="grammar_command", required=True, metavar="SUBCOMMAND")
+    induce = commands.add_parser(
+        "induce", help="induce a grammar from a corpus (one sentence per line)",
+        description="Greedy And-Or fragment pursuit maximising exp(-alpha |G|) prod p(x|G) "
+        "(eq. 2.4). Prints |G| and the log posterior before (sentence-list grammar) and after.",
+    )  # fmt: skip
+    induce.add_argument("--corpus", type=Path, required=True, metavar="FILE",
+                        help="one sentence per line, actions separated by spaces")  # fmt: skip
+    induce.add_argument("--alpha", type=float, default=1.0,
+                        help="size penalty per unit of description length (default 1)")  # fmt: skip
+    induce.add_argument("--out", type=Path, metavar="G.pcfg", help="write the grammar here")
+    induce.add_argument("--png", type=Path, metavar="G.png", help="also render it (figure 2.6)")
+    induce.add_argument("--json", action="store_true", help="print a JSON summary")
+    prefix = commands.add_parser(
+        "prefix", help="prefix probability, sentence probability and next-symbol distribution",
+        description="Earley-Stolcke: p(prefix...|G), p(prefix|G) and p(next|prefix, G) over the "
+        "terminals and <end>.",
+    )  # fmt: skip
+    prefix.add_argument("--grammar", type=Path, metavar="G.pcfg",
+                        help="grammar file (default: the shipped OpenBottle grammar)")  # fmt: skip
+    prefix.add_argument("--sentence", required=True, metavar="WORDS",
+                        help='space-separated prefix ("grasp push"; "" for empty)')  # fmt: skip
+    prefix.add_argument("--json", action="store_true", help="print JSON")
+    render = commands.add_parser("render", help="draw a grammar as an And-Or graph PNG")
+    render.add_argument("--grammar", type=Path, metavar="G.pcfg",
+                        help="grammar file (default: the shipped OpenBottle grammar)")  # fmt: skip
+    render.add_argument("--out", type=Path, required=True, metavar="G.png")
+    render.add_argument("--highlight", metavar="WORDS",
+                        help="draw this sentence's most probable parse graph in red")  # fmt: skip
+
+
+def load_grammar(path: Path | None):
+    """The grammar in ``path`` (or the shipped bottle grammar); bad files are UsageErrors."""
+    from howwhy.models.grammar import Grammar, GrammarError, load_bottle_grammar
+
+    try:
+        return load_bottle_grammar() if path is None else Grammar.from_file(path)
+    except GrammarError as error:
+        raise UsageError(f"--grammar: {error}") from None
+
+
+def _save(fig, path: Path) -> None:
+    import matplotlib.pyplot as plt
+    from howwhy.studies.run.atomic import write_atomically
+
+    try:
+        write_atomically(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
+    except OSError as error:
+        raise UsageError(f"{path}: cannot write ({error.strerror})") from None
+    finally:
+        plt.close(fig)
+
+
+def _induce(args) -> int:
+    from howwhy.inference.induction import CorpusError, induce_grammar, read_corpus
+
+    if not (math.isfinite(args.alpha) and args.alpha >= 0):
+        raise UsageError(f"--alpha must be a non-negative number, got {args.alpha}")
+    try:
+        corpus = read_corpus(args.corpus)
+    except CorpusError as error:
+        raise UsageError(f"--corpus: {error}") from None
+    result = induce_grammar(corpus, args.alpha, source=str(args.out or "<induced>"))
+    summary = result.summary(corpus)
+    if args.out:
+        from howwhy.studies.run.atomic import write_text
+
+        write_text(args.out, result.grammar.to_string())
+    if args.png:
+        fig = result.grammar.figure(title=f"induced from {args.corpus.name} (alpha {args.alpha})")
+        _save(fig, args.png)
+    if args.json:
+        payload = {
+            "sentences": len(corpus),
+            "alpha": args.alpha,
+            **summary,
+            "steps": [vars(s) for s in result.steps],
+        }
+        print(json.dumps(payload, indent=2))
+        return 0
+    print(f"corpus: {len(corpus)} sentences ({len(set(corpus))} distinct); alpha {args.alpha:g}")
+    for name in ("initial", "induced"):
+        row = summary[name]
+        label = (
+            "before (sentence list)"
+            if name == "initial"
+            else f"after {len(result.steps)} fragments"
+        )
+        print(f"{label:26s} |G| = {row['size']:g}  log p(X|G) = {row['log_likelihood']:.3f}"
+              f"  log posterior = {row['log_posterior']:.3f}"
+              f"  ({row['and_nodes']} And-nodes, {row['or_nodes']} Or-nodes)")  # fmt: skip
+    if args.out:
+        print(f"grammar written to {args.out}")
+    if not args.out and not args.png:
+        sys.stdout.write(result.grammar.to_string())
+    return 0
+
+
+def _prefix(args) -> int:
+    from howwhy.inference.earley import EarleyParser
+
+    grammar = load_grammar(args.grammar)
+    parser = EarleyParser(grammar)
+    words = args.sentence.split()
+    try:
+        prefix_probability = parser.prefix_probability(words)
+    except ValueError as error:
+        raise UsageError(f"--sentence: {error}") from None
+    sentence_probability = parser.sentence_probability(words)
+    law = parser.next_symbol_distribution(words) if prefix_probability > 0 else None
+    if args.json:
+        print(json.dumps({"prefix_probability": prefix_probability,
+                          "sentence_probability": sentence_probability, "next": law}))  # fmt: skip
+        return 0
+    print(f"prefix probability   p({args.sentence or 'ε'} ... | G) = {prefix_probability:.6g}")
+    print(f"sentence probability p({args.sentence or 'ε'} | G) = {sentence_probability:.6g}")
+    if law is None:
+        print("next: undefined (the prefix is ungrammatical)")
+    else:
+        for name, p in sorted(law.items(), key=lambda kv: -kv[1]):
+            if p > 0:
+                print(f"  next {name:12s} {p:.6g}")
+    return 0
+
+
+def _render(args) -> int:
+    from howwhy.models.grammar import GrammarError
+
+    grammar = load_grammar(args.grammar)
+    highlight = args.highlight.split() if args.highlight else None
+    try:
+        fig = grammar.figure(title=str(args.grammar or "OpenBottle grammar"), highlight=highlight)
+    except GrammarError as error:
+        raise UsageError(f"--highlight: {error}") from None
+    _save(fig, args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def run(args) -> int:
+    return {"induce": _induce, "prefix": _prefix, "render": _render}[args.grammar_command](args)

@@ -1,0 +1,94 @@
+"""The `howwhy` command line: `howwhy reproduce` and one subcommand per system."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+import warnings
+
+from howwhy.studies.cli import UsageError
+
+# name -> what it will do; each is implemented by studies/commands/<name>.py once built.
+SUBCOMMANDS = {
+    "reproduce": "run every registered study and write a run folder with an HTML report",
+    "gep": "generalized Earley parser: parse a grammar against per-frame label probabilities",
+    "grammar": "And-Or grammars: induce from a corpus, prefix probabilities, render",
+    "bottle": "chapter 2: the pybullet bottle-opening robot, its explanations, the trust study",
+    "openlock": "chapter 3: the OpenLock escape room and the causal theory induction learner",
+    "rl": "chapter 3: model-free RL baselines on OpenLock (DQN, DQN-PER, A2C, TRPO, PPO, MAML)",
+    "scout": "chapter 4: the robot scout game, value alignment and explanations",
+}
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage error is a single line on stderr (exit status 2)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _command_module(name: str):
+    module_name = f"howwhy.studies.cli.{name}"
+    try:
+        return importlib.import_module(module_name)
+    except ModuleNotFoundError as error:
+        if error.name == module_name:
+            return None
+        raise
+
+
+def _not_built(name: str):
+    def run(args) -> int:
+        print(f"howwhy {name}: not built yet ({SUBCOMMANDS[name]})", file=sys.stderr)
+        return 2
+
+    return run
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = OneLineParser(
+        prog="howwhy",
+        description="howwhy: causal learning and explanation"
+        " (Edmonds 2021, 'Learning How and Why'). Each subcommand has its own --help.",
+    )
+    subparsers = parser.add_subparsers(
+        dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser
+    )
+    for name, summary in SUBCOMMANDS.items():
+        module = _command_module(name)
+        if module is None:
+            sub = subparsers.add_parser(name, help=f"{summary} (not built yet)")
+            sub.set_defaults(run=_not_built(name))
+            continue
+        sub = subparsers.add_parser(
+            name,
+            help=module.HELP,
+            description=getattr(module, "DESCRIPTION", module.HELP),
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        module.configure(sub)
+        sub.set_defaults(run=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    # arviz 0.23 announces its 1.0 refactor on import; the toolkit pins the 0.x API.
+    warnings.filterwarnings("ignore", category=FutureWarning, module="arviz")
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except UsageError as error:
+        print(f"howwhy {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # `howwhy ... | head`: the reader left; not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except KeyboardInterrupt:
+        print(f"howwhy {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

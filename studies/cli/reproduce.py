@@ -1,0 +1,40 @@
+"""`howwhy reproduce`: run every registered study into a run folder with report.html."""
+
+from __future__ import annotations
+
+from howwhy.studies.cli import UsageError, add_run_options, run_options, run_study_command
+
+HELP = "run every registered study (or --only some) and write a run folder with report.html"
+DESCRIPTION = (
+    HELP
+    + "\n\nThe run folder holds config.json, one subfolder per study (results.json, CSV tables,"
+    "\nPNG figures, arviz NetCDF posteriors) and report.html. Finished units are written"
+    "\natomically; `--resume DIR` continues an interrupted run without redoing them."
+)
+
+
+def configure(parser):
+    add_run_options(parser)
+    parser.add_argument(
+        "--only",
+        metavar="NAMES",
+        help="comma-separated study names to run (default: all; see --list)",
+    )
+    parser.add_argument("--list", action="store_true", help="list the registered studies and exit")
+
+
+def run(args) -> int:
+    from howwhy.studies.run.registry import all_studies, select_studies
+
+    if args.list:
+        for name, study in all_studies().items():
+            tag = " [synthetic data]" if study.synthetic else ""
+            print(f"{name:32s} {study.chapter}: {study.title}{tag}")
+        return 0
+    args.only_names = [n.strip() for n in args.only.split(",") if n.strip()] if args.only else None
+    try:
+        studies = select_studies(args.only_names)
+    except ValueError as error:
+        raise UsageError(f"--only: {error}") from None
+    run_study_command(run_options(args), studies, quiet=args.quiet)
+    return 0

@@ -1,0 +1,291 @@
+"""Study: model-free RL baselines on OpenLock (section 3.3.3-3.4.2, tables 3.1-3.2, figure 3.6).
+
+Runs the algorithm x reward x schema x phase matrix through the executor (one unit per cell,
+resumable), then writes the per-iteration curves, a table of final performance and transfer
+gap, a figure like 3.6 and a reading against the dissertation's claims. The data are simulated
+agents in the simulated OpenLock room.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from howwhy.studies.openlock.rl_protocol import ALGORITHMS, PHASES, REWARDS, TARGET_SCHEMAS
+from howwhy.studies.run.registry import study
+
+
+@dataclass(frozen=True)
+class Matrix:
+    """Which cells to run and at what protocol size."""
+
+    algos: tuple[str, ...]
+    rewards: tuple[str, ...]
+    schemas: tuple[str, ...] = TARGET_SCHEMAS
+    phases: tuple[str, ...] = PHASES
+    iterations: int = 200
+    attempt_limit: int = 700
+    hyperparameters: dict = field(default_factory=dict)
+
+    def cells(self) -> list[tuple[str, str, str, str]]:
+        cells = []
+        for algo in self.algos:
+            # the dissertation ran MAML with reward U only (section 3.4.2)
+            rewards = ("U",) if algo == "maml" and "U" in self.rewards else self.rewards
+            for reward in rewards:
+                for schema in self.schemas:
+                    for phase in self.phases:
+                        cells.append((algo, reward, schema, phase))
+        return cells
+
+    def as_dict(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in vars(self).items()}
+
+
+# Quick: 2 algorithms x reward U x CC4/CE4 x baseline/transfer, 4 iterations, 80 attempts per
+# room and 256-step batches: about a minute on 2 cores, far too short for learning to show.
+QUICK_HYPERPARAMETERS = {"batch_size": 256, "learning_starts": 256, "replay_size": 5000}
+MATRICES = {
+    "quick": Matrix(
+        ("ppo", "a2c"),
+        ("U",),
+        iterations=4,
+        attempt_limit=80,
+        hyperparameters=QUICK_HYPERPARAMETERS,
+    ),  # fmt: skip
+    "paper": Matrix(ALGORITHMS, REWARDS),
+}
+
+
+def cell_key(algo: str, reward: str, schema: str, phase: str) -> str:
+    return f"{algo}_{reward}_{schema}_{phase}"
+
+
+def run_cell(config: dict) -> dict:
+    """Executor unit: one protocol run (module-level so that it pickles)."""
+    import torch
+    from howwhy.studies.openlock.rl_protocol import ProtocolConfig, run_protocol
+
+    torch.set_num_threads(1)
+    return run_protocol(ProtocolConfig(**config))
+
+
+def smooth(curve, window: int) -> np.ndarray:
+    """Trailing moving average; like figure 3.6 it drops the last ``window - 1`` points."""
+    curve = np.asarray(curve, dtype=float)
+    window = max(1, min(window, len(curve)))
+    return np.convolve(curve, np.ones(window) / window, mode="valid")
+
+
+def run_matrix(ctx, matrix: Matrix) -> dict:
+    """Run every cell of ``matrix`` as a resumable unit and write the study's artifacts."""
+    arguments = {}
+    for algo, reward, schema, phase in matrix.cells():
+        config = {
+            "algo": algo, "reward": reward, "schema": schema, "phase": phase,
+            "iterations": matrix.iterations, "attempt_limit": matrix.attempt_limit,
+            "seed": ctx.seed_for(algo, reward, schema), "hyperparameters": matrix.hyperparameters,
+        }  # fmt: skip
+        arguments[cell_key(algo, reward, schema, phase)] = (config,)
+    results = ctx.units(run_cell, arguments, description="RL protocol runs")
+    write_curves(ctx, results)
+    rows = final_table(results)
+    ctx.table(
+        "final_performance", rows,
+        f"Final attempts per room (mean of the last 10% of {matrix.iterations} iterations, "
+        f"limit {matrix.attempt_limit}) on 4-lever rooms; transfer_gap = transfer - baseline, "
+        "> 0 is negative transfer; *_mean_attempts and mean_gap: the same over all iterations",
+    )  # fmt: skip
+    ctx.figure("attempts_per_iteration", figure_3_6(results, matrix), figure_reading(matrix))
+    findings = assess(rows, matrix)
+    paper = MATRICES["paper"]
+    if matrix.iterations < paper.iterations or matrix.attempt_limit < paper.attempt_limit:
+        findings.insert(0, (
+            f"Scale caveat: {matrix.iterations} iterations x {matrix.attempt_limit} attempts per "
+            f"room, against the dissertation's {paper.iterations} x {paper.attempt_limit}; at this "
+            "size a random policy rarely finds a 4-lever solution, so the claims below are "
+            "tested only at paper scale (`howwhy rl sweep --scale paper`)"
+        ))  # fmt: skip
+    for finding in findings:
+        ctx.note(finding)
+    return {
+        "headline": headline(rows, matrix),
+        "matrix": matrix.as_dict(),
+        "cells": len(results),
+        "final": rows,
+        "findings": findings,
+        "env_steps": int(sum(r["env_steps"] for r in results.values())),
+        "cpu_seconds": round(sum(r["seconds"] for r in results.values()), 1),
+    }
+
+
+def write_curves(ctx, results: dict) -> None:
+    rows = []
+    for key, r in results.items():
+        for i, (a, s, w) in enumerate(
+            zip(r["attempts"], r["solutions_found"], r["reward_per_attempt"], strict=True)
+        ):
+            rows.append({
+                "cell": key, "algo": r["algo"], "reward": r["reward"], "schema": r["schema"],
+                "phase": r["phase"], "iteration": i, "attempts": a, "solutions_found": s,
+                "reward_per_attempt": w,
+            })  # fmt: skip
+    ctx.table("curves", rows, "Per-iteration attempts, solution fraction and reward per attempt")
+
+
+def final_table(results: dict) -> list[dict]:
+    rows = []
+    groups = sorted({(r["algo"], r["reward"], r["schema"]) for r in results.values()})
+    for algo, reward, schema in groups:
+        row = {"algo": algo, "reward": reward, "schema": schema}
+        for phase in PHASES:
+            cell = results.get(cell_key(algo, reward, schema, phase))
+            row[f"{phase}_attempts"] = cell["final_attempts"] if cell else ""
+            row[f"{phase}_solutions"] = cell["final_solutions_found"] if cell else ""
+            # mean over every iteration: how fast it learnt, where the final level cannot tell
+            row[f"{phase}_mean_attempts"] = (
+                round(float(np.mean(cell["attempts"])), 4) if cell else ""
+            )
+        both = row["baseline_attempts"] != "" and row["transfer_attempts"] != ""
+        for name, key in (("transfer_gap", "attempts"), ("mean_gap", "mean_attempts")):
+            gap = row[f"transfer_{key}"] - row[f"baseline_{key}"] if both else ""
+            row[name] = round(gap, 4) if both else ""
+        rows.append(row)
+    return rows
+
+
+def smoothing_window(matrix: Matrix) -> int:
+    """Iterations per moving-average point of the figure (10 at paper scale)."""
+    return max(1, matrix.iterations // 20)
+
+
+def figure_3_6(results: dict, matrix: Matrix):
+    import matplotlib.pyplot as plt
+
+    reward = "U" if "U" in matrix.rewards else matrix.rewards[0]
+    algos = matrix.algos
+    fig, axes = plt.subplots(
+        len(matrix.schemas), len(algos), figsize=(2.6 * len(algos) + 1, 2.4 * len(matrix.schemas)),
+        sharey=True, squeeze=False,
+    )  # fmt: skip
+    window = smoothing_window(matrix)
+    for row, schema in enumerate(matrix.schemas):
+        for col, algo in enumerate(algos):
+            ax = axes[row, col]
+            for phase, colour in zip(PHASES, ("tab:blue", "tab:red"), strict=True):
+                cell = results.get(cell_key(algo, reward, schema, phase))
+                if cell:
+                    ax.plot(smooth(cell["attempts"], window), color=colour, label=phase)
+            ax.axhline(matrix.attempt_limit, color="grey", ls=":", lw=0.8)
+            ax.axhline(4, color="green", ls=":", lw=0.8)  # optimal: N + 1 for 3 solutions
+            ax.set_ylim(0, 1.05 * matrix.attempt_limit)
+            ax.set_title(f"{algo} {schema}", fontsize=9)
+            if row == len(matrix.schemas) - 1:
+                ax.set_xlabel("iteration")
+            if col == 0:
+                ax.set_ylabel("attempts per room")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(f"simulated RL agents, reward {reward} (synthetic data)", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def figure_reading(matrix: Matrix) -> str:
+    window = smoothing_window(matrix)
+    return (
+        f"Like figure 3.6: attempts per 4-lever room, moving average over {window} iterations, "
+        "baseline (from scratch) vs transfer (after 3-lever training), per algorithm and schema; "
+        "dotted: the attempt limit (grey) and the optimal 4 attempts (green)"
+    )
+
+
+def _final(rows, algo, schema, phase, reward="U"):
+    for row in rows:
+        if (row["algo"], row["schema"], row["reward"]) == (algo, schema, reward):
+            value = row[f"{phase}_attempts"]
+            return None if value == "" else value
+    return None
+
+
+def assess(rows: list[dict], matrix: Matrix) -> list[str]:
+    """Each RL claim of section 3.4.2: holds / does not hold, with the numbers seen."""
+    findings = []
+    limit = matrix.attempt_limit
+    for algo in ("ppo", "trpo"):
+        cc4, ce4 = _final(rows, algo, "CC4", "baseline"), _final(rows, algo, "CE4", "baseline")
+        if cc4 is None or ce4 is None:
+            continue
+        ok = cc4 <= 15 and ce4 <= 35  # "about 10 / 25", with some slack for one seed
+        findings.append(
+            f"{algo.upper()} baseline ends at or below about 10 (CC4) / 25 (CE4) attempts: "
+            f"{'holds' if ok else 'does not hold'} (CC4 {cc4:.1f}, CE4 {ce4:.1f}, limit {limit}; "
+            f"CE4/CC4 ratio {ce4 / cc4:.2f}, about 2.5 in the dissertation)"
+        )
+    # MAML is not fine-tuning: it has its own claim below
+    tuned = [r for r in rows if r["transfer_gap"] != "" and r["algo"] != "maml"]
+    gaps = [(r["algo"], r["schema"], r["transfer_gap"]) for r in tuned]
+    if gaps:
+        negative = [g for g in gaps if g[2] > 0]
+        positive = [f"{a} {s} ({g:+.1f})" for a, s, g in gaps if g < 0]
+        slower = sum(r["mean_gap"] > 0 for r in tuned)
+        findings.append(
+            f"Transfer negative in nearly every cell: {len(negative)}/{len(gaps)} cells negative "
+            f"(transfer needs more attempts); positive: {', '.join(positive) or 'none'}"
+            f" (dissertation: only A2C on CC4 positive); over all iterations (mean attempts) "
+            f"{slower}/{len(gaps)} negative"
+        )
+    dqn = [
+        r["baseline_attempts"] for r in rows
+        if r["algo"] in ("dqn", "dqn-per") and r["baseline_attempts"] != ""
+    ]  # fmt: skip
+    if dqn:
+        poor = np.mean(dqn) >= 0.5 * limit
+        findings.append(
+            f"DQN-type agents do poorly: {'holds' if poor else 'does not hold'} "
+            f"(mean final baseline attempts {np.mean(dqn):.1f} of {limit})"
+        )
+    for schema in matrix.schemas:  # section 3.4.2, "Empirical results of MAML"
+        maml = _final(rows, "maml", schema, "transfer")
+        tuned, oracle = (_final(rows, "trpo", schema, phase) for phase in PHASES[::-1])
+        if maml is None or tuned is None or oracle is None:
+            continue
+        findings.append(
+            f"MAML adapts better than fine-tuned TRPO on {schema}: "
+            f"{'holds' if maml < tuned else 'does not hold'} (MAML {maml:.1f} vs TRPO transfer "
+            f"{tuned:.1f}); and stays worse than TRPO trained on the 4-lever rooms: "
+            f"{'holds' if maml > oracle else 'does not hold'} (TRPO baseline {oracle:.1f})"
+        )
+    pairs = [
+        (_final(rows, r["algo"], "CC4", "baseline", r["reward"]),
+         _final(rows, r["algo"], "CE4", "baseline", r["reward"]))
+        for r in rows if r["schema"] == "CC4"
+    ]  # fmt: skip
+    pairs = [p for p in pairs if None not in p]
+    if pairs:
+        harder = sum(ce > cc for cc, ce in pairs)
+        findings.append(f"CE4 harder than CC4 (more final attempts): {harder}/{len(pairs)} cells")
+    return findings
+
+
+def headline(rows: list[dict], matrix: Matrix) -> str:
+    parts = []
+    for row in rows:
+        if row["reward"] != ("U" if "U" in matrix.rewards else matrix.rewards[0]):
+            continue
+        b, t = row["baseline_attempts"], row["transfer_attempts"]
+        fmt = lambda v: "-" if v == "" else f"{v:.0f}"  # noqa: E731
+        parts.append(f"{row['algo']} {row['schema']} {fmt(b)}/{fmt(t)}")
+    return (
+        f"final attempts per 4-lever room, baseline/transfer (limit {matrix.attempt_limit}, "
+        f"{matrix.iterations} iterations): " + ", ".join(parts)
+    )
+
+
+@study(
+    "openlock-rl",
+    title="Model-free RL baselines (DQN, DQN-PE, A2C, TRPO, PPO, MAML) on simulated OpenLock",
+    chapter="chapter 3",
+    synthetic=True,
+)
+def openlock_rl(ctx):
+    return run_matrix(ctx, MATRICES["quick" if ctx.quick else "paper"])

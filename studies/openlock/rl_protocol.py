@@ -1,0 +1,251 @@
+"""The RL protocol of section 3.3.4.1: trials looped over rooms, baseline and transfer phases.
+
+An *attempt* is one gymnasium episode (at most 3 actions); a *trial* is one room, which ends
+when every solution is found or after ``attempt_limit`` attempts (700 in the dissertation); an
+*iteration* loops once over the rooms of a phase, in an order drawn once per agent and kept for
+the whole experiment. Baseline: ``iterations`` iterations over the five 4-lever rooms of the
+target schema from scratch. Transfer: ``iterations`` over the six 3-lever rooms of the
+congruent source schema (CC3 for CC4, CE3 for CE4), then ``iterations`` over the 4-lever rooms
+with the same network (fine-tuning). Metrics per iteration (section 3.3.4.1): attempts per
+room, fraction of solutions found, reward per attempt, each averaged over the iteration's rooms.
+
+SB3 learners drive the env themselves, so the protocol lives in an env wrapper
+(`TrialSchedule`) that moves to the next room when a trial ends and records it; a callback
+stops learning when the schedule is exhausted.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+THREE_LEVER_ROOMS = (1, 2, 3, 4, 5, 6)
+FOUR_LEVER_ROOMS = (7, 8, 9, 10, 11)
+TARGET_SCHEMAS = ("CC4", "CE4")
+SOURCE_SCHEMA = {"CC4": "CC3", "CE4": "CE3"}
+REWARDS = ("B", "U", "B+N", "U+N", "N+M", "N+M+P")
+PHASES = ("baseline", "transfer")
+ALGORITHMS = ("dqn", "dqn-per", "a2c", "trpo", "ppo", "maml")
+
+EnvFactory = Callable[..., gym.Env]
+
+
+def openlock_env(schema: str, room: int, attempt_limit: int, reward_strategy: str) -> gym.Env:
+    """The symbolic OpenLock env (issue 6) for one protocol run."""
+    from howwhy.sims.openlock import OpenLockEnv
+
+    return OpenLockEnv(
+        schema=schema, room=room, physics=False, attempt_limit=attempt_limit,
+        reward_strategy=reward_strategy,
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class ProtocolConfig:
+    """One cell of the algorithm x reward x schema x phase matrix."""
+
+    algo: str = "ppo"
+    reward: str = "U"
+    schema: str = "CE4"
+    phase: str = "baseline"
+    iterations: int = 200
+    attempt_limit: int = 700
+    seed: int = 0
+    hyperparameters: dict = field(default_factory=dict)  # overrides of table 3.2
+
+    def __post_init__(self):
+        for name, value, allowed in (
+            ("--algo", self.algo, ALGORITHMS), ("--reward", self.reward, REWARDS),
+            ("--schema", self.schema, TARGET_SCHEMAS), ("--phase", self.phase, PHASES),
+        ):  # fmt: skip
+            if value not in allowed:
+                raise ValueError(f"{name}: {value!r} is not one of {', '.join(allowed)}")
+        if self.iterations < 1:
+            raise ValueError(f"--iterations must be at least 1, got {self.iterations}")
+        if self.attempt_limit < 1:
+            raise ValueError(f"--attempt-limit must be at least 1, got {self.attempt_limit}")
+
+    def parts(self) -> list[tuple[str, str, tuple[int, ...]]]:
+        """(part name, schema, rooms) of each stage: "source" (transfer only), then "target"."""
+        target = ("target", self.schema, FOUR_LEVER_ROOMS)
+        if self.phase == "transfer":
+            return [("source", SOURCE_SCHEMA[self.schema], THREE_LEVER_ROOMS), target]
+        return [target]
+
+
+def room_order(rooms: tuple[int, ...], seed: int) -> tuple[int, ...]:
+    """The agent's fixed room order (randomised per agent, section 3.3.4.1)."""
+    return tuple(int(r) for r in np.random.default_rng(seed).permutation(rooms))
+
+
+@dataclass
+class TrialRecord:
+    part: str
+    iteration: int
+    schema: str
+    room: int
+    attempts: int
+    solutions_found: float  # fraction of the room's solutions
+    reward_per_attempt: float
+
+
+def found_count(info: dict) -> int:
+    found = info["solutions_found"]
+    return len(found) if isinstance(found, list | tuple) else int(found)
+
+
+class TrialSchedule(gym.Wrapper):
+    """Plays ``iterations`` loops over ``rooms`` of one schema through one env, recording trials.
+
+    ``reset`` continues the current trial with a new attempt, or opens the next trial once
+    the current one is finished; after the last trial ``done`` is True.
+    """
+
+    def __init__(self, env: gym.Env, part: str, schema: str, rooms, iterations: int,
+                 attempt_limit: int, seed: int | None = None):  # fmt: skip
+        super().__init__(env)
+        self.part = part
+        self.schema = schema
+        self.trials = [(i, room) for i in range(iterations) for room in rooms]
+        self.attempt_limit = attempt_limit
+        self.records: list[TrialRecord] = []
+        self.steps = 0
+        self._seed = seed
+        self._next = 0
+        self._in_trial = False
+        self._reward = 0.0
+
+    @property
+    def done(self) -> bool:
+        # not "no trial open": a vector env resets (opening a trial) before callbacks run
+        return len(self.records) >= len(self.trials)
+
+    def reset(self, *, seed=None, options=None):
+        if self._in_trial:
+            return self.env.reset()
+        # after the last trial the learner stops at its next step; replay the last room meanwhile
+        _, room = self.trials[min(self._next, len(self.trials) - 1)]
+        self._next += 1
+        self._in_trial = True
+        self._reward = 0.0
+        options = {"schema": self.schema, "room": room, "attempt_limit": self.attempt_limit,
+                   "new_trial": True}  # fmt: skip
+        first_seed, self._seed = self._seed, None
+        return self.env.reset(seed=first_seed, options=options)
+
+    def step(self, action):
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        self.steps += 1
+        self._reward += float(reward)
+        finished = info["room_finished"] or info["attempts"] >= self.attempt_limit
+        if (terminated or truncated) and finished and self._in_trial:
+            self._in_trial = False
+            if self._next <= len(self.trials):
+                iteration, room = self.trials[self._next - 1]
+                self.records.append(TrialRecord(
+                    self.part, iteration, self.schema, room, int(info["attempts"]),
+                    found_count(info) / int(info["num_solutions"]),
+                    self._reward / max(int(info["attempts"]), 1),
+                ))  # fmt: skip
+        return observation, reward, terminated, truncated, info
+
+
+class StopWhenScheduleDone(BaseCallback):
+    """Stops SB3's learn() once every trial of the schedule has been played."""
+
+    def __init__(self, schedule: TrialSchedule, on_trial: Callable[[], None] | None = None):
+        super().__init__()
+        self.schedule = schedule
+        self.on_trial = on_trial
+        self._seen = 0
+
+    def _on_step(self) -> bool:
+        if self.on_trial is not None:
+            while self._seen < len(self.schedule.records):
+                self._seen += 1
+                self.on_trial()
+        return not self.schedule.done
+
+
+def iteration_curves(records: list[TrialRecord], iterations: int) -> dict[str, list[float]]:
+    """Per-iteration means over rooms of the three section 3.3.4.1 metrics."""
+    curves = {"attempts": [], "solutions_found": [], "reward_per_attempt": []}
+    for iteration in range(iterations):
+        trials = [r for r in records if r.iteration == iteration]
+        if not trials:
+            raise RuntimeError(f"protocol ended before iteration {iteration} was played")
+        for key in curves:
+            curves[key].append(round(float(np.mean([getattr(r, key) for r in trials])), 4))
+    return curves
+
+
+def final_value(curve: list[float]) -> float:
+    """Mean over the last 10% of iterations (at least one): the 'end of training' level."""
+    tail = max(1, len(curve) // 10)
+    return round(float(np.mean(curve[-tail:])), 4)
+
+
+def run_protocol(config: ProtocolConfig, env_factory: EnvFactory = openlock_env,
+                 on_trial: Callable[[], None] | None = None) -> dict:  # fmt: skip
+    """Play ``config``'s protocol; returns the target-room curves (and the source ones)."""
+    import torch
+
+    torch.manual_seed(config.seed)
+    # Long DQN runs drift into subnormal floats (weights and Adam moments that the L2 term
+    # shrinks towards 0, tiny TD errors once rewards are rare), and CPU arithmetic on subnormals
+    # is 20-40x slower (a 2048-batch step with subnormal gradients: 5 ms -> 120-200 ms), so the
+    # step cost grew with the number of steps. Flushing to 0 changes values below 1.2e-38 only.
+    flush_supported = torch.set_flush_denormal(True)
+    try:
+        if config.algo == "maml":
+            from howwhy.studies.openlock.maml import run_maml_protocol
+
+            return run_maml_protocol(config, env_factory, on_trial)
+        return _run_learners(config, env_factory, on_trial)
+    finally:
+        if flush_supported:
+            torch.set_flush_denormal(False)
+
+
+def _run_learners(config: ProtocolConfig, env_factory: EnvFactory, on_trial) -> dict:
+    from howwhy.inference.rl.agents import Hyperparameters, make_agent
+
+    hyper = Hyperparameters().with_overrides(**config.hyperparameters)
+    started = time.perf_counter()
+    model = None
+    results: dict = {}
+    steps = 0
+    for index, (part, schema, rooms) in enumerate(config.parts()):
+        rooms = room_order(rooms, config.seed + index)
+        env = env_factory(schema, rooms[0], config.attempt_limit, config.reward)
+        schedule = TrialSchedule(
+            env, part, schema, rooms, config.iterations, config.attempt_limit, config.seed
+        )
+        if model is None:
+            model = make_agent(config.algo, schedule, config.seed, hyper)
+        else:
+            model.set_env(schedule)  # fine-tune: same networks, optimiser state and replay
+        bound = len(schedule.trials) * config.attempt_limit * 3 + 2 * hyper.batch_size
+        model.learn(bound, callback=StopWhenScheduleDone(schedule, on_trial),
+                    reset_num_timesteps=index == 0)  # fmt: skip
+        curves = iteration_curves(schedule.records, config.iterations)
+        results[part] = {**curves, "room_order": list(rooms), "schema": schema}
+        steps += schedule.steps
+    target = results.pop("target")
+    return {
+        **asdict(config),
+        "attempts": target["attempts"],
+        "solutions_found": target["solutions_found"],
+        "reward_per_attempt": target["reward_per_attempt"],
+        "final_attempts": final_value(target["attempts"]),
+        "final_solutions_found": final_value(target["solutions_found"]),
+        "room_order": target["room_order"],
+        "source": results.get("source"),
+        "env_steps": steps,
+        "seconds": round(time.perf_counter() - started, 2),
+    }

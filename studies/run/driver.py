@@ -1,0 +1,74 @@
+"""The one way a study runs: `howwhy reproduce` and every subcommand that produces results.
+
+A subcommand is a registered study with options: it builds ``RunOptions`` (its options in
+``study_options``) and calls ``run_studies``, so every result lands in a run folder with
+config.json, results.json, manifest, report.html and resumable units.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from howwhy.studies.run.folder import (
+    RunError,
+    RunOptions,
+    check_resume_config,
+    run_study,
+    write_config,
+)
+from howwhy.studies.run.registry import Study
+
+
+def prepare_folder(options: RunOptions) -> Path:
+    """Check a resumed folder's config and that the folder is writable (RunError if not)."""
+    folder = Path(options.out)
+    if options.resume:
+        check_resume_config(folder, options)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / ".howwhy-write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as error:
+        raise RunError(f"run folder {folder}: not writable ({error.strerror})") from None
+    return folder
+
+
+def run_studies(options: RunOptions, studies: list[Study], quiet: bool = False) -> dict:
+    """Run ``studies`` into ``options.out`` with progress bars; returns {study name: results}.
+
+    Raises RunError for an executor that cannot start (a bad address, Ray not installed).
+    """
+    from howwhy.studies.run.executor import make_executor
+    from howwhy.studies.run.report import write_report
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    os.environ.setdefault("JAX_PLATFORMS", "cpu")
+    # One thread per process (inherited by spawned workers, read by torch when it loads): the
+    # small nets here run several times faster so on 2 cores. Set OMP_NUM_THREADS to override.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    console = Console(stderr=True, quiet=quiet)
+    try:
+        executor = make_executor(options.executor, options.workers, options.address)
+    except (RuntimeError, ValueError) as error:
+        raise RunError(str(error)) from None
+    write_config(options.out, options, executor, studies)
+    columns = ("{task.description}", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    all_results = {}
+    try:
+        with Progress(*columns, console=console, disable=quiet) as progress:
+            for study in studies:
+                task = progress.add_task(f"{study.name}", total=1)
+                results = run_study(study, options.out / study.name, options, executor, progress)
+                all_results[study.name] = results
+                progress.update(task, completed=1)
+                headline = results.get("headline")
+                if headline:
+                    console.print(f"[bold]{study.name}[/]: {headline}")
+    finally:
+        executor.close()
+    report = write_report(options.out, [s.name for s in studies])
+    console.print(f"run folder: {options.out}  report: {report}")
+    return all_results

@@ -1,0 +1,250 @@
+"""The run folder of `howwhy reproduce`: config, one subfolder per study, resumable units.
+
+Layout::
+
+    RUN/config.json                every option, seed and package version
+    RUN/<study>/results.json       the study's headline numbers (written last: marks it finished)
+    RUN/<study>/manifest.json      tables, figures and NetCDF files with a one-line reading each
+    RUN/<study>/units/<key>.json   finished units (agents, seeds, ...) for --resume
+    RUN/report.html                every figure and table of every study
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import sys
+import time
+from collections.abc import Callable, Iterable
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from howwhy.studies.run import atomic
+from howwhy.studies.run.executor import Executor
+from howwhy.studies.run.registry import Study
+from howwhy.studies.run.seeds import derive_seed
+
+PACKAGES = (
+    "howwhy", "numpy", "scipy", "jax", "jaxlib", "numpyro", "funsor", "networkx", "pymunk",
+    "pybullet", "torch", "arviz", "matplotlib", "gymnasium", "stable-baselines3", "sb3-contrib",
+    "rich", "ray",
+)  # fmt: skip
+
+
+def package_versions() -> dict[str, str | None]:
+    versions = {}
+    for name in PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
+@dataclass
+class Artifact:
+    kind: str  # "table" | "figure" | "netcdf" | "note"
+    path: str  # relative to the study folder ("" for notes)
+    reading: str  # one line saying what the artifact shows
+
+
+@dataclass
+class StudyContext:
+    """What a study function gets: its folder, scale, seed, executor and artifact writers."""
+
+    study: Study
+    folder: Path
+    scale: str
+    seed: int
+    executor: Executor
+    progress: Any = None  # a rich.progress.Progress, or None when running silently
+    options: dict[str, Any] = field(default_factory=dict)  # the study's own options, if any
+    artifacts: list[Artifact] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        return self.study.name
+
+    @property
+    def quick(self) -> bool:
+        return self.scale == "quick"
+
+    def seed_for(self, *names: int | str) -> int:
+        """The seed of this study's stream ``names`` (the one seed rule, ``seeds.derive_seed``)."""
+        return derive_seed(self.seed, self.name, *names)
+
+    def rng(self, *names: int | str) -> np.random.Generator:
+        return np.random.default_rng(self.seed_for(*names))
+
+    def _label(self, text: str) -> str:
+        return f"[SYNTHETIC DATA] {text}" if self.study.synthetic else text
+
+    def table(self, name: str, rows: list[dict[str, Any]], reading: str) -> Path:
+        """Write ``rows`` (dicts with the same keys) as ``<name>.csv``."""
+        if not rows:
+            raise ValueError(f"study {self.name}: table {name!r} has no rows")
+        path = atomic.write_csv(self.folder / f"{name}.csv", rows)
+        self.artifacts.append(Artifact("table", path.name, self._label(reading)))
+        return path
+
+    def figure(self, name: str, fig, reading: str) -> Path:
+        """Save a matplotlib figure as ``<name>.png`` (and close it)."""
+        import matplotlib.pyplot as plt
+
+        if self.study.synthetic and fig._suptitle is None:
+            fig.suptitle("synthetic data", fontsize=9, color="firebrick")
+        path = atomic.write_figure(self.folder / f"{name}.png", fig)
+        plt.close(fig)
+        self.artifacts.append(Artifact("figure", path.name, self._label(reading)))
+        return path
+
+    def netcdf(self, name: str, idata, reading: str) -> Path:
+        """Save an arviz InferenceData as ``<name>.nc``."""
+        path = atomic.write_atomically(
+            self.folder / f"{name}.nc", lambda tmp: idata.to_netcdf(str(tmp), engine="h5netcdf")
+        )
+        self.artifacts.append(Artifact("netcdf", path.name, self._label(reading)))
+        return path
+
+    def attach(self, kind: str, filename: str, reading: str) -> None:
+        """List a file some other code already wrote into the study folder in the report."""
+        if not (self.folder / filename).exists():
+            raise FileNotFoundError(f"study {self.name}: {filename} was not written")
+        self.artifacts.append(Artifact(kind, filename, self._label(reading)))
+
+    def note(self, reading: str) -> None:
+        """A line of the study's reading in the report (a finding, a caveat)."""
+        self.artifacts.append(Artifact("note", "", self._label(reading)))
+
+    @contextmanager
+    def bar(self, total: int, description: str):
+        """A progress bar for this study; yields ``advance(n=1)``."""
+        if self.progress is None:
+            yield lambda n=1: None
+            return
+        task = self.progress.add_task(f"{self.name}: {description}", total=total)
+        try:
+            yield lambda n=1: self.progress.advance(task, n)
+        finally:
+            self.progress.update(task, completed=total)
+
+    def units(
+        self, fn: Callable[..., Any], arguments: dict[str, tuple], description: str = "units"
+    ) -> dict[str, Any]:
+        """Run ``fn(*args)`` for every ``key: args`` through the executor, resumably.
+
+        Each finished unit's JSON-able result is written atomically to ``units/<key>.json`` the
+        moment it finishes; units already on disk (from an interrupted run) are read, not rerun.
+        """
+        folder = self.folder / "units"
+        results: dict[str, Any] = {}
+        todo: list[str] = []
+        for key in arguments:
+            path = folder / f"{key}.json"
+            if path.exists():
+                results[key] = json.loads(path.read_text())
+            else:
+                todo.append(key)
+        with self.bar(len(arguments), description) as advance:
+            advance(len(results))
+            for index, result in self.executor.run(fn, (arguments[key] for key in todo)):
+                key = todo[index]
+                atomic.write_json(folder / f"{key}.json", result)
+                results[key] = json.loads((folder / f"{key}.json").read_text())
+                advance()
+        return {key: results[key] for key in arguments}
+
+
+class RunError(ValueError):
+    """A run that cannot start: a bad run folder, a mismatched resume, an executor that fails."""
+
+
+@dataclass
+class RunOptions:
+    scale: str
+    seed: int
+    out: Path
+    only: list[str] | None = None
+    executor: str = "local"
+    workers: int | None = None
+    address: str | None = None
+    resume: bool = False
+    # Options of a study run by its own subcommand ({} under `howwhy reproduce`): JSON-able,
+    # recorded in config.json and handed to the study as ``ctx.options``.
+    study_options: dict[str, Any] = field(default_factory=dict)
+
+    def as_config(self) -> dict[str, Any]:
+        return {
+            "scale": self.scale,
+            "seed": self.seed,
+            "only": self.only,
+            "executor": self.executor,
+            "workers": self.workers,
+            "address": self.address,
+            "study_options": self.study_options,
+        }
+
+
+def check_resume_config(folder: Path, options: RunOptions) -> None:
+    """A resumed run must use the scale and seed it started with, or units would mix."""
+    path = folder / "config.json"
+    if not path.exists():
+        raise RunError(f"run folder {folder}: no config.json there, so nothing to resume")
+    previous = json.loads(path.read_text())["options"]
+    for key in ("scale", "seed"):
+        if previous[key] != getattr(options, key):
+            raise RunError(
+                f"--resume {folder}: the run used {key}={previous[key]!r}, "
+                f"not {getattr(options, key)!r}"
+            )
+
+
+def write_config(folder: Path, options: RunOptions, executor: Executor, studies: Iterable[Study]):
+    config = {
+        "options": options.as_config(),
+        "executor": executor.describe(),
+        "studies": [s.name for s in studies],
+        "command": sys.argv,
+        "python": sys.version,
+        "platform": platform.platform(),
+        "packages": package_versions(),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    atomic.write_json(folder / "config.json", config)
+
+
+def run_study(study: Study, folder: Path, options: RunOptions, executor, progress) -> dict:
+    """Run one study into ``folder`` unless a resumed run already finished it."""
+    results_path = folder / "results.json"
+    if options.resume and results_path.exists():
+        return json.loads(results_path.read_text())
+    folder.mkdir(parents=True, exist_ok=True)
+    ctx = StudyContext(
+        study,
+        folder,
+        options.scale,
+        options.seed,
+        executor,
+        progress,
+        options=options.study_options,
+    )
+    started = time.perf_counter()
+    results = study.run(ctx)
+    manifest = {
+        "study": study.name,
+        "title": study.title,
+        "chapter": study.chapter,
+        "synthetic": study.synthetic,
+        "seconds": round(time.perf_counter() - started, 2),
+        "artifacts": [vars(a) for a in ctx.artifacts],
+    }
+    atomic.write_json(folder / "manifest.json", manifest)
+    payload = {"study": study.name, "scale": options.scale, "seed": options.seed, **results}
+    if study.synthetic:
+        payload["data"] = "synthetic"
+    atomic.write_json(results_path, payload)
+    return payload
