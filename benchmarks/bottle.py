@@ -62,9 +62,12 @@ def one_episode(weights: Path) -> None:
                 world.execute(action)
 
     report(
-        "GEP episode", best_time(episode, 3), best_time(replay, 3), "scripted replay",
+        "GEP episode",
+        best_time(episode, 3),
+        best_time(replay, 3),
+        "scripted replay",
         f"bottle 2, {len(actions)} actions",
-    )  # fmt: skip
+    )
 
 
 def full_study(weights: Path, runs: int, workers: int) -> None:
@@ -95,9 +98,11 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=31, help="runs per cell (default 31)")
     parser.add_argument("--workers", type=int, default=2, help="pool size (default 2)")
     parser.add_argument(
-        "--weights", type=Path, default=default_haptic_weights(),
+        "--weights",
+        type=Path,
+        default=default_haptic_weights(),
         help="haptic weights (default: the `howwhy bottle train` cache; untrained if absent)",
-    )  # fmt: skip
+    )
     args = parser.parse_args()
     frames_per_second()
     with tempfile.TemporaryDirectory() as folder:

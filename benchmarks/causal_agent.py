@@ -83,11 +83,15 @@ def main():
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     arrays = (three.schema_chains.nbytes + three.abstract_of.nbytes) / 2**10
-    print(f"schema space, 4-lever rooms: {len(three.schema_chains):,} instantiated schemas in "
-          f"{three.num_abstract} abstract classes built in {build * 1e3:.0f} ms, once per "
-          f"process (peak {peak / 2**20:.1f} MiB building, arrays {arrays:.0f} KiB)")  # fmt: skip
-    print(f"schema space, 3-lever rooms: {len(two.schema_chains):,} schemas in "
-          f"{two.num_abstract} abstract classes built in {build_two * 1e3:.0f} ms")  # fmt: skip
+    print(
+        f"schema space, 4-lever rooms: {len(three.schema_chains):,} instantiated schemas in "
+        f"{three.num_abstract} abstract classes built in {build * 1e3:.0f} ms, once per "
+        f"process (peak {peak / 2**20:.1f} MiB building, arrays {arrays:.0f} KiB)"
+    )
+    print(
+        f"schema space, 3-lever rooms: {len(two.schema_chains):,} schemas in "
+        f"{two.num_abstract} abstract classes built in {build_two * 1e3:.0f} ms"
+    )
 
     for label, condition in (("3-lever room (CE3)", "CE3-CE4"), ("4-lever room (CE4)", "CE4")):
         rooms = condition_rooms(condition, np.random.default_rng(0))
@@ -98,10 +102,12 @@ def main():
         updates = np.array([t for kind, t in timed.decisions if kind == "update"])
         begins = np.array([t for kind, t in timed.decisions if kind == "begin_room"])
         later = begins[1:].max(initial=0) * 1e3
-        print(f"{label}: {len(acts)} decisions, median {np.median(acts) * 1e3:.3f} ms, "
-              f"max {acts.max() * 1e3:.3f} ms; update median {np.median(updates) * 1e3:.3f} ms, "
-              f"max {updates.max() * 1e3:.3f} ms; first room start {begins[0] * 1e3:.1f} ms "
-              f"(builds the space, cold), later room starts max {later:.2f} ms")  # fmt: skip
+        print(
+            f"{label}: {len(acts)} decisions, median {np.median(acts) * 1e3:.3f} ms, "
+            f"max {acts.max() * 1e3:.3f} ms; update median {np.median(updates) * 1e3:.3f} ms, "
+            f"max {updates.max() * 1e3:.3f} ms; first room start {begins[0] * 1e3:.1f} ms "
+            f"(builds the space, cold), later room starts max {later:.2f} ms"
+        )
 
     agent = CausalAgent(seed=0)
     observation = np.zeros(16, dtype=np.int8)
@@ -120,8 +126,10 @@ def main():
         timings[workers] = time.perf_counter() - started
         executor.close()
     attempts = np.mean([r["attempts"] for u in results for r in u["rooms"]])
-    print(f"full protocol: {len(arguments)} agents in {timings[2]:.1f} s on 2 workers "
-          f"(target < 600 s); mean {attempts:.2f} attempts per room")  # fmt: skip
+    print(
+        f"full protocol: {len(arguments)} agents in {timings[2]:.1f} s on 2 workers "
+        f"(target < 600 s); mean {attempts:.2f} attempts per room"
+    )
     report("full 240-agent protocol", timings[2], timings[1], "1 worker")
 
 

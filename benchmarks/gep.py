@@ -37,8 +37,10 @@ def _logaddexp(x: float, y: float) -> float:
 def python_parse(parser: EarleyParser, y: np.ndarray) -> tuple[tuple[int, ...], float]:
     """The same best-first GEP with the per-frame recursions as plain Python loops."""
     frames, terminals = len(y), len(parser.terminals)
-    log_y = [[math.log(y[t][k]) if y[t][k] > 0 else -math.inf for t in range(frames)]
-             for k in range(terminals)]  # fmt: skip
+    log_y = [
+        [math.log(y[t][k]) if y[t][k] > 0 else -math.inf for t in range(frames)]
+        for k in range(terminals)
+    ]
     parsing = {(): [-math.inf] * frames}
     heap = [(-0.0, 0, ())]
     best, best_value, pushed = (), -math.inf, 1
@@ -82,22 +84,28 @@ def offline(grammar):
         assert best == tuple(grammar.terminals.index(s) for s in result.best)
         assert math.isclose(value, result.log_probability, rel_tol=1e-9)
         fast = harness.best_time(lambda y=y: gep.parse(y), repeat=5)
-        slow = harness.best_time(lambda y=y: python_parse(gep.parser, y),
-                                 repeat=3 if frames <= 10_000 else 1)  # fmt: skip
+        slow = harness.best_time(
+            lambda y=y: python_parse(gep.parser, y), repeat=3 if frames <= 10_000 else 1
+        )
         tracemalloc.start()
         gep.parse(y)
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
         evaluated = len(result.log_prefix_probability)
         harness.report(
-            f"offline parse T={frames}", fast, slow, "pure-Python recursions",
+            f"offline parse T={frames}",
+            fast,
+            slow,
+            "pure-Python recursions",
             f"{evaluated} prefixes; {frames / fast:,.0f} frames/s vs {frames / slow:,.0f}; "
             f"peak {peak / 2**20:.1f} MiB = {peak / frames:.0f} B/frame; "
             f"a K*T*T table would be {terminals * frames**2 * 8 / 2**20:,.0f} MiB",
-        )  # fmt: skip
+        )
         rates.append(frames / fast)
-    print(f"throughput T=1,000 -> T=100,000: {rates[1]:,.0f} -> {rates[3]:,.0f} frames/s "
-          "(equal throughput would mean time linear in T)")  # fmt: skip
+    print(
+        f"throughput T=1,000 -> T=100,000: {rates[1]:,.0f} -> {rates[3]:,.0f} frames/s "
+        "(equal throughput would mean time linear in T)"
+    )
 
 
 def scan():
@@ -114,8 +122,10 @@ def online(grammar):
     sentences = sorted(set(load_sentences()), key=len)
     longest = sentences[-1]
     rng = np.random.default_rng(1)
-    rows = [dict(zip(grammar.terminals, rng.dirichlet(np.ones(len(grammar.terminals))),
-                     strict=True)) for _ in range(len(longest) + 1)]  # fmt: skip
+    rows = [
+        dict(zip(grammar.terminals, rng.dirichlet(np.ones(len(grammar.terminals))), strict=True))
+        for _ in range(len(longest) + 1)
+    ]
     planner = OnlinePlanner(grammar)
 
     def run_cached():
@@ -137,8 +147,13 @@ def online(grammar):
     steps = len(longest)
     fast = harness.best_time(run_cached, repeat=20) / steps
     slow = harness.best_time(run_uncached, repeat=20) / steps
-    harness.report("online planning step", fast, slow, "reparsing the history each step",
-                   f"{steps}-action sentence, mean per step")  # fmt: skip
+    harness.report(
+        "online planning step",
+        fast,
+        slow,
+        "reparsing the history each step",
+        f"{steps}-action sentence, mean per step",
+    )
     # per-step cost against history length, with a cold cache for each new prefix (best of 5)
     times = [float("inf")] * len(longest)
     for _ in range(5):
@@ -148,8 +163,10 @@ def online(grammar):
             fresh.next_action_distribution(q)
             fresh.observe(action)
             times[step] = min(times[step], time.perf_counter() - started)
-    print("online step (cold cache, best of 5) by history length: "
-          + ", ".join(f"{i}: {t * 1e3:.3f} ms" for i, t in enumerate(times)))  # fmt: skip
+    print(
+        "online step (cold cache, best of 5) by history length: "
+        + ", ".join(f"{i}: {t * 1e3:.3f} ms" for i, t in enumerate(times))
+    )
 
 
 def main():

@@ -108,13 +108,16 @@ def main():
                 env.reset()
 
     env_time = best_time(run_env, 3)
-    print(f"gymnasium OpenLockEnv.step (observation, reward, info dict): "
-          f"{50_000 / env_time:,.0f} steps/s")  # fmt: skip
+    print(
+        f"gymnasium OpenLockEnv.step (observation, reward, info dict): "
+        f"{50_000 / env_time:,.0f} steps/s"
+    )
 
     num_envs, batch_steps = 100_000, 50
     configs = [("CE4", r) for r in range(7, 12)] + [("CC4", r) for r in range(7, 12)]
-    batch = BatchedOpenLock(configs, num_envs, attempt_limit=10**9,
-                            room_of=rng.integers(0, len(configs), num_envs))  # fmt: skip
+    batch = BatchedOpenLock(
+        configs, num_envs, attempt_limit=10**9, room_of=rng.integers(0, len(configs), num_envs)
+    )
     batch_actions = rng.integers(0, 15, size=(batch_steps, num_envs))
 
     def run_batch():
@@ -135,8 +138,13 @@ def main():
     print(
         f"batched core: {total / fast:,.0f} steps/s over {num_envs:,} rooms (target >= 5,000,000)"
     )
-    report("batched core", fast, slow_per_step * total, "dict-of-strings FSM in a loop",
-           f"{total:,} env-steps")  # fmt: skip
+    report(
+        "batched core",
+        fast,
+        slow_per_step * total,
+        "dict-of-strings FSM in a loop",
+        f"{total:,} env-steps",
+    )
 
     tables = compile_room("CE4", 7)
     sequence = [s for solution in tables.solutions for s in solution] + [1, 8, 3, 14, 5, 12]

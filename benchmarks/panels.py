@@ -54,22 +54,33 @@ def main():
     sweep = frames(60)
     cached(sweep)  # warm the cache: a video's frames reuse at most 32 drawings
     report(
-        "haptic panel", best_time(lambda: cached(sweep), 3), best_time(lambda: redrawn(sweep), 1),
-        "full matplotlib redraw per frame", "60 frames, 320x240",
-    )  # fmt: skip
+        "haptic panel",
+        best_time(lambda: cached(sweep), 3),
+        best_time(lambda: redrawn(sweep), 1),
+        "full matplotlib redraw per frame",
+        "60 frames, 320x240",
+    )
     steps = [{"approach": 1}, {"grasp": 1}, {"push": 0.6, "pinch": 0.2, "twist": 0.2}]
     view = ep.prefix_tree_view(["approach", "grasp"], steps, chosen="push")
     video = [
-        Image.fromarray(np.concatenate([np.full((300, 400, 3), 200, np.uint8),
-                                        ep.gep_panel(view, f, o, MAX_FORCE, MAX_OPENING,
-                                                     height=300)], axis=1))
+        Image.fromarray(
+            np.concatenate(
+                [
+                    np.full((300, 400, 3), 200, np.uint8),
+                    ep.gep_panel(view, f, o, MAX_FORCE, MAX_OPENING, height=300),
+                ],
+                axis=1,
+            )
+        )
         for f, o in sweep
-    ]  # fmt: skip
+    ]
     report(
-        "GIF encoding", best_time(lambda: gif(video, True), 3),
-        best_time(lambda: gif(video, False), 3), "Pillow's default median cut",
+        "GIF encoding",
+        best_time(lambda: gif(video, True), 3),
+        best_time(lambda: gif(video, False), 3),
+        "Pillow's default median cut",
         "60 frames, 720x300",
-    )  # fmt: skip
+    )
 
 
 if __name__ == "__main__":

@@ -51,9 +51,11 @@ def training_step_s(algo: str, n_envs: int, steps: int, **overrides) -> float:
     from stable_baselines3.common.env_util import make_vec_env
 
     env = make_vec_env(
-        OpenLockEnv, n_envs=n_envs, seed=0,
+        OpenLockEnv,
+        n_envs=n_envs,
+        seed=0,
         env_kwargs={"schema": "CE4", "room": 7, "attempt_limit": 700},
-    )  # fmt: skip
+    )
     hyper = Hyperparameters().with_overrides(**overrides)
     model = make_agent(algo, env, seed=0, h=hyper)
     model.learn(max(hyper.batch_size, hyper.learning_starts) + 64)  # warm-up: first update
@@ -97,11 +99,16 @@ def dqn_drift(steps: int, windows: int = 8) -> None:
     print("  flushed:    " + " ".join(f"{t:.2f}" for t in flushed))
     print("  subnormals: " + " ".join(f"{t:.2f}" for t in plain))
     harness.report(
-        "last window, subnormals flushed", flushed[-1] / 1000, plain[-1] / 1000, "not flushed",
+        "last window, subnormals flushed",
+        flushed[-1] / 1000,
+        plain[-1] / 1000,
+        "not flushed",
         "per env step",
-    )  # fmt: skip
-    print(f"growth first -> last window: flushed {flushed[-1] / flushed[0]:.2f}x, "
-          f"not flushed {plain[-1] / plain[0]:.2f}x")  # fmt: skip
+    )
+    print(
+        f"growth first -> last window: flushed {flushed[-1] / flushed[0]:.2f}x, "
+        f"not flushed {plain[-1] / plain[0]:.2f}x"
+    )
 
 
 def paper_run_steps(phase: str) -> int:
@@ -117,9 +124,12 @@ def main():
     single = training_step_s("ppo", 1, 4096, **quick)
     vector = training_step_s("ppo", 8, 4096, **quick)
     harness.report(
-        "PPO training, DummyVecEnv of 8 envs", vector, single, "1 env",
+        "PPO training, DummyVecEnv of 8 envs",
+        vector,
+        single,
+        "1 env",
         f"per env step; {1 / vector:,.0f} vs {1 / single:,.0f} steps/s, batch 256",
-    )  # fmt: skip
+    )
 
     per_step = {}
     for algo in ("ppo", "a2c", "trpo", "dqn", "dqn-per"):
@@ -128,9 +138,12 @@ def main():
     for algo, seconds in per_step.items():
         # ratio = how many times a training step costs more than a bare env step
         harness.report(
-            "bare env", bare * 1000, seconds * 1000, f"{algo} training (table 3.2)",
+            "bare env",
+            bare * 1000,
+            seconds * 1000,
+            f"{algo} training (table 3.2)",
             f"1000 env steps; {algo} trains at {1 / seconds:,.0f} steps/s",
-        )  # fmt: skip
+        )
 
     baseline_h = paper_run_steps("baseline") * per_step["ppo"] / 3600
     transfer_h = paper_run_steps("transfer") * per_step["ppo"] / 3600
@@ -152,8 +165,12 @@ def main():
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--dqn-drift", type=int, metavar="STEPS",
-                        help="time one long DQN run in windows instead (e.g. 40000)")  # fmt: skip
+    parser.add_argument(
+        "--dqn-drift",
+        type=int,
+        metavar="STEPS",
+        help="time one long DQN run in windows instead (e.g. 40000)",
+    )
     arguments = parser.parse_args()
     if arguments.dqn_drift:
         dqn_drift(arguments.dqn_drift)

@@ -45,10 +45,18 @@ def per_plan_fluents(state, kinds, plans):
     rows = []
     for plan in plans:
         paths = [
-            rollout(kinds, int(state.positions[k]), int(g), state.investigated, state.collected,
-                    ~state.known, n_steps, c)
+            rollout(
+                kinds,
+                int(state.positions[k]),
+                int(g),
+                state.investigated,
+                state.collected,
+                ~state.known,
+                n_steps,
+                c,
+            )
             for k, g in enumerate(plan)
-        ]  # fmt: skip
+        ]
         arrivals = [int(np.argmax(p == c.destination)) for p in paths if c.destination in p]
         last = min(arrivals) if arrivals else n_steps - 1
         visited = np.zeros(c.n_tiles, bool)
@@ -61,12 +69,14 @@ def per_plan_fluents(state, kinds, plans):
         else:
             remaining = min(to_home[p[-1]] for p in paths)
             rounds = state.round + HORIZON_ROUNDS + np.ceil(remaining / c.steps_per_round)
-        rows.append([
-            np.clip(1 - rounds / c.max_rounds, 0, 1),
-            ((visited & (kinds == DEVICE)) | state.investigated).sum() / c.n_devices,
-            known.sum() / c.n_tiles,
-            ((visited & (kinds == RESOURCE)) | state.collected).sum() / c.n_resources,
-        ])  # fmt: skip
+        rows.append(
+            [
+                np.clip(1 - rounds / c.max_rounds, 0, 1),
+                ((visited & (kinds == DEVICE)) | state.investigated).sum() / c.n_devices,
+                known.sum() / c.n_tiles,
+                ((visited & (kinds == RESOURCE)) | state.collected).sum() / c.n_resources,
+            ]
+        )
     return np.array(rows)
 
 
@@ -111,8 +121,12 @@ def main():
     assert np.allclose(delta, looped_belief_change(theta, fbar, plans, 4, tom))
     fast = best_time(lambda: choose_proposal(theta, fbar, plans, 4, tom))
     slow = best_time(lambda: looped_belief_change(theta, fbar, plans, 4, tom), repeat=2)
-    report("proposal: expected belief change of 64 plans x 8 messages", fast, slow,
-           "one update per (plan, message)")  # fmt: skip
+    report(
+        "proposal: expected belief change of 64 plans x 8 messages",
+        fast,
+        slow,
+        "one update per (plan, message)",
+    )
     level1 = ToMConfig(level=1)
     fast = best_time(lambda: belief_update(theta, fbar, plans, plans[5], [1, 0, 1], 4, tom))
     slow = best_time(lambda: belief_update(theta, fbar, plans, plans[5], [1, 0, 1], 4, level1))
@@ -125,8 +139,12 @@ def main():
     assert chooser.choose(0.3) == uncached_choice(chooser, 0.3)
     fast = best_time(lambda: chooser.choose(0.3))
     slow = best_time(lambda: uncached_choice(chooser, 0.3), repeat=2)
-    report("explanation choice over 63 ritualised forms (eq. 4.7)", fast, slow,
-           "emission recomputed per candidate")  # fmt: skip
+    report(
+        "explanation choice over 63 ritualised forms (eq. 4.7)",
+        fast,
+        slow,
+        "emission recomputed per candidate",
+    )
 
     from howwhy.studies.scout.commander import SyntheticCommander
     from howwhy.studies.scout.game import play_game
@@ -135,8 +153,13 @@ def main():
     started = time.perf_counter()
     records = play_game(SyntheticCommander(theta_star, 0), "ritualized", theta_star, 4, 4)
     per_round = (time.perf_counter() - started) / len(records)
-    report("one full round (ritualised format, N_S = 4)", per_round, 0.050,
-           "the 50 ms target", f"{len(records)} rounds")  # fmt: skip
+    report(
+        "one full round (ritualised format, N_S = 4)",
+        per_round,
+        0.050,
+        "the 50 ms target",
+        f"{len(records)} rounds",
+    )
 
     from howwhy.studies.run.executor import make_executor
     from howwhy.studies.scout.alignment import simulate
@@ -148,8 +171,9 @@ def main():
         simulate(4, 0, executor)
         timings[workers] = time.perf_counter() - started
         executor.close()
-    report("study games, 4 participants x 3 formats", timings[2], timings[1], "1 worker",
-           "2 workers")  # fmt: skip
+    report(
+        "study games, 4 participants x 3 formats", timings[2], timings[1], "1 worker", "2 workers"
+    )
 
 
 if __name__ == "__main__":

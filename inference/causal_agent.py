@@ -69,8 +69,9 @@ def canonical_codes(pairs: np.ndarray) -> np.ndarray:
     count, chains = pairs.shape[:2]
     patterns, first, inverse = np.unique(
         _first_appearance_codes(pairs.reshape(count, 2 * chains)),
-        return_index=True, return_inverse=True,
-    )  # fmt: skip
+        return_index=True,
+        return_inverse=True,
+    )
     distinct = pairs[first]
     best = np.full(len(patterns), np.iinfo(np.int64).max)
     for order in itertools.permutations(range(chains)):
@@ -207,9 +208,12 @@ def schema_space(num_solutions: int) -> SchemaSpace:
         [[graph_edit_distance(r, m) for m in causal.ATOMIC_SCHEMAS] for r in representatives]
     )
     return SchemaSpace(
-        num_solutions, chains.astype(np.int32), abstract_of.astype(np.int32).ravel(),
-        tuple(representatives), distances,
-    )  # fmt: skip
+        num_solutions,
+        chains.astype(np.int32),
+        abstract_of.astype(np.int32).ravel(),
+        tuple(representatives),
+        distances,
+    )
 
 
 def nearest_atomic(pairs) -> np.ndarray:
@@ -250,15 +254,22 @@ class BottomUpBelief:
         """Eq. 3.8 for pushing each of the 7 levers (with its observed colour)."""
         positions = np.arange(NUM_POSITIONS)
         actions = np.zeros(NUM_POSITIONS, dtype=int)
-        return causal.subchain_likelihood(self.position, self.colour, self.action, positions,
-                                          colours, actions)  # fmt: skip
+        return causal.subchain_likelihood(
+            self.position, self.colour, self.action, positions, colours, actions
+        )
 
 
 class CausalAgent:
     """An OpenLock agent (howwhy.sims.openlock.protocol interface) learning causal theories."""
 
-    def __init__(self, ablation: str = "none", seed: int = 0, low: float = 1.0,
-                 high: float = 10.0, atomic_alpha=(1.0, 1.0, 1.0)):  # fmt: skip
+    def __init__(
+        self,
+        ablation: str = "none",
+        seed: int = 0,
+        low: float = 1.0,
+        high: float = 10.0,
+        atomic_alpha=(1.0, 1.0, 1.0),
+    ):
         if ablation not in ABLATIONS:
             raise ValueError(f"ablation: unknown {ablation!r} (known: {', '.join(ABLATIONS)})")
         self.ablation = ablation

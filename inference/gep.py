@@ -50,8 +50,9 @@ def validate_probabilities(
     except (TypeError, ValueError):
         raise ProbabilityMatrixError(f"{source}: not a numeric matrix") from None
     if matrix.ndim != 2 or matrix.shape[0] == 0 or matrix.shape[1] == 0:
-        raise ProbabilityMatrixError(f"{source}: expected a non-empty T x K matrix, got shape "
-                                     f"{matrix.shape}")  # fmt: skip
+        raise ProbabilityMatrixError(
+            f"{source}: expected a non-empty T x K matrix, got shape {matrix.shape}"
+        )
     labels = tuple(grammar.terminals if labels is None else labels)
     if len(labels) != matrix.shape[1]:
         raise ProbabilityMatrixError(

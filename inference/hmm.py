@@ -124,9 +124,17 @@ def marginal_explanation_hmm(attributes, common_mind, scores, lengths):
     """
     p = utility_prior()
     log_z = _log_marginal(
-        p.initial, p.transition, p.drift, p.weights, p.bias, p.cutpoints,
-        attributes, common_mind, scores, lengths,
-    )  # fmt: skip
+        p.initial,
+        p.transition,
+        p.drift,
+        p.weights,
+        p.bias,
+        p.cutpoints,
+        attributes,
+        common_mind,
+        scores,
+        lengths,
+    )
     numpyro.factor("scores", log_z)
 
 

@@ -153,8 +153,9 @@ def _reduce(state: _State, left: frozenset, right: frozenset) -> _State | None:
         merged[tuple(out)] += count
     if not left_counts:
         return None
-    fragment = Fragment(tuple(sorted(left_counts.items(), key=str)),
-                        tuple(sorted(right_counts.items(), key=str)))  # fmt: skip
+    fragment = Fragment(
+        tuple(sorted(left_counts.items(), key=str)), tuple(sorted(right_counts.items(), key=str))
+    )
     corpus = tuple(sorted(merged.items(), key=lambda kv: (-kv[1], str(kv[0]))))
     return _State(corpus, state.fragments + (fragment,))
 
@@ -192,8 +193,10 @@ def _best_fragment(state: _State, alpha: float, and_cost: float, or_cost: float)
         while True:
             options = [(left | {x}, right) for r in right for x in leaders[r] if x not in left]
             options += [(left, right | {x}) for l_ in left for x in followers[l_] if x not in right]
-            scored = [(evaluate(l_, r)[0], sorted(map(str, l_)), sorted(map(str, r)), l_, r)
-                      for l_, r in set(options)]  # fmt: skip
+            scored = [
+                (evaluate(l_, r)[0], sorted(map(str, l_)), sorted(map(str, r)), l_, r)
+                for l_, r in set(options)
+            ]
             if not scored:
                 break
             top = max(scored, key=lambda s: (s[0], s[1], s[2]))
@@ -276,7 +279,7 @@ def induce_grammar(
         steps.append(
             InductionStep(
                 described, float(gain), size, log_likelihood, -alpha * size + log_likelihood
-            )  # fmt: skip
+            )
         )
     return InductionResult(_grammar(state, source), initial, alpha, steps)
 

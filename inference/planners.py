@@ -152,9 +152,12 @@ class GEPPlanner:
 
 
 def make_planner(
-    name: str, grammar: Grammar | None = None, haptic: HapticModel | None = None,
-    actions: Sequence[str] | None = None, parser: EarleyParser | None = None,
-):  # fmt: skip
+    name: str,
+    grammar: Grammar | None = None,
+    haptic: HapticModel | None = None,
+    actions: Sequence[str] | None = None,
+    parser: EarleyParser | None = None,
+):
     """A planner by name; ``haptic`` is needed for haptic and GEP (``actions`` names its
     outputs when its config carries no ``action_names``)."""
     if name not in PLANNER_NAMES:
@@ -196,9 +199,12 @@ def as_chooser(planner, seed: int) -> Chooser:
 
 
 def stimulus_chooser(
-    name: str, bottle: str, seed: int, haptic: HapticModel | None = None,
+    name: str,
+    bottle: str,
+    seed: int,
+    haptic: HapticModel | None = None,
     actions: Sequence[str] | None = None,
-) -> Chooser:  # fmt: skip
+) -> Chooser:
     """A seeded chooser for the trust study's videos (``bottle`` is the filmed one; the planner
     does not see it). Without ``haptic`` it loads :func:`default_haptic_weights`."""
     if haptic is None and name != "symbolic":

@@ -94,9 +94,13 @@ class PrefixTree:
         depth = max(-y for _, y in positions.values()) + 1
         fig, ax = plt.subplots(figsize=(max(6, 1.1 * leaves[0]), max(3, 1.2 * depth)))
         colours = {
-            "root": "#dddddd", "prefix": "#9ecae1", "executed": "#74c476",
-            "candidate": "#fdd0a2", "lookahead": "#eeeeee", "end": "#fcbba1",
-        }  # fmt: skip
+            "root": "#dddddd",
+            "prefix": "#9ecae1",
+            "executed": "#74c476",
+            "candidate": "#fdd0a2",
+            "lookahead": "#eeeeee",
+            "end": "#fcbba1",
+        }
         on_path = set()
         if highlight is not None:
             on_path = {tuple(highlight[:i]) for i in range(len(highlight) + 1)}
@@ -108,14 +112,33 @@ class PrefixTree:
                     bold = highlight is not None and child.prefix == tuple(highlight)
                 else:
                     bold = child.prefix in on_path
-                ax.plot([x0, x1], [y0, y1], color="firebrick" if bold else "0.5",
-                        lw=2 if bold else 1, zorder=1)  # fmt: skip
-                ax.text((x0 + x1) / 2, (y0 + y1) / 2, format_probability(child.probability),
-                        fontsize=7, ha="center", va="center",
-                        bbox={"fc": "white", "ec": "none", "pad": 0.5})  # fmt: skip
+                ax.plot(
+                    [x0, x1],
+                    [y0, y1],
+                    color="firebrick" if bold else "0.5",
+                    lw=2 if bold else 1,
+                    zorder=1,
+                )
+                ax.text(
+                    (x0 + x1) / 2,
+                    (y0 + y1) / 2,
+                    format_probability(child.probability),
+                    fontsize=7,
+                    ha="center",
+                    va="center",
+                    bbox={"fc": "white", "ec": "none", "pad": 0.5},
+                )
             label = "e" if node.symbol == END else node.symbol
-            ax.text(x0, y0, label, ha="center", va="center", fontsize=8, zorder=2,
-                    bbox={"boxstyle": "round", "fc": colours[node.kind], "ec": "0.3"})  # fmt: skip
+            ax.text(
+                x0,
+                y0,
+                label,
+                ha="center",
+                va="center",
+                fontsize=8,
+                zorder=2,
+                bbox={"boxstyle": "round", "fc": colours[node.kind], "ec": "0.3"},
+            )
         ax.set_axis_off()
         ax.set_xlim(-0.7, leaves[0] - 0.3)
         ax.set_ylim(-depth + 0.5, 0.5)

@@ -26,8 +26,14 @@ ACTION_KINDS = ("push lever", "pull lever", "push door")
 COLOURS = ("white", "grey")  # observation bit 0 / 1
 
 
-def bottom_up_model(position_alpha, colour_alpha, action_alpha, position_counts=None,
-                    colour_counts=None, action_counts=None):  # fmt: skip
+def bottom_up_model(
+    position_alpha,
+    colour_alpha,
+    action_alpha,
+    position_counts=None,
+    colour_counts=None,
+    action_counts=None,
+):
     """Dirichlet priors over attribute values and actions in causal events, multinomial counts.
 
     ``*_alpha`` are the prior (global or local) Dirichlet parameters; ``*_counts`` the number
@@ -82,8 +88,9 @@ def local_from_global(alpha_global, low: float = 1.0, high: float = 10.0) -> np.
     return np.where(flat, low, scaled)
 
 
-def subchain_likelihood(position_alpha, colour_alpha, action_alpha, positions, colours,
-                        actions) -> np.ndarray:  # fmt: skip
+def subchain_likelihood(
+    position_alpha, colour_alpha, action_alpha, positions, colours, actions
+) -> np.ndarray:
     """Eq. 3.8: p(rho_i | c_i; beta) ~ p(rho | a_i) * prod_j p(rho | phi_ij), per subchain.
 
     ``positions``, ``colours``, ``actions`` are integer arrays (one entry per subchain); with
@@ -117,8 +124,9 @@ def instantiated_schema_prior(abstract_of, consistent, abstract_prior) -> np.nda
     abstract_of = np.asarray(abstract_of)
     consistent = np.asarray(consistent, dtype=bool)
     per_abstract = np.bincount(abstract_of[consistent], minlength=len(abstract_prior))
-    share = np.divide(abstract_prior, per_abstract, out=np.zeros(len(abstract_prior)),
-                      where=per_abstract > 0)  # fmt: skip
+    share = np.divide(
+        abstract_prior, per_abstract, out=np.zeros(len(abstract_prior)), where=per_abstract > 0
+    )
     return np.where(consistent, share[abstract_of], 0.0)
 
 

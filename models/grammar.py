@@ -532,9 +532,10 @@ class Grammar:
             if len(indices) == 1 and len(self.rules[indices[0]].rhs) > 1:
                 index = indices[0]
                 rule = self.rules[index]
-                children = [(leaf(s, t, index, p), "", index in used)
-                            for p, (s, t) in enumerate(zip(rule.rhs, rule.terminal,
-                                                            strict=True))]  # fmt: skip
+                children = [
+                    (leaf(s, t, index, p), "", index in used)
+                    for p, (s, t) in enumerate(zip(rule.rhs, rule.terminal, strict=True))
+                ]
                 return {"label": symbol, "kind": "and", "children": children}
             branches = []
             for index in indices:
@@ -543,9 +544,14 @@ class Grammar:
                 if len(pairs) == 1:
                     child = leaf(*pairs[0], index, 0)
                 else:
-                    child = {"label": "", "kind": "and",
-                             "children": [(leaf(s, t, index, p), "", index in used)
-                                          for p, (s, t) in enumerate(pairs)]}  # fmt: skip
+                    child = {
+                        "label": "",
+                        "kind": "and",
+                        "children": [
+                            (leaf(s, t, index, p), "", index in used)
+                            for p, (s, t) in enumerate(pairs)
+                        ],
+                    }
                 branches.append((child, f"{rule.probability:.2f}", index in used))
             return {"label": symbol, "kind": "or", "children": branches}
 
@@ -567,33 +573,59 @@ class Grammar:
         place(root, 0)
         depth = max(d for _, _, d in placed) + 1
         fig, ax = plt.subplots(figsize=(max(8.0, 0.45 * leaves[0]), max(3.0, 0.9 * depth)))
-        colours = {"and": "#74c476", "or": "#6baed6", "terminal": "#f0f0f0",
-                   "reference": "#ffffff"}  # fmt: skip
+        colours = {"and": "#74c476", "or": "#6baed6", "terminal": "#f0f0f0", "reference": "#ffffff"}
         for node, x, d in placed:
             for child, label, on_parse in node["children"]:
                 cx, cy = child["xy"]
-                ax.plot([x, cx], [-d, cy], color="red" if on_parse else "0.45",
-                        lw=1.8 if on_parse else 0.8, zorder=1)  # fmt: skip
+                ax.plot(
+                    [x, cx],
+                    [-d, cy],
+                    color="red" if on_parse else "0.45",
+                    lw=1.8 if on_parse else 0.8,
+                    zorder=1,
+                )
                 if label:
-                    ax.text(x + 0.6 * (cx - x), -d + 0.6 * (cy + d), label, fontsize=6,
-                            ha="center", va="center", color="navy",
-                            bbox={"fc": "white", "ec": "none", "pad": 0.3})  # fmt: skip
+                    ax.text(
+                        x + 0.6 * (cx - x),
+                        -d + 0.6 * (cy + d),
+                        label,
+                        fontsize=6,
+                        ha="center",
+                        va="center",
+                        color="navy",
+                        bbox={"fc": "white", "ec": "none", "pad": 0.3},
+                    )
             if node.get("times"):
-                ax.text(x, -d - 0.42, ",".join(map(str, node["times"])), color="red",
-                        fontsize=6, ha="center", va="top")  # fmt: skip
+                ax.text(
+                    x,
+                    -d - 0.42,
+                    ",".join(map(str, node["times"])),
+                    color="red",
+                    fontsize=6,
+                    ha="center",
+                    va="top",
+                )
             style = "dashed" if node["kind"] == "reference" else "solid"
-            ax.text(x, -d, node["label"] or "·", ha="center", va="center", fontsize=6,
-                    rotation=90 if node["kind"] == "terminal" else 0, zorder=2,
-                    bbox={"boxstyle": "round", "fc": colours[node["kind"]], "ec": "0.3",
-                          "ls": style})  # fmt: skip
+            ax.text(
+                x,
+                -d,
+                node["label"] or "·",
+                ha="center",
+                va="center",
+                fontsize=6,
+                rotation=90 if node["kind"] == "terminal" else 0,
+                zorder=2,
+                bbox={"boxstyle": "round", "fc": colours[node["kind"]], "ec": "0.3", "ls": style},
+            )
         ax.set_axis_off()
         ax.set_xlim(-1, leaves[0])
         ax.set_ylim(-depth + 0.3, 0.7)
         counts = self.node_counts()
         ax.set_title(
             f"{title}  |G| = {self.size:g}, {counts['and_nodes']} And-nodes (green), "
-            f"{counts['or_nodes']} Or-nodes (blue)".strip(), fontsize=9,
-        )  # fmt: skip
+            f"{counts['or_nodes']} Or-nodes (blue)".strip(),
+            fontsize=9,
+        )
         fig.tight_layout()
         return fig
 

@@ -85,13 +85,20 @@ class Autoencoder(nn.Module):
         super().__init__()
         self.standardise = _Standardise(input_size)
         self.encoder = nn.Sequential(
-            nn.Linear(input_size, 64), nn.ReLU(), nn.Linear(64, 16), nn.ReLU(),
+            nn.Linear(input_size, 64),
+            nn.ReLU(),
+            nn.Linear(64, 16),
+            nn.ReLU(),
             nn.Linear(16, embedding),
-        )  # fmt: skip
+        )
         self.decoder = nn.Sequential(
-            nn.ReLU(), nn.Linear(embedding, 16), nn.ReLU(), nn.Linear(16, 64), nn.ReLU(),
+            nn.ReLU(),
+            nn.Linear(embedding, 16),
+            nn.ReLU(),
+            nn.Linear(16, 64),
+            nn.ReLU(),
             nn.Linear(64, input_size),
-        )  # fmt: skip
+        )
 
     def encode(self, s_h: torch.Tensor) -> torch.Tensor:
         return self.encoder(self.standardise(s_h))
@@ -110,8 +117,13 @@ class Autoencoder(nn.Module):
 class EmbodimentMapping(nn.Module):
     """Table 2.2: force (3) and gripper position (1) -> 128 + 128 -> z_r (8)."""
 
-    def __init__(self, force_size: int = 3, position_size: int = 1, hidden: int = 128,
-                 embedding: int = EMBEDDING):  # fmt: skip
+    def __init__(
+        self,
+        force_size: int = 3,
+        position_size: int = 1,
+        hidden: int = 128,
+        embedding: int = EMBEDDING,
+    ):
         super().__init__()
         self.force_size, self.position_size = force_size, position_size
         self.standardise = _Standardise(position_size + force_size)

@@ -55,17 +55,40 @@ def test_simulated_demonstrations_and_robot_replays_make_training_arrays():
 def test_bottle_train_and_study_cli(tmp_path, capsys):
     weights = tmp_path / "haptic.pt"
     code = main(
-        ["bottle", "train", "--epochs", "2", "--skip-real", "--demonstrations", "1,1,1",
-         "--out", str(weights), "--json"]
-    )  # fmt: skip
+        [
+            "bottle",
+            "train",
+            "--epochs",
+            "2",
+            "--skip-real",
+            "--demonstrations",
+            "1,1,1",
+            "--out",
+            str(weights),
+            "--json",
+        ]
+    )
     assert code == 0 and weights.exists()
     report = json.loads(capsys.readouterr().out)
     assert report["simulated"]["data"] == "simulated"
     assert report["simulated"]["demonstrations"] == 3
     code = main(
-        ["bottle", "study", "--runs", "1", "--bottles", "1,2", "--weights", str(weights),
-         "--workers", "1", "--json", "--out", str(tmp_path / "study")]
-    )  # fmt: skip
+        [
+            "bottle",
+            "study",
+            "--runs",
+            "1",
+            "--bottles",
+            "1,2",
+            "--weights",
+            str(weights),
+            "--workers",
+            "1",
+            "--json",
+            "--out",
+            str(tmp_path / "study"),
+        ]
+    )
     assert code == 0
     result = json.loads(capsys.readouterr().out)
     assert set(result["success"]) == {"symbolic", "haptic", "gep"}

@@ -14,7 +14,7 @@ from howwhy.inference.causal_agent import (
     nearest_atomic,
     schema_graph,
     schema_space,
-)  # fmt: skip
+)
 from howwhy.sims.openlock.protocol import condition_rooms, run_rooms
 
 

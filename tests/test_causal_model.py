@@ -12,14 +12,25 @@ def test_nuts_agrees_with_the_conjugate_bottom_up_posterior():
     position_counts = np.array([5, 0, 0, 3, 0, 1, 0])
     colour_counts, action_counts = np.array([0, 9]), np.array([8, 0, 1])
     _, idata = run_nuts(
-        causal.bottom_up_model, prior, np.ones(2), np.ones(3), position_counts, colour_counts,
-        action_counts, seed=1, num_warmup=200, num_samples=300, num_chains=2,
-    )  # fmt: skip
+        causal.bottom_up_model,
+        prior,
+        np.ones(2),
+        np.ones(3),
+        position_counts,
+        colour_counts,
+        action_counts,
+        seed=1,
+        num_warmup=200,
+        num_samples=300,
+        num_chains=2,
+    )
     summary = diagnostics.summary_table(idata)
     assert summary["r_hat"].max() < 1.02
-    for name, alpha, counts in (("position", prior, position_counts),
-                                ("colour", np.ones(2), colour_counts),
-                                ("action", np.ones(3), action_counts)):  # fmt: skip
+    for name, alpha, counts in (
+        ("position", prior, position_counts),
+        ("colour", np.ones(2), colour_counts),
+        ("action", np.ones(3), action_counts),
+    ):
         exact = causal.dirichlet_mean(causal.dirichlet_posterior(alpha, counts))
         sampled = idata.posterior[f"theta_{name}"].mean(dim=("chain", "draw")).values
         assert np.abs(sampled - exact).max() < 0.03, name
@@ -27,8 +38,9 @@ def test_nuts_agrees_with_the_conjugate_bottom_up_posterior():
 
 def test_nuts_agrees_with_the_conjugate_top_down_posterior():
     counts = np.array([4.0, 1.0, 0.0])
-    _, idata = run_nuts(causal.top_down_model, np.ones(3), counts, seed=2, num_warmup=200,
-                        num_samples=300)  # fmt: skip
+    _, idata = run_nuts(
+        causal.top_down_model, np.ones(3), counts, seed=2, num_warmup=200, num_samples=300
+    )
     exact = causal.dirichlet_mean(causal.dirichlet_posterior(np.ones(3), counts))
     sampled = idata.posterior["gamma"].mean(dim=("chain", "draw")).values
     assert np.abs(sampled - exact).max() < 0.03
@@ -41,9 +53,14 @@ def test_local_dirichlet_is_scaled_into_1_10():
 
 
 def test_subchain_likelihood_is_the_naive_bayes_product():
-    value = causal.subchain_likelihood(np.array([1.0, 3.0]), np.array([1.0, 1.0]),
-                                       np.array([2.0, 2.0]), np.array([1]), np.array([0]),
-                                       np.array([0]))  # fmt: skip
+    value = causal.subchain_likelihood(
+        np.array([1.0, 3.0]),
+        np.array([1.0, 1.0]),
+        np.array([2.0, 2.0]),
+        np.array([1]),
+        np.array([0]),
+        np.array([0]),
+    )
     assert value[0] == pytest.approx(0.75 * 0.5 * 0.5)
 
 

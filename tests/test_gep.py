@@ -41,10 +41,15 @@ FIGURE_TABLE = {
     "grasp pinch twist pull": ["0.000", "0.000", "0.000", "2.4e-04", "0.001", "0.005"],
 }
 FIGURE_PREFIX = {
-    "": "1.000", "grasp": "0.600", "grasp push": "0.060", "grasp pinch": "0.119",
-    "grasp push twist": "0.009", "grasp pinch twist": "0.058", "grasp push twist pull": "0.001",
+    "": "1.000",
+    "grasp": "0.600",
+    "grasp push": "0.060",
+    "grasp pinch": "0.119",
+    "grasp push twist": "0.009",
+    "grasp pinch twist": "0.058",
+    "grasp push twist pull": "0.001",
     "grasp pinch twist pull": "0.006",
-}  # fmt: skip
+}
 
 
 def printed(p: float) -> str:
@@ -84,8 +89,13 @@ def test_best_first_search_stops_early_with_the_same_answer():
 def test_json_and_prefix_tree():
     result = GeneralizedEarleyParser(Grammar.from_string(FIGURE_2_8)).parse(figure_matrix(), LABELS)
     payload = json.loads(json.dumps(result.to_json()))
-    assert set(payload) == {"best", "probability", "prefix_probability",
-                            "parsing_probability", "segmentation"}  # fmt: skip
+    assert set(payload) == {
+        "best",
+        "probability",
+        "prefix_probability",
+        "parsing_probability",
+        "segmentation",
+    }
     tree = result.prefix_tree()
     node = tree.find(("grasp", "pinch", "twist"))
     assert format_probability(node.probability) == "0.058"
@@ -132,7 +142,7 @@ def test_best_parse_equals_brute_force(grammar, frames, data):
             st.lists(st.integers(0, 9), min_size=len(labels), max_size=len(labels)),
             min_size=frames,
             max_size=frames,
-        )  # fmt: skip
+        )
     )
     y = np.array(raw, dtype=float)
     y[y.sum(axis=1) == 0] = 1.0
@@ -230,8 +240,9 @@ def test_online_planner_is_eq_2_7():
     rng = np.random.default_rng(3)
     executed = []
     while True:
-        q = dict(zip(grammar.terminals, rng.dirichlet(np.ones(len(grammar.terminals))),
-                     strict=True))  # fmt: skip
+        q = dict(
+            zip(grammar.terminals, rng.dirichlet(np.ones(len(grammar.terminals))), strict=True)
+        )
         law = planner.next_action_distribution(q)
         assert sum(law.values()) == pytest.approx(1.0)
         g = parser.next_symbol_distribution(executed)
@@ -285,8 +296,22 @@ def test_cli_parse(tmp_path, capsys):
     rows = [",".join(LABELS)] + [",".join(str(v) for v in row) for row in figure_matrix()]
     probs.write_text("\n".join(rows) + "\n")
     tree = tmp_path / "tree.png"
-    assert main(["gep", "parse", "--grammar", str(grammar), "--probs", str(probs), "--json",
-                 "--tree-png", str(tree)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "gep",
+                "parse",
+                "--grammar",
+                str(grammar),
+                "--probs",
+                str(probs),
+                "--json",
+                "--tree-png",
+                str(tree),
+            ]
+        )
+        == 0
+    )
     payload = json.loads(capsys.readouterr().out)
     assert payload["best"] == ["grasp", "pinch", "twist"]
     assert payload["probability"] == pytest.approx(0.032832)

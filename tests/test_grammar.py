@@ -119,8 +119,9 @@ def test_posterior_model_declares_eq_2_4():
     g = Grammar.from_string(FIGURE_2_8)
     corpus = ["grasp push twist pull"] * 3 + ["grasp pinch twist pull"]
     theta = np.array([0.7, 0.3])
-    log_joint, _ = log_density(grammar_posterior_model, (branch_counts(g, corpus), g.size, 2.0),
-                               {}, {"theta_0": theta})  # fmt: skip
+    log_joint, _ = log_density(
+        grammar_posterior_model, (branch_counts(g, corpus), g.size, 2.0), {}, {"theta_0": theta}
+    )
     # Dirichlet(1, 1) density is 1; size prior -2 * 10; parse counts 3 and 1
     assert float(log_joint) == pytest.approx(-20.0 + 3 * math.log(0.7) + math.log(0.3), rel=1e-5)
     same, _ = log_density(g.posterior_model(corpus, 2.0), (), {}, {"theta_0": theta})
@@ -146,8 +147,9 @@ def test_nuts_agrees_with_the_conjugate_posterior():
     g = Grammar.from_string(FIGURE_2_8)
     corpus = ["grasp push twist pull"] * 7 + ["grasp pinch twist pull"] * 3
     counts = branch_counts(g, corpus)
-    _, idata = run_nuts(g.posterior_model(corpus, alpha=1.0), seed=1, num_warmup=400,
-                        num_samples=1000, num_chains=2)  # fmt: skip
+    _, idata = run_nuts(
+        g.posterior_model(corpus, alpha=1.0), seed=1, num_warmup=400, num_samples=1000, num_chains=2
+    )
     summary = summary_table(idata)
     means, sds, _ = exact_branch_posterior(counts)
     for k in range(2):

@@ -21,8 +21,13 @@ def linear_shapes(module):
 
 def test_autoencoder_is_table_2_1_with_input_size_a_parameter():
     assert linear_shapes(Autoencoder(80)) == [
-        (80, 64), (64, 16), (16, 8), (8, 16), (16, 64), (64, 80),
-    ]  # fmt: skip
+        (80, 64),
+        (64, 16),
+        (16, 8),
+        (8, 16),
+        (16, 64),
+        (64, 80),
+    ]
     assert linear_shapes(Autoencoder(159))[0] == (159, 64)
     reconstruction, z = Autoencoder(159)(torch.zeros(3, 159))
     assert reconstruction.shape == (3, 159) and z.shape == (3, 8)

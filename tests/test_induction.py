@@ -95,13 +95,30 @@ def test_read_corpus_errors(tmp_path):
 def test_cli_induce_prefix_render(tmp_path, capsys):
     out, png = tmp_path / "g.pcfg", tmp_path / "g.png"
     corpus = DATA_DIR / "sentences_labeled.txt"
-    assert main(["grammar", "induce", "--corpus", str(corpus), "--alpha", "1",
-                 "--out", str(out), "--png", str(png)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "grammar",
+                "induce",
+                "--corpus",
+                str(corpus),
+                "--alpha",
+                "1",
+                "--out",
+                str(out),
+                "--png",
+                str(png),
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "before (sentence list)" in text and "|G| = 86" in text and "log posterior" in text
     assert Grammar.from_file(out).size < 86 and png.stat().st_size > 0
-    assert main(["grammar", "prefix", "--grammar", str(out), "--sentence",
-                 "approach grasp", "--json"]) == 0  # fmt: skip
+    assert (
+        main(["grammar", "prefix", "--grammar", str(out), "--sentence", "approach grasp", "--json"])
+        == 0
+    )
     payload = json.loads(capsys.readouterr().out)
     assert set(payload) == {"prefix_probability", "sentence_probability", "next"}
     assert payload["prefix_probability"] == pytest.approx(1.0)
@@ -138,8 +155,21 @@ def test_reference_java_grammar_is_sized_with_the_same_measure():
 
 @pytest.mark.slow
 def test_grammar_induction_study(tmp_path):
-    assert main(["reproduce", "--only", "grammar-induction", "--out", str(tmp_path),
-                 "--quiet", "--workers", "1"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "reproduce",
+                "--only",
+                "grammar-induction",
+                "--out",
+                str(tmp_path),
+                "--quiet",
+                "--workers",
+                "1",
+            ]
+        )
+        == 0
+    )
     results = json.loads((tmp_path / "grammar-induction" / "results.json").read_text())
     assert results["figure_2_8_cells_matching"] == results["figure_2_8_cells"] == 49
     assert results["corpus_sentences_generated"] == 65

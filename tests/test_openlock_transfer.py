@@ -50,8 +50,20 @@ def test_study_command_json_and_resume(tmp_path, capsys):
 
 def test_study_command_ablation_and_bad_options(tmp_path, capsys):
     out = tmp_path / "ablated"
-    argv = ["openlock", "study", "--agents", "2", "--workers", "1", "--conditions", "CC4",
-            "--ablation", "bottom-up", "--out", str(out)]  # fmt: skip
+    argv = [
+        "openlock",
+        "study",
+        "--agents",
+        "2",
+        "--workers",
+        "1",
+        "--conditions",
+        "CC4",
+        "--ablation",
+        "bottom-up",
+        "--out",
+        str(out),
+    ]
     assert main(argv) == 0
     assert "baseline CC4" in capsys.readouterr().out
     assert main(["openlock", "study", "--conditions", "CC5"]) == 2

@@ -6,9 +6,14 @@ from matplotlib.colors import to_rgb
 
 @pytest.mark.parametrize(
     "force, colour",
-    [(0.0, (0.0, 1.0, 0.0)), (30.0, (1.0, 0.0, 0.0)), (15.0, (0.5, 0.5, 0.0)),
-     (7.5, (0.25, 0.75, 0.0)), (45.0, (1.0, 0.0, 0.0))],
-)  # fmt: skip
+    [
+        (0.0, (0.0, 1.0, 0.0)),
+        (30.0, (1.0, 0.0, 0.0)),
+        (15.0, (0.5, 0.5, 0.0)),
+        (7.5, (0.25, 0.75, 0.0)),
+        (45.0, (1.0, 0.0, 0.0)),
+    ],
+)
 def test_palm_colour_is_linear_from_green_to_red(force, colour):
     assert ep.palm_colour(force, max_force=30.0) == pytest.approx(colour)
 
@@ -95,19 +100,27 @@ def test_gep_panel_stacks_both():
     "actions, success, lock, phrase",
     [
         ("approach grasp push twist unpush pull", True, "push", "pushed down on the cap"),
-        ("approach grasp pinch twist unpinch ungrasp move grasp twist pull", True, "pinch",
-         "pinched the cap's tabs"),
+        (
+            "approach grasp pinch twist unpinch ungrasp move grasp twist pull",
+            True,
+            "pinch",
+            "pinched the cap's tabs",
+        ),
         ("approach grasp twist pull", True, "none", "twisted it (action 3)"),
         ("approach move pull", False, "none", "never grasped the cap"),
         ("approach grasp twist pull", False, "push", "twisted (action 3) without pushing"),
         ("approach grasp push unpush pull", False, "push", "never twisted the cap"),
-        ("approach grasp push twist unpush ungrasp pull", False, "push",
-         "pulled (action 7) after letting go"),
+        (
+            "approach grasp push twist unpush ungrasp pull",
+            False,
+            "push",
+            "pulled (action 7) after letting go",
+        ),
         ("approach grasp push twist unpush", False, "push", "never pulled it off"),
         ("approach grasp push twist unpush pull", False, "push", "forces let it down"),
         ("approach pull", True, "none", "not the usual way"),
     ],
-)  # fmt: skip
+)
 def test_text_summary_names_the_reason(actions, success, lock, phrase):
     summary = ep.text_summary(actions.split(), success, lock)
     assert phrase in summary

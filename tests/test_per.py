@@ -147,10 +147,19 @@ class ChainEnv(gym.Env):
 def test_prioritized_dqn_learns_and_updates_priorities():
     torch.manual_seed(0)
     model = PrioritizedDQN(
-        "MlpPolicy", ChainEnv(), learning_rate=1e-2, buffer_size=500, learning_starts=20,
-        batch_size=16, train_freq=1, target_update_interval=20, seed=0,
-        epsilon_start=0.9, epsilon_end=0.05, epsilon_interval=30,
-    )  # fmt: skip
+        "MlpPolicy",
+        ChainEnv(),
+        learning_rate=1e-2,
+        buffer_size=500,
+        learning_starts=20,
+        batch_size=16,
+        train_freq=1,
+        target_update_interval=20,
+        seed=0,
+        epsilon_start=0.9,
+        epsilon_end=0.05,
+        epsilon_interval=30,
+    )
     model.learn(600)
     buffer = model.replay_buffer
     assert buffer.beta > model.per_beta_start

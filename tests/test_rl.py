@@ -19,10 +19,15 @@ from howwhy.studies.openlock.rl_protocol import (
     final_value,
     iteration_curves,
     run_protocol,
-)  # fmt: skip
+)
 
-TINY = {"batch_size": 32, "learning_starts": 16, "replay_size": 200, "hidden": (16,),
-        "maml_shots": 3}  # fmt: skip
+TINY = {
+    "batch_size": 32,
+    "learning_starts": 16,
+    "replay_size": 200,
+    "hidden": (16,),
+    "maml_shots": 3,
+}
 
 
 class ToyRoom(gym.Env):
@@ -62,8 +67,13 @@ class ToyRoom(gym.Env):
         if new:
             self.found.append(int(action))
         finished = len(self.found) == 2 or self.attempts >= self.limit
-        info = {"attempts": self.attempts, "solutions_found": list(self.found),
-                "num_solutions": 2, "room_finished": finished, "state_changed": new}  # fmt: skip
+        info = {
+            "attempts": self.attempts,
+            "solutions_found": list(self.found),
+            "num_solutions": 2,
+            "room_finished": finished,
+            "state_changed": new,
+        }
         return self._obs(), 10.0 * new, True, False, info
 
 
@@ -92,8 +102,15 @@ def test_trial_schedule_plays_every_trial_in_order_and_records_it():
 
 @pytest.mark.parametrize("algo", ["ppo", "a2c", "trpo", "dqn", "dqn-per", "maml"])
 def test_every_algorithm_runs_both_phases_deterministically(algo):
-    config = ProtocolConfig(algo=algo, schema="CE4", phase="transfer", iterations=2,
-                            attempt_limit=6, seed=4, hyperparameters=TINY)  # fmt: skip
+    config = ProtocolConfig(
+        algo=algo,
+        schema="CE4",
+        phase="transfer",
+        iterations=2,
+        attempt_limit=6,
+        seed=4,
+        hyperparameters=TINY,
+    )
     first = run_protocol(config, toy_factory)
     assert len(first["attempts"]) == len(first["solutions_found"]) == 2
     assert all(1 <= a <= 6 for a in first["attempts"])
@@ -125,8 +142,9 @@ def test_learners_run_with_subnormals_flushed_and_the_flag_is_restored(algo):
         env.step = probing_step
         return env
 
-    config = ProtocolConfig(algo=algo, schema="CC4", iterations=1, attempt_limit=4, seed=1,
-                            hyperparameters=TINY)  # fmt: skip
+    config = ProtocolConfig(
+        algo=algo, schema="CC4", iterations=1, attempt_limit=4, seed=1, hyperparameters=TINY
+    )
     run_protocol(config, factory)
     assert seen and set(seen) == {0.0}
     assert float(torch.tensor(1e-20) * torch.tensor(1e-20)) > 0  # the process default is back
@@ -137,8 +155,14 @@ def test_learners_leave_no_sb3_log_folders(tmp_path, monkeypatch):
 
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where SB3 would put SB3-<time>
     for algo in ("ppo", "dqn"):
-        config = ProtocolConfig(algo=algo, schema="CC4", phase="transfer", iterations=1,
-                                attempt_limit=3, hyperparameters=TINY)  # fmt: skip
+        config = ProtocolConfig(
+            algo=algo,
+            schema="CC4",
+            phase="transfer",
+            iterations=1,
+            attempt_limit=3,
+            hyperparameters=TINY,
+        )
         run_protocol(config, toy_factory)
     assert list(tmp_path.iterdir()) == []
 
@@ -171,9 +195,14 @@ def test_dqn_l2_decays_the_q_network():
 
 
 def test_ppo_learns_the_toy_rooms():
-    config = ProtocolConfig(algo="ppo", schema="CC4", phase="baseline", iterations=40,
-                            attempt_limit=20, hyperparameters={**TINY, "batch_size": 64,
-                            "learning_rate": 1e-2})  # fmt: skip
+    config = ProtocolConfig(
+        algo="ppo",
+        schema="CC4",
+        phase="baseline",
+        iterations=40,
+        attempt_limit=20,
+        hyperparameters={**TINY, "batch_size": 64, "learning_rate": 1e-2},
+    )
     attempts = run_protocol(config, toy_factory)["attempts"]
     # uniform play needs 2 + 4 = 6 attempts for both solutions; a policy that cannot see which
     # solution it already found does best splitting between the two: 1 + 2 = 3 attempts
@@ -217,21 +246,34 @@ def test_cli_names_match_the_protocol():
 
 def test_matrix_runs_maml_with_reward_u_only():
     matrix = Matrix(("ppo", "maml"), ("U", "B"), schemas=("CC4",), phases=("baseline",))
-    assert matrix.cells() == [("ppo", "U", "CC4", "baseline"), ("ppo", "B", "CC4", "baseline"),
-                              ("maml", "U", "CC4", "baseline")]  # fmt: skip
+    assert matrix.cells() == [
+        ("ppo", "U", "CC4", "baseline"),
+        ("ppo", "B", "CC4", "baseline"),
+        ("maml", "U", "CC4", "baseline"),
+    ]
     assert len(MATRICES["paper"].cells()) == 5 * 6 * 2 * 2 + 2 * 2
 
 
 def test_final_table_and_findings_read_the_numbers():
     def cell(algo, schema, phase, attempts):
-        return {"algo": algo, "reward": "U", "schema": schema, "phase": phase,
-                "final_attempts": attempts, "final_solutions_found": 1.0,
-                "attempts": [2 * attempts, attempts, 0]}  # fmt: skip
+        return {
+            "algo": algo,
+            "reward": "U",
+            "schema": schema,
+            "phase": phase,
+            "final_attempts": attempts,
+            "final_solutions_found": 1.0,
+            "attempts": [2 * attempts, attempts, 0],
+        }
 
     results = {}
-    for algo, numbers in {"ppo": (9, 30, 24, 40), "a2c": (50, 40, 60, 70),
-                          "dqn": (600, 650, 690, 700), "trpo": (5, 12, 6, 6),
-                          "maml": (600, 8, 650, 30)}.items():  # fmt: skip
+    for algo, numbers in {
+        "ppo": (9, 30, 24, 40),
+        "a2c": (50, 40, 60, 70),
+        "dqn": (600, 650, 690, 700),
+        "trpo": (5, 12, 6, 6),
+        "maml": (600, 8, 650, 30),
+    }.items():
         for (schema, phase), value in zip(
             [("CC4", "baseline"), ("CC4", "transfer"), ("CE4", "baseline"), ("CE4", "transfer")],
             numbers,
@@ -242,8 +284,9 @@ def test_final_table_and_findings_read_the_numbers():
     ppo_cc4 = next(r for r in rows if (r["algo"], r["schema"]) == ("ppo", "CC4"))
     assert ppo_cc4["transfer_gap"] == 21 and ppo_cc4["mean_gap"] == 21
     assert ppo_cc4["baseline_mean_attempts"] == 9
-    matrix = Matrix(("ppo", "a2c", "dqn", "trpo", "maml"), ("U",), iterations=200,
-                    attempt_limit=700)  # fmt: skip
+    matrix = Matrix(
+        ("ppo", "a2c", "dqn", "trpo", "maml"), ("U",), iterations=200, attempt_limit=700
+    )
     findings = assess(rows, matrix)
     assert findings[0].startswith("PPO baseline ends at or below about 10 (CC4) / 25 (CE4)")
     assert "attempts: holds (CC4 9.0, CE4 24.0" in findings[0]
@@ -275,8 +318,23 @@ def test_rl_run_json_prints_the_contract_keys(capsys, monkeypatch):
     monkeypatch.setattr(
         "howwhy.studies.openlock.rl_protocol.run_protocol.__defaults__", (toy_factory, None)
     )
-    assert _cli(["run", "--algo", "a2c", "--scale", "quick", "--iterations", "2",
-                 "--attempt-limit", "5", "--json"]) == 0  # fmt: skip
+    assert (
+        _cli(
+            [
+                "run",
+                "--algo",
+                "a2c",
+                "--scale",
+                "quick",
+                "--iterations",
+                "2",
+                "--attempt-limit",
+                "5",
+                "--json",
+            ]
+        )
+        == 0
+    )
     printed = json.loads(capsys.readouterr().out)
     assert set(printed) == {"attempts", "solutions_found", "final_attempts"}
     assert len(printed["attempts"]) == 2
@@ -287,12 +345,26 @@ def test_rl_sweep_resumes_from_finished_units(tmp_path, monkeypatch):
         "howwhy.studies.openlock.rl_protocol.run_protocol.__defaults__", (toy_factory, None)
     )
     out = tmp_path / "sweep"
-    argv = ["sweep", "--iterations", "1", "--attempt-limit", "3", "--algos", "a2c",
-            "--schemas", "CC4", "--workers", "1", "--quiet"]  # fmt: skip
+    argv = [
+        "sweep",
+        "--iterations",
+        "1",
+        "--attempt-limit",
+        "3",
+        "--algos",
+        "a2c",
+        "--schemas",
+        "CC4",
+        "--workers",
+        "1",
+        "--quiet",
+    ]
     assert _cli([*argv, "--out", str(out)]) == 0
     units = out / "openlock-rl" / "units"
     assert sorted(p.name for p in units.iterdir()) == [
-        "a2c_U_CC4_baseline.json", "a2c_U_CC4_transfer.json"]  # fmt: skip
+        "a2c_U_CC4_baseline.json",
+        "a2c_U_CC4_transfer.json",
+    ]
     kept = (units / "a2c_U_CC4_baseline.json").stat().st_mtime_ns
     (units / "a2c_U_CC4_transfer.json").unlink()
     (out / "openlock-rl" / "results.json").unlink()

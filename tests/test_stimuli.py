@@ -23,8 +23,10 @@ def found():
 
 def test_find_executions_records_success_failure_and_a_new_success(found):
     assert {k: (r.seed, r.success) for k, r in found.items()} == {
-        "success": (0, True), "failure": (1, False), "prediction": (2, True),
-    }  # fmt: skip
+        "success": (0, True),
+        "failure": (1, False),
+        "prediction": (2, True),
+    }
     run = found["success"]
     assert run.actions == OPENS and run.lock == "push"
     assert len(run.boundaries) == len(OPENS) and run.boundaries[-1] == len(run.frames)
@@ -72,8 +74,12 @@ def test_write_stimuli_gif(found, tmp_path):
         questions = list(csv.DictReader(handle))
     # clip 4 (before unpush) is skipped; the last clip's answer is "nothing"
     assert [(q["question"], q["correct_action"]) for q in questions] == [
-        ("1", "grasp"), ("2", "push"), ("3", "twist"), ("5", "pull"), ("6", "nothing"),
-    ]  # fmt: skip
+        ("1", "grasp"),
+        ("2", "push"),
+        ("3", "twist"),
+        ("5", "pull"),
+        ("6", "nothing"),
+    ]
     for question in questions:
         with Image.open(tmp_path / question["clip"]) as clip:
             assert clip.size == CAMERA  # no panels in the prediction phase

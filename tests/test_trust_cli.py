@@ -52,13 +52,15 @@ def test_stimuli_rejects_an_unknown_bottle(tmp_path):
 def test_analyze_checks_responses_against_the_stimuli_questions(tmp_path):
     questions = tmp_path / "questions.csv"
     questions.write_text("question,correct_action\n1,grasp\n3,twist\n")
-    result = howwhy("analyze", "--synthetic", "3", "--questions", str(questions), "--out",
-                    str(tmp_path / "out"))  # fmt: skip
+    result = howwhy(
+        "analyze", "--synthetic", "3", "--questions", str(questions), "--out", str(tmp_path / "out")
+    )
     assert result.returncode == 0, result.stderr
     rows = (tmp_path / "out" / "responses_synthetic.csv").read_text().splitlines()[1:]
     assert {row.split(",")[3] for row in rows} == {"1", "3"}
     questions.write_text("question,correct_action\n1,grasp\n3,pull\n")
-    result = howwhy("analyze", str(tmp_path / "out" / "responses_synthetic.csv"),
-                    "--questions", str(questions))  # fmt: skip
+    result = howwhy(
+        "analyze", str(tmp_path / "out" / "responses_synthetic.csv"), "--questions", str(questions)
+    )
     assert result.returncode == 2
     assert "column 'correct_action': 'twist', but the robot's next action" in result.stderr

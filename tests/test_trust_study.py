@@ -24,7 +24,7 @@ FIXED = HEADER + "".join(
         ("g1", "gep", 77, "cc"),
         ("g2", "gep", 90, "cc"),
         ("g3", "gep", 58, "xc"),
-    ]  # fmt: skip
+    ]
     for q, mark in enumerate(answers, start=1)
     for chosen, correct in [("twist", "twist") if mark == "c" else ("pull", "push")]
 )
@@ -41,8 +41,10 @@ def test_fixed_table_anova_and_t_tests_agree_with_scipy():
         assert anova["p"] == pytest.approx(expected.pvalue, rel=1e-12)
         assert (anova["df_between"], anova["df_within"]) == (2, 6)
         assert set(analysis[measure]["t_tests"]) == {
-            "gep_vs_symbolic", "gep_vs_baseline", "symbolic_vs_baseline",
-        }  # fmt: skip
+            "gep_vs_symbolic",
+            "gep_vs_baseline",
+            "symbolic_vs_baseline",
+        }
         for pair, test in analysis[measure]["t_tests"].items():
             first, second = pair.split("_vs_")
             reference = stats.ttest_ind(values[first], values[second])

@@ -72,11 +72,12 @@ def _value_only_l2(model, h: Hyperparameters) -> None:
     policy = model.policy
     value_ids = {id(p) for p in value_parameters(policy)}
     groups = [
-        {"params": [p for p in policy.parameters() if id(p) in value_ids],
-         "weight_decay": 2 * h.l2},
-        {"params": [p for p in policy.parameters() if id(p) not in value_ids],
-         "weight_decay": 0.0},
-    ]  # fmt: skip
+        {
+            "params": [p for p in policy.parameters() if id(p) in value_ids],
+            "weight_decay": 2 * h.l2,
+        },
+        {"params": [p for p in policy.parameters() if id(p) not in value_ids], "weight_decay": 0.0},
+    ]
     policy.optimizer = torch.optim.Adam(groups, lr=h.learning_rate)
 
 
@@ -103,11 +104,17 @@ def _build(algo: str, env, seed: int, h: Hyperparameters):
 
         cls = PrioritizedDQN if algo == "dqn-per" else EpsilonDQN
         return cls(
-            "MlpPolicy", env, buffer_size=h.replay_size, batch_size=h.batch_size,
-            learning_starts=h.learning_starts, epsilon_start=h.epsilon_start,
-            epsilon_end=h.epsilon_end, epsilon_interval=h.epsilon_interval,
-            policy_kwargs=_policy_kwargs(h, on_policy=False), **common,
-        )  # fmt: skip
+            "MlpPolicy",
+            env,
+            buffer_size=h.replay_size,
+            batch_size=h.batch_size,
+            learning_starts=h.learning_starts,
+            epsilon_start=h.epsilon_start,
+            epsilon_end=h.epsilon_end,
+            epsilon_interval=h.epsilon_interval,
+            policy_kwargs=_policy_kwargs(h, on_policy=False),
+            **common,
+        )
     kwargs = {"n_steps": h.batch_size, "policy_kwargs": _policy_kwargs(h, on_policy=True)}
     if algo == "a2c":
         from stable_baselines3 import A2C
@@ -123,7 +130,12 @@ def _build(algo: str, env, seed: int, h: Hyperparameters):
 
         critic_minibatch = min(128, h.batch_size)  # sb3-contrib's default, within the batch
         return TRPO(
-            "MlpPolicy", env, target_kl=h.max_kl, cg_damping=h.damping,
-            batch_size=critic_minibatch, **kwargs, **common,
-        )  # fmt: skip
+            "MlpPolicy",
+            env,
+            target_kl=h.max_kl,
+            cg_damping=h.damping,
+            batch_size=critic_minibatch,
+            **kwargs,
+            **common,
+        )
     raise ValueError(f"unknown algorithm {algo!r} (choose from {', '.join(ALGORITHMS)})")

@@ -91,9 +91,15 @@ class MAML:
         self.optimizer.step()
         return loss
 
-    def trpo_meta_step(self, tasks: Sequence[tuple[Any, Any]], max_kl: float = 0.01,
-                       damping: float = 0.01, cg_iterations: int = 10, backtracks: int = 10,
-                       shrink: float = 0.8) -> dict:  # fmt: skip
+    def trpo_meta_step(
+        self,
+        tasks: Sequence[tuple[Any, Any]],
+        max_kl: float = 0.01,
+        damping: float = 0.01,
+        cg_iterations: int = 10,
+        backtracks: int = 10,
+        shrink: float = 0.8,
+    ) -> dict:
         """One TRPO update of theta on the MAML objective (Schulman et al. 2015, Finn et al. 2017).
 
         ``tasks`` are (support, query) policy batches (observations, actions, advantages) and
@@ -114,16 +120,19 @@ class MAML:
 
         def surrogate_of(log_probs_per_task):  # minus the mean importance-weighted advantage
             losses = []
-            for (_, query), log_probs, old_log_probs in zip(tasks, log_probs_per_task, old,
-                                                            strict=True):  # fmt: skip
+            for (_, query), log_probs, old_log_probs in zip(
+                tasks, log_probs_per_task, old, strict=True
+            ):
                 actions, advantages = query[1], query[2]
                 ratio = torch.exp(log_probs - old_log_probs).gather(1, actions[:, None])[:, 0]
                 losses.append(-(ratio * advantages).mean())
             return torch.stack(losses).mean()
 
         def kl_of(log_probs_per_task):
-            kls = [(o.exp() * (o - lp)).sum(1).mean()
-                   for lp, o in zip(log_probs_per_task, old, strict=True)]  # fmt: skip
+            kls = [
+                (o.exp() * (o - lp)).sum(1).mean()
+                for lp, o in zip(log_probs_per_task, old, strict=True)
+            ]
             return torch.stack(kls).mean()
 
         def flat(tree):
@@ -146,8 +155,13 @@ class MAML:
         loss_before, gradient = float(loss), flat(gradient)
         direction = conjugate_gradient(fisher_vector, -gradient, cg_iterations)
         curvature = float(direction @ fisher_vector(direction))
-        result = {"loss_before": loss_before, "loss_after": loss_before, "kl": 0.0, "step": False,
-                  "fraction": 0.0}  # fmt: skip
+        result = {
+            "loss_before": loss_before,
+            "loss_after": loss_before,
+            "kl": 0.0,
+            "step": False,
+            "fraction": 0.0,
+        }
         if not np.isfinite(curvature) or curvature <= 0:
             return result
         full_step = direction * np.sqrt(2 * max_kl / curvature)
@@ -160,8 +174,13 @@ class MAML:
                 with torch.no_grad():
                     for name, p in self.model.named_parameters():
                         p.copy_(candidate[name])
-                return {"loss_before": loss_before, "loss_after": loss, "kl": kl, "step": True,
-                        "fraction": shrink**k}  # fmt: skip
+                return {
+                    "loss_before": loss_before,
+                    "loss_after": loss,
+                    "kl": kl,
+                    "step": True,
+                    "fraction": shrink**k,
+                }
         return result
 
     def _query_log_probs(self, params: Params, query) -> torch.Tensor:

@@ -61,9 +61,14 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         if epsilon <= 0:
             raise ValueError(f"PER epsilon must be > 0, got {epsilon}")
         super().__init__(
-            buffer_size, observation_space, action_space, device, n_envs,
-            optimize_memory_usage, handle_timeout_termination,
-        )  # fmt: skip
+            buffer_size,
+            observation_space,
+            action_space,
+            device,
+            n_envs,
+            optimize_memory_usage,
+            handle_timeout_termination,
+        )
         self.alpha = alpha
         self.beta = beta
         self.epsilon = epsilon

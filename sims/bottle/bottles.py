@@ -68,22 +68,51 @@ BOTTLE_2 = BottleSpec("2", "push")
 BOTTLE_3 = BottleSpec("3", "pinch")
 # Generalisation bottles (figure 2.10B): same lock kinds, other size, stiffness and forces.
 BOTTLE_4 = BottleSpec(
-    "4", "none", body_radius=0.038, body_height=0.080, cap_radius=0.041, cap_height=0.018,
-    thread_torque=0.08, seen=False,
-)  # fmt: skip
+    "4",
+    "none",
+    body_radius=0.038,
+    body_height=0.080,
+    cap_radius=0.041,
+    cap_height=0.018,
+    thread_torque=0.08,
+    seen=False,
+)
 BOTTLE_5 = BottleSpec(
-    "5", "push", body_radius=0.024, body_height=0.120, cap_radius=0.026, cap_height=0.026,
-    press_stiffness=6500.0, press_preload=9.0, press_threshold=0.004, seen=False,
-)  # fmt: skip
+    "5",
+    "push",
+    body_radius=0.024,
+    body_height=0.120,
+    cap_radius=0.026,
+    cap_height=0.026,
+    press_stiffness=6500.0,
+    press_preload=9.0,
+    press_threshold=0.004,
+    seen=False,
+)
 # Modified 3D-printed caps (figure 2.11): lock kinds from the demonstrations, forces far from them.
 BOTTLE_6 = replace(
-    BOTTLE_2, name="6", cap_radius=0.036, cap_height=0.030, press_stiffness=1200.0,
-    press_preload=1.5, press_travel=0.012, press_threshold=0.009, cap_friction=1.4, seen=False,
-)  # fmt: skip
+    BOTTLE_2,
+    name="6",
+    cap_radius=0.036,
+    cap_height=0.030,
+    press_stiffness=1200.0,
+    press_preload=1.5,
+    press_travel=0.012,
+    press_threshold=0.009,
+    cap_friction=1.4,
+    seen=False,
+)
 BOTTLE_7 = replace(
-    BOTTLE_3, name="7", body_radius=0.026, cap_radius=0.028, tab_protrusion=0.007,
-    tab_stiffness=4000.0, tab_threshold=0.005, tab_half_width=0.012, seen=False,
-)  # fmt: skip
+    BOTTLE_3,
+    name="7",
+    body_radius=0.026,
+    cap_radius=0.028,
+    tab_protrusion=0.007,
+    tab_stiffness=4000.0,
+    tab_threshold=0.005,
+    tab_half_width=0.012,
+    seen=False,
+)
 
 BOTTLES: dict[str, BottleSpec] = {
     b.name: b for b in (BOTTLE_1, BOTTLE_2, BOTTLE_3, BOTTLE_4, BOTTLE_5, BOTTLE_6, BOTTLE_7)
@@ -162,6 +191,6 @@ def bottle_urdf(spec: BottleSpec) -> str:
                     0.0,
                     t,
                     f"{sign * r} 0 {ch / 2}",
-                )  # fmt: skip
+                )
             )
     return f'<robot name="bottle_{spec.name}">{"".join(links)}{"".join(joints)}</robot>'

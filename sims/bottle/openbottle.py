@@ -18,18 +18,46 @@ DATA_DIR = Path(__file__).parent / "data" / "openbottle"
 
 # The 10 action symbols of the corpus (the dissertation's action set).
 ACTIONS = (
-    "approach", "grasp", "push", "pinch", "twist", "unpush", "unpinch", "ungrasp", "move", "pull",
-)  # fmt: skip
+    "approach",
+    "grasp",
+    "push",
+    "pinch",
+    "twist",
+    "unpush",
+    "unpinch",
+    "ungrasp",
+    "move",
+    "pull",
+)
 
 # Glove/robot label indices (glove_windows/annotation_mapping.txt); 0 means "end of sequence".
 GLOVE_LABELS = (
-    "end", "approach", "move", "grasp_left", "grasp_right", "ungrasp_left", "ungrasp_right",
-    "twist", "push", "neutral", "pull", "pinch", "unpinch",
-)  # fmt: skip
+    "end",
+    "approach",
+    "move",
+    "grasp_left",
+    "grasp_right",
+    "ungrasp_left",
+    "ungrasp_right",
+    "twist",
+    "push",
+    "neutral",
+    "pull",
+    "pinch",
+    "unpinch",
+)
 GLOVE_FILES = (
-    "approach", "grasp_right", "move", "neutral", "pinch", "pull", "push", "twist",
-    "ungrasp_right", "unpinch",
-)  # fmt: skip
+    "approach",
+    "grasp_right",
+    "move",
+    "neutral",
+    "pinch",
+    "pull",
+    "push",
+    "twist",
+    "ungrasp_right",
+    "unpinch",
+)
 GLOVE_TIME_COLUMNS = 3  # unix seconds, nanoseconds, frame index
 POSE_WIDTH = 133
 FORCE_WIDTH = 26
@@ -170,7 +198,7 @@ class RobotRun:
                 self.force[a:b],
                 self.torque[a:b],
                 self.gripper[a:b],
-            )  # fmt: skip
+            )
             for a, b in zip(bounds[:-1], bounds[1:], strict=True)
         ]
 

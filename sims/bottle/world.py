@@ -59,9 +59,17 @@ HOME_HEIGHT = 0.06  # m above the cap top where an episode starts
 PALM_GAP = 0.003  # m between the palm and the cap top after approach
 # Frames per action (at 240 Hz): long enough for the motors to settle.
 ACTION_FRAMES = {
-    "approach": 120, "grasp": 60, "push": 70, "pinch": 60, "twist": 130, "unpush": 50,
-    "unpinch": 40, "ungrasp": 40, "move": 80, "pull": 90,
-}  # fmt: skip
+    "approach": 120,
+    "grasp": 60,
+    "push": 70,
+    "pinch": 60,
+    "twist": 130,
+    "unpush": 50,
+    "unpinch": 40,
+    "ungrasp": 40,
+    "move": 80,
+    "pull": 90,
+}
 TWIST_TURN = 1.5  # rad the wrist turns per twist action
 PUSH_DEPTH = 0.014  # m below the approach height the push controller aims for
 PULL_HEIGHT = 0.06  # m the pull controller lifts
@@ -207,10 +215,16 @@ class BottleWorld:
         )
         for joint, value in zip(
             (g.X, g.Y, g.Z, g.YAW, g.FINGER_LEFT, g.FINGER_RIGHT),
-            (self._targets.x, self._targets.y, self._targets.z, self._targets.yaw,
-             g.FINGER_OPEN, g.FINGER_OPEN),
+            (
+                self._targets.x,
+                self._targets.y,
+                self._targets.z,
+                self._targets.yaw,
+                g.FINGER_OPEN,
+                g.FINGER_OPEN,
+            ),
             strict=True,
-        ):  # fmt: skip
+        ):
             c.resetJointState(self.gripper_id, joint, value)
         self._hold_angle = 0.0
         self.frame_count = 0
@@ -304,9 +318,14 @@ class BottleWorld:
         if self._engaged(-press, turn, tabs):
             # Engaged lugs: the cap holds its angle up to lock_torque (teeth against teeth).
             c.setJointMotorControl2(
-                bid, TWIST, pybullet.POSITION_CONTROL, targetPosition=self._hold_angle,
-                force=spec.lock_torque, positionGain=1.0, velocityGain=1.0,
-            )  # fmt: skip
+                bid,
+                TWIST,
+                pybullet.POSITION_CONTROL,
+                targetPosition=self._hold_angle,
+                force=spec.lock_torque,
+                positionGain=1.0,
+                velocityGain=1.0,
+            )
         else:
             self._hold_angle = turn
             c.setJointMotorControl2(
@@ -324,12 +343,21 @@ class BottleWorld:
     def _drive_gripper(self, t: _Targets) -> None:
         gains = self.gains
         self._client.setJointMotorControlArray(
-            self.gripper_id, GRIPPER_JOINTS, pybullet.POSITION_CONTROL,
+            self.gripper_id,
+            GRIPPER_JOINTS,
+            pybullet.POSITION_CONTROL,
             targetPositions=[t.x, t.y, t.z, t.yaw, t.finger, t.finger],
-            forces=[gains.xy_force, gains.xy_force, t.z_force, gains.yaw_torque, t.finger_force,
-                    t.finger_force],
-            positionGains=[0.3] * 6, velocityGains=[1.0] * 6,
-        )  # fmt: skip
+            forces=[
+                gains.xy_force,
+                gains.xy_force,
+                t.z_force,
+                gains.yaw_torque,
+                t.finger_force,
+                t.finger_force,
+            ],
+            positionGains=[0.3] * 6,
+            velocityGains=[1.0] * 6,
+        )
 
     def _read_sensors(self) -> tuple[float, np.ndarray]:
         c, gid, v = self._client, self.gripper_id, self.variation
@@ -435,9 +463,13 @@ class BottleWorld:
 
     # ----------------------------------------------------------------- camera
     def camera_image(
-        self, width: int = 160, height: int = 120, distance: float = 0.35, yaw: float = 35.0,
+        self,
+        width: int = 160,
+        height: int = 120,
+        distance: float = 0.35,
+        yaw: float = 35.0,
         pitch: float = -25.0,
-    ) -> np.ndarray:  # fmt: skip
+    ) -> np.ndarray:
         """An RGB frame (height, width, 3) uint8 from pybullet's software TinyRenderer."""
         c = self._client
         target = (*self._bottle_xy, self.bottle.body_height)

@@ -21,7 +21,21 @@ if ENV_ID not in gymnasium.registry:
     )
 
 __all__ = [
-    "ENV_ID", "FOUR_LEVER_ROOMS", "NUM_ACTIONS", "OBS_SIZE", "POSITIONS", "PUSH_DOOR", "ROOMS",
-    "SCHEMAS", "STRATEGIES", "THREE_LEVER_ROOMS", "Node", "OpenLockCore", "OpenLockEnv",
-    "RewardValues", "Room", "Schema", "compile_room",
-]  # fmt: skip
+    "ENV_ID",
+    "FOUR_LEVER_ROOMS",
+    "NUM_ACTIONS",
+    "OBS_SIZE",
+    "POSITIONS",
+    "PUSH_DOOR",
+    "ROOMS",
+    "SCHEMAS",
+    "STRATEGIES",
+    "THREE_LEVER_ROOMS",
+    "Node",
+    "OpenLockCore",
+    "OpenLockEnv",
+    "RewardValues",
+    "Room",
+    "Schema",
+    "compile_room",
+]

@@ -129,8 +129,9 @@ class OpenLockVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
 
-    def __init__(self, num_envs: int = 8, configs=None, room_of=None, schema="CE4", room=7,
-                 **kwargs):  # fmt: skip
+    def __init__(
+        self, num_envs: int = 8, configs=None, room_of=None, schema="CE4", room=7, **kwargs
+    ):
         configs = configs or [(schema, room)]  # one room for all, as `gymnasium.make_vec` passes
         self.core = BatchedOpenLock(configs, num_envs, room_of=room_of, **kwargs)
         self.num_envs = num_envs

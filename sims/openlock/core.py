@@ -157,9 +157,16 @@ def _compile(schema: Schema, room: Room) -> RoomTables:
     changed.setflags(write=False)
     door_unlocked.setflags(write=False)
     return RoomTables(
-        schema, room, next_state, changed, door_unlocked, observation, solutions,
-        solution_index, prefix_mask,
-    )  # fmt: skip
+        schema,
+        room,
+        next_state,
+        changed,
+        door_unlocked,
+        observation,
+        solutions,
+        solution_index,
+        prefix_mask,
+    )
 
 
 def compile_room(schema: str | Schema = "CE4", room: int | Room = 7) -> RoomTables:
@@ -209,11 +216,16 @@ class OpenLockCore:
         next_state = self.tables.next_state.ravel().tolist()
         unlocked = self.tables.door_unlocked.tolist()
         self._transitions = [
-            (after, after != before, bool(after & OPEN_BIT > before & OPEN_BIT),
-             unlocked[after] > unlocked[before])
-            for before, after in zip(np.repeat(np.arange(NUM_STATES), NUM_ACTIONS).tolist(),
-                                     next_state, strict=True)
-        ]  # fmt: skip
+            (
+                after,
+                after != before,
+                bool(after & OPEN_BIT > before & OPEN_BIT),
+                unlocked[after] > unlocked[before],
+            )
+            for before, after in zip(
+                np.repeat(np.arange(NUM_STATES), NUM_ACTIONS).tolist(), next_state, strict=True
+            )
+        ]
         self._num_solutions = self.tables.num_solutions
         self._solution_index = self.tables.solution_index.tolist()
         self._prefix_mask = self.tables.prefix_mask.tolist()
@@ -283,6 +295,16 @@ class OpenLockCore:
             self.start_attempt()
         return _new_outcome(
             Outcome,
-            (changed, unlocked, opened, prefix != 0, prefix & ~found_mask != 0, solution, new,
-             done, self._finished, after),
-        )  # fmt: skip
+            (
+                changed,
+                unlocked,
+                opened,
+                prefix != 0,
+                prefix & ~found_mask != 0,
+                solution,
+                new,
+                done,
+                self._finished,
+                after,
+            ),
+        )

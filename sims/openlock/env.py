@@ -119,7 +119,7 @@ class OpenLockEnv(gymnasium.Env):
                 outcome.new_solution,
                 outcome.prefix,
                 outcome.prefix_new,
-            )  # fmt: skip
+            )
         ]
         self._needs_reset = outcome.attempt_done
         observation = core.tables.observation[outcome.state].copy()

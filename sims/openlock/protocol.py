@@ -56,8 +56,9 @@ class ActionLog:
         self._file = self.path.open("a", encoding="utf-8")
         self._started = time.perf_counter()
 
-    def write(self, room_index: int, step: int, action: int, reward, terminated,
-              info: dict) -> None:  # fmt: skip
+    def write(
+        self, room_index: int, step: int, action: int, reward, terminated, info: dict
+    ) -> None:
         record = {
             "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "elapsed_s": round(time.perf_counter() - self._started, 4),
@@ -97,12 +98,23 @@ class RoomResult:
         return self.solutions_found == self.num_solutions
 
 
-def run_rooms(agent, rooms, attempt_limit: int = 30, reward_strategy: str = "U",
-              physics: bool = False, log: ActionLog | None = None,
-              seed: int | None = None) -> list[RoomResult]:  # fmt: skip
+def run_rooms(
+    agent,
+    rooms,
+    attempt_limit: int = 30,
+    reward_strategy: str = "U",
+    physics: bool = False,
+    log: ActionLog | None = None,
+    seed: int | None = None,
+) -> list[RoomResult]:
     """Play ``agent`` through ``rooms`` ((schema, room) pairs), one trial per room, in order."""
-    env = OpenLockEnv(rooms[0][0], rooms[0][1], physics=physics, attempt_limit=attempt_limit,
-                      reward_strategy=reward_strategy)  # fmt: skip
+    env = OpenLockEnv(
+        rooms[0][0],
+        rooms[0][1],
+        physics=physics,
+        attempt_limit=attempt_limit,
+        reward_strategy=reward_strategy,
+    )
     results = []
     for index, (schema, room) in enumerate(rooms):
         options = {"schema": schema, "room": room, "attempt_limit": attempt_limit}
@@ -124,7 +136,14 @@ def run_rooms(agent, rooms, attempt_limit: int = 30, reward_strategy: str = "U",
                 observation, info = env.reset()
         if hasattr(agent, "end_room"):
             agent.end_room(info)
-        results.append(RoomResult(schema, int(room), info["attempts"],
-                                  len(info["solutions_found"]), info["num_solutions"]))  # fmt: skip
+        results.append(
+            RoomResult(
+                schema,
+                int(room),
+                info["attempts"],
+                len(info["solutions_found"]),
+                info["num_solutions"],
+            )
+        )
     env.close()
     return results

@@ -42,8 +42,9 @@ def check_strategy(strategy: str, source: str = "reward_strategy") -> str:
     return strategy
 
 
-def reward(strategy: str, values: RewardValues, changed, unlocked, opened, new_solution,
-           prefix, prefix_new):  # fmt: skip
+def reward(
+    strategy: str, values: RewardValues, changed, unlocked, opened, new_solution, prefix, prefix_new
+):
     """The reward of one action from its outcome flags (bools or same-shape bool arrays)."""
     unique = strategy in ("U", "U+N")
     open_gate = new_solution if unique else True

@@ -11,8 +11,14 @@ import math
 from dataclasses import dataclass
 
 POSITIONS = (
-    "UPPERRIGHT", "UPPER", "UPPERLEFT", "LEFT", "LOWERLEFT", "LOWER", "LOWERRIGHT",
-)  # fmt: skip
+    "UPPERRIGHT",
+    "UPPER",
+    "UPPERLEFT",
+    "LEFT",
+    "LOWERLEFT",
+    "LOWER",
+    "LOWERRIGHT",
+)
 NUM_POSITIONS = len(POSITIONS)
 
 # (x, y, angle) of each lever position and of the door (spec, "The room").

@@ -162,8 +162,13 @@ def _path_toward(state: GameState, scout: int, subgoal: int, near, windows_f) ->
     """Shortest path over the scouts' view from scout ``scout`` to its sub-goal's nearest tile."""
     view = state.observed_tiles()
     targets = subgoal_targets(
-        subgoal, view, state.investigated, state.collected, ~state.known, windows_f,
+        subgoal,
+        view,
+        state.investigated,
+        state.collected,
+        ~state.known,
+        windows_f,
         state.config.destination,
-    )  # fmt: skip
+    )
     passable = view != OBSTACLE  # unknown tiles are assumed passable
     return path_to_nearest(passable, int(state.positions[scout]), targets, near)

@@ -26,21 +26,31 @@ def diagnostics_demo(ctx):
     samples = 1000 if ctx.quick else 4000
     with ctx.bar(1, "NUTS") as advance:
         _, idata = run_nuts(
-            sentence_frequency_model, counts, seed=ctx.seed_for("nuts"), num_warmup=samples,
-            num_samples=samples, num_chains=2,
-        )  # fmt: skip
+            sentence_frequency_model,
+            counts,
+            seed=ctx.seed_for("nuts"),
+            num_warmup=samples,
+            num_samples=samples,
+            num_chains=2,
+        )
         advance()
     summary = diagnostics.summary_table(idata, path=ctx.folder / "nuts_summary.csv")
     exact_mean, exact_sd = exact_posterior(counts)
     rows = []
     for k, sentence in enumerate(sentences):
         row = summary.loc[f"pi[{k}]"]
-        rows.append({
-            "sentence": sentence, "count": int(counts[k]),
-            "exact_mean": round(float(exact_mean[k]), 4), "nuts_mean": round(float(row["mean"]), 4),
-            "exact_sd": round(float(exact_sd[k]), 4), "nuts_sd": round(float(row["sd"]), 4),
-            "r_hat": round(float(row["r_hat"]), 4), "ess_bulk": int(row["ess_bulk"]),
-        })  # fmt: skip
+        rows.append(
+            {
+                "sentence": sentence,
+                "count": int(counts[k]),
+                "exact_mean": round(float(exact_mean[k]), 4),
+                "nuts_mean": round(float(row["mean"]), 4),
+                "exact_sd": round(float(exact_sd[k]), 4),
+                "nuts_sd": round(float(row["sd"]), 4),
+                "r_hat": round(float(row["r_hat"]), 4),
+                "ess_bulk": int(row["ess_bulk"]),
+            }
+        )
     gap = max(abs(r["exact_mean"] - r["nuts_mean"]) for r in rows)
     check = diagnostics.check_convergence(idata)
     ctx.table(
@@ -49,17 +59,23 @@ def diagnostics_demo(ctx):
         f"{len(rows)} distinct sentences; NUTS and conjugate means differ by at most {gap:.4f}",
     )
     ctx.attach(
-        "table", "nuts_summary.csv",
+        "table",
+        "nuts_summary.csv",
         f"arviz summary: max R-hat {check.max_rhat:.3f}, min bulk ESS {check.min_ess_bulk:.0f}"
         + ("" if check.ok else f"; problems: {'; '.join(check.problems)}"),
-    )  # fmt: skip
+    )
     ctx.figure("trace", diagnostics.plot_trace(idata), "Trace of pi per chain: chains overlap")
 
     fig, ax = plt.subplots(figsize=(7, 3.5))
     x = np.arange(len(rows))
     ax.bar(x - 0.2, exact_mean, 0.4, yerr=exact_sd, label="exact (conjugate)")
-    ax.bar(x + 0.2, [r["nuts_mean"] for r in rows], 0.4, yerr=[r["nuts_sd"] for r in rows],
-           label="NUTS")  # fmt: skip
+    ax.bar(
+        x + 0.2,
+        [r["nuts_mean"] for r in rows],
+        0.4,
+        yerr=[r["nuts_sd"] for r in rows],
+        label="NUTS",
+    )
     ax.set(xlabel="distinct sentence (by frequency)", ylabel="posterior of pi", xticks=x)
     ax.legend()
     fig.tight_layout()

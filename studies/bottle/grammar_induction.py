@@ -28,10 +28,9 @@ FIGURE_2_8 = {
     "grasp pinch": ["0.000", "0.024", "0.101", "0.069", "0.007", "7.2e-04", "0.119"],
     "grasp push twist": ["0.000", "0.000", "0.004", "0.003", "0.005", "0.003", "0.009"],
     "grasp pinch twist": ["0.000", "0.000", "0.002", "0.010", "0.048", "0.033", "0.058"],
-    "grasp push twist pull": ["0.000", "0.000", "0.000", "3.6e-04", "3.2e-04", "4.9e-04",
-                              "0.001"],
+    "grasp push twist pull": ["0.000", "0.000", "0.000", "3.6e-04", "3.2e-04", "4.9e-04", "0.001"],
     "grasp pinch twist pull": ["0.000", "0.000", "0.000", "2.4e-04", "0.001", "0.005", "0.006"],
-}  # fmt: skip
+}
 
 
 def figure_matrix() -> np.ndarray:
@@ -155,41 +154,63 @@ def grammar_induction(ctx):
         log_likelihood = grammar.log_likelihood(corpus)
         mean = loo["mean"] if "mean" in loo else loo["loo_mean"]
         zero = loo["zero_probability"] if "zero_probability" in loo else loo["loo_zero_probability"]
-        rows.append({
-            "grammar": label, "and_nodes": counts["and_nodes"], "or_nodes": counts["or_nodes"],
-            "description_length": grammar.size, "log_likelihood": round(log_likelihood, 4),
-            "log_posterior": round(-DEFAULT_ALPHA * grammar.size + log_likelihood, 4),
-            "loo_mean_log_likelihood": _finite(mean), "loo_zero_probability": zero,
-        })  # fmt: skip
-    rows.append({
-        "grammar": "authors' Java learner (reference file)",
-        "and_nodes": reference_counts["and_nodes"], "or_nodes": reference_counts["or_nodes"],
-        "description_length": reference.size, "log_likelihood": "n/a (terminal ids unpublished)",
-        "log_posterior": "n/a", "loo_mean_log_likelihood": "n/a", "loo_zero_probability": "n/a",
-    })  # fmt: skip
+        rows.append(
+            {
+                "grammar": label,
+                "and_nodes": counts["and_nodes"],
+                "or_nodes": counts["or_nodes"],
+                "description_length": grammar.size,
+                "log_likelihood": round(log_likelihood, 4),
+                "log_posterior": round(-DEFAULT_ALPHA * grammar.size + log_likelihood, 4),
+                "loo_mean_log_likelihood": _finite(mean),
+                "loo_zero_probability": zero,
+            }
+        )
+    rows.append(
+        {
+            "grammar": "authors' Java learner (reference file)",
+            "and_nodes": reference_counts["and_nodes"],
+            "or_nodes": reference_counts["or_nodes"],
+            "description_length": reference.size,
+            "log_likelihood": "n/a (terminal ids unpublished)",
+            "log_posterior": "n/a",
+            "loo_mean_log_likelihood": "n/a",
+            "loo_zero_probability": "n/a",
+        }
+    )
     ctx.table(
-        "grammars", rows,
+        "grammars",
+        rows,
         f"Induced grammar: |G| {induced.size:g} ({rows[1]['and_nodes']} And, "
         f"{rows[1]['or_nodes']} Or) vs sentence list {listing.size:g} and the Java learner's "
         f"{reference.size:g} under the same description length "
         f"({reference_counts['and_nodes']} And, {reference_counts['or_nodes']} Or-nodes, "
         f"{reference_counts['or_nodes_with_branches']} with more than one branch; "
         "single-branch Or-nodes are unit rules here)",
-    )  # fmt: skip
+    )
 
     # ----- alpha sweep ------------------------------------------------------------------------
     sweep = [
-        {"alpha": u["alpha"], "description_length": u["size"], "and_nodes": u["and_nodes"],
-         "or_nodes": u["or_nodes"], "fragments": u["fragments"],
-         "log_likelihood": round(u["log_likelihood"], 4),
-         "log_posterior": round(u["log_posterior"], 4), "loo_mean": _finite(u["loo_mean"]),
-         "loo_zero_probability": u["loo_zero_probability"],
-         "loo_mean_over_generated": _finite(u["loo_mean_over_generated"])}
+        {
+            "alpha": u["alpha"],
+            "description_length": u["size"],
+            "and_nodes": u["and_nodes"],
+            "or_nodes": u["or_nodes"],
+            "fragments": u["fragments"],
+            "log_likelihood": round(u["log_likelihood"], 4),
+            "log_posterior": round(u["log_posterior"], 4),
+            "loo_mean": _finite(u["loo_mean"]),
+            "loo_zero_probability": u["loo_zero_probability"],
+            "loo_mean_over_generated": _finite(u["loo_mean_over_generated"]),
+        }
         for u in units.values()
-    ]  # fmt: skip
-    ctx.table("alpha_sweep", sweep,
-              "Larger alpha buys a smaller grammar with a lower training likelihood; leave-one-out "
-              "counts how many held-out demonstrations each grammar cannot generate")  # fmt: skip
+    ]
+    ctx.table(
+        "alpha_sweep",
+        sweep,
+        "Larger alpha buys a smaller grammar with a lower training likelihood; leave-one-out "
+        "counts how many held-out demonstrations each grammar cannot generate",
+    )
     fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.4))
     left.plot(alphas, [u["size"] for u in units.values()], "o-", label="induced")
     left.axhline(listing.size, color="0.5", ls="--", label="sentence list")
@@ -198,8 +219,13 @@ def grammar_induction(ctx):
     left.legend(fontsize=8)
     right.plot(alphas, [u["loo_mean_over_generated"] for u in units.values()], "o-")
     for a, u in zip(alphas, units.values(), strict=True):
-        right.annotate(f"{u['loo_zero_probability']} zero", (a, u["loo_mean_over_generated"]),
-                       fontsize=7, textcoords="offset points", xytext=(0, 5))  # fmt: skip
+        right.annotate(
+            f"{u['loo_zero_probability']} zero",
+            (a, u["loo_mean_over_generated"]),
+            fontsize=7,
+            textcoords="offset points",
+            xytext=(0, 5),
+        )
     right.set(xscale="log", xlabel="alpha", ylabel="held-out log p(x|G)\n(generated sentences)")
     for axis in (left, right):
         axis.set_xticks(alphas, [f"{a:g}" for a in alphas])
@@ -217,20 +243,26 @@ def grammar_induction(ctx):
         row["count"] += 1
         row["held_out_log_p_induced"] = _finite(induced_value)
         row["held_out_log_p_sentence_list"] = _finite(listing_value)
-    ctx.table("held_out", sorted(distinct.values(), key=lambda r: -r["count"]),
-              "Each distinct demonstration's probability under the grammar learned without it "
-              "(one occurrence left out)")  # fmt: skip
+    ctx.table(
+        "held_out",
+        sorted(distinct.values(), key=lambda r: -r["count"]),
+        "Each distinct demonstration's probability under the grammar learned without it "
+        "(one occurrence left out)",
+    )
 
     # ----- figure 2.6: grammars from 5, 36 and all demonstrations ---------------------------
     growth = []
     most_common = max(set(corpus), key=corpus.count)
     for n in DEMONSTRATIONS:
         grammar = induce_grammar(corpus[:n], DEFAULT_ALPHA).grammar
-        growth.append({"demonstrations": n, "description_length": grammar.size,
-                       **grammar.node_counts()})  # fmt: skip
+        growth.append(
+            {"demonstrations": n, "description_length": grammar.size, **grammar.node_counts()}
+        )
         last = n == DEMONSTRATIONS[-1]
-        fig = grammar.figure(title=f"induced from the first {n} demonstrations",
-                             highlight=most_common if last else None)  # fmt: skip
+        fig = grammar.figure(
+            title=f"induced from the first {n} demonstrations",
+            highlight=most_common if last else None,
+        )
         reading = f"Figure 2.6: the T-AOG induced from {n} real demonstrations"
         if last:
             reading += "; red: the parse graph of the most common demonstration, numbered in order"
@@ -245,54 +277,80 @@ def grammar_induction(ctx):
     # Compilation dominates NUTS here; 800 draws per chain keep bulk and tail ESS above 400.
     warmup, samples = (400, 800) if ctx.quick else (2000, 3000)
     with ctx.bar(1, "NUTS over Or-node branches") as advance:
-        _, idata = run_nuts(grammar_posterior_model, counts, induced.size, DEFAULT_ALPHA,
-                            seed=ctx.seed_for("nuts"), num_warmup=warmup, num_samples=samples,
-                            num_chains=2)  # fmt: skip
+        _, idata = run_nuts(
+            grammar_posterior_model,
+            counts,
+            induced.size,
+            DEFAULT_ALPHA,
+            seed=ctx.seed_for("nuts"),
+            num_warmup=warmup,
+            num_samples=samples,
+            num_chains=2,
+        )
         advance()
     summary = diagnostics.summary_table(idata, path=ctx.folder / "nuts_summary.csv")
     posterior_rows = []
     for k, name in enumerate(counts.or_nodes):
         for b, index in enumerate(counts.rule_indices[k]):
             row = summary.loc[f"theta_{k}[{b}]"]
-            posterior_rows.append({
-                "or_node": name, "branch": str(induced.rules[index]).split(" [")[0],
-                "parse_count": int(counts.counts[k][b]),
-                "exact_mean": round(float(means[k][b]), 4),
-                "nuts_mean": round(float(row["mean"]), 4),
-                "exact_sd": round(float(sds[k][b]), 4), "nuts_sd": round(float(row["sd"]), 4),
-                "r_hat": round(float(row["r_hat"]), 4),
-            })  # fmt: skip
+            posterior_rows.append(
+                {
+                    "or_node": name,
+                    "branch": str(induced.rules[index]).split(" [")[0],
+                    "parse_count": int(counts.counts[k][b]),
+                    "exact_mean": round(float(means[k][b]), 4),
+                    "nuts_mean": round(float(row["mean"]), 4),
+                    "exact_sd": round(float(sds[k][b]), 4),
+                    "nuts_sd": round(float(row["sd"]), 4),
+                    "r_hat": round(float(row["r_hat"]), 4),
+                }
+            )
     gap = max(abs(r["exact_mean"] - r["nuts_mean"]) for r in posterior_rows)
     check = diagnostics.check_convergence(idata)
-    ctx.table("branch_posterior", posterior_rows,
-              f"Dirichlet(1 + parse counts) per Or-node against NUTS on eq. 2.4: mean gap "
-              f"{gap:.4f}, max R-hat {check.max_rhat:.3f}, min tail ESS {check.min_ess_tail:.0f}"
-              + ("" if check.ok else f"; flagged: {'; '.join(check.problems)}"))  # fmt: skip
+    ctx.table(
+        "branch_posterior",
+        posterior_rows,
+        f"Dirichlet(1 + parse counts) per Or-node against NUTS on eq. 2.4: mean gap "
+        f"{gap:.4f}, max R-hat {check.max_rhat:.3f}, min tail ESS {check.min_ess_tail:.0f}"
+        + ("" if check.ok else f"; flagged: {'; '.join(check.problems)}"),
+    )
     ctx.netcdf("branch_posterior", idata, "NUTS posterior over the Or-node branch probabilities")
 
     # ----- figures 2.7 and 2.8: the worked examples ----------------------------------------
     example = Grammar.from_string(FIGURE_GRAMMAR, "figure 2.8 grammar")
     tree = SymbolicPlanner(example).prefix_tree()
-    ctx.figure("figure_2_7_prefix_tree", tree.figure(highlight=("grasp", "push", "twist", "pull")),
-               "Figure 2.7B: grammar prefix tree; grasp push twist pull is the most probable "
-               "sentence (0.6)")  # fmt: skip
+    ctx.figure(
+        "figure_2_7_prefix_tree",
+        tree.figure(highlight=("grasp", "push", "twist", "pull")),
+        "Figure 2.7B: grammar prefix tree; grasp push twist pull is the most probable "
+        "sentence (0.6)",
+    )
     result = GeneralizedEarleyParser(example).parse(figure_matrix(), FIGURE_LABELS, exhaustive=True)
     table, matches, cells = [], 0, 0
     for t in range(7):
         row = {"time_step": t if t < 6 else "prefix", "epsilon": "0.000" if t < 6 else "1.000"}
         for prefix, expected in FIGURE_2_8.items():
-            value = (result.parsing_probability[prefix][t] if t < 6
-                     else result.prefix_probability[prefix])  # fmt: skip
+            value = (
+                result.parsing_probability[prefix][t]
+                if t < 6
+                else result.prefix_probability[prefix]
+            )
             row[prefix] = printed(value)
             matches += printed(value) == expected[t]
             cells += 1
         table.append(row)
-    ctx.table("gep_figure_2_8", table,
-              f"Figure 2.8B recomputed (the figure's own worked example, not demonstration data): "
-              f"{matches} of {cells} printed cells match; best parse "
-              f"{' '.join(result.best)} {result.probability:.3f}")  # fmt: skip
-    ctx.figure("figure_2_8_gep_tree", result.prefix_tree().figure(highlight=result.best),
-               "Figure 2.8C: GEP prefix tree with prefix and parsing probabilities")  # fmt: skip
+    ctx.table(
+        "gep_figure_2_8",
+        table,
+        f"Figure 2.8B recomputed (the figure's own worked example, not demonstration data): "
+        f"{matches} of {cells} printed cells match; best parse "
+        f"{' '.join(result.best)} {result.probability:.3f}",
+    )
+    ctx.figure(
+        "figure_2_8_gep_tree",
+        result.prefix_tree().figure(highlight=result.best),
+        "Figure 2.8C: GEP prefix tree with prefix and parsing probabilities",
+    )
     ctx.note(
         "Figure 2.8's caption names the best label 'grasp, pinch, pull'; its own table and the "
         "GEP recursions give 'grasp pinch twist' (0.033), a prefix, since the six frames end "

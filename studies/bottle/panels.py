@@ -127,8 +127,14 @@ def _draw_tree(ax, view: PrefixTreeView, window: int) -> None:
         "start" if first == 0 else "... " + " ".join(view.executed[max(0, first - 2) : first])
     )
     parent = (0.5, 0.0)
-    ax.text(*parent, root_label, ha="center", va="center", fontsize=7,
-            bbox=dict(boxstyle="round", fc="white", ec=PATH_COLOUR))  # fmt: skip
+    ax.text(
+        *parent,
+        root_label,
+        ha="center",
+        va="center",
+        fontsize=7,
+        bbox=dict(boxstyle="round", fc="white", ec=PATH_COLOUR),
+    )
     for offset, row in enumerate(rows):
         depth = first + offset
         y = offset + 1
@@ -153,11 +159,17 @@ def _draw_tree(ax, view: PrefixTreeView, window: int) -> None:
                 bbox=dict(boxstyle="square,pad=0.1", fc="white", ec="none"),
             )
             ax.text(
-                x, y, action, ha="center", va="center", fontsize=7,
+                x,
+                y,
+                action,
+                ha="center",
+                va="center",
+                fontsize=7,
                 color="white" if on_path or planned else "black",
-                bbox=dict(boxstyle="round", fc=colour if on_path or planned else "white",
-                          ec=colour),
-            )  # fmt: skip
+                bbox=dict(
+                    boxstyle="round", fc=colour if on_path or planned else "white", ec=colour
+                ),
+            )
             if on_path:
                 next_parent = (x, y)
         if next_parent is None:
@@ -195,14 +207,30 @@ def _draw_gripper(ax, opening_fraction: float) -> None:
     ax.set_axis_off()
     ax.add_patch(Rectangle((-0.12, 0.55), 0.24, 0.35, fc="0.55", ec="k"))  # wrist
     palm_fill = tuple(c / 255 for c in SENTINEL)
-    ax.add_patch(FancyBboxPatch((-0.7, 0.25), 1.4, 0.3, boxstyle="round,pad=0.02",
-                                fc=palm_fill, ec="k", lw=1.2, antialiased=False))  # fmt: skip
+    ax.add_patch(
+        FancyBboxPatch(
+            (-0.7, 0.25),
+            1.4,
+            0.3,
+            boxstyle="round,pad=0.02",
+            fc=palm_fill,
+            ec="k",
+            lw=1.2,
+            antialiased=False,
+        )
+    )
     half_gap = 0.1 + 0.45 * opening_fraction
     for side in (-1, 1):
         x = side * half_gap - (0.12 if side > 0 else 0)
         ax.add_patch(Rectangle((x, -0.75), 0.12, 1.0, fc="0.75", ec="k"))
-    ax.text(0, -0.95, "palm: green = no force, red = demonstrations' max", ha="center",
-            va="center", fontsize=6)  # fmt: skip
+    ax.text(
+        0,
+        -0.95,
+        "palm: green = no force, red = demonstrations' max",
+        ha="center",
+        va="center",
+        fontsize=6,
+    )
 
 
 def _draw_colour_bar(ax, max_force: float):
@@ -229,9 +257,13 @@ def _haptic_drawing(level: int, max_force: float, width: int, height: int):
 
 
 def haptic_panel(
-    force: np.ndarray, opening: float, max_force: float, max_opening: float = 0.08,
-    width: int = 320, height: int = 240,
-) -> np.ndarray:  # fmt: skip
+    force: np.ndarray,
+    opening: float,
+    max_force: float,
+    max_opening: float = 0.08,
+    width: int = 320,
+    height: int = 240,
+) -> np.ndarray:
     """The functional panel: the gripper, palm coloured by force magnitude (section 2.3).
 
     ``force`` is the gripper's force vector (3,), ``opening`` its finger opening (same unit
@@ -257,9 +289,14 @@ def haptic_panel(
 
 
 def gep_panel(
-    view: PrefixTreeView, force: np.ndarray, opening: float, max_force: float,
-    max_opening: float = 0.08, width: int = 320, height: int = 240,
-) -> np.ndarray:  # fmt: skip
+    view: PrefixTreeView,
+    force: np.ndarray,
+    opening: float,
+    max_force: float,
+    max_opening: float = 0.08,
+    width: int = 320,
+    height: int = 240,
+) -> np.ndarray:
     """The GEP group's panel: the symbolic panel above the haptic panel (figure 2.12B-C)."""
     split = int(height * GEP_SPLIT)
     top = symbolic_panel(view, width, split)
@@ -278,8 +315,13 @@ def _walk(actions: Sequence[str], lock: str) -> dict[str, int | None]:
     """Index of the first grasp, unlocking twist and pull-while-unlocked, following holds."""
     held: set[str] = set()
     key = UNLOCKING_HOLD[lock]
-    found: dict[str, int | None] = {"grasp": None, "twist": None, "locked_twist": None,
-                                    "pull": None, "loose_pull": None}  # fmt: skip
+    found: dict[str, int | None] = {
+        "grasp": None,
+        "twist": None,
+        "locked_twist": None,
+        "pull": None,
+        "loose_pull": None,
+    }
     for index, action in enumerate(actions):
         if action in ("grasp", "push", "pinch"):
             held.add(action)

@@ -40,7 +40,7 @@ def simulated_haptic_data(seed: int = 0, glove_size: int = 80, counts=None):
 
 def train_simulated_haptic(
     seed: int = 0, epochs: int = PAPER_EPOCHS, glove_size: int = 80, counts=None
-):  # fmt: skip
+):
     """The robot's haptic model: trained (eq. 2.2-2.3) on the SIMULATED demonstrations
     (``counts`` per bottle, 29 / 23 / 12 by default)."""
     import torch
@@ -107,9 +107,11 @@ def _baselines(train_action, train_next, test_action, test_next) -> dict[str, fl
 
 
 def evaluate_real_haptic(
-    seed: int = 0, epochs: int = PAPER_EPOCHS, hold_out: float = HOLD_OUT,
+    seed: int = 0,
+    epochs: int = PAPER_EPOCHS,
+    hold_out: float = HOLD_OUT,
     learning_rate: float = 5e-5,
-):  # fmt: skip
+):
     """Train on the real OpenBottle data and score held-out windows and a held-out robot run.
 
     A random ``hold_out`` share of the glove windows is held out (seeded); of the Baxter runs,
@@ -131,13 +133,20 @@ def evaluate_real_haptic(
     robot_action = np.array([r[2] for r in robot])
     robot_next = np.array([r[3] for r in robot])
     data = HapticData(
-        post[~test], action[~test], following[~test], robot_post[~robot_test],
-        robot_action[~robot_test], robot_next=robot_next[~robot_test],
-    )  # fmt: skip
+        post[~test],
+        action[~test],
+        following[~test],
+        robot_post[~robot_test],
+        robot_action[~robot_test],
+        robot_next=robot_next[~robot_test],
+    )
     config = HapticConfig(
-        input_size=post.shape[1], actions=len(ob.GLOVE_LABELS), epochs=epochs,
-        learning_rate=learning_rate, action_names=ob.GLOVE_LABELS,
-    )  # fmt: skip
+        input_size=post.shape[1],
+        actions=len(ob.GLOVE_LABELS),
+        epochs=epochs,
+        learning_rate=learning_rate,
+        action_names=ob.GLOVE_LABELS,
+    )
     model, history = train_haptic_model(data, config, seed=seed)
     human_probs = model.human_next_action_probabilities(post[test], action[test])
     robot_probs = model.next_action_probabilities(robot_post[robot_test], robot_action[robot_test])
@@ -178,9 +187,13 @@ def training_unit(kind: str, seed: int, epochs: int, weights: str) -> dict:
 
 # ----- episodes ----------------------------------------------------------------------------
 def run_episode(
-    bottle: str, planner, seed: int, max_actions: int = MAX_ACTIONS, variation=None,
+    bottle: str,
+    planner,
+    seed: int,
+    max_actions: int = MAX_ACTIONS,
+    variation=None,
     on_frame: Callable | None = None,
-) -> dict[str, Any]:  # fmt: skip
+) -> dict[str, Any]:
     """One SIMULATED robot run: the planner picks actions until it stops, succeeds or hits
     ``max_actions``. ``on_frame(world, frame, step)`` is called at every physics frame.
 
@@ -211,10 +224,17 @@ def run_episode(
             peaks.append(round(float(np.linalg.norm(record.force, axis=1).max()), 4))
         success = bool(world.success)
     return {
-        "bottle": str(bottle), "planner": planner.name, "seed": int(seed), "success": success,
-        "actions": actions, "distributions": distributions, "post_conditions": posts,
-        "peak_force": peaks, "stopped_by_planner": stopped, "data": "simulated",
-    }  # fmt: skip
+        "bottle": str(bottle),
+        "planner": planner.name,
+        "seed": int(seed),
+        "success": success,
+        "actions": actions,
+        "distributions": distributions,
+        "post_conditions": posts,
+        "peak_force": peaks,
+        "stopped_by_planner": stopped,
+        "data": "simulated",
+    }
 
 
 _PLANNER_CACHE: dict[tuple[str, str], Any] = {}
@@ -239,9 +259,14 @@ def episode_unit(bottle: str, planner: str, seed: int, weights: str, max_actions
 
 
 def run_matrix(
-    bottles: Sequence[str], planners: Sequence[str], runs: int, seed: int, weights: str,
-    run_units: Callable, max_actions: int = MAX_ACTIONS,
-) -> dict[str, dict]:  # fmt: skip
+    bottles: Sequence[str],
+    planners: Sequence[str],
+    runs: int,
+    seed: int,
+    weights: str,
+    run_units: Callable,
+    max_actions: int = MAX_ACTIONS,
+) -> dict[str, dict]:
     """Every bottle x planner x run through ``run_units(fn, {key: args})`` (ctx.units or a
     local stand-in); run r on bottle b uses the same seed for every planner."""
     arguments = {}
@@ -250,8 +275,12 @@ def run_matrix(
             run_seed = int(np.random.SeedSequence([seed, int(bottle), r]).generate_state(1)[0])
             for planner in planners:
                 arguments[f"b{bottle}_{planner}_r{r:02d}"] = (
-                    bottle, planner, run_seed, weights, max_actions,
-                )  # fmt: skip
+                    bottle,
+                    planner,
+                    run_seed,
+                    weights,
+                    max_actions,
+                )
     return run_units(episode_unit, arguments)
 
 
@@ -292,8 +321,11 @@ def chi_square_tests(
             continue
         chi2, p, dof, _ = chi2_contingency(table, correction=False)
         tests[f"{a}_vs_{b}"] = {
-            "chi2": float(chi2), "p": float(p), "dof": int(dof), "table": table.tolist(),
-        }  # fmt: skip
+            "chi2": float(chi2),
+            "p": float(p),
+            "dof": int(dof),
+            "table": table.tolist(),
+        }
     return tests
 
 
@@ -308,8 +340,9 @@ def success_figure(rates: dict[str, dict[str, float]], runs: int):
     ]
     groups = [(t, [b for b in bs if any(b in r for r in rates.values())]) for t, bs in groups]
     groups = [(t, bs) for t, bs in groups if bs]
-    fig, axes = plt.subplots(1, len(groups), figsize=(3.2 * len(groups) + 1, 3.2), sharey=True,
-                             squeeze=False)  # fmt: skip
+    fig, axes = plt.subplots(
+        1, len(groups), figsize=(3.2 * len(groups) + 1, 3.2), sharey=True, squeeze=False
+    )
     colours = {"symbolic": "#4c72b0", "haptic": "#dd8452", "gep": "#55a868"}
     for ax, (title, bottles) in zip(axes[0], groups, strict=True):
         x = np.arange(len(bottles))
@@ -368,8 +401,15 @@ def force_figure(traces):
         ax.plot(trace["force"], linewidth=0.7)
         for i, (action, start, stop) in enumerate(trace["segments"]):
             ax.axvspan(start, stop, color=palette(i % 10), alpha=0.15, linewidth=0)
-            ax.text((start + stop) / 2, 1.01, action, transform=ax.get_xaxis_transform(),
-                    ha="center", va="bottom", fontsize=7)  # fmt: skip
+            ax.text(
+                (start + stop) / 2,
+                1.01,
+                action,
+                transform=ax.get_xaxis_transform(),
+                ha="center",
+                va="bottom",
+                fontsize=7,
+            )
         ax.set_title(titles[who], fontsize=9, pad=14)
         ax.set_xlabel("frame (240 Hz)", fontsize=8)
     fig.suptitle("SIMULATED forces of one sentence on bottle 2 (figure 2.5)", fontsize=9)
@@ -425,8 +465,12 @@ def headline(rates, tests) -> str:
 
 
 # ----- the registered study ----------------------------------------------------------------
-@study("bottle-robot", "Robot opens medicine bottles: symbolic vs haptic vs GEP", "chapter 2",
-       synthetic=True)  # fmt: skip
+@study(
+    "bottle-robot",
+    "Robot opens medicine bottles: symbolic vs haptic vs GEP",
+    "chapter 2",
+    synthetic=True,
+)
 def bottle_robot(ctx) -> dict[str, Any]:
     """Section 2.4.1 in the simulator; quick scale: 4 runs per cell and 100 training epochs."""
     runs = QUICK_RUNS if ctx.quick else PAPER_RUNS
@@ -437,33 +481,47 @@ def bottle_robot(ctx) -> dict[str, Any]:
         training_unit,
         {
             "haptic_real": ("real", ctx.seed_for("real-haptic") % 2**31, epochs, ""),
-            "haptic_simulated": ("simulated", ctx.seed_for("sim-haptic") % 2**31, epochs,
-                                 str(weights)),
+            "haptic_simulated": (
+                "simulated",
+                ctx.seed_for("sim-haptic") % 2**31,
+                epochs,
+                str(weights),
+            ),
         },
         "haptic training",
-    )  # fmt: skip
+    )
     real, info = trained["haptic_real"], trained["haptic_simulated"]
     history = info.pop("history")
     ctx.attach("weights", weights.name, "haptic model trained on SIMULATED demonstrations")
     ctx.table(
         "haptic_real",
         [
-            {"measure": "next-action accuracy (held-out glove windows)", "model": real[
-                "next_action_accuracy"], **real["baselines"]},
-            {"measure": "next-action accuracy (held-out Baxter run)", "model": real[
-                "robot_next_action_accuracy"], **real["robot_baselines"]},
+            {
+                "measure": "next-action accuracy (held-out glove windows)",
+                "model": real["next_action_accuracy"],
+                **real["baselines"],
+            },
+            {
+                "measure": "next-action accuracy (held-out Baxter run)",
+                "model": real["robot_next_action_accuracy"],
+                **real["robot_baselines"],
+            },
         ],
         "haptic model on the REAL OpenBottle data vs majority-class and current-action baselines",
-    )  # fmt: skip
+    )
     ctx.table(
         "haptic_training",
         [{"epoch": i + 1, **losses} for i, losses in enumerate(history)],
         "per-epoch losses (eq. 2.2, 2.3) of the haptic model on SIMULATED demonstrations",
     )
     episodes = run_matrix(
-        STUDY_BOTTLES, PLANNERS, runs, ctx.seed, str(weights),
+        STUDY_BOTTLES,
+        PLANNERS,
+        runs,
+        ctx.seed,
+        str(weights),
         lambda fn, args: ctx.units(fn, args, "robot episodes"),
-    )  # fmt: skip
+    )
     rates = success_rates(episodes)
     tests = chi_square_tests(episodes)
     ctx.table(
@@ -479,17 +537,24 @@ def bottle_robot(ctx) -> dict[str, Any]:
     ctx.table(
         "runs",
         [
-            {"key": k, "bottle": e["bottle"], "planner": e["planner"], "seed": e["seed"],
-             "success": e["success"], "actions": " ".join(e["actions"])}
+            {
+                "key": k,
+                "bottle": e["bottle"],
+                "planner": e["planner"],
+                "seed": e["seed"],
+                "success": e["success"],
+                "actions": " ".join(e["actions"]),
+            }
             for k, e in episodes.items()
         ],
         "every SIMULATED run: its actions and outcome (forces per run in units/*.json)",
-    )  # fmt: skip
+    )
     ctx.figure("success", success_figure(rates, runs), "success rates (figure 2.10 A/B, 2.11)")
     ctx.figure(
-        "forces", force_figure(force_traces("2", seed=ctx.seed)),
+        "forces",
+        force_figure(force_traces("2", seed=ctx.seed)),
         "glove and robot force traces of one push-twist sentence, by action (figure 2.5)",
-    )  # fmt: skip
+    )
     checks = trends(rates)
     for name, held in checks.items():
         verdict = "holds" if held else "does NOT hold"

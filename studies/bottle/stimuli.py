@@ -73,15 +73,22 @@ class Execution:
 
     def describe(self) -> dict:
         return {
-            "seed": self.seed, "success": self.success, "actions": self.actions,
-            "distributions": self.distributions, "video_frames": len(self.frames),
-        }  # fmt: skip
+            "seed": self.seed,
+            "success": self.success,
+            "actions": self.actions,
+            "distributions": self.distributions,
+            "video_frames": len(self.frames),
+        }
 
 
 def record_execution(
-    bottle: str, seed: int, choose: Chooser, every: int = 8, max_actions: int = 20,
+    bottle: str,
+    seed: int,
+    choose: Chooser,
+    every: int = 8,
+    max_actions: int = 20,
     camera_size: tuple[int, int] = (400, 300),
-) -> Execution:  # fmt: skip
+) -> Execution:
     """Run the robot on ``bottle`` with ``choose`` picking each action; keep every N-th frame."""
     from howwhy.sims.bottle.world import BottleWorld
 
@@ -174,8 +181,9 @@ class PanelRenderer:
 
     def haptic(self, frame: VideoFrame, height: int) -> np.ndarray:
         s = self.style
-        return ep.haptic_panel(frame.force, frame.opening, s.max_force, s.max_opening, s.width,
-                               height)  # fmt: skip
+        return ep.haptic_panel(
+            frame.force, frame.opening, s.max_force, s.max_opening, s.width, height
+        )
 
     def panel(self, group: str, frame: VideoFrame) -> np.ndarray | None:
         height = self.style.height
@@ -308,14 +316,20 @@ def planner_chooser(name: str, bottle: str, seed: int) -> Chooser:
 
 
 def find_executions(
-    bottle: str, seed: int, new_chooser: Callable[[int], Chooser], max_tries: int, every: int,
-    camera_size: tuple[int, int] = (400, 300), progress: Callable[[], None] = lambda: None,
-) -> dict[str, Execution]:  # fmt: skip
+    bottle: str,
+    seed: int,
+    new_chooser: Callable[[int], Chooser],
+    max_tries: int,
+    every: int,
+    camera_size: tuple[int, int] = (400, 300),
+    progress: Callable[[], None] = lambda: None,
+) -> dict[str, Execution]:
     """Run seeds ``seed, seed + 1, ...`` until one failure and two successes are recorded."""
     found: dict[str, Execution] = {}
     for run_seed in range(seed, seed + max_tries):
-        run = record_execution(bottle, run_seed, new_chooser(run_seed), every,
-                               camera_size=camera_size)  # fmt: skip
+        run = record_execution(
+            bottle, run_seed, new_chooser(run_seed), every, camera_size=camera_size
+        )
         progress()
         if run.success:
             slot = "success" if "success" not in found else "prediction"
@@ -333,9 +347,13 @@ def find_executions(
 
 
 def find_planned_executions(
-    bottle: str, seed: int, planner: str, max_tries: int, every: int,
+    bottle: str,
+    seed: int,
+    planner: str,
+    max_tries: int,
+    every: int,
     progress: Callable[[], None] = lambda: None,
-) -> tuple[str, dict[str, Execution], list[str]]:  # fmt: skip
+) -> tuple[str, dict[str, Execution], list[str]]:
     """``find_executions`` with a named planner, or under ``auto`` with the first candidate
     that yields a success, a failure and a second success.
 
@@ -351,8 +369,11 @@ def find_planned_executions(
         planner_chooser(name, bottle, seed)  # fail on a missing model before any robot runs
         new_chooser = functools.partial(planner_chooser, name, bottle)
         try:
-            return name, find_executions(bottle, seed, new_chooser, tries, every,
-                                         progress=progress), shortfalls  # fmt: skip
+            return (
+                name,
+                find_executions(bottle, seed, new_chooser, tries, every, progress=progress),
+                shortfalls,
+            )
         except StimulusError as error:
             if last:
                 raise StimulusError(f"{name} planner: {error}") from None
@@ -396,10 +417,15 @@ def _csv(rows: list[dict], fieldnames: Sequence[str]) -> str:
 
 
 def write_stimuli(
-    found: Mapping[str, Execution], out: Path, style: PanelStyle, video_format: str = "gif",
-    fps: int = VIDEO_FPS, planner: str = "", shortfalls: Sequence[str] = (),
+    found: Mapping[str, Execution],
+    out: Path,
+    style: PanelStyle,
+    video_format: str = "gif",
+    fps: int = VIDEO_FPS,
+    planner: str = "",
+    shortfalls: Sequence[str] = (),
     groups: Sequence[str] = GROUPS,
-) -> dict:  # fmt: skip
+) -> dict:
     """Write every video, clip, step image and table of the module docstring into ``out``."""
     out = Path(out)
     files: dict[str, str] = {}
@@ -417,35 +443,49 @@ def write_stimuli(
         folder = out / "prediction" / f"clip_{question:02d}"
         path = write_video(frames, folder, video_format, fps, END_HOLD_SECONDS)
         files[str(path.relative_to(out))] = f"prediction clip {question}: up to action {question}"
-        questions.append({"question": question, "clip": str(path.relative_to(out)),
-                          "shown_actions": " ".join(prediction.actions[:question]),
-                          "correct_action": answer})  # fmt: skip
-    atomic.write_text(out / "prediction" / "questions.csv",
-                      _csv(questions, list(questions[0])))  # fmt: skip
+        questions.append(
+            {
+                "question": question,
+                "clip": str(path.relative_to(out)),
+                "shown_actions": " ".join(prediction.actions[:question]),
+                "correct_action": answer,
+            }
+        )
+    atomic.write_text(out / "prediction" / "questions.csv", _csv(questions, list(questions[0])))
     atomic.write_text(out / "responses_template.csv", _csv([], COLUMNS))
     steps = step_images(found["success"], renderers["success"])
     for name, image in steps:
         _write_png(out / "explanation_steps" / f"{name}.png", image)
     manifest = {
         "data": "simulated robot executions (pybullet)",
-        "bottle": found["success"].bottle, "lock": found["success"].lock, "planner": planner,
+        "bottle": found["success"].bottle,
+        "lock": found["success"].lock,
+        "planner": planner,
         "planners_that_fell_short": list(shortfalls),
         "max_force": style.max_force,
         "executions": {slot: run.describe() for slot, run in found.items()},
-        "text_summaries": {slot: ep.text_summary(run.actions, run.success, run.lock)
-                           for slot, run in found.items()},
-        "questions": questions, "files": files,
+        "text_summaries": {
+            slot: ep.text_summary(run.actions, run.success, run.lock) for slot, run in found.items()
+        },
+        "questions": questions,
+        "files": files,
         "steps": [f"explanation_steps/{name}.png" for name, _ in steps],
-    }  # fmt: skip
+    }
     atomic.write_json(out / "manifest.json", manifest)
     return manifest
 
 
 def make_stimuli(
-    bottle: str = "2", out: Path = Path("stimuli"), seed: int = 0, planner: str = "gep",
-    video_format: str = "gif", every: int = 8, max_tries: int = 40,
-    max_force: float | None = None, new_chooser: Callable[[int], Chooser] | None = None,
-) -> dict:  # fmt: skip
+    bottle: str = "2",
+    out: Path = Path("stimuli"),
+    seed: int = 0,
+    planner: str = "gep",
+    video_format: str = "gif",
+    every: int = 8,
+    max_tries: int = 40,
+    max_force: float | None = None,
+    new_chooser: Callable[[int], Chooser] | None = None,
+) -> dict:
     """`howwhy bottle stimuli`: find the executions and write the stimuli (module docstring)."""
     from howwhy.sims.bottle.bottles import get_bottle
 
@@ -490,27 +530,31 @@ def explanation_panels_study(ctx):
     # Quick scale replays 5 demonstrations per bottle for the force scale, paper scale all 64.
     counts = {"1": 5, "2": 5, "3": 5} if ctx.quick else None
     style = PanelStyle(demonstration_max_force(first_seed, counts))
-    manifest = write_stimuli(found, ctx.folder / "stimuli", style, "gif", planner=planner,
-                             shortfalls=shortfalls)  # fmt: skip
+    manifest = write_stimuli(
+        found, ctx.folder / "stimuli", style, "gif", planner=planner, shortfalls=shortfalls
+    )
     for line in shortfalls:
         ctx.note(f"not filmed: {line}")
     renderer = PanelRenderer(found["success"], style)
     steps = step_images(found["success"], renderer)
     ctx.figure(
-        "success_steps", step_sheet(steps, f"SIMULATED robot run on bottle {bottle}: success"),
+        "success_steps",
+        step_sheet(steps, f"SIMULATED robot run on bottle {bottle}: success"),
         f"the GEP group's panel beside the camera at the end of each of the {len(steps)} actions "
         f"of a successful run on bottle {bottle} (seed {found['success'].seed}, {planner} "
         "planner): prefix tree with the planner's probabilities, executed path in blue, the "
         "current action in orange; palm green (no force) to red (demonstrations' max "
         f"{style.max_force:.0f} N)",
-    )  # fmt: skip
+    )
     failure = found["failure"]
     ctx.figure(
         "failure_steps",
-        step_sheet(step_images(failure, PanelRenderer(failure, style)),
-                   f"SIMULATED robot run on bottle {bottle}: failure"),
+        step_sheet(
+            step_images(failure, PanelRenderer(failure, style)),
+            f"SIMULATED robot run on bottle {bottle}: failure",
+        ),
         f"the same panels for the failed run (seed {failure.seed}): {' '.join(failure.actions)}",
-    )  # fmt: skip
+    )
     rows = []
     run = found["success"]
     for number, (action, distribution, boundary) in enumerate(
@@ -518,14 +562,22 @@ def explanation_panels_study(ctx):
     ):
         ranked = sorted((i for i in distribution.items() if i[1] > 0), key=lambda i: -i[1])[:3]
         force = float(np.linalg.norm(run.frames[boundary - 1].force))
-        rows.append({
-            "action": number, "executed": action, "p_executed": round(distribution[action], 4),
-            "top_choices": ", ".join(f"{a} {p:.2f}" for a, p in ranked),
-            "force_at_end_N": round(force, 2),
-            "palm_red_level": round(min(force / style.max_force, 1.0), 3),
-        })  # fmt: skip
-    ctx.table("success_steps", rows, "per action of the successful run: the planner's "
-              "distribution it chose from and the force the palm colour shows")  # fmt: skip
+        rows.append(
+            {
+                "action": number,
+                "executed": action,
+                "p_executed": round(distribution[action], 4),
+                "top_choices": ", ".join(f"{a} {p:.2f}" for a, p in ranked),
+                "force_at_end_N": round(force, 2),
+                "palm_red_level": round(min(force / style.max_force, 1.0), 3),
+            }
+        )
+    ctx.table(
+        "success_steps",
+        rows,
+        "per action of the successful run: the planner's "
+        "distribution it chose from and the force the palm colour shows",
+    )
     for slot in ("success", "failure"):
         ctx.note(f"text panel ({slot}): {manifest['text_summaries'][slot]}")
     ctx.note(

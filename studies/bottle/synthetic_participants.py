@@ -37,9 +37,17 @@ DEFAULT_EXECUTION = (
 # Robot action -> the answer of figure 2.14 that names it. unpush / unpinch (releasing the cap)
 # have no answer among the 8, so no question is asked at the boundary before them.
 CHOICE_OF_ACTION = {
-    "approach": "move", "move": "move", "grasp": "grasp", "ungrasp": "ungrasp", "push": "push",
-    "pinch": "pinch", "twist": "twist", "pull": "pull", "unpush": None, "unpinch": None,
-}  # fmt: skip
+    "approach": "move",
+    "move": "move",
+    "grasp": "grasp",
+    "ungrasp": "ungrasp",
+    "push": "push",
+    "pinch": "pinch",
+    "twist": "twist",
+    "pull": "pull",
+    "unpush": None,
+    "unpinch": None,
+}
 
 
 @dataclass(frozen=True)
@@ -130,11 +138,16 @@ def synthetic_rows(
         trust, chosen = draw_group(rng, models[group], participants_per_group, correct)
         for person in range(participants_per_group):
             for column, (question, answer) in enumerate(questions):
-                rows.append({
-                    "participant_id": f"synthetic-{group}-{person + 1:03d}", "group": group,
-                    "trust_rating": int(trust[person]), "question": question,
-                    "chosen_action": CHOICES[chosen[person, column]], "correct_action": answer,
-                })  # fmt: skip
+                rows.append(
+                    {
+                        "participant_id": f"synthetic-{group}-{person + 1:03d}",
+                        "group": group,
+                        "trust_rating": int(trust[person]),
+                        "question": question,
+                        "chosen_action": CHOICES[chosen[person, column]],
+                        "correct_action": answer,
+                    }
+                )
     return rows
 
 
@@ -191,7 +204,8 @@ def power(
     for name, samples in (("trust", trust), ("prediction", accuracy)):
         result[f"{name}_anova"] = float((stats.f_oneway(*samples, axis=1).pvalue < alpha).mean())
         if "gep" in models and "baseline" in models:
-            test = stats.ttest_ind(samples[groups.index("gep")],
-                                   samples[groups.index("baseline")], axis=1)  # fmt: skip
+            test = stats.ttest_ind(
+                samples[groups.index("gep")], samples[groups.index("baseline")], axis=1
+            )
             result[f"{name}_gep_vs_baseline"] = float((test.pvalue < alpha).mean())
     return result

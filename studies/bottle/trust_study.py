@@ -61,8 +61,13 @@ GROUP_LABELS = {
 CHOICES = ("push", "pinch", "pull", "twist", "grasp", "ungrasp", "move", "nothing")
 CHANCE_LEVEL = 1 / len(CHOICES)
 COLUMNS = (
-    "participant_id", "group", "trust_rating", "question", "chosen_action", "correct_action",
-)  # fmt: skip
+    "participant_id",
+    "group",
+    "trust_rating",
+    "question",
+    "chosen_action",
+    "correct_action",
+)
 DATA_COLUMN, SYNTHETIC = "data", "synthetic"
 MEASURES = ("trust", "prediction")
 
@@ -361,17 +366,21 @@ def analyze_measure(responses: Responses, measure: str) -> dict[str, Any]:
         mean, low, high = mean_confidence_interval(values)
         sd = float(values.std(ddof=1)) if len(values) > 1 else math.nan
         summary[group] = {
-            "n": len(values), "mean": mean, "sd": _finite(sd),
+            "n": len(values),
+            "mean": mean,
+            "sd": _finite(sd),
             "ci95": [_finite(low), _finite(high)],
-        }  # fmt: skip
+        }
     result: dict[str, Any] = {"groups": summary, "anova": None, "t_tests": {}}
     samples = [responses.measure(measure, g) for g in groups]
     if len(groups) >= 2 and sum(map(len, samples)) > len(groups):
         anova = one_way_anova(samples)
         result["anova"] = {
-            "f": _finite(anova.f), "df_between": anova.df_between,
-            "df_within": anova.df_within, "p": _finite(anova.p),
-        }  # fmt: skip
+            "f": _finite(anova.f),
+            "df_between": anova.df_between,
+            "df_within": anova.df_within,
+            "p": _finite(anova.p),
+        }
     ordered = [g for g in PAIR_ORDER if g in groups]
     for first, second in itertools.combinations(ordered, 2):
         a, b = responses.measure(measure, first), responses.measure(measure, second)
@@ -379,8 +388,10 @@ def analyze_measure(responses: Responses, measure: str) -> dict[str, Any]:
             continue
         test = independent_t_test(a, b)
         result["t_tests"][f"{first}_vs_{second}"] = {
-            "t": _finite(test.t), "df": test.df, "p": _finite(test.p),
-        }  # fmt: skip
+            "t": _finite(test.t),
+            "df": test.df,
+            "p": _finite(test.p),
+        }
     if measure == "prediction":
         result["chance"] = CHANCE_LEVEL
     return result
@@ -408,14 +419,18 @@ def summary_rows(analysis: dict[str, Any]) -> list[dict[str, Any]]:
     rows = []
     for group, trust in analysis["trust"]["groups"].items():
         prediction = analysis["prediction"]["groups"][group]
-        rows.append({
-            "group": group, "n": trust["n"],
-            "trust_mean": _round(trust["mean"], 2), "trust_ci_low": _round(trust["ci95"][0], 2),
-            "trust_ci_high": _round(trust["ci95"][1], 2),
-            "prediction_mean": _round(prediction["mean"], 4),
-            "prediction_ci_low": _round(prediction["ci95"][0], 4),
-            "prediction_ci_high": _round(prediction["ci95"][1], 4),
-        })  # fmt: skip
+        rows.append(
+            {
+                "group": group,
+                "n": trust["n"],
+                "trust_mean": _round(trust["mean"], 2),
+                "trust_ci_low": _round(trust["ci95"][0], 2),
+                "trust_ci_high": _round(trust["ci95"][1], 2),
+                "prediction_mean": _round(prediction["mean"], 4),
+                "prediction_ci_low": _round(prediction["ci95"][0], 4),
+                "prediction_ci_high": _round(prediction["ci95"][1], 4),
+            }
+        )
     return rows
 
 
@@ -425,17 +440,29 @@ def statistics_rows(analysis: dict[str, Any]) -> list[dict[str, Any]]:
     for measure in MEASURES:
         anova = analysis[measure]["anova"]
         if anova is not None:
-            rows.append({
-                "measure": measure, "test": "one-way ANOVA", "groups": "all",
-                "statistic": "F", "value": _round(anova["f"], 3),
-                "df": f"{anova['df_between']}, {anova['df_within']}", "p": _significant(anova["p"]),
-            })  # fmt: skip
+            rows.append(
+                {
+                    "measure": measure,
+                    "test": "one-way ANOVA",
+                    "groups": "all",
+                    "statistic": "F",
+                    "value": _round(anova["f"], 3),
+                    "df": f"{anova['df_between']}, {anova['df_within']}",
+                    "p": _significant(anova["p"]),
+                }
+            )
         for pair, test in analysis[measure]["t_tests"].items():
-            rows.append({
-                "measure": measure, "test": "two-tailed t-test", "groups": pair.replace("_", " "),
-                "statistic": "t", "value": _round(test["t"], 3), "df": str(test["df"]),
-                "p": _significant(test["p"]),
-            })  # fmt: skip
+            rows.append(
+                {
+                    "measure": measure,
+                    "test": "two-tailed t-test",
+                    "groups": pair.replace("_", " "),
+                    "statistic": "t",
+                    "value": _round(test["t"], 3),
+                    "df": str(test["df"]),
+                    "p": _significant(test["p"]),
+                }
+            )
     return rows
 
 
@@ -485,9 +512,12 @@ def plot_figure_2_15(analysis: dict[str, Any]):
         low = np.array([_nan_if_none(groups[g]["ci95"][0]) for g in names])
         errors = np.nan_to_num(means - low)
         ax.bar(
-            [GROUP_LABELS[g] for g in names], means, yerr=errors, capsize=4,
+            [GROUP_LABELS[g] for g in names],
+            means,
+            yerr=errors,
+            capsize=4,
             color=[colours[g] for g in names],
-        )  # fmt: skip
+        )
         if measure == "prediction":
             ax.axhline(CHANCE_LEVEL, color="k", ls="--", lw=1, label="chance (1/8)")
             ax.legend(loc="upper left", fontsize=8)
@@ -501,8 +531,9 @@ def plot_figure_2_15(analysis: dict[str, Any]):
     synthetic = analysis["data"] == "synthetic"
     fig.suptitle(
         "SYNTHETIC participants (not human data)" if synthetic else "participant responses",
-        color="firebrick" if synthetic else "k", fontsize=10,
-    )  # fmt: skip
+        color="firebrick" if synthetic else "k",
+        fontsize=10,
+    )
     fig.tight_layout()
     return fig
 
@@ -517,7 +548,7 @@ def participant_rows(responses: Responses) -> list[dict[str, Any]]:
             "questions": p.questions,
             "correct": p.correct,
             "prediction_accuracy": round(p.prediction_accuracy, 4),
-        }  # fmt: skip
+        }
         for p in responses.participants
     ]
 
@@ -593,21 +624,27 @@ def trust_study_synthetic(ctx):
     for group, model in sp.DEFAULT_GROUP_MODELS.items():
         trust = analysis["trust"]["groups"][group]
         prediction = analysis["prediction"]["groups"][group]
-        recovery.append({
-            "group": group, "generator_trust_mean": model.trust_mean,
-            "estimated_trust_mean": round(trust["mean"], 2),
-            "trust_ci_covers": trust["ci95"][0] <= model.trust_mean <= trust["ci95"][1],
-            "generator_accuracy": round(model.expected_accuracy, 4),
-            "estimated_accuracy": round(prediction["mean"], 4),
-            "accuracy_ci_covers": prediction["ci95"][0] <= model.expected_accuracy
-            <= prediction["ci95"][1],
-        })  # fmt: skip
+        recovery.append(
+            {
+                "group": group,
+                "generator_trust_mean": model.trust_mean,
+                "estimated_trust_mean": round(trust["mean"], 2),
+                "trust_ci_covers": trust["ci95"][0] <= model.trust_mean <= trust["ci95"][1],
+                "generator_accuracy": round(model.expected_accuracy, 4),
+                "estimated_accuracy": round(prediction["mean"], 4),
+                "accuracy_ci_covers": prediction["ci95"][0]
+                <= model.expected_accuracy
+                <= prediction["ci95"][1],
+            }
+        )
     covered = sum(r["trust_ci_covers"] + r["accuracy_ci_covers"] for r in recovery)
     _synthetic_table(
-        ctx, "recovery", recovery,
+        ctx,
+        "recovery",
+        recovery,
         f"the 95% CIs cover the generator's own group values in {covered} of "
         f"{2 * len(recovery)} cases (a check of the pipeline, not of people)",
-    )  # fmt: skip
+    )
 
     replications = 300 if ctx.quick else 3000
     sizes = (10, 20, 30, 50) if ctx.quick else (10, 20, 30, 40, 50, 75, 100)
@@ -619,11 +656,13 @@ def trust_study_synthetic(ctx):
             advance()
     at_30 = next(r for r in power_rows if r["participants_per_group"] == 30)
     _synthetic_table(
-        ctx, "power", power_rows,
+        ctx,
+        "power",
+        power_rows,
         f"fraction of {replications} simulated studies per size with p < .05, under the "
         f"generator's assumed effects; at 30 per group: trust ANOVA "
         f"{at_30['trust_anova']:.2f}, prediction ANOVA {at_30['prediction_anova']:.2f}",
-    )  # fmt: skip
+    )
     ctx.note(
         "Synthetic participants: the group effects are inputs of the generator "
         "(studies/synthetic_participants.py), so these numbers test the analysis code and "

@@ -66,10 +66,15 @@ def run_stimuli(args) -> int:
         raise UsageError(f"--max-force must be positive, got {args.max_force}")
     try:
         written = stimuli.make_stimuli(
-            bottle=args.bottle, out=args.out, seed=args.seed, planner=args.planner,
-            video_format=args.format, every=args.every, max_tries=args.max_tries,
+            bottle=args.bottle,
+            out=args.out,
+            seed=args.seed,
+            planner=args.planner,
+            video_format=args.format,
+            every=args.every,
+            max_tries=args.max_tries,
             max_force=args.max_force,
-        )  # fmt: skip
+        )
     except stimuli.StimulusError as error:
         raise UsageError(str(error)) from None
     runs = written["executions"]
@@ -214,9 +219,11 @@ def run_train(args) -> int:
     if not args.skip_real:
         report["real"] = bottle_robot.evaluate_real_haptic(seed=args.seed, epochs=args.epochs)
     model, history, info = bottle_robot.train_simulated_haptic(
-        seed=args.seed, epochs=args.epochs, glove_size=args.glove_size,
+        seed=args.seed,
+        epochs=args.epochs,
+        glove_size=args.glove_size,
         counts=dict(zip("123", counts, strict=True)),
-    )  # fmt: skip
+    )
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         model.save(out)

@@ -22,25 +22,47 @@ DESCRIPTION = (
 def configure(parser):
     commands = parser.add_subparsers(dest="gep_command", required=True, metavar="SUBCOMMAND")
     parse = commands.add_parser(
-        "parse", help="parse a T x K probability matrix (CSV) with a grammar",
+        "parse",
+        help="parse a T x K probability matrix (CSV) with a grammar",
         description="Best-first search over the grammar prefix tree (Qi et al. 2018; "
         "dissertation section 2.2.3). Prints the best sentence, its probability, every "
         "evaluated prefix's prefix and parsing probabilities, and the segmentation "
         "[label, first frame, one past the last frame].",
-    )  # fmt: skip
-    parse.add_argument("--grammar", type=Path, metavar="G.pcfg",
-                       help="grammar file (default: the shipped OpenBottle grammar)")  # fmt: skip
-    parse.add_argument("--probs", type=Path, required=True, metavar="P.csv",
-                       help="header of terminal names, one row per frame")  # fmt: skip
+    )
+    parse.add_argument(
+        "--grammar",
+        type=Path,
+        metavar="G.pcfg",
+        help="grammar file (default: the shipped OpenBottle grammar)",
+    )
+    parse.add_argument(
+        "--probs",
+        type=Path,
+        required=True,
+        metavar="P.csv",
+        help="header of terminal names, one row per frame",
+    )
     parse.add_argument("--json", action="store_true", help="print JSON")
-    parse.add_argument("--complete", action="store_true",
-                       help="frames hold whole sentences (default: a prefix may win)")  # fmt: skip
-    parse.add_argument("--exhaustive", action="store_true",
-                       help="evaluate every grammatical prefix, not just best-first")  # fmt: skip
-    parse.add_argument("--max-prefixes", type=int, default=10_000, metavar="N",
-                       help="stop after evaluating N prefixes (default 10000)")  # fmt: skip
-    parse.add_argument("--tree-png", type=Path, metavar="PNG",
-                       help="draw the evaluated prefix tree (figure 2.8C)")  # fmt: skip
+    parse.add_argument(
+        "--complete",
+        action="store_true",
+        help="frames hold whole sentences (default: a prefix may win)",
+    )
+    parse.add_argument(
+        "--exhaustive",
+        action="store_true",
+        help="evaluate every grammatical prefix, not just best-first",
+    )
+    parse.add_argument(
+        "--max-prefixes",
+        type=int,
+        default=10_000,
+        metavar="N",
+        help="stop after evaluating N prefixes (default 10000)",
+    )
+    parse.add_argument(
+        "--tree-png", type=Path, metavar="PNG", help="draw the evaluated prefix tree (figure 2.8C)"
+    )
 
 
 def read_probability_csv(path: Path) -> tuple[list[str], list[list[float]]]:
@@ -84,29 +106,40 @@ def _parse(args) -> int:
     labels, matrix = read_probability_csv(args.probs)
     try:
         result = GeneralizedEarleyParser(grammar).parse(
-            matrix, labels, complete=args.complete, exhaustive=args.exhaustive,
-            max_prefixes=args.max_prefixes, source=str(args.probs),
-        )  # fmt: skip
+            matrix,
+            labels,
+            complete=args.complete,
+            exhaustive=args.exhaustive,
+            max_prefixes=args.max_prefixes,
+            source=str(args.probs),
+        )
     except ProbabilityMatrixError as error:
         where = " (row 0 is file line 2)" if ": row " in str(error) else ""
         raise UsageError(f"--probs {error}{where}") from None
     if not result.exhausted:
-        print(f"howwhy gep: warning: stopped after {args.max_prefixes} prefixes; the best "
-              "sentence is the best found so far", file=sys.stderr)  # fmt: skip
+        print(
+            f"howwhy gep: warning: stopped after {args.max_prefixes} prefixes; the best "
+            "sentence is the best found so far",
+            file=sys.stderr,
+        )
     if args.tree_png:
         result.prefix_tree().render_png(args.tree_png, highlight=result.best)
     if args.json:
         print(json.dumps(result.to_json()))
         return 0
-    print(f"best: {' '.join(result.best) or '(none)'}  probability {result.probability:.6g}"
-          f"  (log {result.log_probability:.6g}; {result.frames} frames)")  # fmt: skip
+    print(
+        f"best: {' '.join(result.best) or '(none)'}  probability {result.probability:.6g}"
+        f"  (log {result.log_probability:.6g}; {result.frames} frames)"
+    )
     for label, start, end in result.segmentation:
         print(f"  frames {start:>6d}-{end - 1:<6d} {label}")
     print(f"{len(result.prefix_probability)} prefixes evaluated:")
     for prefix, log_p in sorted(result.log_prefix_probability.items(), key=lambda kv: -kv[1]):
         final = result.log_parsing_probability[prefix][-1]
-        print(f"  {prefix or 'ε':50s} prefix {math.exp(log_p):.3e}  parsing(T-1) "
-              f"{math.exp(final):.3e}")  # fmt: skip
+        print(
+            f"  {prefix or 'ε':50s} prefix {math.exp(log_p):.3e}  parsing(T-1) "
+            f"{math.exp(final):.3e}"
+        )
     return 0
 
 

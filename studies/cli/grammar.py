@@ -23,33 +23,57 @@ DESCRIPTION = (
 def configure(parser):
     commands = parser.add_subparsers(dest="grammar_command", required=True, metavar="SUBCOMMAND")
     induce = commands.add_parser(
-        "induce", help="induce a grammar from a corpus (one sentence per line)",
+        "induce",
+        help="induce a grammar from a corpus (one sentence per line)",
         description="Greedy And-Or fragment pursuit maximising exp(-alpha |G|) prod p(x|G) "
         "(eq. 2.4). Prints |G| and the log posterior before (sentence-list grammar) and after.",
-    )  # fmt: skip
-    induce.add_argument("--corpus", type=Path, required=True, metavar="FILE",
-                        help="one sentence per line, actions separated by spaces")  # fmt: skip
-    induce.add_argument("--alpha", type=float, default=1.0,
-                        help="size penalty per unit of description length (default 1)")  # fmt: skip
+    )
+    induce.add_argument(
+        "--corpus",
+        type=Path,
+        required=True,
+        metavar="FILE",
+        help="one sentence per line, actions separated by spaces",
+    )
+    induce.add_argument(
+        "--alpha",
+        type=float,
+        default=1.0,
+        help="size penalty per unit of description length (default 1)",
+    )
     induce.add_argument("--out", type=Path, metavar="G.pcfg", help="write the grammar here")
     induce.add_argument("--png", type=Path, metavar="G.png", help="also render it (figure 2.6)")
     induce.add_argument("--json", action="store_true", help="print a JSON summary")
     prefix = commands.add_parser(
-        "prefix", help="prefix probability, sentence probability and next-symbol distribution",
+        "prefix",
+        help="prefix probability, sentence probability and next-symbol distribution",
         description="Earley-Stolcke: p(prefix...|G), p(prefix|G) and p(next|prefix, G) over the "
         "terminals and <end>.",
-    )  # fmt: skip
-    prefix.add_argument("--grammar", type=Path, metavar="G.pcfg",
-                        help="grammar file (default: the shipped OpenBottle grammar)")  # fmt: skip
-    prefix.add_argument("--sentence", required=True, metavar="WORDS",
-                        help='space-separated prefix ("grasp push"; "" for empty)')  # fmt: skip
+    )
+    prefix.add_argument(
+        "--grammar",
+        type=Path,
+        metavar="G.pcfg",
+        help="grammar file (default: the shipped OpenBottle grammar)",
+    )
+    prefix.add_argument(
+        "--sentence",
+        required=True,
+        metavar="WORDS",
+        help='space-separated prefix ("grasp push"; "" for empty)',
+    )
     prefix.add_argument("--json", action="store_true", help="print JSON")
     render = commands.add_parser("render", help="draw a grammar as an And-Or graph PNG")
-    render.add_argument("--grammar", type=Path, metavar="G.pcfg",
-                        help="grammar file (default: the shipped OpenBottle grammar)")  # fmt: skip
+    render.add_argument(
+        "--grammar",
+        type=Path,
+        metavar="G.pcfg",
+        help="grammar file (default: the shipped OpenBottle grammar)",
+    )
     render.add_argument("--out", type=Path, required=True, metavar="G.png")
-    render.add_argument("--highlight", metavar="WORDS",
-                        help="draw this sentence's most probable parse graph in red")  # fmt: skip
+    render.add_argument(
+        "--highlight", metavar="WORDS", help="draw this sentence's most probable parse graph in red"
+    )
 
 
 def load_grammar(path: Path | None):
@@ -109,9 +133,11 @@ def _induce(args) -> int:
             if name == "initial"
             else f"after {len(result.steps)} fragments"
         )
-        print(f"{label:26s} |G| = {row['size']:g}  log p(X|G) = {row['log_likelihood']:.3f}"
-              f"  log posterior = {row['log_posterior']:.3f}"
-              f"  ({row['and_nodes']} And-nodes, {row['or_nodes']} Or-nodes)")  # fmt: skip
+        print(
+            f"{label:26s} |G| = {row['size']:g}  log p(X|G) = {row['log_likelihood']:.3f}"
+            f"  log posterior = {row['log_posterior']:.3f}"
+            f"  ({row['and_nodes']} And-nodes, {row['or_nodes']} Or-nodes)"
+        )
     if args.out:
         print(f"grammar written to {args.out}")
     if not args.out and not args.png:
@@ -132,8 +158,15 @@ def _prefix(args) -> int:
     sentence_probability = parser.sentence_probability(words)
     law = parser.next_symbol_distribution(words) if prefix_probability > 0 else None
     if args.json:
-        print(json.dumps({"prefix_probability": prefix_probability,
-                          "sentence_probability": sentence_probability, "next": law}))  # fmt: skip
+        print(
+            json.dumps(
+                {
+                    "prefix_probability": prefix_probability,
+                    "sentence_probability": sentence_probability,
+                    "next": law,
+                }
+            )
+        )
         return 0
     print(f"prefix probability   p({args.sentence or 'ε'} ... | G) = {prefix_probability:.6g}")
     print(f"sentence probability p({args.sentence or 'ε'} | G) = {sentence_probability:.6g}")

@@ -27,9 +27,14 @@ STUDY_DESCRIPTION = (
 
 def configure(parser):
     commands = parser.add_subparsers(dest="openlock_command", metavar="COMMAND", required=True)
-    play = commands.add_parser("play", help="play a room in the terminal", description=(
-        "Escape the OpenLock room: find every way to open the door. Each attempt is at most 3 "
-        "actions; pick an action by its number. Type q to stop."))  # fmt: skip
+    play = commands.add_parser(
+        "play",
+        help="play a room in the terminal",
+        description=(
+            "Escape the OpenLock room: find every way to open the door. Each attempt is at most 3 "
+            "actions; pick an action by its number. Type q to stop."
+        ),
+    )
     play.add_argument("--schema", default="CE3", help="CC3, CE3, CC4, CE4, ... (default CE3)")
     play.add_argument("--room", default="1", help="room configuration 1-11 (default 1)")
     play.add_argument("--attempt-limit", type=int, default=30, help="attempts (default 30)")
@@ -38,23 +43,32 @@ def configure(parser):
         "--log", type=Path, help="JSON Lines action log (default openlock-play-<time>.jsonl)"
     )
     play.add_argument("--player", default="human", help="name written to the log")
-    study = commands.add_parser("study", help="run the causal learner on the human protocol",
-                                description=STUDY_DESCRIPTION)  # fmt: skip
+    study = commands.add_parser(
+        "study", help="run the causal learner on the human protocol", description=STUDY_DESCRIPTION
+    )
     study.add_argument("--agents", type=int, default=40, help="agents per condition (default 40)")
     study.add_argument(
         "--conditions",
         default=",".join(CONDITIONS),
         help=f"comma-separated conditions (default all: {','.join(CONDITIONS)})",
     )
-    study.add_argument("--ablation", choices=("none", "top-down", "bottom-up"), default="none",
-                       help="none: full model; top-down: no top-down prior (instance learning "
-                       "only); bottom-up: no bottom-up likelihood (default none)")  # fmt: skip
+    study.add_argument(
+        "--ablation",
+        choices=("none", "top-down", "bottom-up"),
+        default="none",
+        help="none: full model; top-down: no top-down prior (instance learning "
+        "only); bottom-up: no bottom-up likelihood (default none)",
+    )
     study.add_argument("--json", action="store_true", help="print the summary as JSON")
     study.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
     study.add_argument("--out", type=Path, help="run folder (default runs/openlock-study-<time>)")
     study.add_argument("--resume", type=Path, help="continue the study in this folder")
-    study.add_argument("--executor", choices=("local", "ray"), default="local",
-                       help="where agents run (default local process pool)")  # fmt: skip
+    study.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="where agents run (default local process pool)",
+    )
     study.add_argument("--workers", type=int, help="local worker processes (default: cores)")
     study.add_argument("--address", help="Ray cluster address (with --executor ray)")
     study.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -127,8 +141,12 @@ def run_study(args) -> int:
     if args.out and args.resume and args.out != args.resume:
         raise UsageError("give either --out or --resume, not both")
     folder = args.resume or args.out or Path("runs") / time.strftime("openlock-study-%Y%m%d-%H%M%S")
-    options = {"agents": args.agents, "conditions": conditions, "ablation": args.ablation,
-               "seed": args.seed}  # fmt: skip
+    options = {
+        "agents": args.agents,
+        "conditions": conditions,
+        "ablation": args.ablation,
+        "seed": args.seed,
+    }
     config = folder / "study-options.json"
     if args.resume:
         if not config.exists():
@@ -200,13 +218,16 @@ def run(args) -> int:
         raise UsageError(f"--log {path}: cannot write ({error.strerror})") from None
     player = TerminalPlayer()
     try:
-        [result] = run_rooms(player, [(args.schema, room)], args.attempt_limit,
-                             physics=args.physics, log=log)  # fmt: skip
+        [result] = run_rooms(
+            player, [(args.schema, room)], args.attempt_limit, physics=args.physics, log=log
+        )
     except KeyboardInterrupt:
         print("\nstopped.", file=sys.stderr)
         return 0
     finally:
         log.close()
-    print(f"Room finished after {result.attempts} attempts: "
-          f"{result.solutions_found}/{result.num_solutions} solutions. Log: {path}")  # fmt: skip
+    print(
+        f"Room finished after {result.attempts} attempts: "
+        f"{result.solutions_found}/{result.num_solutions} solutions. Log: {path}"
+    )
     return 0

@@ -38,9 +38,11 @@ def _positive(text: str) -> int:
 
 def _protocol_options(parser, defaults_note: str):
     parser.add_argument(
-        "--scale", choices=("quick", "paper"), default=None,
+        "--scale",
+        choices=("quick", "paper"),
+        default=None,
         help=f"protocol size and batch sizes ({defaults_note})",
-    )  # fmt: skip
+    )
     parser.add_argument(
         "--iterations", type=_positive, help="iterations per phase (paper 200, quick 4)"
     )
@@ -59,20 +61,27 @@ def configure(parser):
         "--schema", choices=SCHEMAS, default="CE4", help="4-lever target schema (default CE4)"
     )
     run.add_argument(
-        "--phase", choices=PHASES, default="baseline",
+        "--phase",
+        choices=PHASES,
+        default="baseline",
         help="baseline: 4-lever rooms from scratch; transfer: 3-lever rooms then 4-lever rooms",
-    )  # fmt: skip
+    )
     _protocol_options(run, "default paper")
     run.add_argument(
-        "--json", action="store_true",
+        "--json",
+        action="store_true",
         help='print {"attempts": [...], "solutions_found": [...], "final_attempts": x}',
-    )  # fmt: skip
+    )
     run.set_defaults(rl_run=_run)
 
     sweep = sub.add_parser("sweep", help="run the algorithm x reward x schema x phase matrix")
     _protocol_options(sweep, "default quick: ppo,a2c x U; paper: all 6 algorithms x 6 rewards")
-    for name, choices in (("algos", ALGORITHMS), ("rewards", REWARDS), ("schemas", SCHEMAS),
-                          ("phases", PHASES)):  # fmt: skip
+    for name, choices in (
+        ("algos", ALGORITHMS),
+        ("rewards", REWARDS),
+        ("schemas", SCHEMAS),
+        ("phases", PHASES),
+    ):
         sweep.add_argument(
             f"--{name}", metavar="LIST", help=f"comma-separated subset of {','.join(choices)}"
         )
@@ -110,10 +119,15 @@ def _run(args) -> int:
     matrix = _matrix(args, args.scale or "paper")
     try:
         config = ProtocolConfig(
-            algo=args.algo, reward=args.reward, schema=args.schema, phase=args.phase,
-            iterations=matrix.iterations, attempt_limit=matrix.attempt_limit, seed=args.seed,
+            algo=args.algo,
+            reward=args.reward,
+            schema=args.schema,
+            phase=args.phase,
+            iterations=matrix.iterations,
+            attempt_limit=matrix.attempt_limit,
+            seed=args.seed,
             hyperparameters=matrix.hyperparameters,
-        )  # fmt: skip
+        )
     except ValueError as error:
         raise UsageError(str(error)) from None
     from rich.console import Console
@@ -136,11 +150,16 @@ def _run(args) -> int:
         f"{config.iterations} iterations, <= {config.attempt_limit} attempts per room"
     )
     print("iteration  attempts  solutions_found  reward_per_attempt")
-    for i, row in enumerate(zip(result["attempts"], result["solutions_found"],
-                                result["reward_per_attempt"], strict=True)):  # fmt: skip
+    for i, row in enumerate(
+        zip(
+            result["attempts"], result["solutions_found"], result["reward_per_attempt"], strict=True
+        )
+    ):
         print(f"{i:9d}  {row[0]:8.1f}  {row[1]:15.3f}  {row[2]:18.3f}")
-    print(f"final attempts {result['final_attempts']:.1f} ({result['env_steps']} env steps, "
-          f"{result['seconds']:.1f} s)")  # fmt: skip
+    print(
+        f"final attempts {result['final_attempts']:.1f} ({result['env_steps']} env steps, "
+        f"{result['seconds']:.1f} s)"
+    )
     return 0
 
 
@@ -184,9 +203,14 @@ def _sweep(args) -> int:
         phases=_subset(args.phases, PHASES, "phases", matrix.phases),
     )
     options = RunOptions(
-        scale=scale, seed=args.seed, out=folder, executor=args.executor, workers=args.workers,
-        address=args.address, resume=args.resume is not None,
-    )  # fmt: skip
+        scale=scale,
+        seed=args.seed,
+        out=folder,
+        executor=args.executor,
+        workers=args.workers,
+        address=args.address,
+        resume=args.resume is not None,
+    )
     sweep_file = folder / "sweep.json"
     if options.resume:
         try:
@@ -202,8 +226,13 @@ def _sweep(args) -> int:
 
     atomic.write_json(sweep_file, matrix.as_dict())
     registered = "openlock-rl"
-    study = Study(registered, "Model-free RL sweep on simulated OpenLock", "3",
-                  partial(run_matrix, matrix=matrix), synthetic=True)  # fmt: skip
+    study = Study(
+        registered,
+        "Model-free RL sweep on simulated OpenLock",
+        "3",
+        partial(run_matrix, matrix=matrix),
+        synthetic=True,
+    )
     run_study_command(options, [study], quiet=args.quiet)
     print(f"tables and figure: {folder / registered}", file=sys.stderr)
     return 0

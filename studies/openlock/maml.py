@@ -47,8 +47,13 @@ def play_attempts(env, model, params, attempts: int, rng, options=None):
             ids.append(attempt)
         if info["room_finished"]:
             break
-    return (np.asarray(observations, np.float32), np.asarray(actions), np.asarray(rewards),
-            np.asarray(ids), info)  # fmt: skip
+    return (
+        np.asarray(observations, np.float32),
+        np.asarray(actions),
+        np.asarray(rewards),
+        np.asarray(ids),
+        info,
+    )
 
 
 def _trial_options(schema, room, attempt_limit):
@@ -66,7 +71,7 @@ def run_maml_protocol(config, env_factory, on_trial=None) -> dict:
         final_value,
         iteration_curves,
         room_order,
-    )  # fmt: skip
+    )
 
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)

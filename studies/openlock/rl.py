@@ -52,7 +52,7 @@ MATRICES = {
         iterations=4,
         attempt_limit=80,
         hyperparameters=QUICK_HYPERPARAMETERS,
-    ),  # fmt: skip
+    ),
     "paper": Matrix(ALGORITHMS, REWARDS),
 }
 
@@ -82,30 +82,39 @@ def run_matrix(ctx, matrix: Matrix) -> dict:
     arguments = {}
     for algo, reward, schema, phase in matrix.cells():
         config = {
-            "algo": algo, "reward": reward, "schema": schema, "phase": phase,
-            "iterations": matrix.iterations, "attempt_limit": matrix.attempt_limit,
-            "seed": ctx.seed_for(algo, reward, schema), "hyperparameters": matrix.hyperparameters,
-        }  # fmt: skip
+            "algo": algo,
+            "reward": reward,
+            "schema": schema,
+            "phase": phase,
+            "iterations": matrix.iterations,
+            "attempt_limit": matrix.attempt_limit,
+            "seed": ctx.seed_for(algo, reward, schema),
+            "hyperparameters": matrix.hyperparameters,
+        }
         arguments[cell_key(algo, reward, schema, phase)] = (config,)
     results = ctx.units(run_cell, arguments, description="RL protocol runs")
     write_curves(ctx, results)
     rows = final_table(results)
     ctx.table(
-        "final_performance", rows,
+        "final_performance",
+        rows,
         f"Final attempts per room (mean of the last 10% of {matrix.iterations} iterations, "
         f"limit {matrix.attempt_limit}) on 4-lever rooms; transfer_gap = transfer - baseline, "
         "> 0 is negative transfer; *_mean_attempts and mean_gap: the same over all iterations",
-    )  # fmt: skip
+    )
     ctx.figure("attempts_per_iteration", figure_3_6(results, matrix), figure_reading(matrix))
     findings = assess(rows, matrix)
     paper = MATRICES["paper"]
     if matrix.iterations < paper.iterations or matrix.attempt_limit < paper.attempt_limit:
-        findings.insert(0, (
-            f"Scale caveat: {matrix.iterations} iterations x {matrix.attempt_limit} attempts per "
-            f"room, against the dissertation's {paper.iterations} x {paper.attempt_limit}; at this "
-            "size a random policy rarely finds a 4-lever solution, so the claims below are "
-            "tested only at paper scale (`howwhy rl sweep --scale paper`)"
-        ))  # fmt: skip
+        findings.insert(
+            0,
+            (
+                f"Scale caveat: {matrix.iterations} iterations x {matrix.attempt_limit} attempts "
+                f"per room, against the dissertation's {paper.iterations} x {paper.attempt_limit}; "
+                "at this size a random policy rarely finds a 4-lever solution, so the claims below are "
+                "tested only at paper scale (`howwhy rl sweep --scale paper`)"
+            ),
+        )
     for finding in findings:
         ctx.note(finding)
     return {
@@ -125,11 +134,19 @@ def write_curves(ctx, results: dict) -> None:
         for i, (a, s, w) in enumerate(
             zip(r["attempts"], r["solutions_found"], r["reward_per_attempt"], strict=True)
         ):
-            rows.append({
-                "cell": key, "algo": r["algo"], "reward": r["reward"], "schema": r["schema"],
-                "phase": r["phase"], "iteration": i, "attempts": a, "solutions_found": s,
-                "reward_per_attempt": w,
-            })  # fmt: skip
+            rows.append(
+                {
+                    "cell": key,
+                    "algo": r["algo"],
+                    "reward": r["reward"],
+                    "schema": r["schema"],
+                    "phase": r["phase"],
+                    "iteration": i,
+                    "attempts": a,
+                    "solutions_found": s,
+                    "reward_per_attempt": w,
+                }
+            )
     ctx.table("curves", rows, "Per-iteration attempts, solution fraction and reward per attempt")
 
 
@@ -165,9 +182,12 @@ def figure_3_6(results: dict, matrix: Matrix):
     reward = "U" if "U" in matrix.rewards else matrix.rewards[0]
     algos = matrix.algos
     fig, axes = plt.subplots(
-        len(matrix.schemas), len(algos), figsize=(2.6 * len(algos) + 1, 2.4 * len(matrix.schemas)),
-        sharey=True, squeeze=False,
-    )  # fmt: skip
+        len(matrix.schemas),
+        len(algos),
+        figsize=(2.6 * len(algos) + 1, 2.4 * len(matrix.schemas)),
+        sharey=True,
+        squeeze=False,
+    )
     window = smoothing_window(matrix)
     for row, schema in enumerate(matrix.schemas):
         for col, algo in enumerate(algos):
@@ -235,9 +255,10 @@ def assess(rows: list[dict], matrix: Matrix) -> list[str]:
             f"{slower}/{len(gaps)} negative"
         )
     dqn = [
-        r["baseline_attempts"] for r in rows
+        r["baseline_attempts"]
+        for r in rows
         if r["algo"] in ("dqn", "dqn-per") and r["baseline_attempts"] != ""
-    ]  # fmt: skip
+    ]
     if dqn:
         poor = np.mean(dqn) >= 0.5 * limit
         findings.append(
@@ -256,10 +277,13 @@ def assess(rows: list[dict], matrix: Matrix) -> list[str]:
             f"{'holds' if maml > oracle else 'does not hold'} (TRPO baseline {oracle:.1f})"
         )
     pairs = [
-        (_final(rows, r["algo"], "CC4", "baseline", r["reward"]),
-         _final(rows, r["algo"], "CE4", "baseline", r["reward"]))
-        for r in rows if r["schema"] == "CC4"
-    ]  # fmt: skip
+        (
+            _final(rows, r["algo"], "CC4", "baseline", r["reward"]),
+            _final(rows, r["algo"], "CE4", "baseline", r["reward"]),
+        )
+        for r in rows
+        if r["schema"] == "CC4"
+    ]
     pairs = [p for p in pairs if None not in p]
     if pairs:
         harder = sum(ce > cc for cc, ce in pairs)

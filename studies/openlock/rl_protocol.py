@@ -40,9 +40,12 @@ def openlock_env(schema: str, room: int, attempt_limit: int, reward_strategy: st
     from howwhy.sims.openlock import OpenLockEnv
 
     return OpenLockEnv(
-        schema=schema, room=room, physics=False, attempt_limit=attempt_limit,
+        schema=schema,
+        room=room,
+        physics=False,
+        attempt_limit=attempt_limit,
         reward_strategy=reward_strategy,
-    )  # fmt: skip
+    )
 
 
 @dataclass(frozen=True)
@@ -60,9 +63,11 @@ class ProtocolConfig:
 
     def __post_init__(self):
         for name, value, allowed in (
-            ("--algo", self.algo, ALGORITHMS), ("--reward", self.reward, REWARDS),
-            ("--schema", self.schema, TARGET_SCHEMAS), ("--phase", self.phase, PHASES),
-        ):  # fmt: skip
+            ("--algo", self.algo, ALGORITHMS),
+            ("--reward", self.reward, REWARDS),
+            ("--schema", self.schema, TARGET_SCHEMAS),
+            ("--phase", self.phase, PHASES),
+        ):
             if value not in allowed:
                 raise ValueError(f"{name}: {value!r} is not one of {', '.join(allowed)}")
         if self.iterations < 1:
@@ -106,8 +111,16 @@ class TrialSchedule(gym.Wrapper):
     the current one is finished; after the last trial ``done`` is True.
     """
 
-    def __init__(self, env: gym.Env, part: str, schema: str, rooms, iterations: int,
-                 attempt_limit: int, seed: int | None = None):  # fmt: skip
+    def __init__(
+        self,
+        env: gym.Env,
+        part: str,
+        schema: str,
+        rooms,
+        iterations: int,
+        attempt_limit: int,
+        seed: int | None = None,
+    ):
         super().__init__(env)
         self.part = part
         self.schema = schema
@@ -133,8 +146,12 @@ class TrialSchedule(gym.Wrapper):
         self._next += 1
         self._in_trial = True
         self._reward = 0.0
-        options = {"schema": self.schema, "room": room, "attempt_limit": self.attempt_limit,
-                   "new_trial": True}  # fmt: skip
+        options = {
+            "schema": self.schema,
+            "room": room,
+            "attempt_limit": self.attempt_limit,
+            "new_trial": True,
+        }
         first_seed, self._seed = self._seed, None
         return self.env.reset(seed=first_seed, options=options)
 
@@ -147,11 +164,17 @@ class TrialSchedule(gym.Wrapper):
             self._in_trial = False
             if self._next <= len(self.trials):
                 iteration, room = self.trials[self._next - 1]
-                self.records.append(TrialRecord(
-                    self.part, iteration, self.schema, room, int(info["attempts"]),
-                    found_count(info) / int(info["num_solutions"]),
-                    self._reward / max(int(info["attempts"]), 1),
-                ))  # fmt: skip
+                self.records.append(
+                    TrialRecord(
+                        self.part,
+                        iteration,
+                        self.schema,
+                        room,
+                        int(info["attempts"]),
+                        found_count(info) / int(info["num_solutions"]),
+                        self._reward / max(int(info["attempts"]), 1),
+                    )
+                )
         return observation, reward, terminated, truncated, info
 
 
@@ -190,8 +213,11 @@ def final_value(curve: list[float]) -> float:
     return round(float(np.mean(curve[-tail:])), 4)
 
 
-def run_protocol(config: ProtocolConfig, env_factory: EnvFactory = openlock_env,
-                 on_trial: Callable[[], None] | None = None) -> dict:  # fmt: skip
+def run_protocol(
+    config: ProtocolConfig,
+    env_factory: EnvFactory = openlock_env,
+    on_trial: Callable[[], None] | None = None,
+) -> dict:
     """Play ``config``'s protocol; returns the target-room curves (and the source ones)."""
     import torch
 
@@ -231,8 +257,9 @@ def _run_learners(config: ProtocolConfig, env_factory: EnvFactory, on_trial) -> 
         else:
             model.set_env(schedule)  # fine-tune: same networks, optimiser state and replay
         bound = len(schedule.trials) * config.attempt_limit * 3 + 2 * hyper.batch_size
-        model.learn(bound, callback=StopWhenScheduleDone(schedule, on_trial),
-                    reset_num_timesteps=index == 0)  # fmt: skip
+        model.learn(
+            bound, callback=StopWhenScheduleDone(schedule, on_trial), reset_num_timesteps=index == 0
+        )
         curves = iteration_curves(schedule.records, config.iterations)
         results[part] = {**curves, "room_order": list(rooms), "schema": schema}
         steps += schedule.steps

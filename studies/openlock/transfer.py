@@ -37,11 +37,16 @@ def run_agent(condition: str, index: int, ablation: str, seed: int) -> dict:
         "ablation": ablation,
         "seed": seed,
         "rooms": [
-            {"schema": r.schema, "room": r.room, "attempts": r.attempts,
-             "solutions_found": r.solutions_found, "num_solutions": r.num_solutions}
+            {
+                "schema": r.schema,
+                "room": r.room,
+                "attempts": r.attempts,
+                "solutions_found": r.solutions_found,
+                "num_solutions": r.num_solutions,
+            }
             for r in results
         ],
-    }  # fmt: skip
+    }
 
 
 def attempts_matrix(units: list[dict], condition: str) -> np.ndarray:
@@ -149,8 +154,12 @@ def findings(by_ablation: dict[str, list[dict]]) -> dict[str, dict]:
 
 
 BASELINE_COLOURS = {"CC4": "tab:blue", "CE4": "tab:red"}
-TRANSFER_COLOURS = {"CC3-CC4": "tab:blue", "CE3-CC4": "tab:cyan", "CC3-CE4": "tab:orange",
-                    "CE3-CE4": "tab:red"}  # fmt: skip
+TRANSFER_COLOURS = {
+    "CC3-CC4": "tab:blue",
+    "CE3-CC4": "tab:cyan",
+    "CC3-CE4": "tab:orange",
+    "CE3-CE4": "tab:red",
+}
 
 
 def _plot_attempts(ax, units, title, colours, xlabel):
@@ -163,10 +172,22 @@ def _plot_attempts(ax, units, title, colours, xlabel):
         rooms = np.arange(1, matrix.shape[1] + 1)
         rooms_shown = max(rooms_shown, len(rooms))
         sem = matrix.std(axis=0, ddof=1) / np.sqrt(len(matrix)) if len(matrix) > 1 else 0
-        ax.errorbar(rooms, matrix.mean(axis=0), yerr=sem, marker="o", capsize=3,
-                    color=colour, label=condition)  # fmt: skip
-    ax.set(title=title, xlabel=xlabel, ylabel="attempts", ylim=(0, ATTEMPT_LIMIT),
-           xticks=np.arange(1, rooms_shown + 1))  # fmt: skip
+        ax.errorbar(
+            rooms,
+            matrix.mean(axis=0),
+            yerr=sem,
+            marker="o",
+            capsize=3,
+            color=colour,
+            label=condition,
+        )
+    ax.set(
+        title=title,
+        xlabel=xlabel,
+        ylabel="attempts",
+        ylim=(0, ATTEMPT_LIMIT),
+        xticks=np.arange(1, rooms_shown + 1),
+    )
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
 
@@ -180,19 +201,33 @@ def transfer_study(ctx, agents: int, conditions=CONDITIONS, ablations=ABLATIONS)
     import matplotlib.pyplot as plt
 
     arguments = {
-        f"{ablation}-{condition}-{index:03d}": (condition, index, ablation,
-                                                ctx.seed_for(condition, index))
-        for ablation in ablations for condition in conditions for index in range(agents)
-    }  # fmt: skip
+        f"{ablation}-{condition}-{index:03d}": (
+            condition,
+            index,
+            ablation,
+            ctx.seed_for(condition, index),
+        )
+        for ablation in ablations
+        for condition in conditions
+        for index in range(agents)
+    }
     units = ctx.units(run_agent, arguments, "agents")
     by_ablation = {a: [u for k, u in units.items() if u["ablation"] == a] for a in ablations}
     rows = [
-        {"ablation": u["ablation"], "condition": u["condition"], "agent": u["agent"],
-         "room_index": k + 1, "schema": r["schema"], "room": r["room"],
-         "attempts": r["attempts"], "solutions_found": r["solutions_found"],
-         "num_solutions": r["num_solutions"]}
-        for u in units.values() for k, r in enumerate(u["rooms"])
-    ]  # fmt: skip
+        {
+            "ablation": u["ablation"],
+            "condition": u["condition"],
+            "agent": u["agent"],
+            "room_index": k + 1,
+            "schema": r["schema"],
+            "room": r["room"],
+            "attempts": r["attempts"],
+            "solutions_found": r["solutions_found"],
+            "num_solutions": r["num_solutions"],
+        }
+        for u in units.values()
+        for k, r in enumerate(u["rooms"])
+    ]
     ctx.table("attempts", rows, f"attempts per room per simulated agent ({agents} per condition)")
     summaries = {a: summarise(by_ablation[a]) for a in ablations}
     if "none" in by_ablation:
@@ -229,8 +264,12 @@ def transfer_study(ctx, agents: int, conditions=CONDITIONS, ablations=ABLATIONS)
     for claim, check in checks.items():
         ctx.note(f"{claim}: {'holds' if check['holds'] else 'does not hold'} ({check['detail']})")
     headline = "; ".join(f"{claim}: {'yes' if c['holds'] else 'no'}" for claim, c in checks.items())
-    return {"headline": headline or f"{len(units)} agents run", "agents": agents,
-            "summaries": summaries, "findings": checks}  # fmt: skip
+    return {
+        "headline": headline or f"{len(units)} agents run",
+        "agents": agents,
+        "summaries": summaries,
+        "findings": checks,
+    }
 
 
 @study(

@@ -29,10 +29,25 @@ from howwhy.studies.run.registry import Study
 from howwhy.studies.run.seeds import derive_seed
 
 PACKAGES = (
-    "howwhy", "numpy", "scipy", "jax", "jaxlib", "numpyro", "funsor", "networkx", "pymunk",
-    "pybullet", "torch", "arviz", "matplotlib", "gymnasium", "stable-baselines3", "sb3-contrib",
-    "rich", "ray",
-)  # fmt: skip
+    "howwhy",
+    "numpy",
+    "scipy",
+    "jax",
+    "jaxlib",
+    "numpyro",
+    "funsor",
+    "networkx",
+    "pymunk",
+    "pybullet",
+    "torch",
+    "arviz",
+    "matplotlib",
+    "gymnasium",
+    "stable-baselines3",
+    "sb3-contrib",
+    "rich",
+    "ray",
+)
 
 
 def package_versions() -> dict[str, str | None]:
