@@ -111,8 +111,8 @@ def run_matrix(ctx, matrix: Matrix) -> dict:
             (
                 f"Scale caveat: {matrix.iterations} iterations x {matrix.attempt_limit} attempts "
                 f"per room, against the dissertation's {paper.iterations} x {paper.attempt_limit}; "
-                "at this size a random policy rarely finds a 4-lever solution, so the claims below are "
-                "tested only at paper scale (`howwhy rl sweep --scale paper`)"
+                "at this size a random policy rarely finds a 4-lever solution, so the claims below "
+                "are tested only at paper scale (`howwhy rl sweep --scale paper`)"
             ),
         )
     for finding in findings:
