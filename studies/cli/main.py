@@ -7,10 +7,11 @@ import importlib
 import os
 import sys
 import warnings
+from importlib import metadata
 
 from howwhy.studies.cli import UsageError
 
-# name -> what it will do; each is implemented by studies/commands/<name>.py once built.
+# name -> one line; each is implemented by studies/cli/<name>.py.
 SUBCOMMANDS = {
     "reproduce": "run every registered study and write a run folder with an HTML report",
     "gep": "generalized Earley parser: parse a grammar against per-frame label probabilities",
@@ -29,39 +30,20 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def _command_module(name: str):
-    module_name = f"howwhy.studies.cli.{name}"
-    try:
-        return importlib.import_module(module_name)
-    except ModuleNotFoundError as error:
-        if error.name == module_name:
-            return None
-        raise
-
-
-def _not_built(name: str):
-    def run(args) -> int:
-        print(f"howwhy {name}: not built yet ({SUBCOMMANDS[name]})", file=sys.stderr)
-        return 2
-
-    return run
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
         prog="howwhy",
         description="howwhy: causal learning and explanation"
         " (Edmonds 2021, 'Learning How and Why'). Each subcommand has its own --help.",
     )
+    parser.add_argument(
+        "--version", action="version", version=f"howwhy {metadata.version('howwhy')}"
+    )
     subparsers = parser.add_subparsers(
         dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser
     )
-    for name, summary in SUBCOMMANDS.items():
-        module = _command_module(name)
-        if module is None:
-            sub = subparsers.add_parser(name, help=f"{summary} (not built yet)")
-            sub.set_defaults(run=_not_built(name))
-            continue
+    for name in SUBCOMMANDS:
+        module = importlib.import_module(f"howwhy.studies.cli.{name}")
         sub = subparsers.add_parser(
             name,
             help=module.HELP,
@@ -74,6 +56,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # The process-wide settings are made here, at the entry point, before JAX or torch load:
+    # CPU JAX, and one thread per process (inherited by spawned study workers, read by torch
+    # when it loads): the small nets here run several times faster so on 2 cores.
+    os.environ.setdefault("JAX_PLATFORMS", "cpu")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
     # arviz 0.23 announces its 1.0 refactor on import; the toolkit pins the 0.x API.
     warnings.filterwarnings("ignore", category=FutureWarning, module="arviz")
     args = build_parser().parse_args(argv)

@@ -7,7 +7,6 @@ config.json, results.json, manifest, report.html and resumable units.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from howwhy.studies.run.folder import (
@@ -45,10 +44,6 @@ def run_studies(options: RunOptions, studies: list[Study], quiet: bool = False) 
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
-    os.environ.setdefault("JAX_PLATFORMS", "cpu")
-    # One thread per process (inherited by spawned workers, read by torch when it loads): the
-    # small nets here run several times faster so on 2 cores. Set OMP_NUM_THREADS to override.
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
     console = Console(stderr=True, quiet=quiet)
     try:
         executor = make_executor(options.executor, options.workers, options.address)

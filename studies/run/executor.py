@@ -44,7 +44,7 @@ class LocalExecutor(Executor):
         if workers is None:
             workers = os.cpu_count() or 1
         if workers < 1:
-            raise ValueError(f"--workers must be at least 1, got {workers}")
+            raise ValueError(f"workers must be at least 1, got {workers}")
         self.workers = workers
         self._pool: ProcessPoolExecutor | None = None
 
@@ -83,7 +83,7 @@ class RayExecutor(Executor):
             import ray
         except ImportError as error:
             raise RuntimeError(
-                "--executor ray needs Ray: pip install 'howwhy[distributed]'"
+                "the ray executor needs Ray: pip install 'howwhy[distributed]'"
             ) from error
         self._ray = ray
         self.address = address

@@ -1,0 +1,107 @@
+"""The distribution installs one top-level package, `howwhy`, with the same import names as the
+editable install, and `howwhy --version` prints the distribution's version."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import sysconfig
+import zipfile
+from importlib import metadata
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+IMPORTS = "import howwhy.models.grammar, howwhy.inference.gep, howwhy.sims.openlock, howwhy.studies"
+
+
+def build_wheel(folder: Path) -> Path:
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            str(ROOT),
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            str(folder),
+        ],
+        check=True,
+        capture_output=True,
+    )
+    (wheel,) = folder.glob("howwhy-*.whl")
+    return wheel
+
+
+def test_wheel_has_one_top_level_package_and_imports_from_an_empty_directory(tmp_path):
+    wheel = build_wheel(tmp_path / "wheel")
+    with zipfile.ZipFile(wheel) as archive:
+        names = archive.namelist()
+    top = {name.split("/")[0] for name in names}
+    assert top == {"howwhy", f"howwhy-{metadata.version('howwhy')}.dist-info"}
+    assert "howwhy/models/data/openbottle.pcfg" in names
+    assert "howwhy/sims/bottle/data/openbottle/LICENSE" in names
+
+    target = tmp_path / "site"
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--no-deps",
+            "-q",
+            "--target",
+            str(target),
+            str(wheel),
+        ],
+        check=True,
+        capture_output=True,
+    )
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    # -S: no site-packages and no .pth files, so the editable install's finder is not in play;
+    # the dependencies come from this environment's site-packages, after the wheel.
+    path = f"{target}:{sysconfig.get_paths()['purelib']}:{sysconfig.get_paths()['platlib']}"
+    code = IMPORTS + "; print(howwhy.models.grammar.__file__)"
+    result = subprocess.run(
+        [sys.executable, "-S", "-c", code],
+        cwd=empty,
+        env={"PYTHONPATH": path, "JAX_PLATFORMS": "cpu"},
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 0, result.stderr
+    assert Path(result.stdout.strip()).is_relative_to(target)
+
+
+def editable() -> bool:
+    import howwhy.models
+
+    return Path(howwhy.models.__file__).parent == ROOT / "models"
+
+
+@pytest.mark.skipif(not editable(), reason="howwhy is not installed editable here")
+def test_editable_install_gives_the_same_import_names(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-c", IMPORTS + "; print(howwhy.models.grammar.__file__)"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 0, result.stderr
+    assert Path(result.stdout.strip()) == ROOT / "models" / "grammar.py"
+
+
+def test_version_option_prints_the_distribution_version():
+    result = subprocess.run(
+        [sys.executable, "-m", "howwhy.studies.cli.main", "--version"],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 0
+    assert result.stdout.strip() == f"howwhy {metadata.version('howwhy')}"
