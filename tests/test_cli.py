@@ -65,13 +65,7 @@ def test_resume_refuses_a_different_seed(tmp_path):
     (tmp_path / "config.json").write_text(json.dumps({"options": {"scale": "quick", "seed": 1}}))
     result = run_cli("reproduce", "--resume", str(tmp_path), "--seed", "2")
     assert result.returncode == 2
-    assert "seed=1" in result.stderr
-
-
-def test_unbuilt_subcommand_exits_2(monkeypatch, capsys):
-    monkeypatch.setattr(cli, "_command_module", lambda name: None)
-    assert cli.main(["scout"]) == 2
-    assert "not built yet" in capsys.readouterr().err
+    assert "--seed 2 contradicts the run" in result.stderr and "(1, config.json)" in result.stderr
 
 
 def test_list_shows_registered_studies():
@@ -88,3 +82,54 @@ def test_package_data_is_found_from_another_directory(tmp_path):
         [sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env
     )
     assert result.stdout.strip() == "65", result.stderr
+
+
+@pytest.fixture
+def toy_registry(monkeypatch):
+    """Two quick registered studies in place of the real ones."""
+    from howwhy.studies.run import registry
+
+    ran = []
+
+    def make(name):
+        def toy(ctx):
+            ran.append((name, ctx.seed))
+            return {"headline": f"{name} done"}
+
+        return registry.Study(name, name, "tests", toy)
+
+    monkeypatch.setattr(registry, "STUDY_MODULES", ())
+    monkeypatch.setattr(registry, "_STUDIES", {"toy-a": make("toy-a"), "toy-b": make("toy-b")})
+    return ran
+
+
+def test_resume_restores_the_selection_and_options_of_the_run(tmp_path, toy_registry):
+    out = str(tmp_path / "run")
+    common = ("--quiet", "--workers", "1")
+    assert (
+        run_cli("reproduce", "--only", "toy-b", "--seed", "4", "--out", out, *common).returncode
+        == 0
+    )
+    (tmp_path / "run" / "toy-b" / "results.json").unlink()  # as if interrupted
+    assert run_cli("reproduce", "--resume", out, *common).returncode == 0
+    assert toy_registry == [("toy-b", 4), ("toy-b", 4)]  # not toy-a, not seed 0
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert config["options"]["only"] == ["toy-b"] and config["options"]["seed"] == 4
+    refused = run_cli("reproduce", "--resume", out, "--only", "toy-a", *common)
+    assert refused.returncode == 2 and "--only ['toy-a'] contradicts" in refused.stderr
+
+
+def test_another_run_into_a_used_folder_is_refused_in_one_line(tmp_path, toy_registry):
+    out = str(tmp_path / "run")
+    assert run_cli("reproduce", "--out", out, "--quiet", "--workers", "1").returncode == 0
+    result = run_cli("reproduce", "--out", out, "--seed", "1", "--quiet", "--workers", "1")
+    assert result.returncode == 2
+    assert "holds another run (seed=0, not 1" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("only", [",", " ", ""])
+def test_an_empty_selection_is_an_error(only, toy_registry, tmp_path):
+    result = run_cli("reproduce", "--only", only, "--out", str(tmp_path))
+    assert result.returncode == 2 and "names no study" in result.stderr
+    assert toy_registry == []

@@ -1,10 +1,14 @@
 import json
+import os
+import shutil
+import stat
+from dataclasses import replace
 
 import pytest
-from howwhy.studies.run import registry
+from howwhy.studies.run import atomic, registry
 from howwhy.studies.run.driver import run_studies
 from howwhy.studies.run.executor import LocalExecutor
-from howwhy.studies.run.folder import RunOptions, StudyContext
+from howwhy.studies.run.folder import RunError, RunOptions, StudyContext, folder_lock
 
 CALLS = []
 
@@ -15,7 +19,8 @@ def square(x):
 
 def toy_study(ctx):
     CALLS.append(ctx.name)
-    results = ctx.units(square, {f"unit{x}": (x,) for x in range(4)})
+    size = ctx.options.get("size", 4)
+    results = ctx.units(square, {f"unit{x}": (x,) for x in range(size)})
     rows = [results[k] for k in sorted(results)]
     ctx.table("squares", rows, "x and its square")
     return {"headline": "ok", "total": sum(r["square"] for r in rows)}
@@ -43,15 +48,70 @@ def test_run_writes_folder_and_report(tmp_path, toy):
     assert not list(tmp_path.rglob("*.tmp"))
 
 
-def test_resume_skips_finished_units_and_studies(tmp_path, toy, monkeypatch):
-    (tmp_path / "toy" / "units").mkdir(parents=True)
-    # a unit left by an interrupted run: its stored value must be used, not recomputed
-    (tmp_path / "toy" / "units" / "unit3.json").write_text('{"x": 3, "square": 100}')
-    options = RunOptions(scale="quick", seed=0, out=tmp_path, workers=1, resume=True)
+def test_resume_skips_finished_units_and_studies(tmp_path, toy):
+    options = RunOptions(scale="quick", seed=0, out=tmp_path, workers=1)
     run_studies(options, [toy], quiet=True)
+    (tmp_path / "toy" / "results.json").unlink()  # as if interrupted before the study ended
+    unit = tmp_path / "toy" / "units" / "unit3.json"
+    stored = json.loads(unit.read_text())
+    stored["result"]["square"] = 100  # a finished unit's stored value is used, not recomputed
+    unit.write_text(json.dumps(stored))
+    resumed = replace(options, resume=True)
+    run_studies(resumed, [toy], quiet=True)
     assert json.loads((tmp_path / "toy" / "results.json").read_text())["total"] == 105
+    run_studies(resumed, [toy], quiet=True)
+    assert CALLS == ["toy", "toy"]  # the finished study was not run a third time
+
+
+def test_units_of_another_configuration_are_recomputed_not_reused(tmp_path, toy):
+    run_studies(RunOptions(scale="quick", seed=0, out=tmp_path / "a", workers=1), [toy], quiet=True)
+    shutil.copytree(tmp_path / "a" / "toy" / "units", tmp_path / "b" / "toy" / "units")
+    for unit in (tmp_path / "b" / "toy" / "units").iterdir():
+        stored = json.loads(unit.read_text())
+        stored["result"]["square"] = -1  # would show up in the total if reused
+        unit.write_text(json.dumps(stored))
+    for seed, options in ((1, {}), (0, {"size": 2})):
+        out = tmp_path / "b"
+        (out / "config.json").unlink(missing_ok=True)
+        run_studies(
+            RunOptions(scale="quick", seed=seed, out=out, workers=1, study_options=options),
+            [toy],
+            quiet=True,
+        )
+        expected = sum(x * x for x in range(options.get("size", 4)))
+        assert json.loads((out / "toy" / "results.json").read_text())["total"] == expected
+        (out / "toy" / "results.json").unlink()
+
+
+def test_a_folder_holding_another_run_is_refused(tmp_path, toy):
+    run_studies(RunOptions(scale="quick", seed=0, out=tmp_path, workers=1), [toy], quiet=True)
+    run_studies(RunOptions(scale="quick", seed=0, out=tmp_path, workers=1), [toy], quiet=True)
+    for changed in ({"seed": 1}, {"scale": "paper"}, {"study_options": {"agents": 3}}):
+        options = RunOptions(**{"scale": "quick", "seed": 0, "out": tmp_path, **changed})
+        with pytest.raises(RunError, match="holds another run"):
+            run_studies(options, [toy], quiet=True)
+        with pytest.raises(RunError, match="cannot resume"):
+            run_studies(replace(options, resume=True), [toy], quiet=True)
+    assert json.loads((tmp_path / "config.json").read_text())["options"]["seed"] == 0
+
+
+def test_a_locked_folder_is_refused_and_a_stale_lock_taken_over(tmp_path, toy):
+    options = RunOptions(scale="quick", seed=0, out=tmp_path, workers=1)
+    with folder_lock(tmp_path):
+        with pytest.raises(RunError, match=f"in use by process {os.getpid()}"):
+            run_studies(options, [toy], quiet=True)
+    (tmp_path / ".lock").write_text("999999999\n")  # left by a killed run: no flock held
     run_studies(options, [toy], quiet=True)
-    assert CALLS == ["toy"]  # the finished study was not run again
+    assert (tmp_path / "toy" / "results.json").exists()
+
+
+def test_written_files_get_the_umask_mode(tmp_path):
+    mask = os.umask(0o027)
+    try:
+        path = atomic.write_text(tmp_path / "a.txt", "x")
+    finally:
+        os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o640
 
 
 def test_seeds_are_deterministic_and_distinct(tmp_path, toy):

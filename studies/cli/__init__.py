@@ -55,8 +55,13 @@ def add_run_options(parser, default_scale: str | None = "quick") -> None:
 
 
 def run_options(args, study_options: dict[str, Any] | None = None, prefix: str = ""):
-    """``RunOptions`` from the shared run options of ``add_run_options``."""
-    from howwhy.studies.run.folder import RunOptions
+    """``RunOptions`` from the shared run options of ``add_run_options``.
+
+    With ``--resume DIR`` the run's selection and options come from DIR/config.json; an option
+    given on the command line that contradicts them is refused. ``study_options`` keys are the
+    subcommand's option destinations (``args.<key>``) so that they can be checked so.
+    """
+    from howwhy.studies.run.folder import RunError, RunOptions, read_config
 
     if args.resume and args.out and args.resume != args.out:
         raise UsageError("give either --out or --resume, not both")
@@ -65,30 +70,61 @@ def run_options(args, study_options: dict[str, Any] | None = None, prefix: str =
     if args.seed < 0:
         raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")
     folder = args.resume or args.out or Path("runs") / time.strftime(f"{prefix}%Y%m%d-%H%M%S")
-    scale = args.scale
-    if scale is None:  # a resumed run keeps its scale unless told otherwise
-        config = folder / "config.json"
-        scale = json.loads(config.read_text())["options"]["scale"] if config.exists() else "quick"
+    chosen = {
+        "scale": args.scale or "quick",
+        "seed": args.seed,
+        "only": getattr(args, "only_names", None),
+        "study_options": json.loads(json.dumps(study_options or {})),
+    }
+    if args.resume:
+        try:
+            config = read_config(folder)
+        except RunError as error:
+            raise UsageError(str(error)) from None
+        if config is None:
+            raise UsageError(f"--resume {folder}: no config.json there, so nothing to resume")
+        chosen = _resumed(chosen, config["options"], getattr(args, "explicit", set()), folder)
     return RunOptions(
-        scale=scale,
-        seed=args.seed,
         out=folder,
-        only=getattr(args, "only_names", None),
         executor=args.executor,
         workers=args.workers,
         address=args.address,
         resume=args.resume is not None,
-        study_options=study_options or {},
+        **chosen,
     )
+
+
+def _resumed(chosen: dict, stored: dict, explicit: set[str], folder: Path) -> dict:
+    """The stored options of a resumed run; options given now must agree with them."""
+    given = {key: chosen[key] for key in ("scale", "seed") if key in explicit}
+    if "only" in explicit:
+        given["only"] = chosen["only"]
+    for key, value in chosen["study_options"].items():
+        if key in explicit:
+            given[f"study_options.{key}"] = value
+    stored_options = stored.get("study_options") or {}
+    for key, value in given.items():
+        before = stored_options.get(key[14:]) if key.startswith("study_") else stored.get(key)
+        if before != value:
+            flag = "--" + key.removeprefix("study_options.").replace("_", "-")
+            raise UsageError(
+                f"{flag} {value!r} contradicts the run in {folder} ({before!r}, config.json); "
+                f"leave it out to resume, or start a new run with --out"
+            )
+    return {
+        "scale": stored.get("scale", chosen["scale"]),
+        "seed": stored.get("seed", chosen["seed"]),
+        "only": stored.get("only"),
+        "study_options": stored_options,
+    }
 
 
 def run_study_command(options, studies, quiet: bool = False) -> dict:
     """Run ``studies`` (registered Study objects) into the run folder of ``options``."""
-    from howwhy.studies.run.driver import prepare_folder, run_studies
+    from howwhy.studies.run.driver import run_studies
     from howwhy.studies.run.folder import RunError
 
     try:
-        prepare_folder(options)
         return run_studies(options, studies, quiet=quiet)
     except RunError as error:
         raise UsageError(str(error)) from None

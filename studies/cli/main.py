@@ -55,6 +55,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def explicit_options(argv: list[str]) -> set[str]:
+    """The destinations of the options given on the command line (not left at their defaults):
+    a resumed run takes its options from config.json, and refuses only what contradicts it."""
+    parser = build_parser()
+    parsers = [parser]
+    while parsers:
+        for action in parsers.pop()._actions:
+            action.default = argparse.SUPPRESS
+            if isinstance(action, argparse._SubParsersAction):
+                parsers.extend(action.choices.values())
+    return set(vars(parser.parse_args(argv)))
+
+
 def main(argv: list[str] | None = None) -> int:
     # The process-wide settings are made here, at the entry point, before JAX or torch load:
     # CPU JAX, and one thread per process (inherited by spawned study workers, read by torch
@@ -63,7 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     # arviz 0.23 announces its 1.0 refactor on import; the toolkit pins the 0.x API.
     warnings.filterwarnings("ignore", category=FutureWarning, module="arviz")
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    args.explicit = explicit_options(argv)
     try:
         return int(args.run(args) or 0)
     except UsageError as error:

@@ -31,10 +31,14 @@ def run(args) -> int:
             tag = " [synthetic data]" if study.synthetic else ""
             print(f"{name:32s} {study.chapter}: {study.title}{tag}")
         return 0
-    args.only_names = [n.strip() for n in args.only.split(",") if n.strip()] if args.only else None
+    if args.only is not None:
+        args.only_names = [n.strip() for n in args.only.split(",") if n.strip()]
+        if not args.only_names:
+            raise UsageError(f"--only {args.only!r} names no study (see --list)")
+    options = run_options(args)
     try:
-        studies = select_studies(args.only_names)
+        studies = select_studies(options.only)
     except ValueError as error:
         raise UsageError(f"--only: {error}") from None
-    run_study_command(run_options(args), studies, quiet=args.quiet)
+    run_study_command(options, studies, quiet=args.quiet)
     return 0

@@ -29,10 +29,18 @@ def write_atomically(path: Path, write: Callable[[Path], None]) -> Path:
     tmp = Path(tmp_name)
     try:
         write(tmp)
+        # mkstemp makes the file 0600; give it the mode an ordinary file gets under the umask
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
     return path
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def write_text(path: Path, text: str) -> Path:
@@ -40,7 +48,7 @@ def write_text(path: Path, text: str) -> Path:
 
 
 def write_json(path: Path, obj: Any) -> Path:
-    return write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=_to_builtin) + "\n")
+    return write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=to_builtin) + "\n")
 
 
 def csv_text(rows: Iterable[Mapping[str, Any]], fieldnames: Sequence[str] | None = None) -> str:
@@ -71,7 +79,7 @@ def write_figure(path: Path, fig, dpi: int = 110) -> Path:
     return write_atomically(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi))
 
 
-def _to_builtin(value: Any) -> Any:
+def to_builtin(value: Any) -> Any:
     """JSON fallback for numpy / jax scalars and arrays."""
     if hasattr(value, "tolist"):
         return value.tolist()

@@ -12,18 +12,16 @@ from pathlib import Path
 from howwhy.studies.run.folder import (
     RunError,
     RunOptions,
-    check_resume_config,
+    check_folder_config,
+    folder_lock,
     run_study,
     write_config,
 )
 from howwhy.studies.run.registry import Study
 
 
-def prepare_folder(options: RunOptions) -> Path:
-    """Check a resumed folder's config and that the folder is writable (RunError if not)."""
-    folder = Path(options.out)
-    if options.resume:
-        check_resume_config(folder, options)
+def writable_folder(folder: Path) -> Path:
+    """Create ``folder`` if needed and check that it can be written (RunError if not)."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
         probe = folder / ".howwhy-write-test"
@@ -37,33 +35,39 @@ def prepare_folder(options: RunOptions) -> Path:
 def run_studies(options: RunOptions, studies: list[Study], quiet: bool = False) -> dict:
     """Run ``studies`` into ``options.out`` with progress bars; returns {study name: results}.
 
-    Raises RunError for an executor that cannot start (a bad address, Ray not installed).
+    The folder is locked for the run; a folder holding a run of another configuration is
+    refused, and so is an executor that cannot start (RunError for each).
     """
     from howwhy.studies.run.executor import make_executor
     from howwhy.studies.run.report import write_report
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
+    if not studies:
+        raise RunError("no study selected: name at least one")
+    folder = writable_folder(Path(options.out))
     console = Console(stderr=True, quiet=quiet)
-    try:
-        executor = make_executor(options.executor, options.workers, options.address)
-    except (RuntimeError, ValueError) as error:
-        raise RunError(str(error)) from None
-    write_config(options.out, options, executor, studies)
-    columns = ("{task.description}", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    all_results = {}
-    try:
-        with Progress(*columns, console=console, disable=quiet) as progress:
-            for study in studies:
-                task = progress.add_task(f"{study.name}", total=1)
-                results = run_study(study, options.out / study.name, options, executor, progress)
-                all_results[study.name] = results
-                progress.update(task, completed=1)
-                headline = results.get("headline")
-                if headline:
-                    console.print(f"[bold]{study.name}[/]: {headline}")
-    finally:
-        executor.close()
-    report = write_report(options.out, [s.name for s in studies])
-    console.print(f"run folder: {options.out}  report: {report}")
+    with folder_lock(folder):
+        check_folder_config(folder, options, studies)
+        try:
+            executor = make_executor(options.executor, options.workers, options.address)
+        except (RuntimeError, ValueError) as error:
+            raise RunError(str(error)) from None
+        write_config(folder, options, executor, studies)
+        columns = ("{task.description}", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+        all_results = {}
+        try:
+            with Progress(*columns, console=console, disable=quiet) as progress:
+                for study in studies:
+                    task = progress.add_task(f"{study.name}", total=1)
+                    results = run_study(study, folder / study.name, options, executor, progress)
+                    all_results[study.name] = results
+                    progress.update(task, completed=1)
+                    headline = results.get("headline")
+                    if headline:
+                        console.print(f"[bold]{study.name}[/]: {headline}")
+        finally:
+            executor.close()
+        report = write_report(folder, [s.name for s in studies])
+    console.print(f"run folder: {folder}  report: {report}")
     return all_results

@@ -11,7 +11,10 @@ Layout::
 
 from __future__ import annotations
 
+import fcntl
+import hashlib
 import json
+import os
 import platform
 import sys
 import time
@@ -153,25 +156,56 @@ class StudyContext:
         """Run ``fn(*args)`` for every ``key: args`` through the executor, resumably.
 
         Each finished unit's JSON-able result is written atomically to ``units/<key>.json`` the
-        moment it finishes; units already on disk (from an interrupted run) are read, not rerun.
+        moment it finishes, with its identity (``unit_identity``); a unit already on disk is
+        read instead of rerun only when its identity matches, so a file left by a run with
+        another seed, scale, option or code is recomputed, never reused.
         """
         folder = self.folder / "units"
         results: dict[str, Any] = {}
+        identities = {key: self.unit_identity(fn, args) for key, args in arguments.items()}
         todo: list[str] = []
         for key in arguments:
-            path = folder / f"{key}.json"
-            if path.exists():
-                results[key] = json.loads(path.read_text())
+            stored = _read_unit(folder / f"{key}.json")
+            if stored is not None and stored.get("identity") == identities[key]:
+                results[key] = stored["result"]
             else:
                 todo.append(key)
         with self.bar(len(arguments), description) as advance:
             advance(len(results))
             for index, result in self.executor.run(fn, (arguments[key] for key in todo)):
                 key = todo[index]
-                atomic.write_json(folder / f"{key}.json", result)
-                results[key] = json.loads((folder / f"{key}.json").read_text())
+                path = atomic.write_json(
+                    folder / f"{key}.json", {"identity": identities[key], "result": result}
+                )
+                results[key] = json.loads(path.read_text())["result"]  # as a resumed run sees it
                 advance()
         return {key: results[key] for key in arguments}
+
+    def unit_identity(self, fn: Callable[..., Any], args: tuple) -> str:
+        """Everything that determines a unit's result, hashed: study, scale, seed, the study's
+        options, the unit function (by name and its module's source) and its arguments."""
+        module = sys.modules.get(fn.__module__)
+        source = Path(module.__file__).read_bytes() if getattr(module, "__file__", None) else b""
+        identity = {
+            "study": self.name,
+            "scale": self.scale,
+            "seed": self.seed,
+            "options": self.options,
+            "function": f"{fn.__module__}.{fn.__qualname__}",
+            "code": hashlib.sha256(source).hexdigest(),
+            "arguments": list(args),
+        }
+        text = json.dumps(identity, sort_keys=True, default=atomic.to_builtin)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _read_unit(path: Path) -> dict | None:
+    """A stored unit, or None when absent or not a unit file of this format."""
+    try:
+        stored = json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    return stored if isinstance(stored, dict) and "identity" in stored else None
 
 
 class RunError(ValueError):
@@ -204,18 +238,76 @@ class RunOptions:
         }
 
 
-def check_resume_config(folder: Path, options: RunOptions) -> None:
-    """A resumed run must use the scale and seed it started with, or units would mix."""
-    path = folder / "config.json"
-    if not path.exists():
-        raise RunError(f"run folder {folder}: no config.json there, so nothing to resume")
-    previous = json.loads(path.read_text())["options"]
-    for key in ("scale", "seed"):
-        if previous[key] != getattr(options, key):
+# The options that decide what a run computes (the executor and its workers do not).
+IDENTITY_OPTIONS = ("scale", "seed", "only", "study_options")
+
+
+def read_config(folder: Path) -> dict | None:
+    """The run folder's config.json (None when there is none); RunError when unreadable."""
+    path = Path(folder) / "config.json"
+    try:
+        config = json.loads(path.read_text())
+    except FileNotFoundError:
+        return None
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise RunError(f"{path}: not a howwhy run config ({error})") from None
+    if not isinstance(config, dict) or not isinstance(config.get("options"), dict):
+        raise RunError(f"{path}: not a howwhy run config (no 'options' object)")
+    return config
+
+
+def check_folder_config(folder: Path, options: RunOptions, studies: Iterable[Study]) -> None:
+    """Refuse to mix runs: a folder that holds a run of another configuration is written only by
+    nothing (RunError); a resumed run must match the configuration it started with."""
+    config = read_config(folder)
+    if config is None:
+        if options.resume:
+            raise RunError(f"run folder {folder}: no config.json there, so nothing to resume")
+        return
+    previous = {key: config["options"].get(key) for key in IDENTITY_OPTIONS}
+    previous["studies"] = config.get("studies")
+    current = json.loads(json.dumps(options.as_config(), default=atomic.to_builtin))
+    current = {key: current[key] for key in IDENTITY_OPTIONS}
+    current["studies"] = [s.name for s in studies]
+    differences = [
+        f"{k}={previous[k]!r}, not {current[k]!r}" for k in current if previous[k] != current[k]
+    ]
+    if not differences:
+        return
+    if options.resume:
+        raise RunError(f"cannot resume {folder}: the run there used {'; '.join(differences)}")
+    raise RunError(
+        f"run folder {folder} holds another run ({'; '.join(differences)}; see "
+        f"{folder / 'config.json'}): choose another output folder, or resume that run"
+    )
+
+
+@contextmanager
+def folder_lock(folder: Path):
+    """Hold an exclusive lock on the run folder while a run writes it (RunError if taken).
+
+    ``fcntl.flock`` on ``<folder>/.lock``: the kernel drops it when its process ends, so a lock
+    left by a killed run is taken over without a word; the file keeps the holder's pid.
+    """
+    path = Path(folder) / ".lock"
+    handle = open(path, "a+")  # noqa: SIM115 - held for the duration of the run
+    try:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "another process"
             raise RunError(
-                f"--resume {folder}: the run used {key}={previous[key]!r}, "
-                f"not {getattr(options, key)!r}"
-            )
+                f"run folder {folder} is in use by process {holder} ({path}): wait for that run "
+                "to end, or choose another output folder"
+            ) from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"{os.getpid()}\n")
+        handle.flush()
+        yield
+    finally:
+        handle.close()
 
 
 def write_config(folder: Path, options: RunOptions, executor: Executor, studies: Iterable[Study]):
