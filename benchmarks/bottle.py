@@ -19,10 +19,13 @@ import time
 from pathlib import Path
 
 from harness import best_time, report
-from howwhy.inference.planners import default_haptic_weights, make_planner
+from howwhy.inference.planner_names import PLANNERS
 from howwhy.models.haptic import HapticConfig, HapticModel
-from howwhy.sims.bottle.world import ACTION_FRAMES, ACTIONS, BottleWorld
+from howwhy.sims.bottle.names import ACTIONS, CHI_SQUARE_BOTTLES
+from howwhy.sims.bottle.world import ACTION_FRAMES, BottleWorld
 from howwhy.studies.bottle import robot as br
+from howwhy.studies.bottle.episodes import load_planner, run_episode
+from howwhy.studies.bottle.haptic_training import default_haptic_weights
 from howwhy.studies.run.executor import LocalExecutor
 
 SENTENCE = "approach grasp push twist unpush ungrasp move grasp push twist unpush pull".split()
@@ -50,11 +53,11 @@ def frames_per_second() -> None:
 
 
 def one_episode(weights: Path) -> None:
-    planner = make_planner("gep", haptic=HapticModel.load(weights))
-    actions = br.run_episode("2", planner, seed=0)["actions"]
+    planner = load_planner("gep", weights)
+    actions = run_episode("2", planner, seed=0)["actions"]
 
     def episode():
-        br.run_episode("2", planner, seed=0)
+        run_episode("2", planner, seed=0)
 
     def replay():
         with BottleWorld("2", seed=0) as world:
@@ -71,14 +74,14 @@ def one_episode(weights: Path) -> None:
 
 
 def full_study(weights: Path, runs: int, workers: int) -> None:
-    bottles = ("1", "2", "3", "4", "5")
+    bottles = CHI_SQUARE_BOTTLES
 
     def study(executor):
         def run_units(fn, arguments):
             results = dict(executor.run(fn, arguments.values()))
             return {key: results[i] for i, key in enumerate(arguments)}
 
-        return br.run_matrix(bottles, br.PLANNERS, runs, 0, str(weights), run_units)
+        return br.run_matrix(bottles, PLANNERS, runs, 0, str(weights), run_units)
 
     pool = LocalExecutor(workers)
     started = time.perf_counter()
@@ -88,7 +91,7 @@ def full_study(weights: Path, runs: int, workers: int) -> None:
     started = time.perf_counter()
     study(LocalExecutor(1))
     serial = time.perf_counter() - started
-    units = len(bottles) * len(br.PLANNERS) * runs
+    units = len(bottles) * len(PLANNERS) * runs
     report(f"robot study, {workers} workers", parallel, serial, "1 process", f"{units} runs")
     print(f"  -> {units} runs in {parallel:.1f} s (target: 900 s for 465 runs on 2 cores)")
 

@@ -21,9 +21,11 @@ import numpy as np
 from harness import best_time, report
 from howwhy.inference import causal_agent
 from howwhy.inference.causal_agent import CausalAgent, schema_space
-from howwhy.sims.openlock.protocol import CONDITIONS, condition_rooms, run_rooms
+from howwhy.sims.openlock.names import CONDITIONS
+from howwhy.sims.openlock.protocol import condition_rooms, run_rooms
 from howwhy.studies.openlock.transfer import run_agent
 from howwhy.studies.run.executor import LocalExecutor
+from howwhy.studies.run.seeds import derive_seed
 
 
 class TimedAgent:
@@ -117,7 +119,7 @@ def main():
     slow = best_time(lambda: object_chain_prior(three, agent.schema_ok, agent.abstract_prior), 3)
     report("decision in a fresh 4-lever room", fast, slow, "object-level enumeration loop")
 
-    arguments = [(c, i, "none", 1000 * k + i) for k, c in enumerate(CONDITIONS) for i in range(40)]
+    arguments = [(c, i, "none", derive_seed(0, c, i)) for c in CONDITIONS for i in range(40)]
     timings = {}
     for workers in (2, 1):
         executor = LocalExecutor(workers)

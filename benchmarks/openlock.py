@@ -16,8 +16,8 @@ import numpy as np
 from harness import best_time, report
 from howwhy.sims.openlock import OpenLockCore, OpenLockEnv, compile_room
 from howwhy.sims.openlock.batched import BatchedOpenLock
+from howwhy.sims.openlock.names import POSITIONS
 from howwhy.sims.openlock.physics import PhysicsWorld
-from howwhy.sims.openlock.rooms import POSITIONS
 from howwhy.sims.openlock.schemas import DOOR, get_schema
 
 

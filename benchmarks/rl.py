@@ -25,8 +25,8 @@ import torch
 torch.set_num_threads(1)
 
 from howwhy.sims.openlock import OpenLockEnv  # noqa: E402
+from howwhy.sims.openlock.names import FOUR_LEVER_ROOMS, THREE_LEVER_ROOMS  # noqa: E402
 from howwhy.studies.openlock.rl import MATRICES  # noqa: E402
-from howwhy.studies.openlock.rl_protocol import FOUR_LEVER_ROOMS, THREE_LEVER_ROOMS  # noqa: E402
 
 PAPER = MATRICES["paper"]
 

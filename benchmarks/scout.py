@@ -162,13 +162,13 @@ def main():
     )
 
     from howwhy.studies.run.executor import make_executor
-    from howwhy.studies.scout.alignment import simulate
+    from howwhy.studies.scout.alignment import simulate_participant, study_arguments
 
     timings = {}
     for workers in (1, 2):
         executor = make_executor("local", workers)
         started = time.perf_counter()
-        simulate(4, 0, executor)
+        list(executor.run(simulate_participant, study_arguments(4, 0).values()))
         timings[workers] = time.perf_counter() - started
         executor.close()
     report(

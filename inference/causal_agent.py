@@ -13,9 +13,9 @@ Hypothesis spaces, in compact array form:
   first appearance over every order of the chains, which is exact for these graphs and
   agrees with networkx isomorphism (tested); this gives 5 classes for N = 2 and 17 for
   N = 3 (the authors' code reports 6 and 21 for its richer chain space).
-- Atomic schemas g^M: CC, CE and a plain chain as networkx graphs; D(g^A, g^M) is the exact
-  graph edit distance (networkx's definition, searched over node maps with numpy), computed
-  once per class.
+- Atomic schemas g^M: CC, CE and a plain chain, as chain sets like the others; D(g^A, g^M) is
+  the exact graph edit distance of their graphs p1 -> p2 -> door (networkx's definition,
+  searched over node maps with numpy; tests compare it with networkx), computed once per class.
 
 After each action the agent prunes (the environment is deterministic): a push that moved
 nothing removes every chain with that prefix, a door push that failed after two moves removes
@@ -36,7 +36,6 @@ import itertools
 from dataclasses import dataclass, field
 from functools import lru_cache
 
-import networkx as nx
 import numpy as np
 from howwhy.models import causal
 
@@ -80,23 +79,6 @@ def canonical_codes(pairs: np.ndarray) -> np.ndarray:
     return best[inverse.ravel()]
 
 
-def canonical_form(pairs) -> int:
-    """`canonical_codes` of one set of chains (p1, p2)."""
-    return int(canonical_codes(np.array([pairs]))[0])
-
-
-def schema_graph(pairs) -> nx.DiGraph:
-    """The causal graph of a set of chains: p1 -> p2 -> door for each chain."""
-    graph = nx.DiGraph()
-    graph.add_node("door", kind="door")
-    for first, second in pairs:
-        graph.add_node(first, kind="lever")
-        graph.add_node(second, kind="lever")
-        graph.add_edge(first, second)
-        graph.add_edge(second, "door")
-    return graph
-
-
 def atomic_pairs(name: str, num_solutions: int) -> list[tuple[str, str]]:
     """The chains of atomic schema ``name`` (CC, CE, chain) with ``num_solutions`` paths."""
     if name == "CC":
@@ -108,13 +90,9 @@ def atomic_pairs(name: str, num_solutions: int) -> list[tuple[str, str]]:
     raise ValueError(f"unknown atomic schema {name!r} (known: {causal.ATOMIC_SCHEMAS})")
 
 
-def atomic_graph(name: str, num_solutions: int) -> nx.DiGraph:
-    """The atomic schema ``name`` as a networkx graph."""
-    return schema_graph(atomic_pairs(name, num_solutions))
-
-
 def schema_arrays(pairs) -> tuple[np.ndarray, np.ndarray]:
-    """`schema_graph` as arrays: is-door flag per node (door last) and the adjacency matrix."""
+    """The graph of a set of chains (p1 -> p2 -> door for each) as arrays: is-door flag per
+    node (door last) and the adjacency matrix."""
     levers = sorted({x for pair in pairs for x in pair}, key=str)
     index = {lever: i for i, lever in enumerate(levers)}
     door = len(levers)

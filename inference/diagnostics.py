@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import arviz as az
 import numpy as np
@@ -18,18 +16,10 @@ def to_inference_data(mcmc) -> az.InferenceData:
     return az.from_numpyro(mcmc)
 
 
-def summary_table(idata, var_names=None, hdi_prob: float = 0.94, path: Path | None = None):
-    """Mean, sd, HDI, ESS (bulk, tail) and R-hat per parameter (a pandas DataFrame).
-
-    Written as CSV to ``path`` when given (temp file + rename, so never half-written).
-    """
-    table = az.summary(idata, var_names=var_names, hdi_prob=hdi_prob, round_to="none")
-    if path is not None:
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp")
-        table.to_csv(tmp, index_label="parameter")
-        os.replace(tmp, path)
-    return table
+def summary_table(idata, var_names=None, hdi_prob: float = 0.94):
+    """Mean, sd, HDI, ESS (bulk, tail) and R-hat per parameter (a pandas DataFrame indexed by
+    parameter; a study writes it with ``table.to_csv(path, index_label="parameter")``)."""
+    return az.summary(idata, var_names=var_names, hdi_prob=hdi_prob, round_to="none")
 
 
 def plot_trace(idata, var_names=None):

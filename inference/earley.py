@@ -9,7 +9,8 @@ closure matrices R_L = (I - P_L)^-1 and R_U = (I - P_U)^-1, so prediction and co
 touch a state once.
 
 The symbolic planner of section 2.2.2 sits on it: p(a_{t+1} | a_{0:t}, G) is the ratio of two
-prefix probabilities; :class:`SymbolicPlanner` takes its argmax (eq. 2.5) or samples it (eq. 2.6).
+prefix probabilities; ``howwhy.inference.planners.SymbolicPlanner`` takes its argmax (eq. 2.5)
+or samples it (eq. 2.6).
 
 The chart for a prefix extends the chart of the prefix one symbol shorter, and every chart set
 is cached by its prefix, so planners and the generalized Earley parser that walk a prefix tree
@@ -24,7 +25,6 @@ from collections import defaultdict
 from collections.abc import Sequence
 
 import numpy as np
-from howwhy.inference.prefix_tree import PrefixTree
 from howwhy.models.grammar import END, Grammar
 
 Key = tuple[int, int, int]  # (rule index, dot position, origin position)
@@ -232,55 +232,3 @@ class EarleyParser:
         chart.end_probability = chart.gamma.get((self._dummy, 1, 0), 0.0)
         self._predict_into(chart, position)
         return chart
-
-
-class SymbolicPlanner:
-    """The pure symbolic planner of section 2.2.2 on an Earley-Stolcke parser.
-
-    p(a_{t+1} | a_{0:t}, G) = prefix(a_{0:t+1}) / prefix(a_{0:t}); :meth:`next_action` is the
-    argmax of eq. 2.5 and :meth:`sample` draws from it (eq. 2.6).  END means "stop".
-    """
-
-    def __init__(self, grammar: Grammar, parser: EarleyParser | None = None):
-        self.grammar = grammar
-        self.parser = parser or EarleyParser(grammar)
-
-    def distribution(self, executed: Sequence[str]) -> dict[str, float]:
-        return self.parser.next_symbol_distribution(executed)
-
-    def next_action(self, executed: Sequence[str]) -> str:
-        """a*_{t+1} = argmax p(a_{t+1} | a_{0:t}, G) (eq. 2.5); ties go to grammar order."""
-        law = self.distribution(executed)
-        return max(law, key=law.__getitem__)
-
-    def sample(self, executed: Sequence[str], rng: np.random.Generator) -> str:
-        """a_{t+1} ~ p(. | a_{0:t}, G) (eq. 2.6)."""
-        law = self.distribution(executed)
-        names = list(law)
-        weights = np.array([law[n] for n in names])
-        return names[int(rng.choice(len(names), p=weights / weights.sum()))]
-
-    def prefix_tree(self, executed: Sequence[str] = (), depth: int = 8) -> PrefixTree:
-        """Figure 2.7B: the grammar prefix tree below ``executed``, up to ``depth`` levels.
-
-        An action node carries the prefix probability p(path ... | G); an END leaf (the parsing
-        terminal e) carries the sentence probability p(path | G).
-        """
-        tree = PrefixTree.empty("grammar prefix tree: prefix probabilities, e = sentence ends")
-        node = tree.root
-        executed = tuple(executed)
-        for i, action in enumerate(executed):
-            node = node.add(action, self.parser.prefix_probability(executed[: i + 1]), "executed")
-        self._grow(node, self.parser.encode(executed), depth)
-        return tree
-
-    def _grow(self, node, codes: tuple[int, ...], depth: int) -> None:
-        prefix, sentence = self.parser.chart_probabilities(codes)
-        if sentence > 0:
-            node.add(END, sentence, "end")
-        if depth <= 0 or prefix <= 0:
-            return
-        law = self.parser.next_distribution_codes(codes)
-        for k in np.flatnonzero(law[:-1] > 0):
-            child = node.add(self.grammar.terminals[k], prefix * law[k], "prefix")
-            self._grow(child, codes + (int(k),), depth - 1)

@@ -7,7 +7,8 @@ Each planner is a small stateful object with one call per step::
 ``executed`` is the tuple of actions done so far, ``condition`` the robot's 4-d post-condition of
 the last action ([opening, squeeze, tangential, axial]; the rest reading before the first
 action). The :class:`Decision` holds the chosen action (``None`` = stop) and the distribution it
-was chosen from, which the explanation panels draw. Planners know nothing of the simulator.
+was chosen from, which the explanation panels draw. Planners know nothing of the simulator, and
+load nothing: the caller passes the grammar and the trained haptic model to :func:`make_planner`.
 
 - :class:`SymbolicPlanner`: a_{t+1} ~ p(. | a_{0:t}, G) from the Earley-Stolcke parser (eq. 2.6);
   "<end>" stops.
@@ -21,21 +22,19 @@ was chosen from, which the explanation panels draw. Planners know nothing of the
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from howwhy.inference.earley import EarleyParser
 from howwhy.inference.gep import OnlinePlanner
-from howwhy.models.grammar import Grammar, load_bottle_grammar
-from howwhy.models.haptic import HapticModel
+from howwhy.inference.planner_names import PLANNERS
+from howwhy.inference.prefix_tree import PrefixTree
+from howwhy.models.grammar import END, Grammar
 
-END = "<end>"
-PLANNER_NAMES = ("symbolic", "haptic", "gep")
-# Where `howwhy bottle train` keeps the haptic model trained on the simulated demonstrations.
-HAPTIC_WEIGHTS_ENV = "HOWWHY_HAPTIC_WEIGHTS"
+if TYPE_CHECKING:  # the planners only call the model: importing torch here would slow the CLI
+    from howwhy.models.haptic import HapticModel
 
 
 @dataclass
@@ -84,20 +83,63 @@ class HapticPolicy:
 
 
 class SymbolicPlanner:
-    """Samples the next action from the grammar prior (eq. 2.6)."""
+    """The pure symbolic planner of section 2.2.2 on an Earley-Stolcke parser.
+
+    p(a_{t+1} | a_{0:t}, G) = prefix(a_{0:t+1}) / prefix(a_{0:t}); :meth:`next_action` is the
+    argmax of eq. 2.5, :meth:`sample` draws from it (eq. 2.6) and :meth:`choose`, the robot's
+    step, samples it; END means "stop".
+    """
 
     name = "symbolic"
 
     def __init__(self, grammar: Grammar, parser: EarleyParser | None = None):
+        self.grammar = grammar
         self.parser = parser or EarleyParser(grammar)
 
     def reset(self) -> None:
         """Stateless between steps: the parser caches prefixes itself."""
 
+    def distribution(self, executed: Sequence[str]) -> dict[str, float]:
+        return self.parser.next_symbol_distribution(tuple(executed))
+
+    def next_action(self, executed: Sequence[str]) -> str:
+        """a*_{t+1} = argmax p(a_{t+1} | a_{0:t}, G) (eq. 2.5); ties go to grammar order."""
+        law = self.distribution(executed)
+        return max(law, key=law.__getitem__)
+
+    def sample(self, executed: Sequence[str], rng: np.random.Generator) -> str:
+        """a_{t+1} ~ p(. | a_{0:t}, G) (eq. 2.6)."""
+        return _sample(self.distribution(executed), rng)
+
     def choose(self, executed, condition, rng: np.random.Generator) -> Decision:
-        law = self.parser.next_symbol_distribution(tuple(executed))
+        law = self.distribution(executed)
         action = _sample(law, rng)
         return Decision(None if action == END else action, law)
+
+    def prefix_tree(self, executed: Sequence[str] = (), depth: int = 8) -> PrefixTree:
+        """Figure 2.7B: the grammar prefix tree below ``executed``, up to ``depth`` levels.
+
+        An action node carries the prefix probability p(path ... | G); an END leaf (the parsing
+        terminal e) carries the sentence probability p(path | G).
+        """
+        tree = PrefixTree.empty("grammar prefix tree: prefix probabilities, e = sentence ends")
+        node = tree.root
+        executed = tuple(executed)
+        for i, action in enumerate(executed):
+            node = node.add(action, self.parser.prefix_probability(executed[: i + 1]), "executed")
+        self._grow(node, self.parser.encode(executed), depth)
+        return tree
+
+    def _grow(self, node, codes: tuple[int, ...], depth: int) -> None:
+        prefix, sentence = self.parser.chart_probabilities(codes)
+        if sentence > 0:
+            node.add(END, sentence, "end")
+        if depth <= 0 or prefix <= 0:
+            return
+        law = self.parser.next_distribution_codes(codes)
+        for k in np.flatnonzero(law[:-1] > 0):
+            child = node.add(self.grammar.terminals[k], prefix * law[k], "prefix")
+            self._grow(child, codes + (int(k),), depth - 1)
 
 
 class HapticPlanner:
@@ -158,12 +200,14 @@ def make_planner(
     actions: Sequence[str] | None = None,
     parser: EarleyParser | None = None,
 ):
-    """A planner by name; ``haptic`` is needed for haptic and GEP (``actions`` names its
-    outputs when its config carries no ``action_names``)."""
-    if name not in PLANNER_NAMES:
-        raise ValueError(f"unknown planner {name!r} (known: {', '.join(PLANNER_NAMES)})")
+    """A planner by name: ``grammar`` is needed for symbolic and GEP, ``haptic`` (a trained
+    model) for haptic and GEP; ``actions`` names the model's outputs when its config carries no
+    ``action_names``."""
+    if name not in PLANNERS:
+        raise ValueError(f"unknown planner {name!r} (known: {', '.join(PLANNERS)})")
     if name in ("symbolic", "gep"):
-        grammar = grammar or load_bottle_grammar()
+        if grammar is None:
+            raise ValueError(f"planner {name!r} needs a grammar")
         parser = parser or EarleyParser(grammar)
     if name == "symbolic":
         return SymbolicPlanner(grammar, parser)
@@ -173,14 +217,6 @@ def make_planner(
     if name == "haptic":
         return HapticPlanner(policy)
     return GEPPlanner(grammar, policy, parser)
-
-
-def default_haptic_weights() -> Path:
-    """Where `howwhy bottle train` writes the simulated-demonstration haptic model."""
-    if os.environ.get(HAPTIC_WEIGHTS_ENV):
-        return Path(os.environ[HAPTIC_WEIGHTS_ENV])
-    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
-    return cache / "howwhy" / "haptic-sim.pt"
 
 
 Chooser = Callable[[tuple[str, ...], np.ndarray], tuple[str | None, dict[str, float]]]
@@ -196,24 +232,3 @@ def as_chooser(planner, seed: int) -> Chooser:
         return decision.action, decision.distribution
 
     return choose
-
-
-def stimulus_chooser(
-    name: str,
-    bottle: str,
-    seed: int,
-    haptic: HapticModel | None = None,
-    actions: Sequence[str] | None = None,
-) -> Chooser:
-    """A seeded chooser for the trust study's videos (``bottle`` is the filmed one; the planner
-    does not see it). Without ``haptic`` it loads :func:`default_haptic_weights`."""
-    if haptic is None and name != "symbolic":
-        path = default_haptic_weights()
-        if not path.exists():
-            raise FileNotFoundError(
-                f"no trained haptic model at {path}: run `howwhy bottle train` first "
-                f"(or set {HAPTIC_WEIGHTS_ENV})"
-            )
-        haptic = HapticModel.load(path)
-    grammar = load_bottle_grammar()
-    return as_chooser(make_planner(name, grammar, haptic, actions), seed)

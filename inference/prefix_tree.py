@@ -8,10 +8,8 @@ parsing terminal e) carries the parsing probability of the sentence ending there
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from howwhy.models.grammar import END
 
@@ -146,19 +144,6 @@ class PrefixTree:
             ax.set_title(self.title, fontsize=9)
         fig.tight_layout()
         return fig
-
-    def render_png(self, path, highlight: tuple[str, ...] | None = None) -> None:
-        """Write the tree as a PNG (temp file + rename)."""
-        import matplotlib.pyplot as plt
-
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp")
-        fig = self.figure(highlight)
-        try:
-            fig.savefig(tmp, format="png", dpi=110)
-            os.replace(tmp, path)
-        finally:
-            plt.close(fig)
 
 
 def format_probability(p: float) -> str:

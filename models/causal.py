@@ -23,7 +23,6 @@ import numpy as np
 
 ATOMIC_SCHEMAS = ("CC", "CE", "chain")
 ACTION_KINDS = ("push lever", "pull lever", "push door")
-COLOURS = ("white", "grey")  # observation bit 0 / 1
 
 
 def bottom_up_model(

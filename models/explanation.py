@@ -142,10 +142,6 @@ class UtilityHMM:
     def as_dict(self) -> dict:
         return {f.name: np.asarray(getattr(self, f.name)).tolist() for f in fields(self)}
 
-    @classmethod
-    def from_dict(cls, values: dict) -> UtilityHMM:
-        return cls(**{f.name: np.asarray(values[f.name]) for f in fields(cls)})
-
 
 # The scouts' prior guess of the commander's utility HMM before any fitting (a choice): sticky
 # states; "detail" likes every slot, "brevity" dislikes each slot, "context" likes the

@@ -195,17 +195,6 @@ class Grammar:
             lines.append(f"{lhs} -> " + " | ".join(bodies))
         return "\n".join(lines) + "\n"
 
-    def with_probabilities(self, probabilities) -> Grammar:
-        """The same rules with new probabilities (one per rule, in rule order)."""
-        probabilities = list(probabilities)
-        if len(probabilities) != len(self.rules):
-            raise GrammarError(f"{len(probabilities)} probabilities for {len(self.rules)} rules")
-        rules = [
-            Rule(r.lhs, r.rhs, r.terminal, float(p), r.line)
-            for r, p in zip(self.rules, probabilities, strict=True)
-        ]
-        return Grammar(rules, self.source)
-
     def __eq__(self, other) -> bool:
         return isinstance(other, Grammar) and self.to_string() == other.to_string()
 
@@ -692,16 +681,3 @@ def exact_branch_posterior(counts: BranchCounts, concentration: float = 1.0):
         sds.append(np.sqrt(mean * (1 - mean) / (total + 1)))
         maps.append((a - 1) / (total - len(a)) if concentration >= 1 else None)
     return means, sds, maps
-
-
-def map_grammar(grammar: Grammar, corpus, concentration: float = 1.0) -> Grammar:
-    """``grammar`` with each Or-node's branch probabilities set to their posterior MAP."""
-    if concentration < 1:
-        raise GrammarError(f"concentration {concentration} < 1: the Dirichlet MAP is undefined")
-    counts = branch_counts(grammar, corpus)
-    _, _, maps = exact_branch_posterior(counts, concentration)
-    probabilities = [r.probability for r in grammar.rules]
-    for indices, estimate in zip(counts.rule_indices, maps, strict=True):
-        for i, p in zip(indices, estimate, strict=True):
-            probabilities[i] = float(p)
-    return grammar.with_probabilities(probabilities)

@@ -240,6 +240,8 @@ class HapticModel(nn.Module):
         return float(self.autoencoder.reconstruction_loss(post))
 
     def save(self, path: str | Path) -> None:
+        """Write config and weights to ``path`` (studies: ``atomic.write_atomically(path,
+        model.save)``, so a reader never sees half a file)."""
         torch.save({"config": asdict(self.config), "state": self.state_dict()}, Path(path))
 
     @classmethod

@@ -29,21 +29,6 @@ def plan_log_probs(theta, fbar, beta1: float = BETA_1):
     return logits - logsumexp(logits, axis=-1, keepdims=True)
 
 
-def proposal_marginals(log_p, plans, proposal):
-    """p(tau_i; theta) of eq. 4.3: the probability of the plans in which scout i does tau_i.
-
-    ``plans`` is (P, K) sub-goal indices, ``proposal`` (K,); returns (K,).
-    """
-    member = plans == proposal[None, :]
-    return jnp.clip(jnp.exp(log_p) @ member, PROBABILITY_FLOOR, 1.0 - PROBABILITY_FLOOR)
-
-
-def feedback_log_likelihood(theta, fbar, plans, proposal, feedback, beta1: float = BETA_1):
-    """log p(m^H(fb) | tau; theta) of eq. 4.3: independent accept/reject per scout."""
-    p = proposal_marginals(plan_log_probs(theta, fbar, beta1), plans, proposal)
-    return jnp.sum(feedback * jnp.log(p) + (1 - feedback) * jnp.log1p(-p))
-
-
 def value_model(fbars, plans, proposals, feedbacks=None, beta1: float = BETA_1, concentration=1.0):
     """theta ~ Dirichlet(concentration); per round feedback_i ~ Bernoulli(p(tau_i; theta)).
 

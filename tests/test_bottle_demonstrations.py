@@ -95,8 +95,17 @@ def test_bottle_train_and_study_cli(tmp_path, capsys):
     assert set(result["success"]["gep"]) == {"1", "2"}
     assert set(result["chi2"]) == {"gep_vs_symbolic", "gep_vs_haptic", "symbolic_vs_haptic"}
     assert {"chi2", "p", "dof"} <= set(result["chi2"]["gep_vs_haptic"])
-    run = json.loads((tmp_path / "study" / "runs" / "b1_gep_r00.json").read_text())
+    # The registered study ran in the run folder with this command's options.
+    folder = tmp_path / "study" / "bottle-robot"
+    run = json.loads((folder / "units" / "b1_gep_r00.json").read_text())["result"]
     assert run["actions"] and "peak_force" in run and isinstance(run["success"], bool)
+    assert sorted(p.name for p in (folder / "units").glob("b*_r*.json")) == sorted(
+        f"b{b}_{p}_r00.json" for b in "12" for p in ("symbolic", "haptic", "gep")
+    )
+    results = json.loads((folder / "results.json").read_text())
+    assert results["runs_per_cell"] == 1 and "haptic_real" not in results
+    config = json.loads((tmp_path / "study" / "config.json").read_text())
+    assert config["options"]["study_options"]["weights"] == str(weights.resolve())
 
 
 @pytest.mark.parametrize(

@@ -2,8 +2,9 @@
 
 import numpy as np
 import pytest
-from howwhy.sims.bottle.bottles import BOTTLES, BottleSpec, bottle_urdf, get_bottle
-from howwhy.sims.bottle.world import ACTIONS, BottleWorld, Variation
+from howwhy.sims.bottle.bottles import SPECS, BottleSpec, bottle_urdf, get_bottle
+from howwhy.sims.bottle.names import ACTIONS, BOTTLES, LOCKS
+from howwhy.sims.bottle.world import BottleWorld, Variation
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -23,7 +24,12 @@ def run(bottle, sentence, seed=0, **kwargs):
     return world
 
 
-@pytest.mark.parametrize("name", sorted(BOTTLES))
+def test_the_sim_builds_every_named_bottle_with_a_named_lock():
+    assert tuple(SPECS) == BOTTLES
+    assert {spec.lock for spec in SPECS.values()} == set(LOCKS)
+
+
+@pytest.mark.parametrize("name", BOTTLES)
 def test_every_bottle_opens_with_the_procedure_of_its_lock(name):
     world = run(name, OPENS[get_bottle(name).lock])
     assert world.success, [(r.action, r.cap_turn) for r in world.history]
@@ -134,7 +140,7 @@ def test_bad_inputs_are_named():
 def test_pinch_bottle_urdf_has_two_tab_joints():
     text = bottle_urdf(get_bottle("3"))
     assert text.count('type="prismatic"') == 4  # press, lift, two tabs
-    assert "tab_left" in bottle_urdf(get_bottle("3")) and "tab_" not in bottle_urdf(BOTTLES["1"])
+    assert "tab_left" in bottle_urdf(get_bottle("3")) and "tab_" not in bottle_urdf(SPECS["1"])
 
 
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -7,15 +7,30 @@ import numpy as np
 import pytest
 from howwhy.inference.causal_agent import (
     CausalAgent,
-    atomic_graph,
-    canonical_form,
+    atomic_pairs,
+    canonical_codes,
     combinations,
     graph_edit_distance,
     nearest_atomic,
-    schema_graph,
     schema_space,
 )
 from howwhy.sims.openlock.protocol import condition_rooms, run_rooms
+
+
+def schema_graph(pairs) -> nx.DiGraph:
+    """The reference graph of a set of chains: p1 -> p2 -> door for each chain."""
+    graph = nx.DiGraph()
+    graph.add_node("door", kind="door")
+    for first, second in pairs:
+        graph.add_node(first, kind="lever")
+        graph.add_node(second, kind="lever")
+        graph.add_edge(first, second)
+        graph.add_edge(second, "door")
+    return graph
+
+
+def canonical_form(pairs) -> int:
+    return int(canonical_codes(np.array([pairs]))[0])
 
 
 def test_canonical_form_agrees_with_networkx_isomorphism():
@@ -34,7 +49,9 @@ def test_graph_edit_distance_equals_networkx():
     for pairs in [*schema_space(2).representatives, three[0], three[5], three[-2]]:
         for atomic in ("CC", "CE", "chain"):
             reference = nx.graph_edit_distance(
-                schema_graph(pairs), atomic_graph(atomic, len(pairs)), node_match=match
+                schema_graph(pairs),
+                schema_graph(atomic_pairs(atomic, len(pairs))),
+                node_match=match,
             )
             assert graph_edit_distance(pairs, atomic) == reference, (pairs, atomic)
 

@@ -15,12 +15,11 @@ def normal_mean_model(y):
 def test_summary_plots_and_convergence_on_a_tiny_model(tmp_path):
     y = jnp.asarray(np.random.default_rng(0).normal(2.0, 1.0, size=50))
     _, idata = run_nuts(normal_mean_model, y, num_warmup=500, num_samples=1500, seed=1)
-    table = diagnostics.summary_table(idata, path=tmp_path / "summary.csv")
+    table = diagnostics.summary_table(idata)
     assert {"mean", "sd", "hdi_3%", "hdi_97%", "ess_bulk", "ess_tail", "r_hat"} <= set(table)
     posterior_sd = 1 / np.sqrt(50 + 1 / 100)  # conjugate normal: sd of mu given y
     assert abs(table.loc["mu", "mean"] - float(y.mean())) < 0.2 * posterior_sd
     assert abs(table.loc["mu", "sd"] - posterior_sd) < 0.1 * posterior_sd
-    assert (tmp_path / "summary.csv").read_text().startswith("parameter,mean")
     report = diagnostics.check_convergence(idata)
     assert report.ok, report.problems
     fig = diagnostics.plot_trace(idata)

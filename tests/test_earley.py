@@ -2,7 +2,8 @@
 
 import numpy as np
 import pytest
-from howwhy.inference.earley import EarleyParser, SymbolicPlanner, UngrammaticalPrefixError
+from howwhy.inference.earley import EarleyParser, UngrammaticalPrefixError
+from howwhy.inference.planners import SymbolicPlanner
 from howwhy.models.grammar import END, Grammar, load_bottle_grammar
 from howwhy.sims.bottle.openbottle import load_sentences
 from hypothesis import given, settings

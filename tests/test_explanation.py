@@ -114,11 +114,11 @@ def test_bad_parameters_are_refused_with_the_field_name():
     values = PARAMS.as_dict()
     values["transition"] = [[0.5, 0.5, 0.5]] * 3
     with pytest.raises(ValueError, match="transition"):
-        UtilityHMM.from_dict(values)
+        UtilityHMM(**values)
     values = PARAMS.as_dict()
     values["cutpoints"] = [0, 0, 1, 2]
     with pytest.raises(ValueError, match="cutpoints"):
-        UtilityHMM.from_dict(values)
+        UtilityHMM(**values)
 
 
 @pytest.mark.slow

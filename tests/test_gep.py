@@ -17,6 +17,7 @@ from howwhy.inference.gep import (
 from howwhy.inference.prefix_tree import format_probability
 from howwhy.models.grammar import END, Grammar, load_bottle_grammar
 from howwhy.studies.cli.main import main
+from howwhy.studies.run import atomic
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_grammar_helpers import FIGURE_2_8, finite_grammars, language
@@ -332,8 +333,11 @@ def test_cli_parse(tmp_path, capsys):
 
 def test_prefix_tree_renders(tmp_path):
     result = GeneralizedEarleyParser(Grammar.from_string(FIGURE_2_8)).parse(figure_matrix(), LABELS)
-    path = tmp_path / "tree.png"
-    result.prefix_tree().render_png(path, highlight=result.best)
+    import matplotlib.pyplot as plt
+
+    fig = result.prefix_tree().figure(highlight=result.best)
+    path = atomic.write_figure(tmp_path / "tree.png", fig)
+    plt.close(fig)
     assert path.read_bytes()[:4] == b"\x89PNG"
     assert json.loads(json.dumps(result.prefix_tree().to_dict()))["root"]["symbol"] == "ε"
 

@@ -12,7 +12,6 @@ from howwhy.models.grammar import (
     exact_branch_posterior,
     grammar_posterior_model,
     load_bottle_grammar,
-    map_grammar,
 )
 from howwhy.sims.bottle.openbottle import load_sentences
 from hypothesis import given, settings
@@ -136,8 +135,6 @@ def test_exact_branch_posterior_and_map():
     assert means[0] == pytest.approx([5 / 8, 3 / 8])
     assert maps[0] == pytest.approx([4 / 6, 2 / 6])
     assert sds[0][0] == pytest.approx(math.sqrt(5 / 8 * 3 / 8 / 9))
-    fitted = map_grammar(g, corpus, concentration=1.0)
-    assert [r.probability for r in fitted.rules] == pytest.approx([1.0, 0.75, 0.25])
 
 
 def test_nuts_agrees_with_the_conjugate_posterior():
@@ -195,10 +192,3 @@ def test_parse_graph_highlight():
     plt.close(fig)
     with pytest.raises(GrammarError, match="ungrammatical"):
         g.figure(highlight=["pull"])
-
-
-def test_with_probabilities_validates():
-    g = Grammar.from_string(FIGURE_2_8)
-    with pytest.raises(GrammarError, match="sum to"):
-        g.with_probabilities([1.0, 0.5, 0.6])
-    assert np.isclose(g.with_probabilities([1.0, 0.1, 0.9]).rules[2].probability, 0.9)

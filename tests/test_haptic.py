@@ -134,7 +134,7 @@ def test_bad_training_data_is_named():
 
 
 def test_training_on_the_real_openbottle_data_beats_the_majority_baseline():
-    from howwhy.studies.bottle.robot import evaluate_real_haptic
+    from howwhy.studies.bottle.haptic_training import evaluate_real_haptic
 
     result = evaluate_real_haptic(seed=0, epochs=15, learning_rate=1e-3)
     total = result["human_train"] + result["human_test"]

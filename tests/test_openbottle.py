@@ -25,7 +25,6 @@ def test_glove_windows_shapes_and_labels():
     assert 500 < total < 700  # README: about 580 action instances
     pinch = windows["pinch"]
     assert pinch.pre.shape == pinch.post.shape == (len(pinch), ob.POSE_WIDTH + ob.FORCE_WIDTH)
-    assert pinch.force_post.shape[1] == 26
     assert {ob.GLOVE_LABELS[i] for i in pinch.next_action} <= set(ob.GLOVE_LABELS)
     assert ob.GLOVE_LABELS[int(np.bincount(pinch.next_action).argmax())] == "twist"
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from howwhy.sims.openlock import ROOMS, OpenLockCore, OpenLockEnv, compile_room
 from howwhy.sims.openlock.batched import BatchedOpenLock, OpenLockVectorEnv
-from howwhy.sims.openlock.core import PUSH_DOOR
+from howwhy.sims.openlock.names import PUSH_DOOR
 from howwhy.sims.openlock.rewards import RewardValues, reward_table
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -69,6 +69,17 @@ def test_other_schemas_are_one_definition_away():
     both = Schema("AND", {"l0": Node(), "l1": Node(), "door": Node(("l0", "l1"), "all")})
     two = Room("two", ("l0", None, "l1", None, None, None, None))
     assert set(compile_room(both, two).solutions) == {(0, 2, 14), (2, 0, 14)}
+
+
+def test_schema_names_say_the_structure():
+    from howwhy.sims.openlock.names import SCHEMA_NAMES
+    from howwhy.sims.openlock.schemas import SCHEMAS, common_effect, schema_from_name
+
+    assert tuple(SCHEMAS) == SCHEMA_NAMES
+    assert SCHEMAS["CE4"] == common_effect("CE4", 3)  # l0 and three leaders
+    assert len(SCHEMAS["CC3"].roles) == 3 and len(SCHEMAS["CH3"].roles) == 3
+    with pytest.raises(ValueError, match="schema name 'XY3'"):
+        schema_from_name("XY3")
 
 
 def test_trial_ends_after_all_solutions_or_attempt_limit():

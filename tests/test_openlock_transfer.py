@@ -3,7 +3,8 @@
 import json
 
 import numpy as np
-from howwhy.sims.openlock.protocol import CONDITIONS, condition_rooms
+from howwhy.sims.openlock.names import CONDITIONS
+from howwhy.sims.openlock.protocol import condition_rooms
 from howwhy.studies.cli.main import main
 
 
@@ -28,11 +29,18 @@ def test_study_command_json_and_resume(tmp_path, capsys):
     assert len(summary["baseline"]["CC4"]) == 5 and len(summary["baseline"]["CE4"]) == 5
     assert set(summary["transfer"]) == {"CC3-CC4", "CC3-CE4", "CE3-CC4", "CE3-CE4"}
     assert set(summary["ttests"]["CE4"]) == {"t", "df", "p"} and summary["ttests"]["CE4"]["df"] == 4
-    units = sorted(p.name for p in (out / "units").iterdir())
-    assert (
-        len(units) == 18 and (out / "attempts.csv").exists() and (out / "figure_3_4.png").exists()
-    )
-    (out / "units" / units[0]).unlink()
+    folder = out / "openlock-transfer"  # the registered study's folder in the run folder
+    units = sorted(p.name for p in (folder / "units").iterdir())
+    assert len(units) == 18 and (folder / "attempts.csv").exists()
+    assert (folder / "figure_3_4.png").exists() and (out / "report.html").exists()
+    config = json.loads((out / "config.json").read_text())["options"]
+    assert config["study_options"] == {
+        "agents": 3,
+        "conditions": list(CONDITIONS),
+        "ablation": "none",
+    }
+    (folder / "units" / units[0]).unlink()
+    (folder / "results.json").unlink()  # an interrupted run: not finished
     resume = [
         "openlock",
         "study",
@@ -46,6 +54,7 @@ def test_study_command_json_and_resume(tmp_path, capsys):
     ]
     assert main(resume) == 0
     assert json.loads(capsys.readouterr().out) == summary
+    assert (folder / "units" / units[0]).exists()
 
 
 def test_study_command_ablation_and_bad_options(tmp_path, capsys):
@@ -66,8 +75,13 @@ def test_study_command_ablation_and_bad_options(tmp_path, capsys):
     ]
     assert main(argv) == 0
     assert "baseline CC4" in capsys.readouterr().out
+    results = json.loads((out / "openlock-transfer" / "results.json").read_text())
+    assert results["agents"] == 2 and list(results["summaries"]) == ["bottom-up"]
     assert main(["openlock", "study", "--conditions", "CC5"]) == 2
     assert "--conditions" in capsys.readouterr().err
     assert main(["openlock", "study", "--agents", "0"]) == 2
+    assert main(["openlock", "study", "--ablation", "sideways"]) == 2
+    assert "--ablation: unknown 'sideways'" in capsys.readouterr().err
     resume = ["openlock", "study", "--agents", "3", "--resume", str(out)]
     assert main(resume) == 2
+    assert "--agents 3 contradicts the run" in capsys.readouterr().err

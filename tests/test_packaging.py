@@ -3,6 +3,7 @@ editable install, and `howwhy --version` prints the distribution's version."""
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -17,13 +18,20 @@ IMPORTS = "import howwhy.models.grammar, howwhy.inference.gep, howwhy.sims.openl
 
 
 def build_wheel(folder: Path) -> Path:
+    """Build from a copy of the sources, so that the build leaves nothing in the checkout."""
+    source = folder.parent / "source"
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
+    for package in ("models", "inference", "sims", "studies"):
+        shutil.copytree(ROOT / package, source / package, ignore=ignore)
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, source / name)
     subprocess.run(
         [
             sys.executable,
             "-m",
             "pip",
             "wheel",
-            str(ROOT),
+            str(source),
             "--no-deps",
             "--no-build-isolation",
             "-q",

@@ -40,11 +40,6 @@ def test_haptic_panel_paints_the_palm_in_the_force_colour(force, colour):
     assert _pixels_near(image, colour) > 2000
 
 
-def test_max_force_magnitude_over_traces():
-    traces = [np.array([[3.0, 4.0, 0.0], [0.0, 0.0, 1.0]]), np.array([[0.0, 6.0, 8.0]])]
-    assert ep.max_force_magnitude(traces) == pytest.approx(10.0)
-
-
 def test_haptic_panel_rejects_a_malformed_force():
     with pytest.raises(ValueError, match="3 finite numbers"):
         ep.haptic_panel(np.array([1.0, np.nan, 0.0]), 0.04, 30.0)

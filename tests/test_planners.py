@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 from howwhy.inference.earley import EarleyParser
+from howwhy.inference.planner_names import PLANNERS
 from howwhy.inference.planners import (
     END,
     GEPPlanner,
@@ -14,12 +15,13 @@ from howwhy.inference.planners import (
     SymbolicPlanner,
     as_chooser,
     make_planner,
-    stimulus_chooser,
 )
 from howwhy.models.grammar import load_bottle_grammar
 from howwhy.models.haptic import HapticConfig, HapticModel
-from howwhy.sims.bottle.world import ACTIONS
+from howwhy.sims.bottle.names import ACTIONS, BOTTLES
 from howwhy.studies.bottle import robot as br
+from howwhy.studies.bottle.episodes import Recorder, load_planner, rollout, run_episode
+from howwhy.studies.run import atomic
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -127,26 +129,45 @@ def test_gep_resyncs_when_a_new_episode_starts(grammar):
     assert planner.choose((), REST, rng).action == "approach"
 
 
-def test_make_planner_and_chooser(grammar, tmp_path, monkeypatch):
+def test_make_planner_and_chooser(grammar):
     with pytest.raises(ValueError, match="unknown planner 'oracle'"):
         make_planner("oracle")
+    with pytest.raises(ValueError, match="planner 'symbolic' needs a grammar"):
+        make_planner("symbolic")  # the caller loads the grammar: planners load no files
     with pytest.raises(ValueError, match="needs a trained haptic model"):
         make_planner("gep", grammar)
     choose = as_chooser(make_planner("symbolic", grammar), seed=1)
     action, law = choose((), REST)
     assert action == "approach" and law["approach"] == pytest.approx(1.0)
+
+
+def test_symbolic_planner_argmax_sampling_and_choice_agree(grammar):
+    planner = SymbolicPlanner(grammar)
+    executed = ("approach", "grasp")
+    law = planner.distribution(executed)
+    assert planner.next_action(executed) == max(law, key=law.__getitem__)  # eq. 2.5
+    # choose() is the robot's step: the same draw as sample() from the same generator
+    drawn = [planner.sample(executed, np.random.default_rng(s)) for s in range(20)]
+    chosen = [planner.choose(executed, REST, np.random.default_rng(s)).action for s in range(20)]
+    assert drawn == chosen
+
+
+def test_load_planner_reads_the_weights_it_is_given(tmp_path, monkeypatch):
     monkeypatch.setenv("HOWWHY_HAPTIC_WEIGHTS", str(tmp_path / "absent.pt"))
     with pytest.raises(FileNotFoundError, match="howwhy bottle train"):
-        stimulus_chooser("gep", "2", 0)
+        load_planner("gep")
+    assert load_planner("symbolic").name == "symbolic"  # needs no weights
     torch.manual_seed(0)
-    HapticModel(HapticConfig(action_names=ACTIONS)).save(tmp_path / "absent.pt")
-    action, law = stimulus_chooser("gep", "2", 0)((), REST)
+    atomic.write_atomically(
+        tmp_path / "absent.pt", HapticModel(HapticConfig(action_names=ACTIONS)).save
+    )
+    action, law = as_chooser(load_planner("gep"), 0)((), REST)
     assert action == "approach"
 
 
 def test_episode_records_actions_forces_and_outcome(grammar):
     planner = GEPPlanner(grammar, HapticPolicy(FixedModel(lambda c: prefer("twist", 0.5))))
-    episode = br.run_episode("1", planner, seed=0)
+    episode = run_episode("1", planner, seed=0)
     assert episode["success"] and episode["data"] == "simulated"
     assert episode["actions"][0] == "approach" and episode["actions"][-1] == "pull"
     n = len(episode["actions"])
@@ -154,8 +175,37 @@ def test_episode_records_actions_forces_and_outcome(grammar):
     assert len(episode["peak_force"]) == n and all(len(p) == 4 for p in episode["post_conditions"])
     json.dumps(episode)
     # A planner blind to the push lock fails bottle 2 and says why in its actions.
-    failed = br.run_episode("2", planner, seed=0)
+    failed = run_episode("2", planner, seed=0)
     assert not failed["success"] and "push" not in failed["actions"]
+
+
+def test_rollout_reports_every_frame_and_action_to_its_recorder():
+    class Count(Recorder):
+        def __init__(self):
+            self.started, self.frames, self.done = 0, [], []
+
+        def start(self, world):
+            self.started += 1
+
+        def frame(self, world, frame, step, index):
+            self.frames.append((step, index))
+
+        def action_done(self, world, step):
+            self.done.append((step, len(world.history)))
+
+    script = ("approach", "grasp", "twist", "pull")
+
+    def choose(executed, condition):
+        if len(executed) == len(script):
+            return None, {}
+        return script[len(executed)], {script[len(executed)]: 1.0}
+
+    count = Count()
+    run = rollout("1", choose, seed=3, recorder=count)
+    assert run.actions == list(script) and run.lock == "none" and run.seed == 3
+    assert count.started == 1 and count.done == [(s, s + 1) for s in range(len(script))]
+    assert count.frames[0] == (0, 0) and {s for s, _ in count.frames} == set(range(len(script)))
+    assert len(run.post_conditions) == len(run.peak_force) == len(script)
 
 
 def test_success_rates_and_chi_square_match_scipy():
@@ -201,11 +251,11 @@ def test_quick_reproduce_of_the_robot_study(tmp_path):
     out = tmp_path / "run"
     assert main(["reproduce", "--only", "bottle-robot", "--out", str(out), "--quiet"]) == 0
     results = json.loads((out / "bottle-robot" / "results.json").read_text())
-    assert results["data"] == "synthetic" and set(results["success"]) == set(br.PLANNERS)
+    assert results["data"] == "synthetic" and set(results["success"]) == set(PLANNERS)
     assert set(results["chi2"]) == {"gep_vs_symbolic", "gep_vs_haptic", "symbolic_vs_haptic"}
     assert (out / "bottle-robot" / "success.png").exists()
     units = list((out / "bottle-robot" / "units").glob("b*_gep_r*.json"))
-    assert len(units) == br.QUICK_RUNS * len(br.STUDY_BOTTLES)
+    assert len(units) == br.QUICK_RUNS * len(BOTTLES)
 
 
 @settings(max_examples=25, deadline=None)

@@ -6,19 +6,16 @@ import json
 import gymnasium as gym
 import numpy as np
 import pytest
+from howwhy.sims.openlock.names import FOUR_LEVER_ROOMS
 from howwhy.studies.cli import UsageError
 from howwhy.studies.cli import rl as rl_command
-from howwhy.studies.openlock.rl import MATRICES, Matrix, assess, final_table, smooth
-from howwhy.studies.openlock.rl_protocol import (
-    ALGORITHMS,
-    PHASES,
-    REWARDS,
-    TARGET_SCHEMAS,
+from howwhy.studies.openlock.rl import MATRICES, Matrix, assess, final_table, matrix_for, smooth
+from howwhy.studies.openlock.rl_protocol import TrialSchedule, run_protocol
+from howwhy.studies.openlock.trials import (
     ProtocolConfig,
-    TrialSchedule,
     final_value,
     iteration_curves,
-    run_protocol,
+    room_order,
 )
 
 TINY = {
@@ -226,22 +223,47 @@ def test_real_openlock_env_runs_through_the_protocol():
     assert result["env_steps"] == (6 + 5) * 4 * 3
 
 
-def test_bad_configurations_name_the_option():
-    with pytest.raises(ValueError, match="--algo: 'sac'"):
+def test_bad_configurations_name_the_parameter():
+    with pytest.raises(ValueError, match="^algo: 'sac'"):
         ProtocolConfig(algo="sac")
-    with pytest.raises(ValueError, match="--schema: 'CC3'"):
+    with pytest.raises(ValueError, match="^schema: 'CC3' is not one of CC4, CE4"):
         ProtocolConfig(schema="CC3")
-    with pytest.raises(ValueError, match="--iterations"):
+    with pytest.raises(ValueError, match="^iterations: must be at least 1"):
         ProtocolConfig(iterations=0)
+    with pytest.raises(ValueError, match="^attempt_limit: must be at least 1"):
+        ProtocolConfig(attempt_limit=0)
     with pytest.raises(ValueError, match="unknown hyper-parameter"):
         run_protocol(ProtocolConfig(hyperparameters={"lr": 1}), toy_factory)
 
 
-def test_cli_names_match_the_protocol():
-    assert rl_command.ALGORITHMS == ALGORITHMS
-    assert rl_command.REWARDS == REWARDS
-    assert rl_command.SCHEMAS == TARGET_SCHEMAS
-    assert rl_command.PHASES == PHASES
+def test_cli_reports_a_protocol_error_as_its_option():
+    error = rl_command._config_error(ValueError("attempt_limit: must be at least 1, got 0"))
+    assert str(error) == "--attempt-limit: must be at least 1, got 0"
+
+
+def test_sb3_learners_and_maml_order_the_target_rooms_alike():
+    """One rule for every learner: the ("room order", part) stream of the run's seed."""
+    config = dict(schema="CE4", iterations=1, attempt_limit=3, seed=5, hyperparameters=TINY)
+    orders = {
+        (algo, phase): run_protocol(ProtocolConfig(algo=algo, phase=phase, **config), toy_factory)[
+            "room_order"
+        ]
+        for algo in ("a2c", "maml")
+        for phase in ("baseline", "transfer")
+    }
+    assert len({tuple(order) for order in orders.values()}) == 1
+    assert tuple(orders["a2c", "baseline"]) == room_order(FOUR_LEVER_ROOMS, 5, "target")
+    assert room_order(FOUR_LEVER_ROOMS, 5, "source") != room_order(FOUR_LEVER_ROOMS, 5, "target")
+
+
+def test_sweep_options_reach_the_matrix():
+    matrix = matrix_for("quick", {"algos": ["trpo"], "schemas": ["CC4"], "iterations": 2})
+    assert (matrix.algos, matrix.schemas, matrix.iterations) == (("trpo",), ("CC4",), 2)
+    assert matrix.rewards == MATRICES["quick"].rewards
+    assert matrix.hyperparameters == MATRICES["quick"].hyperparameters
+    assert matrix_for("paper", {}) == MATRICES["paper"]
+    with pytest.raises(ValueError, match="unknown"):
+        matrix_for("quick", {"algo": ["ppo"]})
 
 
 def test_matrix_runs_maml_with_reward_u_only():
@@ -314,7 +336,6 @@ def _cli(argv):
 
 
 def test_rl_run_json_prints_the_contract_keys(capsys, monkeypatch):
-    monkeypatch.setattr("howwhy.studies.openlock.rl_protocol.openlock_env", toy_factory)
     monkeypatch.setattr(
         "howwhy.studies.openlock.rl_protocol.run_protocol.__defaults__", (toy_factory, None)
     )
@@ -373,7 +394,10 @@ def test_rl_sweep_resumes_from_finished_units(tmp_path, monkeypatch):
     assert (units / "a2c_U_CC4_transfer.json").exists()
     results = json.loads((out / "openlock-rl" / "results.json").read_text())
     assert results["data"] == "synthetic" and results["cells"] == 2
-    with pytest.raises(UsageError, match="different matrix"):
+    assert results["matrix"]["algos"] == ["a2c"] and results["matrix"]["iterations"] == 1
+    config = json.loads((out / "config.json").read_text())
+    assert config["options"]["study_options"]["schemas"] == ["CC4"]
+    with pytest.raises(UsageError, match="--schemas \\['CE4'\\] contradicts the run"):
         _cli([*argv[:-5], "--schemas", "CE4", "--workers", "1", "--quiet", "--resume", str(out)])
     with pytest.raises(UsageError, match="--algos: foo"):
         _cli(["sweep", "--algos", "foo", "--out", str(tmp_path / "x")])

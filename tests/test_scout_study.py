@@ -46,14 +46,36 @@ def test_play_stops_cleanly_when_stdin_ends(monkeypatch, capsys):
     assert "game stopped" in capsys.readouterr().out
 
 
-def test_study_json_has_the_contracted_keys(capsys):
-    assert main(["scout", "study", "--participants", "2", "--workers", "1", "--json"]) == 0
+def test_study_runs_the_registered_study_with_its_options(tmp_path, capsys):
+    out, log = tmp_path / "run", tmp_path / "games.jsonl"
+    argv = ["scout", "study", "--participants", "2", "--commander", "cooperative"]
+    argv += ["--workers", "1", "--out", str(out), "--log", str(log), "--quiet", "--json"]
+    assert main(argv) == 0
     payload = json.loads(capsys.readouterr().out)
     assert set(payload["l2"]) == {"proposal", "explanation", "ritualized"}
     assert all(len(v) == 10 for v in payload["l2"].values())
     tests = payload["ttests"]["explanation_vs_proposal"]
     assert len(tests) == 10 and all(set(t) == {"t", "p"} for t in tests)
     assert payload["data"] == "synthetic"
+    # the options reached the study through ctx.options, and the run folder is the usual one
+    assert payload["participants_per_format"] == 2 and payload["commander"] == "cooperative"
+    assert payload == json.loads((out / "scout-alignment" / "results.json").read_text())
+    config = json.loads((out / "config.json").read_text())["options"]
+    assert config["study_options"] == {"participants": 2, "commander": "cooperative"}
+    assert log.read_text() == (out / "scout-alignment" / "games.jsonl").read_text()
+    assert main(["scout", "analyze", str(log)]) == 0
+    assert (
+        "L2(thetabar, theta*) by percent of game (SYNTHETIC commanders)" in capsys.readouterr().out
+    )
+
+
+def test_the_study_library_names_its_parameters_not_cli_flags():
+    from howwhy.studies.scout.alignment import study_arguments
+
+    with pytest.raises(ValueError, match=r"^participants must be at least 2 per format, got 1"):
+        study_arguments(1, 0)
+    with pytest.raises(ValueError, match=r"^commander 'lazy' is not one of boltzmann"):
+        study_arguments(2, 0, "lazy")
 
 
 @pytest.mark.parametrize(
@@ -136,7 +158,8 @@ def test_the_cooperative_teacher_plays_a_game():
 
 
 def test_logged_forecasts_give_the_inputs_of_the_theta_posterior():
-    from howwhy.studies.scout.alignment import simulate_participant, value_posterior_inputs
+    from howwhy.studies.scout.alignment import simulate_participant
+    from howwhy.studies.scout.posterior import value_posterior_inputs
 
     game = simulate_participant("explanation", 0, 2, include_forecast=True)
     fbars, plans, proposals, feedbacks = value_posterior_inputs(game)

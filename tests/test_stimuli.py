@@ -1,9 +1,11 @@
 import csv
+import itertools
 import json
 
 import numpy as np
 import pytest
 from howwhy.studies.bottle import stimuli
+from howwhy.studies.run.seeds import derive_seed
 from PIL import Image
 
 OPENS = "approach grasp push twist unpush pull".split()  # opens bottle 2 (push-twist)
@@ -12,20 +14,35 @@ CAMERA = (80, 60)
 STYLE = stimuli.PanelStyle(max_force=100.0, width=120, height=90)
 
 
-def alternating(seed):
-    return stimuli.scripted_chooser(OPENS if seed % 2 == 0 else FORGETS_PUSH)
+def scripted(actions):
+    """A planner stand-in that replays ``actions`` with one-hot distributions."""
+    actions = tuple(actions)
+
+    def choose(executed, condition):
+        if len(executed) >= len(actions):
+            return None, {}
+        return actions[len(executed)], {actions[len(executed)]: 1.0}
+
+    return choose
+
+
+def alternating():
+    """Chooser per run (seed -> chooser): runs alternate between opening and forgetting the push."""
+    runs = itertools.count()
+    return lambda seed: scripted(OPENS if next(runs) % 2 == 0 else FORGETS_PUSH)
 
 
 @pytest.fixture(scope="module")
 def found():
-    return stimuli.find_executions("2", 0, alternating, max_tries=4, every=40, camera_size=CAMERA)
+    return stimuli.find_executions("2", 0, alternating(), max_tries=4, every=40, camera_size=CAMERA)
 
 
 def test_find_executions_records_success_failure_and_a_new_success(found):
+    seeds = [derive_seed(0, "stimulus run", "2", k) for k in range(3)]
     assert {k: (r.seed, r.success) for k, r in found.items()} == {
-        "success": (0, True),
-        "failure": (1, False),
-        "prediction": (2, True),
+        "success": (seeds[0], True),
+        "failure": (seeds[1], False),
+        "prediction": (seeds[2], True),
     }
     run = found["success"]
     assert run.actions == OPENS and run.lock == "push"
@@ -37,10 +54,9 @@ def test_find_executions_records_success_failure_and_a_new_success(found):
 
 
 def test_missing_outcome_is_a_clear_error():
-    with pytest.raises(stimuli.StimulusError, match="bottle 2: no failure in 2 robot runs"):
-        stimuli.find_executions(
-            "2", 0, lambda seed: stimuli.scripted_chooser(OPENS), 2, 40, camera_size=CAMERA
-        )
+    with pytest.raises(stimuli.StimulusError, match="bottle 2: no failure in 2 robot runs") as e:
+        stimuli.find_executions("2", 0, lambda seed: scripted(OPENS), 2, 40, camera_size=CAMERA)
+    assert e.value.parameter == "max_tries"
 
 
 def test_panels_per_group(found):
@@ -108,31 +124,54 @@ def test_beside_pads_the_shorter_image():
 
 
 def test_bad_bottle_and_planner_are_named():
+    with pytest.raises(stimuli.StimulusError, match="unknown bottle '9'") as error:
+        stimuli.check_parameters("9", "symbolic")
+    assert error.value.parameter == "bottle"
+    with pytest.raises(stimuli.StimulusError, match="^planner 'random' is not one of") as error:
+        stimuli.candidate_planners("random", haptic_available=False)
+    assert error.value.parameter == "planner"
+    assert stimuli.candidate_planners("auto", haptic_available=False) == ["symbolic"]
+    assert stimuli.candidate_planners("auto", haptic_available=True) == ["gep", "symbolic"]
+    with pytest.raises(stimuli.StimulusError, match="needs a trained haptic model"):
+        stimuli.planner_choosers("gep", grammar=None, haptic=None)
+
+
+def _run_panels(folder, study_options=None):
+    from howwhy.studies.run.executor import make_executor
+    from howwhy.studies.run.folder import RunOptions, run_study
+    from howwhy.studies.run.registry import all_studies
+
+    options = RunOptions(scale="quick", seed=0, out=folder, study_options=study_options or {})
+    executor = make_executor("local", 1, None)
+    try:
+        return run_study(all_studies()["explanation-panels"], folder, options, executor, None)
+    finally:
+        executor.close()
+
+
+def test_explanation_panels_study_reads_its_options(tmp_path):
     with pytest.raises(stimuli.StimulusError, match="unknown bottle '9'"):
-        stimuli.make_stimuli(bottle="9")
-    with pytest.raises(stimuli.StimulusError, match="--planner 'random'"):
-        stimuli.candidate_planners("random")
+        _run_panels(tmp_path, {"bottle": "9"})
 
 
 @pytest.mark.slow
 def test_explanation_panels_study_runs(tmp_path):
-    from howwhy.studies.run.executor import make_executor
-    from howwhy.studies.run.folder import RunOptions, run_study
-    from howwhy.studies.run.registry import _STUDIES
-
-    options = RunOptions(scale="quick", seed=0, out=tmp_path)
-    executor = make_executor("local", 1, None)
-    try:
-        results = run_study(_STUDIES["explanation-panels"], tmp_path, options, executor, None)
-    finally:
-        executor.close()
+    results = _run_panels(tmp_path, {"format": "frames", "every": 24, "max_force": 50.0})
     assert results["data"] == "synthetic" and results["stimulus_files"] > 10
+    assert results["max_force"] == 50.0 and set(results["run_seeds"]) == {
+        "success",
+        "failure",
+        "prediction",
+    }
     assert (tmp_path / "success_steps.png").is_file()
-    assert (tmp_path / "stimuli" / "familiarisation" / "gep" / "success.gif").is_file()
+    gep = tmp_path / "stimuli" / "familiarisation" / "gep" / "success"
+    assert (gep / "durations.csv").is_file()  # format "frames" reached the study
 
 
 def test_symbolic_planner_drives_a_recorded_run():
-    choose = stimuli.planner_chooser("symbolic", "2", seed=0)
+    from howwhy.models.grammar import load_bottle_grammar
+
+    choose = stimuli.planner_choosers("symbolic", load_bottle_grammar())(0)
     run = stimuli.record_execution("2", 0, choose, every=60, camera_size=CAMERA)
     assert run.actions and len(run.distributions) == len(run.actions)
     for action, distribution in zip(run.actions, run.distributions, strict=True):

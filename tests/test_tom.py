@@ -14,7 +14,7 @@ from howwhy.inference.tom import (
     monte_carlo_fluents,
     project_to_simplex,
 )
-from howwhy.models.scout import feedback_log_likelihood, value_model
+from howwhy.models.scout import value_model
 from howwhy.sims.scout import joint_plans
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -50,15 +50,6 @@ def test_closed_form_gradient_matches_jax_grad_of_the_numpyro_model(seed):
     autodiff = np.asarray(jax.grad(log_joint)(jnp.asarray(theta)))
     closed = feedback_gradients(theta, fbar, PLANS, proposal[None], feedback[None], beta1=3.0)
     np.testing.assert_allclose(closed[0, 0], autodiff, rtol=1e-6, atol=1e-8)
-    direct = jax.grad(feedback_log_likelihood)(
-        jnp.asarray(theta),
-        jnp.asarray(fbar),
-        jnp.asarray(PLANS),
-        jnp.asarray(proposal),
-        jnp.asarray(feedback),
-        3.0,
-    )
-    np.testing.assert_allclose(closed[0, 0], np.asarray(direct), rtol=1e-6, atol=1e-8)
 
 
 def test_feedback_probabilities_sum_to_one_over_messages():

@@ -4,86 +4,97 @@ import math
 import numpy as np
 import pytest
 from howwhy.studies.bottle import synthetic_participants as sp
+from howwhy.studies.bottle import trust_analysis as ta
+from howwhy.studies.bottle import trust_responses as tr
 from howwhy.studies.bottle import trust_study as ts
+from howwhy.studies.run.registry import all_studies
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
 HEADER = "participant_id,group,trust_rating,question,chosen_action,correct_action\n"
 
-# A fixed table: 3 participants in each of 3 groups, 2 questions each.
+# A table small enough to work by hand: 3 participants in each of 3 groups, 4 questions each.
+# Trust: baseline 40 50 60, symbolic 55 65 75, gep 70 80 90 (means 50, 65, 80; sd 10 each).
+# Questions right: baseline 0 1 2, symbolic 1 2 3, gep 2 3 4 (accuracy means .25, .5, .75).
+PEOPLE = [
+    ("b1", "baseline", 40, 0),
+    ("b2", "baseline", 50, 1),
+    ("b3", "baseline", 60, 2),
+    ("s1", "symbolic", 55, 1),
+    ("s2", "symbolic", 65, 2),
+    ("s3", "symbolic", 75, 3),
+    ("g1", "gep", 70, 2),
+    ("g2", "gep", 80, 3),
+    ("g3", "gep", 90, 4),
+]
 FIXED = HEADER + "".join(
-    f"{pid},{group},{rating},{q},{chosen},{correct}\n"
-    for pid, group, rating, answers in [
-        ("b1", "baseline", 40, "xx"),
-        ("b2", "baseline", 55, "cx"),
-        ("b3", "baseline", 35, "xx"),
-        ("s1", "symbolic", 70, "cc"),
-        ("s2", "symbolic", 62, "cx"),
-        ("s3", "symbolic", 81, "cc"),
-        ("g1", "gep", 77, "cc"),
-        ("g2", "gep", 90, "cc"),
-        ("g3", "gep", 58, "xc"),
-    ]
-    for q, mark in enumerate(answers, start=1)
-    for chosen, correct in [("twist", "twist") if mark == "c" else ("pull", "push")]
+    f"{pid},{group},{rating},{q},{'twist' if q <= right else 'pull'},twist\n"
+    for pid, group, rating, right in PEOPLE
+    for q in range(1, 5)
 )
-TRUST = {"baseline": [40, 55, 35], "symbolic": [70, 62, 81], "gep": [77, 90, 58]}
-ACCURACY = {"baseline": [0, 0.5, 0], "symbolic": [1, 0.5, 1], "gep": [1, 1, 0.5]}
+T_975_2 = 4.302652729749464  # Student t quantile t_{0.975} with 2 degrees of freedom
 
 
-def test_fixed_table_anova_and_t_tests_agree_with_scipy():
-    analysis = ts.analyze(ts.parse_responses(FIXED, "fixed.csv"))
-    for measure, values in (("trust", TRUST), ("prediction", ACCURACY)):
-        expected = stats.f_oneway(*values.values())
-        anova = analysis[measure]["anova"]
-        assert anova["f"] == pytest.approx(expected.statistic, rel=1e-12)
-        assert anova["p"] == pytest.approx(expected.pvalue, rel=1e-12)
-        assert (anova["df_between"], anova["df_within"]) == (2, 6)
-        assert set(analysis[measure]["t_tests"]) == {
-            "gep_vs_symbolic",
-            "gep_vs_baseline",
-            "symbolic_vs_baseline",
-        }
-        for pair, test in analysis[measure]["t_tests"].items():
-            first, second = pair.split("_vs_")
-            reference = stats.ttest_ind(values[first], values[second])
-            assert test["t"] == pytest.approx(reference.statistic, rel=1e-12)
-            assert test["p"] == pytest.approx(reference.pvalue, rel=1e-12)
-            assert test["df"] == 4
-    assert analysis["prediction"]["chance"] == 1 / 8
+def test_fixed_table_statistics_by_hand():
+    analysis = ta.analyze(tr.parse_responses(FIXED, "fixed.csv"))
+    trust, prediction = analysis["trust"], analysis["prediction"]
+    # SS_between = 3 (15^2 + 0 + 15^2) = 1350, SS_within = 3 * 200 = 600: F = 675 / 100
+    assert trust["anova"]["f"] == pytest.approx(6.75)
+    assert (trust["anova"]["df_between"], trust["anova"]["df_within"]) == (2, 6)
+    # F(2, d) has survival function (1 + 2F/d)^(-d/2)
+    assert trust["anova"]["p"] == pytest.approx(3.25**-3)
+    # SS_between = 3 (2 * .25^2) = .375, SS_within = 3 * .125: F = .1875 / .0625
+    assert prediction["anova"]["f"] == pytest.approx(3.0)
+    assert prediction["anova"]["p"] == pytest.approx(2.0**-3)
+    # pooled variance 100 (trust) / .0625 (prediction), standard error sqrt(var * 2/3)
+    expected_t = {
+        "trust": {"gep_vs_symbolic": 15, "gep_vs_baseline": 30, "symbolic_vs_baseline": 15},
+        "prediction": {
+            "gep_vs_symbolic": 0.25,
+            "gep_vs_baseline": 0.5,
+            "symbolic_vs_baseline": 0.25,
+        },
+    }
+    for measure, sd in (("trust", 10.0), ("prediction", 0.25)):
+        tests = analysis[measure]["t_tests"]
+        assert set(tests) == set(expected_t[measure])
+        for pair, difference in expected_t[measure].items():
+            t = difference / (sd * math.sqrt(2 / 3))
+            assert tests[pair]["t"] == pytest.approx(t)
+            assert tests[pair]["df"] == 4
+            assert tests[pair]["p"] == pytest.approx(2 * stats.t.sf(t, 4))
+    baseline = trust["groups"]["baseline"]
+    half = T_975_2 * 10 / math.sqrt(3)
+    assert (baseline["n"], baseline["mean"], baseline["sd"]) == (3, pytest.approx(50), 10)
+    assert baseline["ci95"] == pytest.approx([50 - half, 50 + half])
+    assert prediction["groups"]["gep"]["ci95"] == pytest.approx(
+        [0.75 - T_975_2 * 0.25 / math.sqrt(3), 0.75 + T_975_2 * 0.25 / math.sqrt(3)]
+    )
+    assert prediction["chance"] == 1 / 8
     assert analysis["missing_groups"] == ["haptic", "text"]
     assert analysis["data"] == "participant responses"
 
 
-def test_confidence_interval_is_students_t():
-    values = np.array([40.0, 55, 35, 61, 47])
-    mean, low, high = ts.mean_confidence_interval(values)
-    ref_low, ref_high = stats.t.interval(0.95, 4, loc=values.mean(), scale=stats.sem(values))
-    assert (mean, low, high) == pytest.approx((values.mean(), ref_low, ref_high), rel=1e-12)
+def test_confidence_interval_of_one_value_is_undefined():
+    mean, low, high = ta.mean_confidence_interval(np.array([40.0]))
+    assert mean == 40 and math.isnan(low) and math.isnan(high)
 
 
 @settings(max_examples=40, deadline=None)
 @given(
-    st.lists(
-        st.lists(st.floats(0, 100, allow_nan=False), min_size=2, max_size=8),
-        min_size=2,
-        max_size=5,
-    )
+    st.lists(st.floats(0, 100, allow_nan=False), min_size=2, max_size=8),
+    st.lists(st.floats(0, 100, allow_nan=False), min_size=2, max_size=8),
 )
-def test_anova_and_t_test_match_scipy_on_random_groups(groups):
-    samples = [np.array(g) for g in groups]
-    if any(np.ptp(s) < 1e-6 for s in samples):  # scipy's degenerate cases differ in spelling
-        return
-    ours, theirs = ts.one_way_anova(samples), stats.f_oneway(*samples)
-    assert ours.f == pytest.approx(theirs.statistic, rel=1e-8, abs=1e-10)
-    if np.isnan(theirs.pvalue):  # equal group means: scipy's F rounds below 0, ours is 0
-        assert ours.p == pytest.approx(1.0)
-    else:
-        assert ours.p == pytest.approx(theirs.pvalue, rel=1e-6, abs=1e-12)
-    test, reference = ts.independent_t_test(samples[0], samples[1]), stats.ttest_ind(*samples[:2])
-    assert test.t == pytest.approx(reference.statistic, rel=1e-8, abs=1e-10)
-    assert test.p == pytest.approx(reference.pvalue, rel=1e-6, abs=1e-12)
+def test_two_group_anova_is_the_squared_t_test(a, b):
+    """With two groups the ANOVA's F is the pooled t statistic squared, with the same p."""
+    if np.ptp(a) < 1e-6 and np.ptp(b) < 1e-6:
+        return  # constant data: both undefined
+    anova, test = ta.one_way_anova([a, b]), ta.independent_t_test(a, b)
+    assert anova.f == pytest.approx(test.t**2, rel=1e-6, abs=1e-9)
+    assert (anova.df_between, anova.df_within) == (1, test.df)
+    assert anova.p == pytest.approx(test.p, rel=1e-6, abs=1e-9)
+    assert ta.independent_t_test(b, a).t == pytest.approx(-test.t)
 
 
 def _bad(row: str, header: str = HEADER) -> str:
@@ -121,8 +132,8 @@ def _bad(row: str, header: str = HEADER) -> str:
     ],
 )
 def test_malformed_csv_is_rejected_with_row_and_column(text, message):
-    with pytest.raises(ts.ResponseFormatError) as error:
-        ts.parse_responses(text, "responses.csv")
+    with pytest.raises(tr.ResponseFormatError) as error:
+        tr.parse_responses(text, "responses.csv")
     assert str(error.value).startswith("responses.csv")
     assert message in str(error.value)
 
@@ -134,20 +145,20 @@ def test_extra_columns_and_column_order_are_accepted(tmp_path):
         "gep,20,p1,push,push,1,80\r\ngep,20,p1,pull,twist,2,80\r\n",
         encoding="utf-8",
     )
-    (participant,) = ts.load_responses(path).participants
+    (participant,) = tr.load_responses(path).participants
     assert (participant.trust_rating, participant.prediction_accuracy) == (80, 0.5)
 
 
 def test_missing_file_is_named(tmp_path):
-    with pytest.raises(ts.ResponseFormatError, match="no such file"):
-        ts.load_responses(tmp_path / "absent.csv")
+    with pytest.raises(tr.ResponseFormatError, match="no such file"):
+        tr.load_responses(tmp_path / "absent.csv")
 
 
 def test_prediction_questions_skip_releases_and_end_with_nothing():
-    questions = sp.prediction_questions("approach grasp push twist unpush pull".split())
+    questions = tr.prediction_questions("approach grasp push twist unpush pull".split())
     assert questions == [(1, "grasp"), (2, "push"), (3, "twist"), (5, "pull"), (6, "nothing")]
     with pytest.raises(ValueError, match="action 1 'jump'"):
-        sp.prediction_questions(["grasp", "jump"])
+        tr.prediction_questions(["grasp", "jump"])
 
 
 def test_synthetic_participants_are_labelled_and_deterministic():
@@ -156,16 +167,17 @@ def test_synthetic_participants_are_labelled_and_deterministic():
     assert text != sp.synthetic_csv(seed=4, participants_per_group=4)
     lines = text.splitlines()
     assert lines[0].endswith(",data") and all(line.endswith(",synthetic") for line in lines[1:])
-    responses = ts.parse_responses(text, "synthetic.csv")
+    responses = tr.parse_responses(text, "synthetic.csv")
     assert responses.synthetic and len(responses.participants) == 20
-    analysis = ts.analyze(responses)
+    analysis = ta.analyze(responses)
     assert analysis["data"] == "synthetic"
-    assert ts.headline(analysis).startswith("SYNTHETIC participants")
-    assert "SYNTHETIC" in ts.plot_figure_2_15(analysis)._suptitle.get_text()
+    assert ta.headline(analysis).startswith("SYNTHETIC participants")
+    assert "SYNTHETIC" in ta.plot_figure_2_15(analysis)._suptitle.get_text()
 
 
 def test_analysis_recovers_the_generators_group_values():
-    analysis = ts.analyze(sp.synthetic_responses(seed=0, participants_per_group=2000))
+    text = sp.synthetic_csv(seed=0, participants_per_group=2000)
+    analysis = ta.analyze(tr.parse_responses(text, "synthetic.csv"))
     for group, model in sp.DEFAULT_GROUP_MODELS.items():
         assert analysis["prediction"]["groups"][group]["mean"] == pytest.approx(
             model.expected_accuracy, abs=0.02
@@ -174,7 +186,7 @@ def test_analysis_recovers_the_generators_group_values():
 
 
 def test_power_grows_with_participants():
-    questions = sp.prediction_questions(sp.DEFAULT_EXECUTION)
+    questions = tr.prediction_questions(sp.DEFAULT_EXECUTION)
     small = sp.power(np.random.default_rng(0), questions, 8, 200)
     large = sp.power(np.random.default_rng(0), questions, 60, 200)
     for key in ("trust_anova", "prediction_anova", "prediction_gep_vs_baseline"):
@@ -182,18 +194,19 @@ def test_power_grows_with_participants():
 
 
 def test_write_analysis_writes_every_file(tmp_path):
-    responses = ts.parse_responses(FIXED, "fixed.csv")
-    analysis = ts.write_analysis(responses, tmp_path)
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(ts.OUTPUT_FILES)
+    responses = tr.parse_responses(FIXED, "fixed.csv")
+    analysis = ta.write_analysis(responses, tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(ta.OUTPUT_FILES)
     assert json.loads((tmp_path / "analysis.json").read_text()) == json.loads(json.dumps(analysis))
     rows = (tmp_path / "statistics.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 * (1 + 3) and "data" not in rows[0]
+    assert rows[1] == 'trust,one-way ANOVA,all,F,6.75,"2, 6",0.0291'
 
 
 def test_undefined_statistics_are_null_not_nan():
     text = HEADER + "a,gep,50,1,push,push\nb,gep,50,1,push,push\nc,text,50,1,push,push\n"
     text += "d,text,50,1,push,push\n"
-    analysis = ts.analyze(ts.parse_responses(text))
+    analysis = ta.analyze(tr.parse_responses(text))
     assert analysis["trust"]["anova"]["f"] is None
     assert analysis["trust"]["t_tests"]["gep_vs_text"]["t"] is None
     assert not math.isnan(analysis["trust"]["groups"]["gep"]["mean"])
@@ -201,16 +214,7 @@ def test_undefined_statistics_are_null_not_nan():
 
 
 def test_registered_study_runs_and_labels_everything(tmp_path):
-    from howwhy.studies.run.executor import make_executor
-    from howwhy.studies.run.folder import RunOptions, run_study
-    from howwhy.studies.run.registry import _STUDIES
-
-    options = RunOptions(scale="quick", seed=0, out=tmp_path)
-    executor = make_executor("local", 1, None)
-    try:
-        results = run_study(_STUDIES["trust-study-synthetic"], tmp_path, options, executor, None)
-    finally:
-        executor.close()
+    results = _run(all_studies()[ts.SYNTHETIC_STUDY], tmp_path)
     assert results["data"] == "synthetic" and results["headline"].startswith("SYNTHETIC")
     assert results["trust_anova"]["df_between"] == 4 and results["trust_anova"]["df_within"] == 145
     manifest = json.loads((tmp_path / "manifest.json").read_text())
@@ -222,14 +226,60 @@ def test_registered_study_runs_and_labels_everything(tmp_path):
 def test_answers_from_the_stimuli_are_checked(tmp_path):
     questions = tmp_path / "questions.csv"
     questions.write_text("question,clip,correct_action\n1,clip_01.gif,push\n2,clip_02.gif,twist\n")
-    answers = ts.load_answers(questions)
+    answers = tr.load_answers(questions)
     assert answers == {1: "push", 2: "twist"}
     good = HEADER + "p1,gep,50,1,pull,push\np1,gep,50,2,twist,twist\n"
-    assert ts.parse_responses(good, "r.csv", answers).participants[0].correct == 1
-    with pytest.raises(ts.ResponseFormatError, match="row 2 .*'correct_action': 'pull', but"):
-        ts.parse_responses(HEADER + "p1,gep,50,1,pull,push\np1,gep,50,2,twist,pull\n", "r", answers)
-    with pytest.raises(ts.ResponseFormatError, match="the stimuli have no question 3"):
-        ts.parse_responses(HEADER + "p1,gep,50,3,pull,push\n", "r.csv", answers)
+    assert tr.parse_responses(good, "r.csv", answers).participants[0].correct == 1
+    with pytest.raises(tr.ResponseFormatError, match="row 2 .*'correct_action': 'pull', but"):
+        tr.parse_responses(HEADER + "p1,gep,50,1,pull,push\np1,gep,50,2,twist,pull\n", "r", answers)
+    with pytest.raises(tr.ResponseFormatError, match="the stimuli have no question 3"):
+        tr.parse_responses(HEADER + "p1,gep,50,3,pull,push\n", "r.csv", answers)
     questions.write_text("question,correct_action\n1,jump\n")
-    with pytest.raises(ts.ResponseFormatError, match="row 1 .*unknown choice 'jump'"):
-        ts.load_answers(questions)
+    with pytest.raises(tr.ResponseFormatError, match="row 1 .*unknown choice 'jump'"):
+        tr.load_answers(questions)
+
+
+def _run(study, folder, study_options=None):
+    from howwhy.studies.run.executor import make_executor
+    from howwhy.studies.run.folder import RunOptions, run_study
+
+    options = RunOptions(scale="quick", seed=0, out=folder, study_options=study_options or {})
+    executor = make_executor("local", 1, None)
+    try:
+        return run_study(study, folder, options, executor, None)
+    finally:
+        executor.close()
+
+
+def test_trust_analysis_study_reads_its_options(tmp_path):
+    responses = tmp_path / "responses.csv"
+    responses.write_text(FIXED)
+    questions = tmp_path / "questions.csv"
+    questions.write_text("question,correct_action\n" + "".join(f"{q},twist\n" for q in range(1, 5)))
+    folder = tmp_path / "run"
+    options = {"responses": str(responses), "questions": str(questions)}
+    results = _run(ts.TRUST_ANALYSIS, folder, options)
+    assert "data" not in results or results["data"] == "participant responses"
+    assert results["participants"] == 9 and results["trust_anova"]["f"] == pytest.approx(6.75)
+    assert sorted(p.name for p in folder.iterdir() if p.suffix != ".json") == sorted(
+        name for name in ta.OUTPUT_FILES if not name.endswith(".json")
+    )
+    questions.write_text("question,correct_action\n1,pull\n")
+    with pytest.raises(tr.ResponseFormatError, match="'correct_action': 'twist', but"):
+        _run(ts.TRUST_ANALYSIS, tmp_path / "again", options)
+
+
+def test_synthetic_study_takes_the_group_size_and_questions(tmp_path):
+    questions = tmp_path / "questions.csv"
+    questions.write_text("question,correct_action\n1,grasp\n3,twist\n")
+    folder = tmp_path / "run"
+    results = _run(
+        all_studies()[ts.SYNTHETIC_STUDY], folder, {"synthetic": 4, "questions": str(questions)}
+    )
+    assert results["participants"] == 5 * 4
+    rows = (folder / "responses_synthetic.csv").read_text().splitlines()[1:]
+    assert {row.split(",")[3] for row in rows} == {"1", "3"}
+    # the same participants as `howwhy bottle analyze --synthetic 4` without --out
+    _, responses = ts.synthetic_responses(ts.participants_seed(0), 4, tr.load_answers(questions))
+    on_disk = json.loads((folder / "analysis.json").read_text())
+    assert on_disk == json.loads(json.dumps(ta.analyze(responses)))

@@ -21,7 +21,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-LOCKS = ("none", "push", "pinch")
+from howwhy.sims.bottle.names import LOCKS
+
 # Springs are applied as explicit joint forces once per 1/240 s step; a sprung link must be heavy
 # enough (m > k dt^2 / 4) for that to stay stable at the stiffnesses below.
 SPRING_MASS = 0.1
@@ -52,7 +53,6 @@ class BottleSpec:
     tab_stiffness: float = 10000.0
     tab_threshold: float = 0.0025  # inward travel of each tab that clears the lugs
     pinch_span: float = 0.6  # turn after which pinch lugs no longer engage
-    seen: bool = True  # used in the human demonstrations
 
     def __post_init__(self):
         if self.lock not in LOCKS:
@@ -75,7 +75,6 @@ BOTTLE_4 = BottleSpec(
     cap_radius=0.041,
     cap_height=0.018,
     thread_torque=0.08,
-    seen=False,
 )
 BOTTLE_5 = BottleSpec(
     "5",
@@ -87,7 +86,6 @@ BOTTLE_5 = BottleSpec(
     press_stiffness=6500.0,
     press_preload=9.0,
     press_threshold=0.004,
-    seen=False,
 )
 # Modified 3D-printed caps (figure 2.11): lock kinds from the demonstrations, forces far from them.
 BOTTLE_6 = replace(
@@ -100,7 +98,6 @@ BOTTLE_6 = replace(
     press_travel=0.012,
     press_threshold=0.009,
     cap_friction=1.4,
-    seen=False,
 )
 BOTTLE_7 = replace(
     BOTTLE_3,
@@ -111,22 +108,19 @@ BOTTLE_7 = replace(
     tab_stiffness=4000.0,
     tab_threshold=0.005,
     tab_half_width=0.012,
-    seen=False,
 )
 
-BOTTLES: dict[str, BottleSpec] = {
+# One spec per id of names.BOTTLES, in that order.
+SPECS: dict[str, BottleSpec] = {
     b.name: b for b in (BOTTLE_1, BOTTLE_2, BOTTLE_3, BOTTLE_4, BOTTLE_5, BOTTLE_6, BOTTLE_7)
 }
-DEMONSTRATION_BOTTLES = ("1", "2", "3")
-GENERALISATION_BOTTLES = ("4", "5")
-MODIFIED_CAP_BOTTLES = ("6", "7")
 
 
 def get_bottle(name: str | int) -> BottleSpec:
     key = str(name)
-    if key not in BOTTLES:
-        raise KeyError(f"unknown bottle {name!r} (known: {', '.join(BOTTLES)})")
-    return BOTTLES[key]
+    if key not in SPECS:
+        raise KeyError(f"unknown bottle {name!r} (known: {', '.join(SPECS)})")
+    return SPECS[key]
 
 
 def _inertial(mass: float, size: float = 0.01) -> str:

@@ -20,8 +20,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from howwhy.sims.bottle.gripper import GripperGains
+from howwhy.sims.bottle.names import ACTIONS
 from howwhy.sims.bottle.openbottle import load_sentences
-from howwhy.sims.bottle.world import ACTIONS, BottleWorld, Variation
+from howwhy.sims.bottle.world import BottleWorld, Variation
 
 DEMONSTRATION_COUNTS = {"1": 29, "2": 23, "3": 12}
 FORCE_SENSORS = 26

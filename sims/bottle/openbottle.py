@@ -13,22 +13,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from howwhy.sims.bottle.names import ACTIONS
 
 DATA_DIR = Path(__file__).parent / "data" / "openbottle"
-
-# The 10 action symbols of the corpus (the dissertation's action set).
-ACTIONS = (
-    "approach",
-    "grasp",
-    "push",
-    "pinch",
-    "twist",
-    "unpush",
-    "unpinch",
-    "ungrasp",
-    "move",
-    "pull",
-)
 
 # Glove/robot label indices (glove_windows/annotation_mapping.txt); 0 means "end of sequence".
 GLOVE_LABELS = (
@@ -107,14 +94,6 @@ class GloveWindows:
     post: np.ndarray
     next_action: np.ndarray
     time: np.ndarray  # unix seconds (float) of each pre-condition window
-
-    @property
-    def pose_post(self) -> np.ndarray:
-        return self.post[:, :POSE_WIDTH]
-
-    @property
-    def force_post(self) -> np.ndarray:
-        return self.post[:, POSE_WIDTH:]
 
     def __len__(self) -> int:
         return len(self.pre)

@@ -29,13 +29,13 @@ from pathlib import Path
 import numpy as np
 from howwhy.sims.bottle import gripper as g
 from howwhy.sims.bottle.bottles import BottleSpec, bottle_urdf, get_bottle
-from howwhy.sims.bottle.openbottle import ACTIONS  # the corpus's 10 action symbols
+from howwhy.sims.bottle.names import ACTIONS
 
 
 @contextmanager
 def _quiet_stdout():
     """pybullet's C code prints to fd 1 (on import and connect); keep it off stdout, where
-    `--json` output goes."""
+    a command's JSON output goes."""
     sys.stdout.flush()
     saved = os.dup(1)
     try:
@@ -243,11 +243,6 @@ class BottleWorld:
         self.close()
 
     # ----------------------------------------------------------------- state
-    def _bottle_state(self) -> np.ndarray:
-        return np.array(
-            [s[0] for s in self._client.getJointStates(self.bottle_id, self._bottle_joints)]
-        )
-
     @property
     def cap_turn(self) -> float:
         """How far the cap has been unscrewed (rad)."""
@@ -287,9 +282,6 @@ class BottleWorld:
     def gripper_force(self) -> np.ndarray:
         """The latest force vector [squeeze, tangential, axial] (N), as the sensor reads it."""
         return self._last_sensors[1].copy()
-
-    def gripper_opening(self) -> float:
-        return float(self._last_sensors[0])
 
     def gripper_pose(self) -> np.ndarray:
         """[x, y, z, yaw] of the palm (z = the palm's underside)."""

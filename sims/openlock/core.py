@@ -19,23 +19,14 @@ from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
-from howwhy.sims.openlock.rooms import NUM_POSITIONS, POSITIONS, Room, get_room
+from howwhy.sims.openlock.names import NUM_ACTIONS, NUM_POSITIONS, PUSH_DOOR
+from howwhy.sims.openlock.rooms import Room, get_room
 from howwhy.sims.openlock.schemas import DOOR, Schema, get_schema
 
-NUM_ACTIONS = 2 * NUM_POSITIONS + 1  # 15
-PUSH_DOOR = 2 * NUM_POSITIONS  # 14
 OPEN_BIT = 1 << NUM_POSITIONS  # bit 7
 NUM_STATES = 1 << (NUM_POSITIONS + 1)  # 256
 OBS_SIZE = 2 * NUM_POSITIONS + 2  # 16
 SLOT_EMPTY = 15  # an attempt's action sequence is coded in base 16, empty slots are 15
-
-
-def action_name(action: int) -> str:
-    """'push UPPER', 'pull LEFT', 'push door'."""
-    if action == PUSH_DOOR:
-        return "push door"
-    verb = "push" if action < NUM_POSITIONS else "pull"
-    return f"{verb} {POSITIONS[action % NUM_POSITIONS]}"
 
 
 def check_action(action, source: str = "action") -> int:

@@ -18,12 +18,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from howwhy.sims.openlock.core import action_name
 from howwhy.sims.openlock.env import OpenLockEnv
-from howwhy.sims.openlock.rooms import FOUR_LEVER_ROOMS, THREE_LEVER_ROOMS
-
-HUMAN_TRANSFER_ROOM = 7  # the 4-lever room the human protocol transferred to (spec, "Rooms")
-CONDITIONS = ("CC4", "CE4", "CC3-CC4", "CC3-CE4", "CE3-CC4", "CE3-CE4")
+from howwhy.sims.openlock.names import (
+    CONDITIONS,
+    FOUR_LEVER_ROOMS,
+    HUMAN_ATTEMPT_LIMIT,
+    HUMAN_TRANSFER_ROOM,
+    THREE_LEVER_ROOMS,
+    action_name,
+)
 
 
 def condition_rooms(condition: str, rng: np.random.Generator) -> list[tuple[str, int]]:
@@ -101,7 +104,7 @@ class RoomResult:
 def run_rooms(
     agent,
     rooms,
-    attempt_limit: int = 30,
+    attempt_limit: int = HUMAN_ATTEMPT_LIMIT,
     reward_strategy: str = "U",
     physics: bool = False,
     log: ActionLog | None = None,

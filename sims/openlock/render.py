@@ -8,9 +8,10 @@ green push button. World coordinates [-20, 20]^2 map onto a square image, y up.
 from __future__ import annotations
 
 import numpy as np
-from howwhy.sims.openlock.core import NUM_POSITIONS, OPEN_BIT, RoomTables
+from howwhy.sims.openlock.core import OPEN_BIT, RoomTables
+from howwhy.sims.openlock.names import NUM_POSITIONS, POSITIONS
 from howwhy.sims.openlock.physics import BUTTON, LEVER_TRAVEL, radial
-from howwhy.sims.openlock.rooms import ACTIVE_COLOUR, INACTIVE_COLOUR, LEVER_POSES, POSITIONS
+from howwhy.sims.openlock.rooms import ACTIVE_COLOUR, INACTIVE_COLOUR, LEVER_POSES
 
 EXTENT = 20.0
 BACKGROUND = (0.97, 0.96, 0.92)

@@ -22,8 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-STRATEGIES = ("B", "U", "B+N", "U+N", "N+M", "N+M+P", "C")
+from howwhy.sims.openlock.names import STRATEGIES
 
 
 @dataclass(frozen=True)

@@ -10,16 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-POSITIONS = (
-    "UPPERRIGHT",
-    "UPPER",
-    "UPPERLEFT",
-    "LEFT",
-    "LOWERLEFT",
-    "LOWER",
-    "LOWERRIGHT",
-)
-NUM_POSITIONS = len(POSITIONS)
+from howwhy.sims.openlock.names import NUM_POSITIONS, POSITIONS
 
 # (x, y, angle) of each lever position and of the door (spec, "The room").
 LEVER_POSES = (
@@ -55,15 +46,8 @@ class Room:
             raise ValueError(f"room {self.name!r}: a role appears at two positions: {named}")
 
     @property
-    def num_levers(self) -> int:
-        return sum(r is not None for r in self.roles)
-
-    @property
     def active(self) -> tuple[bool, ...]:
         return tuple(r is not None for r in self.roles)
-
-    def position_of(self, role: str) -> int:
-        return self.roles.index(role)
 
 
 def _room(name: str, **assignment: str) -> Room:
@@ -84,8 +68,6 @@ ROOMS: dict[int, Room] = {
     10: _room("10", UPPERLEFT="l1", LEFT="l2", LOWERLEFT="l0", LOWER="l3"),
     11: _room("11", LEFT="l1", LOWERLEFT="l2", LOWER="l3", LOWERRIGHT="l0"),
 }
-THREE_LEVER_ROOMS = (1, 2, 3, 4, 5, 6)
-FOUR_LEVER_ROOMS = (7, 8, 9, 10, 11)
 
 
 def get_room(room: int | str | Room, source: str = "room") -> Room:

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from howwhy.sims.openlock.names import SCHEMA_NAMES
+
 DOOR = "door"
 GATES = ("any", "all")
 
@@ -81,10 +83,6 @@ class Schema:
         """The lever roles, sorted l0, l1, ..."""
         return tuple(sorted((n for n in self.nodes if n != DOOR), key=_role_number))
 
-    @property
-    def num_levers(self) -> int:
-        return len(self.roles)
-
 
 def _role_number(role: str) -> int:
     return int(role[1:]) if role[1:].isdigit() else 1_000
@@ -113,15 +111,18 @@ def chain(name: str, levers: int) -> Schema:
     return Schema(name, nodes, attempt_length=levers + 1)
 
 
-SCHEMAS: dict[str, Schema] = {
-    "CC3": common_cause("CC3", 2),
-    "CE3": common_effect("CE3", 2),
-    "CC4": common_cause("CC4", 3),
-    "CE4": common_effect("CE4", 3),
-    "CC5": common_cause("CC5", 4),
-    "CE5": common_effect("CE5", 4),
-    "CH3": chain("CH3", 3),
-}
+def schema_from_name(name: str) -> Schema:
+    """The schema a name says: CC / CE / CH (common cause, common effect, chain) + lever count."""
+    kind, levers = name[:2], name[2:]
+    if kind not in ("CC", "CE", "CH") or not levers.isdigit() or int(levers) < 2:
+        raise ValueError(f"schema name {name!r} is not CC<n>, CE<n> or CH<n> with n >= 2 levers")
+    if kind == "CH":
+        return chain(name, int(levers))
+    build = common_cause if kind == "CC" else common_effect
+    return build(name, int(levers) - 1)
+
+
+SCHEMAS: dict[str, Schema] = {name: schema_from_name(name) for name in SCHEMA_NAMES}
 
 
 def get_schema(schema: str | Schema, source: str = "schema") -> Schema:

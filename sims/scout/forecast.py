@@ -12,17 +12,9 @@ import itertools
 from collections import deque
 
 import numpy as np
+from howwhy.sims.scout.names import DEVICE, FREE, OBSTACLE, RESOURCE, SUBGOALS
 from howwhy.sims.scout.paths import geometry, rollout
-from howwhy.sims.scout.world import (
-    DEVICE,
-    FREE,
-    OBSTACLE,
-    RESOURCE,
-    SUBGOALS,
-    GameConfig,
-    GameState,
-    reachable,
-)
+from howwhy.sims.scout.world import GameConfig, GameState, reachable
 
 # Rounds a plan is committed to in the forward simulation (the planning horizon).
 HORIZON_ROUNDS = 4

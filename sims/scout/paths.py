@@ -12,11 +12,8 @@ from collections import deque
 from functools import lru_cache
 
 import numpy as np
+from howwhy.sims.scout.names import DEVICE, OBSTACLE, RESOURCE, SUBGOALS
 from howwhy.sims.scout.world import (
-    DEVICE,
-    OBSTACLE,
-    RESOURCE,
-    SUBGOALS,
     GameConfig,
     GameState,
     arrive,

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from howwhy.sims.scout.world import DEVICE, OBSTACLE, RESOURCE, UNKNOWN, GameState
+from howwhy.sims.scout.names import DEVICE, FREE, OBSTACLE, RESOURCE, UNKNOWN
+from howwhy.sims.scout.world import GameState
 
-SYMBOLS = {UNKNOWN: "?", 0: ".", OBSTACLE: "#", DEVICE: "!", RESOURCE: "$"}
+SYMBOLS = {UNKNOWN: "?", FREE: ".", OBSTACLE: "#", DEVICE: "!", RESOURCE: "$"}
 LEGEND = (
     "? unknown  . free  # obstacle  ! suspicious device  x investigated device  $ resource  "
     "B base  D destination  1-3 scouts"

@@ -10,15 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-
-FREE, OBSTACLE, DEVICE, RESOURCE = 0, 1, 2, 3
-UNKNOWN = -1
-TILE_NAMES = {FREE: "free", OBSTACLE: "obstacle", DEVICE: "device", RESOURCE: "resource"}
-
-# The four sub-goals / fluents f of section 4.1, in the order of the value function theta.
-FLUENTS = ("time", "devices", "explored", "resources")
-# A scout's plan tau_i is one sub-goal target; the one it serves is the fluent of the same index.
-SUBGOALS = ("destination", "device", "explore", "resource")
+from howwhy.sims.scout.names import DEVICE, FLUENTS, FREE, OBSTACLE, RESOURCE, UNKNOWN
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections import Counter
 
 import numpy as np
+from howwhy.studies.run import atomic
 from howwhy.studies.run.registry import study
 
 
@@ -34,7 +35,10 @@ def diagnostics_demo(ctx):
             num_chains=2,
         )
         advance()
-    summary = diagnostics.summary_table(idata, path=ctx.folder / "nuts_summary.csv")
+    summary = diagnostics.summary_table(idata)
+    atomic.write_atomically(
+        ctx.folder / "nuts_summary.csv", lambda tmp: summary.to_csv(tmp, index_label="parameter")
+    )
     exact_mean, exact_sd = exact_posterior(counts)
     rows = []
     for k, sentence in enumerate(sentences):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import re
 
 import numpy as np
+from howwhy.studies.run import atomic
 from howwhy.studies.run.registry import study
 
 DEFAULT_ALPHA = 1.0
@@ -122,10 +123,10 @@ def _finite(x: float):
 def grammar_induction(ctx):
     import matplotlib.pyplot as plt
     from howwhy.inference import diagnostics
-    from howwhy.inference.earley import SymbolicPlanner
     from howwhy.inference.gep import GeneralizedEarleyParser
     from howwhy.inference.induction import induce_grammar, leave_one_out, sentence_list_grammar
     from howwhy.inference.mcmc import run_nuts
+    from howwhy.inference.planners import SymbolicPlanner
     from howwhy.models.grammar import (
         Grammar,
         branch_counts,
@@ -288,7 +289,10 @@ def grammar_induction(ctx):
             num_chains=2,
         )
         advance()
-    summary = diagnostics.summary_table(idata, path=ctx.folder / "nuts_summary.csv")
+    summary = diagnostics.summary_table(idata)
+    atomic.write_atomically(
+        ctx.folder / "nuts_summary.csv", lambda tmp: summary.to_csv(tmp, index_label="parameter")
+    )
     posterior_rows = []
     for k, name in enumerate(counts.or_nodes):
         for b, index in enumerate(counts.rule_indices[k]):

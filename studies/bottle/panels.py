@@ -44,14 +44,6 @@ def palm_colour(force_magnitude: float, max_force: float) -> tuple[float, float,
     return tuple(float(c) for c in (1 - level) * GREEN + level * RED)
 
 
-def max_force_magnitude(forces: Sequence[np.ndarray] | np.ndarray) -> float:
-    """The largest Euclidean force magnitude over demonstration force traces ``(..., 3)``."""
-    stacked = np.concatenate([np.asarray(f, dtype=float).reshape(-1, 3) for f in forces])
-    if not len(stacked):
-        raise ValueError("no demonstration forces to take the maximum of")
-    return float(np.linalg.norm(stacked, axis=1).max())
-
-
 def _figure(width: int, height: int) -> Figure:
     fig = Figure(figsize=(width / DPI, height / DPI), dpi=DPI, facecolor="white")
     FigureCanvasAgg(fig)

@@ -1,240 +1,38 @@
-"""Chapter 2's robot study (section 2.4.1, figures 2.10-2.11) and the haptic model's training.
+"""Chapter 2's robot study (section 2.4.1, figures 2.10-2.11): every bottle x planner.
 
-Every bottle x planner (symbolic, haptic, GEP) is run ``runs`` times in the pybullet world;
-success = the cap is off. The study also trains the embodied haptic model twice: on the real
-OpenBottle glove windows and robot runs (held-out next-action accuracy and reconstruction error
-against baselines), and on SIMULATED demonstrations (the model the robot's planners use, since
-the real glove's 159-d vectors and Baxter's forces are not what the simulated robot feels).
+Every bottle x planner (symbolic, haptic, GEP) is run ``runs`` times in the pybullet world
+(``episodes``); success = the cap is off. Success rates, chi-square tests between planners and
+the figures follow. The haptic model the planners use is trained here on SIMULATED
+demonstrations, and once more on the real OpenBottle data for its held-out scores
+(``haptic_training``), unless the study is given trained ``weights``.
 
 All robot results are from the simulator: they are labelled simulated in every file.
+
+Options (``ctx.options``, from `howwhy bottle study`; none under `howwhy reproduce`): ``bottles``,
+``planners``, ``runs``, ``max_actions``, ``epochs``, ``weights`` (a trained haptic model: no
+simulated training) and ``real_haptic`` (False: skip the real-data evaluation).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
+from howwhy.inference.planner_names import PLANNERS
+from howwhy.sims.bottle.names import (
+    BOTTLES,
+    CHI_SQUARE_BOTTLES,
+    DEMONSTRATION_BOTTLES,
+    GENERALISATION_BOTTLES,
+    MODIFIED_CAP_BOTTLES,
+)
+from howwhy.studies.bottle.episodes import MAX_ACTIONS, load_planner, run_episode
+from howwhy.studies.bottle.haptic_training import PAPER_EPOCHS, QUICK_EPOCHS, training_unit
 from howwhy.studies.run.registry import study
+from howwhy.studies.run.seeds import derive_rng, derive_seed
 
-PLANNERS = ("symbolic", "haptic", "gep")
-STUDY_BOTTLES = ("1", "2", "3", "4", "5", "6", "7")
-CHI_SQUARE_BOTTLES = ("1", "2", "3", "4", "5")  # the five bottles of the dissertation's test
-MAX_ACTIONS = 20
 PAPER_RUNS, QUICK_RUNS = 31, 4
-PAPER_EPOCHS, QUICK_EPOCHS = 150, 100
-HOLD_OUT = 0.2
-
-
-# ----- haptic model: data and training ---------------------------------------------------------
-def simulated_haptic_data(seed: int = 0, glove_size: int = 80, counts=None):
-    """HapticData from SIMULATED demonstrations (29 / 23 / 12) and paired robot replays."""
-    from howwhy.models.haptic import HapticData
-    from howwhy.sims.bottle import demonstrations as demo
-
-    demos = demo.simulate_demonstrations(counts, glove_size=glove_size, seed=seed)
-    executions = demo.robot_executions(demos, seed=seed + 1)
-    return HapticData(**demo.training_arrays(demos, executions)), demos, executions
-
-
-def train_simulated_haptic(
-    seed: int = 0, epochs: int = PAPER_EPOCHS, glove_size: int = 80, counts=None
-):
-    """The robot's haptic model: trained (eq. 2.2-2.3) on the SIMULATED demonstrations
-    (``counts`` per bottle, 29 / 23 / 12 by default)."""
-    import torch
-    from howwhy.models.haptic import HapticConfig, train_haptic_model
-    from howwhy.sims.bottle.world import ACTIONS
-
-    torch.set_num_threads(1)
-    data, demos, executions = simulated_haptic_data(seed, glove_size, counts)
-    config = HapticConfig(input_size=glove_size, epochs=epochs, action_names=ACTIONS)
-    model, history = train_haptic_model(data, config, seed=seed)
-    keep = data.human_next >= 0
-    probs = model.human_next_action_probabilities(data.human_post[keep], data.human_action[keep])
-    info = {
-        "data": "simulated",
-        "demonstrations": len(demos),
-        "successful_demonstrations": sum(d.success for d in demos),
-        "robot_executions": len(executions),
-        "human_samples": len(data.human_post),
-        "robot_samples": len(data.robot_post),
-        "train_next_action_accuracy": float((probs.argmax(1) == data.human_next[keep]).mean()),
-        "final_losses": history[-1] if history else {},
-    }
-    return model, history, info
-
-
-def real_haptic_data(data_dir: Path | None = None):
-    """The real OpenBottle data as (human arrays, robot arrays per run).
-
-    Human: every glove window's post-condition (159-d), its action and the next action, as
-    indices into GLOVE_LABELS (13 classes, 0 = the demonstration ended). Robot: each Baxter
-    segment's 4-d post-condition (gripper, force x, y, z; mean of the last 10 frames), its
-    label and the next segment's label (0 after the last).
-    """
-    from howwhy.sims.bottle import openbottle as ob
-
-    labels = {name: i for i, name in enumerate(ob.GLOVE_LABELS)}
-    windows = ob.load_all_glove_windows(data_dir)
-    human_post = np.concatenate([w.post for w in windows.values()])
-    human_action = np.concatenate([np.full(len(w), labels[w.action]) for w in windows.values()])
-    human_next = np.concatenate([w.next_action for w in windows.values()])
-    robot = []
-    for run in ob.load_robot_runs(data_dir):
-        segments = run.segments()
-        for i, segment in enumerate(segments):
-            if segment.action not in labels:
-                raise ob.OpenBottleDataError(
-                    f"robot run bottle{run.bottle}_{run.index}: unknown label {segment.action!r}"
-                )
-            following = labels[segments[i + 1].action] if i + 1 < len(segments) else 0
-            robot.append((run.index, segment.post_condition(), labels[segment.action], following))
-    return (human_post, human_action, human_next), robot
-
-
-def _baselines(train_action, train_next, test_action, test_next) -> dict[str, float]:
-    majority = np.bincount(train_next).argmax()
-    by_action = {
-        a: np.bincount(train_next[train_action == a]).argmax() for a in np.unique(train_action)
-    }
-    guess = np.array([by_action.get(a, majority) for a in test_action])
-    return {
-        "majority_class": float((test_next == majority).mean()),
-        "current_action_only": float((guess == test_next).mean()),
-    }
-
-
-def evaluate_real_haptic(
-    seed: int = 0,
-    epochs: int = PAPER_EPOCHS,
-    hold_out: float = HOLD_OUT,
-    learning_rate: float = 5e-5,
-):
-    """Train on the real OpenBottle data and score held-out windows and a held-out robot run.
-
-    A random ``hold_out`` share of the glove windows is held out (seeded); of the Baxter runs,
-    run 3 of each bottle is held out. Reports next-action accuracy and eq. 2.2 reconstruction
-    error against a majority-class and a current-action-only baseline (and, for
-    reconstruction, the training mean).
-    """
-    import torch
-    from howwhy.models.haptic import HapticConfig, HapticData, train_haptic_model
-    from howwhy.sims.bottle import openbottle as ob
-
-    torch.set_num_threads(1)
-    (post, action, following), robot = real_haptic_data()
-    rng = np.random.default_rng(seed)
-    test = np.zeros(len(post), dtype=bool)
-    test[rng.permutation(len(post))[: int(round(hold_out * len(post)))]] = True
-    robot_test = np.array([r[0] == 3 for r in robot])
-    robot_post = np.array([r[1] for r in robot])
-    robot_action = np.array([r[2] for r in robot])
-    robot_next = np.array([r[3] for r in robot])
-    data = HapticData(
-        post[~test],
-        action[~test],
-        following[~test],
-        robot_post[~robot_test],
-        robot_action[~robot_test],
-        robot_next=robot_next[~robot_test],
-    )
-    config = HapticConfig(
-        input_size=post.shape[1],
-        actions=len(ob.GLOVE_LABELS),
-        epochs=epochs,
-        learning_rate=learning_rate,
-        action_names=ob.GLOVE_LABELS,
-    )
-    model, history = train_haptic_model(data, config, seed=seed)
-    human_probs = model.human_next_action_probabilities(post[test], action[test])
-    robot_probs = model.next_action_probabilities(robot_post[robot_test], robot_action[robot_test])
-    train_scale = model.autoencoder.standardise
-    with torch.no_grad():
-        held = torch.as_tensor(post[test], dtype=torch.float32)
-        mean_error = float(0.5 * (train_scale(held) ** 2).sum(dim=1).mean())
-    return {
-        "data": "real OpenBottle glove windows and Baxter runs",
-        "human_train": int((~test).sum()),
-        "human_test": int(test.sum()),
-        "robot_train_segments": int((~robot_test).sum()),
-        "robot_test_segments": int(robot_test.sum()),
-        "epochs": epochs,
-        "next_action_accuracy": float((human_probs.argmax(1) == following[test]).mean()),
-        "baselines": _baselines(action[~test], following[~test], action[test], following[test]),
-        "robot_next_action_accuracy": float(
-            (robot_probs.argmax(1) == robot_next[robot_test]).mean()
-        ),
-        "robot_baselines": _baselines(
-            action[~test], following[~test], robot_action[robot_test], robot_next[robot_test]
-        ),
-        "reconstruction_error": model.reconstruction_error(post[test]),
-        "reconstruction_error_train_mean": mean_error,
-        "final_losses": history[-1] if history else {},
-    }
-
-
-def training_unit(kind: str, seed: int, epochs: int, weights: str) -> dict:
-    """One training as an executor unit: "real" returns the evaluation; "simulated" saves the
-    model to ``weights`` and returns its summary with the per-epoch losses."""
-    if kind == "real":
-        return evaluate_real_haptic(seed=seed, epochs=epochs)
-    model, history, info = train_simulated_haptic(seed=seed, epochs=epochs)
-    model.save(weights)
-    return {**info, "history": history}
-
-
-# ----- episodes ----------------------------------------------------------------------------
-def run_episode(
-    bottle: str,
-    planner,
-    seed: int,
-    max_actions: int = MAX_ACTIONS,
-    variation=None,
-    on_frame: Callable | None = None,
-) -> dict[str, Any]:
-    """One SIMULATED robot run: the planner picks actions until it stops, succeeds or hits
-    ``max_actions``. ``on_frame(world, frame, step)`` is called at every physics frame.
-
-    Returns the action sequence, the distribution each action came from, per-action
-    post-conditions and peak force magnitude, and the outcome.
-    """
-    from howwhy.sims.bottle.world import BottleWorld, Variation
-
-    rng = np.random.default_rng(seed)
-    planner.reset()
-    actions, distributions, posts, peaks = [], [], [], []
-    stopped = False
-    with BottleWorld(bottle, variation or Variation(), seed=seed) as world:
-        condition = world.rest_condition()
-        while len(actions) < max_actions and not world.success:
-            decision = planner.choose(tuple(actions), condition, rng)
-            if decision.action is None:
-                stopped = True
-                break
-            actions.append(decision.action)
-            distributions.append({a: round(float(p), 6) for a, p in decision.distribution.items()})
-            for frame in world.frames(decision.action):
-                if on_frame is not None:
-                    on_frame(world, frame, len(actions) - 1)
-            record = world.history[-1]
-            condition = record.post_condition
-            posts.append([round(float(x), 5) for x in condition])
-            peaks.append(round(float(np.linalg.norm(record.force, axis=1).max()), 4))
-        success = bool(world.success)
-    return {
-        "bottle": str(bottle),
-        "planner": planner.name,
-        "seed": int(seed),
-        "success": success,
-        "actions": actions,
-        "distributions": distributions,
-        "post_conditions": posts,
-        "peak_force": peaks,
-        "stopped_by_planner": stopped,
-        "data": "simulated",
-    }
 
 
 _PLANNER_CACHE: dict[tuple[str, str], Any] = {}
@@ -243,13 +41,7 @@ _PLANNER_CACHE: dict[tuple[str, str], Any] = {}
 def _cached_planner(name: str, weights: str):
     key = (name, weights)
     if key not in _PLANNER_CACHE:
-        import torch
-        from howwhy.inference.planners import make_planner
-        from howwhy.models.haptic import HapticModel
-
-        torch.set_num_threads(1)
-        haptic = HapticModel.load(weights) if name != "symbolic" else None
-        _PLANNER_CACHE[key] = make_planner(name, haptic=haptic)
+        _PLANNER_CACHE[key] = load_planner(name, weights or None)
     return _PLANNER_CACHE[key]
 
 
@@ -268,11 +60,12 @@ def run_matrix(
     max_actions: int = MAX_ACTIONS,
 ) -> dict[str, dict]:
     """Every bottle x planner x run through ``run_units(fn, {key: args})`` (ctx.units or a
-    local stand-in); run r on bottle b uses the same seed for every planner."""
+    local stand-in); run r on bottle b has the seed of stream ("bottle", b, r) of ``seed``, the
+    same for every planner."""
     arguments = {}
     for bottle in bottles:
         for r in range(runs):
-            run_seed = int(np.random.SeedSequence([seed, int(bottle), r]).generate_state(1)[0])
+            run_seed = derive_seed(seed, "bottle", bottle, r)
             for planner in planners:
                 arguments[f"b{bottle}_{planner}_r{r:02d}"] = (
                     bottle,
@@ -334,9 +127,9 @@ def success_figure(rates: dict[str, dict[str, float]], runs: int):
     import matplotlib.pyplot as plt
 
     groups = [
-        ("A: demonstration bottles", ("1", "2", "3")),
-        ("B: unseen bottles", ("4", "5")),
-        ("Fig. 2.11: modified caps", ("6", "7")),
+        ("A: demonstration bottles", DEMONSTRATION_BOTTLES),
+        ("B: unseen bottles", GENERALISATION_BOTTLES),
+        ("Fig. 2.11: modified caps", MODIFIED_CAP_BOTTLES),
     ]
     groups = [(t, [b for b in bs if any(b in r for r in rates.values())]) for t, bs in groups]
     groups = [(t, bs) for t, bs in groups if bs]
@@ -366,11 +159,12 @@ def force_traces(bottle: str = "2", sentence: Sequence[str] | None = None, seed:
     from howwhy.sims.bottle.world import BottleWorld
 
     sentence = tuple(sentence or "approach grasp push twist unpush pull".split())
-    glove, rng = demo.GloveModel(), np.random.default_rng(seed)
+    glove, rng = demo.GloveModel(), derive_rng(seed, "glove-noise")
+    world_seed = derive_seed(seed, "world")  # both embodiments face the same bottle
     traces = {}
     for who, gains in (("human", demo.HUMAN_GAINS), ("robot", None)):
         extra = {"gains": gains} if gains else {}
-        with BottleWorld(bottle, seed=seed, **extra) as world:
+        with BottleWorld(bottle, seed=world_seed, **extra) as world:
             top = world.bottle.body_height + world.bottle.cap_height
             turn0 = world.gripper_pose()[3]
             rows, segments = [], []
@@ -429,7 +223,7 @@ def trends(rates: dict[str, dict[str, float]]) -> dict[str, bool | None]:
         except TypeError:
             return None
 
-    seen = [b for b in STUDY_BOTTLES if get("gep", b) is not None]
+    seen = [b for b in BOTTLES if get("gep", b) is not None]
     return {
         "gep_best_on_every_bottle": compare(
             lambda: all(get("gep", b) >= max(get("symbolic", b), get("haptic", b)) for b in seen)
@@ -440,11 +234,12 @@ def trends(rates: dict[str, dict[str, float]]) -> dict[str, bool | None]:
         "haptic_ahead_of_symbolic_on_bottle_3": compare(
             lambda: get("haptic", "3") > get("symbolic", "3")
         ),
+        # bottles 4 and 5 against the demonstration bottles with the same locks, 1 and 2
         "unseen_symbolic_holds_haptic_drops": compare(
             lambda: (
-                np.mean([get("symbolic", b) for b in "45"])
+                np.mean([get("symbolic", b) for b in GENERALISATION_BOTTLES])
                 >= np.mean([get("symbolic", b) for b in "12"]) - 0.1
-                and np.mean([get("haptic", b) for b in "45"])
+                and np.mean([get("haptic", b) for b in GENERALISATION_BOTTLES])
                 < np.mean([get("haptic", b) for b in "12"])
             )
         ),
@@ -473,54 +268,61 @@ def headline(rates, tests) -> str:
 )
 def bottle_robot(ctx) -> dict[str, Any]:
     """Section 2.4.1 in the simulator; quick scale: 4 runs per cell and 100 training epochs."""
-    runs = QUICK_RUNS if ctx.quick else PAPER_RUNS
-    epochs = QUICK_EPOCHS if ctx.quick else PAPER_EPOCHS
-    weights = ctx.folder / "haptic_simulated.pt"
-    # The two trainings are independent units: they run side by side on the executor.
-    trained = ctx.units(
-        training_unit,
-        {
-            "haptic_real": ("real", ctx.seed_for("real-haptic") % 2**31, epochs, ""),
-            "haptic_simulated": (
-                "simulated",
-                ctx.seed_for("sim-haptic") % 2**31,
-                epochs,
-                str(weights),
-            ),
-        },
-        "haptic training",
-    )
-    real, info = trained["haptic_real"], trained["haptic_simulated"]
-    history = info.pop("history")
-    ctx.attach("weights", weights.name, "haptic model trained on SIMULATED demonstrations")
-    ctx.table(
-        "haptic_real",
-        [
-            {
-                "measure": "next-action accuracy (held-out glove windows)",
-                "model": real["next_action_accuracy"],
-                **real["baselines"],
-            },
-            {
-                "measure": "next-action accuracy (held-out Baxter run)",
-                "model": real["robot_next_action_accuracy"],
-                **real["robot_baselines"],
-            },
-        ],
-        "haptic model on the REAL OpenBottle data vs majority-class and current-action baselines",
-    )
-    ctx.table(
-        "haptic_training",
-        [{"epoch": i + 1, **losses} for i, losses in enumerate(history)],
-        "per-epoch losses (eq. 2.2, 2.3) of the haptic model on SIMULATED demonstrations",
-    )
+    options = ctx.options
+    bottles = list(options.get("bottles", BOTTLES))
+    planners = list(options.get("planners", PLANNERS))
+    runs = options.get("runs", QUICK_RUNS if ctx.quick else PAPER_RUNS)
+    epochs = options.get("epochs", QUICK_EPOCHS if ctx.quick else PAPER_EPOCHS)
+    max_actions = options.get("max_actions", MAX_ACTIONS)
+    weights = options.get("weights")
+    needs_haptic = bool(set(planners) - {"symbolic"})
+    # The trainings are independent units: they run side by side on the executor.
+    trainings = {}
+    if options.get("real_haptic", True):
+        trainings["haptic_real"] = ("real", ctx.seed_for("real-haptic"), epochs, "")
+    if weights is None and needs_haptic:
+        weights = str(ctx.folder / "haptic_simulated.pt")
+        trainings["haptic_simulated"] = ("simulated", ctx.seed_for("sim-haptic"), epochs, weights)
+    trained = ctx.units(training_unit, trainings, "haptic training") if trainings else {}
+    real, info = trained.get("haptic_real"), trained.get("haptic_simulated")
+    if real is not None:
+        ctx.table(
+            "haptic_real",
+            [
+                {
+                    "measure": "next-action accuracy (held-out glove windows)",
+                    "model": real["next_action_accuracy"],
+                    **real["baselines"],
+                },
+                {
+                    "measure": "next-action accuracy (held-out Baxter run)",
+                    "model": real["robot_next_action_accuracy"],
+                    **real["robot_baselines"],
+                },
+            ],
+            "haptic model on the REAL OpenBottle data vs majority-class and current-action "
+            "baselines",
+        )
+    if info is not None:
+        history = info.pop("history")
+        ctx.attach(
+            "weights", "haptic_simulated.pt", "haptic model trained on SIMULATED demonstrations"
+        )
+        ctx.table(
+            "haptic_training",
+            [{"epoch": i + 1, **losses} for i, losses in enumerate(history)],
+            "per-epoch losses (eq. 2.2, 2.3) of the haptic model on SIMULATED demonstrations",
+        )
+    elif weights:
+        ctx.note(f"haptic model: the trained weights {weights}")
     episodes = run_matrix(
-        STUDY_BOTTLES,
-        PLANNERS,
+        bottles,
+        planners,
         runs,
-        ctx.seed,
-        str(weights),
+        ctx.seed_for("episodes"),
+        weights or "",
         lambda fn, args: ctx.units(fn, args, "robot episodes"),
+        max_actions,
     )
     rates = success_rates(episodes)
     tests = chi_square_tests(episodes)
@@ -552,7 +354,7 @@ def bottle_robot(ctx) -> dict[str, Any]:
     ctx.figure("success", success_figure(rates, runs), "success rates (figure 2.10 A/B, 2.11)")
     ctx.figure(
         "forces",
-        force_figure(force_traces("2", seed=ctx.seed)),
+        force_figure(force_traces("2", seed=ctx.seed_for("force-traces"))),
         "glove and robot force traces of one push-twist sentence, by action (figure 2.5)",
     )
     checks = trends(rates)
@@ -565,6 +367,6 @@ def bottle_robot(ctx) -> dict[str, Any]:
         "success": rates,
         "chi2": tests,
         "trends": checks,
-        "haptic_real": real,
-        "haptic_simulated": info,
+        **({"haptic_real": real} if real is not None else {}),
+        **({"haptic_simulated": info} if info is not None else {}),
     }

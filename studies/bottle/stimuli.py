@@ -1,8 +1,8 @@
 """Stimuli of the trust study (section 2.4.2, figure 2.12): robot videos with each group's panel.
 
-For one bottle the robot is run (seeds ``seed, seed + 1, ...``) until there is one successful
-and one failed execution for familiarisation and a second, new successful execution for the
-prediction phase. Then:
+For one bottle the robot is run (run ``k`` seeded ``derive_seed(seed, "stimulus run", bottle,
+k)``) until there is one successful and one failed execution for familiarisation and a second,
+new successful execution for the prediction phase. Then:
 
 - ``familiarisation/<group>/{success,failure}.gif``: the camera view with the group's panel on
   its right (baseline: camera only; symbolic, haptic, GEP: live panels from the planner's state
@@ -16,29 +16,28 @@ prediction phase. Then:
 - ``manifest.json``: bottle, planner, seeds, each execution's actions and outcome, every file.
 
 The panels are drawn by ``howwhy.studies.bottle.panels`` from what the planner returns per step
-(the distribution it chose from) and the sensors; no other planner internals are needed.
+(the distribution it chose from) and the sensors; no other planner internals are needed. The
+study ``explanation-panels`` makes them (`howwhy reproduce`, or `howwhy bottle stimuli` with
+its options).
 """
 
 from __future__ import annotations
 
-import csv
 import functools
-import io
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from howwhy.inference.planner_names import PLANNERS
+from howwhy.inference.planners import Chooser
 from howwhy.sims.bottle.gripper import FINGER_OPEN
 from howwhy.studies.bottle import panels as ep
-from howwhy.studies.bottle.synthetic_participants import prediction_questions
-from howwhy.studies.bottle.trust_study import COLUMNS, GROUPS
+from howwhy.studies.bottle.episodes import MAX_ACTIONS, Recorder, rollout
+from howwhy.studies.bottle.trust_responses import COLUMNS, GROUPS, prediction_questions
 from howwhy.studies.run import atomic
 from howwhy.studies.run.registry import study
-
-# A planner as the stimuli see it: (actions executed so far, the last action's 4-d robot
-# post-condition) -> (next action, or None to stop; the distribution it was chosen from).
-Chooser = Callable[[tuple[str, ...], np.ndarray], tuple[str | None, Mapping[str, float]]]
+from howwhy.studies.run.seeds import derive_seed
 
 VIDEO_FPS = 30
 TEXT_HOLD_SECONDS = 8  # how long the text group's summary stays up after the run
@@ -47,7 +46,15 @@ CAMERA_DISTANCE = 0.27  # m from the bottle: closer than the world's default, th
 
 
 class StimulusError(RuntimeError):
-    """Stimuli could not be made (no success or no failure within the tries, bad option)."""
+    """Stimuli could not be made (no success or no failure within the tries, a bad parameter).
+
+    ``parameter`` names the argument at fault (``bottle``, ``planner``, ``max_tries``), so that
+    a caller can point at its own spelling of it (the CLI's flag).
+    """
+
+    def __init__(self, message: str, parameter: str | None = None):
+        super().__init__(message)
+        self.parameter = parameter
 
 
 @dataclass
@@ -81,39 +88,66 @@ class Execution:
         }
 
 
+class FrameRecorder(Recorder):
+    """Keeps the camera view and the gripper's sensors every ``every`` physics frames."""
+
+    def __init__(self, every: int, camera_size: tuple[int, int]):
+        self.every, self.camera_size = every, camera_size
+        self.frames: list[VideoFrame] = []
+        self.boundaries: list[int] = []
+
+    def _camera(self, world) -> np.ndarray:
+        width, height = self.camera_size
+        return world.camera_image(width, height, distance=CAMERA_DISTANCE)
+
+    def start(self, world) -> None:
+        opening, *_ = world.rest_condition()
+        self.frames.append(VideoFrame(self._camera(world), np.zeros(3), float(opening), -1))
+
+    def frame(self, world, frame, step: int, index: int) -> None:
+        if index % self.every == self.every - 1:
+            camera = self._camera(world)
+            self.frames.append(VideoFrame(camera, frame.force.copy(), frame.opening, step))
+
+    def action_done(self, world, step: int) -> None:
+        self.boundaries.append(len(self.frames))
+
+
 def record_execution(
     bottle: str,
     seed: int,
     choose: Chooser,
     every: int = 8,
-    max_actions: int = 20,
+    max_actions: int = MAX_ACTIONS,
     camera_size: tuple[int, int] = (400, 300),
 ) -> Execution:
-    """Run the robot on ``bottle`` with ``choose`` picking each action; keep every N-th frame."""
-    from howwhy.sims.bottle.world import BottleWorld
+    """Run the robot on ``bottle`` (``episodes.rollout``, the world seeded ``seed``) with
+    ``choose`` picking each action; keep every ``every``-th frame."""
+    recorder = FrameRecorder(every, camera_size)
+    run = rollout(bottle, choose, seed, max_actions, recorder=recorder)
+    return Execution(
+        run.bottle,
+        run.lock,
+        run.seed,
+        run.actions,
+        run.distributions,
+        recorder.frames,
+        recorder.boundaries,
+        run.success,
+    )
 
-    width, height = camera_size
-    with BottleWorld(bottle, seed=seed) as world:
-        run = Execution(str(bottle), world.bottle.lock, seed)
-        opening, *_ = world.rest_condition()
-        camera = world.camera_image(width, height, distance=CAMERA_DISTANCE)
-        run.frames.append(VideoFrame(camera, np.zeros(3), float(opening), -1))
-        condition = world.rest_condition()
-        while len(run.actions) < max_actions and not world.success:
-            action, distribution = choose(tuple(run.actions), condition)
-            if action is None:
-                break
-            run.actions.append(action)
-            run.distributions.append({a: float(p) for a, p in distribution.items()})
-            for index, frame in enumerate(world.frames(action)):
-                if index % every == every - 1:
-                    camera = world.camera_image(width, height, distance=CAMERA_DISTANCE)
-                    step = len(run.actions) - 1
-                    run.frames.append(VideoFrame(camera, frame.force.copy(), frame.opening, step))
-            run.boundaries.append(len(run.frames))
-            condition = world.history[-1].post_condition
-        run.success = bool(world.success)
-    return run
+
+def load_haptic(planner: str):
+    """The trained haptic model the ``planner`` option needs: None for ``symbolic``, and for
+    ``auto`` when none was trained (then ``auto`` films the symbolic planner)."""
+    from howwhy.studies.bottle.haptic_training import default_haptic_weights, load_haptic_model
+
+    if planner == "symbolic" or (planner == "auto" and not default_haptic_weights().exists()):
+        return None
+    try:
+        return load_haptic_model()
+    except FileNotFoundError as error:
+        raise StimulusError(f"planner {planner!r}: {error}", "planner") from None
 
 
 def demonstration_max_force(seed: int = 0, counts: Mapping[str, int] | None = None) -> float:
@@ -129,16 +163,14 @@ def demonstration_max_force(seed: int = 0, counts: Mapping[str, int] | None = No
 
     plan = assign_sentences(load_sentences(), dict(counts) if counts else None)
     largest = 0.0
-    run = 0
     for bottle, sentences in plan.items():
-        for sentence in sentences:
-            with BottleWorld(bottle, seed=seed + run) as world:
+        for index, sentence in enumerate(sentences):
+            with BottleWorld(bottle, seed=derive_seed(seed, "replay", bottle, index)) as world:
                 for action in sentence:
                     for frame in world.frames(action):
                         largest = max(largest, float(np.linalg.norm(frame.force)))
                     if world.success:
                         break
-            run += 1
     if largest <= 0:
         raise StimulusError("the demonstration replays recorded no force")
     return largest
@@ -256,7 +288,7 @@ def write_video(
         for index, (frame, duration) in enumerate(zip(frames, durations, strict=True)):
             _write_png(path / f"frame_{index:04d}.png", frame)
             rows.append({"frame": f"frame_{index:04d}.png", "milliseconds": duration})
-        atomic.write_text(path / "durations.csv", _csv(rows, ["frame", "milliseconds"]))
+        atomic.write_csv(path / "durations.csv", rows, ["frame", "milliseconds"])
         return path
     if video_format != "gif":
         raise ValueError(f"video format {video_format!r} is not gif or frames")
@@ -278,41 +310,46 @@ def write_video(
 # --- the whole set ----------------------------------------------------------------------------
 
 
-def scripted_chooser(actions: Sequence[str]) -> Chooser:
-    """A planner stand-in that replays ``actions`` with one-hot distributions (for tests)."""
-    actions = tuple(actions)
-
-    def choose(executed: tuple[str, ...], condition: np.ndarray):
-        if len(executed) >= len(actions):
-            return None, {}
-        return actions[len(executed)], {actions[len(executed)]: 1.0}
-
-    return choose
+STIMULUS_PLANNERS = ("auto", *PLANNERS)
 
 
-PLANNERS = ("auto", "symbolic", "haptic", "gep")
-
-
-def candidate_planners(name: str) -> list[str]:
-    """The planners to try in order: ``auto`` is GEP when a trained haptic model is on disk
-    (`howwhy bottle train`), then the symbolic planner, which needs only the shipped grammar."""
-    if name not in PLANNERS:
-        raise StimulusError(f"--planner {name!r} is not one of {', '.join(PLANNERS)}")
-    if name != "auto":
-        return [name]
-    from howwhy.inference.planners import default_haptic_weights
-
-    return ["gep", "symbolic"] if default_haptic_weights().exists() else ["symbolic"]
-
-
-def planner_chooser(name: str, bottle: str, seed: int) -> Chooser:
-    """One of chapter 2's planners (``howwhy.inference.planners``) as a seeded ``Chooser``."""
-    from howwhy.inference import planners
+def check_parameters(bottle: str, planner: str) -> None:
+    """StimulusError (naming the parameter) for an unknown bottle or planner."""
+    from howwhy.sims.bottle.bottles import get_bottle
 
     try:
-        return planners.stimulus_chooser(name, bottle, seed)
-    except FileNotFoundError as error:
-        raise StimulusError(f"--planner {name}: {error}") from None
+        get_bottle(bottle)
+    except KeyError as error:
+        raise StimulusError(error.args[0], "bottle") from None
+    if planner not in STIMULUS_PLANNERS:
+        raise StimulusError(
+            f"planner {planner!r} is not one of {', '.join(STIMULUS_PLANNERS)}", "planner"
+        )
+
+
+def candidate_planners(name: str, haptic_available: bool) -> list[str]:
+    """The planners to try in order: ``auto`` is GEP when a trained haptic model is available
+    (`howwhy bottle train`), then the symbolic planner, which needs only the grammar."""
+    check_parameters("1", name)
+    if name != "auto":
+        return [name]
+    return ["gep", "symbolic"] if haptic_available else ["symbolic"]
+
+
+def planner_choosers(name: str, grammar, haptic=None) -> Callable[[int], Chooser]:
+    """One of chapter 2's planners (``howwhy.inference.planners``): run seed -> ``Chooser``.
+
+    The planner is built once from ``grammar`` and ``haptic`` (a trained ``HapticModel``, needed
+    by the haptic and GEP planners); each run resets it and seeds its own generator.
+    """
+    from howwhy.inference.planners import as_chooser, make_planner
+
+    if name != "symbolic" and haptic is None:
+        raise StimulusError(
+            f"planner {name!r} needs a trained haptic model (`howwhy bottle train`)", "planner"
+        )
+    planner = make_planner(name, grammar, haptic)
+    return functools.partial(as_chooser, planner)
 
 
 def find_executions(
@@ -324,12 +361,16 @@ def find_executions(
     camera_size: tuple[int, int] = (400, 300),
     progress: Callable[[], None] = lambda: None,
 ) -> dict[str, Execution]:
-    """Run seeds ``seed, seed + 1, ...`` until one failure and two successes are recorded."""
+    """Robot runs ``k = 0, 1, ...`` until one failure and two successes are recorded.
+
+    Run ``k``'s world is seeded ``derive_seed(seed, "stimulus run", bottle, k)`` and its chooser
+    (``new_chooser``) that seed's "planner" stream, as in ``episodes.run_episode``.
+    """
     found: dict[str, Execution] = {}
-    for run_seed in range(seed, seed + max_tries):
-        run = record_execution(
-            bottle, run_seed, new_chooser(run_seed), every, camera_size=camera_size
-        )
+    for k in range(max_tries):
+        run_seed = derive_seed(seed, "stimulus run", bottle, k)
+        choose = new_chooser(derive_seed(run_seed, "planner"))
+        run = record_execution(bottle, run_seed, choose, every, camera_size=camera_size)
         progress()
         if run.success:
             slot = "success" if "success" not in found else "prediction"
@@ -342,7 +383,8 @@ def find_executions(
     outcomes = {"success": "success", "failure": "failure", "prediction": "second success"}
     raise StimulusError(
         f"bottle {bottle}: no {' and no '.join(outcomes[m] for m in missing)} in {max_tries} robot "
-        f"runs (seeds {seed}-{seed + max_tries - 1}); raise --max-tries or pick another bottle"
+        f"runs (seed {seed}); raise max_tries or pick another bottle",
+        "max_tries",
     )
 
 
@@ -352,6 +394,8 @@ def find_planned_executions(
     planner: str,
     max_tries: int,
     every: int,
+    grammar,
+    haptic=None,
     progress: Callable[[], None] = lambda: None,
 ) -> tuple[str, dict[str, Execution], list[str]]:
     """``find_executions`` with a named planner, or under ``auto`` with the first candidate
@@ -361,13 +405,12 @@ def find_planned_executions(
     argmax, so its runs differ only by the physics' noise). Returns the planner used, the
     executions and one line per candidate that fell short.
     """
-    candidates = candidate_planners(planner)
+    candidates = candidate_planners(planner, haptic is not None)
     shortfalls = []
     for position, name in enumerate(candidates):
         last = position == len(candidates) - 1
         tries = max_tries if last else max(2, max_tries // 4)
-        planner_chooser(name, bottle, seed)  # fail on a missing model before any robot runs
-        new_chooser = functools.partial(planner_chooser, name, bottle)
+        new_chooser = planner_choosers(name, grammar, haptic)
         try:
             return (
                 name,
@@ -376,9 +419,16 @@ def find_planned_executions(
             )
         except StimulusError as error:
             if last:
-                raise StimulusError(f"{name} planner: {error}") from None
+                raise StimulusError(f"{name} planner: {error}", error.parameter) from None
             shortfalls.append(f"{name} planner: {error}")
     raise AssertionError("unreachable: the last candidate returns or raises")
+
+
+def frames_per_second(every: int) -> int:
+    """The video rate when one frame is kept per ``every`` physics frames."""
+    from howwhy.sims.bottle.world import TIME_STEP
+
+    return max(1, round(1 / (TIME_STEP * every)))
 
 
 def step_images(run: Execution, renderer: PanelRenderer) -> list[tuple[str, np.ndarray]]:
@@ -406,14 +456,6 @@ def step_sheet(images: Sequence[tuple[str, np.ndarray]], title: str, columns: in
     fig.suptitle(title, fontsize=10, color="firebrick")
     fig.tight_layout(rect=(0, 0, 1, 0.97))
     return fig
-
-
-def _csv(rows: list[dict], fieldnames: Sequence[str]) -> str:
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=list(fieldnames), lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    return buffer.getvalue()
 
 
 def write_stimuli(
@@ -451,8 +493,8 @@ def write_stimuli(
                 "correct_action": answer,
             }
         )
-    atomic.write_text(out / "prediction" / "questions.csv", _csv(questions, list(questions[0])))
-    atomic.write_text(out / "responses_template.csv", _csv([], COLUMNS))
+    atomic.write_csv(out / "prediction" / "questions.csv", questions)
+    atomic.write_csv(out / "responses_template.csv", [], COLUMNS)
     steps = step_images(found["success"], renderers["success"])
     for name, image in steps:
         _write_png(out / "explanation_steps" / f"{name}.png", image)
@@ -475,39 +517,6 @@ def write_stimuli(
     return manifest
 
 
-def make_stimuli(
-    bottle: str = "2",
-    out: Path = Path("stimuli"),
-    seed: int = 0,
-    planner: str = "gep",
-    video_format: str = "gif",
-    every: int = 8,
-    max_tries: int = 40,
-    max_force: float | None = None,
-    new_chooser: Callable[[int], Chooser] | None = None,
-) -> dict:
-    """`howwhy bottle stimuli`: find the executions and write the stimuli (module docstring)."""
-    from howwhy.sims.bottle.bottles import get_bottle
-
-    try:
-        get_bottle(bottle)
-    except KeyError as error:
-        raise StimulusError(f"--bottle: {error.args[0]}") from None
-    if new_chooser is None:
-        planner, found, shortfalls = find_planned_executions(
-            bottle, seed, planner, max_tries, every
-        )
-    else:
-        found, shortfalls = find_executions(bottle, seed, new_chooser, max_tries, every), []
-    style = PanelStyle(max_force if max_force is not None else demonstration_max_force(seed))
-    from howwhy.sims.bottle.world import TIME_STEP
-
-    fps = max(1, round(1 / (TIME_STEP * every)))
-    manifest = write_stimuli(found, Path(out), style, video_format, fps, planner, shortfalls)
-    manifest["manifest"] = str(Path(out) / "manifest.json")
-    return manifest
-
-
 # --- the report's step-by-step explanation ------------------------------------------------------
 
 
@@ -518,20 +527,45 @@ def make_stimuli(
     synthetic=True,
 )
 def explanation_panels_study(ctx):
-    bottle = "2"
-    tries = 40
-    first_seed = ctx.seed_for("runs") % 1_000_000
+    """Options (``ctx.options``, from `howwhy bottle stimuli`; defaults under `howwhy
+    reproduce`): ``bottle`` ("2"), ``planner`` ("symbolic": it needs only the shipped grammar,
+    where "auto" would depend on whether this machine holds a trained haptic model), ``format``
+    ("gif" or "frames"), ``every`` (8 physics frames per video frame), ``max_tries`` (40) and
+    ``max_force`` (default: the demonstrations' largest force, replaying 5 sentences per
+    bottle at quick scale and all of them at paper scale). The stimuli go to ``stimuli/``."""
+    from howwhy.models.grammar import load_bottle_grammar
+
+    options = ctx.options
+    bottle = str(options.get("bottle", "2"))
+    planner = options.get("planner", "symbolic")
+    every = options.get("every", 8)
+    tries = options.get("max_tries", 40)
+    check_parameters(bottle, planner)
+    haptic = load_haptic(planner)
     with ctx.bar(tries, f"robot runs on bottle {bottle}") as advance:
-        # The symbolic planner needs only the shipped grammar: "auto" would depend on whether
-        # this machine happens to hold a trained haptic model, and the run would not reproduce.
         planner, found, shortfalls = find_planned_executions(
-            bottle, first_seed, "symbolic", tries, every=8, progress=advance
+            bottle,
+            ctx.seed_for("runs"),
+            planner,
+            tries,
+            every,
+            load_bottle_grammar(),
+            haptic,
+            progress=advance,
         )
-    # Quick scale replays 5 demonstrations per bottle for the force scale, paper scale all 64.
-    counts = {"1": 5, "2": 5, "3": 5} if ctx.quick else None
-    style = PanelStyle(demonstration_max_force(first_seed, counts))
+    max_force = options.get("max_force")
+    if max_force is None:
+        counts = {"1": 5, "2": 5, "3": 5} if ctx.quick else None
+        max_force = demonstration_max_force(ctx.seed_for("replays"), counts)
+    style = PanelStyle(max_force)
     manifest = write_stimuli(
-        found, ctx.folder / "stimuli", style, "gif", planner=planner, shortfalls=shortfalls
+        found,
+        ctx.folder / "stimuli",
+        style,
+        options.get("format", "gif"),
+        frames_per_second(every),
+        planner=planner,
+        shortfalls=shortfalls,
     )
     for line in shortfalls:
         ctx.note(f"not filmed: {line}")
@@ -597,4 +631,7 @@ def explanation_panels_study(ctx):
         "prediction_actions": found["prediction"].actions,
         "max_force": style.max_force,
         "stimulus_files": len(manifest["files"]),
+        "run_seeds": {slot: found[slot].seed for slot in found},
+        "planners_that_fell_short": shortfalls,
+        "stimuli_manifest": "stimuli/manifest.json",
     }

@@ -20,34 +20,19 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from howwhy.studies.bottle.trust_study import (
+from howwhy.studies.bottle.trust_responses import (
     CHOICES,
     GROUPS,
-    Responses,
-    parse_responses,
+    prediction_questions,
     responses_csv,
 )
+from scipy import stats
 
 # The corpus' most frequent demonstration (29 of the 65 OpenBottle sentences), a push-twist
 # opening: the default execution whose prediction clips the synthetic participants answer.
 DEFAULT_EXECUTION = (
     "approach grasp push twist unpush ungrasp move grasp push twist unpush pull".split()
 )
-
-# Robot action -> the answer of figure 2.14 that names it. unpush / unpinch (releasing the cap)
-# have no answer among the 8, so no question is asked at the boundary before them.
-CHOICE_OF_ACTION = {
-    "approach": "move",
-    "move": "move",
-    "grasp": "grasp",
-    "ungrasp": "ungrasp",
-    "push": "push",
-    "pinch": "pinch",
-    "twist": "twist",
-    "pull": "pull",
-    "unpush": None,
-    "unpinch": None,
-}
 
 
 @dataclass(frozen=True)
@@ -80,25 +65,6 @@ DEFAULT_GROUP_MODELS = {
     "gep": GroupModel(trust_mean=68, trust_sd=20, insight=0.57),
     "text": GroupModel(trust_mean=56, trust_sd=20, insight=0.49),
 }
-
-
-def prediction_questions(actions: Sequence[str]) -> list[tuple[int, str]]:
-    """``(question, correct_action)`` for the clips of one execution (section 2.4.2.1).
-
-    Clip ``i`` (1-based) shows the execution up to the end of its ``i``-th action and asks what
-    comes next: the next action's answer, or ``nothing`` after the last action. Boundaries
-    followed by an action without an answer (``CHOICE_OF_ACTION``) are skipped.
-    """
-    unknown = [(i, a) for i, a in enumerate(actions) if a not in CHOICE_OF_ACTION]
-    if unknown:
-        index, action = unknown[0]
-        raise ValueError(f"action {index} {action!r} is not a bottle action")
-    questions = []
-    for boundary in range(1, len(actions) + 1):
-        answer = CHOICE_OF_ACTION[actions[boundary]] if boundary < len(actions) else "nothing"
-        if answer is not None:
-            questions.append((boundary, answer))
-    return questions
 
 
 def _answer_indices(questions: Sequence[tuple[int, str]]) -> np.ndarray:
@@ -169,13 +135,6 @@ def synthetic_csv(
     return responses_csv(rows, synthetic=True)
 
 
-def synthetic_responses(seed: int, participants_per_group: int = 30, **kwargs) -> Responses:
-    """``synthetic_csv`` read back through the same validator a lab's file goes through."""
-    return parse_responses(
-        synthetic_csv(seed, participants_per_group, **kwargs), "synthetic participants"
-    )
-
-
 def power(
     rng: np.random.Generator,
     questions: Sequence[tuple[int, str]],
@@ -189,8 +148,6 @@ def power(
     Simulates ``replications`` whole studies at once and reports, per measure, the fraction
     whose one-way ANOVA has p < alpha, and the fraction whose GEP-vs-baseline t-test does.
     """
-    from scipy import stats
-
     correct = _answer_indices(questions)
     groups = [g for g in GROUPS if g in models]
     trust, accuracy = [], []

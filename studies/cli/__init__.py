@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -54,12 +55,17 @@ def add_run_options(parser, default_scale: str | None = "quick") -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
-def run_options(args, study_options: dict[str, Any] | None = None, prefix: str = ""):
+def run_options(
+    args,
+    study_options: dict[str, Any] | Callable[[str], dict[str, Any]] | None = None,
+    prefix: str = "",
+):
     """``RunOptions`` from the shared run options of ``add_run_options``.
 
     With ``--resume DIR`` the run's selection and options come from DIR/config.json; an option
     given on the command line that contradicts them is refused. ``study_options`` keys are the
-    subcommand's option destinations (``args.<key>``) so that they can be checked so.
+    subcommand's option destinations (``args.<key>``) so that they can be checked so; it may be
+    a function of the scale when its defaults depend on it.
     """
     from howwhy.studies.run.folder import RunError, RunOptions, read_config
 
@@ -70,12 +76,7 @@ def run_options(args, study_options: dict[str, Any] | None = None, prefix: str =
     if args.seed < 0:
         raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")
     folder = args.resume or args.out or Path("runs") / time.strftime(f"{prefix}%Y%m%d-%H%M%S")
-    chosen = {
-        "scale": args.scale or "quick",
-        "seed": args.seed,
-        "only": getattr(args, "only_names", None),
-        "study_options": json.loads(json.dumps(study_options or {})),
-    }
+    stored = None
     if args.resume:
         try:
             config = read_config(folder)
@@ -83,7 +84,24 @@ def run_options(args, study_options: dict[str, Any] | None = None, prefix: str =
             raise UsageError(str(error)) from None
         if config is None:
             raise UsageError(f"--resume {folder}: no config.json there, so nothing to resume")
-        chosen = _resumed(chosen, config["options"], getattr(args, "explicit", set()), folder)
+        stored = config["options"]
+    scale = args.scale or (stored or {}).get("scale") or "quick"
+    if callable(study_options):
+        study_options = study_options(scale)
+    chosen = {
+        "scale": scale,
+        "seed": args.seed,
+        "only": getattr(args, "only_names", None),
+        "study_options": json.loads(json.dumps(study_options or {})),
+    }
+    if stored is not None:
+        # main() records which options were given; without that record, every option counts
+        explicit = getattr(args, "explicit", None)
+        if explicit is None:
+            explicit = {"scale", "seed", "only", *chosen["study_options"]} - {
+                key for key in ("scale", "only") if getattr(args, key, None) is None
+            }
+        chosen = _resumed(chosen, stored, explicit, folder)
     return RunOptions(
         out=folder,
         executor=args.executor,

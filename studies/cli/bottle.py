@@ -16,12 +16,15 @@ DESCRIPTION = HELP + "\n\nEach subcommand has its own --help."
 
 
 def configure_stimuli(parser):
+    from howwhy.inference.planner_names import PLANNERS
+    from howwhy.studies.cli import add_run_options
+
+    # paper scale: the force scale comes from all 64 demonstration replays (quick: 15)
+    add_run_options(parser, default_scale="paper")
     parser.add_argument("--bottle", default="2", help="bottle to film (1-7; default 2)")
-    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder to write")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the robot runs (default 0)")
     parser.add_argument(
         "--planner",
-        choices=("auto", "symbolic", "haptic", "gep"),
+        choices=("auto", *PLANNERS),
         default="auto",
         help="planner whose executions are filmed; auto (default): gep when a trained haptic "
         "model exists (`howwhy bottle train`), else symbolic",
@@ -51,12 +54,22 @@ def configure_stimuli(parser):
         type=float,
         metavar="NEWTONS",
         help="force shown pure red on the palm (default: the largest force magnitude while the "
-        "robot replays the 64 demonstration sentences in the simulator)",
+        "robot replays the 64 demonstration sentences in the simulator; 15 at --scale quick)",
     )
 
 
+def _flagged(error) -> str:
+    """A library error that names its parameter (``error.parameter``), as the CLI flag."""
+    parameter = getattr(error, "parameter", None)
+    return f"--{parameter.replace('_', '-')}: {error}" if parameter else str(error)
+
+
 def run_stimuli(args) -> int:
+    """The study ``explanation-panels`` with these options; the stimuli land in
+    RUN/explanation-panels/stimuli/ (RUN = --out)."""
     from howwhy.studies.bottle import stimuli
+    from howwhy.studies.cli import run_options, run_study_command
+    from howwhy.studies.run.registry import all_studies
 
     if args.every < 1:
         raise UsageError(f"--every must be at least 1, got {args.every}")
@@ -64,26 +77,29 @@ def run_stimuli(args) -> int:
         raise UsageError(f"--max-tries must be at least 2, got {args.max_tries}")
     if args.max_force is not None and not args.max_force > 0:
         raise UsageError(f"--max-force must be positive, got {args.max_force}")
+    study_options = {
+        "bottle": args.bottle,
+        "planner": args.planner,
+        "format": args.format,
+        "every": args.every,
+        "max_tries": args.max_tries,
+        "max_force": args.max_force,
+    }
+    study = all_studies()["explanation-panels"]
     try:
-        written = stimuli.make_stimuli(
-            bottle=args.bottle,
-            out=args.out,
-            seed=args.seed,
-            planner=args.planner,
-            video_format=args.format,
-            every=args.every,
-            max_tries=args.max_tries,
-            max_force=args.max_force,
-        )
+        stimuli.check_parameters(args.bottle, args.planner)
+        options = run_options(args, study_options, prefix="stimuli-")
+        results = run_study_command(options, [study], quiet=args.quiet)[study.name]
     except stimuli.StimulusError as error:
-        raise UsageError(str(error)) from None
-    runs = written["executions"]
-    for line in written["planners_that_fell_short"]:
+        raise UsageError(_flagged(error)) from None
+    folder = options.out / study.name / "stimuli"
+    seeds = results["run_seeds"]
+    for line in results["planners_that_fell_short"]:
         print(f"not filmed: {line}")
     print(
-        f"stimuli for bottle {args.bottle} ({written['planner']} planner; runs: success seed "
-        f"{runs['success']['seed']}, failure seed {runs['failure']['seed']}, prediction seed "
-        f"{runs['prediction']['seed']}) in {args.out}; files listed in {written['manifest']}"
+        f"stimuli for bottle {results['bottle']} ({results['planner']} planner; runs: success "
+        f"seed {seeds['success']}, failure seed {seeds['failure']}, prediction seed "
+        f"{seeds['prediction']}) in {folder}; files listed in {folder / 'manifest.json'}"
     )
     return 0
 
@@ -92,22 +108,27 @@ def run_stimuli(args) -> int:
 
 
 def configure_analyze(parser):
+    from howwhy.studies.cli import add_run_options
+
+    add_run_options(parser)
+    for action in parser._actions:  # without --out (or --resume) nothing is written
+        if action.dest == "out":
+            action.help = "run folder to write the tables and figure 2.15 into (default: none)"
     parser.add_argument(
         "responses",
         nargs="?",
         type=Path,
         help="participant-response CSV"
-        " (format: README, or `pydoc howwhy.studies.bottle.trust_study`)",
+        " (format: README, or `pydoc howwhy.studies.bottle.trust_responses`)",
     )
-    parser.add_argument("--out", type=Path, metavar="DIR", help="write tables and figure 2.15 here")
     parser.add_argument("--json", action="store_true", help="print the analysis as JSON")
     parser.add_argument(
         "--synthetic",
         type=int,
         metavar="N",
-        help="instead of a CSV, analyse N synthetic participants per group (labelled synthetic)",
+        help="instead of a CSV, analyse N synthetic participants per group (labelled synthetic;"
+        " drawn from --seed)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of --synthetic (default 0)")
     parser.add_argument(
         "--questions",
         type=Path,
@@ -118,46 +139,48 @@ def configure_analyze(parser):
 
 
 def run_analyze(args) -> int:
-    from howwhy.studies.bottle import trust_study
+    """With --out (or --resume): the study ``trust-analysis`` (a CSV) or
+    ``trust-study-synthetic`` (--synthetic N), files in RUN/<study>/; without: print only."""
+    from howwhy.studies.bottle import trust_responses, trust_study
+    from howwhy.studies.bottle.trust_analysis import analyze, headline
+    from howwhy.studies.cli import run_options, run_study_command
+    from howwhy.studies.run.registry import all_studies
 
     if (args.responses is None) == (args.synthetic is None):
         raise UsageError("give a responses CSV or --synthetic N (one of them)")
-    if args.synthetic is not None:
-        from howwhy.studies.bottle import synthetic_participants
-
-        if args.synthetic < 2:
-            raise UsageError(f"--synthetic needs at least 2 per group, got {args.synthetic}")
-        try:
-            answers = trust_study.load_answers(args.questions) if args.questions else None
-        except trust_study.ResponseFormatError as error:
-            raise UsageError(str(error)) from None
-        questions = sorted(answers.items()) if answers else None
-        text = synthetic_participants.synthetic_csv(args.seed, args.synthetic, questions=questions)
-        responses = trust_study.parse_responses(text, "responses_synthetic.csv", answers)
+    if args.synthetic is not None and args.synthetic < 2:
+        raise UsageError(f"--synthetic needs at least 2 per group, got {args.synthetic}")
+    try:  # check the files before any run folder is made
+        answers = trust_responses.load_answers(args.questions) if args.questions else None
+        if args.responses is not None:
+            responses = trust_responses.load_responses(args.responses, answers)
+    except trust_responses.ResponseFormatError as error:
+        raise UsageError(str(error)) from None
+    if args.out is None and args.resume is None:
+        if args.synthetic is not None:
+            seed = trust_study.participants_seed(args.seed)
+            _, responses = trust_study.synthetic_responses(seed, args.synthetic, answers)
+        analysis = analyze(responses)
     else:
-        try:
-            answers = trust_study.load_answers(args.questions) if args.questions else None
-            responses = trust_study.load_responses(args.responses, answers)
-        except trust_study.ResponseFormatError as error:
-            raise UsageError(str(error)) from None
-    try:
-        if args.out and args.synthetic is not None:
-            from howwhy.studies.run import atomic
-
-            atomic.write_text(args.out / "responses_synthetic.csv", text)
-        if args.out:
-            analysis = trust_study.write_analysis(responses, args.out)
+        if args.synthetic is not None:
+            study = all_studies()[trust_study.SYNTHETIC_STUDY]
+            study_options = {"synthetic": args.synthetic}
         else:
-            analysis = trust_study.analyze(responses)
-    except OSError as error:
-        raise UsageError(f"--out {args.out}: cannot write ({error.strerror})") from None
+            study = trust_study.TRUST_ANALYSIS
+            study_options = {"responses": str(args.responses)}
+        if args.questions:
+            study_options["questions"] = str(args.questions)
+        options = run_options(args, study_options, prefix="trust-")
+        run_study_command(options, [study], quiet=args.quiet)
+        folder = options.out / study.name
+        analysis = json.loads((folder / "analysis.json").read_text())
     if args.json:
         json.dump(analysis, sys.stdout, indent=2, allow_nan=False)
         print()
     else:
-        print(trust_study.headline(analysis))
-        if args.out:
-            print(f"tables and figure 2.15 in {args.out}")
+        print(headline(analysis))
+        if args.out or args.resume:
+            print(f"tables and figure 2.15 in {folder}")
     return 0
 
 
@@ -200,8 +223,10 @@ def configure_train(parser):
 
 
 def run_train(args) -> int:
-    from howwhy.inference.planners import default_haptic_weights
-    from howwhy.studies.bottle import robot as bottle_robot
+    """A file tool, not a study: it writes one weights file (atomically) that `bottle study`
+    and `bottle stimuli` read."""
+    from howwhy.studies.bottle import haptic_training
+    from howwhy.studies.run import atomic
 
     _positive(args.epochs, "--epochs")
     if args.glove_size <= 26:
@@ -214,19 +239,18 @@ def run_train(args) -> int:
         raise UsageError(
             f"--demonstrations {args.demonstrations!r}: give three positive counts N1,N2,N3"
         )
-    out = args.out or default_haptic_weights()
+    out = args.out or haptic_training.default_haptic_weights()
     report = {}
     if not args.skip_real:
-        report["real"] = bottle_robot.evaluate_real_haptic(seed=args.seed, epochs=args.epochs)
-    model, history, info = bottle_robot.train_simulated_haptic(
+        report["real"] = haptic_training.evaluate_real_haptic(seed=args.seed, epochs=args.epochs)
+    model, history, info = haptic_training.train_simulated_haptic(
         seed=args.seed,
         epochs=args.epochs,
         glove_size=args.glove_size,
         counts=dict(zip("123", counts, strict=True)),
     )
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        model.save(out)
+        atomic.write_atomically(out, model.save)
     except OSError as error:
         raise UsageError(f"--out {out}: cannot write ({error.strerror})") from None
     report["simulated"] = {**info, "weights": str(out)}
@@ -269,7 +293,7 @@ def _check_robot_weights(weights: Path) -> None:
     """The robot's planners need a model over the world's 10 actions (not the 13 glove labels
     of a real-data model)."""
     from howwhy.models.haptic import HapticModel
-    from howwhy.sims.bottle.world import ACTIONS
+    from howwhy.sims.bottle.names import ACTIONS
 
     try:
         names = HapticModel.load(weights).config.action_names
@@ -283,16 +307,23 @@ def _check_robot_weights(weights: Path) -> None:
 
 
 def configure_study(parser):
+    from howwhy.inference.planner_names import PLANNERS
+    from howwhy.sims.bottle.names import BOTTLES
+    from howwhy.studies.cli import add_run_options
+
     parser.add_argument(
         "--runs", type=int, default=31, help="runs per bottle and planner (default 31)"
     )
     parser.add_argument(
-        "--bottles", default="1,2,3,4,5", help="comma-separated bottles 1-7 (default 1,2,3,4,5)"
+        "--bottles",
+        default="1,2,3,4,5",
+        help=f"comma-separated bottles {BOTTLES[0]}-{BOTTLES[-1]} (default 1,2,3,4,5)",
     )
     parser.add_argument(
-        "--planners", default="symbolic,haptic,gep", help="comma-separated planners (default all)"
+        "--planners",
+        default=",".join(PLANNERS),
+        help=f"comma-separated planners ({', '.join(PLANNERS)}; default all)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     parser.add_argument(
         "--weights",
         type=Path,
@@ -305,63 +336,57 @@ def configure_study(parser):
     parser.add_argument(
         "--max-actions", type=int, default=20, metavar="N", help="action limit per run (20)"
     )
-    parser.add_argument(
-        "--workers", type=int, default=None, help="worker processes (default: one per core)"
-    )
-    parser.add_argument(
-        "--out", type=Path, metavar="DIR", help="write every run (actions, forces, outcome) here"
-    )
     parser.add_argument("--json", action="store_true", help="print success rates and chi2 as JSON")
+    # --out is the run folder: every run (actions, forces, outcome) lands in its units/
+    add_run_options(parser)
 
 
 def run_study(args) -> int:
-    from howwhy.inference.planners import PLANNER_NAMES, default_haptic_weights
-    from howwhy.sims.bottle.bottles import BOTTLES
-    from howwhy.studies.bottle import robot as bottle_robot
+    """The registered study "bottle-robot" with this command's bottles, planners and runs."""
+    from howwhy.inference.planner_names import PLANNERS
+    from howwhy.sims.bottle.names import BOTTLES
+    from howwhy.studies.bottle import haptic_training
+    from howwhy.studies.cli import run_options, run_study_command
     from howwhy.studies.run import atomic
-    from howwhy.studies.run.executor import LocalExecutor
+    from howwhy.studies.run.registry import all_studies
 
     _positive(args.runs, "--runs")
     _positive(args.max_actions, "--max-actions")
-    bottles = _names(args.bottles, tuple(BOTTLES), "--bottles")
-    planners = _names(args.planners, PLANNER_NAMES, "--planners")
-    weights = args.weights or default_haptic_weights()
+    _positive(args.epochs, "--epochs")
+    bottles = _names(args.bottles, BOTTLES, "--bottles")
+    planners = _names(args.planners, PLANNERS, "--planners")
+    weights = args.weights or haptic_training.default_haptic_weights()
     if args.weights and not weights.exists():
         raise UsageError(f"--weights {weights}: no such file")
-    if not weights.exists() and set(planners) - {"symbolic"}:
-        print(f"training the haptic model ({args.epochs} epochs) into {weights}", file=sys.stderr)
-        model, _, _ = bottle_robot.train_simulated_haptic(seed=args.seed, epochs=args.epochs)
-        weights.parent.mkdir(parents=True, exist_ok=True)
-        model.save(weights)
-    if set(planners) - {"symbolic"}:
+    study_options = {
+        "bottles": bottles,
+        "planners": planners,
+        "runs": args.runs,
+        "epochs": args.epochs,
+        "max_actions": args.max_actions,
+        "real_haptic": False,
+    }
+    needs_haptic = bool(set(planners) - {"symbolic"})
+    train_into = None
+    if needs_haptic and weights.exists():
         _check_robot_weights(weights)
-    try:
-        executor = LocalExecutor(args.workers)
-    except ValueError as error:
-        raise UsageError(str(error)) from None
-
-    def run_units(fn, arguments):
-        keys = list(arguments)
-        results = {}
-        for index, result in executor.run(fn, (arguments[k] for k in keys)):
-            results[keys[index]] = result
-            if args.out:
-                atomic.write_json(args.out / "runs" / f"{keys[index]}.json", result)
-        return {k: results[k] for k in keys}
-
-    try:
-        episodes = bottle_robot.run_matrix(
-            bottles, planners, args.runs, args.seed, str(weights), run_units, args.max_actions
-        )
-    except ValueError as error:
-        raise UsageError(f"--weights {weights}: {error}") from None
-    finally:
-        executor.close()
-    rates = bottle_robot.success_rates(episodes)
-    tests = bottle_robot.chi_square_tests(episodes, [b for b in bottles if b in "12345"])
+        study_options["weights"] = str(weights.resolve())
+    elif needs_haptic:
+        train_into = weights
+        print(f"training the haptic model ({args.epochs} epochs) into {weights}", file=sys.stderr)
+    options = run_options(args, study_options=study_options, prefix="bottle-robot-")
+    study = all_studies()["bottle-robot"]
+    run_study_command(options, [study], quiet=args.quiet)
+    folder = Path(options.out) / study.name
+    if train_into is not None:
+        trained = (folder / "haptic_simulated.pt").read_bytes()
+        try:
+            atomic.write_atomically(train_into, lambda tmp: tmp.write_bytes(trained))
+        except OSError as error:
+            raise UsageError(f"--weights {train_into}: cannot write ({error.strerror})") from None
+    results = json.loads((folder / "results.json").read_text())
+    rates, tests = results["success"], results["chi2"]
     payload = {"data": "simulated", "runs": args.runs, "success": rates, "chi2": tests}
-    if args.out:
-        atomic.write_json(args.out / "summary.json", payload)
     if args.json:
         json.dump(payload, sys.stdout, indent=2, allow_nan=False)
         print()

@@ -98,7 +98,7 @@ def read_probability_csv(path: Path) -> tuple[list[str], list[list[float]]]:
 
 def _parse(args) -> int:
     from howwhy.inference.gep import GeneralizedEarleyParser, ProbabilityMatrixError
-    from howwhy.studies.cli.grammar import load_grammar
+    from howwhy.studies.cli.grammar import load_grammar, save_figure
 
     if args.max_prefixes < 1:
         raise UsageError(f"--max-prefixes must be at least 1, got {args.max_prefixes}")
@@ -123,7 +123,7 @@ def _parse(args) -> int:
             file=sys.stderr,
         )
     if args.tree_png:
-        result.prefix_tree().render_png(args.tree_png, highlight=result.best)
+        save_figure(result.prefix_tree().figure(highlight=result.best), args.tree_png)
     if args.json:
         print(json.dumps(result.to_json()))
         return 0

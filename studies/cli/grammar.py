@@ -86,12 +86,13 @@ def load_grammar(path: Path | None):
         raise UsageError(f"--grammar: {error}") from None
 
 
-def _save(fig, path: Path) -> None:
+def save_figure(fig, path: Path) -> None:
+    """Write ``fig`` as a PNG (atomically) and close it; an unwritable path is a UsageError."""
     import matplotlib.pyplot as plt
-    from howwhy.studies.run.atomic import write_atomically
+    from howwhy.studies.run.atomic import write_figure
 
     try:
-        write_atomically(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
+        write_figure(path, fig)
     except OSError as error:
         raise UsageError(f"{path}: cannot write ({error.strerror})") from None
     finally:
@@ -115,7 +116,7 @@ def _induce(args) -> int:
         write_text(args.out, result.grammar.to_string())
     if args.png:
         fig = result.grammar.figure(title=f"induced from {args.corpus.name} (alpha {args.alpha})")
-        _save(fig, args.png)
+        save_figure(fig, args.png)
     if args.json:
         payload = {
             "sentences": len(corpus),
@@ -188,7 +189,7 @@ def _render(args) -> int:
         fig = grammar.figure(title=str(args.grammar or "OpenBottle grammar"), highlight=highlight)
     except GrammarError as error:
         raise UsageError(f"--highlight: {error}") from None
-    _save(fig, args.out)
+    save_figure(fig, args.out)
     print(f"wrote {args.out}")
     return 0
 

@@ -30,7 +30,11 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The `howwhy` parser; only the subcommand named in ``argv`` (all when None) gets its
+    options, since configuring one imports its system's vocabulary (OpenLock's registers the
+    gymnasium env) and `howwhy --help` should stay fast."""
+    named = [a for a in argv if a in SUBCOMMANDS][:1] if argv is not None else list(SUBCOMMANDS)
     parser = OneLineParser(
         prog="howwhy",
         description="howwhy: causal learning and explanation"
@@ -50,7 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
             description=getattr(module, "DESCRIPTION", module.HELP),
             formatter_class=argparse.RawDescriptionHelpFormatter,
         )
-        module.configure(sub)
+        if name in named:
+            module.configure(sub)
         sub.set_defaults(run=module.run)
     return parser
 
@@ -58,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
 def explicit_options(argv: list[str]) -> set[str]:
     """The destinations of the options given on the command line (not left at their defaults):
     a resumed run takes its options from config.json, and refuses only what contradicts it."""
-    parser = build_parser()
+    parser = build_parser(argv)
     parsers = [parser]
     while parsers:
         for action in parsers.pop()._actions:
@@ -77,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     # arviz 0.23 announces its 1.0 refactor on import; the toolkit pins the 0.x API.
     warnings.filterwarnings("ignore", category=FutureWarning, module="arviz")
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser().parse_args(argv)
+    args = build_parser(argv).parse_args(argv)
     args.explicit = explicit_options(argv)
     try:
         return int(args.run(args) or 0)

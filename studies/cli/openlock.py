@@ -6,7 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from howwhy.studies.cli import UsageError
+from howwhy.studies.cli import UsageError, add_run_options, run_options, run_study_command
 
 HELP = "OpenLock (chapter 3): play a room in the terminal, or run the causal learner's study"
 DESCRIPTION = (
@@ -14,18 +14,30 @@ DESCRIPTION = (
     "\n                                                 action, every action logged (JSON Lines)"
 )
 
-
-CONDITIONS = ("CC4", "CE4", "CC3-CC4", "CC3-CE4", "CE3-CC4", "CE3-CE4")
-STUDY_DESCRIPTION = (
-    "Run the causal theory induction learner through the human protocol (section 3.3.2): "
-    "baselines CC4, CE4 (five 4-lever rooms) and transfers CC3-CC4, CC3-CE4, CE3-CC4, CE3-CE4 "
-    "(six 3-lever rooms, then room 7), 30 attempts per room. Writes attempts.csv, figures "
-    "3.4 / 3.5, results.json; --json prints {baseline, transfer, ttests}. Agents are written "
-    "as they finish; --resume continues an interrupted run. Simulated agents, simulated room."
+STUDY = "openlock-transfer"  # the registered study that `howwhy openlock study` runs
+ABLATION_HELP = (
+    "none: full model; top-down: no top-down prior (instance learning only); "
+    "bottom-up: no bottom-up likelihood (default none)"
 )
 
 
+def _study_description(conditions, attempt_limit: int) -> str:
+    return (
+        "Run the causal theory induction learner through the human protocol (section 3.3.2): "
+        f"baselines {', '.join(conditions[:2])} (five 4-lever rooms) and transfers "
+        f"{', '.join(conditions[2:])} (six 3-lever rooms, then room 7), {attempt_limit} "
+        f"attempts per room: the registered study {STUDY} with these options. Writes a run "
+        f"folder (RUN/{STUDY}/attempts.csv, figures 3.4 / 3.5, results.json; RUN/report.html); "
+        "--json prints {baseline, transfer, ttests}. Agents are written as they finish; "
+        "--resume continues an interrupted run. Simulated agents, simulated room."
+    )
+
+
 def configure(parser):
+    # the vocabulary is imported here, not at module level: importing the sim package registers
+    # its gymnasium env, which `howwhy --help` should not pay for when it only lists subcommands
+    from howwhy.sims.openlock.names import CONDITIONS, HUMAN_ATTEMPT_LIMIT
+
     commands = parser.add_subparsers(dest="openlock_command", metavar="COMMAND", required=True)
     play = commands.add_parser(
         "play",
@@ -37,41 +49,34 @@ def configure(parser):
     )
     play.add_argument("--schema", default="CE3", help="CC3, CE3, CC4, CE4, ... (default CE3)")
     play.add_argument("--room", default="1", help="room configuration 1-11 (default 1)")
-    play.add_argument("--attempt-limit", type=int, default=30, help="attempts (default 30)")
+    play.add_argument(
+        "--attempt-limit",
+        type=int,
+        default=HUMAN_ATTEMPT_LIMIT,
+        help=f"attempts (default {HUMAN_ATTEMPT_LIMIT})",
+    )
     play.add_argument("--physics", action="store_true", help="drive the pymunk world too")
     play.add_argument(
         "--log", type=Path, help="JSON Lines action log (default openlock-play-<time>.jsonl)"
     )
     play.add_argument("--player", default="human", help="name written to the log")
     study = commands.add_parser(
-        "study", help="run the causal learner on the human protocol", description=STUDY_DESCRIPTION
+        "study",
+        help="run the causal learner on the human protocol",
+        description=_study_description(CONDITIONS, HUMAN_ATTEMPT_LIMIT),
     )
-    study.add_argument("--agents", type=int, default=40, help="agents per condition (default 40)")
+    study.add_argument(
+        "--agents", type=int, help="agents per condition (default 40; 16 with --scale quick)"
+    )
     study.add_argument(
         "--conditions",
         default=",".join(CONDITIONS),
         help=f"comma-separated conditions (default all: {','.join(CONDITIONS)})",
     )
-    study.add_argument(
-        "--ablation",
-        choices=("none", "top-down", "bottom-up"),
-        default="none",
-        help="none: full model; top-down: no top-down prior (instance learning "
-        "only); bottom-up: no bottom-up likelihood (default none)",
-    )
+    # the names are the causal agent's (checked when the study runs: its module is heavy)
+    study.add_argument("--ablation", default="none", help=ABLATION_HELP)
     study.add_argument("--json", action="store_true", help="print the summary as JSON")
-    study.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
-    study.add_argument("--out", type=Path, help="run folder (default runs/openlock-study-<time>)")
-    study.add_argument("--resume", type=Path, help="continue the study in this folder")
-    study.add_argument(
-        "--executor",
-        choices=("local", "ray"),
-        default="local",
-        help="where agents run (default local process pool)",
-    )
-    study.add_argument("--workers", type=int, help="local worker processes (default: cores)")
-    study.add_argument("--address", help="Ray cluster address (with --executor ray)")
-    study.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_run_options(study, default_scale="paper")
 
 
 class TerminalPlayer:
@@ -86,8 +91,7 @@ class TerminalPlayer:
         self._show(observation, info)
 
     def _show(self, observation, info) -> None:
-        from howwhy.sims.openlock.core import NUM_ACTIONS, action_name
-        from howwhy.sims.openlock.rooms import POSITIONS
+        from howwhy.sims.openlock.names import NUM_ACTIONS, POSITIONS, action_name
 
         lines = []
         for i, name in enumerate(POSITIONS):
@@ -128,65 +132,28 @@ class TerminalPlayer:
 def run_study(args) -> int:
     import json
 
-    from howwhy.studies.openlock.transfer import transfer_study
+    from howwhy.inference.causal_agent import ABLATIONS
+    from howwhy.sims.openlock.names import CONDITIONS
+    from howwhy.studies.run.registry import all_studies
 
     conditions = [c.strip() for c in args.conditions.split(",") if c.strip()]
     unknown = [c for c in conditions if c not in CONDITIONS]
     if unknown or not conditions:
         raise UsageError(f"--conditions: unknown {unknown or conditions} (known: {CONDITIONS})")
-    if args.agents < 1:
+    if args.ablation not in ABLATIONS:
+        raise UsageError(f"--ablation: unknown {args.ablation!r} (known: {', '.join(ABLATIONS)})")
+    if args.agents is not None and args.agents < 1:
         raise UsageError(f"--agents must be at least 1, got {args.agents}")
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers must be at least 1, got {args.workers}")
-    if args.out and args.resume and args.out != args.resume:
-        raise UsageError("give either --out or --resume, not both")
-    folder = args.resume or args.out or Path("runs") / time.strftime("openlock-study-%Y%m%d-%H%M%S")
-    options = {
-        "agents": args.agents,
-        "conditions": conditions,
-        "ablation": args.ablation,
-        "seed": args.seed,
-    }
-    config = folder / "study-options.json"
-    if args.resume:
-        if not config.exists():
-            raise UsageError(f"--resume {folder}: no study-options.json, not a study folder")
-        previous = json.loads(config.read_text())
-        if previous != options:
-            raise UsageError(f"--resume {folder}: it was started with {previous}, not {options}")
-    from howwhy.studies.run import atomic
-    from howwhy.studies.run.executor import make_executor
-    from howwhy.studies.run.folder import StudyContext
-    from howwhy.studies.run.registry import all_studies
-
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        atomic.write_json(config, options)
-    except OSError as error:
-        raise UsageError(f"--out {folder}: not writable ({error.strerror})") from None
-    try:
-        executor = make_executor(args.executor, args.workers, args.address)
-    except (RuntimeError, ValueError) as error:
-        raise UsageError(str(error)) from None
-    study = all_studies()["openlock-transfer"]
-    from rich.progress import Progress
-
-    try:
-        with Progress(disable=args.quiet or args.json, transient=True) as progress:
-            ctx = StudyContext(study, folder, "paper", args.seed, executor, progress)
-            results = transfer_study(ctx, args.agents, conditions, (args.ablation,))
-    finally:
-        executor.close()
-    summary = results["summaries"][args.ablation]
-    atomic.write_json(folder / "results.json", {"options": options, **results})
-    atomic.write_json(
-        folder / "manifest.json",
-        {"study": study.name, "synthetic": True, "artifacts": [vars(a) for a in ctx.artifacts]},
-    )
+    study_options = {"agents": args.agents, "conditions": conditions, "ablation": args.ablation}
+    options = run_options(args, study_options, prefix="openlock-study-")
+    run_study_command(options, [all_studies()[STUDY]], quiet=args.quiet or args.json)
+    results = json.loads((options.out / STUDY / "results.json").read_text())
+    ablation = options.study_options["ablation"]
+    summary = results["summaries"][ablation]
     if args.json:
         print(json.dumps(summary))
         return 0
-    print(f"simulated agents, ablation {args.ablation}; folder {folder}")
+    print(f"simulated agents, ablation {ablation}; folder {options.out / STUDY}")
     for condition, means in summary["baseline"].items():
         print(f"baseline {condition}: attempts per room {means}")
     for condition, mean in summary["transfer"].items():

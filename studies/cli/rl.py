@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
 
-from howwhy.studies.cli import UsageError
+from howwhy.studies.cli import UsageError, add_run_options, run_options, run_study_command
+from howwhy.studies.openlock.names import ALGORITHMS, PHASES
 
 HELP = "chapter 3: model-free RL baselines on OpenLock (DQN, DQN-PER, A2C, TRPO, PPO, MAML)"
 DESCRIPTION = (
@@ -16,12 +16,7 @@ DESCRIPTION = (
     "\n\nPaper scale is 200 iterations x up to 700 attempts per room with table 3.2 settings;"
     "\none PPO run takes tens of minutes on one core (see README and benchmarks/rl.py)."
 )
-
-# The same names as studies.openlock.rl_protocol (a test checks), kept here for a fast --help.
-ALGORITHMS = ("dqn", "dqn-per", "a2c", "trpo", "ppo", "maml")
-REWARDS = ("B", "U", "B+N", "U+N", "N+M", "N+M+P")
-SCHEMAS = ("CC4", "CE4")
-PHASES = ("baseline", "transfer")
+STUDY = "openlock-rl"  # the registered study that `howwhy rl sweep` runs
 
 
 def _positive(text: str) -> int:
@@ -36,29 +31,42 @@ def _positive(text: str) -> int:
     return value
 
 
-def _protocol_options(parser, defaults_note: str):
-    parser.add_argument(
-        "--scale",
-        choices=("quick", "paper"),
-        default=None,
-        help=f"protocol size and batch sizes ({defaults_note})",
-    )
+def _size_options(parser):
     parser.add_argument(
         "--iterations", type=_positive, help="iterations per phase (paper 200, quick 4)"
     )
     parser.add_argument(
         "--attempt-limit", type=_positive, help="attempts per room (paper 700, quick 80)"
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+
+
+def sweep_subsets() -> dict[str, tuple[str, ...]]:
+    """The sweep's --algos/--rewards/--schemas/--phases and their names."""
+    # imported here, not at module level: importing the sim package registers its gymnasium
+    # env, which `howwhy --help` should not pay for when it only lists subcommands
+    from howwhy.sims.openlock.names import REWARD_STRATEGIES, TARGET_SCHEMAS
+
+    return {
+        "algos": ALGORITHMS,
+        "rewards": REWARD_STRATEGIES,
+        "schemas": TARGET_SCHEMAS,
+        "phases": PHASES,
+    }
 
 
 def configure(parser):
+    subsets = sweep_subsets()
     sub = parser.add_subparsers(dest="rl_command", required=True, metavar="ACTION")
     run = sub.add_parser("run", help="run one agent through the protocol and print its curves")
     run.add_argument("--algo", choices=ALGORITHMS, default="ppo", help="learner (default ppo)")
-    run.add_argument("--reward", choices=REWARDS, default="U", help="reward strategy (default U)")
     run.add_argument(
-        "--schema", choices=SCHEMAS, default="CE4", help="4-lever target schema (default CE4)"
+        "--reward", choices=subsets["rewards"], default="U", help="reward strategy (default U)"
+    )
+    run.add_argument(
+        "--schema",
+        choices=subsets["schemas"],
+        default="CE4",
+        help="4-lever target schema (default CE4)",
     )
     run.add_argument(
         "--phase",
@@ -66,7 +74,14 @@ def configure(parser):
         default="baseline",
         help="baseline: 4-lever rooms from scratch; transfer: 3-lever rooms then 4-lever rooms",
     )
-    _protocol_options(run, "default paper")
+    run.add_argument(
+        "--scale",
+        choices=("quick", "paper"),
+        default=None,
+        help="protocol size and batch sizes (default paper)",
+    )
+    _size_options(run)
+    run.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     run.add_argument(
         "--json",
         action="store_true",
@@ -74,23 +89,19 @@ def configure(parser):
     )
     run.set_defaults(rl_run=_run)
 
-    sweep = sub.add_parser("sweep", help="run the algorithm x reward x schema x phase matrix")
-    _protocol_options(sweep, "default quick: ppo,a2c x U; paper: all 6 algorithms x 6 rewards")
-    for name, choices in (
-        ("algos", ALGORITHMS),
-        ("rewards", REWARDS),
-        ("schemas", SCHEMAS),
-        ("phases", PHASES),
-    ):
+    sweep = sub.add_parser(
+        "sweep",
+        help="run the algorithm x reward x schema x phase matrix",
+        description=f"The registered study {STUDY} with a matrix of your choice. Quick: ppo,a2c "
+        "x reward U x both schemas and phases, 4 iterations x 80 attempts; paper: all 6 "
+        "algorithms x 6 rewards (MAML with U only), 200 iterations x 700 attempts.",
+    )
+    add_run_options(sweep, default_scale=None)
+    _size_options(sweep)
+    for name, choices in subsets.items():
         sweep.add_argument(
             f"--{name}", metavar="LIST", help=f"comma-separated subset of {','.join(choices)}"
         )
-    sweep.add_argument("--out", type=Path, metavar="DIR", help="run folder (default runs/rl-...)")
-    sweep.add_argument("--resume", type=Path, metavar="DIR", help="continue the sweep in DIR")
-    sweep.add_argument("--executor", choices=("local", "ray"), default="local")
-    sweep.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
-    sweep.add_argument("--address", help="Ray cluster address (with --executor ray)")
-    sweep.add_argument("--quiet", action="store_true", help="no progress bars")
     sweep.set_defaults(rl_run=_sweep)
 
 
@@ -98,25 +109,24 @@ def run(args) -> int:
     return args.rl_run(args)
 
 
-def _matrix(args, scale: str):
-    from dataclasses import replace
+def _sizes(args) -> dict:
+    """The protocol sizes given on the command line (the scale gives the others)."""
+    sizes = {"iterations": args.iterations, "attempt_limit": args.attempt_limit}
+    return {key: value for key, value in sizes.items() if value}
 
-    from howwhy.studies.openlock.rl import MATRICES
 
-    matrix = MATRICES[scale]
-    overrides = {}
-    if args.iterations:
-        overrides["iterations"] = args.iterations
-    if args.attempt_limit:
-        overrides["attempt_limit"] = args.attempt_limit
-    return replace(matrix, **overrides)
+def _config_error(error: ValueError) -> UsageError:
+    """A ProtocolConfig error ("attempt_limit: ...") as the option that set it."""
+    parameter, _, detail = str(error).partition(": ")
+    return UsageError(f"--{parameter.replace('_', '-')}: {detail}")
 
 
 def _run(args) -> int:
-    import torch
+    """One protocol run, printed (it writes no files, so it needs no run folder)."""
+    from howwhy.studies.openlock.rl import matrix_for
     from howwhy.studies.openlock.rl_protocol import ProtocolConfig, run_protocol
 
-    matrix = _matrix(args, args.scale or "paper")
+    matrix = matrix_for(args.scale or "paper", _sizes(args))
     try:
         config = ProtocolConfig(
             algo=args.algo,
@@ -129,11 +139,10 @@ def _run(args) -> int:
             hyperparameters=matrix.hyperparameters,
         )
     except ValueError as error:
-        raise UsageError(str(error)) from None
+        raise _config_error(error) from None
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
-    torch.set_num_threads(1)
     # MAML reports only its 4-lever adaptation trials (its meta-steps are not trials)
     parts = config.parts()[-1:] if config.algo == "maml" else config.parts()
     rooms = sum(len(rooms) for _, _, rooms in parts)
@@ -176,63 +185,19 @@ def _subset(text: str | None, allowed: tuple[str, ...], option: str, default):
 
 
 def _sweep(args) -> int:
-    import time
-    from dataclasses import replace
-    from functools import partial
+    from howwhy.studies.openlock.rl import matrix_for
+    from howwhy.studies.run.registry import all_studies
 
-    from howwhy.studies.cli import run_study_command
-    from howwhy.studies.openlock.rl import run_matrix
-    from howwhy.studies.run.folder import RunOptions, check_resume_config
-    from howwhy.studies.run.registry import Study
+    def matrix_options(scale: str) -> dict:
+        defaults = matrix_for(scale, {})
+        chosen = {
+            name: list(_subset(getattr(args, name), choices, name, getattr(defaults, name)))
+            for name, choices in sweep_subsets().items()
+        }
+        chosen |= {"iterations": defaults.iterations, "attempt_limit": defaults.attempt_limit}
+        return chosen | _sizes(args)
 
-    if args.resume and args.out and args.resume != args.out:
-        raise UsageError("give either --out or --resume, not both")
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers must be at least 1, got {args.workers}")
-    folder = args.resume or args.out or Path("runs") / time.strftime("rl-%Y%m%d-%H%M%S")
-    scale = args.scale
-    if args.resume and scale is None and (folder / "config.json").exists():
-        scale = json.loads((folder / "config.json").read_text())["options"]["scale"]
-    scale = scale or "quick"
-    matrix = _matrix(args, scale)
-    matrix = replace(
-        matrix,
-        algos=_subset(args.algos, ALGORITHMS, "algos", matrix.algos),
-        rewards=_subset(args.rewards, REWARDS, "rewards", matrix.rewards),
-        schemas=_subset(args.schemas, SCHEMAS, "schemas", matrix.schemas),
-        phases=_subset(args.phases, PHASES, "phases", matrix.phases),
-    )
-    options = RunOptions(
-        scale=scale,
-        seed=args.seed,
-        out=folder,
-        executor=args.executor,
-        workers=args.workers,
-        address=args.address,
-        resume=args.resume is not None,
-    )
-    sweep_file = folder / "sweep.json"
-    if options.resume:
-        try:
-            check_resume_config(folder, options)
-        except ValueError as error:
-            raise UsageError(str(error)) from None
-        if sweep_file.exists() and json.loads(sweep_file.read_text()) != matrix.as_dict():
-            raise UsageError(
-                f"--resume {folder}: the sweep there ran a different matrix "
-                f"({sweep_file}); give the same --algos/--rewards/... options"
-            )
-    from howwhy.studies.run import atomic
-
-    atomic.write_json(sweep_file, matrix.as_dict())
-    registered = "openlock-rl"
-    study = Study(
-        registered,
-        "Model-free RL sweep on simulated OpenLock",
-        "3",
-        partial(run_matrix, matrix=matrix),
-        synthetic=True,
-    )
-    run_study_command(options, [study], quiet=args.quiet)
-    print(f"tables and figure: {folder / registered}", file=sys.stderr)
+    options = run_options(args, matrix_options, prefix="rl-")
+    run_study_command(options, [all_studies()[STUDY]], quiet=args.quiet)
+    print(f"tables and figure: {options.out / STUDY}", file=sys.stderr)
     return 0

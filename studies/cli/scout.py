@@ -6,7 +6,8 @@ import json
 import sys
 from pathlib import Path
 
-from howwhy.studies.cli import UsageError
+from howwhy.studies.cli import UsageError, add_run_options, run_options, run_study_command
+from howwhy.studies.scout.names import COMMANDERS, DECILES, GROUPS, QUESTIONS
 
 HELP = "chapter 4: the robot scout game, value alignment and explanations"
 DESCRIPTION = (
@@ -15,7 +16,8 @@ DESCRIPTION = (
     "\n  howwhy scout analyze   the study's analysis of any JSON Lines game log"
     "\n  howwhy scout map       print (and draw) a seeded map"
 )
-SUBGOAL_KEYS = {"d": "destination", "v": "device", "e": "explore", "r": "resource"}
+# The key a person types for each sub-goal of ``howwhy.sims.scout.names.SUBGOALS``, in order.
+SUBGOAL_KEYS = "dver"
 
 
 def configure(parser):
@@ -25,7 +27,7 @@ def configure(parser):
     play.add_argument(
         "--format",
         default="explanation",
-        choices=("proposal", "explanation", "ritualized"),
+        choices=GROUPS,
         help="what the scouts show you (default explanation)",
     )
     play.add_argument(
@@ -36,7 +38,7 @@ def configure(parser):
     )
     play.add_argument(
         "--question",
-        choices=("none", "value", "behavior"),
+        choices=("none", *QUESTIONS),
         default="none",
         help="ask the study's question after every round (default none)",
     )
@@ -51,17 +53,18 @@ def configure(parser):
         default=35,
         help="synthetic participants per explanation format (default 35)",
     )
-    study.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
     study.add_argument(
         "--commander",
-        choices=("boltzmann", "cooperative"),
+        choices=COMMANDERS,
         default="boltzmann",
         help="synthetic commander: Boltzmann-rational (default) or the "
         "cooperative level-2 teacher of eq. 4.5",
     )
-    study.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
-    study.add_argument("--log", type=Path, help="write every round as JSON Lines here")
-    study.add_argument("--json", action="store_true", help="print the results as JSON")
+    study.add_argument(
+        "--log", type=Path, help="also copy every round (the run's games.jsonl) here"
+    )
+    study.add_argument("--json", action="store_true", help="print results.json")
+    add_run_options(study)
 
     analyze = sub.add_parser("analyze", help="figure 4.6 and t-tests from a JSON Lines log")
     analyze.add_argument("log", type=Path, help="game log from `scout play --log` or `study --log`")
@@ -71,6 +74,9 @@ def configure(parser):
         action="store_true",
         help="also sample the NUTS posterior over theta of every game whose log has forecasts"
         " (`scout play` logs do)",
+    )
+    analyze.add_argument(
+        "--seed", type=int, default=0, help="seed of the NUTS chains of --posterior (default 0)"
     )
 
     show = sub.add_parser("map", help="print a seeded map as the scouts see it and as it is")
@@ -121,7 +127,7 @@ class TerminalCommander:
                 print(f"  {error}", file=self.out)
 
     def feedback(self, view) -> list[int]:
-        from howwhy.sims.scout import FLUENTS, SUBGOALS
+        from howwhy.sims.scout.names import FLUENTS, SUBGOALS
         from howwhy.sims.scout.render import LEGEND, ascii_map
 
         state = view.state
@@ -155,10 +161,12 @@ class TerminalCommander:
                 _parse_percentages,
             )
             return {"value": value}
+        from howwhy.sims.scout.names import SUBGOALS
+
         k = len(executed)
+        keys = ", ".join(f"{key} {name}" for key, name in zip(SUBGOAL_KEYS, SUBGOALS, strict=True))
         predicted = self._ask(
-            f"predict each scout's next sub-goal ({k} letters: d destination, v device, "
-            "e explore, r resource):",
+            f"predict each scout's next sub-goal ({k} letters: {keys}):",
             lambda s: _parse_subgoals(s, k),
         )
         return {"behavior": predicted}
@@ -192,29 +200,35 @@ def _parse_percentages(text: str) -> list[float]:
 
 
 def _parse_subgoals(text: str, k: int) -> list[str]:
+    from howwhy.sims.scout.names import SUBGOALS
+
     letters = text.replace(" ", "").lower()
     if len(letters) != k or any(c not in SUBGOAL_KEYS for c in letters):
-        raise ValueError(f"prediction {text!r}: need {k} letters from d, v, e, r")
-    return [SUBGOAL_KEYS[c] for c in letters]
+        raise ValueError(f"prediction {text!r}: need {k} letters from {', '.join(SUBGOAL_KEYS)}")
+    return [SUBGOALS[SUBGOAL_KEYS.index(c)] for c in letters]
 
 
 def _play(args) -> int:
+    from howwhy.studies.run import atomic
+    from howwhy.studies.run.seeds import derive_seed
     from howwhy.studies.scout.game import play_game
 
     theta = parse_theta(args.theta)
     question = None if args.question == "none" else args.question
     commander = TerminalCommander(theta, question, args.truth)
-    log = None
+    log_text = ""
     if args.log:
         try:
-            log = open(args.log, "a", encoding="utf-8")  # noqa: SIM115 (closed below)
+            log_text = args.log.read_text(encoding="utf-8") if args.log.exists() else ""
+            atomic.write_text(args.log, log_text)  # fail now, not after the first round
         except OSError as error:
             raise UsageError(f"--log {args.log}: cannot write ({error.strerror})") from None
 
     def on_round(record, state):
-        if log is not None:
-            log.write(json.dumps(record) + "\n")
-            log.flush()
+        nonlocal log_text
+        if args.log:  # the log grows by one line per round, rewritten whole (never half)
+            log_text += json.dumps(record) + "\n"
+            atomic.write_text(args.log, log_text)
         print(
             f"scouts now pursue: {', '.join(record['executed'])}; score {record['score']:.1f}",
             file=commander.out,
@@ -226,8 +240,8 @@ def _play(args) -> int:
             commander,
             args.format,
             theta,
-            map_seed=args.seed,
-            team_seed=args.seed,
+            map_seed=args.seed,  # the map of `howwhy scout map --seed`
+            team_seed=derive_seed(args.seed, "scouts"),
             participant=args.participant,
             question=question,
             synthetic=False,
@@ -236,9 +250,6 @@ def _play(args) -> int:
         )
     except GameOver:
         print("\ngame stopped: no more answers on stdin", file=commander.out)
-    finally:
-        if log is not None:
-            log.close()
     if records:
         final = records[-1]
         print(
@@ -251,33 +262,38 @@ def _play(args) -> int:
 
 
 def _study(args) -> int:
-    from howwhy.studies.run.executor import make_executor
-    from howwhy.studies.scout.alignment import simulate, summary_json
-    from howwhy.studies.scout.analysis import analyze
+    """The registered study scout-alignment in a run folder; prints its results.json."""
+    from howwhy.studies.run import atomic
+    from howwhy.studies.run.registry import all_studies
 
     if args.participants < 2:
         raise UsageError(f"--participants must be at least 2, got {args.participants}")
-    try:
-        executor = make_executor("local", args.workers)
-    except ValueError as error:
-        raise UsageError(str(error)) from None
-    try:
-        records = simulate(args.participants, args.seed, executor, args.commander)
-    finally:
-        executor.close()
+    study = all_studies()["scout-alignment"]
+    options = run_options(
+        args,
+        study_options={"participants": args.participants, "commander": args.commander},
+        prefix="scout-",
+    )
+    run_study_command(options, [study], quiet=args.quiet)
+    folder = options.out / study.name
     if args.log:
         try:
-            args.log.write_text("".join(json.dumps(r) + "\n" for r in records))
+            atomic.write_text(args.log, (folder / "games.jsonl").read_text(encoding="utf-8"))
         except OSError as error:
             raise UsageError(f"--log {args.log}: cannot write ({error.strerror})") from None
-    _print_analysis(analyze(records), args.json, summary_json)
+    results = json.loads((folder / "results.json").read_text())
+    if args.json:
+        print(json.dumps(results))
+    else:
+        _print_analysis(results)
     return 0
 
 
 def _analyze(args) -> int:
-    from howwhy.studies.scout.alignment import summary_json
-    from howwhy.studies.scout.analysis import analyze, read_log
+    from howwhy.studies.scout.analysis import analyze, read_log, summary_json
 
+    if args.seed < 0:
+        raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")
     try:
         records = read_log(args.log)
         analysis = analyze(records)
@@ -285,73 +301,57 @@ def _analyze(args) -> int:
         raise UsageError(f"{args.log}: cannot read ({error.strerror})") from None
     except ValueError as error:
         raise UsageError(str(error)) from None
-    posteriors = _posteriors(records) if args.posterior else None
+    payload = summary_json(analysis)
+    posteriors = _posteriors(records, args.seed) if args.posterior else None
     if args.json:
-        payload = summary_json(analysis)
-        if not analysis["synthetic"]:
-            payload["data"] = "logged games"
         if posteriors is not None:
             payload["posterior"] = posteriors
         print(json.dumps(payload))
         return 0
-    _print_analysis(analysis, False, summary_json)
+    _print_analysis(payload)
     for participant, result in (posteriors or {}).items():
         print(
             f"NUTS posterior over theta, {participant}: mean "
             + ", ".join(f"{w:.3f}" for w in result["posterior_mean"])
-            + f" (L2 to theta* {result['l2_to_theta_star']:.3f}; thetabar's "
-            f"{result['theta_bar_l2_to_theta_star']:.3f}; max R-hat {result['max_rhat']:.3f})"
+            + f" (L2 to theta* {result['l2_posterior_mean_to_theta_star']:.3f}; thetabar's "
+            f"{result['l2_theta_bar_to_theta_star']:.3f}; max R-hat {result['max_rhat']:.3f})"
         )
     return 0
 
 
-def _posteriors(records) -> dict:
-    """NUTS posterior over theta per game that logged its forecasts."""
-    import numpy as np
-    from howwhy.inference.diagnostics import check_convergence
-    from howwhy.inference.mcmc import run_nuts
-    from howwhy.models.scout import value_model
-    from howwhy.studies.scout.alignment import value_posterior_inputs
+def _posteriors(records, seed: int) -> dict:
+    """NUTS posterior over theta per game that logged its forecasts (own chains per game)."""
+    from howwhy.studies.run.seeds import derive_seed
     from howwhy.studies.scout.analysis import split_games
+    from howwhy.studies.scout.posterior import value_posterior, value_posterior_inputs
 
     results = {}
     for participant, game in split_games(records).items():
         try:
-            inputs = value_posterior_inputs(game)
+            value_posterior_inputs(game)
         except ValueError:
             continue  # no proposal with a forecast in this game
-        _, idata = run_nuts(value_model, *inputs, seed=0, num_warmup=500, num_samples=500)
-        mean = idata.posterior["theta"].mean(("chain", "draw")).values
-        star, bar = np.asarray(game[-1]["theta_star"]), np.asarray(game[-1]["theta_bar"])
-        results[participant] = {
-            "posterior_mean": mean.tolist(),
-            "l2_to_theta_star": float(np.linalg.norm(mean - star)),
-            "theta_bar_l2_to_theta_star": float(np.linalg.norm(bar - star)),
-            "max_rhat": check_convergence(idata).max_rhat,
-        }
+        stream = derive_seed(seed, "scout-analyze", "nuts", participant)
+        results[participant], _, _ = value_posterior(game, stream)
     return results
 
 
-def _print_analysis(analysis: dict, as_json: bool, summary_json) -> None:
-    payload = summary_json(analysis)
-    if not analysis["synthetic"]:
-        payload["data"] = "logged games"
-    if as_json:
-        print(json.dumps(payload))
-        return
-    label = "SYNTHETIC commanders" if analysis["synthetic"] else "logged games"
+def _print_analysis(payload: dict) -> None:
+    """Figure 4.6's table, the t-tests and the other measures of a results payload."""
+    synthetic = payload["data"] == "synthetic"
+    label = "SYNTHETIC commanders" if synthetic else "logged games"
     print(f"L2(thetabar, theta*) by percent of game ({label})")
-    print("format        n  " + " ".join(f"{d:>6d}%" for d in analysis["deciles"]))
-    for group, means in analysis["l2"].items():
-        print(f"{group:12s} {analysis['n'][group]:2d}  " + " ".join(f"{m:7.3f}" for m in means))
-    for name, tests in analysis["ttests"].items():
+    print("format        n  " + " ".join(f"{d:>6d}%" for d in DECILES))
+    for group, means in payload["l2"].items():
+        print(f"{group:12s} {payload['n'][group]:2d}  " + " ".join(f"{m:7.3f}" for m in means))
+    for name, tests in payload["ttests"].items():
         cells = " ".join("    n/a" if t["t"] is None else f"{t['t']:7.2f}" for t in tests)
         print(f"t {name:25s} {cells}")
         cells = " ".join("    n/a" if t["p"] is None else f"{t['p']:7.3f}" for t in tests)
         print(f"p {name:25s} {cells}")
     for key in ("score", "value_error", "behavior_accuracy", "satisfaction"):
         values = ", ".join(
-            f"{g} {'n/a' if v is None else f'{v:.3f}'}" for g, v in analysis[key].items()
+            f"{g} {'n/a' if v is None else f'{v:.3f}'}" for g, v in payload[key].items()
         )
         print(f"{key}: {values}")
 
@@ -359,14 +359,19 @@ def _print_analysis(analysis: dict, as_json: bool, summary_json) -> None:
 def _map(args) -> int:
     from howwhy.sims.scout import GameConfig, new_game
     from howwhy.sims.scout.render import LEGEND, ascii_map, plot_map
+    from howwhy.studies.run import atomic
 
     state = new_game(GameConfig(), args.seed)
     print(ascii_map(state, truth=True))
     print(LEGEND)
     if args.png:
+        import matplotlib.pyplot as plt
+
         fig = plot_map(state, f"map seed {args.seed}")
         try:
-            fig.savefig(args.png, dpi=110)
+            atomic.write_figure(args.png, fig)
         except OSError as error:
             raise UsageError(f"--png {args.png}: cannot write ({error.strerror})") from None
+        finally:
+            plt.close(fig)
     return 0

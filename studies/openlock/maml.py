@@ -23,6 +23,14 @@ from dataclasses import asdict
 
 import numpy as np
 import torch
+from howwhy.sims.openlock.names import FOUR_LEVER_ROOMS, SOURCE_SCHEMA, THREE_LEVER_ROOMS
+from howwhy.studies.openlock.trials import (
+    TrialRecord,
+    final_value,
+    found_count,
+    iteration_curves,
+    room_order,
+)
 
 
 def play_attempts(env, model, params, attempts: int, rng, options=None):
@@ -61,17 +69,9 @@ def _trial_options(schema, room, attempt_limit):
 
 
 def run_maml_protocol(config, env_factory, on_trial=None) -> dict:
+    """Play ``config``'s protocol with MAML (a `trials.ProtocolConfig` with algo "maml")."""
     from howwhy.inference.rl.agents import Hyperparameters
     from howwhy.inference.rl.maml import MAML, episode_batch, mlp_policy, policy_gradient_loss
-    from howwhy.studies.openlock.rl_protocol import (
-        FOUR_LEVER_ROOMS,
-        SOURCE_SCHEMA,
-        THREE_LEVER_ROOMS,
-        TrialRecord,
-        final_value,
-        iteration_curves,
-        room_order,
-    )
 
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
@@ -79,11 +79,11 @@ def run_maml_protocol(config, env_factory, on_trial=None) -> dict:
     if h.maml_shots < 1:
         raise ValueError(f"maml_shots must be at least 1, got {h.maml_shots}")
     started = time.perf_counter()
-    target_rooms = room_order(FOUR_LEVER_ROOMS, config.seed + 1)
+    target_rooms = room_order(FOUR_LEVER_ROOMS, config.seed, "target")
     tasks = [(config.schema, room) for room in target_rooms]
     if config.phase == "transfer":
-        source = SOURCE_SCHEMA[config.schema]
-        tasks = [(source, room) for room in room_order(THREE_LEVER_ROOMS, config.seed)] + tasks
+        source_rooms = room_order(THREE_LEVER_ROOMS, config.seed, "source")
+        tasks = [(SOURCE_SCHEMA[config.schema], room) for room in source_rooms] + tasks
     env = env_factory(config.schema, target_rooms[0], config.attempt_limit, config.reward)
     env.reset(seed=config.seed)
     model = mlp_policy(env.observation_space.shape[0], env.action_space.n, h.hidden)
@@ -146,8 +146,6 @@ def adaptation_trial(env, maml, theta, config, room, h, rng):
             break
         params = maml.adapt(params, episode_batch(*steps[:4], h.gamma))
         params = {name: p.detach() for name, p in params.items()}
-    from howwhy.studies.openlock.rl_protocol import found_count
-
     attempts = int(info["attempts"])
     return (
         attempts,

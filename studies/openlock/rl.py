@@ -8,10 +8,11 @@ agents in the simulated OpenLock room.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
-from howwhy.studies.openlock.rl_protocol import ALGORITHMS, PHASES, REWARDS, TARGET_SCHEMAS
+from howwhy.sims.openlock.names import REWARD_STRATEGIES, TARGET_SCHEMAS
+from howwhy.studies.openlock.names import ALGORITHMS, PHASES
 from howwhy.studies.run.registry import study
 
 
@@ -53,8 +54,25 @@ MATRICES = {
         attempt_limit=80,
         hyperparameters=QUICK_HYPERPARAMETERS,
     ),
-    "paper": Matrix(ALGORITHMS, REWARDS),
+    "paper": Matrix(ALGORITHMS, REWARD_STRATEGIES),
 }
+# The options of `howwhy rl sweep` (ctx.options): a subset of the matrix, the rest from the scale.
+MATRIX_OPTIONS = ("algos", "rewards", "schemas", "phases", "iterations", "attempt_limit")
+
+
+def matrix_for(scale: str, options: dict) -> Matrix:
+    """The scale's matrix with the cells and sizes in ``options`` (keys of MATRIX_OPTIONS)."""
+    unknown = set(options) - set(MATRIX_OPTIONS)
+    if unknown:
+        raise ValueError(
+            f"openlock-rl options: unknown {sorted(unknown)} (known: {MATRIX_OPTIONS})"
+        )
+    matrix = MATRICES[scale]
+    overrides = {  # JSON gives lists where the matrix holds tuples
+        key: tuple(value) if isinstance(getattr(matrix, key), tuple) else value
+        for key, value in options.items()
+    }
+    return replace(matrix, **overrides)
 
 
 def cell_key(algo: str, reward: str, schema: str, phase: str) -> str:
@@ -63,10 +81,8 @@ def cell_key(algo: str, reward: str, schema: str, phase: str) -> str:
 
 def run_cell(config: dict) -> dict:
     """Executor unit: one protocol run (module-level so that it pickles)."""
-    import torch
     from howwhy.studies.openlock.rl_protocol import ProtocolConfig, run_protocol
 
-    torch.set_num_threads(1)
     return run_protocol(ProtocolConfig(**config))
 
 
@@ -312,4 +328,4 @@ def headline(rows: list[dict], matrix: Matrix) -> str:
     synthetic=True,
 )
 def openlock_rl(ctx):
-    return run_matrix(ctx, MATRICES["quick" if ctx.quick else "paper"])
+    return run_matrix(ctx, matrix_for(ctx.scale, ctx.options))

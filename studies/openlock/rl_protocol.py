@@ -1,107 +1,34 @@
-"""The RL protocol of section 3.3.4.1: trials looped over rooms, baseline and transfer phases.
+"""The RL protocol of section 3.3.4.1 for the SB3 learners, and `run_protocol` for every learner.
 
-An *attempt* is one gymnasium episode (at most 3 actions); a *trial* is one room, which ends
-when every solution is found or after ``attempt_limit`` attempts (700 in the dissertation); an
-*iteration* loops once over the rooms of a phase, in an order drawn once per agent and kept for
-the whole experiment. Baseline: ``iterations`` iterations over the five 4-lever rooms of the
-target schema from scratch. Transfer: ``iterations`` over the six 3-lever rooms of the
-congruent source schema (CC3 for CC4, CE3 for CE4), then ``iterations`` over the 4-lever rooms
-with the same network (fine-tuning). Metrics per iteration (section 3.3.4.1): attempts per
-room, fraction of solutions found, reward per attempt, each averaged over the iteration's rooms.
+Baseline: ``iterations`` iterations over the five 4-lever rooms of the target schema from
+scratch. Transfer: ``iterations`` over the six 3-lever rooms of the congruent source schema
+(CC3 for CC4, CE3 for CE4), then ``iterations`` over the 4-lever rooms with the same network
+(fine-tuning). Attempts, trials, iterations and the metrics are defined in `trials`.
 
 SB3 learners drive the env themselves, so the protocol lives in an env wrapper
 (`TrialSchedule`) that moves to the next room when a trial ends and records it; a callback
-stops learning when the schedule is exhausted.
+stops learning when the schedule is exhausted. MAML has its own loop (`maml`).
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 
 import gymnasium as gym
-import numpy as np
+from howwhy.studies.openlock.maml import run_maml_protocol
+from howwhy.studies.openlock.trials import (
+    EnvFactory,
+    ProtocolConfig,
+    TrialRecord,
+    final_value,
+    found_count,
+    iteration_curves,
+    openlock_env,
+    room_order,
+)
 from stable_baselines3.common.callbacks import BaseCallback
-
-THREE_LEVER_ROOMS = (1, 2, 3, 4, 5, 6)
-FOUR_LEVER_ROOMS = (7, 8, 9, 10, 11)
-TARGET_SCHEMAS = ("CC4", "CE4")
-SOURCE_SCHEMA = {"CC4": "CC3", "CE4": "CE3"}
-REWARDS = ("B", "U", "B+N", "U+N", "N+M", "N+M+P")
-PHASES = ("baseline", "transfer")
-ALGORITHMS = ("dqn", "dqn-per", "a2c", "trpo", "ppo", "maml")
-
-EnvFactory = Callable[..., gym.Env]
-
-
-def openlock_env(schema: str, room: int, attempt_limit: int, reward_strategy: str) -> gym.Env:
-    """The symbolic OpenLock env (issue 6) for one protocol run."""
-    from howwhy.sims.openlock import OpenLockEnv
-
-    return OpenLockEnv(
-        schema=schema,
-        room=room,
-        physics=False,
-        attempt_limit=attempt_limit,
-        reward_strategy=reward_strategy,
-    )
-
-
-@dataclass(frozen=True)
-class ProtocolConfig:
-    """One cell of the algorithm x reward x schema x phase matrix."""
-
-    algo: str = "ppo"
-    reward: str = "U"
-    schema: str = "CE4"
-    phase: str = "baseline"
-    iterations: int = 200
-    attempt_limit: int = 700
-    seed: int = 0
-    hyperparameters: dict = field(default_factory=dict)  # overrides of table 3.2
-
-    def __post_init__(self):
-        for name, value, allowed in (
-            ("--algo", self.algo, ALGORITHMS),
-            ("--reward", self.reward, REWARDS),
-            ("--schema", self.schema, TARGET_SCHEMAS),
-            ("--phase", self.phase, PHASES),
-        ):
-            if value not in allowed:
-                raise ValueError(f"{name}: {value!r} is not one of {', '.join(allowed)}")
-        if self.iterations < 1:
-            raise ValueError(f"--iterations must be at least 1, got {self.iterations}")
-        if self.attempt_limit < 1:
-            raise ValueError(f"--attempt-limit must be at least 1, got {self.attempt_limit}")
-
-    def parts(self) -> list[tuple[str, str, tuple[int, ...]]]:
-        """(part name, schema, rooms) of each stage: "source" (transfer only), then "target"."""
-        target = ("target", self.schema, FOUR_LEVER_ROOMS)
-        if self.phase == "transfer":
-            return [("source", SOURCE_SCHEMA[self.schema], THREE_LEVER_ROOMS), target]
-        return [target]
-
-
-def room_order(rooms: tuple[int, ...], seed: int) -> tuple[int, ...]:
-    """The agent's fixed room order (randomised per agent, section 3.3.4.1)."""
-    return tuple(int(r) for r in np.random.default_rng(seed).permutation(rooms))
-
-
-@dataclass
-class TrialRecord:
-    part: str
-    iteration: int
-    schema: str
-    room: int
-    attempts: int
-    solutions_found: float  # fraction of the room's solutions
-    reward_per_attempt: float
-
-
-def found_count(info: dict) -> int:
-    found = info["solutions_found"]
-    return len(found) if isinstance(found, list | tuple) else int(found)
 
 
 class TrialSchedule(gym.Wrapper):
@@ -195,24 +122,6 @@ class StopWhenScheduleDone(BaseCallback):
         return not self.schedule.done
 
 
-def iteration_curves(records: list[TrialRecord], iterations: int) -> dict[str, list[float]]:
-    """Per-iteration means over rooms of the three section 3.3.4.1 metrics."""
-    curves = {"attempts": [], "solutions_found": [], "reward_per_attempt": []}
-    for iteration in range(iterations):
-        trials = [r for r in records if r.iteration == iteration]
-        if not trials:
-            raise RuntimeError(f"protocol ended before iteration {iteration} was played")
-        for key in curves:
-            curves[key].append(round(float(np.mean([getattr(r, key) for r in trials])), 4))
-    return curves
-
-
-def final_value(curve: list[float]) -> float:
-    """Mean over the last 10% of iterations (at least one): the 'end of training' level."""
-    tail = max(1, len(curve) // 10)
-    return round(float(np.mean(curve[-tail:])), 4)
-
-
 def run_protocol(
     config: ProtocolConfig,
     env_factory: EnvFactory = openlock_env,
@@ -229,8 +138,6 @@ def run_protocol(
     flush_supported = torch.set_flush_denormal(True)
     try:
         if config.algo == "maml":
-            from howwhy.studies.openlock.maml import run_maml_protocol
-
             return run_maml_protocol(config, env_factory, on_trial)
         return _run_learners(config, env_factory, on_trial)
     finally:
@@ -247,7 +154,7 @@ def _run_learners(config: ProtocolConfig, env_factory: EnvFactory, on_trial) -> 
     results: dict = {}
     steps = 0
     for index, (part, schema, rooms) in enumerate(config.parts()):
-        rooms = room_order(rooms, config.seed + index)
+        rooms = room_order(rooms, config.seed, part)
         env = env_factory(schema, rooms[0], config.attempt_limit, config.reward)
         schedule = TrialSchedule(
             env, part, schema, rooms, config.iterations, config.attempt_limit, config.seed

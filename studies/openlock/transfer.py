@@ -13,11 +13,10 @@ project): the study is labelled synthetic.
 from __future__ import annotations
 
 import numpy as np
+from howwhy.inference.causal_agent import ABLATIONS
+from howwhy.sims.openlock.names import CONDITIONS, HUMAN_ATTEMPT_LIMIT
 from howwhy.studies.run.registry import study
 
-CONDITIONS = ("CC4", "CE4", "CC3-CC4", "CC3-CE4", "CE3-CC4", "CE3-CE4")
-ABLATIONS = ("none", "top-down", "bottom-up")
-ATTEMPT_LIMIT = 30
 # transfer target -> (congruent, incongruent) conditions, for the t-tests of section 3.4.1
 TRANSFER_PAIRS = {"CE4": ("CE3-CE4", "CC3-CE4"), "CC4": ("CC3-CC4", "CE3-CC4")}
 
@@ -30,7 +29,7 @@ def run_agent(condition: str, index: int, ablation: str, seed: int) -> dict:
     rng = np.random.default_rng(seed)
     rooms = condition_rooms(condition, rng)
     agent = CausalAgent(ablation, seed=int(rng.integers(2**31)))
-    results = run_rooms(agent, rooms, attempt_limit=ATTEMPT_LIMIT)
+    results = run_rooms(agent, rooms, attempt_limit=HUMAN_ATTEMPT_LIMIT)
     return {
         "condition": condition,
         "agent": index,
@@ -185,7 +184,7 @@ def _plot_attempts(ax, units, title, colours, xlabel):
         title=title,
         xlabel=xlabel,
         ylabel="attempts",
-        ylim=(0, ATTEMPT_LIMIT),
+        ylim=(0, HUMAN_ATTEMPT_LIMIT),
         xticks=np.arange(1, rooms_shown + 1),
     )
     if ax.get_legend_handles_labels()[0]:
@@ -279,4 +278,15 @@ def transfer_study(ctx, agents: int, conditions=CONDITIONS, ablations=ABLATIONS)
     synthetic=True,
 )
 def openlock_transfer(ctx):
-    return transfer_study(ctx, agents=16 if ctx.quick else 40)
+    """``ctx.options`` (from `howwhy openlock study`, named like its flags): ``agents``,
+    ``conditions``, ``ablation`` (one; every ablation when absent)."""
+    options = ctx.options
+    unknown = set(options) - {"agents", "conditions", "ablation"}
+    if unknown:
+        raise ValueError(f"openlock-transfer options: unknown {sorted(unknown)}")
+    return transfer_study(
+        ctx,
+        agents=options.get("agents") or (16 if ctx.quick else 40),
+        conditions=tuple(options.get("conditions", CONDITIONS)),
+        ablations=(options["ablation"],) if "ablation" in options else ABLATIONS,
+    )

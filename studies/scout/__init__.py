@@ -1,6 +1,8 @@
-"""Chapter 4 studies: robot scouts that align their values with a commander and explain.
+"""Chapter 4 studies: the robot scouts' value alignment and explanations, on SYNTHETIC commanders.
 
-One game's round loop (algorithm 1), the synthetic commanders, the analysis of game logs
-(figure 4.6, t-tests; the same code reads logs of real people), and the value-alignment study
-over the three explanation formats.
+``names`` is the study's vocabulary (explanation formats, question types, commander kinds,
+deciles); ``game`` plays one game (algorithm 1) against any commander; ``commander`` holds the
+synthetic commanders; ``analysis`` reads game logs (figure 4.6, t-tests); ``posterior`` samples
+the NUTS posterior over theta from one game; ``alignment`` is the registered study
+scout-alignment (`howwhy reproduce`, `howwhy scout study`).
 """

@@ -15,7 +15,8 @@ import json
 
 import numpy as np
 from howwhy.studies.run.registry import study
-from howwhy.studies.scout.game import GROUPS, QUESTIONS
+from howwhy.studies.run.seeds import derive_rng
+from howwhy.studies.scout.names import COMMANDERS, DECILES, GROUPS, QUESTIONS
 
 QUICK_PARTICIPANTS = 10
 PAPER_PARTICIPANTS = 35  # N = 35 in figure 4.6
@@ -24,7 +25,7 @@ VALUE_CONCENTRATION = 2.0  # theta*_j ~ Dirichlet(2, 2, 2, 2): varied, rarely ex
 
 def participant_setup(index: int, seed: int) -> dict:
     """theta*, map seed and question type of participant ``index`` (shared by all formats)."""
-    rng = np.random.default_rng([seed, index])
+    rng = derive_rng(seed, "participant", index)
     return {
         "theta_star": rng.dirichlet(np.full(4, VALUE_CONCENTRATION)).tolist(),
         "map_seed": int(rng.integers(2**31)),
@@ -57,62 +58,27 @@ def simulate_participant(
     )
 
 
-def study_arguments(participants: int, seed: int, kind: str = "boltzmann") -> dict[str, tuple]:
+def study_arguments(participants: int, seed: int, commander: str = "boltzmann") -> dict[str, tuple]:
     """Executor units: one per (format, participant); participant 0 keeps its forecasts."""
-    if participants < 2:
-        raise ValueError(f"--participants must be at least 2 per format, got {participants}")
+    if not isinstance(participants, int) or participants < 2:
+        raise ValueError(f"participants must be at least 2 per format, got {participants!r}")
+    if commander not in COMMANDERS:
+        raise ValueError(f"commander {commander!r} is not one of {', '.join(COMMANDERS)}")
     return {
-        f"{group}-{index:03d}": (group, index, seed, kind, index == 0)
+        f"{group}-{index:03d}": (group, index, seed, commander, index == 0)
         for group in GROUPS
         for index in range(participants)
     }
 
 
-def simulate(participants: int, seed: int, executor, kind: str = "boltzmann") -> list[dict]:
-    """Every participant's records, in a fixed order (for `howwhy scout study`)."""
-    arguments = study_arguments(participants, seed, kind)
-    results: dict[int, list[dict]] = dict(executor.run(simulate_participant, arguments.values()))
-    return [record for index in range(len(arguments)) for record in results[index]]
-
-
-def summary_json(analysis: dict) -> dict:
-    """The `howwhy scout study --json` payload: figure 4.6 means and per-decile t-tests."""
-    return {
-        "data": "synthetic",
-        "l2": analysis["l2"],
-        "ttests": analysis["ttests"],
-        "n": analysis["n"],
-        "score": analysis["score"],
-        "value_error": analysis["value_error"],
-        "behavior_accuracy": analysis["behavior_accuracy"],
-        "satisfaction": analysis["satisfaction"],
-        "anova_final_l2": analysis.get("anova_final_l2"),
-    }
-
-
-def value_posterior_inputs(game: list[dict]):
-    """(fbars, plans, proposals, feedbacks) of the rounds of ``game`` that had a proposal."""
-    from howwhy.sims.scout import SUBGOALS
-    from howwhy.sims.scout.forecast import joint_plans
-
-    rounds = [r for r in game if r.get("proposal") and "forecast" in r]
-    if not rounds:
-        raise ValueError(f"participant {game[0]['participant']}: no rounds with a forecast")
-    plans = joint_plans(len(rounds[0]["proposal"]))
-    fbars = np.array([r["forecast"] for r in rounds])
-    proposals = np.array([[SUBGOALS.index(g) for g in r["proposal"]] for r in rounds])
-    feedbacks = np.array([r["feedback"] for r in rounds], dtype=float)
-    return fbars, plans, proposals, feedbacks
-
-
 def satisfaction_sequences(games: list[list[dict]]):
     """Padded (attributes, common_mind, scores - 1, lengths) of the rounds with a score."""
-    from howwhy.models.explanation import attribute_vector
+    from howwhy.models.explanation import ATTRIBUTES, attribute_vector
 
     sequences = [[r for r in game if r.get("satisfaction") is not None] for game in games]
     sequences = [s for s in sequences if s]
     t_max = max(len(s) for s in sequences)
-    attributes = np.zeros((len(sequences), t_max, 6))
+    attributes = np.zeros((len(sequences), t_max, len(ATTRIBUTES)))
     common_mind = np.zeros((len(sequences), t_max))
     scores = np.zeros((len(sequences), t_max), dtype=int)
     for n, sequence in enumerate(sequences):
@@ -131,20 +97,25 @@ def satisfaction_sequences(games: list[list[dict]]):
     synthetic=True,
 )
 def scout_alignment(ctx):
-    from howwhy.studies.scout.analysis import DECILES, analyze, split_games
+    """Options (`howwhy scout study`; defaults under `howwhy reproduce`): ``participants`` per
+    format (10 quick, 35 paper) and ``commander`` (one of ``COMMANDERS``, boltzmann)."""
+    from howwhy.studies.run import atomic
+    from howwhy.studies.scout.analysis import analyze, split_games, summary_json
 
-    participants = QUICK_PARTICIPANTS if ctx.quick else PAPER_PARTICIPANTS
+    participants = ctx.options.get(
+        "participants", QUICK_PARTICIPANTS if ctx.quick else PAPER_PARTICIPANTS
+    )
+    commander = ctx.options.get("commander", "boltzmann")
     seed = ctx.seed_for("participants")
-    results = ctx.units(simulate_participant, study_arguments(participants, seed), "games")
+    arguments = study_arguments(participants, seed, commander)
+    results = ctx.units(simulate_participant, arguments, "games")
     records = [record for game in results.values() for record in game]
     log = ctx.folder / "games.jsonl"
-    from howwhy.studies.run import atomic
-
     atomic.write_text(log, "".join(json.dumps(r) + "\n" for r in records))
     ctx.attach("table", log.name, "Every round of every synthetic game (JSON Lines)")
     analysis = analyze(records)
     games = split_games(records)
-    _write_tables(ctx, analysis, DECILES)
+    _write_tables(ctx, analysis)
     ctx.figure(
         "l2_over_game",
         _plot_l2(analysis),
@@ -181,6 +152,7 @@ def scout_alignment(ctx):
             f"proposal t = {_fmt(test['t'])}, p = {_fmt(test['p'])} (synthetic commanders)"
         ),
         "participants_per_format": participants,
+        "commander": commander,
         **summary_json(analysis),
         "approaches_theta_star": approaches,
         "explanation_closer_at_end": closer,
@@ -193,11 +165,11 @@ def _fmt(value) -> str:
     return "n/a" if value is None else f"{value:.3f}"
 
 
-def _write_tables(ctx, analysis, deciles) -> None:
+def _write_tables(ctx, analysis) -> None:
     rows = []
     for group, means in analysis["l2"].items():
         sds = analysis["l2_sd"][group] or [None] * len(means)
-        for d, mean, sd in zip(deciles, means, sds, strict=True):
+        for d, mean, sd in zip(DECILES, means, sds, strict=True):
             rows.append(
                 {
                     "format": group,
@@ -211,7 +183,7 @@ def _write_tables(ctx, analysis, deciles) -> None:
     rows = [
         {"comparison": name, "percent_of_game": d, "t": _round(test["t"]), "p": _round(test["p"])}
         for name, tests in analysis["ttests"].items()
-        for d, test in zip(deciles, tests, strict=True)
+        for d, test in zip(DECILES, tests, strict=True)
     ]
     ctx.table(
         "ttests",
@@ -276,46 +248,25 @@ def _plot_measures(analysis):
 
 def _value_posterior(ctx, game: list[dict]) -> dict:
     """NUTS posterior over theta from one game's feedback, against thetabar and theta*."""
-    from howwhy.inference import diagnostics
-    from howwhy.inference.mcmc import run_nuts
-    from howwhy.models.scout import value_model
+    from howwhy.studies.run import atomic
+    from howwhy.studies.scout.posterior import value_posterior
 
-    fbars, plans, proposals, feedbacks = value_posterior_inputs(game)
-    samples = 500 if ctx.quick else 1500
     with ctx.bar(1, "NUTS over theta") as advance:
-        _, idata = run_nuts(
-            value_model,
-            fbars,
-            plans,
-            proposals,
-            feedbacks,
-            seed=ctx.seed_for("nuts"),
-            num_warmup=samples,
-            num_samples=samples,
-            num_chains=2,
+        result, summary, idata = value_posterior(
+            game, ctx.seed_for("nuts"), num_samples=500 if ctx.quick else 1500
         )
         advance()
-    summary = diagnostics.summary_table(idata, path=ctx.folder / "theta_posterior_summary.csv")
-    check = diagnostics.check_convergence(idata)
-    mean = [float(summary.loc[f"theta[{k}]", "mean"]) for k in range(4)]
-    theta_bar, theta_star = game[-1]["theta_bar"], game[-1]["theta_star"]
-    result = {
-        "participant": game[0]["participant"],
-        "posterior_mean": mean,
-        "theta_bar": theta_bar,
-        "theta_star": theta_star,
-        "l2_posterior_mean_to_theta_star": float(np.linalg.norm(np.subtract(mean, theta_star))),
-        "l2_theta_bar_to_theta_star": float(np.linalg.norm(np.subtract(theta_bar, theta_star))),
-        "max_rhat": check.max_rhat,
-        "converged": check.ok,
-    }
+    atomic.write_atomically(
+        ctx.folder / "theta_posterior_summary.csv",
+        lambda tmp: summary.to_csv(tmp, index_label="parameter"),
+    )
     ctx.attach(
         "table",
         "theta_posterior_summary.csv",
-        f"NUTS posterior over theta from {len(fbars)} proposals of {game[0]['participant']}: "
-        f"L2 to theta* {result['l2_posterior_mean_to_theta_star']:.3f} (posterior mean) vs "
-        f"{result['l2_theta_bar_to_theta_star']:.3f} (point estimate thetabar), max R-hat "
-        f"{check.max_rhat:.3f}",
+        f"NUTS posterior over theta from {result['proposals']} proposals of "
+        f"{result['participant']}: L2 to theta* {result['l2_posterior_mean_to_theta_star']:.3f}"
+        f" (posterior mean) vs {result['l2_theta_bar_to_theta_star']:.3f} (point estimate "
+        f"thetabar), max R-hat {result['max_rhat']:.3f}",
     )
     ctx.netcdf("theta_posterior", idata, "NUTS posterior over the value function theta")
     return result

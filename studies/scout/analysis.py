@@ -16,10 +16,9 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
-from howwhy.studies.scout.game import GROUPS, QUESTIONS
+from howwhy.studies.scout.names import DECILES, GROUPS, QUESTIONS
 from scipy import stats
 
-DECILES = tuple(range(10, 101, 10))
 REQUIRED = ("participant", "group", "round", "theta_star", "theta_bar", "executed", "score")
 COMPARISONS = {
     "explanation_vs_proposal": ("explanation", "proposal"),
@@ -172,3 +171,19 @@ def analyze(records: list[dict]) -> dict:
         result["anova_score"] = {"F": _finite(f), "p": _finite(p)}
     result["synthetic"] = all(r.get("synthetic", False) for r in records)
     return result
+
+
+def summary_json(analysis: dict) -> dict:
+    """The JSON-able headline of ``analyze``: figure 4.6 means, per-decile t-tests, the other
+    measures and where the data came from (the study's results.json, `scout analyze --json`)."""
+    return {
+        "data": "synthetic" if analysis["synthetic"] else "logged games",
+        "l2": analysis["l2"],
+        "ttests": analysis["ttests"],
+        "n": analysis["n"],
+        "score": analysis["score"],
+        "value_error": analysis["value_error"],
+        "behavior_accuracy": analysis["behavior_accuracy"],
+        "satisfaction": analysis["satisfaction"],
+        "anova_final_l2": analysis.get("anova_final_l2"),
+    }

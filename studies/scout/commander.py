@@ -31,8 +31,9 @@ from howwhy.models.explanation import (
     log_emission,
     log_transition,
 )
-from howwhy.sims.scout import SUBGOALS
+from howwhy.sims.scout.names import SUBGOALS
 from howwhy.studies.scout.game import RoundView, TeamSettings
+from howwhy.studies.scout.names import COMMANDERS
 
 # The synthetic commanders' true utility HMM (a choice, different from the scouts' prior
 # DEFAULT_EXPLAINER): sticky states that drift toward "brevity" as the common mind grows.
@@ -74,8 +75,8 @@ class SyntheticCommander:
         settings: TeamSettings | None = None,
         question: str | None = None,
     ):
-        if kind not in ("boltzmann", "cooperative"):
-            raise ValueError(f"unknown commander kind {kind!r} (known: boltzmann, cooperative)")
+        if kind not in COMMANDERS:
+            raise ValueError(f"unknown commander kind {kind!r} (known: {', '.join(COMMANDERS)})")
         self.theta_star = np.asarray(theta_star, dtype=float)
         self.kind = kind
         self.question = question

@@ -34,13 +34,12 @@ from howwhy.models.explanation import (
     full_forms,
     ritualized_forms,
 )
-from howwhy.sims.scout import FLUENTS, SUBGOALS, GameConfig, GameState, execute_round, new_game
+from howwhy.sims.scout import GameConfig, GameState, execute_round, new_game
 from howwhy.sims.scout.forecast import HORIZON_ROUNDS, joint_plans, plan_fluents, sample_world
+from howwhy.sims.scout.names import DEVICE, FLUENTS, RESOURCE, SUBGOALS
 from howwhy.sims.scout.paths import subgoal_target
-from howwhy.sims.scout.world import DEVICE, RESOURCE
+from howwhy.studies.scout.names import GROUPS, QUESTIONS
 
-GROUPS = ("proposal", "explanation", "ritualized")
-QUESTIONS = ("value", "behavior")
 ROUND_KEYS = (
     "participant",
     "group",

@@ -1,0 +1,333 @@
+"""The trust study's analysis (section 2.4.2.2, figure 2.15): statistics, tables, the figure.
+
+Per participant, the trust rating and the prediction accuracy (fraction of questions answered
+correctly); per measure, a one-way ANOVA across groups (F, dfs, p), two-tailed
+independent-samples Student t-tests (pooled variance, as the dissertation's t(58) for 30 + 30
+participants implies) for every pair of groups, group means with 95% t confidence intervals,
+and for prediction the chance level 1/8. The tests are scipy's (``f_oneway``, ``ttest_ind``,
+``t.ppf``); a statistic that is undefined for the data (all ratings equal) is written as null.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from howwhy.studies.bottle.trust_responses import CHOICES, GROUPS, Responses, marked_csv_text
+from howwhy.studies.run import atomic
+from scipy import stats
+
+# Pairs are named first_vs_second in this order, so t > 0 means the explanation group (or the
+# real-time one, against text) scored higher, as the dissertation reports them ("GEP vs baseline").
+PAIR_ORDER = ("gep", "symbolic", "haptic", "text", "baseline")
+GROUP_LABELS = {
+    "baseline": "Baseline",
+    "symbolic": "Symbolic",
+    "haptic": "Haptic",
+    "gep": "GEP",
+    "text": "Text",
+}
+CHANCE_LEVEL = 1 / len(CHOICES)
+MEASURES = ("trust", "prediction")
+
+
+@dataclass(frozen=True)
+class Anova:
+    """One-way ANOVA: F = (SS_between / (k - 1)) / (SS_within / (N - k)), p = P(F' > F)."""
+
+    f: float
+    df_between: int
+    df_within: int
+    p: float
+
+
+@dataclass(frozen=True)
+class TTest:
+    """Two-tailed independent-samples Student t-test with pooled variance, df = n_a + n_b - 2."""
+
+    t: float
+    df: int
+    p: float
+
+
+def _quietly(test, *args, **kwargs):
+    """scipy warns on constant groups; their statistics come back as nan or inf, which we keep."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        warnings.simplefilter("ignore", stats.ConstantInputWarning)
+        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+        return test(*args, **kwargs)
+
+
+def one_way_anova(samples: Sequence[np.ndarray]) -> Anova:
+    """``scipy.stats.f_oneway`` over ``samples`` (one array per group)."""
+    samples = [np.asarray(s, dtype=float) for s in samples]
+    if len(samples) < 2 or any(len(s) == 0 for s in samples):
+        raise ValueError("one-way ANOVA needs at least two non-empty groups")
+    k, n = len(samples), sum(map(len, samples))
+    if n <= k:
+        raise ValueError(f"one-way ANOVA needs more observations ({n}) than groups ({k})")
+    result = _quietly(stats.f_oneway, *samples)
+    f, p = float(result.statistic), float(result.pvalue)
+    if f < 0:  # equal group means: scipy's SS_between rounds below 0, and its p is then nan
+        f, p = 0.0, 1.0
+    return Anova(f, k - 1, n - k, p)
+
+
+def independent_t_test(a: np.ndarray, b: np.ndarray) -> TTest:
+    """``scipy.stats.ttest_ind`` (pooled variance); t is positive when ``a`` is higher."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if len(a) < 2 or len(b) < 2:
+        raise ValueError("an independent t-test needs at least two participants per group")
+    result = _quietly(stats.ttest_ind, a, b)
+    return TTest(float(result.statistic), len(a) + len(b) - 2, float(result.pvalue))
+
+
+def mean_confidence_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
+    """Mean and the Student-t interval mean +- t_{(1+level)/2, n-1} * sd / sqrt(n)."""
+    values = np.asarray(values, dtype=float)
+    mean = float(values.mean())
+    if len(values) < 2:
+        return mean, math.nan, math.nan
+    half = (
+        stats.t.ppf((1 + level) / 2, len(values) - 1) * values.std(ddof=1) / math.sqrt(len(values))
+    )
+    return mean, mean - float(half), mean + float(half)
+
+
+def _finite(value: float) -> float | None:
+    """NaN has no JSON spelling; an undefined statistic is written as null."""
+    return None if math.isnan(value) else value
+
+
+def analyze_measure(responses: Responses, measure: str) -> dict[str, Any]:
+    """Group summaries, the ANOVA and every pairwise t-test of one measure."""
+    groups = [g for g in responses.groups if len(responses.measure(measure, g)) > 0]
+    summary = {}
+    for group in groups:
+        values = responses.measure(measure, group)
+        mean, low, high = mean_confidence_interval(values)
+        sd = float(values.std(ddof=1)) if len(values) > 1 else math.nan
+        summary[group] = {
+            "n": len(values),
+            "mean": mean,
+            "sd": _finite(sd),
+            "ci95": [_finite(low), _finite(high)],
+        }
+    result: dict[str, Any] = {"groups": summary, "anova": None, "t_tests": {}}
+    samples = [responses.measure(measure, g) for g in groups]
+    if len(groups) >= 2 and sum(map(len, samples)) > len(groups):
+        anova = one_way_anova(samples)
+        result["anova"] = {
+            "f": _finite(anova.f),
+            "df_between": anova.df_between,
+            "df_within": anova.df_within,
+            "p": _finite(anova.p),
+        }
+    ordered = [g for g in PAIR_ORDER if g in groups]
+    for first, second in itertools.combinations(ordered, 2):
+        a, b = responses.measure(measure, first), responses.measure(measure, second)
+        if len(a) < 2 or len(b) < 2:
+            continue
+        test = independent_t_test(a, b)
+        result["t_tests"][f"{first}_vs_{second}"] = {
+            "t": _finite(test.t),
+            "df": test.df,
+            "p": _finite(test.p),
+        }
+    if measure == "prediction":
+        result["chance"] = CHANCE_LEVEL
+    return result
+
+
+def analyze(responses: Responses) -> dict[str, Any]:
+    """Both measures of figure 2.15 (``trust`` 0-100, ``prediction`` accuracy 0-1)."""
+    counts = {g: sum(p.group == g for p in responses.participants) for g in GROUPS}
+    return {
+        "data": "synthetic" if responses.synthetic else "participant responses",
+        "source": responses.source,
+        "participants": len(responses.participants),
+        "participants_per_group": counts,
+        "missing_groups": [g for g in GROUPS if counts[g] == 0],
+        "trust": analyze_measure(responses, "trust"),
+        "prediction": analyze_measure(responses, "prediction"),
+    }
+
+
+# --- outputs ----------------------------------------------------------------------------------
+
+
+def summary_rows(analysis: dict[str, Any]) -> list[dict[str, Any]]:
+    """One row per group: n, mean and 95% CI of both measures."""
+    rows = []
+    for group, trust in analysis["trust"]["groups"].items():
+        prediction = analysis["prediction"]["groups"][group]
+        rows.append(
+            {
+                "group": group,
+                "n": trust["n"],
+                "trust_mean": _round(trust["mean"], 2),
+                "trust_ci_low": _round(trust["ci95"][0], 2),
+                "trust_ci_high": _round(trust["ci95"][1], 2),
+                "prediction_mean": _round(prediction["mean"], 4),
+                "prediction_ci_low": _round(prediction["ci95"][0], 4),
+                "prediction_ci_high": _round(prediction["ci95"][1], 4),
+            }
+        )
+    return rows
+
+
+def statistics_rows(analysis: dict[str, Any]) -> list[dict[str, Any]]:
+    """The ANOVA and every t-test of both measures, one row each."""
+    rows = []
+    for measure in MEASURES:
+        anova = analysis[measure]["anova"]
+        if anova is not None:
+            rows.append(
+                {
+                    "measure": measure,
+                    "test": "one-way ANOVA",
+                    "groups": "all",
+                    "statistic": "F",
+                    "value": _round(anova["f"], 3),
+                    "df": f"{anova['df_between']}, {anova['df_within']}",
+                    "p": _significant(anova["p"]),
+                }
+            )
+        for pair, test in analysis[measure]["t_tests"].items():
+            rows.append(
+                {
+                    "measure": measure,
+                    "test": "two-tailed t-test",
+                    "groups": pair.replace("_", " "),
+                    "statistic": "t",
+                    "value": _round(test["t"], 3),
+                    "df": str(test["df"]),
+                    "p": _significant(test["p"]),
+                }
+            )
+    return rows
+
+
+def _nan_if_none(value: float | None) -> float:
+    return math.nan if value is None else value
+
+
+def _significant(value: float | None, digits: int = 3) -> float | None:
+    """p-values keep 3 significant digits, so 4.3e-05 is not printed as 0.0."""
+    return None if value is None else float(f"{value:.{digits}g}")
+
+
+def _round(value: float | None, digits: int) -> float | None:
+    return None if value is None else round(value, digits)
+
+
+def headline(analysis: dict[str, Any]) -> str:
+    """One report line: both ANOVAs (prefixed 'SYNTHETIC participants' when they are)."""
+    parts = []
+    for measure, label in (("trust", "trust"), ("prediction", "prediction accuracy")):
+        anova = analysis[measure]["anova"]
+        if anova is None or anova["f"] is None:
+            parts.append(f"{label}: ANOVA undefined")
+        else:
+            parts.append(
+                f"{label} F({anova['df_between']},{anova['df_within']}) = {anova['f']:.3f}, "
+                f"p = {anova['p']:.3g}"
+            )
+    prefix = "SYNTHETIC participants: " if analysis["data"] == "synthetic" else ""
+    return f"{prefix}{analysis['participants']} participants; " + "; ".join(parts)
+
+
+def plot_figure_2_15(analysis: dict[str, Any]):
+    """Figure 2.15: (A) mean trust rating, (B) mean prediction accuracy, 95% CI error bars."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
+    panels = (
+        ("trust", "A: qualitative trust", "trust rating (0-100)", (0, 100)),
+        ("prediction", "B: prediction accuracy", "accuracy", (0, 1)),
+    )
+    colours = {"baseline": "0.6", "symbolic": "C0", "haptic": "C2", "gep": "C3", "text": "C4"}
+    for ax, (measure, title, ylabel, ylim) in zip(axes, panels, strict=True):
+        groups = analysis[measure]["groups"]
+        names = list(groups)
+        means = np.array([groups[g]["mean"] for g in names])
+        low = np.array([_nan_if_none(groups[g]["ci95"][0]) for g in names])
+        errors = np.nan_to_num(means - low)
+        ax.bar(
+            [GROUP_LABELS[g] for g in names],
+            means,
+            yerr=errors,
+            capsize=4,
+            color=[colours[g] for g in names],
+        )
+        if measure == "prediction":
+            ax.axhline(CHANCE_LEVEL, color="k", ls="--", lw=1, label="chance (1/8)")
+            ax.legend(loc="upper left", fontsize=8)
+        anova = analysis[measure]["anova"]
+        if anova is not None and anova["f"] is not None:
+            dfs = f"{anova['df_between']},{anova['df_within']}"
+            p = "p < .001" if anova["p"] < 0.001 else f"p = {anova['p']:.3f}"
+            title += f"\nF({dfs}) = {anova['f']:.2f}, {p}"
+        ax.set(title=title, ylabel=ylabel, ylim=ylim)
+        ax.title.set_fontsize(10)
+    synthetic = analysis["data"] == "synthetic"
+    fig.suptitle(
+        "SYNTHETIC participants (not human data)" if synthetic else "participant responses",
+        color="firebrick" if synthetic else "k",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    return fig
+
+
+def participant_rows(responses: Responses) -> list[dict[str, Any]]:
+    """One row per participant: group, trust rating, questions answered, accuracy."""
+    return [
+        {
+            "participant_id": p.participant_id,
+            "group": p.group,
+            "trust_rating": p.trust_rating,
+            "questions": p.questions,
+            "correct": p.correct,
+            "prediction_accuracy": round(p.prediction_accuracy, 4),
+        }
+        for p in responses.participants
+    ]
+
+
+# Files write_analysis puts in its folder, with what each shows.
+OUTPUT_FILES = {
+    "analysis.json": "every statistic of both measures (ANOVA, t-tests, means, 95% CIs)",
+    "group_means.csv": "group means of trust rating and prediction accuracy with 95% CIs",
+    "statistics.csv": "one-way ANOVA and two-tailed t-test for every pair of groups, per measure",
+    "participants.csv": "each participant's trust rating and prediction accuracy",
+    "figure_2_15.png": "figure 2.15: trust ratings (A) and prediction accuracy (B), 95% CIs",
+}
+
+
+def write_analysis(responses: Responses, folder: str | Path) -> dict[str, Any]:
+    """Analyse ``responses`` and write ``OUTPUT_FILES`` into ``folder``; return the analysis."""
+    import matplotlib.pyplot as plt
+
+    folder = Path(folder)
+    analysis = analyze(responses)
+    synthetic = responses.synthetic
+    atomic.write_json(folder / "analysis.json", analysis)
+    tables = {
+        "group_means.csv": summary_rows(analysis),
+        "statistics.csv": statistics_rows(analysis),
+        "participants.csv": participant_rows(responses),
+    }
+    for name, rows in tables.items():
+        atomic.write_text(folder / name, marked_csv_text(rows, synthetic))
+    fig = plot_figure_2_15(analysis)
+    atomic.write_figure(folder / "figure_2_15.png", fig)
+    plt.close(fig)
+    return analysis
