@@ -21,7 +21,9 @@ reproduce: install
 	$(BIN)/howwhy reproduce --scale $(SCALE) --out $(OUT)
 
 test: install
-	JAX_PLATFORMS=cpu $(BIN)/python -m pytest -q
+	# the pytest script, not `python -m pytest`: the checkout itself must not be on sys.path, so
+	# that tests import the installed `howwhy` names only (never a top-level `models`, say)
+	JAX_PLATFORMS=cpu $(BIN)/pytest -q
 
 lint: install
 	$(BIN)/ruff format --check .

@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 from harness import best_time, report
+
 from howwhy.inference.planner_names import PLANNERS
 from howwhy.models.haptic import HapticConfig, HapticModel
 from howwhy.sims.bottle.names import ACTIONS, CHI_SQUARE_BOTTLES

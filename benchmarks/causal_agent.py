@@ -19,6 +19,7 @@ import tracemalloc
 import harness  # noqa: F401  (puts the project on sys.path)
 import numpy as np
 from harness import best_time, report
+
 from howwhy.inference import causal_agent
 from howwhy.inference.causal_agent import CausalAgent, schema_space
 from howwhy.sims.openlock.names import CONDITIONS

@@ -6,6 +6,7 @@ import os
 
 import harness  # noqa: F401  (sets sys.path)
 import numpy as np
+
 from howwhy.studies.run.executor import LocalExecutor
 
 

@@ -19,6 +19,7 @@ import tracemalloc
 
 import harness
 import numpy as np
+
 from howwhy.inference.earley import EarleyParser
 from howwhy.inference.gep import GeneralizedEarleyParser, OnlinePlanner, log_cumsum_exp
 from howwhy.models.grammar import load_bottle_grammar

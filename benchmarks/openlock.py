@@ -14,6 +14,7 @@ from __future__ import annotations
 import harness  # noqa: F401  (puts the project on sys.path)
 import numpy as np
 from harness import best_time, report
+
 from howwhy.sims.openlock import OpenLockCore, OpenLockEnv, compile_room
 from howwhy.sims.openlock.batched import BatchedOpenLock
 from howwhy.sims.openlock.names import POSITIONS

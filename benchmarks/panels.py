@@ -13,8 +13,9 @@ import io
 
 import numpy as np
 from harness import best_time, report
-from howwhy.studies.bottle import panels as ep
 from PIL import Image
+
+from howwhy.studies.bottle import panels as ep
 
 MAX_FORCE, MAX_OPENING = 85.0, 0.11
 

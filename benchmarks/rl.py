@@ -47,8 +47,9 @@ def bare_env_step_s(steps: int = 20_000) -> float:
 
 def training_step_s(algo: str, n_envs: int, steps: int, **overrides) -> float:
     """Seconds per environment step of ``algo``.learn() (after a warm-up of one update)."""
-    from howwhy.inference.rl.agents import Hyperparameters, make_agent
     from stable_baselines3.common.env_util import make_vec_env
+
+    from howwhy.inference.rl.agents import Hyperparameters, make_agent
 
     env = make_vec_env(
         OpenLockEnv,

@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 from harness import best_time, report
+
 from howwhy.inference.hmm import ExplanationChooser
 from howwhy.inference.tom import (
     ToMConfig,

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
+
 from howwhy.models import causal
 
 NUM_POSITIONS = 7

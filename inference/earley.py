@@ -25,6 +25,7 @@ from collections import defaultdict
 from collections.abc import Sequence
 
 import numpy as np
+
 from howwhy.models.grammar import END, Grammar
 
 Key = tuple[int, int, int]  # (rule index, dot position, origin position)

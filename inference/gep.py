@@ -30,6 +30,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from howwhy.inference.earley import EarleyParser
 from howwhy.inference.prefix_tree import PrefixTree
 from howwhy.models.grammar import END, Grammar

@@ -13,6 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import numpyro
+from jax.scipy.special import logsumexp
+
 from howwhy.models.explanation import (
     SCORES,
     UtilityHMM,
@@ -22,7 +24,6 @@ from howwhy.models.explanation import (
     log_transition,
     utility_prior,
 )
-from jax.scipy.special import logsumexp
 
 
 @jax.jit

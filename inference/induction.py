@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
 from howwhy.models.grammar import AND_COST, END, OR_COST, Grammar, Rule, read_text_file
 
 Symbol = str | int  # a terminal (str) or a fragment index (int)

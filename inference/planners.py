@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+
 from howwhy.inference.earley import EarleyParser
 from howwhy.inference.gep import OnlinePlanner
 from howwhy.inference.planner_names import PLANNERS

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+
 from howwhy.models.scout import BETA_1, PROBABILITY_FLOOR
 
 

@@ -628,7 +628,7 @@ def _count_sentences(corpus) -> dict[tuple[str, ...], int]:
 
 def load_bottle_grammar() -> Grammar:
     """The T-AOG induced from the 65 real OpenBottle demonstrations (data/openbottle.pcfg)."""
-    text = resources.files("models").joinpath("data/openbottle.pcfg").read_text()
+    text = resources.files("howwhy.models").joinpath("data/openbottle.pcfg").read_text()
     return Grammar.from_string(text, source="models/data/openbottle.pcfg")
 
 

@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+
 from howwhy.sims.bottle import demonstrations as demo
 from howwhy.sims.bottle.openbottle import load_sentences
 from howwhy.studies.cli.main import main

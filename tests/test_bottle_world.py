@@ -2,11 +2,12 @@
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
 from howwhy.sims.bottle.bottles import SPECS, BottleSpec, bottle_urdf, get_bottle
 from howwhy.sims.bottle.names import ACTIONS, BOTTLES, LOCKS
 from howwhy.sims.bottle.world import BottleWorld, Variation
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 OPENS = {
     "none": "approach grasp twist pull",

@@ -5,6 +5,7 @@ import itertools
 import networkx as nx
 import numpy as np
 import pytest
+
 from howwhy.inference.causal_agent import (
     CausalAgent,
     atomic_pairs,

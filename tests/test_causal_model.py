@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from howwhy.inference import diagnostics
 from howwhy.inference.mcmc import run_nuts
 from howwhy.models import causal

@@ -7,6 +7,7 @@ import sys
 from dataclasses import dataclass
 
 import pytest
+
 from howwhy.studies.cli import main as cli
 from howwhy.studies.run.registry import all_studies
 

@@ -2,6 +2,7 @@ import jax.numpy as jnp
 import numpy as np
 import numpyro
 import numpyro.distributions as dist
+
 from howwhy.inference import diagnostics
 from howwhy.inference.mcmc import run_nuts
 from howwhy.models.sentence_frequencies import exact_posterior, sentence_frequency_model

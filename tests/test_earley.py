@@ -2,13 +2,14 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from test_grammar_helpers import FIGURE_2_8, finite_grammars, language
+
 from howwhy.inference.earley import EarleyParser, UngrammaticalPrefixError
 from howwhy.inference.planners import SymbolicPlanner
 from howwhy.models.grammar import END, Grammar, load_bottle_grammar
 from howwhy.sims.bottle.openbottle import load_sentences
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from test_grammar_helpers import FIGURE_2_8, finite_grammars, language
 
 
 def test_figure_2_7_best_sentence_has_probability_0_6():

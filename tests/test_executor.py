@@ -2,6 +2,7 @@ import importlib.util
 import sys
 
 import pytest
+
 from howwhy.studies.run.driver import run_studies
 from howwhy.studies.run.executor import LocalExecutor, make_executor
 from howwhy.studies.run.folder import RunOptions

@@ -3,6 +3,8 @@
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from numpyro.contrib.funsor import enum, log_density
+
 from howwhy.inference.hmm import ExplanationChooser, fit_utility_hmm, forward_filter
 from howwhy.models.explanation import (
     ATTRIBUTES,
@@ -19,7 +21,6 @@ from howwhy.models.explanation import (
     log_transition,
     ritualized_forms,
 )
-from numpyro.contrib.funsor import enum, log_density
 
 RNG = np.random.default_rng(0)
 PARAMS = UtilityHMM(
@@ -132,8 +133,9 @@ def test_fit_raises_the_likelihood_over_the_prior_guess():
 
 
 def test_the_filtered_model_has_the_density_of_the_enumerated_one():
-    from howwhy.inference.hmm import marginal_explanation_hmm
     from numpyro.infer.util import log_density as plain_log_density
+
+    from howwhy.inference.hmm import marginal_explanation_hmm
 
     attributes, common_mind, scores = random_sequences(n=3, t=5, seed=4)
     data = tuple(jnp.asarray(x) for x in (attributes, common_mind, scores, np.array([5, 4, 2])))

@@ -6,6 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from test_grammar_helpers import FIGURE_2_8, finite_grammars, language
+
 from howwhy.inference.earley import EarleyParser
 from howwhy.inference.gep import (
     GeneralizedEarleyParser,
@@ -18,9 +22,6 @@ from howwhy.inference.prefix_tree import format_probability
 from howwhy.models.grammar import END, Grammar, load_bottle_grammar
 from howwhy.studies.cli.main import main
 from howwhy.studies.run import atomic
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from test_grammar_helpers import FIGURE_2_8, finite_grammars, language
 
 LABELS = ("grasp", "push", "pinch", "twist", "pull")
 

@@ -4,6 +4,9 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from test_grammar_helpers import FIGURE_2_8, finite_grammars, language
+
 from howwhy.models.grammar import (
     END,
     Grammar,
@@ -14,8 +17,6 @@ from howwhy.models.grammar import (
     load_bottle_grammar,
 )
 from howwhy.sims.bottle.openbottle import load_sentences
-from hypothesis import given, settings
-from test_grammar_helpers import FIGURE_2_8, finite_grammars, language
 
 
 def test_reads_the_figure_grammar():

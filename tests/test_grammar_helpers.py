@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from collections import defaultdict
 
-from howwhy.models.grammar import Grammar
 from hypothesis import strategies as st
+
+from howwhy.models.grammar import Grammar
 
 FIGURE_2_8 = """
 S -> 'grasp' X [1.0]

@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 import torch
+from torch import nn
+
 from howwhy.models.haptic import (
     ActionPredictor,
     Autoencoder,
@@ -12,7 +14,6 @@ from howwhy.models.haptic import (
     HapticModel,
     train_haptic_model,
 )
-from torch import nn
 
 
 def linear_shapes(module):

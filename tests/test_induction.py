@@ -3,6 +3,7 @@
 import json
 
 import pytest
+
 from howwhy.inference.induction import (
     CorpusError,
     induce_grammar,

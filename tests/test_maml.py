@@ -3,6 +3,9 @@
 import numpy as np
 import pytest
 import torch
+from torch import nn
+from torch.func import functional_call
+
 from howwhy.inference.rl.maml import (
     MAML,
     conjugate_gradient,
@@ -10,8 +13,6 @@ from howwhy.inference.rl.maml import (
     policy_gradient_loss,
     sample_actions,
 )
-from torch import nn
-from torch.func import functional_call
 
 
 class Scalar(nn.Module):

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+
 from howwhy.sims.bottle import openbottle as ob
 
 

@@ -3,15 +3,16 @@
 import itertools
 
 import gymnasium
-import howwhy.sims.openlock  # noqa: F401  (registers howwhy/OpenLock-v1)
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import howwhy.sims.openlock  # noqa: F401  (registers howwhy/OpenLock-v1)
 from howwhy.sims.openlock import ROOMS, OpenLockCore, OpenLockEnv, compile_room
 from howwhy.sims.openlock.batched import BatchedOpenLock, OpenLockVectorEnv
 from howwhy.sims.openlock.names import PUSH_DOOR
 from howwhy.sims.openlock.rewards import RewardValues, reward_table
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 THREE = range(1, 7)
 FOUR = range(7, 12)

@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+
 from howwhy.sims.openlock import OpenLockEnv, compile_room
 from howwhy.sims.openlock.physics import PhysicsWorld
 from howwhy.sims.openlock.render import render_rgb

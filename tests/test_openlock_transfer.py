@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+
 from howwhy.sims.openlock.names import CONDITIONS
 from howwhy.sims.openlock.protocol import condition_rooms
 from howwhy.studies.cli.main import main

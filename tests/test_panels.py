@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
-from howwhy.studies.bottle import panels as ep
 from matplotlib.colors import to_rgb
+
+from howwhy.studies.bottle import panels as ep
 
 
 @pytest.mark.parametrize(

@@ -4,10 +4,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from howwhy.inference.rl.per import PrioritizedDQN, PrioritizedReplayBuffer
-from howwhy.inference.rl.sumtree import SumTree
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from howwhy.inference.rl.per import PrioritizedDQN, PrioritizedReplayBuffer
+from howwhy.inference.rl.sumtree import SumTree
 
 
 @settings(max_examples=30, deadline=None)

@@ -5,6 +5,9 @@ import json
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from howwhy.inference.earley import EarleyParser
 from howwhy.inference.planner_names import PLANNERS
 from howwhy.inference.planners import (
@@ -22,8 +25,6 @@ from howwhy.sims.bottle.names import ACTIONS, BOTTLES
 from howwhy.studies.bottle import robot as br
 from howwhy.studies.bottle.episodes import Recorder, load_planner, rollout, run_episode
 from howwhy.studies.run import atomic
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 REST = np.array([0.11, 0.0, 0.0, 0.0])
 

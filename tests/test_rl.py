@@ -6,6 +6,7 @@ import json
 import gymnasium as gym
 import numpy as np
 import pytest
+
 from howwhy.sims.openlock.names import FOUR_LEVER_ROOMS
 from howwhy.studies.cli import UsageError
 from howwhy.studies.cli import rl as rl_command
@@ -168,6 +169,7 @@ def test_learners_leave_no_sb3_log_folders(tmp_path, monkeypatch):
 def test_l2_decays_the_value_network_only(algo):
     """Table 3.2's L2 as in the reference agents: on the value network, not on the policy."""
     import torch
+
     from howwhy.inference.rl.agents import Hyperparameters, make_agent, value_parameters
 
     model = make_agent(algo, ToyRoom("CC4", 7, 5, "U"), seed=0, h=Hyperparameters(hidden=(8,)))

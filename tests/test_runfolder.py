@@ -5,6 +5,7 @@ import stat
 from dataclasses import replace
 
 import pytest
+
 from howwhy.studies.run import atomic, registry
 from howwhy.studies.run.driver import run_studies
 from howwhy.studies.run.executor import LocalExecutor

@@ -2,14 +2,15 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from howwhy.sims.scout import GameConfig, execute_round, joint_plans, new_game, plan_fluents
 from howwhy.sims.scout.forecast import sample_world
 from howwhy.sims.scout.names import DEVICE, OBSTACLE, RESOURCE
 from howwhy.sims.scout.paths import check_subgoals
 from howwhy.sims.scout.render import ascii_map
 from howwhy.sims.scout.world import generate_map, neighbours, reachable
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 CONFIG = GameConfig()
 

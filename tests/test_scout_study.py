@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+
 from howwhy.studies.cli.main import main
 from howwhy.studies.scout.analysis import analyze, behavior_accuracy, l2_at_deciles, split_games
 from howwhy.studies.scout.game import ROUND_KEYS

@@ -4,9 +4,10 @@ import json
 
 import numpy as np
 import pytest
+from PIL import Image
+
 from howwhy.studies.bottle import stimuli
 from howwhy.studies.run.seeds import derive_seed
-from PIL import Image
 
 OPENS = "approach grasp push twist unpush pull".split()  # opens bottle 2 (push-twist)
 FORGETS_PUSH = "approach grasp twist pull".split()  # the lock holds the cap

@@ -4,6 +4,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpyro.infer.util import log_density
+
 from howwhy.inference.tom import (
     ToMConfig,
     all_feedbacks,
@@ -16,9 +20,6 @@ from howwhy.inference.tom import (
 )
 from howwhy.models.scout import value_model
 from howwhy.sims.scout import joint_plans
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from numpyro.infer.util import log_density
 
 jax.config.update("jax_enable_x64", True)
 PLANS = joint_plans(3)

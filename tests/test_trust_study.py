@@ -3,14 +3,15 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import stats
+
 from howwhy.studies.bottle import synthetic_participants as sp
 from howwhy.studies.bottle import trust_analysis as ta
 from howwhy.studies.bottle import trust_responses as tr
 from howwhy.studies.bottle import trust_study as ts
 from howwhy.studies.run.registry import all_studies
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from scipy import stats
 
 HEADER = "participant_id,group,trust_rating,question,chosen_action,correct_action\n"
 

@@ -16,10 +16,11 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch as th
 import torch.nn.functional as F
-from howwhy.inference.rl.exploration import ExponentialEpsilonMixin
-from howwhy.inference.rl.sumtree import SumTree
 from stable_baselines3 import DQN
 from stable_baselines3.common.buffers import ReplayBuffer
+
+from howwhy.inference.rl.exploration import ExponentialEpsilonMixin
+from howwhy.inference.rl.sumtree import SumTree
 
 
 class PrioritizedSamples(NamedTuple):

@@ -19,6 +19,7 @@ import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from howwhy.sims.bottle.gripper import GripperGains
 from howwhy.sims.bottle.names import ACTIONS
 from howwhy.sims.bottle.openbottle import load_sentences

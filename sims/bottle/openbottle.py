@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from howwhy.sims.bottle.names import ACTIONS
 
 DATA_DIR = Path(__file__).parent / "data" / "openbottle"

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
 from howwhy.sims.bottle import gripper as g
 from howwhy.sims.bottle.bottles import BottleSpec, bottle_urdf, get_bottle
 from howwhy.sims.bottle.names import ACTIONS

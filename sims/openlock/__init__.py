@@ -7,6 +7,7 @@ registers ``gymnasium.make("howwhy/OpenLock-v1", ...)`` and, batched,
 """
 
 import gymnasium
+
 from howwhy.sims.openlock.core import OBS_SIZE, OpenLockCore, compile_room
 from howwhy.sims.openlock.env import OpenLockEnv
 from howwhy.sims.openlock.names import (

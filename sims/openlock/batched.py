@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
+
 from howwhy.sims.openlock.core import OBS_SIZE, OPEN_BIT, SLOT_EMPTY, compile_room
 from howwhy.sims.openlock.names import NUM_ACTIONS
 from howwhy.sims.openlock.rewards import RewardValues, check_strategy, flag_index, reward_table

@@ -19,6 +19,7 @@ from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
+
 from howwhy.sims.openlock.names import NUM_ACTIONS, NUM_POSITIONS, PUSH_DOOR
 from howwhy.sims.openlock.rooms import Room, get_room
 from howwhy.sims.openlock.schemas import DOOR, Schema, get_schema

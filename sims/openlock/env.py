@@ -16,6 +16,7 @@ from dataclasses import fields
 
 import gymnasium
 from gymnasium import spaces
+
 from howwhy.sims.openlock.core import OBS_SIZE, OpenLockCore, check_action
 from howwhy.sims.openlock.names import NUM_ACTIONS, action_name
 from howwhy.sims.openlock.rewards import RewardValues, check_strategy, flag_index, reward_table

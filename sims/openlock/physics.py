@@ -20,6 +20,7 @@ import math
 
 import numpy as np
 import pymunk
+
 from howwhy.sims.openlock.core import OPEN_BIT, RoomTables
 from howwhy.sims.openlock.names import NUM_POSITIONS, PUSH_DOOR
 from howwhy.sims.openlock.rooms import DOOR_LENGTH, DOOR_POSE, LEVER_POSES

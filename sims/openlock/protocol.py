@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from howwhy.sims.openlock.env import OpenLockEnv
 from howwhy.sims.openlock.names import (
     CONDITIONS,

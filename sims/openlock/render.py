@@ -8,6 +8,7 @@ green push button. World coordinates [-20, 20]^2 map onto a square image, y up.
 from __future__ import annotations
 
 import numpy as np
+
 from howwhy.sims.openlock.core import OPEN_BIT, RoomTables
 from howwhy.sims.openlock.names import NUM_POSITIONS, POSITIONS
 from howwhy.sims.openlock.physics import BUTTON, LEVER_TRAVEL, radial

@@ -12,6 +12,7 @@ import itertools
 from collections import deque
 
 import numpy as np
+
 from howwhy.sims.scout.names import DEVICE, FREE, OBSTACLE, RESOURCE, SUBGOALS
 from howwhy.sims.scout.paths import geometry, rollout
 from howwhy.sims.scout.world import GameConfig, GameState, reachable

@@ -12,6 +12,7 @@ from collections import deque
 from functools import lru_cache
 
 import numpy as np
+
 from howwhy.sims.scout.names import DEVICE, OBSTACLE, RESOURCE, SUBGOALS
 from howwhy.sims.scout.world import (
     GameConfig,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from howwhy.sims.scout.names import DEVICE, FREE, OBSTACLE, RESOURCE, UNKNOWN
 from howwhy.sims.scout.world import GameState
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from howwhy.sims.scout.names import DEVICE, FLUENTS, FREE, OBSTACLE, RESOURCE, UNKNOWN
 
 

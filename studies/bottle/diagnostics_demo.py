@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections import Counter
 
 import numpy as np
+
 from howwhy.studies.run import atomic
 from howwhy.studies.run.registry import study
 
@@ -16,6 +17,7 @@ from howwhy.studies.run.registry import study
 )
 def diagnostics_demo(ctx):
     import matplotlib.pyplot as plt
+
     from howwhy.inference import diagnostics
     from howwhy.inference.mcmc import run_nuts
     from howwhy.models.sentence_frequencies import exact_posterior, sentence_frequency_model
@@ -36,9 +38,7 @@ def diagnostics_demo(ctx):
         )
         advance()
     summary = diagnostics.summary_table(idata)
-    atomic.write_atomically(
-        ctx.folder / "nuts_summary.csv", lambda tmp: summary.to_csv(tmp, index_label="parameter")
-    )
+    atomic.write_frame(ctx.folder / "nuts_summary.csv", summary)
     exact_mean, exact_sd = exact_posterior(counts)
     rows = []
     for k, sentence in enumerate(sentences):

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from howwhy.inference.planners import Chooser, as_chooser, make_planner
 from howwhy.studies.bottle.haptic_training import load_haptic_model
 from howwhy.studies.run.seeds import derive_seed

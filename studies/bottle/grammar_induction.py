@@ -12,6 +12,7 @@ from __future__ import annotations
 import re
 
 import numpy as np
+
 from howwhy.studies.run import atomic
 from howwhy.studies.run.registry import study
 
@@ -122,6 +123,7 @@ def _finite(x: float):
 )
 def grammar_induction(ctx):
     import matplotlib.pyplot as plt
+
     from howwhy.inference import diagnostics
     from howwhy.inference.gep import GeneralizedEarleyParser
     from howwhy.inference.induction import induce_grammar, leave_one_out, sentence_list_grammar
@@ -269,7 +271,7 @@ def grammar_induction(ctx):
             reading += "; red: the parse graph of the most common demonstration, numbered in order"
         ctx.figure(f"grammar_{n}_demonstrations", fig, reading)
     ctx.table("demonstrations", growth, "Grammar size as demonstrations accumulate (fig. 2.6)")
-    (ctx.folder / "openbottle.pcfg").write_text(induced.to_string())
+    atomic.write_text(ctx.folder / "openbottle.pcfg", induced.to_string())
     ctx.attach("grammar", "openbottle.pcfg", "The induced grammar in NLTK PCFG format")
 
     # ----- branch posterior: conjugate closed form against NUTS --------------------------------
@@ -290,9 +292,7 @@ def grammar_induction(ctx):
         )
         advance()
     summary = diagnostics.summary_table(idata)
-    atomic.write_atomically(
-        ctx.folder / "nuts_summary.csv", lambda tmp: summary.to_csv(tmp, index_label="parameter")
-    )
+    atomic.write_frame(ctx.folder / "nuts_summary.csv", summary)
     posterior_rows = []
     for k, name in enumerate(counts.or_nodes):
         for b, index in enumerate(counts.rule_indices[k]):

@@ -13,6 +13,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+
 from howwhy.studies.run.seeds import derive_rng, derive_seed
 
 PAPER_EPOCHS, QUICK_EPOCHS = 150, 100
@@ -137,6 +138,7 @@ def evaluate_real_haptic(
     reconstruction, the training mean).
     """
     import torch
+
     from howwhy.models.haptic import HapticConfig, HapticData, train_haptic_model
     from howwhy.sims.bottle import openbottle as ob
 

@@ -19,6 +19,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+
 from howwhy.inference.planner_names import PLANNERS
 from howwhy.sims.bottle.names import (
     BOTTLES,

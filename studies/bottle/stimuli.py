@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
 from howwhy.inference.planner_names import PLANNERS
 from howwhy.inference.planners import Chooser
 from howwhy.sims.bottle.gripper import FINGER_OPEN

@@ -20,13 +20,14 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import stats
+
 from howwhy.studies.bottle.trust_responses import (
     CHOICES,
     GROUPS,
     prediction_questions,
     responses_csv,
 )
-from scipy import stats
 
 # The corpus' most frequent demonstration (29 of the 65 OpenBottle sentences), a push-twist
 # opening: the default execution whose prediction clips the synthetic participants answer.

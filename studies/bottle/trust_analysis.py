@@ -19,9 +19,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy import stats
+
 from howwhy.studies.bottle.trust_responses import CHOICES, GROUPS, Responses, marked_csv_text
 from howwhy.studies.run import atomic
-from scipy import stats
 
 # Pairs are named first_vs_second in this order, so t > 0 means the explanation group (or the
 # real-time one, against text) scored higher, as the dissertation reports them ("GEP vs baseline").

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from howwhy.studies.run import atomic
 
 GROUPS = ("baseline", "symbolic", "haptic", "gep", "text")  # figure 2.12E's order

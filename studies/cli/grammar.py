@@ -89,6 +89,7 @@ def load_grammar(path: Path | None):
 def save_figure(fig, path: Path) -> None:
     """Write ``fig`` as a PNG (atomically) and close it; an unwritable path is a UsageError."""
     import matplotlib.pyplot as plt
+
     from howwhy.studies.run.atomic import write_figure
 
     try:

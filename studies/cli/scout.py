@@ -92,6 +92,7 @@ def run(args) -> int:
 
 def parse_theta(text: str, source: str = "--theta"):
     import numpy as np
+
     from howwhy.sims.scout.world import check_value_function
 
     try:

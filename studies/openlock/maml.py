@@ -23,6 +23,7 @@ from dataclasses import asdict
 
 import numpy as np
 import torch
+
 from howwhy.sims.openlock.names import FOUR_LEVER_ROOMS, SOURCE_SCHEMA, THREE_LEVER_ROOMS
 from howwhy.studies.openlock.trials import (
     TrialRecord,

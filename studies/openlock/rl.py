@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+
 from howwhy.sims.openlock.names import REWARD_STRATEGIES, TARGET_SCHEMAS
 from howwhy.studies.openlock.names import ALGORITHMS, PHASES
 from howwhy.studies.run.registry import study

@@ -17,6 +17,8 @@ from collections.abc import Callable
 from dataclasses import asdict
 
 import gymnasium as gym
+from stable_baselines3.common.callbacks import BaseCallback
+
 from howwhy.studies.openlock.maml import run_maml_protocol
 from howwhy.studies.openlock.trials import (
     EnvFactory,
@@ -28,7 +30,6 @@ from howwhy.studies.openlock.trials import (
     openlock_env,
     room_order,
 )
-from stable_baselines3.common.callbacks import BaseCallback
 
 
 class TrialSchedule(gym.Wrapper):

@@ -13,6 +13,7 @@ project): the study is labelled synthetic.
 from __future__ import annotations
 
 import numpy as np
+
 from howwhy.inference.causal_agent import ABLATIONS
 from howwhy.sims.openlock.names import CONDITIONS, HUMAN_ATTEMPT_LIMIT
 from howwhy.studies.run.registry import study

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import gymnasium as gym
 import numpy as np
+
 from howwhy.sims.openlock.names import (
     FOUR_LEVER_ROOMS,
     REWARD_STRATEGIES,

@@ -74,6 +74,11 @@ def write_csv(
     return write_text(path, csv_text(rows, fieldnames))
 
 
+def write_frame(path: Path, frame, index_label: str = "parameter") -> Path:
+    """A pandas DataFrame (an arviz summary, say) as CSV with its index as the first column."""
+    return write_atomically(path, lambda tmp: frame.to_csv(tmp, index_label=index_label))
+
+
 def write_figure(path: Path, fig, dpi: int = 110) -> Path:
     """Save a matplotlib figure as PNG (the caller closes it)."""
     return write_atomically(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi))

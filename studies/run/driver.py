@@ -38,10 +38,11 @@ def run_studies(options: RunOptions, studies: list[Study], quiet: bool = False) 
     The folder is locked for the run; a folder holding a run of another configuration is
     refused, and so is an executor that cannot start (RunError for each).
     """
-    from howwhy.studies.run.executor import make_executor
-    from howwhy.studies.run.report import write_report
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from howwhy.studies.run.executor import make_executor
+    from howwhy.studies.run.report import write_report
 
     if not studies:
         raise RunError("no study selected: name at least one")

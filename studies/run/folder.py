@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from howwhy.studies.run import atomic
 from howwhy.studies.run.executor import Executor
 from howwhy.studies.run.registry import Study

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+
 from howwhy.studies.run.registry import study
 from howwhy.studies.run.seeds import derive_rng
 from howwhy.studies.scout.names import COMMANDERS, DECILES, GROUPS, QUESTIONS
@@ -256,10 +257,7 @@ def _value_posterior(ctx, game: list[dict]) -> dict:
             game, ctx.seed_for("nuts"), num_samples=500 if ctx.quick else 1500
         )
         advance()
-    atomic.write_atomically(
-        ctx.folder / "theta_posterior_summary.csv",
-        lambda tmp: summary.to_csv(tmp, index_label="parameter"),
-    )
+    atomic.write_frame(ctx.folder / "theta_posterior_summary.csv", summary)
     ctx.attach(
         "table",
         "theta_posterior_summary.csv",

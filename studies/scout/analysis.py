@@ -16,8 +16,9 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
-from howwhy.studies.scout.names import DECILES, GROUPS, QUESTIONS
 from scipy import stats
+
+from howwhy.studies.scout.names import DECILES, GROUPS, QUESTIONS
 
 REQUIRED = ("participant", "group", "round", "theta_star", "theta_bar", "executed", "score")
 COMPARISONS = {

@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from howwhy.inference.tom import (
     all_feedbacks,
     conditional_fluents,

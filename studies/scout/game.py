@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
+
 from howwhy.inference.hmm import ExplanationChooser
 from howwhy.inference.tom import (
     ToMConfig,
