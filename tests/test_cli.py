@@ -50,7 +50,8 @@ def test_every_subcommand_has_help(name):
         (["reproduce", "--only", "no-such-study"], "unknown study 'no-such-study'"),
         (["reproduce", "--scale", "huge"], "invalid choice: 'huge'"),
         (["reproduce", "--out", "/proc/howwhy-cannot-write-here"], "not writable"),
-        (["reproduce", "--workers", "0"], "--workers must be at least 1"),
+        (["reproduce", "--workers", "0"], "argument --workers: 0 is below the minimum 1"),
+        (["reproduce", "--seed", "-1"], "argument --seed: -1 is below the minimum 0"),
         (["nonsense"], "invalid choice"),
     ],
 )

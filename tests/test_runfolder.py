@@ -132,3 +132,31 @@ def test_synthetic_studies_are_labelled(tmp_path):
 def test_select_unknown_study_names_it():
     with pytest.raises(ValueError, match="'nope'"):
         registry.select_studies(["nope"])
+
+
+def log_likelihood(x):
+    return {"x": x, "log_likelihood": float("-inf") if x else 0.0}
+
+
+def strict_json(path):
+    def refuse(constant):
+        raise ValueError(f"{path}: {constant} is not JSON")
+
+    return json.loads(path.read_text(), parse_constant=refuse)
+
+
+def test_json_files_are_valid_json_and_units_keep_infinities(tmp_path):
+    def study(ctx):
+        units = ctx.units(log_likelihood, {"a": (0,), "b": (1,)})
+        assert units["b"]["log_likelihood"] == float("-inf")  # as the unit returned it
+        return {"mean": float("nan"), "worst": min(u["log_likelihood"] for u in units.values())}
+
+    toy = registry.Study("inf", "Infinite", "tests", study)
+    options = RunOptions(scale="quick", seed=0, out=tmp_path, workers=1)
+    run_studies(options, [toy], quiet=True)
+    results = strict_json(tmp_path / "inf" / "results.json")
+    assert results["mean"] is None and results["worst"] is None
+    for unit in (tmp_path / "inf" / "units").iterdir():
+        strict_json(unit)
+    (tmp_path / "inf" / "results.json").unlink()
+    run_studies(replace(options, resume=True), [toy], quiet=True)  # read back from the units

@@ -9,6 +9,7 @@ same run-folder path as `howwhy reproduce`.
 
 from __future__ import annotations
 
+import argparse
 import json
 import time
 from collections.abc import Callable
@@ -18,6 +19,38 @@ from typing import Any
 
 class UsageError(Exception):
     """A bad option or input file: `howwhy` prints it on one line and exits 2."""
+
+
+def integer(minimum: int | None = None, maximum: int | None = None, why: str = ""):
+    """An argparse ``type`` for whole numbers in [minimum, maximum]: a value outside is refused
+    at parse time (exit 2, the option named). ``why`` explains an upper bound."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if minimum is not None and value < minimum:
+            raise argparse.ArgumentTypeError(f"{value} is below the minimum {minimum}")
+        if maximum is not None and value > maximum:
+            reason = f" ({why})" if why else ""
+            raise argparse.ArgumentTypeError(f"{value} is above the maximum {maximum}{reason}")
+        return value
+
+    parse.__name__ = "whole number"  # argparse names the type in its messages
+    return parse
+
+
+SEED = integer(0, 2**32 - 1)  # numpy's SeedSequence takes any non-negative int; 32 bits is plenty
+COUNT = integer(1)
+
+
+def print_json(obj: Any, indent: int | None = None) -> None:
+    """Print valid JSON (NaN and infinities as null), built whole before anything is printed."""
+    from howwhy.studies.run.atomic import json_text
+
+    text = json_text(obj, indent=indent)
+    print(text)
 
 
 def add_run_options(parser, default_scale: str | None = "quick") -> None:
@@ -41,7 +74,7 @@ def add_run_options(parser, default_scale: str | None = "quick") -> None:
         type=Path,
         help="continue the run in DIR, skipping finished studies and units",
     )
-    parser.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    parser.add_argument("--seed", type=SEED, default=0, help="run seed (default 0)")
     parser.add_argument(
         "--executor",
         choices=EXECUTOR_KINDS,
@@ -49,7 +82,7 @@ def add_run_options(parser, default_scale: str | None = "quick") -> None:
         help="where independent units run: local process pool (default) or ray",
     )
     parser.add_argument(
-        "--workers", type=int, default=None, help="local worker processes (default: one per core)"
+        "--workers", type=COUNT, default=None, help="local worker processes (default: one per core)"
     )
     parser.add_argument("--address", help="Ray cluster address (with --executor ray)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -71,10 +104,6 @@ def run_options(
 
     if args.resume and args.out and args.resume != args.out:
         raise UsageError("give either --out or --resume, not both")
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"--workers must be at least 1, got {args.workers}")
-    if args.seed < 0:
-        raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")
     folder = args.resume or args.out or Path("runs") / time.strftime(f"{prefix}%Y%m%d-%H%M%S")
     stored = None
     if args.resume:

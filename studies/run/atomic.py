@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -47,8 +48,28 @@ def write_text(path: Path, text: str) -> Path:
     return write_atomically(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
+def json_safe(value: Any) -> Any:
+    """``value`` as plain JSON data: numpy / jax values and paths as Python ones, and the floats
+    NaN and +-infinity, which RFC 8259 JSON cannot hold, as None (null)."""
+    if isinstance(value, dict):
+        return {key: json_safe(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(item) for item in value]
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, bool | int | str) or value is None:
+        return value
+    return json_safe(to_builtin(value))
+
+
+def json_text(obj: Any, indent: int | None = 2) -> str:
+    """Valid JSON (``json_safe``, then ``allow_nan=False``): the one way the project writes or
+    prints JSON, so a reader never meets ``NaN`` or ``Infinity``."""
+    return json.dumps(json_safe(obj), indent=indent, allow_nan=False)
+
+
 def write_json(path: Path, obj: Any) -> Path:
-    return write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=to_builtin) + "\n")
+    return write_text(path, json_text(obj) + "\n")
 
 
 def csv_text(rows: Iterable[Mapping[str, Any]], fieldnames: Sequence[str] | None = None) -> str:

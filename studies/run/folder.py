@@ -14,6 +14,7 @@ from __future__ import annotations
 import fcntl
 import hashlib
 import json
+import math
 import os
 import platform
 import sys
@@ -175,10 +176,9 @@ class StudyContext:
             advance(len(results))
             for index, result in self.executor.run(fn, (arguments[key] for key in todo)):
                 key = todo[index]
-                path = atomic.write_json(
-                    folder / f"{key}.json", {"identity": identities[key], "result": result}
-                )
-                results[key] = json.loads(path.read_text())["result"]  # as a resumed run sees it
+                stored = {"identity": identities[key], "result": _encode_floats(result)}
+                path = atomic.write_json(folder / f"{key}.json", stored)
+                results[key] = _read_unit(path)["result"]  # as a resumed run sees it
                 advance()
         return {key: results[key] for key in arguments}
 
@@ -203,10 +203,28 @@ class StudyContext:
 def _read_unit(path: Path) -> dict | None:
     """A stored unit, or None when absent or not a unit file of this format."""
     try:
-        stored = json.loads(path.read_text())
+        stored = json.loads(path.read_text(), object_hook=_decode_float)
     except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
         return None
     return stored if isinstance(stored, dict) and "identity" in stored else None
+
+
+# A unit's result must come back as it went in, -inf log-likelihoods included, yet be valid
+# JSON: non-finite floats are stored as {"$float": "-inf"} and decoded when read.
+def _encode_floats(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {key: _encode_floats(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [_encode_floats(item) for item in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return {"$float": repr(value)}
+    if hasattr(value, "tolist"):
+        return _encode_floats(value.tolist())
+    return value
+
+
+def _decode_float(obj: dict) -> Any:
+    return float(obj["$float"]) if len(obj) == 1 and "$float" in obj else obj
 
 
 class RunError(ValueError):
