@@ -28,6 +28,7 @@ from __future__ import annotations
 import heapq
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -35,25 +36,92 @@ from howwhy.inference.earley import EarleyParser
 from howwhy.inference.prefix_tree import PrefixTree
 from howwhy.models.grammar import END, Grammar
 
-ROW_TOLERANCE = 1e-6
+ROW_TOLERANCE = 1e-3  # rows within it of 1 (a softmax printed to 4 decimals) are rescaled
+EXACT_ROW = 1e-6  # a row this close to 1 is used as it is and not reported
+MISSING = ("error", "zero")
 
 
 class ProbabilityMatrixError(ValueError):
-    """A malformed probability matrix; the message names the row or column."""
+    """A malformed probability matrix; the message names the row or column.
+
+    ``detail`` is the message without a closing remedy that names a parameter of
+    :func:`validate_probabilities` (empty when there is none), so that a command line can name
+    its own option instead.
+    """
+
+    def __init__(self, message: str, detail: str = ""):
+        super().__init__(message)
+        self.detail = detail or message
+
+
+class RowSumError(ProbabilityMatrixError):
+    """A row does not sum to 1 within the tolerance (``renormalize=True`` rescales it)."""
+
+    def __init__(self, detail: str, tolerance: float):
+        super().__init__(
+            f"{detail} (tolerance {tolerance:g}; renormalize=True rescales them)", detail
+        )
+        self.tolerance = tolerance
+
+
+class MissingTerminalsError(ProbabilityMatrixError):
+    """No column for some terminals of the grammar (``missing="zero"`` gives them 0)."""
+
+    def __init__(self, detail: str, terminals: tuple[str, ...]):
+        super().__init__(f"{detail} (missing='zero' gives them probability 0)", detail)
+        self.terminals = terminals
+
+
+class CheckedProbabilities(NamedTuple):
+    """The outcome of :func:`validate_probabilities`."""
+
+    matrix: np.ndarray  # float64, rows rescaled where reported in ``renormalized``
+    labels: tuple[str, ...]
+    renormalized: tuple[int, ...]  # rows that were rescaled to sum to 1
 
 
 def validate_probabilities(
-    probs, labels: Sequence[str] | None, grammar: Grammar, source: str = "probs"
-) -> tuple[np.ndarray, tuple[str, ...]]:
-    """Check a T x K matrix and its column labels; returns (float64 matrix, labels)."""
+    probs,
+    labels: Sequence[str] | None,
+    grammar: Grammar,
+    source: str = "probs",
+    *,
+    tolerance: float = ROW_TOLERANCE,
+    renormalize: bool = False,
+    missing: str = "error",
+    row_lines: Sequence[int] | None = None,
+) -> CheckedProbabilities:
+    """Check a T x K matrix and its column labels.
+
+    Every row is non-negative and sums to 1: a row within ``tolerance`` of 1 (bounds
+    included) is rescaled to sum to 1 exactly and listed in ``renormalized`` (a row within
+    1e-6 is used as it is); a larger deviation is an error unless ``renormalize=True``, which
+    rescales any row with a positive sum.  ``labels`` must name every terminal of the grammar
+    (``missing="zero"``: a terminal without a column has probability 0 in every frame).
+    ``row_lines`` (the file line of each row, for a matrix read from a file) makes the
+    messages name ``source:line``.
+    """
+    tolerance = float(tolerance)
+    if not (np.isfinite(tolerance) and 0 <= tolerance < 1):
+        raise ValueError(f"tolerance must be a number in [0, 1), got {tolerance!r}")
+    if missing not in MISSING:
+        raise ValueError(f"missing must be 'error' or 'zero', got {missing!r}")
     try:
-        matrix = np.asarray(probs, dtype=float)
+        matrix = np.array(probs, dtype=float)
     except (TypeError, ValueError):
         raise ProbabilityMatrixError(f"{source}: not a numeric matrix") from None
     if matrix.ndim != 2 or matrix.shape[0] == 0 or matrix.shape[1] == 0:
         raise ProbabilityMatrixError(
             f"{source}: expected a non-empty T x K matrix, got shape {matrix.shape}"
         )
+    if row_lines is not None and len(row_lines) != len(matrix):
+        raise ValueError(f"row_lines has {len(row_lines)} lines for {len(matrix)} rows")
+
+    def where(row: int) -> str:
+        return (
+            f"{source}: row {row}" if row_lines is None else f"{source}:{row_lines[row]}: row {row}"
+        )
+
     labels = tuple(grammar.terminals if labels is None else labels)
     if len(labels) != matrix.shape[1]:
         raise ProbabilityMatrixError(
@@ -69,20 +137,35 @@ def validate_probabilities(
     if len(set(labels)) != len(labels):
         duplicate = next(x for x in labels if labels.count(x) > 1)
         raise ProbabilityMatrixError(f"{source}: column {duplicate!r} appears twice")
+    absent = tuple(t for t in grammar.terminals if t not in set(labels))
+    if absent and missing == "error":
+        names = ", ".join(repr(t) for t in absent)
+        raise MissingTerminalsError(
+            f"{source}: no column for the terminal{'s' if len(absent) > 1 else ''} {names} "
+            f"of the grammar (the columns must name all {len(grammar.terminals)})",
+            absent,
+        )
     bad = ~np.isfinite(matrix).all(axis=1) | (matrix < 0).any(axis=1)
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
         raise ProbabilityMatrixError(
-            f"{source}: row {row} has a negative or non-finite value: {matrix[row].tolist()}"
+            f"{where(row)} has a negative or non-finite value: {matrix[row].tolist()}"
         )
     sums = matrix.sum(axis=1)
-    off = np.abs(sums - 1.0) > ROW_TOLERANCE
-    if off.any():
-        row = int(np.flatnonzero(off)[0])
-        raise ProbabilityMatrixError(
-            f"{source}: row {row} sums to {sums[row]:.9g}, not 1 (tolerance {ROW_TOLERANCE:g})"
-        )
-    return matrix, labels
+    deviation = np.abs(sums - 1.0)
+    if renormalize:
+        empty = np.flatnonzero(sums <= 0)
+        if len(empty):
+            row = int(empty[0])
+            raise ProbabilityMatrixError(f"{where(row)} sums to 0: cannot renormalise it")
+    else:
+        off = np.flatnonzero(deviation > tolerance + 1e-12)
+        if len(off):
+            row = int(off[0])
+            raise RowSumError(f"{where(row)} sums to {sums[row]:.9g}, not 1", tolerance)
+    rescale = np.flatnonzero(deviation > EXACT_ROW)
+    matrix[rescale] /= sums[rescale, None]
+    return CheckedProbabilities(matrix, labels, tuple(int(r) for r in rescale))
 
 
 # ----- scans over t ---------------------------------------------------------------------------
@@ -199,6 +282,7 @@ class GEPResult:
     segmentation: list[list]
     frames: int
     exhausted: bool  # False when max_prefixes stopped the search early
+    renormalized_rows: tuple[int, ...] = ()  # rows of the input rescaled to sum to 1
 
     @property
     def probability(self) -> float:
@@ -219,6 +303,7 @@ class GEPResult:
             "prefix_probability": self.prefix_probability,
             "parsing_probability": self.parsing_probability,
             "segmentation": self.segmentation,
+            "renormalized_rows": list(self.renormalized_rows),
         }
 
     def prefix_tree(self) -> PrefixTree:
@@ -256,6 +341,10 @@ class GeneralizedEarleyParser:
         exhaustive: bool = False,
         max_prefixes: int = 10_000,
         source: str = "probs",
+        tolerance: float = ROW_TOLERANCE,
+        renormalize: bool = False,
+        missing: str = "error",
+        row_lines: Sequence[int] | None = None,
     ) -> GEPResult:
         """Best label sentence of the frames in ``probs`` (T x K, columns named ``labels``).
 
@@ -265,10 +354,21 @@ class GeneralizedEarleyParser:
         grammatical prefix with non-zero prefix probability (the whole table of figure 2.8B).
         At most ``max_prefixes`` prefixes are evaluated (each keeps a length-T array); when
         that stops the search, ``result.exhausted`` is False and ``best`` is the best so far.
+        ``tolerance``, ``renormalize``, ``missing`` and ``row_lines`` are those of
+        :func:`validate_probabilities`; ``result.renormalized_rows`` lists the rows rescaled.
         """
         if max_prefixes < 1:
             raise ValueError(f"max_prefixes must be at least 1, got {max_prefixes}")
-        matrix, labels = validate_probabilities(probs, labels, self.grammar, source)
+        matrix, labels, renormalized = validate_probabilities(
+            probs,
+            labels,
+            self.grammar,
+            source,
+            tolerance=tolerance,
+            renormalize=renormalize,
+            missing=missing,
+            row_lines=row_lines,
+        )
         terminals = self.grammar.terminals
         frames = _Frames(matrix, labels, terminals)
         parsing: dict[tuple[int, ...], np.ndarray] = {(): np.full(frames.count, -np.inf)}
@@ -313,6 +413,7 @@ class GeneralizedEarleyParser:
             segmentation=frames.segment(best, terminals) if best_value > -np.inf else [],
             frames=frames.count,
             exhausted=exhausted,
+            renormalized_rows=renormalized,
         )
 
 

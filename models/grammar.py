@@ -8,8 +8,18 @@ text format, one left side per line, alternatives separated by ``|``::
     S -> 'grasp' X [1.0]
     X -> 'push' 'twist' 'pull' [0.6] | 'pinch' 'twist' 'pull' [0.4]
 
-The first rule's left side is the start symbol.  Empty right sides are not supported (the
-dissertation's action grammars have none, and the parsers rely on it).
+The first rule's left side is the start symbol (NLTK's ``%start X`` line names another one);
+a line ending in a backslash continues on the next, and so does a line that starts with ``|``.
+Empty right sides are not supported (the dissertation's action grammars have none, and the
+parsers rely on it).  Terminals must not contain whitespace: sentences, corpora and the GEP's
+prefix keys separate symbols by spaces, so a terminal ``'a b'`` would read as two.
+
+Each nonterminal's alternatives must sum to 1.  Sums within ``SUM_TOLERANCE`` of 1 (0.01,
+NLTK's own ``PCFG.EPSILON``, bounds included, so every grammar NLTK's PCFG accepts loads) are
+rescaled to sum to 1 exactly and listed in ``Grammar.renormalized``, so files written with
+rounded probabilities (NLTK writes ``%g``: three equal alternatives sum to 0.999999) load.
+Larger deviations are an error unless ``renormalize=True``, which rescales any positive sum.
+Sums within 1e-9 of 1 are float rounding: kept as they are and not listed.
 
 The grammar posterior (eq. 2.4), p(G|X) = exp(-alpha |G|) prod_i p(x_i|G) / Z, is declared in
 numpyro by :func:`grammar_posterior_model`, with Dirichlet priors on each Or-node's branch
@@ -18,9 +28,10 @@ probabilities; :func:`exact_branch_posterior` gives its conjugate closed form.
 
 from __future__ import annotations
 
+import math
 import re
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
@@ -28,18 +39,32 @@ from pathlib import Path
 import numpy as np
 
 END = "<end>"  # reserved: the sentence-end symbol of next-symbol distributions
-SUM_TOLERANCE = 1e-6
+SUM_TOLERANCE = 0.01  # NLTK's PCFG.EPSILON: sums within it of 1 are rescaled to 1
+EXACT_SUM = 1e-9  # a sum this close to 1 is float rounding: kept as it is, not reported
 AND_COST = 1.0  # description length of one And-child (a symbol in a sequence)
 OR_COST = 1.0  # description length of one Or-branch
 
 _TOKEN = re.compile(
     r"\s*(?:(?P<arrow>->)|(?P<bar>\|)|\[(?P<prob>[^\]]*)\]|'(?P<sq>[^']*)'|\"(?P<dq>[^\"]*)\""
-    r"|(?P<name>[A-Za-z_][\w.<>\-]*)|(?P<comment>#.*))"
+    r"|(?P<name>[\w/][\w/^.<>\-]*)|(?P<comment>#.*))"
 )
 
 
 class GrammarError(ValueError):
     """A malformed or invalid grammar; the message names the source and line."""
+
+
+class ProbabilitySumError(GrammarError):
+    """A nonterminal's alternatives do not sum to 1 within the tolerance.
+
+    ``detail`` is the message without the closing remedy (which names the ``renormalize``
+    parameter), so that a command line can name its own option instead.
+    """
+
+    def __init__(self, detail: str, tolerance: float):
+        super().__init__(f"{detail} (tolerance {tolerance:g}; renormalize=True rescales them)")
+        self.detail = detail
+        self.tolerance = tolerance
 
 
 def read_text_file(path: Path, what: str, error: type[ValueError]) -> str:
@@ -98,11 +123,38 @@ def _parse_probability(value: str, where: str) -> float:
     return probability
 
 
-def _parse_rules(text: str, source: str) -> list[Rule]:
+def _logical_lines(text: str):
+    """(first file line, text) per rule line: a line ending in a backslash joins the next."""
+    pending, first = "", 0
+    for number, raw in enumerate(text.splitlines(), start=1):
+        if not pending:
+            first = number
+        stripped = raw.strip()
+        if stripped.endswith("\\") and not stripped.startswith("#"):
+            pending += stripped[:-1].rstrip() + " "
+            continue
+        yield first, pending + raw
+        pending = ""
+    if pending:
+        yield first, pending
+
+
+def _parse_rules(text: str, source: str) -> tuple[list[Rule], tuple[str, int] | None]:
+    """The rules of ``text`` and the ``%start`` directive (symbol, line) if there is one."""
     rules: list[Rule] = []
     lhs = None
-    for number, raw in enumerate(text.splitlines(), start=1):
+    start = None
+    for number, raw in _logical_lines(text):
         where = f"{source}:{number}"
+        if raw.strip().startswith("%"):
+            text_part = raw.split("#", 1)[0].strip()
+            directive = text_part[1:].split()
+            if len(directive) != 2 or directive[0] != "start":
+                raise GrammarError(f"{where}: unknown directive {text_part!r} (only %start X)")
+            if start is not None:
+                raise GrammarError(f"{where}: a second %start directive")
+            start = (directive[1], number)
+            continue
         tokens = _tokenize(raw, where)
         if not tokens:
             continue
@@ -138,27 +190,56 @@ def _parse_rules(text: str, source: str) -> list[Rule]:
             for kind, value in symbols:
                 if kind == "terminal" and (value == END or not value.strip()):
                     raise GrammarError(f"{where}: terminal {value!r} is not allowed")
+                if kind == "terminal" and _has_whitespace(value):
+                    raise GrammarError(_whitespace_message(where, value))
             rhs = tuple(value for _, value in symbols)
             terminal = tuple(kind == "terminal" for kind, _ in symbols)
             rules.append(Rule(lhs, rhs, terminal, probability, number))
     if not rules:
         raise GrammarError(f"{source}: no rules")
-    return rules
+    if start is not None and start[0] not in {rule.lhs for rule in rules}:
+        raise GrammarError(f"{source}:{start[1]}: %start names no rule's left side ({start[0]!r})")
+    return rules, start
+
+
+def _has_whitespace(symbol: str) -> bool:
+    return any(character.isspace() for character in symbol)
+
+
+def _whitespace_message(where: str, symbol: str) -> str:
+    return (
+        f"{where}: terminal {symbol!r} contains whitespace (sentences and GEP prefixes "
+        "separate symbols by spaces; use '_' or '-' instead)"
+    )
 
 
 class Grammar:
     """A validated stochastic context-free grammar (T-AOG); immutable.
 
-    ``rules`` keep file order; ``start`` is the first rule's left side; ``terminals`` are the
-    quoted symbols in order of first appearance.
+    ``rules`` keep file order; ``start`` is the first rule's left side unless given;
+    ``terminals`` are the quoted symbols in order of first appearance.  Alternatives whose
+    probabilities sum to within ``tolerance`` of 1 (default ``SUM_TOLERANCE``) are
+    rescaled to sum to 1, and so is any positive sum with ``renormalize=True``;
+    ``renormalized`` lists (nonterminal, sum as given) for each one rescaled.
     """
 
-    def __init__(self, rules, source: str = "<rules>"):
+    def __init__(
+        self,
+        rules,
+        source: str = "<rules>",
+        *,
+        start: str | None = None,
+        tolerance: float = SUM_TOLERANCE,
+        renormalize: bool = False,
+    ):
+        tolerance = float(tolerance)
+        if not (np.isfinite(tolerance) and 0 <= tolerance < 1):
+            raise ValueError(f"tolerance must be a number in [0, 1), got {tolerance!r}")
         self.rules: tuple[Rule, ...] = tuple(rules)
         self.source = source
         if not self.rules:
             raise GrammarError(f"{source}: no rules")
-        self.start = self.rules[0].lhs
+        self.start = self.rules[0].lhs if start is None else start
         self.nonterminals: tuple[str, ...] = tuple(dict.fromkeys(r.lhs for r in self.rules))
         seen: dict[str, None] = {}
         for rule in self.rules:
@@ -169,21 +250,45 @@ class Grammar:
         self._by_lhs: dict[str, list[int]] = defaultdict(list)
         for index, rule in enumerate(self.rules):
             self._by_lhs[rule.lhs].append(index)
+        if self.start not in self._by_lhs:
+            raise GrammarError(f"{source}: the start symbol {self.start!r} has no rule")
+        self.renormalized: tuple[tuple[str, float], ...] = self._normalise(tolerance, renormalize)
         self._validate()
 
     # ----- construction -------------------------------------------------------------------
     @classmethod
-    def from_string(cls, text: str, source: str = "<string>") -> Grammar:
-        return cls(_parse_rules(text, source), source)
+    def from_string(
+        cls,
+        text: str,
+        source: str = "<string>",
+        *,
+        tolerance: float = SUM_TOLERANCE,
+        renormalize: bool = False,
+    ) -> Grammar:
+        rules, start = _parse_rules(text, source)
+        return cls(
+            rules,
+            source,
+            start=None if start is None else start[0],
+            tolerance=tolerance,
+            renormalize=renormalize,
+        )
 
     @classmethod
-    def from_file(cls, path) -> Grammar:
+    def from_file(
+        cls, path, *, tolerance: float = SUM_TOLERANCE, renormalize: bool = False
+    ) -> Grammar:
         path = Path(path)
-        return cls.from_string(read_text_file(path, "grammar", GrammarError), source=str(path))
+        return cls.from_string(
+            read_text_file(path, "grammar", GrammarError),
+            source=str(path),
+            tolerance=tolerance,
+            renormalize=renormalize,
+        )
 
     def to_string(self) -> str:
         """NLTK PCFG text; ``Grammar.from_string(g.to_string())`` gives the same grammar."""
-        lines = []
+        lines = [] if self.start == self.nonterminals[0] else [f"%start {self.start}"]
         for lhs in self.nonterminals:
             bodies = []
             for index in self._by_lhs[lhs]:
@@ -211,23 +316,42 @@ class Grammar:
     def _where(self, rule: Rule) -> str:
         return f"{self.source}:{rule.line}" if rule.line else f"{self.source}: rule {rule}"
 
+    def _normalise(self, tolerance: float, renormalize: bool) -> tuple[tuple[str, float], ...]:
+        """Rescale the alternatives of each nonterminal whose sum is near 1 (or any, if asked)."""
+        rescaled = []
+        rules = list(self.rules)
+        for lhs in self.nonterminals:
+            indices = self._by_lhs[lhs]
+            total = math.fsum(rules[i].probability for i in indices)
+            deviation = abs(total - 1.0)
+            if deviation <= EXACT_SUM:
+                continue
+            first = rules[indices[0]]
+            detail = (
+                f"{self._where(first)}: probabilities of {lhs}'s alternatives sum to "
+                f"{total:.9g}, not 1"
+            )
+            if total <= 0:
+                raise GrammarError(f"{detail}: they sum to 0, cannot renormalise")
+            if deviation > tolerance + EXACT_SUM and not renormalize:
+                raise ProbabilitySumError(detail, tolerance)
+            for i in indices:
+                rules[i] = replace(rules[i], probability=rules[i].probability / total)
+            rescaled.append((lhs, total))
+        self.rules = tuple(rules)
+        return tuple(rescaled)
+
     def _validate(self) -> None:
         defined = set(self.nonterminals)
         for rule in self.rules:
             for symbol, is_terminal in zip(rule.rhs, rule.terminal, strict=True):
+                if is_terminal and _has_whitespace(symbol):
+                    raise GrammarError(_whitespace_message(self._where(rule), symbol))
                 if not is_terminal and symbol not in defined:
                     raise GrammarError(
                         f"{self._where(rule)}: unknown symbol {symbol!r} in a rule of "
                         f"{rule.lhs} (no rule defines it; quote terminals: '{symbol}')"
                     )
-        for lhs in self.nonterminals:
-            total = sum(self.rules[i].probability for i in self._by_lhs[lhs])
-            if abs(total - 1.0) > SUM_TOLERANCE:
-                first = self.rules[self._by_lhs[lhs][0]]
-                raise GrammarError(
-                    f"{self._where(first)}: probabilities of {lhs}'s alternatives sum to "
-                    f"{total:.9g}, not 1 (tolerance {SUM_TOLERANCE:g})"
-                )
         reachable = {self.start}
         frontier = [self.start]
         while frontier:

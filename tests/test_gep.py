@@ -97,6 +97,7 @@ def test_json_and_prefix_tree():
         "prefix_probability",
         "parsing_probability",
         "segmentation",
+        "renormalized_rows",
     }
     tree = result.prefix_tree()
     node = tree.find(("grasp", "pinch", "twist"))
@@ -352,3 +353,122 @@ def test_max_prefixes_stops_a_recursive_search():
     assert not stopped.exhausted and len(stopped.prefix_probability) == 5
     with pytest.raises(ValueError, match="max_prefixes must be at least 1"):
         gep.parse(y, max_prefixes=0)
+
+
+# ----- issue 14: rounded rows, missing terminals, file lines, options -----------------------------
+def test_rows_within_the_tolerance_are_renormalised_and_reported():
+    gep = GeneralizedEarleyParser(Grammar.from_string(FIGURE_2_8))
+    exact = gep.parse(figure_matrix(), LABELS)
+    assert exact.renormalized_rows == ()
+    rounded = figure_matrix()
+    rounded[1] = [0.6, 0.1, 0.1, 0.1, 0.0999]  # a softmax printed to 4 decimals: 0.9999
+    rounded[3, 2] = 0.6009
+    result = gep.parse(rounded, LABELS)
+    assert result.renormalized_rows == (1, 3)
+    fixed = rounded.copy()
+    fixed[[1, 3]] /= fixed[[1, 3]].sum(axis=1, keepdims=True)
+    assert result.probability == pytest.approx(gep.parse(fixed, LABELS).probability, rel=1e-12)
+    assert result.to_json()["renormalized_rows"] == [1, 3]
+    off = figure_matrix()
+    off[2, 0] = 0.102  # 1.002: beyond the tolerance
+    with pytest.raises(ProbabilityMatrixError, match=r"row 2 sums to 1.002, not 1 \(tolerance"):
+        gep.parse(off, LABELS)
+    assert gep.parse(off, LABELS, renormalize=True).renormalized_rows == (2,)
+    off[2] = 0.0
+    with pytest.raises(ProbabilityMatrixError, match="row 2 sums to 0"):
+        gep.parse(off, LABELS, renormalize=True)
+    with pytest.raises(ProbabilityMatrixError, match="row 1 sums to 0.9999, not 1"):
+        gep.parse(rounded, LABELS, tolerance=1e-6)
+
+
+def test_a_header_missing_terminals_is_an_error_unless_missing_zero():
+    gep = GeneralizedEarleyParser(Grammar.from_string(FIGURE_2_8))
+    y = figure_matrix()
+    keep = [0, 1, 3]  # grasp, push, twist: no pinch, no pull
+    rows = y[:, keep] / y[:, keep].sum(axis=1, keepdims=True)
+    labels = [LABELS[i] for i in keep]
+    with pytest.raises(ProbabilityMatrixError, match="no column for the terminals 'pull', 'pinch'"):
+        gep.parse(rows, labels)
+    zero = gep.parse(rows, labels, missing="zero", exhaustive=True)
+    padded = np.zeros((6, 5))
+    padded[:, keep] = rows
+    assert zero.prefix_probability == gep.parse(padded, LABELS, exhaustive=True).prefix_probability
+    with pytest.raises(ValueError, match="missing must be 'error' or 'zero'"):
+        gep.parse(rows, labels, missing="drop")
+
+
+def test_a_terminal_with_a_space_cannot_collide_with_a_prefix_key():
+    from howwhy.models.grammar import GrammarError
+
+    with pytest.raises(GrammarError, match="terminal 'a b' contains whitespace"):
+        Grammar.from_string("S -> 'a' 'b' [0.5] | 'a b' [0.5]")
+
+
+def _cli_files(tmp_path, rows):
+    grammar = tmp_path / "g.pcfg"
+    grammar.write_text(FIGURE_2_8)
+    probs = tmp_path / "p.csv"
+    probs.write_text("\n".join(rows) + "\n")
+    return ["gep", "parse", "--grammar", str(grammar), "--probs", str(probs)]
+
+
+def test_cli_names_the_file_line_and_missing_terminals(tmp_path, capsys):
+    matrix = [",".join(str(v) for v in row) for row in figure_matrix()]
+    header = ",".join(LABELS)
+    # blank lines: the message names the file's line (7), not a row count
+    command = _cli_files(tmp_path, [header, "", matrix[0], "", matrix[1], "", "0.5,0.5,0.5,0,0"])
+    assert main(command) == 2
+    err = capsys.readouterr().err
+    assert "p.csv:7: row 2 sums to 1.5" in err and "file line 2" not in err
+    # a header that leaves out grammar terminals: an error naming them, or --missing zero
+    command = _cli_files(tmp_path, ["grasp,push,twist", "0.6,0.2,0.2", "0.2,0.6,0.2"])
+    assert main(command) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert "p.csv: no column for the terminals 'pull', 'pinch'" in err and "--missing zero" in err
+    assert main(command + ["--missing", "zero", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["best"] == ["grasp", "push"]
+
+
+def test_cli_renormalises_rounded_input_and_says_so_once(tmp_path, capsys):
+    rounded = (
+        [header := ",".join(LABELS)] + ["0.6,0.1,0.1,0.1,0.0999"] * 3 + ["0.1,0.1,0.6,0.1,0.1"]
+    )
+    command = _cli_files(tmp_path, rounded)
+    assert main(command + ["--json"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out)["renormalized_rows"] == [0, 1, 2]
+    assert err.count("renormalised") == 1
+    assert "renormalised 3 rows of" in err and "within 0.001 of 1 (lines 2-4)" in err
+    (tmp_path / "g.pcfg").write_text(FIGURE_2_8.replace("[0.4]", "[0.39999]"))
+    assert main(command) == 0
+    err = capsys.readouterr().err
+    assert "renormalised 1 nonterminal of" in err and "X (sum 0.99999)" in err
+    off = [header, "0.6,0.1,0.1,0.1,0.2"]
+    command = _cli_files(tmp_path, off)
+    assert main(command) == 2
+    err = capsys.readouterr().err
+    assert "p.csv:2: row 0 sums to 1.1, not 1 (tolerance 0.001; --renormalize" in err
+    assert main(command + ["--renormalize"]) == 0
+    assert "renormalised 1 row of" in capsys.readouterr().err
+    (tmp_path / "g.pcfg").write_text(FIGURE_2_8.replace("[0.4]", "[0.3]"))
+    assert main(command) == 2
+    assert "sum to 0.9, not 1 (tolerance 0.01; --renormalize rescales" in capsys.readouterr().err
+    assert main(command + ["--renormalize"]) == 0
+
+
+def test_cli_options_are_checked_at_parse_time(tmp_path, capsys):
+    rows = [",".join(LABELS)] + [",".join(str(v) for v in row) for row in figure_matrix()]
+    command = _cli_files(tmp_path, rows)
+    for value in ("0", "-3", "x", str(10**9)):
+        with pytest.raises(SystemExit) as stop:
+            main(command + ["--max-prefixes", value])
+        assert stop.value.code == 2
+        assert "argument --max-prefixes" in capsys.readouterr().err
+    # --tree-png into a missing folder creates it; a path under a file is a clear error
+    assert main(command + ["--tree-png", str(tmp_path / "new" / "dir" / "t.png")]) == 0
+    assert (tmp_path / "new" / "dir" / "t.png").read_bytes()[:4] == b"\x89PNG"
+    capsys.readouterr()
+    assert main(command + ["--tree-png", str(tmp_path / "p.csv" / "t.png")]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.startswith("howwhy gep: error: --tree-png ")

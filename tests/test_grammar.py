@@ -193,3 +193,74 @@ def test_parse_graph_highlight():
     plt.close(fig)
     with pytest.raises(GrammarError, match="ungrammatical"):
         g.figure(highlight=["pull"])
+
+
+# ----- issue 14: whitespace in terminals, rounding tolerance, NLTK's file format -----------------
+def test_a_terminal_with_whitespace_is_refused_with_its_line():
+    # GEP output keys join a prefix's symbols with spaces: 'a b' would collide with a, b.
+    with pytest.raises(GrammarError, match=r"^g\.pcfg:2: terminal 'a b' contains whitespace"):
+        Grammar.from_string("S -> 'a' X [1.0]\nX -> 'a b' [0.5] | 'c' [0.5]", source="g.pcfg")
+    with pytest.raises(GrammarError, match="contains whitespace"):
+        Grammar.from_string('S -> "tab\there" [1.0]')
+    from howwhy.models.grammar import Rule
+
+    with pytest.raises(GrammarError, match="terminal 'x y' contains whitespace"):
+        Grammar([Rule("S", ("x y",), (True,), 1.0)])
+
+
+def test_sums_within_the_tolerance_are_renormalised_and_reported():
+    # NLTK writes probabilities with %g (6 digits): three equal alternatives sum to 0.999999
+    g = Grammar.from_string("S -> 'a' [0.333333] | 'b' [0.333333] | 'c' [0.333333]")
+    assert [name for name, _ in g.renormalized] == ["S"]
+    assert g.renormalized[0][1] == pytest.approx(0.999999)
+    assert math.fsum(r.probability for r in g.rules) == pytest.approx(1.0, abs=1e-15)
+    assert g.rules[0].probability == pytest.approx(1 / 3, abs=1e-15)
+    # exact sums (up to float rounding) are left alone and not reported
+    assert Grammar.from_string(FIGURE_2_8).renormalized == ()
+    assert Grammar.from_string("S -> 'a' [0.1] | 'b' [0.2] | 'c' [0.7]").renormalized == ()
+    # beyond the tolerance: refused as before, the message says how to opt in
+    with pytest.raises(GrammarError, match=r"sum to 0\.9, not 1 \(tolerance 0\.01; renormalize"):
+        Grammar.from_string("S -> 'a' [0.5] | 'b' [0.4]")
+    # a smaller tolerance is a parameter; renormalize=True takes any positive sum
+    with pytest.raises(GrammarError, match="tolerance 1e-07"):
+        Grammar.from_string("S -> 'a' [0.333333] | 'b' [0.333333] | 'c' [0.333333]", tolerance=1e-7)
+    loose = Grammar.from_string("S -> 'a' [0.5] | T [0.4]\nT -> 'c' [1.0]", renormalize=True)
+    assert loose.renormalized == (("S", pytest.approx(0.9)),)
+    assert [r.probability for r in loose.rules_for("S")] == pytest.approx([5 / 9, 4 / 9])
+    with pytest.raises(GrammarError, match="sum to 0, cannot renormalise"):
+        Grammar.from_string("S -> 'a' [0.0] | 'b' [0.0]", renormalize=True)
+    with pytest.raises(ValueError, match="tolerance must be a number in"):
+        Grammar.from_string(FIGURE_2_8, tolerance=-1)
+
+
+def test_grammars_that_nltk_accepts_load():
+    # NLTK's PCFG accepts sums within PCFG.EPSILON = 0.01 of 1 (nltk/grammar.py), and at the
+    # bound when float addition lands inside it: 0.13 + 0.46 + 0.40 = 0.9900000000000001
+    g = Grammar.from_string("S -> 'a' [0.6] | 'b' [0.395]")
+    assert g.renormalized == (("S", pytest.approx(0.995)),)
+    assert Grammar.from_string("S -> 'a' [0.13] | 'b' [0.46] | 'c' [0.40]").renormalized
+    with pytest.raises(GrammarError, match="sum to 0.985,"):
+        Grammar.from_string("S -> 'a' [0.6] | 'b' [0.385]")
+    # NLTK's toy_pcfg2 style: one alternative per line, leading-dot probabilities
+    toy = Grammar.from_string(
+        "S -> NP VP [1.0]\nVP -> V NP [.59]\nVP -> V [.40]\nVP -> VP PP [.01]\n"
+        "NP -> Det N [.41]\nNP -> Name [.28]\nNP -> NP PP [.31]\nPP -> P NP [1.0]\n"
+        "V -> 'saw' [.21]\nV -> 'ate' [.51]\nV -> 'ran' [.28]\nN -> 'boy' [.11]\n"
+        "N -> 'cookie' [.12]\nN -> 'table' [.13]\nN -> 'telescope' [.14]\nN -> 'hill' [.5]\n"
+        "Name -> 'Jack' [.52]\nName -> 'Bob' [.48]\nP -> 'with' [.61]\nP -> 'under' [.39]\n"
+        "Det -> 'the' [.41]\nDet -> 'a' [.31]\nDet -> 'my' [.28]\n"
+    )
+    assert toy.sentence_probability("Jack saw Bob".split()) > 0
+    # NLTK's %start directive, backslash continuations and nonterminal names (/, ^, digits)
+    g = Grammar.from_string(
+        "# comment\nVP/NP -> 'x' [1.0]\n%start S^1  # not the first rule\n"
+        "S^1 -> 'a' \\\n   VP/NP [0.5] | 2B [0.5]\n2B -> 'b' [1.0]\n"
+    )
+    assert g.start == "S^1" and g.nonterminals == ("VP/NP", "S^1", "2B")
+    assert g.sentence_probability(("a", "x")) == pytest.approx(0.5)
+    again = Grammar.from_string(g.to_string())
+    assert again == g and again.start == "S^1"
+    with pytest.raises(GrammarError, match=r":1: %start names no rule's left side \('T'\)"):
+        Grammar.from_string("%start T\nS -> 'a' [1.0]", source="g.pcfg")
+    with pytest.raises(GrammarError, match=r":2: unknown directive '%begin S'"):
+        Grammar.from_string("S -> 'a' [1.0]\n%begin S", source="g.pcfg")

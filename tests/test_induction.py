@@ -138,8 +138,6 @@ def test_cli_induce_prefix_render(tmp_path, capsys):
     assert summary["sentences"] == 65 and summary["initial"]["size"] == 86
     assert summary["induced"]["log_posterior"] > summary["initial"]["log_posterior"]
     assert summary["steps"] and all(step["gain"] > 0 for step in summary["steps"])
-    assert main(["grammar", "induce", "--corpus", str(corpus), "--alpha", "-1"]) == 2
-    assert "--alpha must be a non-negative number" in capsys.readouterr().err
     assert main(["grammar", "induce", "--corpus", str(tmp_path / "none.txt")]) == 2
     assert main(["grammar", "render", "--out", str(png)]) == 0
 
@@ -176,3 +174,67 @@ def test_grammar_induction_study(tmp_path):
     assert results["corpus_sentences_generated"] == 65
     assert results["induced_size"] < results["sentence_list_size"]
     assert results["nuts_mean_gap"] < 0.02
+
+
+# ----- issue 14: options checked at parse time, output paths first, rounded grammar files -------
+@pytest.mark.parametrize(
+    "value, message",
+    [
+        ("-1", "argument --alpha: -1 is below the minimum 0"),
+        ("nan", "argument --alpha: nan is not a finite number"),
+        ("inf", "argument --alpha: inf is not a finite number"),
+        ("x", "argument --alpha: 'x' is not a number"),
+    ],
+)
+def test_cli_alpha_is_checked_at_parse_time(tmp_path, capsys, value, message):
+    corpus = tmp_path / "c.txt"
+    corpus.write_text("a b\n")
+    with pytest.raises(SystemExit) as stop:
+        main(["grammar", "induce", "--corpus", str(corpus), "--alpha", value])
+    assert stop.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_cli_output_paths_are_checked_before_the_work(tmp_path, capsys):
+    corpus = tmp_path / "c.txt"
+    corpus.write_text("a b\na c\n")
+    under_a_file = tmp_path / "c.txt" / "g.pcfg"
+    assert main(["grammar", "induce", "--corpus", str(corpus), "--out", str(under_a_file)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--out " in err and "is a file, not a folder" in err
+    assert main(["grammar", "induce", "--corpus", str(corpus), "--png", str(tmp_path)]) == 2
+    assert "--png " in capsys.readouterr().err
+    assert main(["grammar", "render", "--out", str(under_a_file)]) == 2
+    assert "is a file, not a folder" in capsys.readouterr().err
+    out = tmp_path / "new" / "g.pcfg"
+    assert main(["grammar", "induce", "--corpus", str(corpus), "--out", str(out)]) == 0
+    assert Grammar.from_file(out).sentence_probability(("a", "b")) == pytest.approx(0.5)
+
+
+def test_cli_rounded_grammar_files_load_with_one_note(tmp_path, capsys):
+    rounded = tmp_path / "rounded.pcfg"
+    rounded.write_text("S -> 'a' [0.333333] | 'b' [0.333333] | 'c' [0.333333]\n")
+    assert main(["grammar", "prefix", "--grammar", str(rounded), "--sentence", "a", "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out)["sentence_probability"] == pytest.approx(1 / 3, abs=1e-15)
+    assert err.count("\n") == 1
+    assert "howwhy grammar: note: renormalised 1 nonterminal of" in err
+    assert "whose alternatives summed to within 0.01 of 1: S (sum 0.999999)" in err
+    off = tmp_path / "off.pcfg"
+    off.write_text("S -> 'a' [0.5] | 'b' [0.4]\n")
+    png = tmp_path / "off.png"
+    for command in (
+        ["grammar", "prefix", "--grammar", str(off), "--sentence", "a"],
+        ["grammar", "render", "--grammar", str(off), "--out", str(png)],
+    ):
+        assert main(command) == 2
+        err = capsys.readouterr().err
+        assert "off.pcfg:1: probabilities of S's alternatives sum to 0.9, not 1" in err
+        assert "(tolerance 0.01; --renormalize rescales them)" in err
+        assert main(command + ["--renormalize"]) == 0
+        assert "renormalised 1 nonterminal of" in capsys.readouterr().err
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    spaced = tmp_path / "spaced.pcfg"
+    spaced.write_text("S -> 'a' [0.5]\n   | 'b c' [0.5]\n")
+    assert main(["grammar", "prefix", "--grammar", str(spaced), "--sentence", "a"]) == 2
+    assert "spaced.pcfg:2: terminal 'b c' contains whitespace" in capsys.readouterr().err

@@ -1,6 +1,7 @@
 """OpenLock FSM core, rewards, gymnasium env and batched core (spec ch3, room to rewards)."""
 
 import itertools
+import re
 
 import gymnasium
 import numpy as np
@@ -211,3 +212,64 @@ def test_make_vec_builds_the_batched_env():
     for action in (3, 1, 14):
         obs, reward, terminated, _, info = venv.step(np.full(3, action))
     assert terminated.all() and (reward == 50).all() and (info["solution"] >= 0).all()
+
+
+def test_environment_arguments_of_the_wrong_kind_are_refused_naming_them():
+    """Issue 14 item 11: no silent truncation, no NaN rewards, no misleading messages."""
+    with pytest.raises(ValueError, match=r"^room: 7\.5 is not a room number"):
+        gymnasium.make("howwhy/OpenLock-v1", room=7.5)
+    with pytest.raises(ValueError, match="^room: True is not a room number"):
+        OpenLockEnv(room=True)
+    assert OpenLockEnv(room=np.int64(8)).core.tables.room.name == "8"
+    for value in (float("nan"), float("inf"), -float("inf")):
+        with pytest.raises(ValueError, match=r"^reward_values\['open'\]: .* is not a finite"):
+            OpenLockEnv(reward_values={"open": value})
+        with pytest.raises(ValueError, match="^RewardValues.unlock: .* is not a finite"):
+            RewardValues(unlock=value)
+    with pytest.raises(TypeError, match=r"^reward_values\['open'\]: '5' is not a number"):
+        OpenLockEnv(reward_values={"open": "5"})
+    with pytest.raises(TypeError, match=r"^reward_values: \[1, 2\] is not a dict"):
+        OpenLockEnv(reward_values=[1, 2])
+    with pytest.raises(ValueError, match="^reward_values"):
+        BatchedOpenLock(reward_values={"open": float("nan")})
+    with pytest.raises(TypeError, match="^physics: 'no' is not a bool"):
+        OpenLockEnv(physics="no")
+    env = OpenLockEnv()
+    with pytest.raises(TypeError, match=r"^options\['physics'\]: 'no' is not a bool"):
+        env.reset(options={"physics": "no"})
+    assert env.physics is False
+    with pytest.raises(TypeError, match="^options: 'notadict' is not a dict"):
+        env.reset(options="notadict")
+    with pytest.raises(ValueError, match=r"^options\['attempt_limit'\]: 2\.5 is not a whole"):
+        env.reset(options={"attempt_limit": 2.5})
+    env.reset()
+    with pytest.raises(ValueError, match="^OpenLockEnv.step action: '3' is a str, not an action"):
+        env.step("3")
+    with pytest.raises(ValueError, match=r"^OpenLockEnv.step action: 3\.0 is a float, not an"):
+        env.step(3.0)
+    for good in (3, np.int64(3), np.int8(3), np.uint16(3), np.array(3)):
+        env.reset()
+        assert env.step(good)[4]["state_changed"] is False  # position 3 holds no lever in room 7
+
+
+def test_vector_env_arguments_are_checked_naming_them():
+    for bad in (0, -2, 2.5, True, "3"):
+        with pytest.raises(ValueError, match=f"^num_envs: {re.escape(repr(bad))} is (below|not)"):
+            OpenLockVectorEnv(bad)
+    with pytest.raises(ValueError, match="^num_envs: 0 is below the minimum 1"):
+        gymnasium.make_vec("howwhy/OpenLock-v1", 0, vectorization_mode="vector_entry_point")
+    with pytest.raises(ValueError, match=r"^room: 7\.5 is not a room number"):
+        gymnasium.make_vec("howwhy/OpenLock-v1", 2, "vector_entry_point", room=7.5)
+    venv = OpenLockVectorEnv(2)
+    venv.reset()
+    for bad in (np.array([1.5, 2.0]), np.array([1.0, 2.0]), np.array(["1", "2"]), [True, False]):
+        with pytest.raises(ValueError, match=r"^actions: dtype \S+, expected integers \(0-14\)"):
+            venv.step(bad)
+    with pytest.raises(ValueError, match=r"^actions\[1\] = 15 is out of range \(0-14\)"):
+        venv.step(np.array([0, 15]))
+    for good in ([1, 2], np.array([1, 2], np.int8), np.array([1, 2], np.uint64)):
+        _, reward, done, _, _ = venv.step(good)
+        assert reward.dtype == np.float64 and not done.any()
+        venv.reset()
+    with pytest.raises(ValueError, match="^options: OpenLockVectorEnv.reset takes no options"):
+        venv.reset(options="notadict")

@@ -89,7 +89,9 @@ def test_play_command_logs_every_action(tmp_path, monkeypatch, capsys):
     assert [r["action"] for r in records] == [0, 2, 14, 0, 4, 14]
     assert records[-1]["room_finished"] and records[2]["new_solution"]
     assert "out of range" in capsys.readouterr().out
-    assert main(["openlock", "play", "--room", "12"]) == 2
+    with pytest.raises(SystemExit) as refused:  # refused when parsed
+        main(["openlock", "play", "--room", "12"])
+    assert refused.value.code == 2
 
 
 def test_physics_disagreeing_with_the_fsm_is_an_error(monkeypatch):

@@ -1,8 +1,10 @@
 """`howwhy openlock study` and the openlock-transfer study (human protocol, simulated agents)."""
 
 import json
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from howwhy.sims.openlock.names import CONDITIONS
 from howwhy.sims.openlock.protocol import condition_rooms
@@ -80,9 +82,92 @@ def test_study_command_ablation_and_bad_options(tmp_path, capsys):
     assert results["agents"] == 2 and list(results["summaries"]) == ["bottom-up"]
     assert main(["openlock", "study", "--conditions", "CC5"]) == 2
     assert "--conditions" in capsys.readouterr().err
-    assert main(["openlock", "study", "--agents", "0"]) == 2
+    assert _howwhy(capsys, "openlock", "study", "--agents", "0")[0] == 2  # refused when parsed
     assert main(["openlock", "study", "--ablation", "sideways"]) == 2
     assert "--ablation: unknown 'sideways'" in capsys.readouterr().err
     resume = ["openlock", "study", "--agents", "3", "--resume", str(out)]
     assert main(resume) == 2
     assert "--agents 3 contradicts the run" in capsys.readouterr().err
+
+
+def _howwhy(capsys, *argv):
+    """`howwhy ARGV` in this process: (exit code, stdout, stderr stripped)."""
+    try:
+        code = main(list(argv))
+    except SystemExit as stop:
+        code = stop.code
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err.strip()
+
+
+@pytest.fixture
+def nothing_runs(monkeypatch):
+    """A refused command must not start its study (or read a room choice from the terminal)."""
+
+    def ran(*args, **kwargs):
+        raise AssertionError("the command ran instead of refusing")
+
+    monkeypatch.setattr("howwhy.studies.cli.openlock.run_study_command", ran)
+    monkeypatch.setattr("howwhy.sims.openlock.protocol.run_rooms", ran)
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (
+            ["study", "--conditions", ""],
+            "howwhy openlock: error: --conditions '' selects nothing (choose from CC4, CE4,",
+        ),
+        (
+            ["study", "--conditions", " , "],
+            "howwhy openlock: error: --conditions ' , ' selects nothing (choose from CC4,",
+        ),
+        (["study", "--agents", "0"], "argument --agents: 0 is below the minimum 1"),
+        (["study", "--agents", "2.5"], "argument --agents: '2.5' is not a whole number"),
+        (
+            ["study", "--agents", "1000000000"],
+            "argument --agents: 1000000000 is above the maximum 10000 (agents per condition",
+        ),
+        (["study", "--seed", "-1"], "argument --seed: -1 is below the minimum 0"),
+        (["play", "--attempt-limit", "0"], "argument --attempt-limit: 0 is below the minimum 1"),
+        (["play", "--room", "7.5"], "argument --room: '7.5' is not a whole number"),
+        (["play", "--room", "12"], "argument --room: 12 is above the maximum 11"),
+    ],
+)
+def test_openlock_options_are_refused_on_one_line(argv, message, capsys, tmp_path, nothing_runs):
+    """Issue 14 items 5 and 7: empty selections and numbers outside their range, exit 2."""
+    code, _, err = _howwhy(
+        capsys,
+        "openlock",
+        *argv,
+        *(
+            ["--log", str(tmp_path / "l")]
+            if argv[0] == "play"
+            else ["--out", str(tmp_path / "run")]
+        ),
+    )
+    assert code == 2
+    [line] = err.splitlines()
+    assert message in line
+    assert not (tmp_path / "run").exists()
+
+
+def test_study_json_says_on_stderr_where_the_results_went(tmp_path, capsys, monkeypatch):
+    """Issue 14 item 17: stdout is the JSON alone; stderr names the run folder, one line."""
+    monkeypatch.chdir(tmp_path)
+    argv = ["openlock", "study", "--agents", "1", "--conditions", "CC4", "--workers", "1"]
+    code, out, err = _howwhy(capsys, *argv, "--json")
+    assert code == 0
+    assert set(json.loads(out)) == {"baseline", "transfer", "ttests"}
+    [run] = (tmp_path / "runs").iterdir()
+    assert run.name.startswith("openlock-study-")
+    assert err == f"results: {Path('runs') / run.name / 'openlock-transfer'}"
+    assert (run / "openlock-transfer" / "results.json").exists()
+
+
+def test_openlock_study_defaults_to_the_quick_scale_like_every_subcommand():
+    """Issue 14 item 15: one default scale (quick) for every subcommand that runs a study."""
+    from howwhy.studies.cli.main import build_parser
+
+    for argv in (["openlock", "study"], ["rl", "run"], ["reproduce"]):
+        assert build_parser(argv).parse_args(argv).scale == "quick", argv

@@ -411,3 +411,103 @@ def test_howwhy_rl_bad_input_is_one_line_and_exit_2(capsys, tmp_path):
     assert main(["rl", "sweep", "--algos", "ppo,sac", "--out", str(tmp_path / "x")]) == 2
     error = capsys.readouterr().err.strip()
     assert error == "howwhy rl: error: --algos: sac not in dqn,dqn-per,a2c,trpo,ppo,maml"
+
+
+def _howwhy(capsys, *argv):
+    """`howwhy ARGV` in this process: (exit code, stdout, stderr stripped)."""
+    from howwhy.studies.cli.main import main
+
+    try:
+        code = main(list(argv))
+    except SystemExit as stop:
+        code = stop.code
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err.strip()
+
+
+@pytest.fixture
+def nothing_runs(monkeypatch):
+    """Make any protocol run or study run fail the test: a refused command must not start."""
+
+    def ran(*args, **kwargs):
+        raise AssertionError("the command ran instead of refusing")
+
+    monkeypatch.setattr("howwhy.studies.openlock.rl_protocol.run_protocol", ran)
+    monkeypatch.setattr("howwhy.studies.cli.rl.run_study_command", ran)
+
+
+@pytest.mark.parametrize("option", ["--algos", "--rewards", "--schemas", "--phases"])
+@pytest.mark.parametrize("text", ["", ",", " , "])
+def test_rl_sweep_refuses_an_empty_selection(option, text, capsys, tmp_path, nothing_runs):
+    """Issue 14 item 5: an empty selection is an error, not the default set."""
+    out = tmp_path / "run"
+    code, _, err = _howwhy(capsys, "rl", "sweep", option, text, "--out", str(out))
+    assert code == 2
+    [line] = err.splitlines()
+    assert line.startswith(f"howwhy rl: error: {option} {text!r} selects nothing (choose from ")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["run", "--iterations", "0"], "argument --iterations: 0 is below the minimum 1"),
+        (["run", "--iterations", "1e9"], "argument --iterations: '1e9' is not a whole number"),
+        (
+            ["run", "--iterations", "1000000000"],
+            "argument --iterations: 1000000000 is above the maximum 2000 (iterations per phase",
+        ),
+        (["sweep", "--iterations", "2001"], "argument --iterations: 2001 is above the maximum"),
+        (["run", "--attempt-limit", "0"], "argument --attempt-limit: 0 is below the minimum 1"),
+        (
+            ["sweep", "--attempt-limit", "10001"],
+            "argument --attempt-limit: 10001 is above the maximum 10000 (attempts per room",
+        ),
+        (["run", "--seed", "-1"], "argument --seed: -1 is below the minimum 0"),
+        (["sweep", "--seed", "-1"], "argument --seed: -1 is below the minimum 0"),
+    ],
+)
+def test_rl_numeric_options_are_checked_when_parsed(argv, message, capsys, nothing_runs):
+    """Issue 14 item 7: counts >= 1, seeds >= 0, and bounds on what a run would take."""
+    code, _, err = _howwhy(capsys, "rl", *argv)
+    assert code == 2
+    [line] = err.splitlines()
+    assert message in line
+
+
+def test_rl_run_defaults_to_the_quick_scale_like_sweep(capsys, monkeypatch):
+    """Issue 14 item 15: one default scale (quick) for `rl run`, `rl sweep` and `reproduce`."""
+    seen = []
+
+    def fake(config, env_factory=None, on_trial=None):
+        seen.append(config)
+        n = config.iterations
+        return {"attempts": [1.0] * n, "solutions_found": [1.0] * n, "final_attempts": 1.0}
+
+    monkeypatch.setattr("howwhy.studies.openlock.rl_protocol.run_protocol", fake)
+    code, out, _ = _howwhy(capsys, "rl", "run", "--json")
+    assert code == 0 and json.loads(out)["final_attempts"] == 1.0
+    quick = MATRICES["quick"]
+    [config] = seen
+    assert (config.iterations, config.attempt_limit) == (quick.iterations, quick.attempt_limit)
+    assert config.hyperparameters == quick.hyperparameters
+
+
+def test_maml_runs_with_reward_u_only_as_the_protocol_defines(capsys, tmp_path, nothing_runs):
+    """Issue 14 item 15: MAML is defined with reward U only (section 3.4.2); others refused."""
+    with pytest.raises(ValueError, match="^reward: MAML is defined with reward U only"):
+        ProtocolConfig(algo="maml", reward="B")
+    with pytest.raises(ValueError, match="^rewards: MAML is defined with reward U only"):
+        Matrix(("ppo", "maml"), ("B",))
+    code, _, err = _howwhy(capsys, "rl", "run", "--algo", "maml", "--reward", "B")
+    assert code == 2
+    assert err == (
+        "howwhy rl: error: --reward: MAML is defined with reward U only "
+        "(dissertation section 3.4.2), got 'B'"
+    )
+    out = tmp_path / "run"
+    code, _, err = _howwhy(
+        capsys, "rl", "sweep", "--algos", "ppo,maml", "--rewards", "B,N+M", "--out", str(out)
+    )
+    assert code == 2 and not out.exists()
+    assert err.startswith("howwhy rl: error: --rewards: MAML is defined with reward U only")

@@ -12,6 +12,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
+from howwhy.sims.openlock.checks import whole_number
 from howwhy.sims.openlock.core import OBS_SIZE, OPEN_BIT, SLOT_EMPTY, compile_room
 from howwhy.sims.openlock.names import NUM_ACTIONS
 from howwhy.sims.openlock.rewards import RewardValues, check_strategy, flag_index, reward_table
@@ -26,7 +27,7 @@ class BatchedOpenLock:
         num_envs: int = 1,
         attempt_limit: int = 30,
         reward_strategy: str = "U",
-        reward_values: RewardValues | None = None,
+        reward_values: RewardValues | dict | None = None,
         room_of=None,
     ):
         tables = [compile_room(schema, room) for schema, room in configs]
@@ -35,11 +36,9 @@ class BatchedOpenLock:
         lengths = {t.attempt_length for t in tables}
         if len(lengths) > 1:
             raise ValueError(f"BatchedOpenLock: rooms with different attempt lengths {lengths}")
-        if int(attempt_limit) != attempt_limit or attempt_limit < 1:
-            raise ValueError(f"attempt_limit must be a positive integer, got {attempt_limit!r}")
         self.tables = tables
-        self.num_envs = int(num_envs)
-        self.attempt_limit = int(attempt_limit)
+        self.num_envs = whole_number(num_envs, "num_envs")
+        self.attempt_limit = whole_number(attempt_limit, "attempt_limit")
         self.length = lengths.pop()
         self._next = np.stack([t.next_state for t in tables]).astype(np.int32)
         self._unlocked = np.stack([t.door_unlocked for t in tables])
@@ -89,10 +88,18 @@ class BatchedOpenLock:
         actions = np.asarray(actions)
         if actions.shape != (self.num_envs,):
             raise ValueError(f"actions: shape {actions.shape}, expected ({self.num_envs},)")
+        if actions.dtype.kind != "i":
+            if actions.dtype.kind != "u":  # floats (even 1.0), bools, strings
+                raise ValueError(
+                    f"actions: dtype {actions.dtype}, expected integers (0-{NUM_ACTIONS - 1})"
+                )
+            actions = actions.astype(np.int64)  # unsigned would turn the sequence code float
         bad = (actions < 0) | (actions >= NUM_ACTIONS)
         if bad.any():
             index = int(np.flatnonzero(bad)[0])
-            raise ValueError(f"actions[{index}] = {actions[index]} is out of range (0-14)")
+            raise ValueError(
+                f"actions[{index}] = {actions[index]} is out of range (0-{NUM_ACTIONS - 1})"
+            )
         room, before = self.room_of, self.state
         after = self._next[room, before, actions]
         code = self.code + (actions - SLOT_EMPTY) * self._weights[self.step_in_attempt]
@@ -136,7 +143,7 @@ class OpenLockVectorEnv(VectorEnv):
     ):
         configs = configs or [(schema, room)]  # one room for all, as `gymnasium.make_vec` passes
         self.core = BatchedOpenLock(configs, num_envs, room_of=room_of, **kwargs)
-        self.num_envs = num_envs
+        num_envs = self.num_envs = self.core.num_envs  # checked there
         self.single_action_space = spaces.Discrete(NUM_ACTIONS)
         self.single_observation_space = spaces.MultiBinary(OBS_SIZE)
         self.action_space = spaces.MultiDiscrete(np.full(num_envs, NUM_ACTIONS))
@@ -145,8 +152,8 @@ class OpenLockVectorEnv(VectorEnv):
     def reset(self, *, seed=None, options=None):
         if seed is not None:
             self._np_random, self._np_random_seed = np.random.default_rng(seed), seed
-        if options:
-            raise ValueError(f"OpenLockVectorEnv.reset: options are not supported, got {options}")
+        if options is not None and options != {}:
+            raise ValueError(f"options: OpenLockVectorEnv.reset takes no options, got {options!r}")
         return self.core.reset(), {}
 
     def step(self, actions):

@@ -16,10 +16,12 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass
 from functools import lru_cache
+from numbers import Integral
 from typing import NamedTuple
 
 import numpy as np
 
+from howwhy.sims.openlock.checks import whole_number
 from howwhy.sims.openlock.names import NUM_ACTIONS, NUM_POSITIONS, PUSH_DOOR
 from howwhy.sims.openlock.rooms import Room, get_room
 from howwhy.sims.openlock.schemas import DOOR, Schema, get_schema
@@ -31,14 +33,28 @@ SLOT_EMPTY = 15  # an attempt's action sequence is coded in base 16, empty slots
 
 
 def check_action(action, source: str = "action") -> int:
-    """The action as an int in 0..14; anything else raises ValueError naming it."""
-    try:
-        value = int(action)
-    except (TypeError, ValueError):
-        raise ValueError(f"{source}: {action!r} is not an action index (0-14)") from None
-    if value != action or not 0 <= value < NUM_ACTIONS:
-        raise ValueError(f"{source}: {action!r} is out of range (actions are 0-{NUM_ACTIONS - 1})")
-    return value
+    """The action as an int in 0..14: a Python or numpy integer, or a 0-d integer array.
+
+    Anything else (a float, even 3.0; a string; a bool) raises ValueError naming ``source``.
+    """
+    if type(action) is not int:  # the common case costs one type() call
+        action = _action_index(action, source)
+    if 0 <= action < NUM_ACTIONS:
+        return action
+    raise ValueError(f"{source}: {action!r} is out of range (actions are 0-{NUM_ACTIONS - 1})")
+
+
+def _action_index(action, source: str) -> int:
+    if isinstance(action, np.integer):  # what SB3 and action_space.sample() give
+        return int(action)
+    if isinstance(action, np.ndarray) and action.ndim == 0:
+        action = action[()]
+    if isinstance(action, Integral) and not isinstance(action, bool):
+        return int(action)
+    raise ValueError(
+        f"{source}: {action!r} is a {type(action).__name__}, not an action index "
+        f"(an integer 0-{NUM_ACTIONS - 1})"
+    )
 
 
 def sequence_code(actions, length: int) -> int:
@@ -200,10 +216,9 @@ class OpenLockCore:
 
     def configure(self, schema, room, attempt_limit: int) -> None:
         """Switch to ``schema`` in ``room`` and start a fresh trial."""
-        if int(attempt_limit) != attempt_limit or attempt_limit < 1:
-            raise ValueError(f"attempt_limit must be a positive integer, got {attempt_limit!r}")
+        attempt_limit = whole_number(attempt_limit, "attempt_limit")
         self.tables = compile_room(schema, room)
-        self.attempt_limit = int(attempt_limit)
+        self.attempt_limit = attempt_limit
         # one tuple per (state, action), Python ints and bools: the fastest lookup there is
         next_state = self.tables.next_state.ravel().tolist()
         unlocked = self.tables.door_unlocked.tolist()

@@ -8,30 +8,34 @@ A reset in the middle of an attempt abandons it without counting it.
 
 Observation convention (MultiBinary(16)): 0-6 lever pushed (1) / pulled (0) per position,
 7-13 lever colour grey/active (1) / white (0), 14 door unlocked, 15 door open.
+
+Bad arguments raise an error naming them, never a silent conversion: ValueError for a room
+(7.5 is not room 7), an action (a Python or numpy integer 0-14; not "3", not 3.0), a count or a
+reward value (NaN and infinities refused); TypeError for reset ``options`` that are not a dict
+and for flags (``physics``, ``new_trial``) that are not bools.
 """
 
 from __future__ import annotations
 
-from dataclasses import fields
+from collections.abc import Mapping
 
 import gymnasium
 from gymnasium import spaces
 
-from howwhy.sims.openlock.core import OBS_SIZE, OpenLockCore, check_action
+from howwhy.sims.openlock.checks import flag, whole_number
+from howwhy.sims.openlock.core import OBS_SIZE, OpenLockCore, check_action, compile_room
 from howwhy.sims.openlock.names import NUM_ACTIONS, action_name
-from howwhy.sims.openlock.rewards import RewardValues, check_strategy, flag_index, reward_table
+from howwhy.sims.openlock.rewards import (
+    RewardValues,
+    check_strategy,
+    flag_index,
+    reward_table,
+)
+from howwhy.sims.openlock.rewards import reward_values as check_reward_values
+from howwhy.sims.openlock.rooms import get_room
+from howwhy.sims.openlock.schemas import get_schema
 
 RESET_OPTIONS = ("schema", "room", "physics", "attempt_limit", "reward_strategy", "new_trial")
-
-
-def _reward_values(values) -> RewardValues:
-    if values is None or isinstance(values, RewardValues):
-        return values or RewardValues()
-    known = {f.name for f in fields(RewardValues)}
-    unknown = set(values) - known
-    if unknown:
-        raise ValueError(f"reward_values: unknown keys {sorted(unknown)} (known: {sorted(known)})")
-    return RewardValues(**values)
 
 
 class OpenLockEnv(gymnasium.Env):
@@ -56,10 +60,10 @@ class OpenLockEnv(gymnasium.Env):
         self.render_mode = render_mode
         self.action_space = spaces.Discrete(NUM_ACTIONS)
         self.observation_space = spaces.MultiBinary(OBS_SIZE)
-        self.reward_values = _reward_values(reward_values)
+        self.reward_values = check_reward_values(reward_values)
         self.core = OpenLockCore(schema, room, attempt_limit)
         self._set_strategy(reward_strategy)
-        self.physics = bool(physics)
+        self.physics = flag(physics, "physics")
         self._world = None
         self._needs_reset = True
 
@@ -77,17 +81,12 @@ class OpenLockEnv(gymnasium.Env):
         return self._world
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        options = self._check_options(options)
         super().reset(seed=seed)
-        options = dict(options or {})
-        unknown = set(options) - set(RESET_OPTIONS)
-        if unknown:
-            raise ValueError(
-                f"reset options: unknown keys {sorted(unknown)} (known: {RESET_OPTIONS})"
-            )
         if "reward_strategy" in options:
             self._set_strategy(options["reward_strategy"])
         if "physics" in options:
-            self.physics = bool(options["physics"])
+            self.physics = options["physics"]
         core = self.core
         if {"schema", "room", "attempt_limit"} & set(options):
             core.configure(
@@ -103,6 +102,38 @@ class OpenLockEnv(gymnasium.Env):
             self.world.reset()
         self._needs_reset = False
         return core.observe(), self._info(changed=False)
+
+    def _check_options(self, options) -> dict:
+        """The reset options as a dict, each value checked (nothing changes on an error)."""
+        if options is None:
+            return {}
+        if not isinstance(options, Mapping):
+            raise TypeError(f"options: {options!r} is not a dict (or None)")
+        unknown = set(options) - set(RESET_OPTIONS)
+        if unknown:
+            raise ValueError(
+                f"reset options: unknown keys {sorted(map(str, unknown))} (known: {RESET_OPTIONS})"
+            )
+        options = dict(options)
+        for key in ("physics", "new_trial"):
+            if key in options:
+                options[key] = flag(options[key], f"options[{key!r}]")
+        if "attempt_limit" in options:
+            options["attempt_limit"] = whole_number(
+                options["attempt_limit"], "options['attempt_limit']"
+            )
+        if "room" in options:
+            options["room"] = get_room(options["room"], "options['room']")
+        if "schema" in options:
+            options["schema"] = get_schema(options["schema"], "options['schema']")
+        if "schema" in options or "room" in options:  # the pair must fit (cached tables)
+            compile_room(
+                options.get("schema", self.core.tables.schema),
+                options.get("room", self.core.tables.room),
+            )
+        if "reward_strategy" in options:
+            check_strategy(options["reward_strategy"], "options['reward_strategy']")
+        return options
 
     def step(self, action):
         if self._needs_reset:

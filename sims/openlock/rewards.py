@@ -19,10 +19,12 @@ Values are the authors' code's (spec, "Reward strategies"); the multiplier is 10
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
 
 import numpy as np
 
+from howwhy.sims.openlock.checks import finite_number
 from howwhy.sims.openlock.names import STRATEGIES
 
 
@@ -34,6 +36,35 @@ class RewardValues:
     no_change: float = -0.5
     partial_sequence: float = 1.0
     solution_multiplier: float = 10.0
+
+    def __post_init__(self):
+        for f in fields(self):  # NaN or infinity would make every reward of a table NaN
+            object.__setattr__(
+                self, f.name, finite_number(getattr(self, f.name), f"RewardValues.{f.name}")
+            )
+
+
+def reward_values(values, source: str = "reward_values") -> RewardValues:
+    """``values`` (None, a RewardValues, or a dict of some of its fields) as a RewardValues.
+
+    Unknown keys and non-finite numbers raise ValueError, other types TypeError, naming
+    ``source`` and the key.
+    """
+    if values is None:
+        return RewardValues()
+    if isinstance(values, RewardValues):
+        return values
+    if not isinstance(values, Mapping):
+        raise TypeError(f"{source}: {values!r} is not a dict or RewardValues")
+    known = [f.name for f in fields(RewardValues)]
+    unknown = set(values) - set(known)
+    if unknown:
+        raise ValueError(
+            f"{source}: unknown keys {sorted(map(str, unknown))} (known: {sorted(known)})"
+        )
+    return RewardValues(
+        **{key: finite_number(value, f"{source}[{key!r}]") for key, value in values.items()}
+    )
 
 
 def check_strategy(strategy: str, source: str = "reward_strategy") -> str:
@@ -74,12 +105,13 @@ def flag_index(changed, unlocked, opened, new_solution, prefix, prefix_new):
     )
 
 
-def reward_table(strategy: str, values: RewardValues | None = None) -> np.ndarray:
+def reward_table(strategy: str, values: RewardValues | dict | None = None) -> np.ndarray:
     """The reward of every outcome-flag combination, shape (64,), indexed by `flag_index`."""
     check_strategy(strategy)
+    values = reward_values(values)
     index = np.arange(1 << len(FLAGS))
     flags = [(index >> k & 1).astype(bool) for k in range(len(FLAGS))]
-    table = np.asarray(reward(strategy, values or RewardValues(), *flags), dtype=np.float64)
+    table = np.asarray(reward(strategy, values, *flags), dtype=np.float64)
     table = np.broadcast_to(table, index.shape).copy()
     table.setflags(write=False)
     return table

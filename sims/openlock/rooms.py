@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from numbers import Integral
 
 from howwhy.sims.openlock.names import NUM_POSITIONS, POSITIONS
 
@@ -71,12 +72,24 @@ ROOMS: dict[int, Room] = {
 
 
 def get_room(room: int | str | Room, source: str = "room") -> Room:
-    """A room configuration by number 1-11 (or a Room passed through)."""
+    """A room configuration by number 1-11 (or a Room passed through).
+
+    The number is an int (numpy's too) or its decimal string; anything else (7.5, True) is
+    refused, never truncated: ValueError naming ``source``.
+    """
     if isinstance(room, Room):
         return room
-    try:
-        return ROOMS[int(room)]
-    except (KeyError, TypeError, ValueError):
+    if isinstance(room, str) and room.strip().isdigit():
+        number = int(room)
+    elif isinstance(room, Integral) and not isinstance(room, bool):
+        number = int(room)
+    else:
+        raise ValueError(
+            f"{source}: {room!r} is not a room number (a whole number 1-{len(ROOMS)}, "
+            "or a Room object)"
+        )
+    if number not in ROOMS:
         raise ValueError(
             f"{source}: unknown room {room!r} (known: 1-{len(ROOMS)}, or a Room object)"
-        ) from None
+        )
+    return ROOMS[number]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -38,6 +39,28 @@ def integer(minimum: int | None = None, maximum: int | None = None, why: str = "
         return value
 
     parse.__name__ = "whole number"  # argparse names the type in its messages
+    return parse
+
+
+def real(minimum: float | None = None, maximum: float | None = None, why: str = ""):
+    """An argparse ``type`` for finite numbers in [minimum, maximum] (the float twin of
+    ``integer``): a value outside is refused at parse time (exit 2)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{text} is not a finite number")
+        if minimum is not None and value < minimum:
+            raise argparse.ArgumentTypeError(f"{text} is below the minimum {minimum:g}")
+        if maximum is not None and value > maximum:
+            reason = f" ({why})" if why else ""
+            raise argparse.ArgumentTypeError(f"{text} is above the maximum {maximum:g}{reason}")
+        return value
+
+    parse.__name__ = "number"  # argparse names the type in its messages
     return parse
 
 

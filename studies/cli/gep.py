@@ -3,19 +3,26 @@
 from __future__ import annotations
 
 import csv
-import json
 import math
 import sys
 from pathlib import Path
 
-from howwhy.studies.cli import UsageError
+from howwhy.studies.cli import UsageError, integer, print_json
 
 HELP = "generalized Earley parser: parse a grammar against per-frame label probabilities"
 DESCRIPTION = (
     HELP + "\n\nsubcommands:"
     "\n  parse  best label sentence, prefix and parsing probabilities, segmentation (figure 2.8)"
-    "\n\nP.csv has a header row of terminal names and one row of probabilities per frame; every"
-    "\nrow must be non-negative and sum to 1 (within 1e-6)."
+    "\n\nP.csv has a header row naming every terminal of the grammar (--missing zero: an absent"
+    "\nterminal has probability 0) and one row of probabilities per frame; blank lines are"
+    "\nskipped. Every row must be non-negative and sum to 1: a row within 0.001 of 1 (a softmax"
+    "\nprinted to 4 decimals) is rescaled to sum to 1, with a note on stderr; a larger deviation"
+    "\nis an error unless --renormalize. Grammar files: see `howwhy grammar --help`."
+)
+# Each evaluated prefix keeps its Earley chart and one float per frame: about 4 KB at 100
+# frames, and some 1.4 ms (measured on the bottle-sized grammars), so 1e6 is hours and GBs.
+MAX_PREFIXES = integer(
+    1, 1_000_000, why="each evaluated prefix keeps its Earley chart and one float per frame"
 )
 
 
@@ -27,7 +34,9 @@ def configure(parser):
         description="Best-first search over the grammar prefix tree (Qi et al. 2018; "
         "dissertation section 2.2.3). Prints the best sentence, its probability, every "
         "evaluated prefix's prefix and parsing probabilities, and the segmentation "
-        "[label, first frame, one past the last frame].",
+        "[label, first frame, one past the last frame]. A row of P.csv within 0.001 of 1 and "
+        "grammar alternatives within 0.01 of 1 are rescaled to sum to 1 (one note on stderr); "
+        "larger deviations are errors unless --renormalize.",
     )
     parse.add_argument(
         "--grammar",
@@ -40,7 +49,8 @@ def configure(parser):
         type=Path,
         required=True,
         metavar="P.csv",
-        help="header of terminal names, one row per frame",
+        help="header naming every terminal of the grammar, one row per frame (blank lines "
+        "are skipped)",
     )
     parse.add_argument("--json", action="store_true", help="print JSON")
     parse.add_argument(
@@ -55,55 +65,98 @@ def configure(parser):
     )
     parse.add_argument(
         "--max-prefixes",
-        type=int,
+        type=MAX_PREFIXES,
         default=10_000,
         metavar="N",
-        help="stop after evaluating N prefixes (default 10000)",
+        help="stop after evaluating N prefixes (default 10000, at most 1000000)",
     )
     parse.add_argument(
-        "--tree-png", type=Path, metavar="PNG", help="draw the evaluated prefix tree (figure 2.8C)"
+        "--tree-png",
+        type=Path,
+        metavar="PNG",
+        help="draw the evaluated prefix tree (figure 2.8C); missing folders are created",
+    )
+    parse.add_argument(
+        "--missing",
+        choices=("error", "zero"),
+        default="error",
+        help="a grammar terminal that P.csv has no column for: an error (default), or "
+        "probability 0 in every frame",
+    )
+    parse.add_argument(
+        "--renormalize",
+        action="store_true",
+        help="rescale rows of P.csv and alternatives of the grammar file that do not sum to 1, "
+        "whatever the deviation (default: only within the rounding tolerance)",
     )
 
 
-def read_probability_csv(path: Path) -> tuple[list[str], list[list[float]]]:
-    """Header of labels and rows of floats; errors name the file line."""
+def read_probability_csv(path: Path) -> tuple[list[str], list[list[float]], list[int]]:
+    """Header of labels, rows of floats and each row's file line; errors name the file line.
+
+    Blank lines (before the header too) are skipped.
+    """
     try:
         handle = path.open(newline="", encoding="utf-8-sig")
     except OSError as error:
         raise UsageError(f"--probs {path}: cannot read ({error.strerror})") from None
+    labels = None
+    matrix, lines = [], []
     with handle:
+        reader = csv.reader(handle)
         try:
-            rows = list(csv.reader(handle))
+            for row in reader:
+                line = reader.line_num
+                if not row or all(not cell.strip() for cell in row):
+                    continue
+                if labels is None:
+                    labels = [name.strip() for name in row]
+                    continue
+                if len(row) != len(labels):
+                    raise UsageError(
+                        f"--probs {path}:{line}: {len(row)} values, header has "
+                        f"{len(labels)} columns"
+                    )
+                try:
+                    matrix.append([float(cell) for cell in row])
+                except ValueError:
+                    raise UsageError(f"--probs {path}:{line}: non-numeric value in {row}") from None
+                lines.append(line)
         except (UnicodeDecodeError, csv.Error) as error:
             raise UsageError(f"--probs {path}: not a readable CSV file ({error})") from None
-    if not rows:
+    if labels is None:
         raise UsageError(f"--probs {path}: empty file (expected a header of terminal names)")
-    labels = [name.strip() for name in rows[0]]
-    matrix = []
-    for line, row in enumerate(rows[1:], start=2):
-        if not row or all(not cell.strip() for cell in row):
-            continue
-        if len(row) != len(labels):
-            raise UsageError(
-                f"--probs {path}:{line}: {len(row)} values, header has {len(labels)} columns"
-            )
-        try:
-            matrix.append([float(cell) for cell in row])
-        except ValueError:
-            raise UsageError(f"--probs {path}:{line}: non-numeric value in {row}") from None
     if not matrix:
         raise UsageError(f"--probs {path}: no frames after the header")
-    return labels, matrix
+    return labels, matrix, lines
+
+
+def line_ranges(lines: list[int]) -> str:
+    """``[2, 3, 4, 7]`` -> ``"lines 2-4, 7"``."""
+    runs: list[list[int]] = []
+    for line in lines:
+        if runs and line == runs[-1][1] + 1:
+            runs[-1][1] = line
+        else:
+            runs.append([line, line])
+    shown = [f"{a}-{b}" if b > a else f"{a}" for a, b in runs[:10]]
+    more = f", and {len(runs) - 10} more" if len(runs) > 10 else ""
+    return f"line{'s' if len(lines) > 1 else ''} {', '.join(shown)}{more}"
 
 
 def _parse(args) -> int:
-    from howwhy.inference.gep import GeneralizedEarleyParser, ProbabilityMatrixError
-    from howwhy.studies.cli.grammar import load_grammar, save_figure
+    from howwhy.inference.gep import (
+        ROW_TOLERANCE,
+        GeneralizedEarleyParser,
+        MissingTerminalsError,
+        ProbabilityMatrixError,
+        RowSumError,
+    )
+    from howwhy.studies.cli.grammar import check_output, load_grammar, save_figure
 
-    if args.max_prefixes < 1:
-        raise UsageError(f"--max-prefixes must be at least 1, got {args.max_prefixes}")
-    grammar = load_grammar(args.grammar)
-    labels, matrix = read_probability_csv(args.probs)
+    check_output(args.tree_png, "--tree-png")
+    grammar = load_grammar(args.grammar, args.renormalize, command="gep")
+    labels, matrix, lines = read_probability_csv(args.probs)
     try:
         result = GeneralizedEarleyParser(grammar).parse(
             matrix,
@@ -112,10 +165,31 @@ def _parse(args) -> int:
             exhaustive=args.exhaustive,
             max_prefixes=args.max_prefixes,
             source=str(args.probs),
+            renormalize=args.renormalize,
+            missing=args.missing,
+            row_lines=lines,
         )
+    except RowSumError as error:
+        raise UsageError(
+            f"--probs {error.detail} (tolerance {error.tolerance:g}; --renormalize rescales them)"
+        ) from None
+    except MissingTerminalsError as error:
+        raise UsageError(
+            f"--probs {error.detail}; --missing zero gives them probability 0"
+        ) from None
     except ProbabilityMatrixError as error:
-        where = " (row 0 is file line 2)" if ": row " in str(error) else ""
-        raise UsageError(f"--probs {error}{where}") from None
+        raise UsageError(f"--probs {error}") from None
+    if result.renormalized_rows:
+        rows = result.renormalized_rows
+        sums = [math.fsum(matrix[r]) for r in rows]
+        within = all(abs(total - 1) <= ROW_TOLERANCE + 1e-12 for total in sums)
+        why = f"whose sums were within {ROW_TOLERANCE:g} of 1" if within else "with --renormalize"
+        count = f"{len(rows)} row{'s' if len(rows) != 1 else ''}"
+        print(
+            f"howwhy gep: note: renormalised {count} of {args.probs} {why} "
+            f"({line_ranges([lines[r] for r in rows])})",
+            file=sys.stderr,
+        )
     if not result.exhausted:
         print(
             f"howwhy gep: warning: stopped after {args.max_prefixes} prefixes; the best "
@@ -123,9 +197,9 @@ def _parse(args) -> int:
             file=sys.stderr,
         )
     if args.tree_png:
-        save_figure(result.prefix_tree().figure(highlight=result.best), args.tree_png)
+        save_figure(result.prefix_tree().figure(highlight=result.best), args.tree_png, "--tree-png")
     if args.json:
-        print(json.dumps(result.to_json()))
+        print_json(result.to_json())
         return 0
     print(
         f"best: {' '.join(result.best) or '(none)'}  probability {result.probability:.6g}"

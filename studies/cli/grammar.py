@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import json
-import math
 import sys
 from pathlib import Path
 
-from howwhy.studies.cli import UsageError
+from howwhy.studies.cli import UsageError, print_json, real
 
 HELP = "And-Or grammars: induce from a corpus, prefix probabilities, render"
 DESCRIPTION = (
@@ -16,8 +14,20 @@ DESCRIPTION = (
     "\n  prefix  Earley-Stolcke prefix / sentence probability and next-symbol law of a prefix"
     "\n  render  draw a grammar as an And-Or graph PNG (figure 2.6)"
     "\n\nGrammars use NLTK's PCFG text format; without --grammar the shipped OpenBottle grammar"
-    "\n(induced from the 65 real demonstrations) is used."
+    "\n(induced from the 65 real demonstrations) is used. Terminals must not contain whitespace."
+    "\nA nonterminal whose alternatives sum to within 0.01 of 1 (NLTK's own tolerance, which"
+    "\ncovers rounded probabilities) is rescaled to sum to 1, with a note on stderr; a larger"
+    "\ndeviation is an error unless --renormalize."
 )
+
+
+def add_renormalize_option(parser, what: str = "grammar file") -> None:
+    parser.add_argument(
+        "--renormalize",
+        action="store_true",
+        help=f"rescale probabilities of the {what} that do not sum to 1 whatever the deviation "
+        "(default: only within the rounding tolerance; a larger deviation is an error)",
+    )
 
 
 def configure(parser):
@@ -37,7 +47,7 @@ def configure(parser):
     )
     induce.add_argument(
         "--alpha",
-        type=float,
+        type=real(0),
         default=1.0,
         help="size penalty per unit of description length (default 1)",
     )
@@ -63,6 +73,7 @@ def configure(parser):
         help='space-separated prefix ("grasp push"; "" for empty)',
     )
     prefix.add_argument("--json", action="store_true", help="print JSON")
+    add_renormalize_option(prefix)
     render = commands.add_parser("render", help="draw a grammar as an And-Or graph PNG")
     render.add_argument(
         "--grammar",
@@ -74,19 +85,69 @@ def configure(parser):
     render.add_argument(
         "--highlight", metavar="WORDS", help="draw this sentence's most probable parse graph in red"
     )
+    add_renormalize_option(render)
 
 
-def load_grammar(path: Path | None):
-    """The grammar in ``path`` (or the shipped bottle grammar); bad files are UsageErrors."""
-    from howwhy.models.grammar import Grammar, GrammarError, load_bottle_grammar
+def load_grammar(path: Path | None, renormalize: bool = False, command: str = "grammar"):
+    """The grammar in ``path`` (or the shipped bottle grammar); bad files are UsageErrors.
+
+    A grammar whose probabilities were rescaled gets one note on stderr saying which.
+    """
+    from howwhy.models.grammar import (
+        SUM_TOLERANCE,
+        Grammar,
+        GrammarError,
+        ProbabilitySumError,
+        load_bottle_grammar,
+    )
 
     try:
-        return load_bottle_grammar() if path is None else Grammar.from_file(path)
+        grammar = (
+            load_bottle_grammar()
+            if path is None
+            else Grammar.from_file(path, renormalize=renormalize)
+        )
+    except ProbabilitySumError as error:
+        raise UsageError(
+            f"--grammar: {error.detail} (tolerance {error.tolerance:g}; --renormalize rescales "
+            "them)"
+        ) from None
     except GrammarError as error:
         raise UsageError(f"--grammar: {error}") from None
+    if grammar.renormalized:
+        items = grammar.renormalized
+        within = all(abs(total - 1) <= SUM_TOLERANCE + 1e-9 for _, total in items)
+        why = (
+            f"whose alternatives summed to within {SUM_TOLERANCE:g} of 1"
+            if within
+            else "with --renormalize"
+        )
+        listing = ", ".join(f"{name} (sum {total:.6g})" for name, total in items[:8])
+        more = f", and {len(items) - 8} more" if len(items) > 8 else ""
+        count = f"{len(items)} nonterminal{'s' if len(items) != 1 else ''}"
+        print(
+            f"howwhy {command}: note: renormalised {count} of {grammar.source} {why}: "
+            f"{listing}{more}",
+            file=sys.stderr,
+        )
+    return grammar
 
 
-def save_figure(fig, path: Path) -> None:
+def check_output(path: Path | None, flag: str) -> None:
+    """Refuse an output path that cannot be written, before any work is done (folders that
+    do not exist yet are created when the file is written)."""
+    if path is None:
+        return
+    if path.is_dir():
+        raise UsageError(f"{flag} {path}: is a folder (give a file name)")
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if parent.exists() and not parent.is_dir():
+        raise UsageError(f"{flag} {path}: {parent} is a file, not a folder")
+
+
+def save_figure(fig, path: Path, flag: str = "--out") -> None:
     """Write ``fig`` as a PNG (atomically) and close it; an unwritable path is a UsageError."""
     import matplotlib.pyplot as plt
 
@@ -95,16 +156,26 @@ def save_figure(fig, path: Path) -> None:
     try:
         write_figure(path, fig)
     except OSError as error:
-        raise UsageError(f"{path}: cannot write ({error.strerror})") from None
+        raise UsageError(f"{flag} {path}: cannot write ({error.strerror or error})") from None
     finally:
         plt.close(fig)
+
+
+def write_output(path: Path, text: str, flag: str = "--out") -> None:
+    """Write ``text`` (atomically); an unwritable path is a UsageError."""
+    from howwhy.studies.run.atomic import write_text
+
+    try:
+        write_text(path, text)
+    except OSError as error:
+        raise UsageError(f"{flag} {path}: cannot write ({error.strerror or error})") from None
 
 
 def _induce(args) -> int:
     from howwhy.inference.induction import CorpusError, induce_grammar, read_corpus
 
-    if not (math.isfinite(args.alpha) and args.alpha >= 0):
-        raise UsageError(f"--alpha must be a non-negative number, got {args.alpha}")
+    check_output(args.out, "--out")
+    check_output(args.png, "--png")
     try:
         corpus = read_corpus(args.corpus)
     except CorpusError as error:
@@ -112,12 +183,10 @@ def _induce(args) -> int:
     result = induce_grammar(corpus, args.alpha, source=str(args.out or "<induced>"))
     summary = result.summary(corpus)
     if args.out:
-        from howwhy.studies.run.atomic import write_text
-
-        write_text(args.out, result.grammar.to_string())
+        write_output(args.out, result.grammar.to_string(), "--out")
     if args.png:
         fig = result.grammar.figure(title=f"induced from {args.corpus.name} (alpha {args.alpha})")
-        save_figure(fig, args.png)
+        save_figure(fig, args.png, "--png")
     if args.json:
         payload = {
             "sentences": len(corpus),
@@ -125,7 +194,7 @@ def _induce(args) -> int:
             **summary,
             "steps": [vars(s) for s in result.steps],
         }
-        print(json.dumps(payload, indent=2))
+        print_json(payload, indent=2)
         return 0
     print(f"corpus: {len(corpus)} sentences ({len(set(corpus))} distinct); alpha {args.alpha:g}")
     for name in ("initial", "induced"):
@@ -150,7 +219,7 @@ def _induce(args) -> int:
 def _prefix(args) -> int:
     from howwhy.inference.earley import EarleyParser
 
-    grammar = load_grammar(args.grammar)
+    grammar = load_grammar(args.grammar, args.renormalize)
     parser = EarleyParser(grammar)
     words = args.sentence.split()
     try:
@@ -160,14 +229,12 @@ def _prefix(args) -> int:
     sentence_probability = parser.sentence_probability(words)
     law = parser.next_symbol_distribution(words) if prefix_probability > 0 else None
     if args.json:
-        print(
-            json.dumps(
-                {
-                    "prefix_probability": prefix_probability,
-                    "sentence_probability": sentence_probability,
-                    "next": law,
-                }
-            )
+        print_json(
+            {
+                "prefix_probability": prefix_probability,
+                "sentence_probability": sentence_probability,
+                "next": law,
+            }
         )
         return 0
     print(f"prefix probability   p({args.sentence or 'ε'} ... | G) = {prefix_probability:.6g}")
@@ -184,13 +251,14 @@ def _prefix(args) -> int:
 def _render(args) -> int:
     from howwhy.models.grammar import GrammarError
 
-    grammar = load_grammar(args.grammar)
+    check_output(args.out, "--out")
+    grammar = load_grammar(args.grammar, args.renormalize)
     highlight = args.highlight.split() if args.highlight else None
     try:
         fig = grammar.figure(title=str(args.grammar or "OpenBottle grammar"), highlight=highlight)
     except GrammarError as error:
         raise UsageError(f"--highlight: {error}") from None
-    save_figure(fig, args.out)
+    save_figure(fig, args.out, "--out")
     print(f"wrote {args.out}")
     return 0
 

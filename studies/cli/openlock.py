@@ -6,7 +6,15 @@ import sys
 import time
 from pathlib import Path
 
-from howwhy.studies.cli import UsageError, add_run_options, run_options, run_study_command
+from howwhy.studies.cli import (
+    COUNT,
+    UsageError,
+    add_run_options,
+    integer,
+    print_json,
+    run_options,
+    run_study_command,
+)
 
 HELP = "OpenLock (chapter 3): play a room in the terminal, or run the causal learner's study"
 DESCRIPTION = (
@@ -15,6 +23,9 @@ DESCRIPTION = (
 )
 
 STUDY = "openlock-transfer"  # the registered study that `howwhy openlock study` runs
+# One agent plays its condition's rooms in 0.05-0.2 s of CPU (4-lever baselines are the slowest)
+# and writes a ~1.1 KB unit; the units of every agent are listed before the first one runs.
+MAX_AGENTS = 10_000
 ABLATION_HELP = (
     "none: full model; top-down: no top-down prior (instance learning only); "
     "bottom-up: no bottom-up likelihood (default none)"
@@ -28,7 +39,8 @@ def _study_description(conditions, attempt_limit: int) -> str:
         f"{', '.join(conditions[2:])} (six 3-lever rooms, then room 7), {attempt_limit} "
         f"attempts per room: the registered study {STUDY} with these options. Writes a run "
         f"folder (RUN/{STUDY}/attempts.csv, figures 3.4 / 3.5, results.json; RUN/report.html); "
-        "--json prints {baseline, transfer, ttests}. Agents are written as they finish; "
+        "--json prints {baseline, transfer, ttests} alone on stdout and the study's folder "
+        "on stderr. Agents are written as they finish; "
         "--resume continues an interrupted run. Simulated agents, simulated room."
     )
 
@@ -37,6 +49,7 @@ def configure(parser):
     # the vocabulary is imported here, not at module level: importing the sim package registers
     # its gymnasium env, which `howwhy --help` should not pay for when it only lists subcommands
     from howwhy.sims.openlock.names import CONDITIONS, HUMAN_ATTEMPT_LIMIT
+    from howwhy.sims.openlock.rooms import ROOMS
 
     commands = parser.add_subparsers(dest="openlock_command", metavar="COMMAND", required=True)
     play = commands.add_parser(
@@ -48,10 +61,12 @@ def configure(parser):
         ),
     )
     play.add_argument("--schema", default="CE3", help="CC3, CE3, CC4, CE4, ... (default CE3)")
-    play.add_argument("--room", default="1", help="room configuration 1-11 (default 1)")
+    play.add_argument(
+        "--room", type=integer(1, len(ROOMS)), default=1, help="room configuration 1-11 (default 1)"
+    )
     play.add_argument(
         "--attempt-limit",
-        type=int,
+        type=COUNT,
         default=HUMAN_ATTEMPT_LIMIT,
         help=f"attempts (default {HUMAN_ATTEMPT_LIMIT})",
     )
@@ -66,7 +81,14 @@ def configure(parser):
         description=_study_description(CONDITIONS, HUMAN_ATTEMPT_LIMIT),
     )
     study.add_argument(
-        "--agents", type=int, help="agents per condition (default 40; 16 with --scale quick)"
+        "--agents",
+        type=integer(
+            1,
+            MAX_AGENTS,
+            why="agents per condition; each takes up to 0.2 s of CPU and a 1 KB unit file, so "
+            f"{MAX_AGENTS:,} per condition is up to 3 CPU-hours and 70 MB for six conditions",
+        ),
+        help=f"agents per condition (default 16; 40 with --scale paper; at most {MAX_AGENTS:,})",
     )
     study.add_argument(
         "--conditions",
@@ -76,7 +98,7 @@ def configure(parser):
     # the names are the causal agent's (checked when the study runs: its module is heavy)
     study.add_argument("--ablation", default="none", help=ABLATION_HELP)
     study.add_argument("--json", action="store_true", help="print the summary as JSON")
-    add_run_options(study, default_scale="paper")
+    add_run_options(study, default_scale="quick")
 
 
 class TerminalPlayer:
@@ -116,8 +138,11 @@ class TerminalPlayer:
                 raise KeyboardInterrupt from None
             if text.lower() in ("q", "quit", "exit"):
                 raise KeyboardInterrupt
+            if not text.isdigit():
+                self.write(f"your choice: {text!r} is not an action number (0-14), or q to stop")
+                continue
             try:
-                return check_action(int(text) if text.isdigit() else text, "your choice")
+                return check_action(int(text), "your choice")
             except ValueError as error:
                 self.write(str(error))
 
@@ -137,21 +162,23 @@ def run_study(args) -> int:
     from howwhy.studies.run.registry import all_studies
 
     conditions = [c.strip() for c in args.conditions.split(",") if c.strip()]
+    if not conditions:
+        known = ", ".join(CONDITIONS)
+        raise UsageError(f"--conditions {args.conditions!r} selects nothing (choose from {known})")
     unknown = [c for c in conditions if c not in CONDITIONS]
-    if unknown or not conditions:
-        raise UsageError(f"--conditions: unknown {unknown or conditions} (known: {CONDITIONS})")
+    if unknown:
+        raise UsageError(f"--conditions: unknown {unknown} (known: {CONDITIONS})")
     if args.ablation not in ABLATIONS:
         raise UsageError(f"--ablation: unknown {args.ablation!r} (known: {', '.join(ABLATIONS)})")
-    if args.agents is not None and args.agents < 1:
-        raise UsageError(f"--agents must be at least 1, got {args.agents}")
     study_options = {"agents": args.agents, "conditions": conditions, "ablation": args.ablation}
     options = run_options(args, study_options, prefix="openlock-study-")
     run_study_command(options, [all_studies()[STUDY]], quiet=args.quiet or args.json)
     results = json.loads((options.out / STUDY / "results.json").read_text())
     ablation = options.study_options["ablation"]
     summary = results["summaries"][ablation]
-    if args.json:
-        print(json.dumps(summary))
+    if args.json:  # stdout is the JSON alone; where the files went is said on stderr
+        print(f"results: {options.out / STUDY}", file=sys.stderr)
+        print_json(summary)
         return 0
     print(f"simulated agents, ablation {ablation}; folder {options.out / STUDY}")
     for condition, means in summary["baseline"].items():
@@ -171,13 +198,11 @@ def run(args) -> int:
     from howwhy.sims.openlock.core import compile_room
     from howwhy.sims.openlock.protocol import ActionLog, run_rooms
 
+    room = args.room
     try:
-        room = int(args.room)
         compile_room(args.schema, room)  # validates both before the game starts
     except ValueError as error:
         raise UsageError(f"--schema/--room: {error}") from None
-    if args.attempt_limit < 1:
-        raise UsageError(f"--attempt-limit must be at least 1, got {args.attempt_limit}")
     path = args.log or Path(f"openlock-play-{time.strftime('%Y%m%d-%H%M%S')}.jsonl")
     try:
         log = ActionLog(path, args.player)

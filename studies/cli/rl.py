@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
-import json
 import sys
 
-from howwhy.studies.cli import UsageError, add_run_options, run_options, run_study_command
+from howwhy.studies.cli import (
+    SEED,
+    UsageError,
+    add_run_options,
+    integer,
+    print_json,
+    run_options,
+    run_study_command,
+)
 from howwhy.studies.openlock.names import ALGORITHMS, PHASES
 
 HELP = "chapter 3: model-free RL baselines on OpenLock (DQN, DQN-PER, A2C, TRPO, PPO, MAML)"
@@ -19,24 +26,33 @@ DESCRIPTION = (
 STUDY = "openlock-rl"  # the registered study that `howwhy rl sweep` runs
 
 
-def _positive(text: str) -> int:
-    import argparse
-
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
+# Upper bounds: a paper-scale iteration (5 rooms x up to 700 attempts, table 3.2 batches) took
+# 37 s (PPO) to 90 s (DQN) on one core in the first iterations, so 2,000 iterations (10x the
+# dissertation's 200) is already days per run; the schedule of every trial is built up front.
+MAX_ITERATIONS = 2000
+MAX_ATTEMPT_LIMIT = 10_000  # 14x the dissertation's 700; an iteration's time grows with it
 
 
 def _size_options(parser):
     parser.add_argument(
-        "--iterations", type=_positive, help="iterations per phase (paper 200, quick 4)"
+        "--iterations",
+        type=integer(
+            1,
+            MAX_ITERATIONS,
+            why="iterations per phase; the dissertation's is 200 and one paper-scale iteration "
+            "takes 40-90 s on one core",
+        ),
+        help=f"iterations per phase (paper 200, quick 4; at most {MAX_ITERATIONS})",
     )
     parser.add_argument(
-        "--attempt-limit", type=_positive, help="attempts per room (paper 700, quick 80)"
+        "--attempt-limit",
+        type=integer(
+            1,
+            MAX_ATTEMPT_LIMIT,
+            why="attempts per room; the dissertation's is 700 and an iteration's time grows "
+            "with it",
+        ),
+        help=f"attempts per room (paper 700, quick 80; at most {MAX_ATTEMPT_LIMIT})",
     )
 
 
@@ -77,11 +93,11 @@ def configure(parser):
     run.add_argument(
         "--scale",
         choices=("quick", "paper"),
-        default=None,
-        help="protocol size and batch sizes (default paper)",
+        default="quick",
+        help="protocol size and batch sizes (default quick, as for sweep and reproduce)",
     )
     _size_options(run)
-    run.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    run.add_argument("--seed", type=SEED, default=0, help="seed (default 0)")
     run.add_argument(
         "--json",
         action="store_true",
@@ -126,7 +142,7 @@ def _run(args) -> int:
     from howwhy.studies.openlock.rl import matrix_for
     from howwhy.studies.openlock.rl_protocol import ProtocolConfig, run_protocol
 
-    matrix = matrix_for(args.scale or "paper", _sizes(args))
+    matrix = matrix_for(args.scale, _sizes(args))
     try:
         config = ProtocolConfig(
             algo=args.algo,
@@ -152,7 +168,7 @@ def _run(args) -> int:
         result = run_protocol(config, on_trial=lambda: progress.advance(task))
     if args.json:
         keys = ("attempts", "solutions_found", "final_attempts")
-        print(json.dumps({key: result[key] for key in keys}))
+        print_json({key: result[key] for key in keys})
         return 0
     print(
         f"{args.algo} reward {args.reward} {args.schema} {args.phase}: "
@@ -173,14 +189,14 @@ def _run(args) -> int:
 
 
 def _subset(text: str | None, allowed: tuple[str, ...], option: str, default):
-    if not text:
+    if text is None:
         return tuple(default)
     names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise UsageError(f"--{option} {text!r} selects nothing (choose from {','.join(allowed)})")
     unknown = [n for n in names if n not in allowed]
-    if unknown or not names:
-        raise UsageError(
-            f"--{option}: {', '.join(unknown) or repr(text)} not in {','.join(allowed)}"
-        )
+    if unknown:
+        raise UsageError(f"--{option}: {', '.join(unknown)} not in {','.join(allowed)}")
     return names
 
 
@@ -195,7 +211,12 @@ def _sweep(args) -> int:
             for name, choices in sweep_subsets().items()
         }
         chosen |= {"iterations": defaults.iterations, "attempt_limit": defaults.attempt_limit}
-        return chosen | _sizes(args)
+        chosen |= _sizes(args)
+        try:
+            matrix_for(scale, chosen)  # combinations the protocol does not define (MAML with B)
+        except ValueError as error:
+            raise _config_error(error) from None
+        return chosen
 
     options = run_options(args, matrix_options, prefix="rl-")
     run_study_command(options, [all_studies()[STUDY]], quiet=args.quiet)

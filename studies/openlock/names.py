@@ -10,3 +10,6 @@ from __future__ import annotations
 ALGORITHMS = ("dqn", "dqn-per", "a2c", "trpo", "ppo", "maml")
 # baseline: the 4-lever rooms from scratch; transfer: the 3-lever rooms, then the 4-lever rooms.
 PHASES = ("baseline", "transfer")
+# The dissertation ran MAML with reward U only (section 3.4.2): no other pairing is defined.
+MAML_REWARD = "U"
+MAML_DEFINED = f"MAML is defined with reward {MAML_REWARD} only (dissertation section 3.4.2)"

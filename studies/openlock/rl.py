@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from howwhy.sims.openlock.names import REWARD_STRATEGIES, TARGET_SCHEMAS
-from howwhy.studies.openlock.names import ALGORITHMS, PHASES
+from howwhy.studies.openlock.names import ALGORITHMS, MAML_DEFINED, MAML_REWARD, PHASES
 from howwhy.studies.run.registry import study
 
 
@@ -29,11 +29,29 @@ class Matrix:
     attempt_limit: int = 700
     hyperparameters: dict = field(default_factory=dict)
 
+    def __post_init__(self):
+        for name, allowed in (
+            ("algos", ALGORITHMS),
+            ("rewards", REWARD_STRATEGIES),
+            ("schemas", TARGET_SCHEMAS),
+            ("phases", PHASES),
+        ):
+            chosen = getattr(self, name)
+            if not chosen:
+                raise ValueError(f"{name}: empty (choose from {', '.join(allowed)})")
+            unknown = [value for value in chosen if value not in allowed]
+            if unknown:
+                raise ValueError(f"{name}: {unknown} not in {', '.join(allowed)}")
+        if "maml" in self.algos and MAML_REWARD not in self.rewards:
+            raise ValueError(
+                f"rewards: {MAML_DEFINED}, and {MAML_REWARD} is not among {list(self.rewards)}"
+            )
+
     def cells(self) -> list[tuple[str, str, str, str]]:
         cells = []
         for algo in self.algos:
             # the dissertation ran MAML with reward U only (section 3.4.2)
-            rewards = ("U",) if algo == "maml" and "U" in self.rewards else self.rewards
+            rewards = (MAML_REWARD,) if algo == "maml" else self.rewards
             for reward in rewards:
                 for schema in self.schemas:
                     for phase in self.phases:

@@ -23,7 +23,7 @@ from howwhy.sims.openlock.names import (
     TARGET_SCHEMAS,
     THREE_LEVER_ROOMS,
 )
-from howwhy.studies.openlock.names import ALGORITHMS, PHASES
+from howwhy.studies.openlock.names import ALGORITHMS, MAML_DEFINED, MAML_REWARD, PHASES
 from howwhy.studies.run.seeds import derive_seed
 
 EnvFactory = Callable[..., gym.Env]
@@ -70,6 +70,8 @@ class ProtocolConfig:
         for name in ("iterations", "attempt_limit"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}: must be at least 1, got {getattr(self, name)}")
+        if self.algo == "maml" and self.reward != MAML_REWARD:
+            raise ValueError(f"reward: {MAML_DEFINED}, got {self.reward!r}")
 
     def parts(self) -> list[tuple[str, str, tuple[int, ...]]]:
         """(part name, schema, rooms) of each stage: "source" (transfer only), then "target"."""
