@@ -288,8 +288,12 @@ def _cross_entropy(loss, logits: torch.Tensor, labels: torch.Tensor) -> torch.Te
 def train_haptic_model(
     data: HapticData, config: HapticConfig | None = None, seed: int = 0
 ) -> tuple[HapticModel, list[dict[str, float]]]:
-    """Train with the two-step scheme of eq. 2.2-2.3; returns the model and per-epoch losses."""
+    """Train with the two-step scheme of eq. 2.2-2.3; returns the model and per-epoch losses.
+
+    ``config.epochs`` must be at least 1: zero epochs would return an untrained model."""
     config = config or HapticConfig()
+    if config.epochs < 1:
+        raise ValueError(f"epochs must be at least 1 to train, got {config.epochs}")
     data.check(config)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)

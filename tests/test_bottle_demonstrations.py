@@ -114,15 +114,57 @@ def test_bottle_train_and_study_cli(tmp_path, capsys):
     [
         (["bottle", "study", "--bottles", "1,9"], "--bottles: 9 not in"),
         (["bottle", "study", "--planners", "oracle"], "--planners: oracle not in"),
-        (["bottle", "study", "--runs", "0"], "--runs must be at least 1"),
         (["bottle", "study", "--weights", "/nonexistent.pt"], "--weights /nonexistent.pt: no such"),
-        (["bottle", "train", "--demonstrations", "1,2"], "give three positive counts"),
-        (["bottle", "train", "--glove-size", "10"], "--glove-size must exceed"),
     ],
 )
 def test_bad_options_exit_2_with_the_option_named(argv, message, capsys):
     assert main(argv) == 2
     assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["study", "--runs", "0"], "argument --runs: 0 is below the minimum 1"),
+        (["study", "--runs", "1000000000"], "argument --runs: 1000000000 is above the maximum"),
+        # --epochs 0 would train nothing and cache that model for every later study
+        (["study", "--epochs", "0"], "argument --epochs: 0 is below the minimum 1"),
+        (["study", "--max-actions", "0"], "argument --max-actions: 0 is below the minimum 1"),
+        (["study", "--seed", "-1"], "argument --seed: -1 is below the minimum 0"),
+        (["train", "--seed", "-1"], "argument --seed: -1 is below the minimum 0"),
+        (["train", "--epochs", "0"], "argument --epochs: 0 is below the minimum 1"),
+        (["train", "--epochs", "1.5"], "argument --epochs: '1.5' is not a whole number"),
+        (["train", "--glove-size", "10"], "argument --glove-size: 10 is below the minimum 27"),
+        (["train", "--glove-size", "99999999"], "above the maximum 1024 (the glove vector's"),
+        (["train", "--demonstrations", "1,2"], "'1,2': give three positive counts N1,N2,N3"),
+        (["train", "--demonstrations", "1,0,1"], "'1,0,1': give three positive counts"),
+        (["train", "--demonstrations", "1,1,100000000"], "each at most 1000"),
+    ],
+)
+def test_numeric_options_are_refused_at_parse_time(argv, message, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["bottle", *argv])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "--weights" not in err.replace("--weights PATH", "")
+
+
+def test_train_checks_its_output_path_before_training(tmp_path, capsys, monkeypatch):
+    from howwhy.studies.bottle import haptic_training
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("trained before checking --out")
+
+    monkeypatch.setattr(haptic_training, "train_simulated_haptic", no_training)
+    monkeypatch.setattr(haptic_training, "evaluate_real_haptic", no_training)
+    assert main(["bottle", "train", "--out", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"howwhy bottle: error: --out {tmp_path}: a directory; give a file path such as "
+        f"{tmp_path / 'haptic.pt'}"
+    )
+    (tmp_path / "file").write_text("")
+    assert main(["bottle", "train", "--out", str(tmp_path / "file" / "haptic.pt")]) == 2
+    assert "cannot write there" in capsys.readouterr().err
 
 
 def test_study_rejects_weights_that_are_not_a_robot_model(tmp_path, capsys):

@@ -142,3 +142,9 @@ def test_training_on_the_real_openbottle_data_beats_the_majority_baseline():
     assert total > 500 and result["human_test"] == pytest.approx(0.2 * total, abs=1)
     assert result["next_action_accuracy"] > result["baselines"]["majority_class"] + 0.2
     assert result["reconstruction_error"] < result["reconstruction_error_train_mean"]
+
+
+def test_zero_epochs_is_refused_not_an_untrained_model():
+    with pytest.raises(ValueError, match="epochs must be at least 1 to train, got 0"):
+        train_haptic_model(toy_data(), HapticConfig(input_size=12, actions=4, epochs=0))
+    HapticConfig(epochs=0)  # a config (of saved weights) may still say 0

@@ -273,3 +273,32 @@ def test_gep_law_is_a_distribution_on_grammatical_actions(row, executed):
     assert sum(decision.distribution.values()) == pytest.approx(1.0)
     assert all(decision.distribution[a] == 0 for a in law if law[a] == 0)
     assert law[decision.action] > 0
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        ({"epochs": 0}, "option epochs must be a whole number >= 1, got 0"),
+        ({"runs": 0}, "option runs must be a whole number >= 1, got 0"),
+        ({"max_actions": -3}, "option max_actions must be a whole number >= 1, got -3"),
+        ({"runs": 2.5}, "option runs must be a whole number >= 1, got 2.5"),
+    ],
+)
+def test_bottle_robot_study_refuses_bad_counts_before_training(options, message, monkeypatch):
+    from howwhy.studies.bottle import robot
+    from howwhy.studies.run.registry import all_studies
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the study started working")
+
+    monkeypatch.setattr(robot, "run_matrix", no_work)
+
+    class Context:
+        quick = True
+
+        def __init__(self):
+            self.options = options
+            self.units = no_work
+
+    with pytest.raises(ValueError, match=message):
+        all_studies()["bottle-robot"].run(Context())

@@ -24,10 +24,25 @@ def record(participant, group, round_, theta_bar, theta_star=(0.25, 0.25, 0.25, 
     }
 
 
+class Terminal(io.StringIO):
+    """Answers typed at a terminal: a bad one is asked again."""
+
+    def isatty(self):
+        return True
+
+
+def exit_code(argv) -> int:
+    """main's exit status, also when argparse refuses the command line (SystemExit)."""
+    try:
+        return main(argv)
+    except SystemExit as stop:
+        return stop.code
+
+
 def test_play_reads_answers_from_stdin_and_logs_every_round(tmp_path, monkeypatch, capsys):
     log = tmp_path / "game.jsonl"
-    answers = "maybe\n" + "yny\n4\n" * 80  # one bad answer first: it is asked again
-    monkeypatch.setattr("sys.stdin", io.StringIO(answers))
+    answers = "maybe\n" + "yny\n4\n" * 80  # one bad answer first: at a terminal, asked again
+    monkeypatch.setattr("sys.stdin", Terminal(answers))
     assert main(["scout", "play", "--seed", "2", "--log", str(log)]) == 0
     out = capsys.readouterr().out
     assert "need 3 letters, each y or n" in out and "game over after" in out
@@ -41,10 +56,64 @@ def test_play_reads_answers_from_stdin_and_logs_every_round(tmp_path, monkeypatc
     assert len(payload["l2"]["explanation"]) == 10 and payload["data"] == "logged games"
 
 
-def test_play_stops_cleanly_when_stdin_ends(monkeypatch, capsys):
+def test_play_stops_cleanly_when_stdin_ends(tmp_path, monkeypatch, capsys):
+    log = tmp_path / "game.jsonl"
+    monkeypatch.setattr("sys.stdin", io.StringIO("yyy\n10,20,30,40\n" * 2))
+    argv = ["scout", "play", "--format", "proposal", "--question", "value", "--log", str(log)]
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    note = captured.err.splitlines()
+    assert len(note) == 1 and "stdin ended after line 4" in note[0] and "2 rounds" in note[0]
+    assert str(log) in note[0]
+    records = [json.loads(line) for line in log.read_text().splitlines()]
+    assert [r["round"] for r in records] == [1, 2]  # the log keeps the rounds played
+    assert records[0]["answer"] == {"value": [0.1, 0.2, 0.3, 0.4]}
+
+
+def test_a_bad_piped_answer_is_an_error_naming_the_line(tmp_path, monkeypatch, capsys):
+    # `yes $'yyy\n4' | howwhy scout play --question value` looped forever on the third line
+    log = tmp_path / "game.jsonl"
+    monkeypatch.setattr("sys.stdin", io.StringIO("yyy\n4\n" * 5000))
+    argv = ["scout", "play", "--format", "proposal", "--question", "value", "--log", str(log)]
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    err = captured.err.splitlines()
+    assert len(err) == 1 and "stdin line 2: estimate '4'" in err[0]
+    assert "4 comma-separated percentages summing to 100" in err[0]
+    assert captured.out.count("percentages summing to 100") == 0  # not asked again
+    assert [json.loads(line)["round"] for line in log.read_text().splitlines()] == []
+    monkeypatch.setattr("sys.stdin", io.StringIO("yyy\n4\n" * 5000))
+    assert main(["scout", "play", "--question", "value"]) == 2  # explanation: a score first
+    assert "stdin line 3: estimate 'yyy'" in capsys.readouterr().err
+
+
+def test_theta_and_the_value_answer_are_both_percentages(tmp_path, monkeypatch, capsys):
+    log = tmp_path / "game.jsonl"
     monkeypatch.setattr("sys.stdin", io.StringIO("yyy\n"))
-    assert main(["scout", "play", "--format", "proposal", "--question", "value"]) == 0
-    assert "game stopped" in capsys.readouterr().out
+    argv = ["scout", "play", "--theta", "10,40,10,40", "--format", "proposal", "--log", str(log)]
+    assert main(argv) == 0
+    record = json.loads(log.read_text().splitlines()[0])
+    assert record["theta_star"] == pytest.approx([0.1, 0.4, 0.1, 0.4])  # the log keeps fractions
+    assert exit_code(["scout", "play", "--theta", "0.1,0.4,0.1,0.4"]) == 2
+    err = capsys.readouterr().err
+    assert "argument --theta" in err and "percentages summing to 100, got a sum of 1" in err
+    assert "percentages" in main_help(["scout", "play"], capsys)
+
+
+def main_help(argv, capsys) -> str:
+    with pytest.raises(SystemExit):
+        main([*argv, "--help"])
+    return capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "text", ["nan,0,0,100", "inf,0,0,100", "50,50", "-10,50,30,30", "25,25,25,20", "a,b,c,d"]
+)
+def test_bad_percentages_are_refused(text):
+    from howwhy.studies.cli.scout import parse_percentages
+
+    with pytest.raises(ValueError, match="percentages summing to 100"):
+        parse_percentages(text)
 
 
 def test_study_runs_the_registered_study_with_its_options(tmp_path, capsys):
@@ -82,13 +151,119 @@ def test_the_study_library_names_its_parameters_not_cli_flags():
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["scout", "play", "--theta", "0.5,0.5,0.5,0.5"], "sum to 1"),
-        (["scout", "study", "--participants", "1"], "at least 2"),
+        (["scout", "play", "--theta", "50,50,50,50"], "argument --theta"),
+        (["scout", "play", "--seed", "-1"], "argument --seed: -1 is below the minimum 0"),
+        (["scout", "map", "--seed", "-1"], "argument --seed: -1 is below the minimum 0"),
+        (["scout", "analyze", "x.jsonl", "--seed", "-1"], "argument --seed: -1 is below"),
+        (["scout", "study", "--seed", "-1"], "argument --seed: -1 is below the minimum 0"),
+        (["scout", "study", "--participants", "1"], "argument --participants: 1 is below"),
+        (["scout", "study", "--participants", "1e9"], "argument --participants: '1e9' is not"),
+        (["scout", "study", "--participants", "1000000000"], "above the maximum 1000"),
     ],
 )
-def test_bad_options_exit_2_with_one_line(argv, message, capsys):
-    assert main(argv) == 2
-    assert message in capsys.readouterr().err
+def test_bad_options_exit_2_with_one_line_at_parse_time(argv, message, capsys):
+    assert exit_code(argv) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and message in err[0]
+
+
+def test_the_participant_bound_is_the_study_s_own():
+    from howwhy.studies.scout.alignment import study_arguments
+    from howwhy.studies.scout.names import MAX_PARTICIPANTS
+
+    assert len(study_arguments(MAX_PARTICIPANTS, 0)) == 3 * MAX_PARTICIPANTS
+    with pytest.raises(ValueError, match=rf"^participants must be at most {MAX_PARTICIPANTS}"):
+        study_arguments(MAX_PARTICIPANTS + 1, 0)
+
+
+def bad_log(tmp_path, lines) -> str:
+    log = tmp_path / "bad.jsonl"
+    log.write_text("".join(line + "\n" for line in lines))
+    return str(log)
+
+
+GOOD = json.dumps(record("a", "proposal", 1, [0.25] * 4))
+
+
+@pytest.mark.parametrize(
+    "second, key",
+    [
+        (record("a", "proposal", 2, ["0.25"] * 4), "theta_bar"),
+        (record("a", "proposal", 2, [0.25] * 4, theta_star=["x"] * 4), "theta_star"),
+        (record("a", "proposal", 2, [0.25] * 4) | {"score": "high"}, "score"),
+        (record("a", "proposal", 2, [0.25] * 4) | {"score": True}, "score"),
+        (record("a", "proposal", 2, [0.25] * 4) | {"round": 2.5}, "round"),
+        (record("a", "proposal", 2, [0.25] * 4) | {"executed": "destination"}, "executed"),
+        (record("a", "proposal", 2, [0.25] * 4) | {"satisfaction": "4"}, "satisfaction"),
+        (record("a", "proposal", 2, [0.25] * 4) | {"answer": "x"}, "answer"),
+        (
+            record("a", "proposal", 2, [0.25] * 4, question="value", answer={"value": ["a"] * 4}),
+            "answer.value",
+        ),
+        (
+            record("a", "proposal", 2, [0.25] * 4, question="behavior", answer={"behavior": [1]}),
+            "answer.behavior",
+        ),
+        (record("a", "proposal", 2, [0.25] * 4) | {"forecast": "x"}, "forecast"),
+        (record("a", "proposal", 2, [0.25] * 4) | {"proposal": ["fly"] * 3}, "proposal"),
+        (record("a", "proposal", 2, [0.25] * 4) | {"feedback": ["y"] * 3}, "feedback"),
+    ],
+)
+def test_a_bad_value_in_a_log_names_file_line_and_key(tmp_path, capsys, second, key):
+    log = bad_log(tmp_path, [GOOD, json.dumps(second)])
+    assert main(["scout", "analyze", log, "--json"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    err = captured.err.splitlines()
+    assert len(err) == 1 and f"{log} line 2: {key} " in err[0]
+
+
+def test_a_non_finite_theta_bar_is_refused_not_printed_as_nan(tmp_path, capsys):
+    # json.dumps writes float("nan") as NaN, which json.loads reads back
+    second = json.dumps(record("a", "proposal", 2, [float("nan")] * 4))
+    log = bad_log(tmp_path, [GOOD, second])
+    assert main(["scout", "analyze", log, "--json"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert f"{log} line 2: theta_bar must be a list of 4 finite numbers" in captured.err
+
+
+def test_random_bytes_are_refused_naming_file_and_line(tmp_path, capsys):
+    log = tmp_path / "random.bin"
+    log.write_bytes(np.random.default_rng(0).bytes(4000))
+    assert main(["scout", "analyze", str(log)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and f"{log} line " in err[0]
+    log.write_bytes(b"[" * 100_000 + b"\n")
+    assert main(["scout", "analyze", str(log)]) == 2
+    assert f"{log} line 1: not JSON" in capsys.readouterr().err
+
+
+def test_degenerate_t_tests_are_null_with_a_note_and_the_json_is_valid(tmp_path, capsys):
+    # every game of a format has the same L2: zero variance, so t and p are undefined
+    lines = [
+        json.dumps(record(f"{group}{i}", group, t + 1, [0.25 + offset, 0.25 - offset, 0.25, 0.25]))
+        for group, offset in (("proposal", 0.2), ("explanation", 0.1))
+        for i in range(2)
+        for t in range(3)
+    ]
+    lines += [json.dumps(record("ritualized0", "ritualized", 1, [0.25] * 4))]  # one game only
+    log = bad_log(tmp_path, lines)
+    assert main(["scout", "analyze", log, "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out, parse_constant=pytest.fail)
+    for test in payload["ttests"]["explanation_vs_proposal"]:
+        assert test["t"] is None and test["p"] is None
+        assert "zero variance" in test["note"]
+    for test in payload["ttests"]["ritualized_vs_proposal"]:
+        assert test["t"] is None and "at least 2 games per format" in test["note"]
+    assert (
+        payload["anova_final_l2"]["F"] is None
+        and "at least 2 games" in (payload["anova_final_l2"]["note"])
+    )
+    assert "no satisfaction scores" in payload["notes"]["satisfaction"]
+    assert main(["scout", "analyze", log]) == 0
+    out = capsys.readouterr().out
+    assert "note: explanation_vs_proposal n/a: zero variance within every format" in out
 
 
 def test_a_bad_log_line_is_named(tmp_path, capsys):

@@ -178,3 +178,47 @@ def test_symbolic_planner_drives_a_recorded_run():
     for action, distribution in zip(run.actions, run.distributions, strict=True):
         assert distribution[action] > 0
         assert sum(distribution.values()) == pytest.approx(1.0)
+
+
+def _files(folder):
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file())
+
+
+def test_write_stimuli_never_mixes_old_and_new(found, tmp_path):
+    stimuli.write_stimuli(found, tmp_path, STYLE, "gif", fps=6, groups=("text",))
+    before = _files(tmp_path)
+    with pytest.raises(stimuli.StimulusError, match="already holds stimuli") as error:
+        stimuli.write_stimuli(found, tmp_path, STYLE, "frames", fps=6, groups=("text",))
+    assert error.value.parameter == "overwrite" and _files(tmp_path) == before
+    manifest = stimuli.write_stimuli(
+        found, tmp_path, STYLE, "frames", fps=6, groups=("text",), overwrite=True
+    )
+    assert not list(tmp_path.rglob("*.gif"))  # the old GIFs were deleted, not mixed in
+    videos = [tmp_path / name for name in manifest["files"]]
+    for path in tmp_path.rglob("*.png"):
+        assert path.parent in videos or path.parent.name == "explanation_steps", path
+
+
+def test_overwrite_keeps_files_that_are_not_stimuli(found, tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    (tmp_path / "manifest.json").write_text("{}")
+    with pytest.raises(stimuli.StimulusError, match="holds notes.txt, which are not stimuli"):
+        stimuli.write_stimuli(found, tmp_path, STYLE, "gif", groups=("text",), overwrite=True)
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+    assert (tmp_path / "manifest.json").read_text() == "{}"
+
+
+def test_explanation_panels_study_replaces_its_own_stimuli(found, tmp_path, monkeypatch):
+    stale = tmp_path / "stimuli" / "prediction" / "clip_09.gif"
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"GIF89a")
+    monkeypatch.setattr(
+        stimuli, "find_planned_executions", lambda *args, **kwargs: ("symbolic", found, [])
+    )
+    results = _run_panels(tmp_path, {"max_force": 50.0})
+    assert not stale.exists()
+    on_disk = json.loads((tmp_path / "stimuli" / "manifest.json").read_text())
+    assert sorted(on_disk["files"]) == sorted(
+        str(p.relative_to(tmp_path / "stimuli")) for p in (tmp_path / "stimuli").rglob("*.gif")
+    )
+    assert results["stimulus_files"] == len(on_disk["files"])

@@ -2,6 +2,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 HEADER = "participant_id,group,trust_rating,question,chosen_action,correct_action\n"
 
 
@@ -89,3 +91,97 @@ def test_analyze_checks_responses_against_the_stimuli_questions(tmp_path):
     result = howwhy("analyze", str(responses), "--questions", str(questions))
     assert result.returncode == 2
     assert "column 'correct_action': 'twist', but the robot's next action" in result.stderr
+
+
+def _constant_csv(path):
+    rows = [("g1", "gep", 80), ("g2", "gep", 80), ("b1", "baseline", 40), ("b2", "baseline", 40)]
+    path.write_text(HEADER + "".join(f"{p},{g},{r},1,push,push\n" for p, g, r in rows))
+    return path
+
+
+def test_analyze_zero_variance_prints_valid_json_with_notes(tmp_path):
+    responses = _constant_csv(tmp_path / "constant.csv")
+    result = howwhy("analyze", str(responses), "--json")
+    assert result.returncode == 0 and result.stderr == ""
+    analysis = json.loads(result.stdout)  # the whole document, valid JSON
+    anova = analysis["trust"]["anova"]
+    assert (anova["f"], anova["p"]) == (None, None)
+    assert anova["note"] == "zero within-group variance: F is undefined (infinite)"
+    out = tmp_path / "run"
+    result = howwhy("analyze", str(responses), "--json", "--out", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr
+    on_disk = (out / "trust-analysis" / "analysis.json").read_text()
+    assert "Infinity" not in on_disk and json.loads(on_disk) == json.loads(result.stdout)
+    result = howwhy("analyze", str(responses))
+    assert "trust: ANOVA undefined (zero within-group variance" in result.stdout
+
+
+def test_analyze_a_directory_is_a_one_line_error(tmp_path):
+    for argv in ([str(tmp_path)], ["--synthetic", "3", "--questions", str(tmp_path)]):
+        result = howwhy("analyze", *argv)
+        assert result.returncode == 2
+        assert result.stderr.strip().splitlines() == [
+            f"howwhy bottle: error: {tmp_path}: a directory, not a CSV file"
+        ]
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["analyze", "--synthetic", "1"], "argument --synthetic: 1 is below the minimum 2"),
+        (["analyze", "--synthetic", "x"], "argument --synthetic: 'x' is not a whole number"),
+        (
+            ["analyze", "--synthetic", "100000000"],
+            "argument --synthetic: 100000000 is above the maximum 10000 (participants per group",
+        ),
+        (["analyze", "--synthetic", "3", "--seed", "-1"], "argument --seed: -1 is below"),
+        (["stimuli", "--every", "0"], "argument --every: 0 is below the minimum 1"),
+        (["stimuli", "--every", "241"], "argument --every: 241 is above the maximum 240"),
+        (["stimuli", "--max-tries", "2"], "argument --max-tries: 2 is below the minimum 3"),
+        (["stimuli", "--max-force", "-1"], "argument --max-force: -1.0 is not a positive number"),
+        (["stimuli", "--max-force", "nan"], "argument --max-force: nan is not a positive number"),
+        (["stimuli", "--max-force", "inf"], "argument --max-force: inf is not a positive number"),
+        (["stimuli", "--seed", "-1"], "argument --seed: -1 is below the minimum 0"),
+    ],
+)
+def test_numeric_options_are_refused_at_parse_time(argv, message, capsys):
+    from howwhy.studies.cli.main import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["bottle", *argv])
+    assert exit_.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_stimuli_refuses_a_folder_that_holds_stimuli(tmp_path):
+    old = tmp_path / "run" / "explanation-panels" / "stimuli" / "familiarisation" / "old.gif"
+    old.parent.mkdir(parents=True)
+    old.write_bytes(b"GIF89a")
+    result = howwhy("stimuli", "--out", str(tmp_path / "run"), "--scale", "quick", "--quiet")
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        f"howwhy bottle: error: --out {tmp_path / 'run'}: "
+        f"{old.parent.parent} already holds stimuli: pass --overwrite to replace them "
+        "(its contents are deleted first), or choose another --out"
+    ]
+    assert old.exists() and not (tmp_path / "run" / "config.json").exists()
+
+
+def test_stimuli_overwrite_replaces_the_old_set(tmp_path):
+    run = tmp_path / "run"
+    options = ["--out", str(run), "--scale", "quick", "--every", "24", "--max-force", "50"]
+    options += ["--planner", "symbolic", "--quiet", "--workers", "1"]
+    assert howwhy("stimuli", *options).returncode == 0
+    folder = run / "explanation-panels" / "stimuli"
+    stale = folder / "prediction" / "clip_99.gif"
+    stale.write_bytes(b"GIF89a")
+    again = howwhy("stimuli", *options)
+    assert again.returncode == 2 and "already holds stimuli" in again.stderr
+    assert stale.exists()
+    replaced = howwhy("stimuli", *options, "--overwrite")
+    assert replaced.returncode == 0, replaced.stderr
+    assert not stale.exists()
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert sorted(manifest["files"]) == sorted(
+        str(p.relative_to(folder)) for p in folder.rglob("*.gif")
+    )

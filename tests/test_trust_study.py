@@ -201,7 +201,7 @@ def test_write_analysis_writes_every_file(tmp_path):
     assert json.loads((tmp_path / "analysis.json").read_text()) == json.loads(json.dumps(analysis))
     rows = (tmp_path / "statistics.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 * (1 + 3) and "data" not in rows[0]
-    assert rows[1] == 'trust,one-way ANOVA,all,F,6.75,"2, 6",0.0291'
+    assert rows[1] == 'trust,one-way ANOVA,all,F,6.75,"2, 6",0.0291,'  # no note: defined
 
 
 def test_undefined_statistics_are_null_not_nan():
@@ -284,3 +284,67 @@ def test_synthetic_study_takes_the_group_size_and_questions(tmp_path):
     _, responses = ts.synthetic_responses(ts.participants_seed(0), 4, tr.load_answers(questions))
     on_disk = json.loads((folder / "analysis.json").read_text())
     assert on_disk == json.loads(json.dumps(ta.analyze(responses)))
+
+
+def _constant_groups(gep: float, baseline: float) -> str:
+    rows = [("g1", "gep", gep), ("g2", "gep", gep), ("b1", "baseline", baseline)]
+    rows.append(("b2", "baseline", baseline))
+    return HEADER + "".join(f"{p},{g},{r},1,push,push\n" for p, g, r in rows)
+
+
+def test_zero_within_group_variance_reports_null_and_says_why():
+    from howwhy.studies.run.atomic import json_text
+
+    analysis = ta.analyze(tr.parse_responses(_constant_groups(80, 40), "constant.csv"))
+    anova = analysis["trust"]["anova"]
+    # F = SS_between / 0 is infinite: no number, and no p-value that would read as a result
+    assert (anova["f"], anova["p"], anova["df_between"], anova["df_within"]) == (None, None, 1, 2)
+    assert anova["note"] == "zero within-group variance: F is undefined (infinite)"
+    test = analysis["trust"]["t_tests"]["gep_vs_baseline"]
+    assert (test["t"], test["p"], test["df"]) == (None, None, 2)
+    assert test["note"] == "zero variance in both groups: t is undefined (infinite)"
+    # every accuracy is 1: no variance within or between groups, 0/0
+    anova = analysis["prediction"]["anova"]
+    assert (anova["f"], anova["p"]) == (None, None)
+    assert anova["note"] == "every value is equal: F is undefined (0/0)"
+    note = analysis["prediction"]["t_tests"]["gep_vs_baseline"]["note"]
+    assert note == "every value is equal: t is undefined (0/0)"
+    assert "Infinity" not in json_text(analysis) and "NaN" not in json_text(analysis)
+    assert json.loads(json.dumps(analysis, allow_nan=False)) == analysis  # nothing to clean
+    line = ta.headline(analysis)
+    assert "trust: ANOVA undefined (zero within-group variance: F is undefined (infinite))" in line
+    rows = ta.statistics_rows(analysis)
+    assert rows[0]["value"] is None and rows[0]["note"] == anova_note(analysis, "trust")
+    defined = ta.analyze(tr.parse_responses(FIXED, "fixed.csv"))
+    assert "note" not in defined["trust"]["anova"] and ta.statistics_rows(defined)[0]["note"] == ""
+
+
+def anova_note(analysis, measure):
+    return analysis[measure]["anova"]["note"]
+
+
+def test_one_participant_group_says_why_sd_and_ci_are_null():
+    text = HEADER + "a,gep,50,1,push,push\nb,text,40,1,push,push\nc,text,60,1,push,push\n"
+    group = ta.analyze(tr.parse_responses(text))["trust"]["groups"]["gep"]
+    assert (group["sd"], group["ci95"]) == (None, [None, None])
+    assert group["note"] == "one participant: sd and 95% CI are undefined"
+
+
+def test_write_analysis_of_degenerate_data_is_valid_json(tmp_path):
+    responses = tr.parse_responses(_constant_groups(80, 40), "constant.csv")
+    analysis = ta.write_analysis(responses, tmp_path)
+    text = (tmp_path / "analysis.json").read_text()
+    assert "Infinity" not in text and json.loads(text) == analysis
+    rows = (tmp_path / "statistics.csv").read_text().splitlines()
+    assert rows[0].endswith(",note")
+    assert (
+        rows[1] == 'trust,one-way ANOVA,all,F,,"1, 2",,zero within-group variance: F is '
+        "undefined (infinite)"
+    )
+
+
+def test_a_directory_or_unreadable_file_is_named(tmp_path):
+    with pytest.raises(tr.ResponseFormatError, match=f"^{tmp_path}: a directory, not a CSV file"):
+        tr.load_responses(tmp_path)
+    with pytest.raises(tr.ResponseFormatError, match="a directory, not a CSV file"):
+        tr.load_answers(tmp_path)

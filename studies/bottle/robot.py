@@ -260,6 +260,16 @@ def headline(rates, tests) -> str:
     return text
 
 
+def _check_counts(**counts) -> None:
+    """ValueError naming the first option that is not a whole number >= 1 (before any work:
+    ``epochs`` 0 would train nothing and hand that model to the planners)."""
+    for name, value in counts.items():
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(
+                f"bottle-robot option {name} must be a whole number >= 1, got {value!r}"
+            )
+
+
 # ----- the registered study ----------------------------------------------------------------
 @study(
     "bottle-robot",
@@ -275,6 +285,7 @@ def bottle_robot(ctx) -> dict[str, Any]:
     runs = options.get("runs", QUICK_RUNS if ctx.quick else PAPER_RUNS)
     epochs = options.get("epochs", QUICK_EPOCHS if ctx.quick else PAPER_EPOCHS)
     max_actions = options.get("max_actions", MAX_ACTIONS)
+    _check_counts(runs=runs, epochs=epochs, max_actions=max_actions)
     weights = options.get("weights")
     needs_haptic = bool(set(planners) - {"symbolic"})
     # The trainings are independent units: they run side by side on the executor.

@@ -24,6 +24,7 @@ its options).
 from __future__ import annotations
 
 import functools
+import shutil
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -310,6 +311,68 @@ def write_video(
 
 # --- the whole set ----------------------------------------------------------------------------
 
+# What write_stimuli puts in its folder (top level): all of it, and nothing else, is replaced.
+STIMULI_ENTRIES = (
+    "familiarisation",
+    "prediction",
+    "explanation_steps",
+    "responses_template.csv",
+    "manifest.json",
+)
+
+
+def stimuli_entries(folder: Path) -> list[str]:
+    """The names in ``folder`` (none when it does not exist)."""
+    folder = Path(folder)
+    return sorted(p.name for p in folder.iterdir()) if folder.is_dir() else []
+
+
+def _own(name: str) -> bool:
+    """A stimuli entry, or a temporary file an interrupted atomic write left beside one."""
+    return name in STIMULI_ENTRIES or (
+        name.endswith(".tmp") and any(name.startswith(f".{entry}.") for entry in STIMULI_ENTRIES)
+    )
+
+
+def foreign_entries(folder: Path) -> list[str]:
+    """The names in ``folder`` that write_stimuli does not write (never deleted)."""
+    return [name for name in stimuli_entries(folder) if not _own(name)]
+
+
+def foreign_message(folder: Path, foreign: Sequence[str]) -> str:
+    return (
+        f"{folder} holds {', '.join(foreign)}, which are not stimuli files; they are not deleted: "
+        "move them, or choose another folder"
+    )
+
+
+def clear_stimuli(folder: Path, overwrite: bool) -> None:
+    """Make ``folder`` ready for a new set of stimuli, so that old and new never mix.
+
+    An empty or missing folder is used as it is. A folder with stimuli is refused
+    (StimulusError, parameter ``overwrite``) unless ``overwrite``; then every entry of
+    ``STIMULI_ENTRIES`` is deleted first; any other file makes it refuse even so.
+    """
+    folder = Path(folder)
+    present = stimuli_entries(folder)
+    if not present:
+        return
+    if not overwrite:
+        raise StimulusError(
+            f"{folder} already holds stimuli ({', '.join(present)}): pass overwrite=True to "
+            "replace them, or choose another folder",
+            "overwrite",
+        )
+    foreign = foreign_entries(folder)
+    if foreign:
+        raise StimulusError(foreign_message(folder, foreign), "overwrite")
+    for name in present:
+        path = folder / name
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
+
 
 STIMULUS_PLANNERS = ("auto", *PLANNERS)
 
@@ -410,7 +473,7 @@ def find_planned_executions(
     shortfalls = []
     for position, name in enumerate(candidates):
         last = position == len(candidates) - 1
-        tries = max_tries if last else max(2, max_tries // 4)
+        tries = max_tries if last else max(3, max_tries // 4)
         new_chooser = planner_choosers(name, grammar, haptic)
         try:
             return (
@@ -468,9 +531,15 @@ def write_stimuli(
     planner: str = "",
     shortfalls: Sequence[str] = (),
     groups: Sequence[str] = GROUPS,
+    overwrite: bool = False,
 ) -> dict:
-    """Write every video, clip, step image and table of the module docstring into ``out``."""
+    """Write every video, clip, step image and table of the module docstring into ``out``.
+
+    ``out`` must be empty (or absent), or, with ``overwrite``, hold only stimuli, which are
+    deleted first (``clear_stimuli``): old and new stimuli never mix.
+    """
     out = Path(out)
+    clear_stimuli(out, overwrite)
     files: dict[str, str] = {}
     renderers = {slot: PanelRenderer(run, style) for slot, run in found.items()}
     for group in groups:
@@ -533,7 +602,9 @@ def explanation_panels_study(ctx):
     where "auto" would depend on whether this machine holds a trained haptic model), ``format``
     ("gif" or "frames"), ``every`` (8 physics frames per video frame), ``max_tries`` (40) and
     ``max_force`` (default: the demonstrations' largest force, replaying 5 sentences per
-    bottle at quick scale and all of them at paper scale). The stimuli go to ``stimuli/``."""
+    bottle at quick scale and all of them at paper scale). The stimuli go to ``stimuli/``,
+    replacing any there (`howwhy bottle stimuli` refuses a folder with stimuli unless
+    --overwrite)."""
     from howwhy.models.grammar import load_bottle_grammar
 
     options = ctx.options
@@ -567,6 +638,7 @@ def explanation_panels_study(ctx):
         frames_per_second(every),
         planner=planner,
         shortfalls=shortfalls,
+        overwrite=True,  # the study's own folder: a rerun replaces it whole
     )
     for line in shortfalls:
         ctx.note(f"not filmed: {line}")

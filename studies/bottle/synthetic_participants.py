@@ -147,7 +147,9 @@ def power(
     """How often a study of this size finds the generator's effects at level ``alpha``.
 
     Simulates ``replications`` whole studies at once and reports, per measure, the fraction
-    whose one-way ANOVA has p < alpha, and the fraction whose GEP-vs-baseline t-test does.
+    whose one-way ANOVA has p < alpha, and the fraction whose GEP-vs-baseline t-test does. A
+    replication whose test is undefined (no variance: scipy's p is nan) counts as not
+    significant.
     """
     correct = _answer_indices(questions)
     groups = [g for g in GROUPS if g in models]

@@ -5,7 +5,19 @@ correctly); per measure, a one-way ANOVA across groups (F, dfs, p), two-tailed
 independent-samples Student t-tests (pooled variance, as the dissertation's t(58) for 30 + 30
 participants implies) for every pair of groups, group means with 95% t confidence intervals,
 and for prediction the chance level 1/8. The tests are scipy's (``f_oneway``, ``ttest_ind``,
-``t.ppf``); a statistic that is undefined for the data (all ratings equal) is written as null.
+``t.ppf``).
+
+A statistic the data leave undefined is null, with a ``note`` key beside it saying why:
+
+- ANOVA F and p when no group varies: ``"zero within-group variance: F is undefined
+  (infinite)"`` when the group means differ, ``"every value is equal: F is undefined (0/0)"``
+  when they do not (equal means with some variance give F = 0, p = 1);
+- a t-test's t and p when neither group varies (``"zero variance in both groups: t is undefined
+  (infinite)"``, or ``"every value is equal: t is undefined (0/0)"``);
+- a group's sd and 95% CI with one participant (``"one participant: sd and 95% CI are
+  undefined"``).
+
+So the analysis holds no NaN or infinity, and its JSON is valid (RFC 8259).
 """
 
 from __future__ import annotations
@@ -36,25 +48,42 @@ GROUP_LABELS = {
 }
 CHANCE_LEVEL = 1 / len(CHOICES)
 MEASURES = ("trust", "prediction")
+NO_ANOVA = "it needs two groups with data and more participants than groups"
 
 
 @dataclass(frozen=True)
 class Anova:
-    """One-way ANOVA: F = (SS_between / (k - 1)) / (SS_within / (N - k)), p = P(F' > F)."""
+    """One-way ANOVA: F = (SS_between / (k - 1)) / (SS_within / (N - k)), p = P(F' > F).
 
-    f: float
+    ``f`` and ``p`` are None where the data leave them undefined; ``note`` says why."""
+
+    f: float | None
     df_between: int
     df_within: int
-    p: float
+    p: float | None
+    note: str = ""
 
 
 @dataclass(frozen=True)
 class TTest:
-    """Two-tailed independent-samples Student t-test with pooled variance, df = n_a + n_b - 2."""
+    """Two-tailed independent-samples Student t-test with pooled variance, df = n_a + n_b - 2.
 
-    t: float
+    ``t`` and ``p`` are None where the data leave them undefined; ``note`` says why."""
+
+    t: float | None
     df: int
-    p: float
+    p: float | None
+    note: str = ""
+
+
+def _undefined_when_constant(samples: Sequence[np.ndarray], statistic: str) -> str:
+    """Why ``statistic`` (F or t) is undefined when no sample varies ("" when one does)."""
+    if any(np.ptp(s) > 0 for s in samples):
+        return ""
+    if len({float(s[0]) for s in samples}) == 1:
+        return f"every value is equal: {statistic} is undefined (0/0)"
+    which = "within-group variance" if statistic == "F" else "variance in both groups"
+    return f"zero {which}: {statistic} is undefined (infinite)"
 
 
 def _quietly(test, *args, **kwargs):
@@ -74,10 +103,15 @@ def one_way_anova(samples: Sequence[np.ndarray]) -> Anova:
     k, n = len(samples), sum(map(len, samples))
     if n <= k:
         raise ValueError(f"one-way ANOVA needs more observations ({n}) than groups ({k})")
+    note = _undefined_when_constant(samples, "F")
+    if note:
+        return Anova(None, k - 1, n - k, None, note)
     result = _quietly(stats.f_oneway, *samples)
     f, p = float(result.statistic), float(result.pvalue)
     if f < 0:  # equal group means: scipy's SS_between rounds below 0, and its p is then nan
         f, p = 0.0, 1.0
+    if not (math.isfinite(f) and math.isfinite(p)):
+        return Anova(None, k - 1, n - k, None, f"F is not finite for these data (F = {f})")
     return Anova(f, k - 1, n - k, p)
 
 
@@ -86,8 +120,15 @@ def independent_t_test(a: np.ndarray, b: np.ndarray) -> TTest:
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if len(a) < 2 or len(b) < 2:
         raise ValueError("an independent t-test needs at least two participants per group")
+    df = len(a) + len(b) - 2
+    note = _undefined_when_constant([a, b], "t")
+    if note:
+        return TTest(None, df, None, note)
     result = _quietly(stats.ttest_ind, a, b)
-    return TTest(float(result.statistic), len(a) + len(b) - 2, float(result.pvalue))
+    t, p = float(result.statistic), float(result.pvalue)
+    if not (math.isfinite(t) and math.isfinite(p)):
+        return TTest(None, df, None, f"t is not finite for these data (t = {t})")
+    return TTest(t, df, p)
 
 
 def mean_confidence_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
@@ -103,8 +144,12 @@ def mean_confidence_interval(values: np.ndarray, level: float = 0.95) -> tuple[f
 
 
 def _finite(value: float) -> float | None:
-    """NaN has no JSON spelling; an undefined statistic is written as null."""
-    return None if math.isnan(value) else value
+    """NaN and infinities have no JSON spelling; an undefined statistic is written as null."""
+    return value if math.isfinite(value) else None
+
+
+def _noted(entry: dict[str, Any], note: str) -> dict[str, Any]:
+    return {**entry, "note": note} if note else entry
 
 
 def analyze_measure(responses: Responses, measure: str) -> dict[str, Any]:
@@ -115,33 +160,37 @@ def analyze_measure(responses: Responses, measure: str) -> dict[str, Any]:
         values = responses.measure(measure, group)
         mean, low, high = mean_confidence_interval(values)
         sd = float(values.std(ddof=1)) if len(values) > 1 else math.nan
-        summary[group] = {
-            "n": len(values),
-            "mean": mean,
-            "sd": _finite(sd),
-            "ci95": [_finite(low), _finite(high)],
-        }
+        summary[group] = _noted(
+            {
+                "n": len(values),
+                "mean": mean,
+                "sd": _finite(sd),
+                "ci95": [_finite(low), _finite(high)],
+            },
+            "one participant: sd and 95% CI are undefined" if len(values) < 2 else "",
+        )
     result: dict[str, Any] = {"groups": summary, "anova": None, "t_tests": {}}
     samples = [responses.measure(measure, g) for g in groups]
     if len(groups) >= 2 and sum(map(len, samples)) > len(groups):
         anova = one_way_anova(samples)
-        result["anova"] = {
-            "f": _finite(anova.f),
-            "df_between": anova.df_between,
-            "df_within": anova.df_within,
-            "p": _finite(anova.p),
-        }
+        result["anova"] = _noted(
+            {
+                "f": anova.f,
+                "df_between": anova.df_between,
+                "df_within": anova.df_within,
+                "p": anova.p,
+            },
+            anova.note,
+        )
     ordered = [g for g in PAIR_ORDER if g in groups]
     for first, second in itertools.combinations(ordered, 2):
         a, b = responses.measure(measure, first), responses.measure(measure, second)
         if len(a) < 2 or len(b) < 2:
             continue
         test = independent_t_test(a, b)
-        result["t_tests"][f"{first}_vs_{second}"] = {
-            "t": _finite(test.t),
-            "df": test.df,
-            "p": _finite(test.p),
-        }
+        result["t_tests"][f"{first}_vs_{second}"] = _noted(
+            {"t": test.t, "df": test.df, "p": test.p}, test.note
+        )
     if measure == "prediction":
         result["chance"] = CHANCE_LEVEL
     return result
@@ -185,7 +234,8 @@ def summary_rows(analysis: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def statistics_rows(analysis: dict[str, Any]) -> list[dict[str, Any]]:
-    """The ANOVA and every t-test of both measures, one row each."""
+    """The ANOVA and every t-test of both measures, one row each (``note``: why a statistic
+    left blank is undefined)."""
     rows = []
     for measure in MEASURES:
         anova = analysis[measure]["anova"]
@@ -199,6 +249,7 @@ def statistics_rows(analysis: dict[str, Any]) -> list[dict[str, Any]]:
                     "value": _round(anova["f"], 3),
                     "df": f"{anova['df_between']}, {anova['df_within']}",
                     "p": _significant(anova["p"]),
+                    "note": anova.get("note", ""),
                 }
             )
         for pair, test in analysis[measure]["t_tests"].items():
@@ -211,6 +262,7 @@ def statistics_rows(analysis: dict[str, Any]) -> list[dict[str, Any]]:
                     "value": _round(test["t"], 3),
                     "df": str(test["df"]),
                     "p": _significant(test["p"]),
+                    "note": test.get("note", ""),
                 }
             )
     return rows
@@ -234,8 +286,10 @@ def headline(analysis: dict[str, Any]) -> str:
     parts = []
     for measure, label in (("trust", "trust"), ("prediction", "prediction accuracy")):
         anova = analysis[measure]["anova"]
-        if anova is None or anova["f"] is None:
-            parts.append(f"{label}: ANOVA undefined")
+        if anova is None:
+            parts.append(f"{label}: ANOVA undefined ({NO_ANOVA})")
+        elif anova["f"] is None:
+            parts.append(f"{label}: ANOVA undefined ({anova.get('note', 'no F')})")
         else:
             parts.append(
                 f"{label} F({anova['df_between']},{anova['df_within']}) = {anova['f']:.3f}, "
@@ -276,6 +330,8 @@ def plot_figure_2_15(analysis: dict[str, Any]):
             dfs = f"{anova['df_between']},{anova['df_within']}"
             p = "p < .001" if anova["p"] < 0.001 else f"p = {anova['p']:.3f}"
             title += f"\nF({dfs}) = {anova['f']:.2f}, {p}"
+        elif anova is not None:
+            title += f"\n{anova.get('note', 'F undefined')}"
         ax.set(title=title, ylabel=ylabel, ylim=ylim)
         ax.title.set_fontsize(10)
     synthetic = analysis["data"] == "synthetic"

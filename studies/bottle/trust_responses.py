@@ -247,6 +247,10 @@ def _read(path: Path) -> str:
         return path.read_text(encoding="utf-8-sig")  # spreadsheets often write a BOM
     except FileNotFoundError:
         raise ResponseFormatError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise ResponseFormatError(f"{path}: a directory, not a CSV file") from None
+    except OSError as error:
+        raise ResponseFormatError(f"{path}: cannot read ({error.strerror})") from None
     except UnicodeDecodeError as error:
         raise ResponseFormatError(f"{path}: not UTF-8 text ({error.reason})") from None
 

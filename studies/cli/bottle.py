@@ -2,14 +2,70 @@
 
 from __future__ import annotations
 
+import argparse
 import json
+import math
+import os
 import sys
+import tempfile
 from pathlib import Path
 
-from howwhy.studies.cli import UsageError
+from howwhy.studies.cli import COUNT, SEED, UsageError, integer, print_json
 
 HELP = "chapter 2: the pybullet bottle-opening robot, its explanations, the trust study"
 DESCRIPTION = HELP + "\n\nEach subcommand has its own --help."
+
+# Upper bounds of counts that allocate (or queue) their work up front, with the reason.
+MAX_SYNTHETIC = 10_000  # each synthetic participant takes ~45 KB and ~1.5 ms (10,000: ~0.5 GB)
+MAX_RUNS = 1_000
+MAX_DEMONSTRATIONS = 1_000
+MAX_GLOVE_SIZE = 1_024
+
+
+def positive_number(text: str) -> float:
+    """An argparse ``type``: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{value} is not a positive number")
+    return value
+
+
+positive_number.__name__ = "positive number"
+
+
+def demonstration_counts(text: str) -> tuple[int, int, int]:
+    """An argparse ``type``: three counts N1,N2,N3, each 1 to MAX_DEMONSTRATIONS."""
+    try:
+        counts = tuple(int(n) for n in text.split(","))
+    except ValueError:
+        counts = ()
+    if len(counts) != 3 or not all(1 <= n <= MAX_DEMONSTRATIONS for n in counts):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: give three positive counts N1,N2,N3, each at most {MAX_DEMONSTRATIONS} "
+            "(each demonstration is simulated and kept in memory)"
+        )
+    return counts
+
+
+demonstration_counts.__name__ = "counts"
+
+
+def _writable_file(path: Path, what: str) -> None:
+    """UsageError unless ``path`` can be written as a file (checked before any long work)."""
+    if path.is_dir():
+        raise UsageError(
+            f"{what} {path}: a directory; give a file path such as {path / 'haptic.pt'}"
+        )
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=path.parent)
+    except OSError as error:
+        raise UsageError(f"{what} {path}: cannot write there ({error.strerror})") from None
+    os.close(handle)
+    os.unlink(probe)
 
 
 # --- stimuli: familiarisation videos with each group's panel, prediction clips ----------------
@@ -37,24 +93,31 @@ def configure_stimuli(parser):
     )
     parser.add_argument(
         "--every",
-        type=int,
+        type=integer(1, 240, why="the video shows 240/N frames a second: at least 1"),
         default=8,
         metavar="N",
-        help="keep one video frame per N physics frames (240 Hz; default 8 = 30 fps)",
+        help="keep one video frame per N physics frames (240 Hz; 1-240, default 8 = 30 fps)",
     )
     parser.add_argument(
         "--max-tries",
-        type=int,
+        type=integer(3),
         default=40,
         metavar="N",
-        help="robot runs to try while looking for one success and one failure (default 40)",
+        help="robot runs to try while looking for a success, a failure and a second success "
+        "(at least 3; default 40)",
     )
     parser.add_argument(
         "--max-force",
-        type=float,
+        type=positive_number,
         metavar="NEWTONS",
         help="force shown pure red on the palm (default: the largest force magnitude while the "
         "robot replays the 64 demonstration sentences in the simulator; 15 at --scale quick)",
+    )
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the stimuli a run folder already holds (RUN/explanation-panels/stimuli: "
+        "its contents are deleted first); without it such a folder is refused",
     )
 
 
@@ -64,6 +127,24 @@ def _flagged(error) -> str:
     return f"--{parameter.replace('_', '-')}: {error}" if parameter else str(error)
 
 
+def _check_stimuli_folder(folder: Path, out: Path, overwrite: bool) -> None:
+    """Refuse stimuli already in ``folder`` unless ``overwrite``; then the study deletes them
+    (``stimuli.clear_stimuli``), and files that are not stimuli are refused now, not after
+    the robot runs."""
+    from howwhy.studies.bottle import stimuli
+
+    if not stimuli.stimuli_entries(folder):
+        return
+    if not overwrite:
+        raise UsageError(
+            f"--out {out}: {folder} already holds stimuli: pass --overwrite to replace them "
+            "(its contents are deleted first), or choose another --out"
+        )
+    foreign = stimuli.foreign_entries(folder)
+    if foreign:
+        raise UsageError(f"--overwrite: {stimuli.foreign_message(folder, foreign)}")
+
+
 def run_stimuli(args) -> int:
     """The study ``explanation-panels`` with these options; the stimuli land in
     RUN/explanation-panels/stimuli/ (RUN = --out)."""
@@ -71,12 +152,6 @@ def run_stimuli(args) -> int:
     from howwhy.studies.cli import run_options, run_study_command
     from howwhy.studies.run.registry import all_studies
 
-    if args.every < 1:
-        raise UsageError(f"--every must be at least 1, got {args.every}")
-    if args.max_tries < 2:
-        raise UsageError(f"--max-tries must be at least 2, got {args.max_tries}")
-    if args.max_force is not None and not args.max_force > 0:
-        raise UsageError(f"--max-force must be positive, got {args.max_force}")
     study_options = {
         "bottle": args.bottle,
         "planner": args.planner,
@@ -89,10 +164,12 @@ def run_stimuli(args) -> int:
     try:
         stimuli.check_parameters(args.bottle, args.planner)
         options = run_options(args, study_options, prefix="stimuli-")
+        folder = options.out / study.name / "stimuli"
+        if not options.resume:  # a resumed run redoes an unfinished study from scratch
+            _check_stimuli_folder(folder, options.out, args.overwrite)
         results = run_study_command(options, [study], quiet=args.quiet)[study.name]
     except stimuli.StimulusError as error:
         raise UsageError(_flagged(error)) from None
-    folder = options.out / study.name / "stimuli"
     seeds = results["run_seeds"]
     for line in results["planners_that_fell_short"]:
         print(f"not filmed: {line}")
@@ -124,10 +201,14 @@ def configure_analyze(parser):
     parser.add_argument("--json", action="store_true", help="print the analysis as JSON")
     parser.add_argument(
         "--synthetic",
-        type=int,
+        type=integer(
+            2,
+            MAX_SYNTHETIC,
+            why="participants per group; each takes ~45 KB and ~1.5 ms, 10,000 ~0.5 GB",
+        ),
         metavar="N",
-        help="instead of a CSV, analyse N synthetic participants per group (labelled synthetic;"
-        " drawn from --seed)",
+        help="instead of a CSV, analyse N synthetic participants per group (2-"
+        f"{MAX_SYNTHETIC:,}; labelled synthetic; drawn from --seed)",
     )
     parser.add_argument(
         "--questions",
@@ -148,8 +229,6 @@ def run_analyze(args) -> int:
 
     if (args.responses is None) == (args.synthetic is None):
         raise UsageError("give a responses CSV or --synthetic N (one of them)")
-    if args.synthetic is not None and args.synthetic < 2:
-        raise UsageError(f"--synthetic needs at least 2 per group, got {args.synthetic}")
     try:  # check the files before any run folder is made
         answers = trust_responses.load_answers(args.questions) if args.questions else None
         if args.responses is not None:
@@ -175,8 +254,7 @@ def run_analyze(args) -> int:
         folder = options.out / study.name
         analysis = json.loads((folder / "analysis.json").read_text())
     if args.json:
-        json.dump(analysis, sys.stdout, indent=2, allow_nan=False)
-        print()
+        print_json(analysis, indent=2)
     else:
         print(headline(analysis))
         if args.out or args.resume:
@@ -187,23 +265,23 @@ def run_analyze(args) -> int:
 # --- train: the embodied haptic model on real and on simulated data --------------------------
 
 
-def _positive(value: int, option: str) -> int:
-    if value < 1:
-        raise UsageError(f"{option} must be at least 1, got {value}")
-    return value
-
-
 def configure_train(parser):
     parser.add_argument(
-        "--epochs", type=int, default=150, help="training epochs (default 150, table 2.4)"
+        "--epochs", type=COUNT, default=150, help="training epochs (default 150, table 2.4)"
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    parser.add_argument("--seed", type=SEED, default=0, help="seed (default 0)")
     parser.add_argument(
         "--glove-size",
-        type=int,
+        type=integer(
+            27,
+            MAX_GLOVE_SIZE,
+            why="the glove vector's length; the data and the autoencoder grow with it (the real "
+            "OpenBottle glove has 159)",
+        ),
         default=80,
         metavar="N",
-        help="size of the simulated glove vector (26 force + N-26 pose; default 80)",
+        help="size of the simulated glove vector (26 force + N-26 pose; 27-"
+        f"{MAX_GLOVE_SIZE}, default 80)",
     )
     parser.add_argument(
         "--out",
@@ -214,9 +292,11 @@ def configure_train(parser):
     )
     parser.add_argument(
         "--demonstrations",
-        default="29,23,12",
+        type=demonstration_counts,
+        default=(29, 23, 12),
         metavar="N1,N2,N3",
-        help="simulated demonstrations for bottles 1, 2, 3 (default 29,23,12)",
+        help="simulated demonstrations for bottles 1, 2, 3 (each 1-"
+        f"{MAX_DEMONSTRATIONS}; default 29,23,12)",
     )
     parser.add_argument("--skip-real", action="store_true", help="do not train on the real data")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
@@ -228,18 +308,8 @@ def run_train(args) -> int:
     from howwhy.studies.bottle import haptic_training
     from howwhy.studies.run import atomic
 
-    _positive(args.epochs, "--epochs")
-    if args.glove_size <= 26:
-        raise UsageError(f"--glove-size must exceed the 26 force sensors, got {args.glove_size}")
-    try:
-        counts = [int(n) for n in args.demonstrations.split(",")]
-    except ValueError:
-        counts = []
-    if len(counts) != 3 or min(counts) < 1:
-        raise UsageError(
-            f"--demonstrations {args.demonstrations!r}: give three positive counts N1,N2,N3"
-        )
     out = args.out or haptic_training.default_haptic_weights()
+    _writable_file(out, "--out" if args.out else "the haptic model cache")  # before training
     report = {}
     if not args.skip_real:
         report["real"] = haptic_training.evaluate_real_haptic(seed=args.seed, epochs=args.epochs)
@@ -247,7 +317,7 @@ def run_train(args) -> int:
         seed=args.seed,
         epochs=args.epochs,
         glove_size=args.glove_size,
-        counts=dict(zip("123", counts, strict=True)),
+        counts=dict(zip("123", args.demonstrations, strict=True)),
     )
     try:
         atomic.write_atomically(out, model.save)
@@ -255,8 +325,7 @@ def run_train(args) -> int:
         raise UsageError(f"--out {out}: cannot write ({error.strerror})") from None
     report["simulated"] = {**info, "weights": str(out)}
     if args.json:
-        json.dump(report, sys.stdout, indent=2, allow_nan=False)
-        print()
+        print_json(report, indent=2)
         return 0
     if "real" in report:
         real = report["real"]
@@ -295,6 +364,8 @@ def _check_robot_weights(weights: Path) -> None:
     from howwhy.models.haptic import HapticModel
     from howwhy.sims.bottle.names import ACTIONS
 
+    if weights.is_dir():
+        raise UsageError(f"--weights {weights}: a directory, not a weights file")
     try:
         names = HapticModel.load(weights).config.action_names
     except ValueError as error:
@@ -312,7 +383,15 @@ def configure_study(parser):
     from howwhy.studies.cli import add_run_options
 
     parser.add_argument(
-        "--runs", type=int, default=31, help="runs per bottle and planner (default 31)"
+        "--runs",
+        type=integer(
+            1,
+            MAX_RUNS,
+            why="runs per bottle and planner, all queued up front; each is a simulated episode "
+            "and a unit file",
+        ),
+        default=31,
+        help=f"runs per bottle and planner (1-{MAX_RUNS}; default 31)",
     )
     parser.add_argument(
         "--bottles",
@@ -331,10 +410,17 @@ def configure_study(parser):
         help="haptic model weights (default: the `bottle train` cache; trained there if absent)",
     )
     parser.add_argument(
-        "--epochs", type=int, default=150, help="epochs if the haptic model must be trained"
+        "--epochs",
+        type=COUNT,
+        default=150,
+        help="epochs if the haptic model must be trained (at least 1; default 150)",
     )
     parser.add_argument(
-        "--max-actions", type=int, default=20, metavar="N", help="action limit per run (20)"
+        "--max-actions",
+        type=COUNT,
+        default=20,
+        metavar="N",
+        help="action limit per run (at least 1; default 20)",
     )
     parser.add_argument("--json", action="store_true", help="print success rates and chi2 as JSON")
     # --out is the run folder: every run (actions, forces, outcome) lands in its units/
@@ -350,9 +436,6 @@ def run_study(args) -> int:
     from howwhy.studies.run import atomic
     from howwhy.studies.run.registry import all_studies
 
-    _positive(args.runs, "--runs")
-    _positive(args.max_actions, "--max-actions")
-    _positive(args.epochs, "--epochs")
     bottles = _names(args.bottles, BOTTLES, "--bottles")
     planners = _names(args.planners, PLANNERS, "--planners")
     weights = args.weights or haptic_training.default_haptic_weights()
@@ -373,6 +456,7 @@ def run_study(args) -> int:
         study_options["weights"] = str(weights.resolve())
     elif needs_haptic:
         train_into = weights
+        _writable_file(weights, "the haptic model cache")  # before the study trains it
         print(f"training the haptic model ({args.epochs} epochs) into {weights}", file=sys.stderr)
     options = run_options(args, study_options=study_options, prefix="bottle-robot-")
     study = all_studies()["bottle-robot"]
@@ -388,8 +472,7 @@ def run_study(args) -> int:
     rates, tests = results["success"], results["chi2"]
     payload = {"data": "simulated", "runs": args.runs, "success": rates, "chi2": tests}
     if args.json:
-        json.dump(payload, sys.stdout, indent=2, allow_nan=False)
-        print()
+        print_json(payload, indent=2)
         return 0
     print(f"SIMULATED success rates over {args.runs} runs:")
     print("planner   " + "".join(f"bottle {b:>3}" for b in bottles))

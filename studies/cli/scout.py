@@ -2,12 +2,30 @@
 
 from __future__ import annotations
 
+import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
-from howwhy.studies.cli import UsageError, add_run_options, run_options, run_study_command
-from howwhy.studies.scout.names import COMMANDERS, DECILES, GROUPS, QUESTIONS
+from howwhy.studies.cli import (
+    SEED,
+    UsageError,
+    add_run_options,
+    integer,
+    print_json,
+    run_options,
+    run_study_command,
+)
+from howwhy.studies.scout.names import (
+    COMMANDERS,
+    DECILES,
+    GROUPS,
+    MAX_PARTICIPANTS,
+    MIN_PARTICIPANTS,
+    PARTICIPANTS_WHY,
+    QUESTIONS,
+)
 
 HELP = "chapter 4: the robot scout game, value alignment and explanations"
 DESCRIPTION = (
@@ -18,12 +36,27 @@ DESCRIPTION = (
 )
 # The key a person types for each sub-goal of ``howwhy.sims.scout.names.SUBGOALS``, in order.
 SUBGOAL_KEYS = "dver"
+# A value function is typed as 4 percentages (time, devices, explored, resources), both for
+# --theta and for the value question; their sum may be off 100 by this much (rounding: 33,33,33,1
+# is fine, and so is 33,33,33,0). The log keeps fractions summing to 1, as always.
+PERCENT_TOLERANCE = 1.0
+PLAY_DESCRIPTION = (
+    "Command the scouts yourself. Answers are read line by line from stdin. At a terminal a bad"
+    " answer is asked again; from a pipe or a file it is an error (exit 2, naming the line of"
+    " stdin and what was expected). When stdin ends before the game does, the game stops with a"
+    " one-line note on stderr and exit 0; --log keeps every round played. Value functions (your"
+    " --theta and the value question's answers) are percentages summing to 100."
+)
 
 
 def configure(parser):
     sub = parser.add_subparsers(dest="scout_command", required=True, metavar="ACTION")
-    play = sub.add_parser("play", help="command the scouts: accept/reject their proposals")
-    play.add_argument("--seed", type=int, default=0, help="map and scout seed (default 0)")
+    play = sub.add_parser(
+        "play",
+        help="command the scouts: accept/reject their proposals",
+        description=PLAY_DESCRIPTION,
+    )
+    play.add_argument("--seed", type=SEED, default=0, help="map and scout seed (default 0)")
     play.add_argument(
         "--format",
         default="explanation",
@@ -32,9 +65,11 @@ def configure(parser):
     )
     play.add_argument(
         "--theta",
-        default="0.1,0.4,0.1,0.4",
-        help="your value function: weights of time, devices, explored, resources"
-        " (comma-separated, sum 1; default 0.1,0.4,0.1,0.4)",
+        type=theta_percentages,
+        default="10,40,10,40",
+        metavar="PERCENTAGES",
+        help="your value function: how much you care about time, devices, explored, resources,"
+        " as 4 comma-separated percentages summing to 100 (default 10,40,10,40)",
     )
     play.add_argument(
         "--question",
@@ -49,9 +84,10 @@ def configure(parser):
     study = sub.add_parser("study", help="the value-alignment study on SYNTHETIC commanders")
     study.add_argument(
         "--participants",
-        type=int,
+        type=integer(MIN_PARTICIPANTS, MAX_PARTICIPANTS, why=PARTICIPANTS_WHY),
         default=35,
-        help="synthetic participants per explanation format (default 35)",
+        help=f"synthetic participants per explanation format, {MIN_PARTICIPANTS} to"
+        f" {MAX_PARTICIPANTS} (default 35)",
     )
     study.add_argument(
         "--commander",
@@ -76,11 +112,11 @@ def configure(parser):
         " (`scout play` logs do)",
     )
     analyze.add_argument(
-        "--seed", type=int, default=0, help="seed of the NUTS chains of --posterior (default 0)"
+        "--seed", type=SEED, default=0, help="seed of the NUTS chains of --posterior (default 0)"
     )
 
     show = sub.add_parser("map", help="print a seeded map as the scouts see it and as it is")
-    show.add_argument("--seed", type=int, default=0, help="map seed (default 0)")
+    show.add_argument("--seed", type=SEED, default=0, help="map seed (default 0)")
     show.add_argument("--png", type=Path, help="also draw it into this PNG file")
 
 
@@ -90,52 +126,93 @@ def run(args) -> int:
     )
 
 
-def parse_theta(text: str, source: str = "--theta"):
+def parse_percentages(text: str, what: str = "estimate") -> list[float]:
+    """4 comma-separated non-negative percentages summing to 100 (within ``PERCENT_TOLERANCE``)
+    as fractions (each divided by 100); otherwise a ValueError saying what was expected."""
+    expected = f"{what} {text!r}: need 4 comma-separated percentages summing to 100"
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise ValueError(f"{expected}, got something that is not a number") from None
+    if len(values) != 4:
+        raise ValueError(f"{expected}, got {len(values)} number{'s' * (len(values) != 1)}")
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"{expected}, got a non-finite one")
+    if any(v < 0 for v in values):
+        raise ValueError(f"{expected}, got a negative one")
+    if abs(sum(values) - 100) > PERCENT_TOLERANCE:
+        hint = ""
+        if abs(sum(values) - 1) < 0.01:  # fractions summing to 1, the old --theta convention
+            hint = f" (percentages, not fractions: {','.join(f'{100 * v:g}' for v in values)})"
+        raise ValueError(f"{expected}, got a sum of {sum(values):g}{hint}")
+    return [v / 100 for v in values]
+
+
+def theta_percentages(text: str):
+    """--theta: percentages (``parse_percentages``) rescaled onto the simplex, as fractions."""
     import numpy as np
 
     from howwhy.sims.scout.world import check_value_function
 
     try:
-        values = np.array([float(v) for v in text.split(",")])
-    except ValueError:
-        raise UsageError(f"{source} {text!r}: expected 4 comma-separated numbers") from None
-    try:
-        return check_value_function(values, f"{source} {text!r}")
+        values = np.array(parse_percentages(text, "value function"))
+        return check_value_function(values / values.sum(), f"value function {text!r}")
     except ValueError as error:
-        raise UsageError(str(error)) from None
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 class TerminalCommander:
-    """A person at the terminal: prompts on stdout, answers read line by line from stdin."""
+    """A person at the terminal: prompts on stdout, answers read line by line from stdin.
 
-    def __init__(self, theta_star, question: str | None, truth: bool, stdin=None, stdout=None):
+    ``interactive`` (default: whether stdin is a terminal) asks again after a bad answer;
+    otherwise a bad answer raises BadAnswer naming its line. The end of stdin raises GameOver.
+    """
+
+    def __init__(
+        self,
+        theta_star,
+        question: str | None,
+        truth: bool,
+        stdin=None,
+        stdout=None,
+        interactive: bool | None = None,
+    ):
         self.theta_star = theta_star
         self.question = question
         self.truth = truth
         self.stdin = stdin or sys.stdin
         self.out = stdout or sys.stdout
+        if interactive is None:
+            isatty = getattr(self.stdin, "isatty", None)
+            interactive = bool(isatty and isatty())
+        self.interactive = interactive
+        self.lines = 0  # lines of stdin read so far
 
     def _ask(self, prompt: str, parse):
-        """Ask until ``parse`` accepts the line; EOF ends the game (GameOver)."""
+        """Ask until ``parse`` accepts the line (a terminal) or once (a pipe or file)."""
         while True:
             print(prompt, end=" ", file=self.out, flush=True)
             line = self.stdin.readline()
             if not line:
-                raise GameOver("stdin ended")
+                raise GameOver(self.lines)
+            self.lines += 1
             try:
                 return parse(line.strip())
             except ValueError as error:
+                if not self.interactive:
+                    print(file=self.out)
+                    raise BadAnswer(f"stdin line {self.lines}: {error}") from None
                 print(f"  {error}", file=self.out)
 
     def feedback(self, view) -> list[int]:
-        from howwhy.sims.scout.names import FLUENTS, SUBGOALS
+        from howwhy.sims.scout.names import SUBGOALS
         from howwhy.sims.scout.render import LEGEND, ascii_map
 
         state = view.state
         print(f"\n=== round {view.round} ===", file=self.out)
         print(ascii_map(state, truth=self.truth), file=self.out)
         print(LEGEND, file=self.out)
-        weights = ", ".join(f"{f} {w:.2f}" for f, w in zip(FLUENTS, self.theta_star, strict=True))
+        weights = _percent_text(self.theta_star)
         print(
             f"your value function: {weights}   score {state.score(self.theta_star):.1f}",
             file=self.out,
@@ -159,7 +236,7 @@ class TerminalCommander:
             value = self._ask(
                 "your estimate of the scouts' value function (time,devices,explored,resources"
                 " in %, sum 100):",
-                _parse_percentages,
+                parse_percentages,
             )
             return {"value": value}
         from howwhy.sims.scout.names import SUBGOALS
@@ -174,7 +251,17 @@ class TerminalCommander:
 
 
 class GameOver(Exception):
-    """The person stopped answering (end of stdin)."""
+    """The person stopped answering (end of stdin); the argument is the lines read."""
+
+
+class BadAnswer(Exception):
+    """An answer that a non-interactive stdin cannot correct: names the line and the need."""
+
+
+def _percent_text(theta) -> str:
+    from howwhy.sims.scout.names import FLUENTS
+
+    return ", ".join(f"{f} {100 * w:.0f}%" for f, w in zip(FLUENTS, theta, strict=True))
 
 
 def _parse_feedback(text: str, k: int) -> list[int]:
@@ -188,16 +275,6 @@ def _parse_score(text: str) -> int:
     if text not in ("1", "2", "3", "4", "5"):
         raise ValueError(f"score {text!r}: need a whole number from 1 to 5")
     return int(text)
-
-
-def _parse_percentages(text: str) -> list[float]:
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        raise ValueError(f"estimate {text!r}: need 4 comma-separated numbers") from None
-    if len(values) != 4 or any(v < 0 for v in values) or abs(sum(values) - 100) > 1:
-        raise ValueError(f"estimate {text!r}: need 4 non-negative percentages summing to 100")
-    return [v / 100 for v in values]
 
 
 def _parse_subgoals(text: str, k: int) -> list[str]:
@@ -214,7 +291,7 @@ def _play(args) -> int:
     from howwhy.studies.run.seeds import derive_seed
     from howwhy.studies.scout.game import play_game
 
-    theta = parse_theta(args.theta)
+    theta = args.theta  # fractions on the simplex (theta_percentages)
     question = None if args.question == "none" else args.question
     commander = TerminalCommander(theta, question, args.truth)
     log_text = ""
@@ -224,20 +301,29 @@ def _play(args) -> int:
             atomic.write_text(args.log, log_text)  # fail now, not after the first round
         except OSError as error:
             raise UsageError(f"--log {args.log}: cannot write ({error.strerror})") from None
+        except UnicodeDecodeError:
+            raise UsageError(f"--log {args.log}: cannot append to it (not UTF-8 text)") from None
+    played = []
 
     def on_round(record, state):
         nonlocal log_text
+        played.append(record)
         if args.log:  # the log grows by one line per round, rewritten whole (never half)
-            log_text += json.dumps(record) + "\n"
+            log_text += atomic.json_text(record, indent=None) + "\n"
             atomic.write_text(args.log, log_text)
         print(
             f"scouts now pursue: {', '.join(record['executed'])}; score {record['score']:.1f}",
             file=commander.out,
         )
 
-    records = []
+    def kept() -> str:
+        rounds = f"{len(played)} round{'s' * (len(played) != 1)}"
+        return f"the game stopped after {rounds}" + (
+            f", kept in {args.log}" if args.log else " (no --log, so not kept)"
+        )
+
     try:
-        records = play_game(
+        play_game(
             commander,
             args.format,
             theta,
@@ -249,16 +335,22 @@ def _play(args) -> int:
             on_round=on_round,
             include_forecast=True,
         )
-    except GameOver:
-        print("\ngame stopped: no more answers on stdin", file=commander.out)
-    if records:
-        final = records[-1]
+    except GameOver as stop:
+        print(file=commander.out)
         print(
-            f"\ngame over after {final['round']} rounds: score {final['score']:.1f}; the scouts"
-            f" believed your value function is "
-            + ", ".join(f"{w:.2f}" for w in final["theta_bar"]),
-            file=commander.out,
+            f"howwhy scout play: stdin ended after line {stop.args[0]} in round"
+            f" {len(played) + 1}: {kept()}",
+            file=sys.stderr,
         )
+        return 0
+    except BadAnswer as error:
+        raise UsageError(f"{error} ({kept()})") from None
+    final = played[-1]
+    print(
+        f"\ngame over after {final['round']} rounds: score {final['score']:.1f}; the scouts"
+        f" believed your value function is {_percent_text(final['theta_bar'])}",
+        file=commander.out,
+    )
     return 0
 
 
@@ -267,8 +359,6 @@ def _study(args) -> int:
     from howwhy.studies.run import atomic
     from howwhy.studies.run.registry import all_studies
 
-    if args.participants < 2:
-        raise UsageError(f"--participants must be at least 2, got {args.participants}")
     study = all_studies()["scout-alignment"]
     options = run_options(
         args,
@@ -284,7 +374,7 @@ def _study(args) -> int:
             raise UsageError(f"--log {args.log}: cannot write ({error.strerror})") from None
     results = json.loads((folder / "results.json").read_text())
     if args.json:
-        print(json.dumps(results))
+        print_json(results)
     else:
         _print_analysis(results)
     return 0
@@ -293,8 +383,6 @@ def _study(args) -> int:
 def _analyze(args) -> int:
     from howwhy.studies.scout.analysis import analyze, read_log, summary_json
 
-    if args.seed < 0:
-        raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")
     try:
         records = read_log(args.log)
         analysis = analyze(records)
@@ -307,7 +395,7 @@ def _analyze(args) -> int:
     if args.json:
         if posteriors is not None:
             payload["posterior"] = posteriors
-        print(json.dumps(payload))
+        print_json(payload)
         return 0
     _print_analysis(payload)
     for participant, result in (posteriors or {}).items():
@@ -345,16 +433,31 @@ def _print_analysis(payload: dict) -> None:
     print("format        n  " + " ".join(f"{d:>6d}%" for d in DECILES))
     for group, means in payload["l2"].items():
         print(f"{group:12s} {payload['n'][group]:2d}  " + " ".join(f"{m:7.3f}" for m in means))
+    notes = []
     for name, tests in payload["ttests"].items():
         cells = " ".join("    n/a" if t["t"] is None else f"{t['t']:7.2f}" for t in tests)
         print(f"t {name:25s} {cells}")
         cells = " ".join("    n/a" if t["p"] is None else f"{t['p']:7.3f}" for t in tests)
         print(f"p {name:25s} {cells}")
+        for note in dict.fromkeys(t["note"] for t in tests if "note" in t):
+            notes.append(f"{name} n/a: {note}")
+    anova = payload.get("anova_final_l2")
+    if anova and anova["F"] is not None:
+        p = "n/a" if anova["p"] is None else f"{anova['p']:.3f}"
+        print(f"ANOVA of L2 at game end: F = {anova['F']:.3f}, p = {p}")
+    elif anova:
+        notes.append(f"ANOVA of L2 at game end n/a: {anova.get('note', 'F is undefined')}")
     for key in ("score", "value_error", "behavior_accuracy", "satisfaction"):
         values = ", ".join(
             f"{g} {'n/a' if v is None else f'{v:.3f}'}" for g, v in payload[key].items()
         )
         print(f"{key}: {values}")
+    notes += [
+        f"{key} {note.replace('null for', 'n/a for', 1)}"
+        for key, note in payload.get("notes", {}).items()
+    ]
+    for note in notes:
+        print(f"note: {note}")
 
 
 def _map(args) -> int:

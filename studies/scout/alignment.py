@@ -11,13 +11,19 @@ thetabar and theta* at 10%, ..., 100% of the game, with t-tests between formats.
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
 from howwhy.studies.run.registry import study
 from howwhy.studies.run.seeds import derive_rng
-from howwhy.studies.scout.names import COMMANDERS, DECILES, GROUPS, QUESTIONS
+from howwhy.studies.scout.names import (
+    COMMANDERS,
+    DECILES,
+    GROUPS,
+    MAX_PARTICIPANTS,
+    MIN_PARTICIPANTS,
+    PARTICIPANTS_WHY,
+    QUESTIONS,
+)
 
 QUICK_PARTICIPANTS = 10
 PAPER_PARTICIPANTS = 35  # N = 35 in figure 4.6
@@ -61,8 +67,15 @@ def simulate_participant(
 
 def study_arguments(participants: int, seed: int, commander: str = "boltzmann") -> dict[str, tuple]:
     """Executor units: one per (format, participant); participant 0 keeps its forecasts."""
-    if not isinstance(participants, int) or participants < 2:
-        raise ValueError(f"participants must be at least 2 per format, got {participants!r}")
+    if not isinstance(participants, int) or participants < MIN_PARTICIPANTS:
+        raise ValueError(
+            f"participants must be at least {MIN_PARTICIPANTS} per format, got {participants!r}"
+        )
+    if participants > MAX_PARTICIPANTS:
+        raise ValueError(
+            f"participants must be at most {MAX_PARTICIPANTS} per format ({PARTICIPANTS_WHY}),"
+            f" got {participants}"
+        )
     if commander not in COMMANDERS:
         raise ValueError(f"commander {commander!r} is not one of {', '.join(COMMANDERS)}")
     return {
@@ -112,7 +125,7 @@ def scout_alignment(ctx):
     results = ctx.units(simulate_participant, arguments, "games")
     records = [record for game in results.values() for record in game]
     log = ctx.folder / "games.jsonl"
-    atomic.write_text(log, "".join(json.dumps(r) + "\n" for r in records))
+    atomic.write_text(log, "".join(atomic.json_text(r, indent=None) + "\n" for r in records))
     ctx.attach("table", log.name, "Every round of every synthetic game (JSON Lines)")
     analysis = analyze(records)
     games = split_games(records)

@@ -5,7 +5,8 @@ The same code reads the synthetic study's logs and logs of real people written b
 20%, ..., 100% of the game's rounds; the final score; for value-question participants the
 error of their estimate of thetabar; for behaviour-question participants the share of scouts
 whose next sub-goal they predicted. Groups are compared with Student's t-tests per decile and a
-one-way ANOVA at game end.
+one-way ANOVA at game end. A log is checked record by record as it is read (``check_record``):
+a bad value is an error naming the file, line and key, so no statistic is computed from it.
 """
 
 from __future__ import annotations
@@ -18,9 +19,16 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from howwhy.sims.scout.names import FLUENTS, SUBGOALS
 from howwhy.studies.scout.names import DECILES, GROUPS, QUESTIONS
 
 REQUIRED = ("participant", "group", "round", "theta_star", "theta_bar", "executed", "score")
+# Why a per-format measure is null (there is nothing to average), in ``analyze``'s "notes".
+NULL_MEASURES = {
+    "value_error": "no value-question answers in the games of that format",
+    "behavior_accuracy": "no behaviour-question predictions followed by another round",
+    "satisfaction": "no satisfaction scores (only the explanation formats ask for them)",
+}
 COMPARISONS = {
     "explanation_vs_proposal": ("explanation", "proposal"),
     "ritualized_vs_proposal": ("ritualized", "proposal"),
@@ -29,40 +37,128 @@ COMPARISONS = {
 
 
 def read_log(path: Path) -> list[dict]:
-    """Records of a JSON Lines log; a bad line raises ValueError naming file and line."""
+    """Records of a JSON Lines log; a bad line raises ValueError naming file, line and key."""
     records = []
-    with open(path, encoding="utf-8") as handle:
-        for number, line in enumerate(handle, start=1):
+    with open(path, "rb") as handle:
+        for number, raw in enumerate(handle, start=1):
+            source = f"{path} line {number}"
+            try:
+                line = raw.decode("utf-8")
+            except UnicodeDecodeError as error:
+                raise ValueError(
+                    f"{source}: not UTF-8 text ({error.reason} at byte {error.start + 1})"
+                ) from None
             if not line.strip():
                 continue
             try:
                 record = json.loads(line)
             except json.JSONDecodeError as error:
-                raise ValueError(f"{path} line {number}: not JSON ({error.msg})") from None
-            check_record(record, f"{path} line {number}")
+                raise ValueError(f"{source}: not JSON ({error.msg})") from None
+            except RecursionError:
+                raise ValueError(f"{source}: not JSON (nested too deeply)") from None
+            check_record(record, source)
             records.append(record)
     if not records:
         raise ValueError(f"{path}: no records")
     return records
 
 
+def _is_number(value) -> bool:
+    """A finite JSON number (not a bool, which Python counts as an int)."""
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _numbers(value, length: int | None = None) -> bool:
+    return (
+        isinstance(value, list)
+        and (length is None or len(value) == length)
+        and all(_is_number(v) for v in value)
+    )
+
+
+def _subgoals(value, length: int | None = None) -> bool:
+    return (
+        isinstance(value, list)
+        and len(value) >= 1
+        and (length is None or len(value) == length)
+        and all(isinstance(v, str) and v in SUBGOALS for v in value)
+    )
+
+
 def check_record(record, source: str) -> None:
-    """A ValueError naming ``source`` when a round record lacks a field or has a bad one."""
+    """A ValueError naming ``source`` and the key when a round record lacks a field or has a
+    bad one: the fields the analysis and the posterior over theta read (``ROUND_KEYS``)."""
     if not isinstance(record, dict):
         raise ValueError(f"{source}: a record is a JSON object, got {type(record).__name__}")
     missing = [key for key in REQUIRED if key not in record]
     if missing:
         raise ValueError(f"{source}: missing field {missing[0]!r}")
+
+    def bad(key: str, expected: str, value) -> ValueError:
+        return ValueError(f"{source}: {key} must be {expected}, got {value!r:.200}")
+
     if record["group"] not in GROUPS:
-        raise ValueError(f"{source}: group {record['group']!r} is not one of {GROUPS}")
+        raise ValueError(f"{source}: group {record['group']!r:.200} is not one of {GROUPS}")
     if record.get("question") not in (None, *QUESTIONS):
-        raise ValueError(f"{source}: question {record['question']!r} is not one of {QUESTIONS}")
+        raise ValueError(
+            f"{source}: question {record['question']!r:.200} is not one of {QUESTIONS}"
+        )
+    if not isinstance(record["participant"], str | int) or isinstance(record["participant"], bool):
+        raise bad("participant", "a string or an integer", record["participant"])
     for key in ("theta_star", "theta_bar"):
-        value = record[key]
-        if not isinstance(value, list) or len(value) != 4:
-            raise ValueError(f"{source}: {key} must be a list of 4 weights, got {value!r}")
-    if not isinstance(record["round"], int) or record["round"] < 1:
+        if not _numbers(record[key], len(FLUENTS)):
+            raise bad(key, f"a list of {len(FLUENTS)} finite numbers", record[key])
+    if not isinstance(record["round"], int) or isinstance(record["round"], bool):
+        raise bad("round", "a positive integer", record["round"])
+    if record["round"] < 1:
         raise ValueError(f"{source}: round must be a positive integer, got {record['round']!r}")
+    if not _subgoals(record["executed"]):
+        raise bad("executed", f"a list of sub-goals ({', '.join(SUBGOALS)})", record["executed"])
+    scouts = len(record["executed"])
+    if not _is_number(record["score"]):
+        raise bad("score", "a finite number", record["score"])
+    satisfaction = record.get("satisfaction")
+    if satisfaction is not None and (
+        not _is_number(satisfaction) or satisfaction not in (1, 2, 3, 4, 5)
+    ):
+        raise bad("satisfaction", "null or a whole number from 1 to 5", satisfaction)
+    proposal = record.get("proposal")
+    if proposal is not None and not _subgoals(proposal, scouts):
+        raise bad("proposal", f"null or a list of {scouts} sub-goals like executed", proposal)
+    feedback = record.get("feedback")
+    if feedback is not None and (
+        proposal is None
+        or not isinstance(feedback, list)
+        or len(feedback) != len(proposal)
+        or any(f not in (0, 1) or isinstance(f, float) for f in feedback)
+    ):
+        raise bad("feedback", "null or a 0/1 per proposed sub-goal", feedback)
+    _check_answer(record.get("answer"), scouts, bad)
+    if "forecast" in record:
+        plans = len(SUBGOALS) ** scouts
+        forecast = record["forecast"]
+        if not (
+            isinstance(forecast, list)
+            and len(forecast) == plans
+            and all(_numbers(row, len(FLUENTS)) for row in forecast)
+        ):
+            raise bad(
+                "forecast",
+                f"{plans} lists (one per joint plan) of {len(FLUENTS)} numbers",
+                forecast,
+            )
+
+
+def _check_answer(answer, scouts: int, bad) -> None:
+    if answer is None:
+        return
+    if not isinstance(answer, dict):
+        raise bad("answer", "null or an object with 'value' or 'behavior'", answer)
+    if "value" in answer and not _numbers(answer["value"], len(FLUENTS)):
+        raise bad("answer.value", f"a list of {len(FLUENTS)} finite numbers", answer["value"])
+    behavior = answer.get("behavior")
+    if behavior is not None and not _subgoals(behavior, scouts):
+        raise bad("answer.behavior", f"a list of {scouts} sub-goals like executed", behavior)
 
 
 def split_games(records: list[dict]) -> dict[str, list[dict]]:
@@ -77,6 +173,11 @@ def split_games(records: list[dict]) -> dict[str, list[dict]]:
             raise ValueError(f"participant {participant!r}: round numbers repeat ({rounds})")
         if len({r["group"] for r in game}) != 1:
             raise ValueError(f"participant {participant!r}: records from more than one group")
+        scouts = sorted({len(r["executed"]) for r in game})
+        if len(scouts) != 1:
+            raise ValueError(
+                f"participant {participant!r}: rounds with different numbers of scouts ({scouts})"
+            )
     return dict(games)
 
 
@@ -114,10 +215,39 @@ def behavior_accuracy(game: list[dict]) -> float | None:
 
 
 def _ttest(a, b) -> dict:
+    """Student's t-test; where it is undefined, t and p are null and "note" says why."""
     if len(a) < 2 or len(b) < 2:
-        return {"t": None, "p": None}
+        note = f"needs at least 2 games per format, got {len(a)} and {len(b)}"
+        return {"t": None, "p": None, "note": note}
+    undefined = _zero_variance([a, b], "t")
+    if undefined:
+        return {"t": None, "p": None, "note": undefined}
     t, p = stats.ttest_ind(a, b)
     return {"t": _finite(t), "p": _finite(p)}
+
+
+def _anova(samples: dict[str, list[float]]) -> dict:
+    """One-way ANOVA across formats; where it is undefined, F and p are null with a "note"."""
+    if len(samples) < 2:
+        note = f"needs at least 2 formats with games, got {len(samples)} ({', '.join(samples)})"
+        return {"F": None, "p": None, "note": note}
+    if any(len(v) < 2 for v in samples.values()):
+        counts = ", ".join(f"{g} {len(v)}" for g, v in samples.items())
+        return {"F": None, "p": None, "note": f"needs at least 2 games per format, got {counts}"}
+    undefined = _zero_variance(list(samples.values()), "F")
+    if undefined:
+        return {"F": None, "p": None, "note": undefined}
+    f, p = stats.f_oneway(*samples.values())
+    return {"F": _finite(f), "p": _finite(p)}
+
+
+def _zero_variance(samples, name: str) -> str | None:
+    """Why a test statistic is undefined when no sample varies (the notes of `bottle analyze`)."""
+    if any(np.ptp(sample) > 0 for sample in samples):
+        return None
+    if len({float(sample[0]) for sample in samples}) == 1:
+        return f"every value is equal: {name} is undefined (0/0)"
+    return f"zero variance within every format: {name} is undefined (infinite)"
 
 
 def _finite(value) -> float | None:
@@ -165,18 +295,27 @@ def analyze(records: list[dict]) -> dict:
     for name, (a, b) in COMPARISONS.items():
         if a in l2 and b in l2:
             result["ttests"][name] = [_ttest(l2[a][:, d], l2[b][:, d]) for d in range(10)]
-    if len(present) >= 2 and all(len(l2[g]) >= 2 for g in present):
-        f, p = stats.f_oneway(*[l2[g][:, -1] for g in present])
-        result["anova_final_l2"] = {"F": _finite(f), "p": _finite(p)}
-        f, p = stats.f_oneway(*[[game[-1]["score"] for game in by_group[g]] for g in present])
-        result["anova_score"] = {"F": _finite(f), "p": _finite(p)}
+    result["anova_final_l2"] = _anova({g: l2[g][:, -1].tolist() for g in present})
+    result["anova_score"] = _anova(
+        {g: [game[-1]["score"] for game in by_group[g]] for g in present}
+    )
+    result["notes"] = {
+        key: f"null for {', '.join(g for g in present if result[key][g] is None)}: {why}"
+        for key, why in NULL_MEASURES.items()
+        if any(result[key][g] is None for g in present)
+    }
     result["synthetic"] = all(r.get("synthetic", False) for r in records)
     return result
 
 
 def summary_json(analysis: dict) -> dict:
     """The JSON-able headline of ``analyze``: figure 4.6 means, per-decile t-tests, the other
-    measures and where the data came from (the study's results.json, `scout analyze --json`)."""
+    measures and where the data came from (the study's results.json, `scout analyze --json`).
+
+    Degenerate cases are null, never NaN: a t-test or ANOVA that is undefined (fewer than 2
+    games in a format, fewer than 2 formats, no variance) has t/F and p null and a "note"
+    saying why; a measure with nothing to average is null and "notes" says why.
+    """
     return {
         "data": "synthetic" if analysis["synthetic"] else "logged games",
         "l2": analysis["l2"],
@@ -186,5 +325,6 @@ def summary_json(analysis: dict) -> dict:
         "value_error": analysis["value_error"],
         "behavior_accuracy": analysis["behavior_accuracy"],
         "satisfaction": analysis["satisfaction"],
-        "anova_final_l2": analysis.get("anova_final_l2"),
+        "anova_final_l2": analysis["anova_final_l2"],
+        "notes": analysis["notes"],
     }
