@@ -6,6 +6,8 @@ The test session is an entry point: thread counts are set here, not in library c
 import os
 import warnings
 
+import pytest
+
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # inherited by spawned study workers
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -17,3 +19,19 @@ except ImportError:  # torch is a runtime dependency; tolerate its absence only 
     torch = None
 else:
     torch.set_num_threads(1)
+
+
+@pytest.fixture
+def howwhy(capsys):
+    """`howwhy ARGV` in this process: ``howwhy(*argv) -> (exit code, stdout, stderr stripped)``."""
+    from howwhy.studies.cli.main import main
+
+    def run(*argv):
+        try:
+            code = main(list(argv))
+        except SystemExit as stop:
+            code = stop.code
+        captured = capsys.readouterr()
+        return code, captured.out, captured.err.strip()
+
+    return run

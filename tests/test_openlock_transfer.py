@@ -60,7 +60,7 @@ def test_study_command_json_and_resume(tmp_path, capsys):
     assert (folder / "units" / units[0]).exists()
 
 
-def test_study_command_ablation_and_bad_options(tmp_path, capsys):
+def test_study_command_ablation_and_bad_options(tmp_path, capsys, howwhy):
     out = tmp_path / "ablated"
     argv = [
         "openlock",
@@ -82,22 +82,12 @@ def test_study_command_ablation_and_bad_options(tmp_path, capsys):
     assert results["agents"] == 2 and list(results["summaries"]) == ["bottom-up"]
     assert main(["openlock", "study", "--conditions", "CC5"]) == 2
     assert "--conditions" in capsys.readouterr().err
-    assert _howwhy(capsys, "openlock", "study", "--agents", "0")[0] == 2  # refused when parsed
+    assert howwhy("openlock", "study", "--agents", "0")[0] == 2  # refused when parsed
     assert main(["openlock", "study", "--ablation", "sideways"]) == 2
     assert "--ablation: unknown 'sideways'" in capsys.readouterr().err
     resume = ["openlock", "study", "--agents", "3", "--resume", str(out)]
     assert main(resume) == 2
     assert "--agents 3 contradicts the run" in capsys.readouterr().err
-
-
-def _howwhy(capsys, *argv):
-    """`howwhy ARGV` in this process: (exit code, stdout, stderr stripped)."""
-    try:
-        code = main(list(argv))
-    except SystemExit as stop:
-        code = stop.code
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err.strip()
 
 
 @pytest.fixture
@@ -134,10 +124,9 @@ def nothing_runs(monkeypatch):
         (["play", "--room", "12"], "argument --room: 12 is above the maximum 11"),
     ],
 )
-def test_openlock_options_are_refused_on_one_line(argv, message, capsys, tmp_path, nothing_runs):
+def test_openlock_options_are_refused_on_one_line(argv, message, tmp_path, nothing_runs, howwhy):
     """Issue 14 items 5 and 7: empty selections and numbers outside their range, exit 2."""
-    code, _, err = _howwhy(
-        capsys,
+    code, _, err = howwhy(
         "openlock",
         *argv,
         *(
@@ -152,11 +141,11 @@ def test_openlock_options_are_refused_on_one_line(argv, message, capsys, tmp_pat
     assert not (tmp_path / "run").exists()
 
 
-def test_study_json_says_on_stderr_where_the_results_went(tmp_path, capsys, monkeypatch):
+def test_study_json_says_on_stderr_where_the_results_went(tmp_path, capsys, monkeypatch, howwhy):
     """Issue 14 item 17: stdout is the JSON alone; stderr names the run folder, one line."""
     monkeypatch.chdir(tmp_path)
     argv = ["openlock", "study", "--agents", "1", "--conditions", "CC4", "--workers", "1"]
-    code, out, err = _howwhy(capsys, *argv, "--json")
+    code, out, err = howwhy(*argv, "--json")
     assert code == 0
     assert set(json.loads(out)) == {"baseline", "transfer", "ttests"}
     [run] = (tmp_path / "runs").iterdir()

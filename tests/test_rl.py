@@ -413,18 +413,6 @@ def test_howwhy_rl_bad_input_is_one_line_and_exit_2(capsys, tmp_path):
     assert error == "howwhy rl: error: --algos: sac not in dqn,dqn-per,a2c,trpo,ppo,maml"
 
 
-def _howwhy(capsys, *argv):
-    """`howwhy ARGV` in this process: (exit code, stdout, stderr stripped)."""
-    from howwhy.studies.cli.main import main
-
-    try:
-        code = main(list(argv))
-    except SystemExit as stop:
-        code = stop.code
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err.strip()
-
-
 @pytest.fixture
 def nothing_runs(monkeypatch):
     """Make any protocol run or study run fail the test: a refused command must not start."""
@@ -438,10 +426,10 @@ def nothing_runs(monkeypatch):
 
 @pytest.mark.parametrize("option", ["--algos", "--rewards", "--schemas", "--phases"])
 @pytest.mark.parametrize("text", ["", ",", " , "])
-def test_rl_sweep_refuses_an_empty_selection(option, text, capsys, tmp_path, nothing_runs):
+def test_rl_sweep_refuses_an_empty_selection(option, text, capsys, tmp_path, nothing_runs, howwhy):
     """Issue 14 item 5: an empty selection is an error, not the default set."""
     out = tmp_path / "run"
-    code, _, err = _howwhy(capsys, "rl", "sweep", option, text, "--out", str(out))
+    code, _, err = howwhy("rl", "sweep", option, text, "--out", str(out))
     assert code == 2
     [line] = err.splitlines()
     assert line.startswith(f"howwhy rl: error: {option} {text!r} selects nothing (choose from ")
@@ -467,15 +455,15 @@ def test_rl_sweep_refuses_an_empty_selection(option, text, capsys, tmp_path, not
         (["sweep", "--seed", "-1"], "argument --seed: -1 is below the minimum 0"),
     ],
 )
-def test_rl_numeric_options_are_checked_when_parsed(argv, message, capsys, nothing_runs):
+def test_rl_numeric_options_are_checked_when_parsed(argv, message, capsys, nothing_runs, howwhy):
     """Issue 14 item 7: counts >= 1, seeds >= 0, and bounds on what a run would take."""
-    code, _, err = _howwhy(capsys, "rl", *argv)
+    code, _, err = howwhy("rl", *argv)
     assert code == 2
     [line] = err.splitlines()
     assert message in line
 
 
-def test_rl_run_defaults_to_the_quick_scale_like_sweep(capsys, monkeypatch):
+def test_rl_run_defaults_to_the_quick_scale_like_sweep(capsys, monkeypatch, howwhy):
     """Issue 14 item 15: one default scale (quick) for `rl run`, `rl sweep` and `reproduce`."""
     seen = []
 
@@ -485,7 +473,7 @@ def test_rl_run_defaults_to_the_quick_scale_like_sweep(capsys, monkeypatch):
         return {"attempts": [1.0] * n, "solutions_found": [1.0] * n, "final_attempts": 1.0}
 
     monkeypatch.setattr("howwhy.studies.openlock.rl_protocol.run_protocol", fake)
-    code, out, _ = _howwhy(capsys, "rl", "run", "--json")
+    code, out, _ = howwhy("rl", "run", "--json")
     assert code == 0 and json.loads(out)["final_attempts"] == 1.0
     quick = MATRICES["quick"]
     [config] = seen
@@ -493,21 +481,23 @@ def test_rl_run_defaults_to_the_quick_scale_like_sweep(capsys, monkeypatch):
     assert config.hyperparameters == quick.hyperparameters
 
 
-def test_maml_runs_with_reward_u_only_as_the_protocol_defines(capsys, tmp_path, nothing_runs):
+def test_maml_runs_with_reward_u_only_as_the_protocol_defines(
+    capsys, tmp_path, nothing_runs, howwhy
+):
     """Issue 14 item 15: MAML is defined with reward U only (section 3.4.2); others refused."""
     with pytest.raises(ValueError, match="^reward: MAML is defined with reward U only"):
         ProtocolConfig(algo="maml", reward="B")
     with pytest.raises(ValueError, match="^rewards: MAML is defined with reward U only"):
         Matrix(("ppo", "maml"), ("B",))
-    code, _, err = _howwhy(capsys, "rl", "run", "--algo", "maml", "--reward", "B")
+    code, _, err = howwhy("rl", "run", "--algo", "maml", "--reward", "B")
     assert code == 2
     assert err == (
         "howwhy rl: error: --reward: MAML is defined with reward U only "
         "(dissertation section 3.4.2), got 'B'"
     )
     out = tmp_path / "run"
-    code, _, err = _howwhy(
-        capsys, "rl", "sweep", "--algos", "ppo,maml", "--rewards", "B,N+M", "--out", str(out)
+    code, _, err = howwhy(
+        "rl", "sweep", "--algos", "ppo,maml", "--rewards", "B,N+M", "--out", str(out)
     )
     assert code == 2 and not out.exists()
     assert err.startswith("howwhy rl: error: --rewards: MAML is defined with reward U only")
