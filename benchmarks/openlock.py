@@ -2,8 +2,9 @@
 
 Baselines, timed in the same run:
 - a naive dict-of-strings state machine (lever names -> "pushed"/"pulled", lock conditions
-  re-evaluated from the schema on every action) for the single core and, looped over the batch,
-  for the batched core;
+  re-evaluated from the schema on every action) for the single core and, looped over 1,000 of
+  the batch's rooms, for the batched core (the two timings did different amounts of work: both
+  are printed as timed, with the ratio of their per-step costs);
 - the physics world stepped at the authors' 500 Hz control rate for the physics figure.
 
 Targets (issue 6): single >= 100,000 steps/s, batched >= 5,000,000 steps/s, physics <= 10 ms.
@@ -75,6 +76,28 @@ class NaiveOpenLock:
         return changed, prefix, new
 
 
+def per_step_report(
+    name: str,
+    candidate_s: float,
+    candidate_steps: int,
+    baseline_s: float,
+    baseline_steps: int,
+    baseline_name: str,
+) -> str:
+    """Print (and return) one line for a candidate and a baseline timed on different amounts of
+    work: each measured time beside the work it did, and the ratio of the per-step costs. No
+    time is extrapolated: the baseline's line is what was timed."""
+    fast, slow = candidate_s / candidate_steps, baseline_s / baseline_steps
+    ratio = slow / fast if fast > 0 else float("inf")
+    line = (
+        f"{name} ({candidate_steps:,} env-steps): {candidate_s * 1e3:.2f} ms vs {baseline_name} "
+        f"({baseline_steps:,} env-steps) {baseline_s * 1e3:.2f} ms; per env-step "
+        f"{fast * 1e9:,.1f} ns vs {slow * 1e9:,.1f} ns -> {ratio:.2f}x"
+    )
+    print(line)
+    return line
+
+
 def main():
     rng = np.random.default_rng(0)
     steps = 200_000
@@ -134,17 +157,18 @@ def main():
                 env_.step(action)
 
     fast = best_time(run_batch, 3)
-    slow_per_step = best_time(run_naive_batch, 3) / (batch_steps * 1000)
+    slow = best_time(run_naive_batch, 3)
     total = batch_steps * num_envs
     print(
         f"batched core: {total / fast:,.0f} steps/s over {num_envs:,} rooms (target >= 5,000,000)"
     )
-    report(
+    per_step_report(
         "batched core",
         fast,
-        slow_per_step * total,
-        "dict-of-strings FSM in a loop",
-        f"{total:,} env-steps",
+        total,
+        slow,
+        batch_steps * len(naive_envs),
+        f"dict-of-strings FSM in a loop over {len(naive_envs):,} rooms",
     )
 
     tables = compile_room("CE4", 7)

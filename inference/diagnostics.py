@@ -11,9 +11,24 @@ DEFAULT_MAX_RHAT = 1.01  # Vehtari et al. (2021): trust a chain only with R-hat 
 DEFAULT_MIN_ESS = 400  # bulk and tail effective sample size, same source
 
 
-def to_inference_data(mcmc) -> az.InferenceData:
-    """numpyro MCMC (after ``run``) to arviz InferenceData (posterior + sample stats)."""
-    return az.from_numpyro(mcmc)
+def to_inference_data(mcmc, coords=None, dims=None, labels=None) -> az.InferenceData:
+    """numpyro MCMC (after ``run``) to arviz InferenceData (posterior + sample stats).
+
+    ``dims`` maps a variable to the names of its dimensions and ``coords`` a dimension to its
+    coordinate values (arviz's convention), so the NetCDF file says what each axis indexes
+    (``pi`` over ``sentence``) instead of ``pi_dim_0``. ``labels`` maps a dimension to one name
+    per position, stored as the extra coordinate ``<dim>_label`` beside the integer positions,
+    so summary rows keep their ``pi[0]`` names.
+    """
+    idata = az.from_numpyro(mcmc, coords=coords, dims=dims)
+    for dim, names in (labels or {}).items():
+        for group in idata.groups():
+            dataset = idata[group]
+            if dim in dataset.dims:
+                idata[group] = dataset.assign_coords(
+                    {f"{dim}_label": (dim, [str(n) for n in names])}
+                )
+    return idata
 
 
 def summary_table(idata, var_names=None, hdi_prob: float = 0.94):
@@ -23,9 +38,16 @@ def summary_table(idata, var_names=None, hdi_prob: float = 0.94):
 
 
 def plot_trace(idata, var_names=None):
-    """Trace plot (density and draws per chain); returns the matplotlib figure."""
-    axes = az.plot_trace(idata, var_names=var_names, compact=True)
-    fig = np.asarray(axes).ravel()[0].figure
+    """Trace plot (density and draws per chain); returns the matplotlib figure.
+
+    One row per variable: its posterior density per chain (left) and its draws per chain
+    (right), each axis labelled."""
+    axes = np.atleast_2d(az.plot_trace(idata, var_names=var_names, compact=True))
+    for density, draws in axes:
+        name = draws.get_title() or "value"
+        density.set(xlabel=name, ylabel="density")
+        draws.set(xlabel="draw (after warm-up)", ylabel=name)
+    fig = axes[0, 0].figure
     fig.tight_layout()
     return fig
 

@@ -14,13 +14,22 @@ or samples it (eq. 2.6).
 
 The chart for a prefix extends the chart of the prefix one symbol shorter, and every chart set
 is cached by its prefix, so planners and the generalized Earley parser that walk a prefix tree
-pay one Earley step per tree node.  Probabilities are plain floats (no rescaling): fine for
-action sentences, which are tens of symbols long, not thousands.
+pay one Earley step per tree node.  The cache is a trie of chart sets (one per prefix), walked
+in a loop, so a sentence of any length costs neither recursion depth nor a tuple key per prefix.
+
+Scaling: the alpha and gamma of chart set k are stored divided by a power of two
+S_k = 2**e_k (gamma of a state from origin i by S_k / S_i), so completion and prediction, whose
+products are scale-consistent, are unchanged, and only scanning multiplies by S_{k-1} / S_k.
+e_k moves only when the scaled prefix probability drops below 2**-100, to a power of two, so
+the arithmetic of ordinary sentences is bit-for-bit that of plain floats, while a 10,000-word
+sentence keeps its next-symbol law exact and its log prefix / sentence probabilities finite
+(``log_prefix_probability``; the linear values underflow to 0 there, as floats must).
 """
 
 from __future__ import annotations
 
 import heapq
+import math
 from collections import defaultdict
 from collections.abc import Sequence
 
@@ -38,15 +47,51 @@ class UngrammaticalPrefixError(ValueError):
 class _ChartSet:
     """Earley states at one position: alpha and gamma per state, indexed by next symbol."""
 
-    __slots__ = ("alpha", "gamma", "waiting", "scanning", "prefix_probability", "end_probability")
+    __slots__ = (
+        "alpha",
+        "gamma",
+        "waiting",
+        "scanning",
+        "scaled_prefix",
+        "scaled_end",
+        "exponent",
+        "children",
+    )
 
     def __init__(self):
-        self.alpha: dict[Key, float] = {}
-        self.gamma: dict[Key, float] = {}
+        self.alpha: dict[Key, float] = {}  # divided by 2**exponent
+        self.gamma: dict[Key, float] = {}  # from origin i: divided by 2**(exponent - e_i)
         self.waiting: dict[int, list[Key]] = defaultdict(list)  # next nonterminal -> states
         self.scanning: dict[int, list[Key]] = defaultdict(list)  # next terminal -> states
-        self.prefix_probability = 0.0
-        self.end_probability = 0.0  # the sentence probability of the prefix
+        self.scaled_prefix = 0.0  # prefix probability / 2**exponent
+        self.scaled_end = 0.0  # the sentence probability of the prefix / 2**exponent
+        self.exponent = 0
+        self.children: dict[int, _ChartSet] = {}  # next terminal -> chart set (the cache trie)
+
+    @property
+    def prefix_probability(self) -> float:
+        return math.ldexp(self.scaled_prefix, self.exponent)
+
+    @property
+    def end_probability(self) -> float:
+        return math.ldexp(self.scaled_end, self.exponent)
+
+    @property
+    def log_prefix_probability(self) -> float:
+        return _log_scaled(self.scaled_prefix, self.exponent)
+
+    @property
+    def log_end_probability(self) -> float:
+        return _log_scaled(self.scaled_end, self.exponent)
+
+
+_LOG2 = math.log(2.0)
+_MEMO_LENGTH = 64  # prefixes up to this long are memoised by tuple as well as in the trie
+_RESCALE_BELOW = 2.0**-100  # rescale a chart set whose scaled prefix probability is this small
+
+
+def _log_scaled(value: float, exponent: int) -> float:
+    return math.log(value) + exponent * _LOG2 if value > 0.0 else -math.inf
 
 
 class EarleyParser:
@@ -100,12 +145,12 @@ class EarleyParser:
             [(z, float(r_unit[z, y])) for z in range(nonterminals) if r_unit[z, y] > 1e-300]
             for y in range(nonterminals)
         ]
-        self._sets: dict[tuple[int, ...], _ChartSet] = {}
         first = _ChartSet()
-        first.prefix_probability = 1.0
+        first.scaled_prefix = 1.0
         self._add(first, (self._dummy, 0, 0), 1.0, 1.0)
         self._predict_into(first, 0)
-        self._sets[()] = first
+        self._root = first
+        self._memo: dict[tuple[int, ...], _ChartSet] = {(): first}
 
     # ----- public API -------------------------------------------------------------------
     def encode(self, symbols: Sequence[str], what: str = "symbol") -> tuple[int, ...]:
@@ -132,6 +177,15 @@ class EarleyParser:
         codes = self.encode(symbols)
         return self._chart(codes).end_probability if codes else 0.0
 
+    def log_prefix_probability(self, symbols: Sequence[str]) -> float:
+        """log p(symbols ... | G), finite however long the prefix (-inf when ungrammatical)."""
+        return self._chart(self.encode(symbols)).log_prefix_probability
+
+    def log_sentence_probability(self, symbols: Sequence[str]) -> float:
+        """log p(symbols | G), finite however long the sentence (-inf when not in the language)."""
+        codes = self.encode(symbols)
+        return self._chart(codes).log_end_probability if codes else -math.inf
+
     def next_symbol_distribution(self, prefix: Sequence[str]) -> dict[str, float]:
         """p(next | prefix, G) over the terminals and END (the sentence ends); sums to 1."""
         return self.next_distribution_codes(self.encode(prefix), labelled=True)
@@ -139,14 +193,14 @@ class EarleyParser:
     def next_distribution_codes(self, prefix: tuple[int, ...], labelled: bool = False):
         """The next-symbol law of an encoded prefix: an array (terminals..., END) or a dict."""
         chart = self._chart(prefix)
-        if chart.prefix_probability <= 0.0:
+        if chart.scaled_prefix <= 0.0:
             words = " ".join(self.terminals[c] for c in prefix)
             raise UngrammaticalPrefixError(f"prefix {words!r} has probability 0 under the grammar")
         law = np.zeros(len(self.terminals) + 1)
         for code, keys in chart.scanning.items():
             law[code] = sum(chart.alpha[k] for k in keys)
-        law[-1] = chart.end_probability
-        law /= chart.prefix_probability
+        law[-1] = chart.scaled_end
+        law /= chart.scaled_prefix
         if not labelled:
             return law
         names = self.terminals + (END,)
@@ -157,16 +211,40 @@ class EarleyParser:
         chart = self._chart(prefix)
         return chart.prefix_probability, chart.end_probability
 
+    def log_chart_probabilities(self, prefix: tuple[int, ...]) -> tuple[float, float]:
+        """(log prefix probability, log sentence probability) of an encoded prefix."""
+        chart = self._chart(prefix)
+        return chart.log_prefix_probability, chart.log_end_probability
+
     def clear_cache(self) -> None:
         """Forget every chart set except the empty prefix's (the next query reparses)."""
-        self._sets = {(): self._sets[()]}
+        self._root.children = {}
+        self._memo = {(): self._root}
 
     # ----- the algorithm ----------------------------------------------------------------
     def _chart(self, prefix: tuple[int, ...]) -> _ChartSet:
-        chart = self._sets.get(prefix)
+        """The chart set after ``prefix``: walk the cache trie, stepping where it ends.
+
+        Short prefixes (the action sentences planners and GEP query) are also memoised by their
+        tuple, one dict look-up instead of a walk; long ones are only in the trie.
+        """
+        chart = self._memo.get(prefix)
         if chart is None:
-            chart = self._step(self._chart(prefix[:-1]), prefix)
-            self._sets[prefix] = chart
+            chart = self._walk(prefix)
+            if len(prefix) <= _MEMO_LENGTH:
+                self._memo[prefix] = chart
+        return chart
+
+    def _walk(self, prefix: tuple[int, ...]) -> _ChartSet:
+        chart = self._root
+        path = [chart]  # the chart sets of the prefix so far, for completion
+        for code in prefix:
+            child = chart.children.get(code)
+            if child is None:
+                child = self._step(chart, code, path)
+                chart.children[code] = child
+            path.append(child)
+            chart = child
         return chart
 
     def _add(self, chart: _ChartSet, key: Key, alpha: float, gamma: float) -> bool:
@@ -199,27 +277,37 @@ class EarleyParser:
                 else:
                     self._add(chart, key, alpha * weight, self._probability[predicted])
 
-    def _step(self, previous: _ChartSet, prefix: tuple[int, ...]) -> _ChartSet:
-        """Scan prefix[-1] from ``previous``, then complete and predict (Stolcke 1995, sec. 4)."""
-        position = len(prefix)
+    def _step(self, previous: _ChartSet, code: int, path: list[_ChartSet]) -> _ChartSet:
+        """Scan ``code`` from ``previous`` (the last of ``path``, the chart sets of the prefix),
+        then complete and predict (Stolcke 1995, sec. 4)."""
+        position = len(path)
         chart = _ChartSet()
-        if previous.prefix_probability <= 0.0:
+        chart.exponent = previous.exponent
+        if previous.scaled_prefix <= 0.0:
             return chart
         agenda: list[tuple[int, Key]] = []
-        for scanned in previous.scanning.get(prefix[-1], ()):
+        for scanned in previous.scanning.get(code, ()):
             rule, dot, origin = scanned
             key = (rule, dot + 1, origin)
             self._add(chart, key, previous.alpha[scanned], previous.gamma[scanned])
             if self._next[rule][dot + 1] == 0:
                 heapq.heappush(agenda, (-origin, key))
-        chart.prefix_probability = sum(chart.alpha.values())
+        scaled = sum(chart.alpha.values())
+        if 0.0 < scaled < _RESCALE_BELOW:  # move the scale by a power of two (exact)
+            shift = math.frexp(scaled)[1]
+            chart.exponent += shift
+            for key in chart.alpha:
+                chart.alpha[key] = math.ldexp(chart.alpha[key], -shift)
+                chart.gamma[key] = math.ldexp(chart.gamma[key], -shift)
+            scaled = sum(chart.alpha.values())
+        chart.scaled_prefix = scaled
         # Complete in decreasing origin: without empty rules, completing a state that started
         # at j only finishes non-unit states that started before j, so each is final when popped.
         while agenda:
             _, finished = heapq.heappop(agenda)
             rule, _, origin = finished
             inner = chart.gamma[finished]
-            source = self._sets[prefix[:origin]]
+            source = path[origin]
             for z, closure in self._complete_into[self._lhs[rule]]:
                 for waiting in source.waiting.get(z, ()):
                     w_rule, w_dot, w_origin = waiting
@@ -230,6 +318,6 @@ class EarleyParser:
                     )
                     if new and self._next[w_rule][w_dot + 1] == 0 and not self._unit[w_rule]:
                         heapq.heappush(agenda, (-w_origin, key))
-        chart.end_probability = chart.gamma.get((self._dummy, 1, 0), 0.0)
+        chart.scaled_end = chart.gamma.get((self._dummy, 1, 0), 0.0)
         self._predict_into(chart, position)
         return chart

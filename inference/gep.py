@@ -302,6 +302,9 @@ class GEPResult:
             "probability": self.probability,
             "prefix_probability": self.prefix_probability,
             "parsing_probability": self.parsing_probability,
+            # the log values stay finite where the linear ones underflow (long matrices)
+            "log_probability": self.log_probability,
+            "log_prefix_probability": dict(self.log_prefix_probability),
             "segmentation": self.segmentation,
             "renormalized_rows": list(self.renormalized_rows),
         }

@@ -54,6 +54,21 @@ class GrammarError(ValueError):
     """A malformed or invalid grammar; the message names the source and line."""
 
 
+MAX_DRAWN_RULES = 200  # grammar.figure refuses larger grammars: the picture would be unreadable
+
+
+class GrammarTooLargeError(GrammarError):
+    """A grammar with too many rules to draw readably (``Grammar.figure``)."""
+
+    def __init__(self, rules: int):
+        self.rules = rules
+        self.limit = MAX_DRAWN_RULES
+        super().__init__(
+            f"the grammar has {rules} rules, too many to draw readably (the limit is "
+            f"{MAX_DRAWN_RULES} rules)"
+        )
+
+
 class ProbabilitySumError(GrammarError):
     """A nonterminal's alternatives do not sum to 1 within the tolerance.
 
@@ -620,6 +635,8 @@ class Grammar:
         """
         import matplotlib.pyplot as plt
 
+        if len(self.rules) > MAX_DRAWN_RULES:
+            raise GrammarTooLargeError(len(self.rules))
         used: set[int] = set()
         order: dict[tuple[int, int], list[int]] = defaultdict(list)
         if highlight is not None:
@@ -629,33 +646,42 @@ class Grammar:
                 order[leaf].append(time)
         expanded: set[str] = set()
 
-        def leaf(symbol, is_terminal, index, position) -> dict:
-            node = build(symbol, is_terminal)
-            if is_terminal:
-                node["times"] = order.get((index, position), [])
-            return node
+        # Built and placed with explicit stacks (no recursion), in the order a recursive
+        # depth-first build would take: a nonterminal is expanded where it first appears.
+        pending: list[dict] = []  # nonterminal nodes still to expand, the next one last
 
-        def build(symbol: str, is_terminal: bool) -> dict:
+        def leaf(symbol, is_terminal, index, position) -> dict:
             if is_terminal:
-                return {"label": symbol, "kind": "terminal", "children": []}
+                times = order.get((index, position), [])
+                return {"label": symbol, "kind": "terminal", "children": [], "times": times}
+            return {"label": symbol, "kind": None, "children": []}
+
+        def expand(node: dict) -> list[dict]:
+            """Fill a nonterminal node; its nonterminal leaves, left to right."""
+            symbol = node["label"]
             if symbol in expanded:
-                return {"label": symbol, "kind": "reference", "children": []}
+                node["kind"] = "reference"
+                return []
             expanded.add(symbol)
             indices = self._by_lhs[symbol]
             if len(indices) == 1 and len(self.rules[indices[0]].rhs) > 1:
                 index = indices[0]
                 rule = self.rules[index]
-                children = [
+                node["kind"] = "and"
+                node["children"] = [
                     (leaf(s, t, index, p), "", index in used)
                     for p, (s, t) in enumerate(zip(rule.rhs, rule.terminal, strict=True))
                 ]
-                return {"label": symbol, "kind": "and", "children": children}
+                return [c for c, _, _ in node["children"] if c["kind"] is None]
             branches = []
+            opened = []
             for index in indices:
                 rule = self.rules[index]
                 pairs = list(zip(rule.rhs, rule.terminal, strict=True))
                 if len(pairs) == 1:
                     child = leaf(*pairs[0], index, 0)
+                    if child["kind"] is None:
+                        opened.append(child)
                 else:
                     child = {
                         "label": "",
@@ -665,25 +691,36 @@ class Grammar:
                             for p, (s, t) in enumerate(pairs)
                         ],
                     }
+                    opened.extend(c for c, _, _ in child["children"] if c["kind"] is None)
                 branches.append((child, f"{rule.probability:.2f}", index in used))
-            return {"label": symbol, "kind": "or", "children": branches}
+            node["kind"] = "or"
+            node["children"] = branches
+            return opened
 
-        root = build(self.start, False)
+        root = {"label": self.start, "kind": None, "children": []}
+        pending.append(root)
+        while pending:
+            pending.extend(reversed(expand(pending.pop())))
         leaves = [0]
         placed: list[tuple[dict, float, int]] = []
-
-        def place(node: dict, depth: int) -> float:
+        # post-order: a leaf takes the next column, a parent the mean of its children's
+        stack: list[tuple[dict, int, bool]] = [(root, 0, False)]
+        while stack:
+            node, depth, done = stack.pop()
+            if node["children"] and not done:
+                stack.append((node, depth, True))
+                stack.extend(
+                    (child, depth + 1, False) for child, _, _ in reversed(node["children"])
+                )
+                continue
             if node["children"]:
-                xs = [place(child, depth + 1) for child, _, _ in node["children"]]
+                xs = [child["xy"][0] for child, _, _ in node["children"]]
                 x = sum(xs) / len(xs)
             else:
                 x = float(leaves[0])
                 leaves[0] += 1
             node["xy"] = (x, -depth)
             placed.append((node, x, depth))
-            return x
-
-        place(root, 0)
         depth = max(d for _, _, d in placed) + 1
         fig, ax = plt.subplots(figsize=(max(8.0, 0.45 * leaves[0]), max(3.0, 0.9 * depth)))
         colours = {"and": "#74c476", "or": "#6baed6", "terminal": "#f0f0f0", "reference": "#ffffff"}

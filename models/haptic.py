@@ -26,6 +26,7 @@ optimiser; next-action label -1 ("no next action recorded") is left out of L_pre
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -246,7 +247,12 @@ class HapticModel(nn.Module):
 
     @classmethod
     def load(cls, path: str | Path) -> HapticModel:
-        """Load weights saved by :meth:`save` (``weights_only=True``: no pickled code runs)."""
+        """Load weights saved by :meth:`save` (``weights_only=True``: no pickled code runs).
+
+        FileNotFoundError when ``path`` does not exist; ValueError when it is not such a file.
+        """
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"{path}: no such haptic model weights file")
         try:
             saved = torch.load(Path(path), weights_only=True)
             model = cls(HapticConfig(**saved["config"]))
@@ -286,11 +292,16 @@ def _cross_entropy(loss, logits: torch.Tensor, labels: torch.Tensor) -> torch.Te
 
 
 def train_haptic_model(
-    data: HapticData, config: HapticConfig | None = None, seed: int = 0
+    data: HapticData,
+    config: HapticConfig | None = None,
+    seed: int = 0,
+    on_epoch: Callable[[int, dict[str, float]], None] | None = None,
 ) -> tuple[HapticModel, list[dict[str, float]]]:
     """Train with the two-step scheme of eq. 2.2-2.3; returns the model and per-epoch losses.
 
-    ``config.epochs`` must be at least 1: zero epochs would return an untrained model."""
+    ``config.epochs`` must be at least 1: zero epochs would return an untrained model.
+    ``on_epoch(epoch, losses)``, if given, is called after each epoch (epoch counts from 1),
+    e.g. to draw a progress bar; it does not change the training."""
     config = config or HapticConfig()
     if config.epochs < 1:
         raise ValueError(f"epochs must be at least 1 to train, got {config.epochs}")
@@ -352,5 +363,7 @@ def train_haptic_model(
             totals += [loss.item(), mapping_loss.item(), prediction_loss.item()]
         totals /= batches
         history.append({"reconstruct": totals[0], "mapping": totals[1], "prediction": totals[2]})
+        if on_epoch is not None:
+            on_epoch(len(history), dict(history[-1]))
     model.eval()
     return model, history

@@ -188,3 +188,65 @@ def test_force_traces_for_figure_2_5():
     push = slice(*robot["segments"][2][1:])
     assert robot["force"][push, 2].min() < -15  # the push is felt as axial force
     force_figure(traces)
+
+
+def test_study_table_header_lines_up_with_its_columns():
+    from howwhy.studies.cli.bottle import rates_table
+
+    rates = {"symbolic": {"1": 0.25, "2": 1.0}, "gep": {"1": 0.5, "2": 0.75}}
+    lines = rates_table(["1", "2"], ["symbolic", "gep"], rates)
+    assert lines[0] == "planner     bottle 1  bottle 2"
+    assert lines[1] == "symbolic        0.25      1.00"
+    assert len({len(line) for line in lines}) == 1
+
+
+def test_study_passes_progress_and_quiet_to_the_run(tmp_path, monkeypatch):
+    import howwhy.studies.cli as cli
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def fake(options, studies, quiet=False, progress=False):
+        seen.append((quiet, progress))
+        raise Stop
+
+    monkeypatch.setattr(cli, "run_study_command", fake)
+    argv = ["bottle", "study", "--planners", "symbolic", "--out", str(tmp_path / "run")]
+    for extra, expected in [([], (False, False)), (["--progress"], (False, True))]:
+        with pytest.raises(Stop):
+            main([*argv, *extra])
+        assert seen[-1] == expected
+    with pytest.raises(Stop):
+        main([*argv, "--quiet", "--json"])
+    assert seen[-1] == (True, False)
+
+
+def test_train_shows_an_epoch_bar_and_the_callback_does_not_change_training(tmp_path, capsys):
+    from howwhy.models.haptic import HapticConfig, train_haptic_model
+    from howwhy.studies.bottle.haptic_training import simulated_haptic_data
+
+    data = simulated_haptic_data(0, 40, {"1": 1, "2": 1, "3": 1})[0]
+    config = HapticConfig(input_size=40, epochs=3)
+    epochs = []
+    _, history = train_haptic_model(data, config, seed=1, on_epoch=lambda i, h: epochs.append(i))
+    assert epochs == [1, 2, 3]
+    assert history == train_haptic_model(data, config, seed=1)[1]
+    argv = ["bottle", "train", "--epochs", "3", "--skip-real", "--demonstrations", "1,1,1"]
+    assert main([*argv, "--out", str(tmp_path / "h.pt"), "--progress"]) == 0
+    err = capsys.readouterr().err
+    assert "simulated data: epochs" in err and "3/3" in err
+    assert main([*argv, "--out", str(tmp_path / "h2.pt")]) == 0  # not a terminal: no bar
+    assert "epochs" not in capsys.readouterr().err
+
+
+def test_a_study_of_one_planner_has_no_chi_square_but_a_note(tmp_path, capsys):
+    code = main(
+        ["bottle", "study", "--planners", "symbolic", "--bottles", "1", "--runs", "1"]
+        + ["--workers", "1", "--quiet", "--out", str(tmp_path / "run"), "--json"]
+    )
+    assert code == 0
+    assert json.loads(capsys.readouterr().out)["chi2"] == {}
+    manifest = json.loads((tmp_path / "run" / "bottle-robot" / "manifest.json").read_text())
+    assert any("no chi-square test" in a["reading"] for a in manifest["artifacts"])

@@ -124,3 +124,23 @@ def test_figure_2_7_prefix_tree():
     walked = SymbolicPlanner(Grammar.from_string(FIGURE_2_8)).prefix_tree(["grasp"], depth=1)
     assert walked.find(("grasp",)).kind == "executed"
     assert {c.symbol for c in walked.find(("grasp",)).children} == {"push", "pinch"}
+
+
+def test_long_sentences_do_not_underflow_or_recurse():
+    # issue 15 item 1: prefix b a^n has probability 0.4^n, the sentence 0.6 * 0.4^n
+    parser = EarleyParser(Grammar.from_string("S -> S 'a' [0.4] | 'b' [0.6]"))
+    for n in (990, 1000, 9999):
+        words = ["b"] + ["a"] * n
+        assert parser.log_prefix_probability(words) == pytest.approx(n * np.log(0.4), rel=1e-9)
+        assert parser.log_sentence_probability(words) == pytest.approx(
+            np.log(0.6) + n * np.log(0.4), rel=1e-9
+        )
+        assert parser.next_symbol_distribution(words) == pytest.approx(
+            {"a": 0.4, "b": 0.0, END: 0.6}
+        )
+    assert parser.prefix_probability(["b"] + ["a"] * 9999) == 0.0  # the linear value underflows
+    assert parser.log_prefix_probability(["a"]) == -np.inf
+    assert parser.log_sentence_probability([]) == -np.inf
+    # short prefixes keep their exact linear values
+    assert parser.prefix_probability(["b", "a", "a"]) == pytest.approx(0.16, rel=1e-12)
+    assert parser.log_prefix_probability(["b", "a", "a"]) == pytest.approx(np.log(0.16))

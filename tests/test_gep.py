@@ -98,6 +98,8 @@ def test_json_and_prefix_tree():
         "parsing_probability",
         "segmentation",
         "renormalized_rows",
+        "log_probability",
+        "log_prefix_probability",
     }
     tree = result.prefix_tree()
     node = tree.find(("grasp", "pinch", "twist"))
@@ -472,3 +474,28 @@ def test_cli_options_are_checked_at_parse_time(tmp_path, capsys):
     assert main(command + ["--tree-png", str(tmp_path / "p.csv" / "t.png")]) == 2
     out, err = capsys.readouterr()
     assert out == "" and err.startswith("howwhy gep: error: --tree-png ")
+
+
+def test_cli_json_gives_log_probabilities_of_long_matrices(tmp_path, capsys):
+    # issue 15 item 3: a long matrix's best parse underflows once taken out of log space
+    frames = 20_000
+    matrix = np.full((frames, len(LABELS)), 0.1)
+    matrix[:, LABELS.index("grasp")] = 0.6
+    rows = [",".join(LABELS)] + [",".join(str(v) for v in row) for row in matrix]
+    assert main(_cli_files(tmp_path, rows) + ["--json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["probability"] == 0.0  # the linear value, kept, underflows
+    assert payload["log_probability"] < -1000
+    assert set(payload["log_prefix_probability"]) == set(payload["prefix_probability"])
+    for key, value in payload["prefix_probability"].items():
+        assert value == 0.0 or payload["log_prefix_probability"][key] == pytest.approx(
+            np.log(value)
+        )
+    # short inputs: the log values match the linear ones
+    rows = [",".join(LABELS)] + [",".join(str(v) for v in row) for row in figure_matrix()]
+    assert main(_cli_files(tmp_path, rows) + ["--json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["log_probability"] == pytest.approx(np.log(0.032832))
+    for key, value in payload["prefix_probability"].items():
+        if value > 0:
+            assert payload["log_prefix_probability"][key] == pytest.approx(np.log(value))

@@ -264,3 +264,53 @@ def test_grammars_that_nltk_accepts_load():
         Grammar.from_string("%start T\nS -> 'a' [1.0]", source="g.pcfg")
     with pytest.raises(GrammarError, match=r":2: unknown directive '%begin S'"):
         Grammar.from_string("S -> 'a' [1.0]\n%begin S", source="g.pcfg")
+
+
+def test_cli_prefix_on_a_10000_word_sentence(tmp_path, capsys):
+    # issue 15 item 1: no underflow, no RecursionError; log keys beside the linear ones
+    import json
+
+    from howwhy.studies.cli.main import main
+
+    grammar = tmp_path / "g.pcfg"
+    grammar.write_text("S -> S 'a' [0.4] | 'b' [0.6]\n")
+    n = 9_999
+    sentence = " ".join(["b"] + ["a"] * n)
+    args = ["grammar", "prefix", "--grammar", str(grammar), "--sentence", sentence, "--json"]
+    assert main(args) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["prefix_probability"] == 0.0 and payload["sentence_probability"] == 0.0
+    assert payload["log_prefix_probability"] == pytest.approx(n * math.log(0.4), rel=1e-9)
+    assert payload["log_sentence_probability"] == pytest.approx(
+        math.log(0.6) + n * math.log(0.4), rel=1e-9
+    )
+    assert payload["next"] == pytest.approx({"a": 0.4, "b": 0.0, "<end>": 0.6})
+    assert main(args[:-3] + ["--sentence", "a", "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["log_prefix_probability"] is None and payload["next"] is None
+
+
+def _chain_grammar(rules: int) -> str:
+    # a right-nested chain: N0 -> 'a' N1 | 'b', N1 -> 'a' N2 | 'b', ... (deep, so recursion fails)
+    lines = [f"N{i} -> 'a' N{i + 1} [0.5] | 'b' [0.5]" for i in range(rules // 2 - 1)]
+    lines.append(f"N{rules // 2 - 1} -> 'a' [0.5] | 'b' [0.5]")
+    return "\n".join(lines) + "\n"
+
+
+def test_render_refuses_a_grammar_too_large_to_draw(tmp_path, capsys):
+    # issue 15 item 2: a 5,000-rule grammar raised RecursionError
+    from howwhy.models.grammar import MAX_DRAWN_RULES
+    from howwhy.studies.cli.main import main
+
+    big = tmp_path / "big.pcfg"
+    big.write_text(_chain_grammar(5000))
+    out = tmp_path / "big.png"
+    assert main(["grammar", "render", "--grammar", str(big), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "5000 rules" in err[0] and f"{MAX_DRAWN_RULES}" in err[0]
+    assert not out.exists()
+    # a deep grammar under the limit still draws
+    small = tmp_path / "small.pcfg"
+    small.write_text(_chain_grammar(60))
+    assert main(["grammar", "render", "--grammar", str(small), "--out", str(out)]) == 0
+    assert out.exists()

@@ -114,6 +114,8 @@ def test_weights_round_trip_and_bad_files(tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"not a torch file")
     with pytest.raises(ValueError, match="junk.pt: not a haptic model weights file"):
         HapticModel.load(tmp_path / "junk.pt")
+    with pytest.raises(FileNotFoundError, match="absent.pt: no such haptic model weights file"):
+        HapticModel.load(tmp_path / "absent.pt")  # said to be missing, not "not a weights file"
 
 
 def test_bad_training_data_is_named():

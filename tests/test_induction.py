@@ -121,7 +121,13 @@ def test_cli_induce_prefix_render(tmp_path, capsys):
         == 0
     )
     payload = json.loads(capsys.readouterr().out)
-    assert set(payload) == {"prefix_probability", "sentence_probability", "next"}
+    assert set(payload) == {
+        "prefix_probability",
+        "sentence_probability",
+        "log_prefix_probability",
+        "log_sentence_probability",
+        "next",
+    }
     assert payload["prefix_probability"] == pytest.approx(1.0)
     assert sum(payload["next"].values()) == pytest.approx(1.0)
     assert payload["next"]["push"] > payload["next"]["pinch"] > 0

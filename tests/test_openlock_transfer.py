@@ -160,3 +160,39 @@ def test_openlock_study_defaults_to_the_quick_scale_like_every_subcommand():
 
     for argv in (["openlock", "study"], ["rl", "run"], ["reproduce"]):
         assert build_parser(argv).parse_args(argv).scale == "quick", argv
+
+
+def test_the_benchmark_prints_the_baseline_it_timed_not_an_extrapolation(capsys, monkeypatch):
+    import importlib
+
+    benchmarks = Path(__file__).resolve().parent.parent / "benchmarks"
+    monkeypatch.syspath_prepend(str(benchmarks))
+    bench = importlib.import_module("openlock")
+    # the batched core: 5,000,000 env-steps in 0.5 s; the naive loop: 50,000 in 63.7 ms
+    line = bench.per_step_report("batched core", 0.5, 5_000_000, 0.0637, 50_000, "naive FSM")
+    assert capsys.readouterr().out.strip() == line
+    assert "63.70 ms" in line and "(50,000 env-steps)" in line and "(5,000,000 env-steps)" in line
+    assert "6370" not in line  # the 100x extrapolation is not printed as a timing
+    assert line.endswith("-> 12.74x")
+
+
+def test_an_ablation_writes_figure_3_5_and_says_so(tmp_path, capsys):
+    # issue 15 item 12: fig. 3.4 is the full model, fig. 3.5 the ablated models
+    out = tmp_path / "td"
+    argv = ["openlock", "study", "--agents", "2", "--workers", "1", "--conditions", "CE4"]
+    assert main([*argv, "--ablation", "top-down", "--out", str(out)]) == 0
+    folder = out / "openlock-transfer"
+    assert (folder / "figure_3_5.png").exists() and not (folder / "figure_3_4.png").exists()
+    assert "figure figure_3_5.png: [SYNTHETIC DATA] Fig. 3.5" in capsys.readouterr().out
+
+
+def test_gep_parse_says_where_it_wrote_the_tree(tmp_path, capsys):
+    # issue 15 item 12 (gep's CLI test file belongs to another change: kept here)
+    grammar, probs = tmp_path / "g.pcfg", tmp_path / "p.csv"
+    grammar.write_text("S -> 'a' 'b' [1.0]\n")
+    probs.write_text("a,b\n0.9,0.1\n0.2,0.8\n")
+    tree = tmp_path / "tree.png"
+    command = ["gep", "parse", "--grammar", str(grammar), "--probs", str(probs)]
+    assert main([*command, "--tree-png", str(tree)]) == 0
+    assert f"wrote {tree}" in capsys.readouterr().err.splitlines()
+    assert tree.read_bytes()[:4] == b"\x89PNG"

@@ -23,7 +23,7 @@ def build_wheel(folder: Path) -> Path:
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
     for package in ("models", "inference", "sims", "studies"):
         shutil.copytree(ROOT / package, source / package, ignore=ignore)
-    for name in ("pyproject.toml", "README.md"):
+    for name in ("pyproject.toml", "README.md", "LICENSE"):
         shutil.copy(ROOT / name, source / name)
     subprocess.run(
         [
@@ -53,6 +53,7 @@ def test_wheel_has_one_top_level_package_and_imports_from_an_empty_directory(tmp
     assert top == {"howwhy", f"howwhy-{metadata.version('howwhy')}.dist-info"}
     assert "howwhy/models/data/openbottle.pcfg" in names
     assert "howwhy/sims/bottle/data/openbottle/LICENSE" in names
+    assert any(name.endswith(".dist-info/licenses/LICENSE") for name in names)
 
     target = tmp_path / "site"
     subprocess.run(

@@ -160,3 +160,183 @@ def test_json_files_are_valid_json_and_units_keep_infinities(tmp_path):
         strict_json(unit)
     (tmp_path / "inf" / "results.json").unlink()
     run_studies(replace(options, resume=True), [toy], quiet=True)  # read back from the units
+
+
+class _StopsAfter:
+    """An executor that runs units in order and is interrupted (Ctrl-C) after ``n`` of them."""
+
+    def __init__(self, n):
+        self.n = n
+
+    def run(self, fn, arguments):
+        for index, args in enumerate(arguments):
+            if index == self.n:
+                raise KeyboardInterrupt
+            yield index, fn(*args)
+
+
+def _progress():
+    import io
+
+    from rich.console import Console
+    from rich.progress import Progress
+
+    return Progress(console=Console(file=io.StringIO()))
+
+
+def test_an_interrupted_bar_shows_the_units_really_finished(tmp_path, toy):
+    arguments = {f"unit{x}": (x,) for x in range(8)}
+    progress = _progress()
+    ctx = StudyContext(toy, tmp_path, "quick", 0, _StopsAfter(3), progress=progress)
+    with pytest.raises(KeyboardInterrupt):
+        ctx.units(square, arguments)
+    (task,) = progress.tasks
+    assert (task.completed, task.total) == (3, 8)  # not 8/8
+    assert "interrupted" in task.description
+    assert len(list((tmp_path / "units").glob("*.json"))) == 3
+    # resumed: the bar starts at the 3 units found on disk
+    progress = _progress()
+    ctx = StudyContext(toy, tmp_path, "quick", 0, _StopsAfter(0), progress=progress)
+    with pytest.raises(KeyboardInterrupt):
+        ctx.units(square, arguments)
+    assert progress.tasks[0].completed == 3
+    # a bar that ends normally is full
+    progress = _progress()
+    ctx = StudyContext(toy, tmp_path, "quick", 0, LocalExecutor(1), progress=progress)
+    ctx.units(square, arguments)
+    assert progress.tasks[0].completed == 8 and "interrupted" not in progress.tasks[0].description
+
+
+def test_progress_is_off_without_a_terminal_unless_asked(tmp_path, toy, capsys):
+    from rich.progress import TimeRemainingColumn
+
+    from howwhy.studies.run.driver import progress_columns, show_progress
+
+    class Stream:
+        def __init__(self, tty):
+            self.tty = tty
+
+        def isatty(self):
+            return self.tty
+
+    assert show_progress(stream=Stream(True))
+    assert not show_progress(stream=Stream(False))
+    assert show_progress(force=True, stream=Stream(False))  # --progress
+    assert not show_progress(quiet=True, force=True, stream=Stream(True))  # --quiet wins
+    assert not show_progress(stream=object())  # a stream that cannot say
+    assert any(isinstance(column, TimeRemainingColumn) for column in progress_columns())
+    # capsys's stderr is not a terminal: no bars, but the headline and the folder
+    run_studies(RunOptions(scale="quick", seed=0, out=tmp_path / "a", workers=1), [toy])
+    err = capsys.readouterr().err
+    assert "toy: units" not in err and "toy: ok" in err and "run folder:" in err
+    options = RunOptions(scale="quick", seed=0, out=tmp_path / "b", workers=1)
+    run_studies(options, [toy], progress=True)
+    err = capsys.readouterr().err
+    assert "toy: units" in err and "4/4" in err
+
+
+def test_the_synthetic_label_follows_each_artifact_s_data(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    study = registry.Study("fake", "Fake", "tests", lambda ctx: {}, synthetic=True)
+    ctx = StudyContext(study, tmp_path, "quick", 0, LocalExecutor(1))
+    ctx.table("real", [{"a": 1}], "real rows", synthetic=False)
+    ctx.table("simulated", [{"a": 1}], "simulated rows")
+    ctx.note("a real finding", synthetic=False)
+    (tmp_path / "x.csv").write_text("a\n1\n")
+    ctx.attach("table", "x.csv", "real file", synthetic=False)
+    fig, ax = plt.subplots()
+    ctx.figure("real", fig, "real figure", synthetic=False)
+    readings = {a.path or "note": a.reading for a in ctx.artifacts}
+    assert readings == {
+        "real.csv": "real rows",
+        "simulated.csv": "[SYNTHETIC DATA] simulated rows",
+        "note": "a real finding",
+        "x.csv": "real file",
+        "real.png": "real figure",
+    }
+    plain = registry.Study("plain", "Plain", "tests", lambda ctx: {})
+    ctx = StudyContext(plain, tmp_path, "quick", 0, LocalExecutor(1))
+    ctx.note("simulated here", synthetic=True)
+    assert ctx.artifacts[0].reading == "[SYNTHETIC DATA] simulated here"
+
+
+def test_the_synthetic_mark_covers_no_title(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    study = registry.Study("fake", "Fake", "tests", lambda ctx: {}, synthetic=True)
+    ctx = StudyContext(study, tmp_path, "quick", 0, LocalExecutor(1))
+    fig, axes = plt.subplots(1, 3, figsize=(9, 3))  # as scout-alignment's measures.png
+    for ax, label in zip(axes, ("final score", "value-estimate error", "accuracy"), strict=True):
+        ax.bar(["a", "b"], [1, 2])
+        ax.set_title(label, fontsize=9)
+    fig.tight_layout()
+    renderer = fig.canvas.get_renderer()
+    before = [ax.title.get_window_extent(renderer) for ax in axes]
+    ctx.figure("measures", fig, "two panels")
+    mark = [t for t in fig.texts if t.get_text() == "synthetic data"]
+    assert len(mark) == 1, "the figure carries one synthetic-data mark"
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    renderer = FigureCanvasAgg(fig).get_renderer()  # plt.close left a bare canvas
+    box = mark[0].get_window_extent(renderer)
+    for ax, old in zip(axes, before, strict=True):
+        title = ax.title.get_window_extent(renderer)
+        assert not box.overlaps(title)
+        assert abs(title.y0 - old.y0) < 1  # the panels stay where they were, in pixels
+    assert box.y1 <= fig.bbox.y1 + 1  # inside the figure
+
+
+def test_the_project_has_a_licence_and_a_citation_of_the_dissertation():
+    # issue 15 item 7 (kept here beside the run's other provenance: config.json, versions)
+    from pathlib import Path
+
+    import yaml
+
+    root = Path(__file__).resolve().parent.parent
+    licence = (root / "LICENSE").read_text()
+    assert licence.startswith("MIT License") and "Copyright (c) 2026 the howwhy authors" in licence
+    assert "Yixin Zhu" in (root / "sims/bottle/data/openbottle/LICENSE").read_text()
+    citation = yaml.safe_load((root / "CITATION.cff").read_text())
+    assert citation["cff-version"] == "1.2.0"
+    assert {"message", "title", "authors", "version"} <= set(citation)
+    assert citation["version"] == "0.1.0" and citation["license"] == "MIT"
+    thesis = citation["preferred-citation"]
+    assert thesis["type"] == "thesis" and thesis["year"] == 2021
+    assert thesis["title"].startswith("Learning How and Why: Causal Learning and Explanation")
+    assert thesis["authors"] == [{"family-names": "Edmonds", "given-names": "Mark"}]
+    assert thesis["institution"]["name"] == "University of California, Los Angeles"
+
+
+def test_bottle_robot_s_real_data_table_is_not_labelled_synthetic(tmp_path, monkeypatch):
+    # issue 15 item 10: the haptic table of a synthetic study comes from the REAL OpenBottle data
+    from howwhy.studies.bottle import robot
+
+    class Stop(Exception):
+        pass
+
+    def no_matrix(*args, **kwargs):
+        raise Stop
+
+    real = {
+        "next_action_accuracy": 0.8,
+        "baselines": {"majority": 0.2},
+        "robot_next_action_accuracy": 0.7,
+        "robot_baselines": {"majority": 0.3},
+    }
+    monkeypatch.setattr(robot, "run_matrix", no_matrix)
+    (study,) = registry.select_studies(["bottle-robot"])
+    ctx = StudyContext(study, tmp_path, "quick", 0, LocalExecutor(1))
+    ctx.options = {"planners": ["symbolic"]}
+    monkeypatch.setattr(ctx, "units", lambda fn, arguments, description: {"haptic_real": real})
+    with pytest.raises(Stop):
+        study.run(ctx)
+    [table] = ctx.artifacts
+    assert table.path == "haptic_real.csv" and study.synthetic
+    assert table.reading.startswith("haptic model on the REAL OpenBottle data")

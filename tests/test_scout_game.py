@@ -114,3 +114,31 @@ def test_ascii_map_shows_both_views():
     lines = text.splitlines()
     assert len(lines) == CONFIG.size + 1 and "true map" in lines[0]
     assert "?" in lines[1] and "D" in lines[1]
+
+
+def test_the_ascii_legend_says_why_no_b_is_drawn_at_the_start():
+    from howwhy.sims.scout.render import LEGEND
+
+    state = new_game(CONFIG, 0)
+    base_row = ascii_map(state).splitlines()[CONFIG.base // CONFIG.size]
+    assert "B" not in ascii_map(state, truth=True) and base_row.split()[-1] == "1"
+    assert "B base (bottom-right corner, drawn once no scout stands on it)" in LEGEND
+    for _ in range(3):  # the scouts walk away towards the destination: the base shows
+        execute_round(state, [0, 0, 0])
+    assert ascii_map(state).splitlines()[-1].split()[-1] == "B"
+
+
+def test_the_png_map_has_a_legend_of_every_colour_and_mark():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from howwhy.sims.scout.render import plot_map
+
+    fig = plot_map(new_game(CONFIG, 0))
+    [legend] = fig.legends
+    labels = {t.get_text() for t in legend.get_texts()}
+    assert {"unknown", "free", "obstacle", "suspicious device", "resource"} <= labels
+    assert {"scouts", "base", "destination"} <= labels
+    plt.close(fig)

@@ -344,3 +344,17 @@ def test_logged_forecasts_give_the_inputs_of_the_theta_posterior():
     assert proposals.shape == feedbacks.shape == (rounds, 3)
     with pytest.raises(ValueError, match="no rounds with a forecast"):
         value_posterior_inputs(simulate_participant("explanation", 0, 2))
+
+
+def test_study_shows_progress_bars_when_asked_and_keeps_stdout_json(tmp_path, capsys):
+    argv = ["scout", "study", "--participants", "2", "--workers", "1", "--json"]
+    assert main([*argv, "--out", str(tmp_path / "a"), "--progress"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["data"] == "synthetic"  # bars go to stderr only
+    assert "scout-alignment: games" in captured.err and "6/6" in captured.err
+    # stderr is not a terminal here: without --progress no bars (the headline still shows)
+    assert main([*argv, "--out", str(tmp_path / "b")]) == 0
+    captured = capsys.readouterr()
+    assert "scout-alignment: games" not in captured.err and "scout-alignment" in captured.err
+    assert main([*argv, "--out", str(tmp_path / "c"), "--progress", "--quiet"]) == 0
+    assert capsys.readouterr().err == ""

@@ -8,9 +8,11 @@ from howwhy.sims.scout.names import DEVICE, FREE, OBSTACLE, RESOURCE, UNKNOWN
 from howwhy.sims.scout.world import GameState
 
 SYMBOLS = {UNKNOWN: "?", FREE: ".", OBSTACLE: "#", DEVICE: "!", RESOURCE: "$"}
+# The scouts start on and around the base (the bottom-right corner), so while scout 1 stands
+# there the base shows as "1": the legend says so rather than promise a B that is not drawn.
 LEGEND = (
     "? unknown  . free  # obstacle  ! suspicious device  x investigated device  $ resource  "
-    "B base  D destination  1-3 scouts"
+    "B base (bottom-right corner, drawn once no scout stands on it)  D destination  1-3 scouts"
 )
 
 
@@ -64,5 +66,25 @@ def plot_map(state: GameState, title: str = ""):
         ax.text(0, 0, "D", ha="center", va="center", color="navy")
         ax.set(title=name, xticks=[], yticks=[])
     fig.suptitle(title or f"round {state.round}", fontsize=10)
-    fig.tight_layout()
+    fig.legend(handles=_map_legend(colours.colors), loc="lower center", ncol=5, fontsize=8)
+    fig.tight_layout(rect=(0, 0.12, 1, 1))  # the legend's two rows below the panels
     return fig
+
+
+def _map_legend(colours):
+    """Legend handles of ``plot_map``: the tile colours, the markers, the letters."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    tiles = ("unknown", "free", "obstacle", "suspicious device", "resource")
+    handles = [
+        Patch(facecolor=c, edgecolor="0.5", label=n) for c, n in zip(colours, tiles, strict=True)
+    ]
+    marker = {"linestyle": "none", "markersize": 7}
+    return handles + [
+        Line2D([], [], marker="x", color="0.4", label="investigated (white x)", **marker),
+        Line2D([], [], marker="o", color="royalblue", label="scouts", **marker),
+        Line2D([], [], color="0.4", lw=1, label="scout paths"),
+        Line2D([], [], marker="$B$", color="navy", label="base", **marker),
+        Line2D([], [], marker="$D$", color="navy", label="destination", **marker),
+    ]

@@ -10,6 +10,25 @@ from howwhy.studies.run import atomic
 from howwhy.studies.run.registry import study
 
 
+def sentence_posterior(counts, sentences, seed: int, samples: int):
+    """NUTS over the frequencies ``pi`` of the distinct ``sentences`` seen ``counts`` times
+    (2 chains, ``samples`` warm-up and draws): InferenceData whose ``pi`` and ``counts`` run
+    over the dimension ``sentence``, each position labelled with its sentence."""
+    from howwhy.inference.mcmc import run_nuts
+    from howwhy.models.sentence_frequencies import sentence_frequency_model
+
+    return run_nuts(
+        sentence_frequency_model,
+        counts,
+        seed=seed,
+        num_warmup=samples,
+        num_samples=samples,
+        num_chains=2,
+        dims={"pi": ["sentence"], "counts": ["sentence"]},
+        labels={"sentence": list(sentences)},
+    )[1]
+
+
 @study(
     "diagnostics-demo",
     title="Sentence frequencies of the 65 real OpenBottle demonstrations: NUTS vs exact posterior",
@@ -19,8 +38,7 @@ def diagnostics_demo(ctx):
     import matplotlib.pyplot as plt
 
     from howwhy.inference import diagnostics
-    from howwhy.inference.mcmc import run_nuts
-    from howwhy.models.sentence_frequencies import exact_posterior, sentence_frequency_model
+    from howwhy.models.sentence_frequencies import exact_posterior
     from howwhy.sims.bottle.openbottle import load_sentences
 
     corpus = Counter(" ".join(s) for s in load_sentences())
@@ -28,14 +46,7 @@ def diagnostics_demo(ctx):
     counts = np.asarray(counts)
     samples = 1000 if ctx.quick else 4000
     with ctx.bar(1, "NUTS") as advance:
-        _, idata = run_nuts(
-            sentence_frequency_model,
-            counts,
-            seed=ctx.seed_for("nuts"),
-            num_warmup=samples,
-            num_samples=samples,
-            num_chains=2,
-        )
+        idata = sentence_posterior(counts, sentences, ctx.seed_for("nuts"), samples)
         advance()
     summary = diagnostics.summary_table(idata)
     atomic.write_frame(ctx.folder / "nuts_summary.csv", summary)

@@ -112,6 +112,36 @@ def alpha_unit(alpha: float) -> dict:
     }
 
 
+def branch_posterior(grammar, counts, seed: int, warmup: int, samples: int):
+    """NUTS on eq. 2.4 over the branch probabilities of ``grammar``'s Or-nodes (``counts``:
+    ``branch_counts(grammar, corpus)``; 2 chains): InferenceData in which ``theta_k`` runs over
+    the dimension ``<or-node>_branch``, each position labelled with its rule."""
+    from howwhy.inference.mcmc import run_nuts
+    from howwhy.models.grammar import grammar_posterior_model
+
+    dims = {f"theta_{k}": [f"{name}_branch"] for k, name in enumerate(counts.or_nodes)}
+    # numpyro stores each factor as an empty observation: name its (zero-length) axis too
+    dims.update(
+        {site: ["factor"] for site in ["size_prior", *(f"parses_{n}" for n in counts.or_nodes)]}
+    )
+    labels = {
+        f"{name}_branch": [str(grammar.rules[i]).split(" [")[0] for i in indices]
+        for name, indices in zip(counts.or_nodes, counts.rule_indices, strict=True)
+    }
+    return run_nuts(
+        grammar_posterior_model,
+        counts,
+        grammar.size,
+        DEFAULT_ALPHA,
+        seed=seed,
+        num_warmup=warmup,
+        num_samples=samples,
+        num_chains=2,
+        dims=dims,
+        labels=labels,
+    )[1]
+
+
 def _finite(x: float):
     return round(x, 4) if np.isfinite(x) else str(x)
 
@@ -127,13 +157,11 @@ def grammar_induction(ctx):
     from howwhy.inference import diagnostics
     from howwhy.inference.gep import GeneralizedEarleyParser
     from howwhy.inference.induction import induce_grammar, leave_one_out, sentence_list_grammar
-    from howwhy.inference.mcmc import run_nuts
     from howwhy.inference.planners import SymbolicPlanner
     from howwhy.models.grammar import (
         Grammar,
         branch_counts,
         exact_branch_posterior,
-        grammar_posterior_model,
     )
     from howwhy.sims.bottle.openbottle import load_sentences
 
@@ -280,16 +308,7 @@ def grammar_induction(ctx):
     # Compilation dominates NUTS here; 800 draws per chain keep bulk and tail ESS above 400.
     warmup, samples = (400, 800) if ctx.quick else (2000, 3000)
     with ctx.bar(1, "NUTS over Or-node branches") as advance:
-        _, idata = run_nuts(
-            grammar_posterior_model,
-            counts,
-            induced.size,
-            DEFAULT_ALPHA,
-            seed=ctx.seed_for("nuts"),
-            num_warmup=warmup,
-            num_samples=samples,
-            num_chains=2,
-        )
+        idata = branch_posterior(induced, counts, ctx.seed_for("nuts"), warmup, samples)
         advance()
     summary = diagnostics.summary_table(idata)
     atomic.write_frame(ctx.folder / "nuts_summary.csv", summary)

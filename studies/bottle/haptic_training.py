@@ -59,16 +59,18 @@ def simulated_haptic_data(seed: int = 0, glove_size: int = 80, counts=None):
 
 
 def train_simulated_haptic(
-    seed: int = 0, epochs: int = PAPER_EPOCHS, glove_size: int = 80, counts=None
+    seed: int = 0, epochs: int = PAPER_EPOCHS, glove_size: int = 80, counts=None, on_epoch=None
 ):
     """The robot's haptic model: trained (eq. 2.2-2.3) on the SIMULATED demonstrations
-    (``counts`` per bottle, 29 / 23 / 12 by default)."""
+    (``counts`` per bottle, 29 / 23 / 12 by default); ``on_epoch`` as in train_haptic_model."""
     from howwhy.models.haptic import HapticConfig, train_haptic_model
     from howwhy.sims.bottle.names import ACTIONS
 
     data, demos, executions = simulated_haptic_data(seed, glove_size, counts)
     config = HapticConfig(input_size=glove_size, epochs=epochs, action_names=ACTIONS)
-    model, history = train_haptic_model(data, config, seed=derive_seed(seed, "training"))
+    model, history = train_haptic_model(
+        data, config, seed=derive_seed(seed, "training"), on_epoch=on_epoch
+    )
     keep = data.human_next >= 0
     probs = model.human_next_action_probabilities(data.human_post[keep], data.human_action[keep])
     info = {
@@ -129,6 +131,7 @@ def evaluate_real_haptic(
     epochs: int = PAPER_EPOCHS,
     hold_out: float = HOLD_OUT,
     learning_rate: float = 5e-5,
+    on_epoch=None,
 ):
     """Train on the real OpenBottle data and score held-out windows and a held-out robot run.
 
@@ -165,7 +168,9 @@ def evaluate_real_haptic(
         learning_rate=learning_rate,
         action_names=ob.GLOVE_LABELS,
     )
-    model, history = train_haptic_model(data, config, seed=derive_seed(seed, "training"))
+    model, history = train_haptic_model(
+        data, config, seed=derive_seed(seed, "training"), on_epoch=on_epoch
+    )
     human_probs = model.human_next_action_probabilities(post[test], action[test])
     robot_probs = model.next_action_probabilities(robot_post[robot_test], robot_action[robot_test])
     train_scale = model.autoencoder.standardise

@@ -314,6 +314,7 @@ def bottle_robot(ctx) -> dict[str, Any]:
             ],
             "haptic model on the REAL OpenBottle data vs majority-class and current-action "
             "baselines",
+            synthetic=False,  # real data in a synthetic study: no [SYNTHETIC DATA] label
         )
     if info is not None:
         history = info.pop("history")
@@ -343,11 +344,19 @@ def bottle_robot(ctx) -> dict[str, Any]:
         [{"planner": p, **{f"bottle_{b}": r for b, r in rates[p].items()}} for p in rates],
         f"success rate per planner and bottle over {runs} SIMULATED runs (figure 2.10, 2.11)",
     )
-    ctx.table(
-        "chi_square",
-        [{"test": k, "chi2": v["chi2"], "dof": v["dof"], "p": v["p"]} for k, v in tests.items()],
-        "chi-square tests between planners pooled over bottles 1-5 (section 2.4.1)",
-    )
+    if tests:
+        ctx.table(
+            "chi_square",
+            [
+                {"test": k, "chi2": v["chi2"], "dof": v["dof"], "p": v["p"]}
+                for k, v in tests.items()
+            ],
+            "chi-square tests between planners pooled over bottles 1-5 (section 2.4.1)",
+        )
+    else:  # one planner, or none of bottles 1-5: nothing to compare
+        ctx.note(
+            "no chi-square test: it compares two planners on bottles 1-5; this run has no pair"
+        )
     ctx.table(
         "runs",
         [

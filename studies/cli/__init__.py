@@ -77,7 +77,8 @@ def print_json(obj: Any, indent: int | None = None) -> None:
 
 
 def add_run_options(parser, default_scale: str | None = "quick") -> None:
-    """--scale, --out, --resume, --seed, --executor, --workers, --address, --quiet."""
+    """--scale, --out, --resume, --seed, --executor, --workers, --address, --quiet,
+    --progress."""
     from howwhy.studies.run.executor import EXECUTOR_KINDS
     from howwhy.studies.run.registry import SCALES
 
@@ -109,6 +110,12 @@ def add_run_options(parser, default_scale: str | None = "quick") -> None:
     )
     parser.add_argument("--address", help="Ray cluster address (with --executor ray)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.add_argument(
+        "--progress",
+        action="store_true",
+        help="progress bars on stderr even when it is not a terminal (default: only at a "
+        "terminal; --quiet wins)",
+    )
 
 
 def run_options(
@@ -189,12 +196,13 @@ def _resumed(chosen: dict, stored: dict, explicit: set[str], folder: Path) -> di
     }
 
 
-def run_study_command(options, studies, quiet: bool = False) -> dict:
-    """Run ``studies`` (registered Study objects) into the run folder of ``options``."""
+def run_study_command(options, studies, quiet: bool = False, progress: bool = False) -> dict:
+    """Run ``studies`` (registered Study objects) into the run folder of ``options``; bars on
+    stderr at a terminal, or with ``progress`` (--progress), never with ``quiet``."""
     from howwhy.studies.run.driver import run_studies
     from howwhy.studies.run.folder import RunError
 
     try:
-        return run_studies(options, studies, quiet=quiet)
+        return run_studies(options, studies, quiet=quiet, progress=progress)
     except RunError as error:
         raise UsageError(str(error)) from None

@@ -8,6 +8,7 @@ import math
 import os
 import sys
 import tempfile
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 from howwhy.studies.cli import COUNT, SEED, UsageError, integer, print_json
@@ -167,7 +168,9 @@ def run_stimuli(args) -> int:
         folder = options.out / study.name / "stimuli"
         if not options.resume:  # a resumed run redoes an unfinished study from scratch
             _check_stimuli_folder(folder, options.out, args.overwrite)
-        results = run_study_command(options, [study], quiet=args.quiet)[study.name]
+        results = run_study_command(options, [study], quiet=args.quiet, progress=args.progress)[
+            study.name
+        ]
     except stimuli.StimulusError as error:
         raise UsageError(_flagged(error)) from None
     seeds = results["run_seeds"]
@@ -250,7 +253,7 @@ def run_analyze(args) -> int:
         if args.questions:
             study_options["questions"] = str(args.questions)
         options = run_options(args, study_options, prefix="trust-")
-        run_study_command(options, [study], quiet=args.quiet)
+        run_study_command(options, [study], quiet=args.quiet, progress=args.progress)
         folder = options.out / study.name
         analysis = json.loads((folder / "analysis.json").read_text())
     if args.json:
@@ -300,6 +303,39 @@ def configure_train(parser):
     )
     parser.add_argument("--skip-real", action="store_true", help="do not train on the real data")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.add_argument(
+        "--progress",
+        action="store_true",
+        help="epoch bars on stderr even when it is not a terminal (default: only at a "
+        "terminal; --quiet wins)",
+    )
+
+
+@contextmanager
+def _epoch_bars(args):
+    """``bar(description)``: a context giving an ``on_epoch`` callback that advances a bar of
+    ``args.epochs`` epochs on stderr (the bars of `reproduce`; none when they are off)."""
+    from howwhy.studies.run.driver import progress_columns, progress_console, show_progress
+
+    if not show_progress(args.quiet, args.progress):
+        yield lambda description: nullcontext(None)
+        return
+    from rich.progress import Progress
+
+    progress = Progress(*progress_columns(), console=progress_console(args.quiet, args.progress))
+
+    @contextmanager
+    def bar(description):
+        task = progress.add_task(description, total=args.epochs)
+        try:
+            yield lambda epoch, losses: progress.update(task, completed=epoch)
+        except BaseException:
+            progress.update(task, description=f"{description} (interrupted)")
+            raise
+
+    with progress:
+        yield bar
 
 
 def run_train(args) -> int:
@@ -311,14 +347,20 @@ def run_train(args) -> int:
     out = args.out or haptic_training.default_haptic_weights()
     _writable_file(out, "--out" if args.out else "the haptic model cache")  # before training
     report = {}
-    if not args.skip_real:
-        report["real"] = haptic_training.evaluate_real_haptic(seed=args.seed, epochs=args.epochs)
-    model, history, info = haptic_training.train_simulated_haptic(
-        seed=args.seed,
-        epochs=args.epochs,
-        glove_size=args.glove_size,
-        counts=dict(zip("123", args.demonstrations, strict=True)),
-    )
+    with _epoch_bars(args) as bar:
+        if not args.skip_real:
+            with bar("real data: epochs") as on_epoch:
+                report["real"] = haptic_training.evaluate_real_haptic(
+                    seed=args.seed, epochs=args.epochs, on_epoch=on_epoch
+                )
+        with bar("simulated data: epochs") as on_epoch:
+            model, history, info = haptic_training.train_simulated_haptic(
+                seed=args.seed,
+                epochs=args.epochs,
+                glove_size=args.glove_size,
+                counts=dict(zip("123", args.demonstrations, strict=True)),
+                on_epoch=on_epoch,
+            )
     try:
         atomic.write_atomically(out, model.save)
     except OSError as error:
@@ -368,13 +410,21 @@ def _check_robot_weights(weights: Path) -> None:
         raise UsageError(f"--weights {weights}: a directory, not a weights file")
     try:
         names = HapticModel.load(weights).config.action_names
-    except ValueError as error:
+    except (ValueError, FileNotFoundError) as error:
         raise UsageError(f"--weights: {error}") from None
     if set(names) != set(ACTIONS):
         raise UsageError(
             f"--weights {weights}: the model predicts {', '.join(names) or 'unnamed actions'}, "
             f"not the robot's actions ({', '.join(ACTIONS)})"
         )
+
+
+def rates_table(bottles: list[str], planners: list[str], rates: dict) -> list[str]:
+    """The text table of success rates: a planner per row, a 10-wide column per bottle."""
+    lines = ["planner   " + "".join(f"{'bottle ' + b:>10}" for b in bottles)]
+    for planner in planners:
+        lines.append(f"{planner:9s} " + "".join(f"{rates[planner][b]:10.2f}" for b in bottles))
+    return lines
 
 
 def configure_study(parser):
@@ -460,7 +510,7 @@ def run_study(args) -> int:
         print(f"training the haptic model ({args.epochs} epochs) into {weights}", file=sys.stderr)
     options = run_options(args, study_options=study_options, prefix="bottle-robot-")
     study = all_studies()["bottle-robot"]
-    run_study_command(options, [study], quiet=args.quiet)
+    run_study_command(options, [study], quiet=args.quiet, progress=args.progress)
     folder = Path(options.out) / study.name
     if train_into is not None:
         trained = (folder / "haptic_simulated.pt").read_bytes()
@@ -475,9 +525,8 @@ def run_study(args) -> int:
         print_json(payload, indent=2)
         return 0
     print(f"SIMULATED success rates over {args.runs} runs:")
-    print("planner   " + "".join(f"bottle {b:>3}" for b in bottles))
-    for planner in planners:
-        print(f"{planner:9s} " + "".join(f"{rates[planner][b]:10.2f}" for b in bottles))
+    for line in rates_table(bottles, planners, rates):
+        print(line)
     for name, test in tests.items():
         print(f"{name}: chi2({test['dof']}) = {test['chi2']:.3f}, p = {test['p']:.4g}")
     return 0

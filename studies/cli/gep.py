@@ -198,6 +198,7 @@ def _parse(args) -> int:
         )
     if args.tree_png:
         save_figure(result.prefix_tree().figure(highlight=result.best), args.tree_png, "--tree-png")
+        print(f"wrote {args.tree_png}", file=sys.stderr)
     if args.json:
         print_json(result.to_json())
         return 0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -185,7 +186,14 @@ def _induce(args) -> int:
     if args.out:
         write_output(args.out, result.grammar.to_string(), "--out")
     if args.png:
-        fig = result.grammar.figure(title=f"induced from {args.corpus.name} (alpha {args.alpha})")
+        from howwhy.models.grammar import GrammarTooLargeError
+
+        try:
+            fig = result.grammar.figure(
+                title=f"induced from {args.corpus.name} (alpha {args.alpha})"
+            )
+        except GrammarTooLargeError as error:
+            raise UsageError(f"--png {args.png}: {error}; nothing drawn") from None
         save_figure(fig, args.png, "--png")
     if args.json:
         payload = {
@@ -227,18 +235,32 @@ def _prefix(args) -> int:
     except ValueError as error:
         raise UsageError(f"--sentence: {error}") from None
     sentence_probability = parser.sentence_probability(words)
-    law = parser.next_symbol_distribution(words) if prefix_probability > 0 else None
+    # the log values stay finite where the linear ones underflow (long sentences)
+    log_prefix = parser.log_prefix_probability(words)
+    log_sentence = parser.log_sentence_probability(words)
+    law = parser.next_symbol_distribution(words) if log_prefix > -math.inf else None
     if args.json:
         print_json(
             {
                 "prefix_probability": prefix_probability,
                 "sentence_probability": sentence_probability,
+                "log_prefix_probability": log_prefix,
+                "log_sentence_probability": log_sentence,
                 "next": law,
             }
         )
         return 0
-    print(f"prefix probability   p({args.sentence or 'ε'} ... | G) = {prefix_probability:.6g}")
-    print(f"sentence probability p({args.sentence or 'ε'} | G) = {sentence_probability:.6g}")
+    shown = (
+        args.sentence if len(words) <= 12 else " ".join(words[:6]) + f" ... ({len(words)} words)"
+    )
+    print(
+        f"prefix probability   p({shown or 'ε'} ... | G) = {prefix_probability:.6g}"
+        f"{_log_note(prefix_probability, log_prefix)}"
+    )
+    print(
+        f"sentence probability p({shown or 'ε'} | G) = {sentence_probability:.6g}"
+        f"{_log_note(sentence_probability, log_sentence)}"
+    )
     if law is None:
         print("next: undefined (the prefix is ungrammatical)")
     else:
@@ -248,14 +270,21 @@ def _prefix(args) -> int:
     return 0
 
 
+def _log_note(linear: float, log: float) -> str:
+    """`` (log -1234.5)`` where the linear value underflowed to 0 but the log is finite."""
+    return f"  (log {log:.6g})" if linear == 0.0 and log > -math.inf else ""
+
+
 def _render(args) -> int:
-    from howwhy.models.grammar import GrammarError
+    from howwhy.models.grammar import GrammarError, GrammarTooLargeError
 
     check_output(args.out, "--out")
     grammar = load_grammar(args.grammar, args.renormalize)
     highlight = args.highlight.split() if args.highlight else None
     try:
         fig = grammar.figure(title=str(args.grammar or "OpenBottle grammar"), highlight=highlight)
+    except GrammarTooLargeError as error:
+        raise UsageError(f"--grammar {args.grammar}: {error}; nothing drawn") from None
     except GrammarError as error:
         raise UsageError(f"--highlight: {error}") from None
     save_figure(fig, args.out, "--out")

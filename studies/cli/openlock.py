@@ -28,7 +28,8 @@ STUDY = "openlock-transfer"  # the registered study that `howwhy openlock study`
 MAX_AGENTS = 10_000
 ABLATION_HELP = (
     "none: full model; top-down: no top-down prior (instance learning only); "
-    "bottom-up: no bottom-up likelihood (default none)"
+    "bottom-up: no bottom-up likelihood (default none). The full model's figure is "
+    "figure_3_4.png (fig. 3.4), an ablation's figure_3_5.png (fig. 3.5)"
 )
 
 
@@ -172,7 +173,9 @@ def run_study(args) -> int:
         raise UsageError(f"--ablation: unknown {args.ablation!r} (known: {', '.join(ABLATIONS)})")
     study_options = {"agents": args.agents, "conditions": conditions, "ablation": args.ablation}
     options = run_options(args, study_options, prefix="openlock-study-")
-    run_study_command(options, [all_studies()[STUDY]], quiet=args.quiet or args.json)
+    run_study_command(
+        options, [all_studies()[STUDY]], quiet=args.quiet or args.json, progress=args.progress
+    )
     results = json.loads((options.out / STUDY / "results.json").read_text())
     ablation = options.study_options["ablation"]
     summary = results["summaries"][ablation]
@@ -181,6 +184,10 @@ def run_study(args) -> int:
         print_json(summary)
         return 0
     print(f"simulated agents, ablation {ablation}; folder {options.out / STUDY}")
+    manifest = json.loads((options.out / STUDY / "manifest.json").read_text())
+    for artifact in manifest["artifacts"]:
+        if artifact["kind"] == "figure":
+            print(f"figure {artifact['path']}: {artifact['reading']}")
     for condition, means in summary["baseline"].items():
         print(f"baseline {condition}: attempts per room {means}")
     for condition, mean in summary["transfer"].items():

@@ -40,5 +40,5 @@ def run(args) -> int:
         studies = select_studies(options.only)
     except ValueError as error:
         raise UsageError(f"--only: {error}") from None
-    run_study_command(options, studies, quiet=args.quiet)
+    run_study_command(options, studies, quiet=args.quiet, progress=args.progress)
     return 0

@@ -219,6 +219,6 @@ def _sweep(args) -> int:
         return chosen
 
     options = run_options(args, matrix_options, prefix="rl-")
-    run_study_command(options, [all_studies()[STUDY]], quiet=args.quiet)
+    run_study_command(options, [all_studies()[STUDY]], quiet=args.quiet, progress=args.progress)
     print(f"tables and figure: {options.out / STUDY}", file=sys.stderr)
     return 0

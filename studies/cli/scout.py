@@ -365,7 +365,7 @@ def _study(args) -> int:
         study_options={"participants": args.participants, "commander": args.commander},
         prefix="scout-",
     )
-    run_study_command(options, [study], quiet=args.quiet)
+    run_study_command(options, [study], quiet=args.quiet, progress=args.progress)
     folder = options.out / study.name
     if args.log:
         try:

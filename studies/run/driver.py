@@ -7,6 +7,7 @@ config.json, results.json, manifest, report.html and resumable units.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from howwhy.studies.run.folder import (
@@ -32,14 +33,53 @@ def writable_folder(folder: Path) -> Path:
     return folder
 
 
-def run_studies(options: RunOptions, studies: list[Study], quiet: bool = False) -> dict:
+def show_progress(quiet: bool = False, force: bool = False, stream=None) -> bool:
+    """Whether to draw progress bars on ``stream`` (default stderr): never with ``quiet``
+    (--quiet), always with ``force`` (--progress), else only when it is a terminal."""
+    if quiet:
+        return False
+    if force:
+        return True
+    stream = sys.stderr if stream is None else stream
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):  # no isatty, or a closed stream
+        return False
+
+
+def progress_columns() -> tuple:
+    """The columns of every progress bar: description, bar, done/total, elapsed, ETA."""
+    from rich.progress import BarColumn, MofNCompleteColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    return (
+        "{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        "eta",
+        TimeRemainingColumn(),
+    )
+
+
+def progress_console(quiet: bool = False, force: bool = False):
+    """The stderr console of a command's messages and bars (see :func:`show_progress`)."""
+    from rich.console import Console
+
+    forced = force and not quiet and not show_progress()  # --progress without a terminal
+    return Console(stderr=True, quiet=quiet, force_terminal=True if forced else None)
+
+
+def run_studies(
+    options: RunOptions, studies: list[Study], quiet: bool = False, progress: bool = False
+) -> dict:
     """Run ``studies`` into ``options.out`` with progress bars; returns {study name: results}.
 
-    The folder is locked for the run; a folder holding a run of another configuration is
-    refused, and so is an executor that cannot start (RunError for each).
+    Bars are drawn on stderr when it is a terminal or ``progress`` (--progress) is given, and
+    never with ``quiet`` (which also silences the headlines). The folder is locked for the
+    run; a folder holding a run of another configuration is refused, and so is an executor
+    that cannot start (RunError for each).
     """
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+    from rich.progress import Progress
 
     from howwhy.studies.run.executor import make_executor
     from howwhy.studies.run.report import write_report
@@ -47,7 +87,8 @@ def run_studies(options: RunOptions, studies: list[Study], quiet: bool = False) 
     if not studies:
         raise RunError("no study selected: name at least one")
     folder = writable_folder(Path(options.out))
-    console = Console(stderr=True, quiet=quiet)
+    console = progress_console(quiet, progress)
+    bars = show_progress(quiet, progress)
     with folder_lock(folder):
         check_folder_config(folder, options, studies)
         try:
@@ -55,15 +96,14 @@ def run_studies(options: RunOptions, studies: list[Study], quiet: bool = False) 
         except (RuntimeError, ValueError) as error:
             raise RunError(str(error)) from None
         write_config(folder, options, executor, studies)
-        columns = ("{task.description}", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
         all_results = {}
         try:
-            with Progress(*columns, console=console, disable=quiet) as progress:
+            with Progress(*progress_columns(), console=console, disable=not bars) as shown:
                 for study in studies:
-                    task = progress.add_task(f"{study.name}", total=1)
-                    results = run_study(study, folder / study.name, options, executor, progress)
+                    task = shown.add_task(f"{study.name}", total=1)
+                    results = run_study(study, folder / study.name, options, executor, shown)
                     all_results[study.name] = results
-                    progress.update(task, completed=1)
+                    shown.update(task, completed=1)
                     headline = results.get("headline")
                     if headline:
                         console.print(f"[bold]{study.name}[/]: {headline}")

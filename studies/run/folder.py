@@ -100,57 +100,97 @@ class StudyContext:
     def rng(self, *names: int | str) -> np.random.Generator:
         return np.random.default_rng(self.seed_for(*names))
 
-    def _label(self, text: str) -> str:
-        return f"[SYNTHETIC DATA] {text}" if self.study.synthetic else text
+    def _synthetic(self, synthetic: bool | None) -> bool:
+        """Whether an artifact shows synthetic data: ``synthetic`` when given, else the study's
+        flag (a synthetic study may show real data: bottle-robot's real-data haptic table)."""
+        return self.study.synthetic if synthetic is None else bool(synthetic)
 
-    def table(self, name: str, rows: list[dict[str, Any]], reading: str) -> Path:
-        """Write ``rows`` (dicts with the same keys) as ``<name>.csv``."""
+    def _label(self, text: str, synthetic: bool | None = None) -> str:
+        return f"[SYNTHETIC DATA] {text}" if self._synthetic(synthetic) else text
+
+    def table(
+        self, name: str, rows: list[dict[str, Any]], reading: str, synthetic: bool | None = None
+    ) -> Path:
+        """Write ``rows`` (dicts with the same keys) as ``<name>.csv``.
+
+        ``synthetic`` (here and in ``figure``, ``netcdf``, ``attach``, ``note``) says whether
+        the artifact shows synthetic data; None, the default, takes the study's flag."""
         if not rows:
             raise ValueError(f"study {self.name}: table {name!r} has no rows")
         path = atomic.write_csv(self.folder / f"{name}.csv", rows)
-        self.artifacts.append(Artifact("table", path.name, self._label(reading)))
+        self.artifacts.append(Artifact("table", path.name, self._label(reading, synthetic)))
         return path
 
-    def figure(self, name: str, fig, reading: str) -> Path:
-        """Save a matplotlib figure as ``<name>.png`` (and close it)."""
+    def figure(self, name: str, fig, reading: str, synthetic: bool | None = None) -> Path:
+        """Save a matplotlib figure as ``<name>.png`` (and close it).
+
+        A synthetic figure is marked "synthetic data" in its top-right corner, in a strip
+        added above the plot so that it covers no title or panel."""
         import matplotlib.pyplot as plt
 
-        if self.study.synthetic and fig._suptitle is None:
-            fig.suptitle("synthetic data", fontsize=9, color="firebrick")
+        if self._synthetic(synthetic):
+            # Grow the figure by a strip at the top, keep every axes and figure text where it
+            # was in inches, and write the mark in the strip's right corner.
+            width, height = fig.get_size_inches()
+            strip = 0.25  # inches
+            scale = height / (height + strip)
+            fig.set_size_inches(width, height + strip)
+            for axes in fig.axes:
+                box = axes.get_position()
+                axes.set_position([box.x0, box.y0 * scale, box.width, box.height * scale])
+            for text in fig.texts:
+                if text.get_transform() == fig.transFigure:
+                    text.set_y(text.get_position()[1] * scale)
+            fig.text(
+                0.995,
+                1 - 0.5 * strip / (height + strip),
+                "synthetic data",
+                ha="right",
+                va="center",
+                fontsize=9,
+                color="firebrick",
+            )
         path = atomic.write_figure(self.folder / f"{name}.png", fig)
         plt.close(fig)
-        self.artifacts.append(Artifact("figure", path.name, self._label(reading)))
+        self.artifacts.append(Artifact("figure", path.name, self._label(reading, synthetic)))
         return path
 
-    def netcdf(self, name: str, idata, reading: str) -> Path:
+    def netcdf(self, name: str, idata, reading: str, synthetic: bool | None = None) -> Path:
         """Save an arviz InferenceData as ``<name>.nc``."""
         path = atomic.write_atomically(
             self.folder / f"{name}.nc", lambda tmp: idata.to_netcdf(str(tmp), engine="h5netcdf")
         )
-        self.artifacts.append(Artifact("netcdf", path.name, self._label(reading)))
+        self.artifacts.append(Artifact("netcdf", path.name, self._label(reading, synthetic)))
         return path
 
-    def attach(self, kind: str, filename: str, reading: str) -> None:
+    def attach(self, kind: str, filename: str, reading: str, synthetic: bool | None = None) -> None:
         """List a file some other code already wrote into the study folder in the report."""
         if not (self.folder / filename).exists():
             raise FileNotFoundError(f"study {self.name}: {filename} was not written")
-        self.artifacts.append(Artifact(kind, filename, self._label(reading)))
+        self.artifacts.append(Artifact(kind, filename, self._label(reading, synthetic)))
 
-    def note(self, reading: str) -> None:
+    def note(self, reading: str, synthetic: bool | None = None) -> None:
         """A line of the study's reading in the report (a finding, a caveat)."""
-        self.artifacts.append(Artifact("note", "", self._label(reading)))
+        self.artifacts.append(Artifact("note", "", self._label(reading, synthetic)))
 
     @contextmanager
     def bar(self, total: int, description: str):
-        """A progress bar for this study; yields ``advance(n=1)``."""
+        """A progress bar for this study; yields ``advance(n=1)``.
+
+        The bar counts what was really done: when the block ends by an exception (Ctrl-C
+        included) it stays at that count and says "interrupted"; a block that ends normally
+        fills it (a bar of work that is not counted unit by unit)."""
         if self.progress is None:
             yield lambda n=1: None
             return
-        task = self.progress.add_task(f"{self.name}: {description}", total=total)
+        label = f"{self.name}: {description}"
+        task = self.progress.add_task(label, total=total)
         try:
             yield lambda n=1: self.progress.advance(task, n)
-        finally:
-            self.progress.update(task, completed=total)
+        except BaseException:
+            self.progress.update(task, description=f"{label} (interrupted)")
+            raise
+        self.progress.update(task, completed=total)
 
     def units(
         self, fn: Callable[..., Any], arguments: dict[str, tuple], description: str = "units"

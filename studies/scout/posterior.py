@@ -36,6 +36,7 @@ def value_posterior(game: list[dict], seed: int, num_samples: int = 500):
     from howwhy.inference import diagnostics
     from howwhy.inference.mcmc import run_nuts
     from howwhy.models.scout import value_model
+    from howwhy.sims.scout.names import FLUENTS
 
     fbars, plans, proposals, feedbacks = value_posterior_inputs(game)
     _, idata = run_nuts(
@@ -48,6 +49,8 @@ def value_posterior(game: list[dict], seed: int, num_samples: int = 500):
         num_warmup=num_samples,
         num_samples=num_samples,
         num_chains=2,
+        dims={"theta": ["fluent"], "feedback": ["rounds", "scouts"]},
+        labels={"fluent": list(FLUENTS)},
     )
     summary = diagnostics.summary_table(idata)
     check = diagnostics.check_convergence(idata)
