@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from howwhy.inference.planner_names import PLANNERS
+from howwhy.inference.planner_names import STIMULUS_PLANNERS
 from howwhy.inference.planners import Chooser
 from howwhy.sims.bottle.gripper import FINGER_OPEN
 from howwhy.studies.bottle import panels as ep
@@ -372,9 +372,6 @@ def clear_stimuli(folder: Path, overwrite: bool) -> None:
             shutil.rmtree(path)
         else:
             path.unlink()
-
-
-STIMULUS_PLANNERS = ("auto", *PLANNERS)
 
 
 def check_parameters(bottle: str, planner: str) -> None:

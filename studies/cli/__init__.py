@@ -10,7 +10,6 @@ same run-folder path as `howwhy reproduce`.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from collections.abc import Callable
@@ -22,46 +21,44 @@ class UsageError(Exception):
     """A bad option or input file: `howwhy` prints it on one line and exits 2."""
 
 
-def integer(minimum: int | None = None, maximum: int | None = None, why: str = ""):
-    """An argparse ``type`` for whole numbers in [minimum, maximum]: a value outside is refused
-    at parse time (exit 2, the option named). ``why`` explains an upper bound."""
+def _bounded(convert, kind: str, minimum, maximum, why: str, shown=str):
+    """An argparse ``type``: ``convert(text)`` (a ValueError: "is not a {kind}"), then refused
+    outside [minimum, maximum] at parse time (exit 2, the option named); ``why`` explains an
+    upper bound; ``shown`` formats the bounds."""
 
-    def parse(text: str) -> int:
+    def parse(text: str):
         try:
-            value = int(text)
+            value = convert(text)  # may raise ArgumentTypeError with a message of its own
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+            raise argparse.ArgumentTypeError(f"{text!r} is not a {kind}") from None
         if minimum is not None and value < minimum:
-            raise argparse.ArgumentTypeError(f"{value} is below the minimum {minimum}")
+            raise argparse.ArgumentTypeError(f"{text} is below the minimum {shown(minimum)}")
         if maximum is not None and value > maximum:
             reason = f" ({why})" if why else ""
-            raise argparse.ArgumentTypeError(f"{value} is above the maximum {maximum}{reason}")
+            raise argparse.ArgumentTypeError(
+                f"{text} is above the maximum {shown(maximum)}{reason}"
+            )
         return value
 
-    parse.__name__ = "whole number"  # argparse names the type in its messages
+    parse.__name__ = kind  # argparse names the type in its messages
     return parse
+
+
+def integer(minimum: int | None = None, maximum: int | None = None, why: str = ""):
+    """Whole numbers in [minimum, maximum] (see ``_bounded``)."""
+    return _bounded(int, "whole number", minimum, maximum, why)
+
+
+def _finite_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text} is not a finite number")
+    return value
 
 
 def real(minimum: float | None = None, maximum: float | None = None, why: str = ""):
-    """An argparse ``type`` for finite numbers in [minimum, maximum] (the float twin of
-    ``integer``): a value outside is refused at parse time (exit 2)."""
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-        if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"{text} is not a finite number")
-        if minimum is not None and value < minimum:
-            raise argparse.ArgumentTypeError(f"{text} is below the minimum {minimum:g}")
-        if maximum is not None and value > maximum:
-            reason = f" ({why})" if why else ""
-            raise argparse.ArgumentTypeError(f"{text} is above the maximum {maximum:g}{reason}")
-        return value
-
-    parse.__name__ = "number"  # argparse names the type in its messages
-    return parse
+    """Finite numbers in [minimum, maximum] (see ``_bounded``)."""
+    return _bounded(_finite_float, "number", minimum, maximum, why, shown=lambda x: f"{x:g}")
 
 
 SEED = integer(0, 2**32 - 1)  # numpy's SeedSequence takes any non-negative int; 32 bits is plenty
@@ -76,7 +73,11 @@ def print_json(obj: Any, indent: int | None = None) -> None:
     print(text)
 
 
-def add_run_options(parser, default_scale: str | None = "quick") -> None:
+def add_run_options(
+    parser,
+    default_scale: str | None = "quick",
+    out_help: str = "run folder to create (default: runs/<date>-<time>)",
+) -> None:
     """--scale, --out, --resume, --seed, --executor, --workers, --address, --quiet,
     --progress."""
     from howwhy.studies.run.executor import EXECUTOR_KINDS
@@ -89,9 +90,7 @@ def add_run_options(parser, default_scale: str | None = "quick") -> None:
         help="quick: minutes on 2 cores; paper: the dissertation's protocol"
         + (f" (default {default_scale})" if default_scale else " (default: quick, or as resumed)"),
     )
-    parser.add_argument(
-        "--out", metavar="DIR", type=Path, help="run folder to create (default: runs/<date>-<time>)"
-    )
+    parser.add_argument("--out", metavar="DIR", type=Path, help=out_help)
     parser.add_argument(
         "--resume",
         metavar="DIR",
@@ -130,6 +129,7 @@ def run_options(
     subcommand's option destinations (``args.<key>``) so that they can be checked so; it may be
     a function of the scale when its defaults depend on it.
     """
+    from howwhy.studies.run.atomic import json_safe
     from howwhy.studies.run.folder import RunError, RunOptions, read_config
 
     if args.resume and args.out and args.resume != args.out:
@@ -151,7 +151,7 @@ def run_options(
         "scale": scale,
         "seed": args.seed,
         "only": getattr(args, "only_names", None),
-        "study_options": json.loads(json.dumps(study_options or {})),
+        "study_options": json_safe(study_options or {}),  # as config.json will hold them
     }
     if stored is not None:
         # main() records which options were given; without that record, every option counts
@@ -173,20 +173,16 @@ def run_options(
 
 def _resumed(chosen: dict, stored: dict, explicit: set[str], folder: Path) -> dict:
     """The stored options of a resumed run; options given now must agree with them."""
-    given = {key: chosen[key] for key in ("scale", "seed") if key in explicit}
-    if "only" in explicit:
-        given["only"] = chosen["only"]
-    for key, value in chosen["study_options"].items():
-        if key in explicit:
-            given[f"study_options.{key}"] = value
     stored_options = stored.get("study_options") or {}
-    for key, value in given.items():
-        before = stored_options.get(key[14:]) if key.startswith("study_") else stored.get(key)
-        if before != value:
-            flag = "--" + key.removeprefix("study_options.").replace("_", "-")
+    given = [(key, chosen[key], stored.get(key)) for key in ("scale", "seed", "only")]
+    given += [
+        (key, value, stored_options.get(key)) for key, value in chosen["study_options"].items()
+    ]
+    for key, value, before in given:
+        if key in explicit and before != value:
             raise UsageError(
-                f"{flag} {value!r} contradicts the run in {folder} ({before!r}, config.json); "
-                f"leave it out to resume, or start a new run with --out"
+                f"--{key.replace('_', '-')} {value!r} contradicts the run in {folder} "
+                f"({before!r}, config.json); leave it out to resume, or start a new run with --out"
             )
     return {
         "scale": stored.get("scale", chosen["scale"]),

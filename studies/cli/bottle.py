@@ -73,7 +73,7 @@ def _writable_file(path: Path, what: str) -> None:
 
 
 def configure_stimuli(parser):
-    from howwhy.inference.planner_names import PLANNERS
+    from howwhy.inference.planner_names import STIMULUS_PLANNERS
     from howwhy.studies.cli import add_run_options
 
     # paper scale: the force scale comes from all 64 demonstration replays (quick: 15)
@@ -81,7 +81,7 @@ def configure_stimuli(parser):
     parser.add_argument("--bottle", default="2", help="bottle to film (1-7; default 2)")
     parser.add_argument(
         "--planner",
-        choices=("auto", *PLANNERS),
+        choices=STIMULUS_PLANNERS,
         default="auto",
         help="planner whose executions are filmed; auto (default): gep when a trained haptic "
         "model exists (`howwhy bottle train`), else symbolic",
@@ -190,10 +190,10 @@ def run_stimuli(args) -> int:
 def configure_analyze(parser):
     from howwhy.studies.cli import add_run_options
 
-    add_run_options(parser)
-    for action in parser._actions:  # without --out (or --resume) nothing is written
-        if action.dest == "out":
-            action.help = "run folder to write the tables and figure 2.15 into (default: none)"
+    # without --out (or --resume) nothing is written
+    add_run_options(
+        parser, out_help="run folder to write the tables and figure 2.15 into (default: none)"
+    )
     parser.add_argument(
         "responses",
         nargs="?",

@@ -48,18 +48,18 @@ def write_text(path: Path, text: str) -> Path:
     return write_atomically(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
-def json_safe(value: Any) -> Any:
+def json_safe(value: Any, non_finite: Callable[[float], Any] = lambda x: None) -> Any:
     """``value`` as plain JSON data: numpy / jax values and paths as Python ones, and the floats
-    NaN and +-infinity, which RFC 8259 JSON cannot hold, as None (null)."""
+    NaN and +-infinity, which RFC 8259 JSON cannot hold, as ``non_finite(x)`` (None: null)."""
     if isinstance(value, dict):
-        return {key: json_safe(item) for key, item in value.items()}
+        return {key: json_safe(item, non_finite) for key, item in value.items()}
     if isinstance(value, list | tuple):
-        return [json_safe(item) for item in value]
+        return [json_safe(item, non_finite) for item in value]
     if isinstance(value, float):
-        return value if math.isfinite(value) else None
+        return value if math.isfinite(value) else non_finite(value)
     if isinstance(value, bool | int | str) or value is None:
         return value
-    return json_safe(to_builtin(value))
+    return json_safe(to_builtin(value), non_finite)
 
 
 def json_text(obj: Any, indent: int | None = 2) -> str:

@@ -14,7 +14,6 @@ from __future__ import annotations
 import fcntl
 import hashlib
 import json
-import math
 import os
 import platform
 import sys
@@ -204,7 +203,8 @@ class StudyContext:
         """
         folder = self.folder / "units"
         results: dict[str, Any] = {}
-        identities = {key: self.unit_identity(fn, args) for key, args in arguments.items()}
+        function = _function_identity(fn)
+        identities = {key: self._unit_identity(function, args) for key, args in arguments.items()}
         todo: list[str] = []
         for key in arguments:
             stored = _read_unit(folder / f"{key}.json")
@@ -216,28 +216,37 @@ class StudyContext:
             advance(len(results))
             for index, result in self.executor.run(fn, (arguments[key] for key in todo)):
                 key = todo[index]
-                stored = {"identity": identities[key], "result": _encode_floats(result)}
-                path = atomic.write_json(folder / f"{key}.json", stored)
-                results[key] = _read_unit(path)["result"]  # as a resumed run sees it
+                stored = {"identity": identities[key], "result": result}
+                text = atomic.json_text(atomic.json_safe(stored, _tag_float))
+                atomic.write_text(folder / f"{key}.json", text + "\n")
+                # the study sees the result as a resumed run will read it back
+                results[key] = json.loads(text, object_hook=_decode_float)["result"]
                 advance()
         return {key: results[key] for key in arguments}
 
-    def unit_identity(self, fn: Callable[..., Any], args: tuple) -> str:
+    def _unit_identity(self, function: dict[str, str], args: tuple) -> str:
         """Everything that determines a unit's result, hashed: study, scale, seed, the study's
-        options, the unit function (by name and its module's source) and its arguments."""
-        module = sys.modules.get(fn.__module__)
-        source = Path(module.__file__).read_bytes() if getattr(module, "__file__", None) else b""
+        options, the unit function (``_function_identity``) and its arguments."""
         identity = {
             "study": self.name,
             "scale": self.scale,
             "seed": self.seed,
             "options": self.options,
-            "function": f"{fn.__module__}.{fn.__qualname__}",
-            "code": hashlib.sha256(source).hexdigest(),
+            **function,
             "arguments": list(args),
         }
         text = json.dumps(identity, sort_keys=True, default=atomic.to_builtin)
         return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _function_identity(fn: Callable[..., Any]) -> dict[str, str]:
+    """A unit function by name and its module's source (read once per ``units`` call)."""
+    module = sys.modules.get(fn.__module__)
+    source = Path(module.__file__).read_bytes() if getattr(module, "__file__", None) else b""
+    return {
+        "function": f"{fn.__module__}.{fn.__qualname__}",
+        "code": hashlib.sha256(source).hexdigest(),
+    }
 
 
 def _read_unit(path: Path) -> dict | None:
@@ -251,16 +260,8 @@ def _read_unit(path: Path) -> dict | None:
 
 # A unit's result must come back as it went in, -inf log-likelihoods included, yet be valid
 # JSON: non-finite floats are stored as {"$float": "-inf"} and decoded when read.
-def _encode_floats(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {key: _encode_floats(item) for key, item in value.items()}
-    if isinstance(value, list | tuple):
-        return [_encode_floats(item) for item in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return {"$float": repr(value)}
-    if hasattr(value, "tolist"):
-        return _encode_floats(value.tolist())
-    return value
+def _tag_float(value: float) -> dict[str, str]:
+    return {"$float": repr(value)}
 
 
 def _decode_float(obj: dict) -> Any:
@@ -325,7 +326,7 @@ def check_folder_config(folder: Path, options: RunOptions, studies: Iterable[Stu
         return
     previous = {key: config["options"].get(key) for key in IDENTITY_OPTIONS}
     previous["studies"] = config.get("studies")
-    current = json.loads(json.dumps(options.as_config(), default=atomic.to_builtin))
+    current = atomic.json_safe(options.as_config())  # as config.json holds it
     current = {key: current[key] for key in IDENTITY_OPTIONS}
     current["studies"] = [s.name for s in studies]
     differences = [
