@@ -20,6 +20,8 @@ SUBCOMMANDS = {
     "openlock": "chapter 3: the OpenLock escape room and the causal theory induction learner",
     "rl": "chapter 3: model-free RL baselines on OpenLock (DQN, DQN-PER, A2C, TRPO, PPO, MAML)",
     "scout": "chapter 4: the robot scout game, value alignment and explanations",
+    "serve": "the study server for human participants (OpenLock, trust survey)",
+    "participants": "export the study server's data for the analyses",
 }
 
 

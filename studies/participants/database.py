@@ -1,0 +1,294 @@
+"""The study database: one SQLite file (WAL mode), participants and their logged events.
+
+Nothing but random participant IDs, the condition or group assigned, timestamps and the answers
+given is stored: no names, no addresses, no browser details. Every event (an OpenLock action, a
+trust rating, an answer) is one row written in its own committed transaction before the server
+answers, so an acknowledged event survives a killed server; the state of a participant is
+rebuilt from these rows.
+
+The layout carries a version (table ``schema_version``). A database of an older version is
+migrated in place (``MIGRATIONS``); one written by a newer, unknown version is refused.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+import time
+from pathlib import Path
+
+SCHEMA_VERSION = 1
+FILENAME = "studies.sqlite"
+
+SCHEMA = """
+CREATE TABLE schema_version (version INTEGER NOT NULL);
+CREATE TABLE participants (
+    id TEXT PRIMARY KEY,
+    study TEXT NOT NULL,
+    condition TEXT NOT NULL,
+    plan TEXT NOT NULL,
+    created TEXT NOT NULL
+);
+CREATE TABLE events (
+    participant TEXT NOT NULL REFERENCES participants(id),
+    seq INTEGER NOT NULL,
+    kind TEXT NOT NULL,
+    payload TEXT NOT NULL,
+    time TEXT NOT NULL,
+    PRIMARY KEY (participant, seq)
+);
+CREATE INDEX participants_by_study ON participants(study, condition);
+"""
+
+# version -> the SQL that takes a database of that version to the next one
+MIGRATIONS: dict[int, str] = {}
+
+
+class SchemaError(RuntimeError):
+    """The database file was written by a schema version this howwhy cannot read."""
+
+
+def utc_now() -> str:
+    """ISO-8601 UTC with milliseconds: the one timestamp format of the database."""
+    now = time.time()
+    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(now)) + f".{int(now % 1 * 1000):03d}Z"
+
+
+class Database:
+    """The study database in ``folder/studies.sqlite``; one connection, one writer at a time.
+
+    The lock serialises whole read-check-write sequences (a participant's next ``seq`` is read,
+    checked and written under it), so two requests can never both take the same place.
+    """
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.path = self.folder / FILENAME
+        self.lock = threading.RLock()
+        self._connection = self._connect()
+        self._prepare()
+        # reads go through a connection of their own: they see committed rows only, never a
+        # batch the writer has begun
+        self._reader = self._connect()
+
+    def _connect(self) -> sqlite3.Connection:
+        connection = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
+        connection.execute("PRAGMA journal_mode=WAL")
+        # FULL: a commit reaches the disk before the server answers (WAL's NORMAL would only
+        # survive a killed process, not a power cut); `GroupCommit` shares one sync per batch
+        connection.execute("PRAGMA synchronous=FULL")
+        connection.execute("PRAGMA foreign_keys=ON")
+        connection.execute("PRAGMA busy_timeout=10000")
+        return connection
+
+    def _prepare(self) -> None:
+        tables = {
+            row[0]
+            for row in self._connection.execute("SELECT name FROM sqlite_master WHERE type='table'")
+        }
+        if not tables:
+            with self.transaction() as db:
+                db.executescript_in_transaction(SCHEMA)
+                db.execute("INSERT INTO schema_version VALUES (?)", (SCHEMA_VERSION,))
+            return
+        if "schema_version" not in tables:
+            raise SchemaError(
+                f"{self.path}: not a howwhy study database (no schema_version table; "
+                f"tables {sorted(tables)}); give --data a folder of its own"
+            )
+        (version,) = self._connection.execute("SELECT version FROM schema_version").fetchone()
+        if version > SCHEMA_VERSION:
+            raise SchemaError(
+                f"{self.path} was written by database schema version {version}; this howwhy "
+                f"reads versions up to {SCHEMA_VERSION}: upgrade howwhy, or use another --data"
+            )
+        while version < SCHEMA_VERSION:
+            if version not in MIGRATIONS:
+                raise SchemaError(
+                    f"{self.path}: schema version {version} has no migration to {SCHEMA_VERSION}"
+                )
+            with self.transaction() as db:
+                db.executescript_in_transaction(MIGRATIONS[version])
+                version += 1
+                db.execute("UPDATE schema_version SET version = ?", (version,))
+
+    def executescript_in_transaction(self, script: str) -> None:
+        for statement in script.split(";"):
+            if statement.strip():
+                self._connection.execute(statement)
+
+    def execute(self, sql: str, parameters=()) -> sqlite3.Cursor:
+        """A statement on the writing connection (inside ``transaction`` for writes)."""
+        return self._connection.execute(sql, parameters)
+
+    def read(self, sql: str, parameters=()) -> list[tuple]:
+        """The rows of a query, as committed."""
+        return self._reader.execute(sql, parameters).fetchall()
+
+    def snapshot(self):
+        """``with db.snapshot():`` the reads inside see one committed state of the database."""
+        return _Snapshot(self)
+
+    def write_batch(self, items: list[list[tuple[str, tuple]]]) -> list[Exception | None]:
+        """Commit several writes in one transaction, each item (a list of statements) in a
+        savepoint of its own so that one failing item leaves the others in; the error of
+        each item, or None."""
+        outcomes: list[Exception | None] = []
+        with self.transaction():
+            for item in items:
+                self._connection.execute("SAVEPOINT item")
+                try:
+                    for sql, parameters in item:
+                        self._connection.execute(sql, parameters)
+                except sqlite3.Error as error:
+                    self._connection.execute("ROLLBACK TO item")
+                    outcomes.append(error)
+                else:
+                    outcomes.append(None)
+                self._connection.execute("RELEASE item")
+        return outcomes
+
+    def transaction(self):
+        """``with db.transaction():`` one committed transaction (rolled back on an error)."""
+        return _Transaction(self)
+
+    def close(self) -> None:
+        with self.lock:
+            self._connection.close()
+            self._reader.close()
+
+    # ---- participants and events
+
+    @staticmethod
+    def participant_row(participant: str, study: str, condition: str, plan: dict):
+        """The statement that records a new participant."""
+        values = (participant, study, condition, json.dumps(plan), utc_now())
+        return "INSERT INTO participants VALUES (?, ?, ?, ?, ?)", values
+
+    @staticmethod
+    def event_row(participant: str, seq: int, kind: str, payload: dict, stamp: str):
+        """The statement that records event ``seq`` of a participant."""
+        values = (participant, seq, kind, json.dumps(payload), stamp)
+        return "INSERT INTO events VALUES (?, ?, ?, ?, ?)", values
+
+    def participant(self, participant: str, study: str) -> dict | None:
+        rows = self.read(
+            "SELECT condition, plan, created FROM participants WHERE id = ? AND study = ?",
+            (participant, study),
+        )
+        if not rows:
+            return None
+        condition, plan, created = rows[0]
+        return {
+            "id": participant,
+            "condition": condition,
+            "plan": json.loads(plan),
+            "created": created,
+        }
+
+    def participants(self, study: str) -> list[dict]:
+        rows = self.read(
+            "SELECT id, condition, plan, created FROM participants WHERE study = ? "
+            "ORDER BY created, id",
+            (study,),
+        )
+        return [
+            {"id": i, "condition": c, "plan": json.loads(p), "created": t} for i, c, p, t in rows
+        ]
+
+    def condition_counts(self, study: str) -> dict[str, int]:
+        rows = self.read(
+            "SELECT condition, COUNT(*) FROM participants WHERE study = ? GROUP BY condition",
+            (study,),
+        )
+        return dict(rows)
+
+    def events(self, participant: str) -> list[dict]:
+        rows = self.read(
+            "SELECT seq, kind, payload, time FROM events WHERE participant = ? ORDER BY seq",
+            (participant,),
+        )
+        return [{"seq": s, "kind": k, "payload": json.loads(p), "time": t} for s, k, p, t in rows]
+
+
+class _Snapshot:
+    def __init__(self, database: Database):
+        self.database = database
+
+    def __enter__(self) -> Database:
+        self.database.lock.acquire()
+        self.database._reader.execute("BEGIN")
+        return self.database
+
+    def __exit__(self, kind, error, traceback) -> None:
+        try:
+            self.database._reader.execute("COMMIT")
+        finally:
+            self.database.lock.release()
+
+
+class _Transaction:
+    def __init__(self, database: Database):
+        self.database = database
+
+    def __enter__(self) -> Database:
+        self.database.lock.acquire()
+        self.database.execute("BEGIN IMMEDIATE")
+        return self.database
+
+    def __exit__(self, kind, error, traceback) -> None:
+        try:
+            self.database.execute("COMMIT" if kind is None else "ROLLBACK")
+        finally:
+            self.database.lock.release()
+
+
+class GroupCommit:
+    """Writes from concurrent requests committed together: one transaction, so one disk sync,
+    per batch, and each request answered only after the batch holding its write is committed.
+
+    While a batch is being written (in a worker thread) new writes queue up and form the next
+    batch, so under load the syncs per second stay few while every write is still durable
+    before its response (the latency of one request is at most about two syncs).
+    """
+
+    def __init__(self, database: Database):
+        self.database = database
+        self._pending: list = []
+        self._drainer = None
+
+    async def write(self, statements: list[tuple[str, tuple]]) -> None:
+        """Commit ``statements`` (one item of the next batch); raises its sqlite3 error."""
+        import asyncio
+
+        loop = asyncio.get_running_loop()
+        future = loop.create_future()
+        self._pending.append((statements, future))
+        if self._drainer is None:
+            self._drainer = loop.create_task(self._drain())
+        # shielded: a client that goes away does not cancel a write others share
+        await asyncio.shield(future)
+
+    async def _drain(self) -> None:
+        import asyncio
+
+        try:
+            while self._pending:
+                batch, self._pending = self._pending, []
+                try:
+                    outcomes = await asyncio.to_thread(
+                        self.database.write_batch, [statements for statements, _ in batch]
+                    )
+                except Exception as error:  # the whole batch failed (disk full, say)
+                    outcomes = [error] * len(batch)
+                for (_, future), outcome in zip(batch, outcomes, strict=True):
+                    if future.done():
+                        continue
+                    if outcome is None:
+                        future.set_result(None)
+                    else:
+                        future.set_exception(outcome)
+        finally:
+            self._drainer = None

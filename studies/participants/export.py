@@ -1,0 +1,89 @@
+"""The study database as the files the toolkit's analyses read.
+
+- OpenLock attempts (``openlock_attempt_rows``): one row per participant and finished room, in
+  the columns of the `openlock-transfer` study's ``attempts.csv`` (``ablation`` is ``human``,
+  ``agent`` the participant ID), so `howwhy openlock analyze` reads either.
+- OpenLock action log (``openlock_action_records``): one record per acknowledged action.
+- Trust responses (``trust_response_rows``): the participant-response CSV of
+  ``studies/bottle/trust_responses.py``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from howwhy.studies.openlock.human import HUMAN
+from howwhy.studies.participants import openlock
+from howwhy.studies.participants.database import FILENAME, Database
+
+ACTION_LOG_KEYS = ("participant", "seq", "action", "condition", "schema", "room", "attempt", "time")
+
+
+def open_database(data: str | Path) -> Database:
+    """The database of an existing ``data`` folder (ValueError naming it when there is none)."""
+    path = Path(data) / FILENAME
+    if not path.is_file():
+        raise ValueError(
+            f"--data {data}: no {FILENAME} there (is it the folder `howwhy serve` used?)"
+        )
+    return Database(data)
+
+
+def _replayed(database: Database):
+    with database.snapshot():
+        for participant in database.participants(openlock.STUDY):
+            session, records = openlock.replay(participant, database.events(participant["id"]))
+            yield participant, session, records
+
+
+def openlock_attempt_rows(database: Database, include_unfinished: bool = False) -> list[dict]:
+    """Attempts per finished room of each participant who finished every room (with
+    ``include_unfinished``, the finished rooms of the others too)."""
+    rows = []
+    for participant, session, _ in _replayed(database):
+        if not (session.finished or include_unfinished):
+            continue
+        for index, result in enumerate(session.results):
+            rows.append(
+                {
+                    "study_seed": "",
+                    "variant": HUMAN,
+                    "ablation": HUMAN,
+                    "top_down": "",
+                    "condition": participant["condition"],
+                    "agent": participant["id"],
+                    "room_index": index + 1,
+                    **result,
+                }
+            )
+    return rows
+
+
+def openlock_action_records(database: Database) -> list[dict]:
+    """Every acknowledged action, in order per participant, with its room and attempt."""
+    out = []
+    for participant, _, records in _replayed(database):
+        for record in records:
+            out.append(
+                {
+                    "participant": participant["id"],
+                    "seq": record["seq"],
+                    "action": record["action"],
+                    "condition": participant["condition"],
+                    "schema": record["schema"],
+                    "room": record["room"],
+                    "attempt": record["attempt"],
+                    "time": record["time"],
+                }
+            )
+    return out
+
+
+def trust_response_rows(database: Database, include_excluded: bool = False):
+    """The trust survey's responses CSV rows and its columns (``excluded`` added when the
+    excluded participants are kept)."""
+    from howwhy.studies.bottle.trust_responses import COLUMNS
+    from howwhy.studies.participants.trust import response_rows
+
+    rows = response_rows(database, include_excluded)
+    return rows, (*COLUMNS, "excluded") if include_excluded else COLUMNS
