@@ -1,9 +1,14 @@
-"""Generalized Earley parser: offline throughput and memory, online planning latency.
+"""Generalized Earley parser: offline throughput and memory, large grammars, online planning.
 
-Offline: the OpenBottle grammar against random T x K probability matrices (T = 100 ... 100,000),
-the vectorised log-space scans of howwhy.inference.gep against a straightforward pure-Python version
-of the same recursions (a loop over t per prefix, same search, same grammar transitions).
-Memory is the peak traced allocation of one parse, next to what a K x T x T table would take.
+Throughput: the compiled kernel of howwhy.inference.gep (all children of a prefix in one pass
+each) against the vectorised numpy implementation it replaced (``kernel="numpy"``, kept in the
+module as the reference), on the OpenBottle grammar and the figure 2.8 grammar with random
+noisy probability rows (Dirichlet(1), seed 0), T = 1,200 / 10,000 / 100,000 frames; both give
+the same parse (checked here), and the peak traced memory of one parse is printed per frame.
+Against a straightforward pure-Python version of the same recursions too (T <= 10,000).
+Large grammar: a generated 5,000-rule, 30-terminal grammar at 1,000 frames, per-prefix cost of
+the Earley parser that makes predicted states lazily against one that stores every predicted
+state (the parser before; same answers, checked).
 The per-prefix running log-sum (blocked linear-space cumsum) is also timed on its own against
 np.logaddexp.accumulate, which it replaces.
 Online: one planning step (eq. 2.7) of howwhy.inference.gep.OnlinePlanner with its prefix cache,
@@ -22,7 +27,7 @@ import numpy as np
 
 from howwhy.inference.earley import EarleyParser
 from howwhy.inference.gep import GeneralizedEarleyParser, OnlinePlanner, log_cumsum_exp
-from howwhy.models.grammar import load_bottle_grammar
+from howwhy.models.grammar import Grammar, Rule, load_bottle_grammar
 from howwhy.sims.bottle.openbottle import load_sentences
 
 
@@ -73,39 +78,147 @@ def python_parse(parser: EarleyParser, y: np.ndarray) -> tuple[tuple[int, ...], 
     return best, best_value
 
 
-def offline(grammar):
-    gep = GeneralizedEarleyParser(grammar)
+FIGURE_2_8 = "S -> 'grasp' X [1.0]\nX -> 'push' 'twist' 'pull' [0.6] | 'pinch' 'twist' 'pull' [0.4]"
+
+
+def _peak_bytes(fn) -> int:
+    tracemalloc.start()
+    fn()
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return peak
+
+
+def _same_parse(a, b) -> None:
+    assert a.best == b.best and a.segmentation == b.segmentation
+    assert set(a.log_prefix_probability) == set(b.log_prefix_probability)
+    for key, value in a.log_prefix_probability.items():
+        assert math.isclose(value, b.log_prefix_probability[key], rel_tol=1e-9, abs_tol=1e-9)
+        np.testing.assert_allclose(
+            a.log_parsing_probability[key], b.log_parsing_probability[key], rtol=1e-9, atol=1e-9
+        )
+
+
+def offline(name: str, grammar: Grammar, python_baseline: bool) -> None:
+    compiled = GeneralizedEarleyParser(grammar)
+    reference = GeneralizedEarleyParser(grammar, compiled.parser, kernel="numpy")
     rng = np.random.default_rng(0)
     terminals = len(grammar.terminals)
-    rates = []
-    for frames in (100, 1_000, 10_000, 100_000):
+    for frames in (1_200, 10_000, 100_000):
         y = rng.dirichlet(np.ones(terminals), size=frames)
-        result = gep.parse(y)  # warms the shared Earley cache
-        best, value = python_parse(gep.parser, y)
-        assert best == tuple(grammar.terminals.index(s) for s in result.best)
-        assert math.isclose(value, result.log_probability, rel_tol=1e-9)
-        fast = harness.best_time(lambda y=y: gep.parse(y), repeat=5)
-        slow = harness.best_time(
-            lambda y=y: python_parse(gep.parser, y), repeat=3 if frames <= 10_000 else 1
-        )
-        tracemalloc.start()
-        gep.parse(y)
-        peak = tracemalloc.get_traced_memory()[1]
-        tracemalloc.stop()
+        result = compiled.parse(y)  # compiles the kernels and warms the shared Earley cache
+        _same_parse(result, reference.parse(y))
+        repeat = 5 if frames < 100_000 else 3
+        fast = harness.best_time(lambda y=y: compiled.parse(y), repeat=repeat)
+        slow = harness.best_time(lambda y=y: reference.parse(y), repeat=repeat)
+        peak_fast = _peak_bytes(lambda y=y: compiled.parse(y))
+        peak_slow = _peak_bytes(lambda y=y: reference.parse(y))
         evaluated = len(result.log_prefix_probability)
         harness.report(
-            f"offline parse T={frames}",
+            f"{name} offline parse T={frames}",
             fast,
             slow,
-            "pure-Python recursions",
+            "numpy reference (the implementation before)",
             f"{evaluated} prefixes; {frames / fast:,.0f} frames/s vs {frames / slow:,.0f}; "
-            f"peak {peak / 2**20:.1f} MiB = {peak / frames:.0f} B/frame; "
-            f"a K*T*T table would be {terminals * frames**2 * 8 / 2**20:,.0f} MiB",
+            f"peak {peak_fast / frames:.0f} B/frame vs {peak_slow / frames:.0f}",
         )
-        rates.append(frames / fast)
-    print(
-        f"throughput T=1,000 -> T=100,000: {rates[1]:,.0f} -> {rates[3]:,.0f} frames/s "
-        "(equal throughput would mean time linear in T)"
+        if python_baseline and frames <= 10_000:
+            best, value = python_parse(compiled.parser, y)
+            assert best == tuple(grammar.terminals.index(s) for s in result.best)
+            assert math.isclose(value, result.log_probability, rel_tol=1e-9)
+            loops = harness.best_time(lambda y=y: python_parse(compiled.parser, y), repeat=1)
+            harness.report(
+                f"{name} offline parse T={frames}",
+                fast,
+                loops,
+                "pure-Python recursions",
+                f"a K*T*T table would be {terminals * frames**2 * 8 / 2**20:,.0f} MiB",
+            )
+
+
+def generated_grammar(rules: int = 5_000, terminals: int = 30, per: int = 5, seed: int = 0):
+    """A random consistent PCFG: ``rules // per`` nonterminals of ``per`` rules each, right
+    sides of 1-3 symbols, a nonterminal with probability 0.4 (one of the next 40, so the
+    grammar is acyclic), every nonterminal reachable (its predecessor's first rule uses it)."""
+    rng = np.random.default_rng(seed)
+    count = rules // per
+    names = [f"N{i}" for i in range(count)]
+    words = [f"t{j}" for j in range(terminals)]
+    made = []
+    for i in range(count):
+        probabilities = rng.dirichlet(np.ones(per))
+        for r in range(per):
+            rhs, terminal = [], []
+            for _ in range(int(rng.integers(1, 4))):
+                if i + 1 < count and rng.random() < 0.4:
+                    rhs.append(names[int(rng.integers(i + 1, min(count, i + 40)))])
+                    terminal.append(False)
+                else:
+                    rhs.append(words[int(rng.integers(terminals))])
+                    terminal.append(True)
+            if r == 0 and i + 1 < count and names[i + 1] not in rhs:
+                rhs.append(names[i + 1])
+                terminal.append(False)
+            made.append(Rule(names[i], tuple(rhs), tuple(terminal), float(probabilities[r])))
+    return Grammar(made, "<generated>")
+
+
+class EagerEarleyParser(EarleyParser):
+    """The Earley parser before: every predicted state stored in its chart set."""
+
+    def __init__(self, grammar: Grammar):
+        super().__init__(grammar)
+        rules, lhs = grammar.rules, self._lhs
+        self._predict = [
+            [
+                (index, float(self._r_left[z, lhs[index]]) * rule.probability)
+                for index, rule in enumerate(rules)
+                if self._r_left[z, lhs[index]] > 0
+            ]
+            for z in range(len(grammar.nonterminals))
+        ]
+        self._root.sources = None
+        self._eager_predict(self._root, 0, [((self._dummy, 0, 0), 1.0)])
+
+    def _predict_into(self, chart) -> None:
+        pass  # _step below predicts eagerly
+
+    def _step(self, previous, code, path):
+        chart = super()._step(previous, code, path)
+        sources = [(k, chart.alpha[k]) for keys in chart.waiting.values() for k in keys]
+        self._eager_predict(chart, len(path), sources)
+        return chart
+
+    def _eager_predict(self, chart, position, sources) -> None:
+        for (rule, dot, _), alpha in sources:
+            z = -self._next[rule][dot] - 1
+            for predicted, weight in self._predict[z]:
+                key = (predicted, 0, position)
+                if key in chart.alpha:
+                    chart.alpha[key] += alpha * weight
+                else:
+                    self._add(chart, key, alpha * weight, self._probability[predicted])
+
+
+def large_grammar(max_prefixes: int = 200) -> None:
+    grammar = generated_grammar()
+    y = np.random.default_rng(1).dirichlet(np.ones(len(grammar.terminals)), size=1_000)
+    timings = {}
+    for name, make in (("lazy", EarleyParser), ("eager", EagerEarleyParser)):
+        started = time.perf_counter()
+        gep = GeneralizedEarleyParser(grammar, make(grammar))
+        built = time.perf_counter() - started
+        started = time.perf_counter()
+        result = gep.parse(y, max_prefixes=max_prefixes)
+        timings[name] = (built, (time.perf_counter() - started) / max_prefixes, result)
+    _same_parse(timings["lazy"][2], timings["eager"][2])
+    harness.report(
+        f"{len(grammar.rules)}-rule {len(grammar.terminals)}-terminal grammar, T=1000, per prefix",
+        timings["lazy"][1],
+        timings["eager"][1],
+        "storing every predicted state",
+        f"{max_prefixes} prefixes, one cold cache each; parser set-up "
+        f"{timings['lazy'][0]:.1f} s vs {timings['eager'][0]:.1f} s",
     )
 
 
@@ -173,7 +286,9 @@ def online(grammar):
 def main():
     grammar = load_bottle_grammar()
     print(f"OpenBottle grammar: {len(grammar.rules)} rules, {len(grammar.terminals)} terminals")
-    offline(grammar)
+    offline("bottle grammar", grammar, python_baseline=True)
+    offline("figure 2.8 grammar", Grammar.from_string(FIGURE_2_8), python_baseline=False)
+    large_grammar()
     scan()
     online(grammar)
 

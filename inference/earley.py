@@ -8,6 +8,15 @@ Left recursion and unit-production cycles are summed in closed form by the left-
 closure matrices R_L = (I - P_L)^-1 and R_U = (I - P_U)^-1, so prediction and completion each
 touch a state once.
 
+Predicted states are not stored one by one: every state ``Y -> . nu`` predicted at position i
+has forward probability v_i(Y) p(Y -> nu) with v_i = w_i R_L, w_i(Z) the forward mass of the
+states at i waiting on Z, and inner probability p(Y -> nu).  A chart set keeps only w_i, and a
+predicted state is made when it is scanned or completed: a step costs what the scanned
+terminal and the completions touch, not the size of the grammar's prediction closure (a
+5,000-rule grammar predicts thousands of states per position, of which one terminal scans a
+few).  The next-symbol law adds the predicted states' share as v_i F, F(Y, a) the
+probability that Y's rule starts with terminal a; it is computed once per chart set and kept.
+
 The symbolic planner of section 2.2.2 sits on it: p(a_{t+1} | a_{0:t}, G) is the ratio of two
 prefix probabilities; ``howwhy.inference.planners.SymbolicPlanner`` takes its argmax (eq. 2.5)
 or samples it (eq. 2.6).
@@ -52,6 +61,10 @@ class _ChartSet:
         "gamma",
         "waiting",
         "scanning",
+        "sources",
+        "source_alpha",
+        "law",
+        "made",
         "scaled_prefix",
         "scaled_end",
         "exponent",
@@ -63,6 +76,11 @@ class _ChartSet:
         self.gamma: dict[Key, float] = {}  # from origin i: divided by 2**(exponent - e_i)
         self.waiting: dict[int, list[Key]] = defaultdict(list)  # next nonterminal -> states
         self.scanning: dict[int, list[Key]] = defaultdict(list)  # next terminal -> states
+        # w_i of the predicted states: nonterminals waited on and their forward mass
+        self.sources: np.ndarray | None = None
+        self.source_alpha: np.ndarray | None = None
+        self.law: np.ndarray | None = None  # the next-symbol law, once asked for
+        self.made: dict[tuple[bool, int], list] = {}  # predicted states made, by first symbol
         self.scaled_prefix = 0.0  # prefix probability / 2**exponent
         self.scaled_end = 0.0  # the sentence probability of the prefix / 2**exponent
         self.exponent = 0
@@ -131,24 +149,41 @@ class EarleyParser:
         identity = np.eye(nonterminals)
         r_left = np.linalg.inv(identity - left_corner)
         r_unit = np.linalg.inv(identity - unit)
-        # prediction from a state waiting on Z: every rule Y -> nu with R_L(Z, Y) > 0
-        self._predict: list[list[tuple[int, float]]] = [
-            [
-                (index, float(r_left[z, self._lhs[index]]) * rule.probability)
-                for index, rule in enumerate(rules)
-                if r_left[z, self._lhs[index]] > 1e-300
-            ]
-            for z in range(nonterminals)
-        ]
+        # R_L(Z, Y) at rounding level (or below 0) is no left-corner path: Y is not predicted
+        r_left[r_left <= 1e-300] = 0.0
+        self._r_left = r_left
+        # rules by their first symbol (terminal id or nonterminal id): index, lhs, probability
+        first_terminal: list[list[int]] = [[] for _ in grammar.terminals]
+        first_nonterminal: list[list[int]] = [[] for _ in range(nonterminals)]
+        self._starts_with = np.zeros((nonterminals, len(grammar.terminals)))  # F(Y, a)
+        for index, rule in enumerate(rules):
+            code = self._next[index][0]
+            if code > 0:
+                first_terminal[code - 1].append(index)
+                self._starts_with[self._lhs[index], code - 1] += rule.probability
+            else:
+                first_nonterminal[-code - 1].append(index)
+        lhs = np.array(self._lhs, dtype=np.int64)
+        probability = np.array(self._probability, dtype=float)
+
+        def table(indices):
+            indices = np.array(indices, dtype=np.int64)
+            return indices, lhs[indices], probability[indices], indices.tolist()
+
+        self._first_terminal = [table(indices) for indices in first_terminal]
+        self._first_nonterminal = [table(indices) for indices in first_nonterminal]
         # completion of a finished Y advances states waiting on Z with R_U(Z, Y) > 0
-        self._complete_into: list[list[tuple[int, float]]] = [
-            [(z, float(r_unit[z, y])) for z in range(nonterminals) if r_unit[z, y] > 1e-300]
-            for y in range(nonterminals)
-        ]
+        self._complete_into: list[list[tuple[int, float]]] = []
+        for y in range(nonterminals):
+            into = np.flatnonzero(r_unit[:, y] > 1e-300)
+            self._complete_into.append(
+                list(zip(into.tolist(), r_unit[into, y].tolist(), strict=True))
+            )
         first = _ChartSet()
         first.scaled_prefix = 1.0
         self._add(first, (self._dummy, 0, 0), 1.0, 1.0)
-        self._predict_into(first, 0)
+        first.sources = np.array([grammar.index(grammar.start)], dtype=np.int64)
+        first.source_alpha = np.array([1.0])
         self._root = first
         self._memo: dict[tuple[int, ...], _ChartSet] = {(): first}
 
@@ -196,11 +231,17 @@ class EarleyParser:
         if chart.scaled_prefix <= 0.0:
             words = " ".join(self.terminals[c] for c in prefix)
             raise UngrammaticalPrefixError(f"prefix {words!r} has probability 0 under the grammar")
-        law = np.zeros(len(self.terminals) + 1)
-        for code, keys in chart.scanning.items():
-            law[code] = sum(chart.alpha[k] for k in keys)
-        law[-1] = chart.scaled_end
-        law /= chart.scaled_prefix
+        if chart.law is None:
+            law = np.zeros(len(self.terminals) + 1)
+            for code, keys in chart.scanning.items():
+                law[code] = sum(chart.alpha[k] for k in keys)
+            predicted = self._predicted(chart)
+            if predicted is not None:
+                law[:-1] += predicted @ self._starts_with
+            law[-1] = chart.scaled_end
+            law /= chart.scaled_prefix
+            chart.law = law
+        law = chart.law.copy()
         if not labelled:
             return law
         names = self.terminals + (END,)
@@ -262,20 +303,48 @@ class EarleyParser:
             chart.waiting[-code - 1].append(key)
         return True
 
-    def _predict_into(self, chart: _ChartSet, position: int) -> None:
-        # Only states that were scanned or completed here predict: R_L already folds in the
-        # predictions that predicted states would make.
-        sources = [(k, chart.alpha[k]) for keys in chart.waiting.values() for k in keys if k[1] > 0]
-        if position == 0:
-            sources = [((self._dummy, 0, 0), 1.0)]
-        for (rule, dot, _), alpha in sources:
-            z = -self._next[rule][dot] - 1
-            for predicted, weight in self._predict[z]:
-                key = (predicted, 0, position)
-                if key in chart.alpha:
-                    chart.alpha[key] += alpha * weight
-                else:
-                    self._add(chart, key, alpha * weight, self._probability[predicted])
+    def _predict_into(self, chart: _ChartSet) -> None:
+        """Record w_i: the forward mass of the states here waiting on each nonterminal.
+
+        Only states that were scanned or completed here predict (all stored states have a dot
+        past 0): R_L already folds in the predictions that predicted states would make.
+        """
+        mass: dict[int, float] = {}
+        for z, keys in chart.waiting.items():
+            total = sum(chart.alpha[k] for k in keys)
+            if total > 0.0:
+                mass[z] = total
+        if mass:
+            chart.sources = np.fromiter(mass.keys(), dtype=np.int64, count=len(mass))
+            chart.source_alpha = np.fromiter(mass.values(), dtype=float, count=len(mass))
+
+    def _predicted(self, chart: _ChartSet) -> np.ndarray | None:
+        """v_i = w_i R_L: the forward mass of each nonterminal predicted at this position."""
+        if chart.sources is None:
+            return None
+        return chart.source_alpha @ self._r_left[chart.sources]
+
+    def _predicted_states(self, chart: _ChartSet, terminal: bool, code: int, origin: int):
+        """(key, alpha, gamma) of the states predicted at ``chart`` (position ``origin``) whose
+        rule starts with terminal / nonterminal ``code``, with forward mass, their dot moved
+        past that symbol; made once per chart set and symbol."""
+        made = chart.made.get((terminal, code))
+        if made is not None:
+            return made
+        table = (self._first_terminal if terminal else self._first_nonterminal)[code]
+        indices, lhs, probability, index_list = table
+        made = []
+        if chart.sources is not None and len(indices):
+            # only the entries of v_i that these rules need: w_i R_L(., lhs)
+            predicted = chart.source_alpha @ self._r_left[chart.sources[:, None], lhs]
+            alphas = (predicted * probability).tolist()
+            made = [
+                ((index, 1, origin), alpha, p)
+                for index, alpha, p in zip(index_list, alphas, probability.tolist(), strict=True)
+                if alpha > 0.0
+            ]
+        chart.made[(terminal, code)] = made
+        return made
 
     def _step(self, previous: _ChartSet, code: int, path: list[_ChartSet]) -> _ChartSet:
         """Scan ``code`` from ``previous`` (the last of ``path``, the chart sets of the prefix),
@@ -286,12 +355,16 @@ class EarleyParser:
         if previous.scaled_prefix <= 0.0:
             return chart
         agenda: list[tuple[int, Key]] = []
-        for scanned in previous.scanning.get(code, ()):
-            rule, dot, origin = scanned
-            key = (rule, dot + 1, origin)
-            self._add(chart, key, previous.alpha[scanned], previous.gamma[scanned])
-            if self._next[rule][dot + 1] == 0:
-                heapq.heappush(agenda, (-origin, key))
+        scanned_states = [
+            ((rule, dot + 1, origin), previous.alpha[state], previous.gamma[state])
+            for state in previous.scanning.get(code, ())
+            for rule, dot, origin in (state,)
+        ]
+        scanned_states += self._predicted_states(previous, True, code, position - 1)
+        for key, alpha, gamma in scanned_states:
+            self._add(chart, key, alpha, gamma)
+            if self._next[key[0]][key[1]] == 0:
+                heapq.heappush(agenda, (-key[2], key))
         scaled = sum(chart.alpha.values())
         if 0.0 < scaled < _RESCALE_BELOW:  # move the scale by a power of two (exact)
             shift = math.frexp(scaled)[1]
@@ -309,15 +382,18 @@ class EarleyParser:
             inner = chart.gamma[finished]
             source = path[origin]
             for z, closure in self._complete_into[self._lhs[rule]]:
-                for waiting in source.waiting.get(z, ()):
-                    w_rule, w_dot, w_origin = waiting
-                    key = (w_rule, w_dot + 1, w_origin)
-                    factor = closure * inner
-                    new = self._add(
-                        chart, key, source.alpha[waiting] * factor, source.gamma[waiting] * factor
-                    )
-                    if new and self._next[w_rule][w_dot + 1] == 0 and not self._unit[w_rule]:
-                        heapq.heappush(agenda, (-w_origin, key))
+                waiting = [
+                    ((w_rule, w_dot + 1, w_origin), source.alpha[state], source.gamma[state])
+                    for state in source.waiting.get(z, ())
+                    for w_rule, w_dot, w_origin in (state,)
+                ]
+                waiting += self._predicted_states(source, False, z, origin)
+                factor = closure * inner
+                for key, alpha, gamma in waiting:
+                    new = self._add(chart, key, alpha * factor, gamma * factor)
+                    w_rule = key[0]
+                    if new and self._next[w_rule][key[1]] == 0 and not self._unit[w_rule]:
+                        heapq.heappush(agenda, (-key[2], key))
         chart.scaled_end = chart.gamma.get((self._dummy, 1, 0), 0.0)
-        self._predict_into(chart, position)
+        self._predict_into(chart)
         return chart

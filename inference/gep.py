@@ -14,10 +14,15 @@ parsing probability of every extension of l (when no label repeats back to back 
 language), the search stops once the best parsing probability found beats every open prefix.
 
 Everything runs in log space, so 100,000 frames do not underflow.  Per prefix, the recursion
-over t is a first-order linear recurrence h_t = a_t h_{t-1} + b_t; it is solved for all t at
-once by ``cumsum`` and a log-space running sum (or, when a frame has probability exactly 0,
-by an associative scan).  Memory is one length-T array per evaluated prefix, never K x T x T;
-the segmentation of the best sentence is a Viterbi pass of the same form (max instead of sum).
+over t is a first-order linear recurrence h_t = a_t h_{t-1} + b_t.  All children of a prefix
+are evaluated by one compiled (numba) kernel, a single pass over t per child that computes
+log P(l, t) and log Pre(l) together; a log-sum-exp step whose smaller term is below e^-50 of
+the larger is skipped (it cannot change the sum beyond 2e-22), so most frames cost additions
+and comparisons only.  ``kernel="numpy"`` keeps the vectorised scans this module used before
+(``cumsum`` and a blocked log-space running sum, or an associative scan when a frame has
+probability exactly 0): the reference the tests and ``benchmarks/gep.py`` compare against.
+Memory is one length-T array per evaluated prefix, never K x T x T; the segmentation of the
+best sentence is a Viterbi pass of the same form (max instead of sum).
 
 :class:`OnlinePlanner` is the robot's online use (eq. 2.7): one row per action, executed rows
 one-hot, the newest row the haptic model's softmax.
@@ -26,10 +31,12 @@ one-hot, the newest row the haptic model's softmax.
 from __future__ import annotations
 
 import heapq
-from collections.abc import Mapping, Sequence
+import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from howwhy.inference.earley import EarleyParser
@@ -39,6 +46,7 @@ from howwhy.models.grammar import END, Grammar
 ROW_TOLERANCE = 1e-3  # rows within it of 1 (a softmax printed to 4 decimals) are rescaled
 EXACT_ROW = 1e-6  # a row this close to 1 is used as it is and not reported
 MISSING = ("error", "zero")
+KERNELS = ("compiled", "numpy")
 
 
 class ProbabilityMatrixError(ValueError):
@@ -267,6 +275,83 @@ def log_max_scan(log_a: np.ndarray, log_b: np.ndarray) -> tuple[np.ndarray, np.n
     return b, start
 
 
+# ----- the compiled per-prefix kernel ---------------------------------------------------------
+# A log-sum-exp term more than this many nats below the larger one is dropped: log1p(e^-50)
+# is 2e-22, below the rounding of any log probability whose magnitude exceeds 1e-5.
+_NEGLIGIBLE = 50.0
+
+
+@numba.njit(inline="always")
+def _log_add(a: float, b: float) -> float:
+    if a < b:
+        a, b = b, a
+    if b - a < -_NEGLIGIBLE:  # also b = -inf (and a = b = -inf: then b - a is nan, a is -inf)
+        return a
+    if a == -math.inf:
+        return a
+    small = math.exp(b - a)
+    if small < 1e-16:  # log1p(small) is small to rounding: spare the log1p
+        return a + small
+    return a + math.log1p(small)
+
+
+@numba.njit(cache=True, nogil=True)
+def _expand_kernel(parent, log_y, children, log_g, parsing, bounds):  # pragma: no cover
+    """log P(l, t) (into ``parsing[i]``) and log Pre(l) (into ``bounds[i]``) of every child
+    l = parent + children[i], with log grammar transition log_g[i] (figure 2.8B):
+
+    x_t = log g + log y[t, k] + log P(l^-, t-1),  log P(l, t) = logaddexp(log P(l, t-1) +
+    log y[t, k], x_t),  log Pre(l) = logsumexp_{t >= 1} x_t.
+
+    An empty ``parent`` is the empty prefix: P(l, t) = g y[0..t, k] and Pre(l) = g y[0, k].
+    """
+    frames = log_y.shape[1]
+    for i in range(children.shape[0]):
+        row = log_y[children[i]]
+        g = log_g[i]
+        out = parsing[i]
+        if parent.shape[0] == 0:
+            h = g + row[0]
+            out[0] = h
+            for t in range(1, frames):
+                h += row[t]
+                out[t] = h
+            bounds[i] = g + row[0]
+            continue
+        h = -math.inf
+        total = -math.inf
+        out[0] = h
+        for t in range(1, frames):
+            x = g + row[t] + parent[t - 1]
+            h = _log_add(h + row[t], x)
+            total = _log_add(total, x)
+            out[t] = h
+        bounds[i] = total
+
+
+@numba.njit(cache=True, nogil=True)
+def _viterbi_kernel(log_y, cumulative, previous, start_here, best, start):  # pragma: no cover
+    """One label of the Viterbi segmentation (a label without zero probabilities):
+
+    best[t] = A_t + max_{s<=t} (log b_s - A_s), A the cumulative log y, log b_s the segment
+    starting at s (``start_here``: only s = 0, as the first label; else log y[s] + previous[s-1]);
+    start[t] the first s that attains the max (numpy's argmax, the reference's tie rule).
+    """
+    running = -math.inf
+    where = 0
+    for t in range(log_y.shape[0]):
+        if start_here:
+            log_b = log_y[0] if t == 0 else -math.inf
+        else:
+            log_b = -math.inf if t == 0 else log_y[t] + previous[t - 1]
+        offset = log_b - cumulative[t]
+        if offset > running:
+            running = offset
+            where = t
+        best[t] = cumulative[t] + running
+        start[t] = where
+
+
 # ----- offline parsing ------------------------------------------------------------------------
 @dataclass
 class GEPResult:
@@ -329,11 +414,21 @@ class GEPResult:
 
 
 class GeneralizedEarleyParser:
-    """Offline GEP over a grammar; grammar transitions come from a cached Earley parser."""
+    """Offline GEP over a grammar; grammar transitions come from a cached Earley parser.
 
-    def __init__(self, grammar: Grammar, parser: EarleyParser | None = None):
+    ``kernel="compiled"`` (the default) evaluates all children of a prefix in one compiled
+    pass per child; ``kernel="numpy"`` is the earlier vectorised implementation, the reference
+    that gives the same results to float rounding.
+    """
+
+    def __init__(
+        self, grammar: Grammar, parser: EarleyParser | None = None, *, kernel: str = "compiled"
+    ):
+        if kernel not in KERNELS:
+            raise ValueError(f"kernel must be one of {', '.join(KERNELS)}, got {kernel!r}")
         self.grammar = grammar
         self.parser = parser or EarleyParser(grammar)
+        self.kernel = kernel
 
     def parse(
         self,
@@ -348,6 +443,7 @@ class GeneralizedEarleyParser:
         renormalize: bool = False,
         missing: str = "error",
         row_lines: Sequence[int] | None = None,
+        progress: Callable[[int], None] | None = None,
     ) -> GEPResult:
         """Best label sentence of the frames in ``probs`` (T x K, columns named ``labels``).
 
@@ -359,6 +455,8 @@ class GeneralizedEarleyParser:
         that stops the search, ``result.exhausted`` is False and ``best`` is the best so far.
         ``tolerance``, ``renormalize``, ``missing`` and ``row_lines`` are those of
         :func:`validate_probabilities`; ``result.renormalized_rows`` lists the rows rescaled.
+        ``progress(evaluated)`` is called after each prefix is expanded with the number of
+        prefixes evaluated so far (at most ``max_prefixes``), for a progress display.
         """
         if max_prefixes < 1:
             raise ValueError(f"max_prefixes must be at least 1, got {max_prefixes}")
@@ -373,7 +471,9 @@ class GeneralizedEarleyParser:
             row_lines=row_lines,
         )
         terminals = self.grammar.terminals
-        frames = _Frames(matrix, labels, terminals)
+        frames = (_CompiledFrames if self.kernel == "compiled" else _Frames)(
+            matrix, labels, terminals
+        )
         parsing: dict[tuple[int, ...], np.ndarray] = {(): np.full(frames.count, -np.inf)}
         prefix: dict[tuple[int, ...], float] = {(): 0.0}
         heap: list[tuple[float, int, tuple[int, ...]]] = [(-0.0, 0, ())]
@@ -396,17 +496,16 @@ class GeneralizedEarleyParser:
             if not len(children):
                 continue
             log_g = np.log(law[children])
-            parent = parsing[node] if node else None
-            bounds = frames.prefix_probabilities(parent, children, log_g)
-            for k, g, bound in zip(children.tolist(), log_g, bounds, strict=True):
+            bounds, rows = frames.expand(parsing[node] if node else None, children, log_g)
+            for k, bound, row in zip(children.tolist(), bounds.tolist(), rows, strict=True):
                 child = node + (k,)
-                prefix[child] = float(bound)
+                prefix[child] = bound
+                parsing[child] = row
                 if bound > -np.inf:
-                    parsing[child] = frames.parsing_probabilities(parent, k, g)
                     heapq.heappush(heap, (-bound, pushed, child))
-                else:  # Pre(l) = sum_t b_t = 0, so every P(l, t) is 0 too
-                    parsing[child] = np.full(frames.count, -np.inf)
                 pushed += 1
+            if progress is not None:
+                progress(pushed)
         words = {n: " ".join(terminals[c] for c in n) for n in prefix}
         return GEPResult(
             best=tuple(terminals[c] for c in best),
@@ -458,6 +557,17 @@ class _Frames:
         offset += cumulative
         return offset
 
+    def expand(self, parent: np.ndarray | None, children: np.ndarray, log_g: np.ndarray):
+        """(log Pre(l), log P(l, .)) of every child l = parent's prefix + k, k in ``children``."""
+        bounds = self.prefix_probabilities(parent, children, log_g)
+        rows = [
+            self.parsing_probabilities(parent, k, g)
+            if bound > -np.inf
+            else np.full(self.count, -np.inf)  # Pre(l) = sum_t b_t = 0: every P(l, t) is 0
+            for k, g, bound in zip(children.tolist(), log_g, bounds, strict=True)
+        ]
+        return bounds, rows
+
     def prefix_probabilities(self, parent: np.ndarray | None, children, log_g) -> np.ndarray:
         """log Pre(l) of every child l = parent + k, as one matrix-vector product over t."""
         if parent is None:
@@ -496,6 +606,81 @@ class _Frames:
             segments.append([terminals[sentence[position]], start, end])
             end = start
         return segments[::-1]
+
+
+class _CompiledFrames(_Frames):
+    """:class:`_Frames` with every child of a prefix evaluated by :func:`_expand_kernel`.
+
+    Keeps only log y (T floats per label); a label's cumulative sum is made when the Viterbi
+    segmentation needs it.
+    """
+
+    def __init__(self, matrix: np.ndarray, labels: Sequence[str], terminals: Sequence[str]):
+        self.count = len(matrix)
+        column_of = {label: j for j, label in enumerate(labels)}
+        self.log_y = np.full((len(terminals), self.count), -np.inf)
+        with np.errstate(divide="ignore"):
+            for k, terminal in enumerate(terminals):
+                if terminal in column_of:
+                    column = np.ascontiguousarray(matrix[:, column_of[terminal]])
+                    np.log(column, out=self.log_y[k])
+        self.finite = np.isfinite(self.log_y).all(axis=1)
+        self.cumulative = _LazyCumulative(self.log_y)
+
+    def expand(self, parent: np.ndarray | None, children: np.ndarray, log_g: np.ndarray):
+        rows = np.empty((len(children), self.count))
+        bounds = np.empty(len(children))
+        _expand_kernel(
+            _NO_PARENT if parent is None else parent,
+            self.log_y,
+            children.astype(np.int64),
+            np.ascontiguousarray(log_g, dtype=np.float64),
+            rows,
+            bounds,
+        )
+        return bounds, rows
+
+    def segment(self, sentence: tuple[int, ...], terminals) -> list[list]:
+        starts = []
+        previous = _NO_PARENT
+        for position, k in enumerate(sentence):
+            if self.finite[k]:
+                best = np.empty(self.count)
+                start = np.empty(self.count, dtype=np.int64)
+                _viterbi_kernel(
+                    self.log_y[k], self.cumulative[k], previous, position == 0, best, start
+                )
+            else:
+                log_b = np.full(self.count, -np.inf)
+                if position == 0:
+                    log_b[0] = self.log_y[k, 0]
+                else:
+                    log_b[1:] = self.log_y[k, 1:] + previous[:-1]
+                best, start = log_max_scan(self.log_y[k], log_b)
+            starts.append(start)
+            previous = best
+        segments, end = [], self.count
+        for position in range(len(sentence) - 1, -1, -1):
+            start = int(starts[position][end - 1])
+            segments.append([terminals[sentence[position]], start, end])
+            end = start
+        return segments[::-1]
+
+
+_NO_PARENT = np.empty(0)
+
+
+class _LazyCumulative:
+    """``cumulative[k]``: the cumulative sum of log y[k], made on first use and kept."""
+
+    def __init__(self, log_y: np.ndarray):
+        self._log_y = log_y
+        self._made: dict[int, np.ndarray] = {}
+
+    def __getitem__(self, k: int) -> np.ndarray:
+        if k not in self._made:
+            self._made[k] = np.cumsum(self._log_y[k])
+        return self._made[k]
 
 
 # ----- online planning ------------------------------------------------------------------------

@@ -6,7 +6,9 @@ repeatedly adds the And-Or fragment with the largest gain in the log posterior
 
     log p(G | X) = -alpha |G| + sum_i log p(x_i | G) + const               (eq. 2.4)
 
-and reduces the corpus with it, until no fragment has a positive gain.  A fragment is a new
+and reduces the corpus with it, until no fragment has a positive gain (or a bound on the
+number of fragments or on the time spent ends the search: the result is then the best grammar
+found so far, and says why it stopped).  A fragment is a new
 And-node over two Or-nodes, ``F -> (a_1 | ... | a_m) (b_1 | ... | b_n)``: a bicluster of the
 corpus' symbol bigrams, grown greedily from one bigram by adding the row or column that raises
 the gain most.  Reducing replaces every occurrence of a bigram (a_i, b_j), left to right, by
@@ -21,12 +23,16 @@ reported likelihoods of induced grammars come from the parser (all derivations s
 
 from __future__ import annotations
 
+import functools
+import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from howwhy.inference.earley import EarleyParser
 from howwhy.models.grammar import AND_COST, END, OR_COST, Grammar, Rule, read_text_file
 
 Symbol = str | int  # a terminal (str) or a fragment index (int)
@@ -105,19 +111,42 @@ class InductionStep:
     log_posterior: float
 
 
+STOPPED = ("max_fragments", "time_budget")
+
+
 @dataclass
 class InductionResult:
-    """The induced grammar, the sentence-list grammar it started from, and every step."""
+    """The induced grammar, the sentence-list grammar it started from, and every step.
+
+    ``stopped`` is None when the search ended because no fragment had a positive gain (a local
+    optimum of eq. 2.4); "max_fragments" or "time_budget" when that bound ended it first, so
+    that ``grammar`` is the best found so far.
+    """
 
     grammar: Grammar
     initial: Grammar
     alpha: float
     steps: list[InductionStep] = field(default_factory=list)
+    stopped: str | None = None
+
+    @property
+    def converged(self) -> bool:
+        return self.stopped is None
 
     def summary(self, corpus) -> dict:
+        """|G|, log p(X|G) and the log posterior (eq. 2.4) of the initial and induced grammars.
+
+        The likelihoods come from the Earley-Stolcke parser (all derivations summed, in time
+        linear in a sentence's length for these grammars), so 1,500-word sentences are cheap.
+        """
+        counts = Counter(tuple(s) for s in corpus)
         rows = {}
         for name, grammar in (("initial", self.initial), ("induced", self.grammar)):
-            log_likelihood = grammar.log_likelihood(corpus)
+            parser = EarleyParser(grammar)
+            log_likelihood = 0.0
+            for sentence, count in counts.items():
+                log_likelihood += count * parser.log_sentence_probability(sentence)
+            log_likelihood = float(log_likelihood)
             rows[name] = {
                 "size": grammar.size,
                 "log_likelihood": log_likelihood,
@@ -165,8 +194,23 @@ def _score(state: _State, alpha: float, and_cost: float, or_cost: float) -> floa
     return -alpha * state.size(and_cost, or_cost) + state.log_likelihood()
 
 
-def _best_fragment(state: _State, alpha: float, and_cost: float, or_cost: float):
-    """The bicluster with the largest posterior gain, grown greedily from each bigram."""
+class _OutOfTime(Exception):
+    """The time budget ran out in the middle of a fragment search."""
+
+
+def _best_fragment(
+    state: _State,
+    alpha: float,
+    and_cost: float,
+    or_cost: float,
+    deadline: float = float("inf"),
+    progress: Callable[[int, int], None] | None = None,
+):
+    """The bicluster with the largest posterior gain, grown greedily from each bigram.
+
+    Raises _OutOfTime once ``time.monotonic()`` passes ``deadline`` (checked per seed bigram);
+    ``progress(seeds done, seeds)`` follows the search.
+    """
     bigrams: Counter = Counter()
     for sentence, count in state.corpus:
         for a, b in zip(sentence, sentence[1:], strict=False):
@@ -188,7 +232,12 @@ def _best_fragment(state: _State, alpha: float, and_cost: float, or_cost: float)
         return cache[key]
 
     best = (-np.inf, None, None)
-    for a, b in sorted(bigrams, key=str):
+    seeds = sorted(bigrams, key=str)
+    for done, (a, b) in enumerate(seeds):
+        if time.monotonic() > deadline:
+            raise _OutOfTime
+        if progress is not None:
+            progress(done, len(seeds))
         left, right = frozenset([a]), frozenset([b])
         gain, reduced = evaluate(left, right)
         while True:
@@ -257,17 +306,40 @@ def induce_grammar(
     and_cost: float = AND_COST,
     or_cost: float = OR_COST,
     max_fragments: int = 200,
+    time_budget: float | None = None,
+    progress: Callable[[int, int, int], None] | None = None,
     source: str = "<induced>",
 ) -> InductionResult:
-    """Greedy And-Or fragment pursuit maximising eq. 2.4; alpha trades size against fit."""
+    """Greedy And-Or fragment pursuit maximising eq. 2.4; alpha trades size against fit.
+
+    The search adds at most ``max_fragments`` fragments and, with ``time_budget`` (seconds),
+    stops adding once that much time has passed, abandoning a fragment search still under way;
+    either way the result is the grammar after the last fragment added, and
+    ``result.stopped`` names the bound that ended the search (None: it converged).
+    ``progress(fragments added, seed bigrams searched, seed bigrams)`` follows the search.
+    """
     if not np.isfinite(alpha) or alpha < 0:
         raise ValueError(f"alpha must be a non-negative number, got {alpha!r}")
+    if max_fragments < 0:
+        raise ValueError(f"max_fragments must be a non-negative integer, got {max_fragments!r}")
+    if time_budget is not None and not (np.isfinite(time_budget) and time_budget > 0):
+        raise ValueError(f"time_budget must be a positive number of seconds, got {time_budget!r}")
+    deadline = float("inf") if time_budget is None else time.monotonic() + time_budget
     state = _start_state(corpus)
     initial = _grammar(state, "<sentence list>")
     steps = []
+    stopped = "max_fragments"
     for _ in range(max_fragments):
-        gain, reduced, bicluster = _best_fragment(state, alpha, and_cost, or_cost)
+        follow = None if progress is None else functools.partial(progress, len(steps))
+        try:
+            gain, reduced, bicluster = _best_fragment(
+                state, alpha, and_cost, or_cost, deadline, follow
+            )
+        except _OutOfTime:
+            stopped = "time_budget"
+            break
         if reduced is None or gain <= 1e-9:
+            stopped = None
             break
         state = reduced
         left, right = bicluster
@@ -282,7 +354,7 @@ def induce_grammar(
                 described, float(gain), size, log_likelihood, -alpha * size + log_likelihood
             )
         )
-    return InductionResult(_grammar(state, source), initial, alpha, steps)
+    return InductionResult(_grammar(state, source), initial, alpha, steps, stopped)
 
 
 def leave_one_out(corpus, alpha: float = 1.0, *, learn=None, **options) -> dict:

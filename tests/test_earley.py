@@ -144,3 +144,33 @@ def test_long_sentences_do_not_underflow_or_recurse():
     # short prefixes keep their exact linear values
     assert parser.prefix_probability(["b", "a", "a"]) == pytest.approx(0.16, rel=1e-12)
     assert parser.log_prefix_probability(["b", "a", "a"]) == pytest.approx(np.log(0.16))
+
+
+def test_a_step_stores_only_the_states_it_touches_whatever_the_grammar_size():
+    # issue 15 item 3: predicted states are made when scanned or completed, so a chart set of
+    # a 3,001-rule grammar holds a handful of states (the parser before stored all 3,001 at
+    # the start); the laws and probabilities are unchanged
+    n = 1_000
+    rules = [f"S -> N{i} [{1 / n!r}]" for i in range(n)]
+    rules += [f"N{i} -> 'w{i}' M{i} [1.0]" for i in range(n)]
+    rules += [f"M{i} -> 'end' [1.0]" for i in range(n)]
+    grammar = Grammar.from_string("\n".join(rules), renormalize=True)
+    parser = EarleyParser(grammar)
+    law = parser.next_symbol_distribution([])
+    assert law["w7"] == pytest.approx(1 / n) and law["end"] == 0 and law[END] == 0
+    assert parser.next_symbol_distribution(["w7"]) == pytest.approx(
+        {t: float(t == "end") for t in grammar.terminals} | {END: 0.0}
+    )
+    assert parser.sentence_probability(["w7", "end"]) == pytest.approx(1 / n)
+    assert parser.prefix_probability(["w7", "end", "end"]) == 0
+    codes = parser.encode(["w7", "end"])
+    assert len(parser._chart(()).alpha) == 1  # the start state only
+    assert len(parser._chart(codes[:1]).alpha) <= 3
+    assert len(parser._chart(codes).alpha) <= 5
+
+
+def test_the_cached_law_is_not_changed_by_its_callers():
+    parser = EarleyParser(Grammar.from_string(FIGURE_2_8))
+    first = parser.next_distribution_codes(parser.encode(["grasp"]))
+    first[:] = 0.0
+    assert parser.next_symbol_distribution(["grasp"])["push"] == pytest.approx(0.6)

@@ -499,3 +499,94 @@ def test_cli_json_gives_log_probabilities_of_long_matrices(tmp_path, capsys):
     for key, value in payload["prefix_probability"].items():
         if value > 0:
             assert payload["log_prefix_probability"][key] == pytest.approx(np.log(value))
+
+
+def test_gep_parse_says_where_it_wrote_the_tree(tmp_path, capsys):
+    # issue 15 item 12
+    grammar, probs = tmp_path / "g.pcfg", tmp_path / "p.csv"
+    grammar.write_text("S -> 'a' 'b' [1.0]\n")
+    probs.write_text("a,b\n0.9,0.1\n0.2,0.8\n")
+    tree = tmp_path / "tree.png"
+    command = ["gep", "parse", "--grammar", str(grammar), "--probs", str(probs)]
+    assert main([*command, "--tree-png", str(tree)]) == 0
+    assert f"wrote {tree}" in capsys.readouterr().err.splitlines()
+    assert tree.read_bytes()[:4] == b"\x89PNG"
+
+
+# ----- issue 17 item 7: the compiled kernel gives the numpy reference's results -----------------
+def _same_result(a, b):
+    assert a.best == b.best and a.segmentation == b.segmentation and a.exhausted == b.exhausted
+    assert a.log_probability == pytest.approx(b.log_probability, rel=1e-9, abs=1e-9)
+    assert set(a.log_prefix_probability) == set(b.log_prefix_probability)
+    for key, value in a.log_prefix_probability.items():
+        assert value == pytest.approx(b.log_prefix_probability[key], rel=1e-9, abs=1e-9), key
+        np.testing.assert_allclose(
+            a.log_parsing_probability[key], b.log_parsing_probability[key], rtol=1e-9, atol=1e-9
+        )
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_compiled_kernel_equals_the_numpy_reference_on_random_inputs(seed):
+    rng = np.random.default_rng(seed)
+    grammar = load_bottle_grammar() if seed % 2 else Grammar.from_string(FIGURE_2_8)
+    compiled = GeneralizedEarleyParser(grammar)
+    reference = GeneralizedEarleyParser(grammar, compiled.parser, kernel="numpy")
+    terminals = len(grammar.terminals)
+    for frames in (1, 2, 9, 400):
+        y = rng.dirichlet(np.full(terminals, 0.3), size=frames)
+        if seed >= 2:  # exact zeros: the reference's associative-scan branch
+            y[rng.random(y.shape) < 0.2] = 0.0
+            y[:, rng.integers(terminals)] = 0.0 if seed == 4 else y[:, 0]
+            y[y.sum(axis=1) == 0, 0] = 1.0
+            y /= y.sum(axis=1, keepdims=True)
+        for options in ({}, {"exhaustive": True, "max_prefixes": 300}, {"complete": True}):
+            _same_result(compiled.parse(y, **options), reference.parse(y, **options))
+
+
+def test_compiled_kernel_on_long_one_hot_and_figure_inputs():
+    grammar = Grammar.from_string(FIGURE_2_8)
+    compiled = GeneralizedEarleyParser(grammar)
+    reference = GeneralizedEarleyParser(grammar, kernel="numpy")
+    _same_result(
+        compiled.parse(figure_matrix(), LABELS, exhaustive=True),
+        reference.parse(figure_matrix(), LABELS, exhaustive=True),
+    )
+    y = np.zeros((30_000, len(LABELS)))
+    y[:10_000, 0] = y[10_000:20_000, 2] = y[20_000:, 3] = 1.0  # one-hot: log y = 0 or -inf
+    y = 0.9 * y + 0.02
+    _same_result(compiled.parse(y, LABELS), reference.parse(y, LABELS))
+    assert compiled.parse(y, LABELS).segmentation == [
+        ["grasp", 0, 10_000],
+        ["pinch", 10_000, 20_000],
+        ["twist", 20_000, 30_000],
+    ]
+    with pytest.raises(ValueError, match="kernel must be one of compiled, numpy, got 'jax'"):
+        GeneralizedEarleyParser(grammar, kernel="jax")
+
+
+def test_parse_reports_its_progress():
+    seen = []
+    grammar = Grammar.from_string("S -> S 'a' [0.5] | 'a' [0.5]")
+    result = GeneralizedEarleyParser(grammar).parse(
+        np.ones((50, 1)), ["a"], exhaustive=True, max_prefixes=20, progress=seen.append
+    )
+    assert not result.exhausted and seen == sorted(seen) and seen[-1] == 20
+    assert len(seen) == len(result.log_prefix_probability) - 1
+
+
+def test_cli_json_gives_frames_per_second_and_progress_when_asked(tmp_path, howwhy, monkeypatch):
+    from howwhy.studies.cli import grammar as grammar_cli
+
+    rows = [",".join(LABELS)] + [",".join(str(v) for v in row) for row in figure_matrix()]
+    command = _cli_files(tmp_path, rows)
+    code, out, err = howwhy(*command, "--json")
+    payload = json.loads(out)
+    assert code == 0 and err == "" and payload["frames_per_second"] > 0
+    assert payload["best"] == ["grasp", "pinch", "twist"]
+    code, out, _ = howwhy(*command)
+    assert code == 0 and "frames/s)" in out.splitlines()[0]
+    monkeypatch.setattr(grammar_cli, "PROGRESS_AFTER_S", 0.0)
+    code, _, err = howwhy(*command, "--progress")
+    assert code == 0 and "gep parse: prefixes evaluated, 6 frames" in err
+    code, _, err = howwhy(*command, "--progress", "--quiet")
+    assert code == 0 and err == ""

@@ -1,6 +1,7 @@
 """howwhy.inference.induction: greedy And-Or fragment pursuit (eq. 2.4) and `howwhy grammar`."""
 
 import json
+import math
 
 import pytest
 
@@ -244,3 +245,87 @@ def test_cli_rounded_grammar_files_load_with_one_note(tmp_path, capsys):
     spaced.write_text("S -> 'a' [0.5]\n   | 'b c' [0.5]\n")
     assert main(["grammar", "prefix", "--grammar", str(spaced), "--sentence", "a"]) == 2
     assert "spaced.pcfg:2: terminal 'b c' contains whitespace" in capsys.readouterr().err
+
+
+# ----- issue 15 item 3: a bounded, visible induction ---------------------------------------------
+def test_the_search_bounds_end_with_the_best_grammar_so_far():
+    corpus = split(TOY)
+    full = induce_grammar(corpus, alpha=1.0)
+    assert full.converged and full.stopped is None and len(full.steps) >= 2
+    one = induce_grammar(corpus, alpha=1.0, max_fragments=1)
+    assert one.stopped == "max_fragments" and not one.converged
+    assert [vars(s) for s in one.steps] == [vars(full.steps[0])]
+    seen = []
+    timed = induce_grammar(
+        corpus, alpha=1.0, time_budget=1e-9, progress=lambda *args: seen.append(args)
+    )
+    assert timed.stopped == "time_budget" and timed.steps == []
+    assert timed.grammar.to_string() == sentence_list_grammar(corpus).to_string()
+    followed = []
+    induce_grammar(corpus, alpha=1.0, progress=lambda *args: followed.append(args))
+    assert followed[0] == (0, 0, followed[0][2]) and followed[0][2] > 0
+    assert {added for added, _, _ in followed} == set(range(len(full.steps) + 1))
+    for bad in ({"max_fragments": -1}, {"time_budget": 0.0}, {"time_budget": float("nan")}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            induce_grammar(corpus, **bad)
+
+
+def test_summary_of_long_sentences_is_quick_and_matches_the_grammar():
+    # two 1,500-word sentences: the inside chart of models.grammar took minutes; Earley does not
+    words = ("approach", "grasp", "push", "twist", "pull")
+    long = [tuple(words[(i * i + j) % 5] for i in range(1_500)) for j in range(2)]
+    result = induce_grammar(long, alpha=1.0, max_fragments=0)
+    assert result.stopped == "max_fragments" and result.steps == []
+    summary = result.summary(long)
+    assert summary["initial"]["log_likelihood"] == pytest.approx(2 * math.log(0.5))
+    corpus = load_sentences()
+    bottle = induce_grammar(corpus, alpha=1.0)
+    rows = bottle.summary(corpus)
+    assert rows["induced"]["log_likelihood"] == pytest.approx(bottle.grammar.log_likelihood(corpus))
+    assert rows["initial"]["log_likelihood"] == pytest.approx(bottle.initial.log_likelihood(corpus))
+
+
+def test_cli_max_iterations_and_time_budget_say_the_search_stopped(tmp_path, howwhy):
+    corpus = tmp_path / "c.txt"
+    corpus.write_text("\n".join(TOY) + "\n")
+    code, out, err = howwhy("grammar", "induce", "--corpus", str(corpus), "--json")
+    payload = json.loads(out)
+    assert code == 0 and payload["converged"] is True and payload["stopped"] is None and err == ""
+    code, out, err = howwhy(
+        "grammar", "induce", "--corpus", str(corpus), "--max-iterations", "1", "--json"
+    )
+    payload = json.loads(out)
+    assert code == 0 and payload["converged"] is False and payload["stopped"] == "max_iterations"
+    assert len(payload["steps"]) == 1
+    assert err == (
+        "howwhy grammar: warning: --max-iterations reached after 1 fragment; the grammar is "
+        "the best found so far (the search had not converged)"
+    )
+    code, out, err = howwhy(
+        "grammar",
+        "induce",
+        "--corpus",
+        str(corpus),
+        "--time-budget",
+        "1e-9",
+        "--out",
+        str(tmp_path / "g.pcfg"),
+    )
+    assert code == 0 and "--time-budget ran out after 0 fragments" in err
+    assert "not converged: --time-budget ran out after 0 fragments (the best grammar so far)" in out
+    code, out, err = howwhy("grammar", "induce", "--corpus", str(corpus), "--time-budget", "0")
+    assert code == 2 and "--time-budget 0: must be more than 0 seconds" in err
+
+
+def test_cli_induce_progress_bar_appears_only_when_asked(tmp_path, howwhy, monkeypatch):
+    from howwhy.studies.cli import grammar as grammar_cli
+
+    corpus = tmp_path / "c.txt"
+    corpus.write_text("\n".join(TOY) + "\n")
+    monkeypatch.setattr(grammar_cli, "PROGRESS_AFTER_S", 0.0)
+    code, _, err = howwhy("grammar", "induce", "--corpus", str(corpus), "--progress")
+    assert code == 0 and "induce: fragment 1, seed bigrams" in err
+    code, _, err = howwhy("grammar", "induce", "--corpus", str(corpus), "--progress", "--quiet")
+    assert code == 0 and err == ""
+    code, _, err = howwhy("grammar", "induce", "--corpus", str(corpus))  # stderr is no terminal
+    assert code == 0 and err == ""

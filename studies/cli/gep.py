@@ -5,9 +5,11 @@ from __future__ import annotations
 import csv
 import math
 import sys
+import time
 from pathlib import Path
 
 from howwhy.studies.cli import UsageError, integer, print_json
+from howwhy.studies.cli.grammar import add_progress_options
 
 HELP = "generalized Earley parser: parse a grammar against per-frame label probabilities"
 DESCRIPTION = (
@@ -52,7 +54,11 @@ def configure(parser):
         help="header naming every terminal of the grammar, one row per frame (blank lines "
         "are skipped)",
     )
-    parse.add_argument("--json", action="store_true", help="print JSON")
+    parse.add_argument(
+        "--json",
+        action="store_true",
+        help="print JSON (with frames_per_second: frames / seconds the parse took)",
+    )
     parse.add_argument(
         "--complete",
         action="store_true",
@@ -89,6 +95,7 @@ def configure(parser):
         help="rescale rows of P.csv and alternatives of the grammar file that do not sum to 1, "
         "whatever the deviation (default: only within the rounding tolerance)",
     )
+    add_progress_options(parse, "prefixes evaluated (of at most --max-prefixes)")
 
 
 def read_probability_csv(path: Path) -> tuple[list[str], list[list[float]], list[int]]:
@@ -152,23 +159,34 @@ def _parse(args) -> int:
         ProbabilityMatrixError,
         RowSumError,
     )
-    from howwhy.studies.cli.grammar import check_output, load_grammar, save_figure
+    from howwhy.studies.cli.grammar import (
+        check_output,
+        delayed_progress,
+        load_grammar,
+        save_figure,
+    )
 
     check_output(args.tree_png, "--tree-png")
     grammar = load_grammar(args.grammar, args.renormalize, command="gep")
     labels, matrix, lines = read_probability_csv(args.probs)
+    description = f"gep parse: prefixes evaluated, {len(matrix)} frames"
     try:
-        result = GeneralizedEarleyParser(grammar).parse(
-            matrix,
-            labels,
-            complete=args.complete,
-            exhaustive=args.exhaustive,
-            max_prefixes=args.max_prefixes,
-            source=str(args.probs),
-            renormalize=args.renormalize,
-            missing=args.missing,
-            row_lines=lines,
-        )
+        gep = GeneralizedEarleyParser(grammar)
+        with delayed_progress(args, description, args.max_prefixes) as update:
+            started = time.perf_counter()
+            result = gep.parse(
+                matrix,
+                labels,
+                complete=args.complete,
+                exhaustive=args.exhaustive,
+                max_prefixes=args.max_prefixes,
+                source=str(args.probs),
+                renormalize=args.renormalize,
+                missing=args.missing,
+                row_lines=lines,
+                progress=update,
+            )
+            seconds = time.perf_counter() - started
     except RowSumError as error:
         raise UsageError(
             f"--probs {error.detail} (tolerance {error.tolerance:g}; --renormalize rescales them)"
@@ -199,12 +217,14 @@ def _parse(args) -> int:
     if args.tree_png:
         save_figure(result.prefix_tree().figure(highlight=result.best), args.tree_png, "--tree-png")
         print(f"wrote {args.tree_png}", file=sys.stderr)
+    frames_per_second = result.frames / seconds if seconds > 0 else None
     if args.json:
-        print_json(result.to_json())
+        print_json({**result.to_json(), "frames_per_second": frames_per_second})
         return 0
     print(
         f"best: {' '.join(result.best) or '(none)'}  probability {result.probability:.6g}"
-        f"  (log {result.log_probability:.6g}; {result.frames} frames)"
+        f"  (log {result.log_probability:.6g}; {result.frames} frames"
+        f"{f', {frames_per_second:,.0f} frames/s' if frames_per_second else ''})"
     )
     for label, start, end in result.segmentation:
         print(f"  frames {start:>6d}-{end - 1:<6d} {label}")

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import math
 import sys
+import time
+from contextlib import contextmanager
 from pathlib import Path
 
-from howwhy.studies.cli import UsageError, print_json, real
+from howwhy.studies.cli import UsageError, integer, print_json, real
 
 HELP = "And-Or grammars: induce from a corpus, prefix probabilities, render"
 DESCRIPTION = (
@@ -20,6 +22,57 @@ DESCRIPTION = (
     "\ncovers rounded probabilities) is rescaled to sum to 1, with a note on stderr; a larger"
     "\ndeviation is an error unless --renormalize."
 )
+
+
+# A parse or an induction that ends within this many seconds draws no bar at all.
+PROGRESS_AFTER_S = 3.0
+
+
+def add_progress_options(parser, what: str) -> None:
+    """--quiet / --progress, as on every command with progress bars (studies/run/driver.py)."""
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--progress",
+        action="store_true",
+        help=f"a bar of {what} on stderr once the work has run {PROGRESS_AFTER_S:g} s, even when "
+        "stderr is not a terminal (default: only at a terminal; --quiet wins)",
+    )
+
+
+@contextmanager
+def delayed_progress(args, description: str, total: int | None):
+    """``update(completed, **fields)``: a rich bar on stderr that appears only once the work
+    has run PROGRESS_AFTER_S seconds (short runs print nothing), with the conventions of
+    :func:`howwhy.studies.run.driver.show_progress`; an interrupted bar says so."""
+    from howwhy.studies.run.driver import progress_columns, progress_console, show_progress
+
+    if not show_progress(args.quiet, args.progress):
+        yield lambda completed, **fields: None
+        return
+    from rich.progress import Progress
+
+    progress = Progress(*progress_columns(), console=progress_console(args.quiet, args.progress))
+    started = time.monotonic()
+    task = None
+
+    def update(completed: int, **fields) -> None:
+        nonlocal task
+        if task is None:
+            if time.monotonic() - started < PROGRESS_AFTER_S:
+                return
+            progress.start()
+            task = progress.add_task(description, total=total)
+        progress.update(task, completed=completed, **fields)
+
+    try:
+        yield update
+    except BaseException:
+        if task is not None:
+            progress.update(task, description=f"{description} (interrupted)")
+        raise
+    finally:
+        if task is not None:
+            progress.stop()
 
 
 def add_renormalize_option(parser, what: str = "grammar file") -> None:
@@ -55,6 +108,24 @@ def configure(parser):
     induce.add_argument("--out", type=Path, metavar="G.pcfg", help="write the grammar here")
     induce.add_argument("--png", type=Path, metavar="G.png", help="also render it (figure 2.6)")
     induce.add_argument("--json", action="store_true", help="print a JSON summary")
+    induce.add_argument(
+        "--max-iterations",
+        type=integer(0, 100_000),
+        default=200,
+        metavar="N",
+        help="add at most N fragments (one per iteration; default 200): the search then ends "
+        "with the best grammar so far and says so (JSON: converged false, stopped "
+        '"max_iterations")',
+    )
+    induce.add_argument(
+        "--time-budget",
+        type=real(0),
+        metavar="SECONDS",
+        help="stop adding fragments after this long (default: no limit), abandoning the "
+        "fragment search under way; the grammar after the last fragment added is the result, "
+        'said so (JSON: stopped "time_budget")',
+    )
+    add_progress_options(induce, "the current iteration's seed bigrams")
     prefix = commands.add_parser(
         "prefix",
         help="prefix probability, sentence probability and next-symbol distribution",
@@ -172,6 +243,12 @@ def write_output(path: Path, text: str, flag: str = "--out") -> None:
         raise UsageError(f"{flag} {path}: cannot write ({error.strerror or error})") from None
 
 
+STOP_REASONS = {
+    "max_fragments": "--max-iterations reached",
+    "time_budget": "--time-budget ran out",
+}
+
+
 def _induce(args) -> int:
     from howwhy.inference.induction import CorpusError, induce_grammar, read_corpus
 
@@ -181,7 +258,29 @@ def _induce(args) -> int:
         corpus = read_corpus(args.corpus)
     except CorpusError as error:
         raise UsageError(f"--corpus: {error}") from None
-    result = induce_grammar(corpus, args.alpha, source=str(args.out or "<induced>"))
+    if args.time_budget is not None and args.time_budget <= 0:
+        raise UsageError(f"--time-budget {args.time_budget:g}: must be more than 0 seconds")
+    with delayed_progress(args, "induce: fragment 1, seed bigrams", None) as update:
+        result = induce_grammar(
+            corpus,
+            args.alpha,
+            max_fragments=args.max_iterations,
+            time_budget=args.time_budget,
+            progress=lambda added, done, seeds: update(
+                done,
+                total=seeds,
+                description=f"induce: fragment {added + 1}, seed bigrams",
+            ),
+            source=str(args.out or "<induced>"),
+        )
+    stopped = STOP_REASONS.get(result.stopped)
+    added = f"{len(result.steps)} fragment{'s' if len(result.steps) != 1 else ''}"
+    if stopped:
+        print(
+            f"howwhy grammar: warning: {stopped} after {added}; the grammar is the best "
+            "found so far (the search had not converged)",
+            file=sys.stderr,
+        )
     summary = result.summary(corpus)
     if args.out:
         write_output(args.out, result.grammar.to_string(), "--out")
@@ -199,6 +298,9 @@ def _induce(args) -> int:
         payload = {
             "sentences": len(corpus),
             "alpha": args.alpha,
+            "converged": result.converged,
+            # the bound that ended the search first, by its option: null when it converged
+            "stopped": {"max_fragments": "max_iterations"}.get(result.stopped, result.stopped),
             **summary,
             "steps": [vars(s) for s in result.steps],
         }
@@ -217,6 +319,8 @@ def _induce(args) -> int:
             f"  log posterior = {row['log_posterior']:.3f}"
             f"  ({row['and_nodes']} And-nodes, {row['or_nodes']} Or-nodes)"
         )
+    if stopped:
+        print(f"not converged: {stopped} after {added} (the best grammar so far)")
     if args.out:
         print(f"grammar written to {args.out}")
     if not args.out and not args.png:
