@@ -27,7 +27,13 @@ best action among those in chains that can still reach the goal (eq. 3.16), ties
 the agent's seeded generator. Found solutions are excluded: repeating one gains nothing.
 
 Ablations (section 3.4.1.1) set the ablated term to 1: ``"top-down"`` removes the top-down
-prior (instance-level learning only), ``"bottom-up"`` removes the likelihood.
+prior (instance-level learning only), ``"bottom-up"`` removes the likelihood, ``"no-learning"``
+removes both (pruning only).
+
+``likelihood``: ``"mean"`` (this compact learner's original rule) uses each Dirichlet's
+predictive mean in eq. 3.8; ``"sample"`` draws each multinomial from its Dirichlet, redrawn
+whenever the Dirichlet is updated, as the text does. `inference.faithful_agent` is the same
+learner on the authors' hypothesis space (`inference.hypothesis_space`).
 """
 
 from __future__ import annotations
@@ -43,7 +49,8 @@ from howwhy.models import causal
 NUM_POSITIONS = 7
 NUM_CHAINS = NUM_POSITIONS * NUM_POSITIONS
 PUSH_DOOR = 2 * NUM_POSITIONS
-ABLATIONS = ("none", "top-down", "bottom-up")
+ABLATIONS = ("none", "top-down", "bottom-up", "no-learning")
+LIKELIHOODS = ("sample", "mean")
 CHAIN_PAIRS = tuple((a, b) for a in range(NUM_POSITIONS) for b in range(NUM_POSITIONS) if a != b)
 
 
@@ -229,9 +236,13 @@ class BottomUpBelief:
                 local[index] += 1.0
                 glob[index] += 1.0
 
-    def lever_likelihood(self, colours: np.ndarray) -> np.ndarray:
-        """Eq. 3.8 for pushing each of the 7 levers (with its observed colour)."""
+    def lever_likelihood(self, colours: np.ndarray, theta=None) -> np.ndarray:
+        """Eq. 3.8 for pushing each of the 7 levers (with its observed colour); ``theta``:
+        (position, colour, action) multinomials drawn from the Dirichlets, else their means."""
         positions = np.arange(NUM_POSITIONS)
+        if theta is not None:
+            position, colour, action = theta
+            return position[positions] * colour[np.asarray(colours)] * action[0]
         actions = np.zeros(NUM_POSITIONS, dtype=int)
         return causal.subchain_likelihood(
             self.position, self.colour, self.action, positions, colours, actions
@@ -248,10 +259,16 @@ class CausalAgent:
         low: float = 1.0,
         high: float = 10.0,
         atomic_alpha=(1.0, 1.0, 1.0),
+        likelihood: str = "mean",
     ):
         if ablation not in ABLATIONS:
             raise ValueError(f"ablation: unknown {ablation!r} (known: {', '.join(ABLATIONS)})")
+        if likelihood not in LIKELIHOODS:
+            raise ValueError(
+                f"likelihood: unknown {likelihood!r} (known: {', '.join(LIKELIHOODS)})"
+            )
         self.ablation = ablation
+        self.likelihood = likelihood
         self.rng = np.random.default_rng(seed)
         self.beta = BottomUpBelief(low, high)
         self.atomic_alpha = np.array(atomic_alpha, dtype=float)  # the gamma Dirichlet
@@ -266,8 +283,20 @@ class CausalAgent:
         self.found: list[tuple[int, int]] = []
         self.abstract_prior = causal.abstract_schema_prior(self.space.distances, self.atomic_alpha)
         self.beta.start_room()
+        self._draw()
         self._chain_prior = None
         self._start_attempt()
+
+    def _draw(self) -> None:
+        """Eq. 3.8's multinomials drawn from their Dirichlets (``likelihood="sample"``)."""
+        self.theta = (
+            tuple(
+                self.rng.dirichlet(a)
+                for a in (self.beta.position, self.beta.colour, self.beta.action)
+            )
+            if self.likelihood == "sample"
+            else None
+        )
 
     def _start_attempt(self) -> None:
         self.moved: list[int] = []  # levers pushed with a state change in this attempt
@@ -296,7 +325,7 @@ class CausalAgent:
 
     def subchain_prior(self) -> np.ndarray:
         """Eq. 3.13: the top-down belief in pushing each lever next, given this attempt so far."""
-        if self.ablation == "top-down":
+        if self.ablation in ("top-down", "no-learning"):
             chains = self._open_chains().astype(float)  # the ablated term is 1 where plausible
         else:
             chains = self.chain_prior()
@@ -316,8 +345,8 @@ class CausalAgent:
         prior = self.subchain_prior()
         likelihood = (
             np.ones(NUM_POSITIONS)
-            if self.ablation == "bottom-up"
-            else self.beta.lever_likelihood(self.colours)
+            if self.ablation in ("bottom-up", "no-learning")
+            else self.beta.lever_likelihood(self.colours, self.theta)
         )
         posterior[:NUM_POSITIONS] = causal.subchain_posterior(likelihood, prior)
         return posterior
@@ -326,7 +355,7 @@ class CausalAgent:
         """Eq. 3.16: the best action among those in chains that can still reach the goal."""
         posterior = self.action_posterior()
         if posterior.max() <= 0:  # nothing plausible left: explore the unpushed levers
-            likelihood = self.beta.lever_likelihood(self.colours)
+            likelihood = self.beta.lever_likelihood(self.colours, self.theta)
             posterior[:NUM_POSITIONS] = np.where(observation[:NUM_POSITIONS], 0, likelihood)
         best = np.flatnonzero(np.isclose(posterior, posterior.max()))
         return int(self.rng.choice(best))
@@ -354,6 +383,8 @@ class CausalAgent:
         elif changed:  # a pull that moved a lever
             self.beta.add_event(1, action - NUM_POSITIONS, int(self.colours[action - 7]))
         self._chain_prior = None
+        if changed:  # a causal event updated the Dirichlets: redraw their multinomials
+            self._draw()
         if terminated:
             self._start_attempt()
 

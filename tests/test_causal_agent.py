@@ -131,3 +131,23 @@ def test_top_down_prior_transfers_schema_knowledge():
 def test_unknown_ablation_is_an_error():
     with pytest.raises(ValueError, match="ablation: unknown 'sideways'"):
         CausalAgent("sideways")
+
+
+def test_sampled_likelihood_is_seeded_and_differs_from_the_mean():
+    def attempts(likelihood, seed):
+        rooms = condition_rooms("CE4", np.random.default_rng(seed))
+        agent = CausalAgent(seed=seed, likelihood=likelihood)
+        return [r.attempts for r in run_rooms(agent, rooms, attempt_limit=30)]
+
+    assert attempts("sample", 4) == attempts("sample", 4)
+    draws = [attempts("sample", s) for s in range(4)]
+    means = [attempts("mean", s) for s in range(4)]
+    assert draws != means
+    with pytest.raises(ValueError, match="likelihood: unknown 'median'"):
+        CausalAgent(likelihood="median")
+
+
+def test_no_learning_ablation_still_finds_every_solution():
+    rooms = condition_rooms("CC4", np.random.default_rng(0))
+    results = run_rooms(CausalAgent("no-learning", seed=0), rooms, attempt_limit=30)
+    assert all(r.solved for r in results)

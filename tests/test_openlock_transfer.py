@@ -41,6 +41,11 @@ def test_study_command_json_and_resume(tmp_path, capsys):
         "agents": 3,
         "conditions": list(CONDITIONS),
         "ablation": "none",
+        "space": "faithful",
+        "likelihood": "sample",
+        "top_down": "text",
+        "scoring": "subchain",
+        "study_seeds": None,
     }
     (folder / "units" / units[0]).unlink()
     (folder / "results.json").unlink()  # an interrupted run: not finished
@@ -186,13 +191,29 @@ def test_an_ablation_writes_figure_3_5_and_says_so(tmp_path, capsys):
     assert "figure figure_3_5.png: [SYNTHETIC DATA] Fig. 3.5" in capsys.readouterr().out
 
 
-def test_gep_parse_says_where_it_wrote_the_tree(tmp_path, capsys):
-    # issue 15 item 12 (gep's CLI test file belongs to another change: kept here)
-    grammar, probs = tmp_path / "g.pcfg", tmp_path / "p.csv"
-    grammar.write_text("S -> 'a' 'b' [1.0]\n")
-    probs.write_text("a,b\n0.9,0.1\n0.2,0.8\n")
-    tree = tmp_path / "tree.png"
-    command = ["gep", "parse", "--grammar", str(grammar), "--probs", str(probs)]
-    assert main([*command, "--tree-png", str(tree)]) == 0
-    assert f"wrote {tree}" in capsys.readouterr().err.splitlines()
-    assert tree.read_bytes()[:4] == b"\x89PNG"
+def test_study_seeds_report_spread_and_findings_per_seed(tmp_path, capsys):
+    out = tmp_path / "seeds"
+    argv = ["openlock", "study", "--agents", "3", "--workers", "1", "--space", "compact"]
+    argv += ["--conditions", "CC4,CE4,CE3-CE4,CC3-CE4", "--study-seeds", "2", "--out", str(out)]
+    assert main([*argv, "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert set(summary) == {"baseline", "transfer", "ttests"}
+    results = json.loads((out / "openlock-transfer" / "results.json").read_text())
+    assert results["study_seeds"] == 2 and results["space"] == "compact"
+    seeds = results["seeds"]
+    assert [s["study_seed"] for s in seeds] == [0, 1]
+    for seed in seeds:
+        stats = seed["statistics"]["none"]
+        assert set(stats["conditions"]["CE4"]) >= {"mean_per_room", "sd_per_room"}
+        assert set(stats["ttests"]["CE4"]) == {"t", "df", "p", "d"}
+        assert "CE4 harder than CC4" in seed["findings"]
+    # the second seed's agents are new agents: other room orders, other attempts
+    rows = (out / "openlock-transfer" / "attempts.csv").read_text().splitlines()
+    assert {line.split(",")[0] for line in rows[1:]} == {"0", "1"}
+
+
+def test_study_rejects_unknown_space_and_names_no_learning(tmp_path, howwhy):
+    code, _, err = howwhy("openlock", "study", "--agents", "1", "--space", "tiny")
+    assert code == 2 and "--space" in err
+    code, _, err = howwhy("openlock", "study", "--agents", "1", "--ablation", "nothing")
+    assert code != 0 and "no-learning" in err

@@ -23,13 +23,30 @@ DESCRIPTION = (
 )
 
 STUDY = "openlock-transfer"  # the registered study that `howwhy openlock study` runs
-# One agent plays its condition's rooms in 0.05-0.2 s of CPU (4-lever baselines are the slowest)
+# One agent plays its condition's rooms in about 0.1-0.5 s of CPU on the faithful space (plus
+# a few seconds per worker to build each g^I pattern once)
 # and writes a ~1.1 KB unit; the units of every agent are listed before the first one runs.
 MAX_AGENTS = 10_000
 ABLATION_HELP = (
     "none: full model; top-down: no top-down prior (instance learning only); "
-    "bottom-up: no bottom-up likelihood (default none). The full model's figure is "
-    "figure_3_4.png (fig. 3.4), an ablation's figure_3_5.png (fig. 3.5)"
+    "bottom-up: no bottom-up likelihood; no-learning: neither (pruning only); all: every one "
+    "of them plus the full model under the other --top-down semantics, drawn together in "
+    "figure_3_5.png (default none). The full model's figure is figure_3_4.png (fig. 3.4)"
+)
+SPACE_HELP = (
+    "faithful (default): the authors' hypothesis space (1,980 relations, 216,000 chains, "
+    "abstract schemas from their generator, g^I built after each solution); compact: the "
+    "42-chain push-push-door learner this toolkit had before"
+)
+TOP_DOWN_HELP = (
+    "text (default): exp(-GED) mixture over atomic schemas at the room's size (eq. 3.9-3.10) "
+    "and 1/|class| within each abstract schema (eq. 3.11); authors: each abstract schema takes "
+    "its nearest atomic schema's belief, no division by class size (their code). Both are "
+    "uniform over chains until the room's first solution (g^I are built then)"
+)
+LIKELIHOOD_HELP = (
+    "sample (default): each factor of eq. 3.8 is a multinomial drawn from its Dirichlet, "
+    "redrawn whenever the Dirichlet is updated (the text); mean: the Dirichlet's mean"
 )
 
 
@@ -86,8 +103,8 @@ def configure(parser):
         type=integer(
             1,
             MAX_AGENTS,
-            why="agents per condition; each takes up to 0.2 s of CPU and a 1 KB unit file, so "
-            f"{MAX_AGENTS:,} per condition is up to 3 CPU-hours and 70 MB for six conditions",
+            why="agents per condition; each takes up to 0.5 s of CPU and a 1 KB unit file, so "
+            f"{MAX_AGENTS:,} per condition is up to 8 CPU-hours and 70 MB for six conditions",
         ),
         help=f"agents per condition (default 16; 40 with --scale paper; at most {MAX_AGENTS:,})",
     )
@@ -99,7 +116,70 @@ def configure(parser):
     # the names are the causal agent's (checked when the study runs: its module is heavy)
     study.add_argument("--ablation", default="none", help=ABLATION_HELP)
     study.add_argument("--json", action="store_true", help="print the summary as JSON")
+    study.add_argument(
+        "--space", default="faithful", choices=("faithful", "compact"), help=SPACE_HELP
+    )
+    study.add_argument(
+        "--top-down", default="text", choices=("text", "authors"), help=TOP_DOWN_HELP
+    )
+    study.add_argument(
+        "--likelihood", default="sample", choices=("sample", "mean"), help=LIKELIHOOD_HELP
+    )
+    study.add_argument(
+        "--scoring",
+        default="subchain",
+        choices=("subchain", "chain"),
+        help="subchain (default, the text's eq. 3.14-3.15): the next action's likelihood x its "
+        "top-down subchain prior; chain (the authors' code): each chain's whole likelihood x "
+        "top-down belief, summed by next action (faithful space only)",
+    )
+    study.add_argument(
+        "--study-seeds",
+        type=integer(1, 100, why="whole protocol repeats with fresh agent seeds"),
+        help="repeat the protocol with K independent seeds: per-condition SD, t with df, "
+        "Cohen's d and each finding per seed in results.json (default 1; 3 with --scale paper)",
+    )
     add_run_options(study, default_scale="quick")
+    space = commands.add_parser(
+        "space",
+        help="sizes of the causal hypothesis space for a room",
+        description=(
+            "Build the authors' hypothesis space for a room and print its sizes: causal "
+            "relations, chains, chains left by the room-entry colour pruning, goal chains "
+            "(those that open the door), their distinct action sequences, abstract schemas, and "
+            "instantiated schemas g^I counted right after the room's first solution (its first "
+            "solution in canonical order, with only the colour pruning applied before it; the "
+            "authors' count also excluded chains pruned by the attempts before the solution), "
+            "with the seconds and bytes the build took."
+        ),
+    )
+    space.add_argument("--schema", default="CE4", help="CC3, CE3, CC4, CE4 (default CE4)")
+    space.add_argument(
+        "--room", type=integer(1, len(ROOMS)), default=7, help="room configuration (default 7)"
+    )
+    space.add_argument("--json", action="store_true", help="print the sizes as JSON")
+    analyze = commands.add_parser(
+        "analyze",
+        help="analyse people's attempts (from `howwhy participants export`), fig. 3.4",
+        description=(
+            "Read an attempts CSV (`howwhy participants export --study openlock`, or a model "
+            "run's attempts.csv) and print the summary of `howwhy openlock study` (baseline, "
+            "transfer, t-tests) for the people in it, labelled data: human. Participants who "
+            "did not finish every room are left out (counted in unfinished_left_out). Draws "
+            "fig. 3.4 (--figure), with the full model's curves beside the people's when "
+            "--model-run names a `howwhy openlock study` run folder."
+        ),
+    )
+    analyze.add_argument("attempts", type=Path, help="attempts CSV")
+    analyze.add_argument("--json", action="store_true", help="print the summary as JSON")
+    analyze.add_argument(
+        "--model-run", type=Path, metavar="DIR", help="a `howwhy openlock study` run folder"
+    )
+    analyze.add_argument(
+        "--figure",
+        type=Path,
+        help="where to write fig. 3.4 (default: figure_3_4_human.png beside the CSV)",
+    )
 
 
 class TerminalPlayer:
@@ -158,7 +238,7 @@ class TerminalPlayer:
 def run_study(args) -> int:
     import json
 
-    from howwhy.inference.causal_agent import ABLATIONS
+    from howwhy.inference.faithful_agent import ABLATIONS
     from howwhy.sims.openlock.names import CONDITIONS
     from howwhy.studies.run.registry import all_studies
 
@@ -169,16 +249,26 @@ def run_study(args) -> int:
     unknown = [c for c in conditions if c not in CONDITIONS]
     if unknown:
         raise UsageError(f"--conditions: unknown {unknown} (known: {CONDITIONS})")
-    if args.ablation not in ABLATIONS:
-        raise UsageError(f"--ablation: unknown {args.ablation!r} (known: {', '.join(ABLATIONS)})")
-    study_options = {"agents": args.agents, "conditions": conditions, "ablation": args.ablation}
+    if args.ablation not in (*ABLATIONS, "all"):
+        known = ", ".join((*ABLATIONS, "all"))
+        raise UsageError(f"--ablation: unknown {args.ablation!r} (known: {known})")
+    study_options = {
+        "agents": args.agents,
+        "conditions": conditions,
+        "ablation": args.ablation,
+        "space": args.space,
+        "likelihood": args.likelihood,
+        "top_down": args.top_down,
+        "scoring": args.scoring,
+        "study_seeds": args.study_seeds,
+    }
     options = run_options(args, study_options, prefix="openlock-study-")
     run_study_command(
         options, [all_studies()[STUDY]], quiet=args.quiet or args.json, progress=args.progress
     )
     results = json.loads((options.out / STUDY / "results.json").read_text())
     ablation = options.study_options["ablation"]
-    summary = results["summaries"][ablation]
+    summary = results["summaries"]["none" if ablation == "all" else ablation]
     if args.json:  # stdout is the JSON alone; where the files went is said on stderr
         print(f"results: {options.out / STUDY}", file=sys.stderr)
         print_json(summary)
@@ -199,9 +289,64 @@ def run_study(args) -> int:
     return 0
 
 
+def run_analyze(args) -> int:
+    from howwhy.studies.openlock.human import analyse, figure_3_4
+
+    figure = args.figure or args.attempts.parent / "figure_3_4_human.png"
+    try:
+        summary = analyse(args.attempts)
+        figure_3_4(args.attempts, figure, args.model_run)
+    except OSError as error:
+        raise UsageError(f"{error.filename}: cannot read or write ({error.strerror})") from None
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+    if args.json:
+        print(f"figure: {figure}", file=sys.stderr)
+        print_json(summary)
+        return 0
+    print(f"data: {summary['data']}; participants {summary['participants']}; figure {figure}")
+    if summary["unfinished_left_out"]:
+        print(f"left out, not finished: {summary['unfinished_left_out']}")
+    for condition, means in summary["baseline"].items():
+        print(f"baseline {condition}: attempts per room {means}")
+    for condition, mean in summary["transfer"].items():
+        print(f"transfer {condition}: {mean} attempts in the transfer room")
+    for target, test in summary["ttests"].items():
+        print(f"t-test transfer to {target}: t({test['df']}) = {test['t']}, p = {test['p']}")
+    return 0
+
+
+def run_space(args) -> int:
+    from howwhy.inference.hypothesis_space import space_sizes
+    from howwhy.sims.openlock.core import compile_room
+    from howwhy.sims.openlock.rooms import ROOMS
+
+    try:
+        tables = compile_room(args.schema, args.room)
+    except ValueError as error:
+        raise UsageError(f"--schema/--room: {error}") from None
+    if tables.num_solutions not in (2, 3):
+        raise UsageError(
+            f"--schema {args.schema}: {tables.num_solutions} solutions; the authors' schema "
+            "generator covers rooms with 2 or 3"
+        )
+    grey = [role is not None for role in ROOMS[args.room].roles]
+    sizes = space_sizes(grey, tables.num_solutions, tables.solutions[0])
+    if args.json:
+        print_json(sizes)
+        return 0
+    for key, value in sizes.items():
+        print(f"{key}: {value:,}" if isinstance(value, int) else f"{key}: {value}")
+    return 0
+
+
 def run(args) -> int:
     if args.openlock_command == "study":
         return run_study(args)
+    if args.openlock_command == "space":
+        return run_space(args)
+    if args.openlock_command == "analyze":
+        return run_analyze(args)
     from howwhy.sims.openlock.core import compile_room
     from howwhy.sims.openlock.protocol import ActionLog, run_rooms
 

@@ -14,27 +14,61 @@ from __future__ import annotations
 
 import numpy as np
 
-from howwhy.inference.causal_agent import ABLATIONS
+from howwhy.inference.faithful_agent import ABLATIONS, LIKELIHOODS, SCORING, TOP_DOWN
 from howwhy.sims.openlock.names import CONDITIONS, HUMAN_ATTEMPT_LIMIT
 from howwhy.studies.run.registry import study
 
 # transfer target -> (congruent, incongruent) conditions, for the t-tests of section 3.4.1
 TRANSFER_PAIRS = {"CE4": ("CE3-CE4", "CC3-CE4"), "CC4": ("CC3-CC4", "CE3-CC4")}
+SPACES = ("faithful", "compact")
 
 
-def run_agent(condition: str, index: int, ablation: str, seed: int) -> dict:
+def make_agent(
+    space: str,
+    ablation: str,
+    seed: int,
+    likelihood: str = "sample",
+    top_down: str = "text",
+    scoring: str = "subchain",
+):
+    """The causal learner on the authors' space ("faithful") or the 42-chain one ("compact")."""
+    if space == "faithful":
+        from howwhy.inference.faithful_agent import FaithfulCausalAgent
+
+        return FaithfulCausalAgent(
+            ablation, seed=seed, top_down=top_down, likelihood=likelihood, scoring=scoring
+        )
+    if space == "compact":
+        from howwhy.inference.causal_agent import CausalAgent
+
+        return CausalAgent(ablation, seed=seed, likelihood=likelihood)
+    raise ValueError(f"space: unknown {space!r} (known: {', '.join(SPACES)})")
+
+
+def run_agent(
+    condition: str,
+    index: int,
+    ablation: str,
+    seed: int,
+    space: str = "faithful",
+    likelihood: str = "sample",
+    top_down: str = "text",
+    scoring: str = "subchain",
+) -> dict:
     """One agent through its condition's rooms; JSON-able attempts per room."""
-    from howwhy.inference.causal_agent import CausalAgent
     from howwhy.sims.openlock.protocol import condition_rooms, run_rooms
 
     rng = np.random.default_rng(seed)
     rooms = condition_rooms(condition, rng)
-    agent = CausalAgent(ablation, seed=int(rng.integers(2**31)))
+    agent = make_agent(space, ablation, int(rng.integers(2**31)), likelihood, top_down, scoring)
     results = run_rooms(agent, rooms, attempt_limit=HUMAN_ATTEMPT_LIMIT)
     return {
         "condition": condition,
         "agent": index,
         "ablation": ablation,
+        "space": space,
+        "likelihood": likelihood,
+        "top_down": top_down,
         "seed": seed,
         "rooms": [
             {
@@ -142,7 +176,7 @@ def findings(by_ablation: dict[str, list[dict]]) -> dict[str, dict]:
                     for target, t in tests.items()
                 ),
             }
-    for ablation in ("top-down", "bottom-up"):
+    for ablation in ("top-down", "bottom-up", "no-learning"):
         if ablation in by_ablation:
             full_mean = np.mean([r["attempts"] for u in full for r in u["rooms"]])
             ablated = np.mean([r["attempts"] for u in by_ablation[ablation] for r in u["rooms"]])
@@ -196,26 +230,122 @@ BASELINE_XLABEL = "room (trial) in order"
 TRANSFER_XLABEL = "room (1-6 training, 7 transfer)"
 
 
-def transfer_study(ctx, agents: int, conditions=CONDITIONS, ablations=ABLATIONS) -> dict:
-    """Run ``agents`` per condition for each ablation through ctx's executor; write outputs."""
+def cohens_d(a, b) -> float | None:
+    """Cohen's d of b - a with the pooled standard deviation (None when undefined)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if len(a) < 2 or len(b) < 2:
+        return None
+    pooled = np.sqrt(
+        ((len(a) - 1) * a.var(ddof=1) + (len(b) - 1) * b.var(ddof=1)) / (len(a) + len(b) - 2)
+    )
+    return round(float((b.mean() - a.mean()) / pooled), 3) if pooled > 0 else None
+
+
+def seed_statistics(units: list[dict]) -> dict:
+    """Spread of one study seed: per-condition mean and SD, transfer t-tests with d."""
+    conditions = {}
+    for condition in sorted({u["condition"] for u in units}):
+        matrix = attempts_matrix(units, condition)
+        per_agent = matrix.mean(axis=1)
+        conditions[condition] = {
+            "mean_per_room": round(float(per_agent.mean()), 3),
+            "sd_per_room": round(float(per_agent.std(ddof=1)), 3) if len(matrix) > 1 else None,
+            "last_room_mean": round(float(matrix[:, -1].mean()), 3),
+            "last_room_sd": round(float(matrix[:, -1].std(ddof=1)), 3) if len(matrix) > 1 else None,
+        }
+    tests = {}
+    present = set(conditions)
+    for target, (congruent, incongruent) in TRANSFER_PAIRS.items():
+        if congruent in present and incongruent in present:
+            a = attempts_matrix(units, congruent)[:, -1]
+            b = attempts_matrix(units, incongruent)[:, -1]
+            tests[target] = {**ttest(a, b), "d": cohens_d(a, b)}
+    return {"conditions": conditions, "ttests": tests}
+
+
+def _variants(ablations, top_down: str, compare_top_down: bool) -> dict[str, tuple[str, str]]:
+    """Named (ablation, top-down semantics) runs; the other semantics' full model on request."""
+    variants = {a: (a, top_down) for a in ablations}
+    if compare_top_down:
+        other = [t for t in TOP_DOWN if t != top_down][0]
+        variants[f"none (top-down {other})"] = ("none", other)
+    return variants
+
+
+def _unit_key(seed_index: int, variant: str, condition: str, index: int) -> str:
+    name = variant.replace(" (top-down ", "-td-").replace(")", "")
+    prefix = f"s{seed_index}-" if seed_index else ""  # seed 0 keeps the one-seed run's names
+    return f"{prefix}{name}-{condition}-{index:03d}"
+
+
+def _agent_seed(ctx, seed_index: int, condition: str, index: int) -> int:
+    if seed_index == 0:
+        return ctx.seed_for(condition, index)
+    return ctx.seed_for("study seed", seed_index, condition, index)
+
+
+def transfer_study(
+    ctx,
+    agents: int,
+    conditions=CONDITIONS,
+    ablations=ABLATIONS,
+    space: str = "faithful",
+    likelihood: str = "sample",
+    top_down: str = "text",
+    study_seeds: int = 1,
+    compare_top_down: bool = False,
+    scoring: str = "subchain",
+) -> dict:
+    """Run ``agents`` per condition for each variant and study seed; write outputs."""
     import matplotlib.pyplot as plt
 
+    if space == "compact":
+        compare_top_down = False  # the compact learner has the text's top-down only
+    variants = _variants(ablations, top_down, compare_top_down)
     arguments = {
-        f"{ablation}-{condition}-{index:03d}": (
+        _unit_key(k, variant, condition, index): (
             condition,
             index,
             ablation,
-            ctx.seed_for(condition, index),
+            _agent_seed(ctx, k, condition, index),
+            space,
+            likelihood,
+            semantics,
+            scoring,
         )
-        for ablation in ablations
+        for k in range(study_seeds)
+        for variant, (ablation, semantics) in variants.items()
         for condition in conditions
         for index in range(agents)
     }
+    variant_of = {
+        key: variant
+        for k in range(study_seeds)
+        for variant in variants
+        for condition in conditions
+        for index in range(agents)
+        for key in [_unit_key(k, variant, condition, index)]
+    }
+    seed_of = {
+        _unit_key(k, v, c, i): k
+        for k in range(study_seeds)
+        for v in variants
+        for c in conditions
+        for i in range(agents)
+    }
     units = ctx.units(run_agent, arguments, "agents")
-    by_ablation = {a: [u for k, u in units.items() if u["ablation"] == a] for a in ablations}
+    by_seed = [
+        {v: [u for key, u in units.items() if variant_of[key] == v and seed_of[key] == k]
+         for v in variants}
+        for k in range(study_seeds)
+    ]  # fmt: skip
+    by_ablation = by_seed[0]
     rows = [
         {
+            "study_seed": seed_of[key],
+            "variant": variant_of[key],
             "ablation": u["ablation"],
+            "top_down": u.get("top_down", top_down),
             "condition": u["condition"],
             "agent": u["agent"],
             "room_index": k + 1,
@@ -225,11 +355,15 @@ def transfer_study(ctx, agents: int, conditions=CONDITIONS, ablations=ABLATIONS)
             "solutions_found": r["solutions_found"],
             "num_solutions": r["num_solutions"],
         }
-        for u in units.values()
+        for key, u in units.items()
         for k, r in enumerate(u["rooms"])
     ]
-    ctx.table("attempts", rows, f"attempts per room per simulated agent ({agents} per condition)")
-    summaries = {a: summarise(by_ablation[a]) for a in ablations}
+    ctx.table(
+        "attempts",
+        rows,
+        f"attempts per room per simulated agent ({agents} per condition, {space} space)",
+    )
+    summaries = {v: summarise(by_ablation[v]) for v in variants}
     if "none" in by_ablation:
         fig, axes = plt.subplots(1, 2, figsize=(10, 4))
         _plot_attempts(
@@ -240,36 +374,75 @@ def transfer_study(ctx, agents: int, conditions=CONDITIONS, ablations=ABLATIONS)
         )
         fig.tight_layout()
         ctx.figure("figure_3_4", fig, "Fig. 3.4a,c: mean attempts per room (± s.e.m.), full model")
-    ablated = [a for a in ablations if a != "none"]
-    if ablated:
-        fig, axes = plt.subplots(len(ablated), 2, figsize=(10, 4 * len(ablated)), squeeze=False)
-        for row, ablation in enumerate(ablated):
+    if any(v != "none" for v in variants):
+        fig, axes = plt.subplots(2, len(variants), figsize=(4 * len(variants), 7), squeeze=False)
+        for column, variant in enumerate(variants):
+            label = "full model" if variant == "none" else variant
             _plot_attempts(
-                axes[row, 0],
-                by_ablation[ablation],
-                f"{ablation} ablation: baseline",
+                axes[0, column],
+                by_ablation[variant],
+                f"{label}: baseline",
                 BASELINE_COLOURS,
                 BASELINE_XLABEL,
             )
             _plot_attempts(
-                axes[row, 1],
-                by_ablation[ablation],
-                f"{ablation} ablation: transfer",
+                axes[1, column],
+                by_ablation[variant],
+                f"{label}: transfer",
                 TRANSFER_COLOURS,
                 TRANSFER_XLABEL,
             )
         fig.tight_layout()
-        ctx.figure("figure_3_5", fig, "Fig. 3.5: the ablated models, baseline and transfer")
+        ctx.figure(
+            "figure_3_5",
+            fig,
+            "Fig. 3.5 (with fig. 3.4's full model beside it when run): each variant run "
+            "(ablations, no learning, the other top-down semantics), baseline and transfer "
+            "curves (± s.e.m.)",
+        )
     checks = findings(by_ablation) if "none" in by_ablation else {}
+    per_seed = []
+    for k, variants_units in enumerate(by_seed):
+        seed_checks = findings(variants_units) if "none" in variants_units else {}
+        per_seed.append(
+            {
+                "study_seed": k,
+                "statistics": {v: seed_statistics(variants_units[v]) for v in variants},
+                "findings": {claim: c["holds"] for claim, c in seed_checks.items()},
+                "details": {claim: c["detail"] for claim, c in seed_checks.items()},
+            }
+        )
     for claim, check in checks.items():
-        ctx.note(f"{claim}: {'holds' if check['holds'] else 'does not hold'} ({check['detail']})")
+        holds = [seed["findings"].get(claim) for seed in per_seed]
+        ctx.note(
+            f"{claim}: {'holds' if check['holds'] else 'does not hold'} ({check['detail']}); "
+            f"per study seed: {holds}"
+        )
     headline = "; ".join(f"{claim}: {'yes' if c['holds'] else 'no'}" for claim, c in checks.items())
     return {
         "headline": headline or f"{len(units)} agents run",
         "agents": agents,
+        "space": space,
+        "likelihood": likelihood,
+        "top_down": top_down,
+        "scoring": scoring,
+        "study_seeds": study_seeds,
         "summaries": summaries,
         "findings": checks,
+        "seeds": per_seed,
     }
+
+
+STUDY_OPTIONS = (
+    "agents",
+    "conditions",
+    "ablation",
+    "space",
+    "likelihood",
+    "top_down",
+    "scoring",
+    "study_seeds",
+)
 
 
 @study(
@@ -280,14 +453,33 @@ def transfer_study(ctx, agents: int, conditions=CONDITIONS, ablations=ABLATIONS)
 )
 def openlock_transfer(ctx):
     """``ctx.options`` (from `howwhy openlock study`, named like its flags): ``agents``,
-    ``conditions``, ``ablation`` (one; every ablation when absent)."""
+    ``conditions``, ``ablation`` (one, or "all"; every variant when absent), ``space``,
+    ``likelihood``, ``top_down``, ``scoring``, ``study_seeds`` (default 1; 3 at paper
+    scale)."""
     options = ctx.options
-    unknown = set(options) - {"agents", "conditions", "ablation"}
+    unknown = set(options) - set(STUDY_OPTIONS)
     if unknown:
         raise ValueError(f"openlock-transfer options: unknown {sorted(unknown)}")
+    choices = (
+        ("space", SPACES),
+        ("likelihood", LIKELIHOODS),
+        ("top_down", TOP_DOWN),
+        ("scoring", SCORING),
+    )
+    for name, allowed in choices:
+        if name in options and options[name] not in allowed:
+            raise ValueError(f"openlock-transfer option {name}: {options[name]!r} not in {allowed}")
+    ablation = options.get("ablation", "all")
+    every = ablation == "all"
     return transfer_study(
         ctx,
         agents=options.get("agents") or (16 if ctx.quick else 40),
         conditions=tuple(options.get("conditions", CONDITIONS)),
-        ablations=(options["ablation"],) if "ablation" in options else ABLATIONS,
+        ablations=ABLATIONS if every else (ablation,),
+        space=options.get("space", "faithful"),
+        likelihood=options.get("likelihood", "sample"),
+        top_down=options.get("top_down", "text"),
+        study_seeds=options.get("study_seeds") or (1 if ctx.quick else 3),
+        compare_top_down=every,
+        scoring=options.get("scoring", "subchain"),
     )

@@ -1,0 +1,571 @@
+"""The authors' causal hypothesis space (section 3.2), built by vectorised joins over arrays.
+
+Every table here is a numpy array; nothing recurses over Python objects.
+
+- **Causal relations** (eq. 3.2-3.4): (precondition, action, attribute, fluent transition).
+  Attributes are position (the seven lever positions and the door) x colour (grey, white);
+  actions push and pull (the door is never pulled); transitions 1->0 and 0->1; the
+  precondition is none or one of the 16 attributes in state 0 or 1. 60 *atoms* (attribute,
+  action, transition) x 33 preconditions = 1,980 relations (the authors' code, REF).
+- **Causal chains** (eq. 3.5): three relations joined by precondition (relation k+1's
+  precondition is relation k's attribute in the state relation k leaves it in; the first has
+  none): 60^3 = 216,000 chains, held as a (216000, 3) table of relation indices.
+- **Room-entry colour pruning** (REF): a chain that binds a position to a colour the room does
+  not show is removed; 30^3 = 27,000 chains survive in every room (each position shows one
+  colour; the door is taken to be grey: either choice leaves the same count).
+- **Goal chains**: chains with a subchain that opens the door (door, push, 0->1): 2,611 of the
+  27,000 (REF's planner counts a chain when the door opens in it; a chain that opens the door
+  twice counts too), in 15^3 - 14^3 = 631 distinct action sequences.
+- **Abstract schemas** g^A (REF's generator): graphs made of N three-node chains over
+  2N + 1 node ids, one of them the base chain 0 -> 1 -> 2, kept when connected, acyclic,
+  with node ids 0..k-1, every root-to-leaf path of exactly three nodes and at least N such
+  paths, then reduced up to isomorphism: 6 for N = 2, 21 for N = 3. As in REF, the extra
+  chains number 1..N-1, so one N = 3 class (the "bow tie" a, c -> m -> b, d) is represented by
+  two chains and never instantiated.
+- **Instantiated schemas** g^I (REF's constraint rules): for each abstract schema and each
+  placement of the solutions found in its chain slots, the free slots are filled in slot order
+  by joining the chain table on the columns of the nodes they share with filled slots (equal
+  atoms), under REF's exclusion constraint: a free chain may not reuse a relation (precondition
+  included) of an already-filled chain, except the relations at the nodes it shares.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+NUM_LEVERS = 7
+DOOR = NUM_LEVERS  # position index of the door among the attribute positions
+NUM_ATTRIBUTE_POSITIONS = NUM_LEVERS + 1
+GREY, WHITE = 0, 1
+PUSH, PULL = 0, 1
+ONE_TO_ZERO, ZERO_TO_ONE = 0, 1  # a transition's index is also the state it leaves behind
+CHAIN_LENGTH = 3
+PUSH_DOOR_ACTION = 2 * NUM_LEVERS  # the environment's action 14
+NUM_ACTIONS = 2 * NUM_LEVERS + 1
+NUM_SEQUENCES = NUM_ACTIONS**CHAIN_LENGTH
+
+
+def _atoms() -> np.ndarray:
+    """(60, 4) table of (position, colour, action, transition); door pulls are excluded."""
+    rows = [
+        (p, c, a, t)
+        for p, c, a, t in itertools.product(
+            range(NUM_ATTRIBUTE_POSITIONS), (GREY, WHITE), (PUSH, PULL), (ONE_TO_ZERO, ZERO_TO_ONE)
+        )
+        if not (p == DOOR and a == PULL)
+    ]
+    return np.array(rows, dtype=np.int16)
+
+
+ATOMS = _atoms()
+ATOM_POSITION, ATOM_COLOUR, ATOM_ACTION, ATOM_TRANSITION = ATOMS.T
+ATOM_ATTRIBUTE = ATOM_POSITION * 2 + ATOM_COLOUR  # 16 attributes
+# the environment's action for each atom: push p -> p, pull p -> 7 + p, push door -> 14
+ATOM_ENV_ACTION = np.where(
+    ATOM_POSITION == DOOR, PUSH_DOOR_ACTION, ATOM_POSITION + NUM_LEVERS * ATOM_ACTION
+).astype(np.int16)
+# state the atom leaves its attribute in, as a precondition code attribute * 2 + state
+ATOM_POSTCONDITION = (ATOM_ATTRIBUTE * 2 + ATOM_TRANSITION).astype(np.int16)
+OPENS_DOOR = (ATOM_POSITION == DOOR) & (ATOM_TRANSITION == ZERO_TO_ONE)
+NO_PRECONDITION = -1
+
+
+@dataclass(frozen=True)
+class RelationTable:
+    """The 1,980 causal relations: precondition code (-1: none) and atom of each."""
+
+    precondition: np.ndarray
+    atom: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.atom)
+
+
+@lru_cache(maxsize=1)
+def causal_relations() -> RelationTable:
+    """Every (precondition, atom) pair: 33 preconditions x 60 atoms (eq. 3.2-3.4)."""
+    preconditions = np.arange(NO_PRECONDITION, 2 * len(np.unique(ATOM_ATTRIBUTE)))
+    pre, atom = np.meshgrid(preconditions, np.arange(len(ATOMS)), indexing="ij")
+    return RelationTable(pre.ravel().astype(np.int16), atom.ravel().astype(np.int16))
+
+
+def _join_by_precondition(prefix_last_atom: np.ndarray, relations: RelationTable):
+    """For each chain prefix, every relation whose precondition is the prefix's postcondition.
+
+    Returns (prefix row, relation index) pairs: a sort-merge join on the precondition code.
+    """
+    order = np.argsort(relations.precondition, kind="stable")
+    keys = relations.precondition[order]
+    wanted = ATOM_POSTCONDITION[prefix_last_atom]
+    start = np.searchsorted(keys, wanted, side="left")
+    stop = np.searchsorted(keys, wanted, side="right")
+    counts = stop - start
+    rows = np.repeat(np.arange(len(wanted)), counts)
+    offsets = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    return rows, order[np.repeat(start, counts) + offsets]
+
+
+@lru_cache(maxsize=1)
+def causal_chains() -> np.ndarray:
+    """(216000, 3) relation indices of every three-step chain, joined by precondition (eq. 3.5)."""
+    relations = causal_relations()
+    chains = np.flatnonzero(relations.precondition == NO_PRECONDITION)[:, None]
+    for _ in range(CHAIN_LENGTH - 1):
+        rows, extension = _join_by_precondition(relations.atom[chains[:, -1]], relations)
+        chains = np.hstack([chains[rows], extension[:, None]])
+    return chains.astype(np.int16)
+
+
+def observed_colours(lever_colours, door_colour: int = GREY) -> np.ndarray:
+    """Colour per attribute position (7 levers + door) from the observation's grey flags."""
+    grey = np.asarray(lever_colours, dtype=bool)
+    if grey.shape != (NUM_LEVERS,):
+        raise ValueError(f"lever_colours: expected {NUM_LEVERS} flags, got shape {grey.shape}")
+    return np.append(np.where(grey, GREY, WHITE), door_colour).astype(np.int16)
+
+
+@dataclass(frozen=True)
+class RoomChains:
+    """The chains that survive one room's colour pruning, with their derived columns.
+
+    ``chain_ids`` index `causal_chains()`; ``relations`` (C, 3) and ``atoms`` (C, 3) are their
+    relation and atom tables; ``sequence`` the action-sequence id a0 * 225 + a1 * 15 + a2 of
+    each chain; ``goal`` whether the chain opens the door.
+    """
+
+    colours: tuple
+    chain_ids: np.ndarray
+    relations: np.ndarray
+    atoms: np.ndarray
+    sequence: np.ndarray
+    goal: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.chain_ids)
+
+    @property
+    def nbytes(self) -> int:
+        return sum(
+            a.nbytes for a in (self.chain_ids, self.relations, self.atoms, self.sequence, self.goal)
+        )
+
+
+def sequence_ids(actions: np.ndarray) -> np.ndarray:
+    """Action-sequence ids of (..., 3) environment actions."""
+    actions = np.asarray(actions, dtype=np.int32)
+    return (actions[..., 0] * NUM_ACTIONS + actions[..., 1]) * NUM_ACTIONS + actions[..., 2]
+
+
+SEQUENCE_ACTIONS = np.stack(
+    np.unravel_index(np.arange(NUM_SEQUENCES), (NUM_ACTIONS,) * CHAIN_LENGTH), axis=1
+).astype(np.int16)
+
+
+@lru_cache(maxsize=32)
+def _room_chains(colours: tuple) -> RoomChains:
+    chains = causal_chains()
+    atoms = causal_relations().atom[chains]
+    colour = np.asarray(colours, dtype=np.int16)
+    keep = (ATOM_COLOUR[atoms] == colour[ATOM_POSITION[atoms]]).all(axis=1)
+    ids = np.flatnonzero(keep).astype(np.int32)
+    kept_atoms = atoms[ids]
+    return RoomChains(
+        colours,
+        ids,
+        chains[ids],
+        kept_atoms,
+        sequence_ids(ATOM_ENV_ACTION[kept_atoms]).astype(np.int32),
+        OPENS_DOOR[kept_atoms].any(axis=1),
+    )
+
+
+def room_chains(lever_colours, door_colour: int = GREY) -> RoomChains:
+    """The room-entry colour pruning (REF): chains whose bound colours the room shows."""
+    return _room_chains(tuple(int(c) for c in observed_colours(lever_colours, door_colour)))
+
+
+def solution_chain(room: RoomChains, actions) -> int:
+    """Row in ``room`` of the chain a found solution executes: levers go 1 -> 0 when pushed
+    (REF's convention: pulled = 1), the door 0 -> 1 when it opens."""
+    actions = np.asarray(actions)
+    transitions = np.where(actions == PUSH_DOOR_ACTION, ZERO_TO_ONE, ONE_TO_ZERO)
+    match = (ATOM_ENV_ACTION[room.atoms] == actions).all(axis=1) & (
+        ATOM_TRANSITION[room.atoms] == transitions
+    ).all(axis=1)
+    rows = np.flatnonzero(match)
+    if len(rows) != 1:
+        raise ValueError(f"solution actions {actions.tolist()}: {len(rows)} chains match, not 1")
+    return int(rows[0])
+
+
+# ---------------------------------------------------------------------------------------------
+# abstract schemas (REF's generator, vectorised over candidate graphs)
+
+
+@dataclass(frozen=True)
+class AbstractSchemas:
+    """Abstract schemas for rooms with N solutions: chains (A,) tuples of (k, 3) node ids."""
+
+    num_solutions: int
+    chains: tuple
+    adjacency: tuple  # (nodes, nodes) int8 per schema
+
+    def __len__(self) -> int:
+        return len(self.chains)
+
+
+def _candidate_chains(num_nodes: int) -> np.ndarray:
+    """Every three-node chain a -> b -> c over the node ids (a may equal c), base chain first."""
+    rows = [
+        (a, b, c)
+        for a, b, c in itertools.product(range(num_nodes), repeat=3)
+        if a != b and b != c and (a, b, c) != (0, 1, 2)
+    ]
+    return np.array([(0, 1, 2), *rows], dtype=np.int8)
+
+
+def _valid_graphs(adjacency: np.ndarray, present: np.ndarray, num_solutions: int) -> np.ndarray:
+    """REF's checks on a batch of graphs: ids 0..k-1, connected, acyclic, equal depth, paths."""
+    count, nodes, _ = adjacency.shape
+    ids_ok = (present.sum(axis=1) - 1) == np.where(
+        present.any(axis=1), nodes - 1 - np.argmax(present[:, ::-1], axis=1), -1
+    )
+    a = adjacency.astype(np.int64)
+    undirected = ((a + a.transpose(0, 2, 1)) > 0).astype(np.int64) + np.eye(nodes, dtype=np.int64)
+    reach = undirected
+    for _ in range(nodes):
+        reach = (np.einsum("sij,sjk->sik", reach, undirected) > 0).astype(np.int64)
+    first = np.argmax(present, axis=1)
+    from_first = reach[np.arange(count), first]
+    connected = ((from_first > 0) | ~present).all(axis=1)
+    powers = [a]
+    for _ in range(nodes):
+        powers.append(np.einsum("sij,sjk->sik", powers[-1], a))
+    acyclic = ~np.any(np.stack([np.trace(p, axis1=1, axis2=2) for p in powers]), axis=0)
+    roots = present & (a.sum(axis=1) == 0)
+    leaves = present & (a.sum(axis=2) == 0)
+    pair = roots[:, :, None] & leaves[:, None, :]
+    other_lengths = sum((p * pair).sum(axis=(1, 2)) for k, p in enumerate(powers) if k != 1)
+    paths = (powers[1] * pair).sum(axis=(1, 2))
+    return ids_ok & connected & acyclic & (other_lengths == 0) & (paths >= num_solutions)
+
+
+@lru_cache(maxsize=4)
+def abstract_schemas(num_solutions: int) -> AbstractSchemas:
+    """REF's generator: connected, acyclic, equal-depth graphs up to isomorphism (6, 21)."""
+    import networkx as nx  # only here: the generator runs once per process
+
+    if not 2 <= num_solutions <= 3:
+        raise ValueError(f"num_solutions: the generator is defined for 2 or 3, got {num_solutions}")
+    nodes = 2 * num_solutions + 1
+    candidates = _candidate_chains(nodes)
+    base, others = candidates[0], np.arange(1, len(candidates))
+    kept_chains, kept_adjacency, kept_graphs = [], [], {}
+    for extra in range(1, num_solutions):  # REF: 1..N-1 extra chains, fewer first
+        combos = np.array(list(itertools.combinations(others, extra)), dtype=np.int32)
+        chains = np.concatenate(
+            [np.broadcast_to(base, (len(combos), 1, 3)), candidates[combos]], axis=1
+        )
+        adjacency = np.zeros((len(combos), nodes, nodes), dtype=np.int8)
+        rows = np.repeat(np.arange(len(combos)), chains.shape[1] * 2)
+        heads = chains[:, :, :2].reshape(len(combos), -1).ravel()
+        tails = chains[:, :, 1:].reshape(len(combos), -1).ravel()
+        adjacency[rows, heads, tails] = 1
+        present = (adjacency.sum(axis=1) + adjacency.sum(axis=2)) > 0
+        valid = np.flatnonzero(_valid_graphs(adjacency, present, num_solutions))
+        # an isomorphism invariant (sorted in/out degrees) narrows the exact checks
+        degrees = np.stack([adjacency[valid].sum(axis=1), adjacency[valid].sum(axis=2)], axis=2)
+        for row, index in enumerate(valid):
+            invariant = tuple(sorted(map(tuple, degrees[row].tolist())))
+            graph = nx.DiGraph([tuple(e) for e in np.argwhere(adjacency[index])])
+            same = kept_graphs.setdefault(invariant, [])
+            if any(nx.is_isomorphic(graph, other) for other in same):
+                continue
+            same.append(graph)
+            kept_chains.append(chains[index].astype(np.int8))
+            kept_adjacency.append(adjacency[index])
+    return AbstractSchemas(num_solutions, tuple(kept_chains), tuple(kept_adjacency))
+
+
+# ---------------------------------------------------------------------------------------------
+# instantiated schemas: one vectorised join per free chain slot
+
+
+def _placements(num_slots: int, num_found: int) -> list[tuple[int, ...]]:
+    """REF's mappings: every way to put the found solutions (0..F-1) into slots, -1 = free."""
+    seen = set()
+    for order in itertools.permutations(range(num_slots)):
+        seen.add(tuple(s if s < num_found else -1 for s in order))
+    return sorted(seen)
+
+
+def _fill_slot(table, slot, filled, schema_chains, room: RoomChains, candidates):
+    """Extend every row of ``table`` by the candidate chains allowed in ``slot``."""
+    constraints = [
+        (j, g, i)
+        for j in range(CHAIN_LENGTH)
+        for g in filled
+        for i in range(CHAIN_LENGTH)
+        if schema_chains[slot][j] == schema_chains[g][i]
+    ]
+    atoms = room.atoms
+    if constraints:
+        positions = sorted({j for j, _, _ in constraints})
+        required = np.full((len(table), len(positions)), -1, dtype=np.int32)
+        consistent = np.ones(len(table), dtype=bool)
+        for j, g, i in constraints:
+            column = positions.index(j)
+            value = atoms[table[:, g], i]
+            clash = (required[:, column] >= 0) & (required[:, column] != value)
+            consistent &= ~clash
+            required[:, column] = value
+        table, required = table[consistent], required[consistent]
+        base = len(ATOMS)
+        key_of = lambda cols: (cols * base ** np.arange(len(positions))).sum(axis=1)  # noqa: E731
+        candidate_keys = key_of(atoms[candidates][:, positions].astype(np.int64))
+        order = np.argsort(candidate_keys, kind="stable")
+        sorted_keys = candidate_keys[order]
+        wanted = key_of(required.astype(np.int64))
+        start = np.searchsorted(sorted_keys, wanted, side="left")
+        counts = np.searchsorted(sorted_keys, wanted, side="right") - start
+        rows = np.repeat(np.arange(len(table)), counts)
+        offsets = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        new = candidates[order[np.repeat(start, counts) + offsets]]
+    else:
+        rows = np.repeat(np.arange(len(table)), len(candidates))
+        new = np.tile(candidates, len(table))
+    table = table[rows]
+    if len(table) == 0:
+        return table
+    # exclusion: no relation (precondition included) of a filled chain, except shared nodes'
+    used = room.relations[table[:, filled]].reshape(len(table), -1)
+    shared = (
+        np.stack([room.relations[table[:, g], i] for _, g, i in constraints], axis=1)
+        if constraints
+        else np.empty((len(table), 0), dtype=used.dtype)
+    )
+    own = room.relations[new]
+    keep = np.ones(len(table), dtype=bool)
+    for j in range(CHAIN_LENGTH):  # column by column: memory stays O(rows)
+        hit = np.zeros(len(table), dtype=bool)
+        for column in range(used.shape[1]):
+            hit |= own[:, j] == used[:, column]
+        for column in range(shared.shape[1]):
+            hit &= own[:, j] != shared[:, column]
+        keep &= ~hit
+    table = table[keep]
+    table[:, slot] = new[keep]
+    return table
+
+
+def _instantiation_tables(schemas: AbstractSchemas, room: RoomChains, solutions, excluded):
+    """Yield (abstract schema id, (M, N) chain rows) for every abstract schema and placement."""
+    solutions = [int(s) for s in solutions]
+    allowed = np.ones(len(room), dtype=bool) if excluded is None else ~np.asarray(excluded)
+    candidates = np.flatnonzero(allowed).astype(np.int32)
+    for index, chains in enumerate(schemas.chains):
+        if len(chains) != schemas.num_solutions:  # REF skips these (see the module docstring)
+            continue
+        for placement in _placements(len(chains), len(solutions)):
+            table = np.full((1, len(chains)), -1, dtype=np.int32)
+            filled = [k for k, s in enumerate(placement) if s >= 0]
+            for k in filled:
+                table[:, k] = solutions[placement[k]]
+            for slot in range(len(chains)):
+                if placement[slot] >= 0 or len(table) == 0:
+                    continue
+                table = _fill_slot(table, slot, filled, chains, room, candidates)
+                filled = [*filled, slot]
+            yield index, table
+
+
+def instantiate(schemas: AbstractSchemas, room: RoomChains, solutions, excluded=None):
+    """Every g^I consistent with the found ``solutions`` (rows of ``room``), as in REF.
+
+    Returns (rows (M, N) of chain rows, abstract schema id per row). ``excluded``: a boolean
+    mask of pruned chains (never used in a free slot; REF excludes the trial's pruned chains).
+    Abstract schemas represented by fewer than N chains are skipped, as REF does; a g^I reached
+    through two placements is listed twice, as REF lists it.
+    """
+    tables, owners = [], []
+    for index, table in _instantiation_tables(schemas, room, solutions, excluded):
+        tables.append(table)
+        owners.append(np.full(len(table), index, dtype=np.int16))
+    if not tables:
+        return np.empty((0, schemas.num_solutions), dtype=np.int32), np.empty(0, dtype=np.int16)
+    return np.concatenate(tables), np.concatenate(owners)
+
+
+def count_instantiated(schemas: AbstractSchemas, room: RoomChains, solutions, excluded=None):
+    """len(instantiate(...)[0]) without holding every table at once."""
+    return sum(len(t) for _, t in _instantiation_tables(schemas, room, solutions, excluded))
+
+
+@dataclass(frozen=True)
+class CollapsedSchemas:
+    """Instantiated schemas collapsed by (abstract schema, action sequence and goal flag of
+    each slot), with multiplicity: exact for the learner, whose pruning, bottom-up likelihood
+    and planner see a chain only through its action sequence and whether it opens the door."""
+
+    abstract: np.ndarray  # (R,) abstract schema id
+    sequences: np.ndarray  # (R, N) action-sequence id per slot
+    goal: np.ndarray  # (R, N) bool
+    count: np.ndarray  # (R,) instantiated schemas behind each row
+    total: int
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in (self.abstract, self.sequences, self.goal, self.count))
+
+
+_CODES = 2 * NUM_SEQUENCES  # sequence * 2 + goal flag
+
+
+def _collapse_keys(room: RoomChains, index: int, table: np.ndarray) -> np.ndarray:
+    codes = room.sequence[table].astype(np.int64) * 2 + room.goal[table]
+    key = np.full(len(table), index, dtype=np.int64)
+    for column in range(table.shape[1]):
+        key = key * _CODES + codes[:, column]
+    return key
+
+
+def collapse_tables(room: RoomChains, tables, num_slots: int) -> CollapsedSchemas:
+    """Group instantiated schemas that no decision of the learner can tell apart.
+
+    ``tables`` yields (abstract id, rows); each is reduced to unique keys with counts as it
+    comes, so the full list of g^I is never held at once.
+    """
+    keys, counts, total = [], [], 0
+    for index, table in tables:
+        total += len(table)
+        unique, count = np.unique(_collapse_keys(room, index, table), return_counts=True)
+        keys.append(unique)
+        counts.append(count)
+    if not keys:
+        empty = np.empty((0, num_slots))
+        return CollapsedSchemas(
+            np.empty(0, np.int16), empty.astype(np.int32), empty.astype(bool),
+            np.empty(0, np.int64), 0,
+        )  # fmt: skip
+    unique, inverse = np.unique(np.concatenate(keys), return_inverse=True)
+    count = np.bincount(inverse.ravel(), weights=np.concatenate(counts)).astype(np.int64)
+    codes = np.empty((len(unique), num_slots), dtype=np.int64)
+    rest = unique
+    for column in range(num_slots - 1, -1, -1):
+        codes[:, column] = rest % _CODES
+        rest = rest // _CODES
+    return CollapsedSchemas(
+        rest.astype(np.int16),
+        (codes // 2).astype(np.int32),
+        (codes % 2).astype(bool),
+        count,
+        total,
+    )
+
+
+@lru_cache(maxsize=16)
+def collapsed_instantiation(colours: tuple, solutions: tuple, num_solutions: int):
+    """The collapsed g^I of a room's colours after its found solutions (chain rows), cached:
+    every agent that finds the same solutions in the same room shares it. Chains pruned before
+    a solution are applied afterwards, by masking rows: the same rows as excluding them."""
+    room = _room_chains(colours)
+    tables = _instantiation_tables(abstract_schemas(num_solutions), room, solutions, None)
+    return collapse_tables(room, tables, num_solutions)
+
+
+def _action_map(position_map: np.ndarray) -> np.ndarray:
+    """Environment action -> action under a map of lever positions (the door stays)."""
+    levers = position_map[:NUM_LEVERS]
+    return np.concatenate([levers, levers + NUM_LEVERS, [PUSH_DOOR_ACTION]]).astype(np.int32)
+
+
+@dataclass(frozen=True)
+class Relabelling:
+    """A room mapped onto its canonical room (see `canonical_relabelling`)."""
+
+    colours: tuple  # the canonical room's colours
+    solutions: tuple  # the found solutions as chain rows of the canonical room
+    room_to_canonical: np.ndarray  # (NUM_SEQUENCES,) room sequence id -> canonical id
+
+
+def canonical_relabelling(colours, solutions) -> Relabelling:
+    """Relabel lever positions so that rooms with the same pattern share one g^I build.
+
+    Rooms differ only in which positions are grey; relabelling positions (solution levers
+    first in order of appearance, then the other grey ones, then the white ones) maps the
+    room's chain space onto a canonical room's. ``solutions``: found solutions' action triples.
+    """
+    colours = np.asarray(colours, dtype=np.int16)
+    order: list[int] = []
+    for actions in solutions:
+        for action in actions:
+            if action != PUSH_DOOR_ACTION and action % NUM_LEVERS not in order:
+                order.append(int(action % NUM_LEVERS))
+    order += [p for p in range(NUM_LEVERS) if colours[p] == GREY and p not in order]
+    order += [p for p in range(NUM_LEVERS) if colours[p] != GREY and p not in order]
+    to_canonical = np.empty(NUM_ATTRIBUTE_POSITIONS, dtype=np.int32)
+    to_canonical[order] = np.arange(NUM_LEVERS)
+    to_canonical[DOOR] = DOOR
+    canonical_colours = tuple(int(c) for c in colours[np.argsort(to_canonical)])
+    forward = _action_map(to_canonical)
+    canonical_room = _room_chains(canonical_colours)
+    rows = tuple(
+        solution_chain(canonical_room, forward[np.asarray(actions)]) for actions in solutions
+    )
+    return Relabelling(
+        canonical_colours, rows, sequence_ids(forward[SEQUENCE_ACTIONS]).astype(np.int64)
+    )
+
+
+def room_instantiation(colours, solutions, num_solutions: int) -> CollapsedSchemas:
+    """`collapsed_instantiation` for a room (room sequence ids), built on its canonical room."""
+    relabelling = canonical_relabelling(colours, solutions)
+    canonical = collapsed_instantiation(relabelling.colours, relabelling.solutions, num_solutions)
+    back = np.empty(NUM_SEQUENCES, dtype=np.int32)
+    back[relabelling.room_to_canonical] = np.arange(NUM_SEQUENCES)
+    return CollapsedSchemas(
+        canonical.abstract,
+        back[canonical.sequences],
+        canonical.goal,
+        canonical.count,
+        canonical.total,
+    )
+
+
+def space_sizes(lever_colours, num_solutions: int, first_solution) -> dict:
+    """The sizes `howwhy openlock space` prints; g^I counted after the room's first solution
+    with only the room-entry colour pruning applied before it."""
+    import time
+
+    started = time.perf_counter()
+    relations = causal_relations()
+    chains = causal_chains()
+    room = room_chains(lever_colours)
+    schemas = abstract_schemas(num_solutions)
+    solution = solution_chain(room, first_solution)
+    collapsed = collapse_tables(
+        room, _instantiation_tables(schemas, room, [solution], None), num_solutions
+    )
+    seconds = time.perf_counter() - started
+    nbytes = (
+        relations.atom.nbytes
+        + relations.precondition.nbytes
+        + chains.nbytes
+        + room.nbytes
+        + collapsed.nbytes
+    )
+    return {
+        "relations": len(relations),
+        "chains": len(chains),
+        "chains_after_colour_pruning": len(room),
+        "goal_chains": int(room.goal.sum()),
+        "goal_action_sequences": len(np.unique(room.sequence[room.goal])),
+        "abstract_schemas": len(schemas),
+        "instantiated_schemas": collapsed.total,
+        "seconds": round(seconds, 3),
+        "bytes": int(nbytes),
+    }
