@@ -5,7 +5,8 @@ Each piece is timed against a straightforward baseline in the same run: the fore
 the expected belief change of all plans in one array pass against one belief update per
 (plan, message); the explanation choice with the emission table cached against recomputing
 it per candidate; a full round against the 50 ms target; the study's games on 2 worker
-processes against 1.
+processes against 1; the exact-posterior round (``--update posterior``) against the
+projected-gradient round it replaces and against the 50 ms target.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from harness import best_time, report
 
 from howwhy.inference.hmm import ExplanationChooser
 from howwhy.inference.tom import (
+    GridPosterior,
     ToMConfig,
     all_feedbacks,
     belief_update,
@@ -132,6 +134,31 @@ def main():
     fast = best_time(lambda: belief_update(theta, fbar, plans, plans[5], [1, 0, 1], 4, tom))
     slow = best_time(lambda: belief_update(theta, fbar, plans, plans[5], [1, 0, 1], 4, level1))
     report("belief update, level 2 (eq. 4.6)", fast, slow, "level 1 (eq. 4.4)")
+
+    # --update posterior: the scouts' per-round belief work (propose + update) with the exact
+    # grid posterior against the projected-gradient path it replaces (goal: under 50 ms)
+    posterior = GridPosterior(4, 30)
+    for _ in range(10):
+        posterior.observe(fbar, plans, plans[5], [1, 0, 1])
+
+    def posterior_round():
+        delta = posterior.expected_change(fbar, plans)
+        kept = posterior.log_weights.copy()  # every timing starts from the same posterior
+        posterior.observe(fbar, plans, plans[int(np.argmax(delta))], [1, 0, 1])
+        posterior.log_weights = kept
+
+    def gradient_round():
+        best, _ = choose_proposal(theta, fbar, plans, 4, tom)
+        belief_update(theta, fbar, plans, plans[best], [1, 0, 1], 4, tom)
+
+    fast, slow = best_time(posterior_round), best_time(gradient_round)
+    report(
+        f"round's belief work, exact posterior on {len(posterior.grid)} grid points",
+        fast,
+        slow,
+        "projected gradient (eq. 4.6)",
+    )
+    report("round's belief work, exact posterior", fast, 0.050, "the 50 ms target")
 
     forms = ritualized_forms()
     costs = [explanation_cost(a, TYPICAL_SLOTS) for a in forms]

@@ -184,3 +184,161 @@ def choose_proposal(theta, fbar, plans, t: int, config: ToMConfig):
     delta = expected_belief_change(theta, fbar, plans, t, config)
     best = int(np.argmax(delta))
     return (best if delta[best] > config.threshold else None), delta
+
+
+def clause_weights(theta, fbar, plans, proposal, beta1: float = BETA_1) -> np.ndarray:
+    """The linear map behind an explanation's fluent clause, (K, P): row i averages the plans.
+
+    A clause states scout i's gain inside[i, g] - outside[i, g] of eq. 4.4 for its proposed
+    sub-goal g: the plan fluents averaged with weights p(tau) / p(tau_i = g) over the plans
+    with tau_i = g, minus the same over the plans without. ``clause_weights(...) @ fbar`` is
+    that gain, so a stated clause is a linear observation of the plans' fluents.
+    """
+    p = plan_probabilities(theta, fbar, beta1)
+    member = plans == np.asarray(proposal)[None, :]  # (P, K)
+    marginal = p @ member  # (K,)
+    inside = (p[:, None] * member) / np.maximum(marginal, 1e-300)
+    outside = (p[:, None] * ~member) / np.maximum(1.0 - marginal, 1e-300)
+    return (inside - outside).T
+
+
+def linear_gaussian_posterior(mean, variance, weights, observed, noise_variance):
+    """Conjugate update of x ~ N(mean, diag(variance)) by y = weights @ x + e, e ~ N(0, diag(r)).
+
+    ``mean``, ``variance`` (P,), ``weights`` (N, P), ``observed`` (N,), ``noise_variance`` (N,).
+    Returns the posterior mean (P,) and covariance (P, P): m + S A^T (A S A^T + R)^-1 (y - A m)
+    and S - S A^T (A S A^T + R)^-1 A S with S = diag(variance). With no observation (N = 0)
+    it is the prior.
+    """
+    mean, variance = np.asarray(mean, float), np.asarray(variance, float)
+    weights = np.atleast_2d(np.asarray(weights, float))
+    if weights.size == 0:
+        return mean.copy(), np.diag(variance)
+    gain = _kalman_gain(variance, weights, np.asarray(noise_variance, float))
+    posterior_mean = mean + gain @ (np.asarray(observed, float) - weights @ mean)
+    covariance = np.diag(variance) - gain @ (weights * variance)
+    return posterior_mean, covariance
+
+
+def linear_gaussian_draws(mean, variance, weights, observed, noise_variance, rng, n_draws: int):
+    """``n_draws`` samples (n_draws, P) from ``linear_gaussian_posterior``'s posterior.
+
+    Matheron's rule (a prior draw corrected by the gain times the residual of a simulated
+    observation) needs no P x P factorisation.
+    """
+    mean, variance = np.asarray(mean, float), np.asarray(variance, float)
+    prior = mean + rng.normal(size=(n_draws, mean.size)) * np.sqrt(variance)
+    weights = np.atleast_2d(np.asarray(weights, float))
+    if weights.size == 0:
+        return prior
+    noise_variance = np.asarray(noise_variance, float)
+    gain = _kalman_gain(variance, weights, noise_variance)
+    simulated = prior @ weights.T + rng.normal(size=(n_draws, len(noise_variance))) * np.sqrt(
+        noise_variance
+    )
+    return prior + (np.asarray(observed, float) - simulated) @ gain.T
+
+
+def _kalman_gain(variance, weights, noise_variance) -> np.ndarray:
+    """S A^T (A S A^T + R)^-1 for S = diag(variance): (P, N)."""
+    covariance = (weights * variance) @ weights.T + np.diag(noise_variance)
+    return np.linalg.solve(covariance, weights * variance).T
+
+
+def simplex_grid(n_fluents: int, resolution: int) -> np.ndarray:
+    """Every point of the simplex with coordinates k / ``resolution``: (C(r + F - 1, F - 1), F)."""
+    if resolution < 1:
+        raise ValueError(f"simplex_grid: resolution must be at least 1, got {resolution}")
+    points = [
+        c
+        for c in itertools.product(range(resolution + 1), repeat=n_fluents - 1)
+        if sum(c) <= resolution
+    ]
+    points = np.array(points, dtype=float)
+    return np.column_stack([points, resolution - points.sum(1)]) / resolution
+
+
+class GridPosterior:
+    """The posterior over theta given all feedback so far, exact on a simplex grid.
+
+    Eq. 4.3's likelihood under the flat Dirichlet prior of ``howwhy.models.scout.value_model``
+    (the density NUTS samples), evaluated at every point of ``simplex_grid(4, resolution)``
+    and summed over them (quadrature; resolution 30 gives 5456 points, spacing 0.033). It is
+    the ``--update posterior`` variant of the scouts: thetabar is the posterior mean instead of
+    the projected-gradient step of eq. 4.4 / 4.6, and proposals maximise the expected change of
+    that mean over the posterior-predictive messages (section 4.2.2.3 with BU replaced).
+    """
+
+    # Relative weight under which a grid point is left out of ``expected_change``, and the
+    # most points it sums over.
+    PRUNE = 1e-9
+    MAX_POINTS = 500
+
+    def __init__(self, n_fluents: int = 4, resolution: int = 30, beta1: float = BETA_1):
+        self.grid = simplex_grid(n_fluents, resolution)
+        self.log_weights = np.zeros(len(self.grid))
+        self.beta1 = beta1
+
+    def weights(self) -> np.ndarray:
+        w = np.exp(self.log_weights - self.log_weights.max())
+        return w / w.sum()
+
+    def mean(self) -> np.ndarray:
+        return self.weights() @ self.grid
+
+    def _chosen_marginals(self, fbar, plans, proposals, grid=None) -> np.ndarray:
+        """p(tau_i = proposal_i; theta) at every grid point (or at ``grid``): (G, N, K),
+        clipped as eq. 4.3's."""
+        logits = self.beta1 * (self.grid if grid is None else grid) @ fbar.T  # (G, P)
+        p = np.exp(logits - logits.max(1, keepdims=True))
+        p /= p.sum(1, keepdims=True)
+        n_scouts = plans.shape[1]
+        n_subgoals = int(plans.max()) + 1
+        member = (plans[:, :, None] == np.arange(n_subgoals)).reshape(len(plans), -1)
+        marginal = (p @ member).reshape(len(p), n_scouts, n_subgoals)  # (G, K, S)
+        chosen = marginal[:, np.arange(n_scouts), np.asarray(proposals)]  # (G, N, K)
+        return np.clip(chosen, PROBABILITY_FLOOR, 1 - PROBABILITY_FLOOR)
+
+    def _support(self) -> tuple[np.ndarray, np.ndarray]:
+        """(points, weights) standing for the posterior in ``expected_change``."""
+        weights = self.weights()
+        keep = weights >= self.PRUNE * weights.max()
+        grid, weights = self.grid[keep], weights[keep] / weights[keep].sum()
+        if len(grid) <= self.MAX_POINTS:
+            return grid, weights
+        positions = (np.arange(self.MAX_POINTS) + 0.5) / self.MAX_POINTS
+        chosen = np.minimum(np.searchsorted(np.cumsum(weights), positions), len(grid) - 1)
+        index, counts = np.unique(chosen, return_counts=True)
+        return grid[index], counts / self.MAX_POINTS
+
+    def observe(self, fbar, plans, proposal, feedback) -> None:
+        """Multiply in one round's p(m | tau; theta) (eq. 4.3)."""
+        feedback = np.asarray(feedback, dtype=float)
+        _message_index(feedback[None])  # a clear error for an answer that is not 0/1
+        marginal = self._chosen_marginals(fbar, plans, np.asarray(proposal)[None])[:, 0]
+        self.log_weights += np.log(marginal) @ feedback + np.log1p(-marginal) @ (1 - feedback)
+
+    def expected_change(self, fbar, plans) -> np.ndarray:
+        """E_{m ~ p(m | tau, feedback so far)} ||E[theta | m, ...] - E[theta | ...]|| per plan.
+
+        The proposal criterion of section 4.2.2.3 with BU the posterior. To bound its cost,
+        the sum over theta runs over the grid points holding weight (at least ``PRUNE`` of the
+        largest) and, when more than ``MAX_POINTS`` do, over ``MAX_POINTS`` of them drawn by
+        systematic resampling (deterministic); ``observe`` and ``mean`` use every point.
+        """
+        grid, weights = self._support()
+        marginal = self._chosen_marginals(fbar, plans, plans, grid)  # (G, P, K)
+        # p(m | tau) for every message in ``all_feedbacks`` order (first scout most
+        # significant), built as an outer product over the scouts
+        likelihood = weights[:, None, None] * np.ones((1, len(plans), 1))
+        for k in range(plans.shape[1]):
+            q = marginal[:, :, k, None]
+            pair = np.concatenate([1 - q, q], axis=-1)  # (G, P, 2): reject, accept
+            likelihood = (likelihood[..., :, None] * pair[..., None, :]).reshape(
+                len(grid), len(plans), -1
+            )
+        predictive = likelihood.sum(0)  # (P, M)
+        means = np.einsum("gpm,gf->pmf", likelihood, grid, optimize=True)
+        means /= predictive[..., None]
+        change = np.linalg.norm(means - weights @ grid, axis=-1)
+        return (predictive * change).sum(-1)

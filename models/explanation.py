@@ -12,6 +12,7 @@ for the hand-written forward filter in ``howwhy.inference.hmm``.
 from __future__ import annotations
 
 import itertools
+import re
 from dataclasses import dataclass, fields
 
 import jax
@@ -92,6 +93,37 @@ def fill_explanation(subgoal: str, attributes: np.ndarray, slots: dict) -> str:
     except KeyError as error:
         raise ValueError(f"explanation slot {error.args[0]!r} has no value") from None
     return text + (", because " + "; ".join(clauses) if clauses else "") + "."
+
+
+# How a reader recovers the number a fluent clause states: the clause's pattern, the slot
+# holding the number, and the word that makes it negative ("costs" rounds, "fewer" devices).
+_CLAUSE_NUMBER = {
+    "time": (r"it (saves|costs) about (\d+(?:\.\d+)?) rounds", "costs"),
+    "devices": (r"it investigates about (\d+(?:\.\d+)?) (more|fewer) suspicious devices", "fewer"),
+    "explored": (r"it reveals about (\d+(?:\.\d+)?) (more|fewer) tiles", "fewer"),
+    "resources": (r"it collects about (\d+(?:\.\d+)?) (more|fewer) resources", "fewer"),
+}
+
+
+def read_fluent_clauses(text: str) -> dict[str, tuple[float, float]]:
+    """What an explanation's fluent clauses state, as a reader takes it from the words.
+
+    Returns ``{fluent attribute: (amount, resolution)}`` for every fluent clause in ``text``:
+    the signed amount in the clause's own unit (rounds saved, devices, tiles, resources more)
+    and the resolution of its wording (1 for "about 2", 0.1 for "about 0.4"), the precision the
+    text carries. The inverse of ``fill_explanation`` on the ``CLAUSE_TEMPLATES`` clauses.
+    """
+    stated = {}
+    for name, (pattern, negative) in _CLAUSE_NUMBER.items():
+        match = re.search(pattern, text)
+        if match is None:
+            continue
+        words = match.groups()
+        number = words[1] if name == "time" else words[0]
+        sign = -1.0 if negative in words else 1.0
+        decimals = len(number.split(".")[1]) if "." in number else 0
+        stated[name] = (sign * float(number), 10.0**-decimals)
+    return stated
 
 
 def explanation_cost(attributes: np.ndarray, slots: dict) -> float:

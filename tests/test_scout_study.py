@@ -144,7 +144,7 @@ def test_the_study_library_names_its_parameters_not_cli_flags():
 
     with pytest.raises(ValueError, match=r"^participants must be at least 2 per format, got 1"):
         study_arguments(1, 0)
-    with pytest.raises(ValueError, match=r"^commander 'lazy' is not one of boltzmann"):
+    with pytest.raises(ValueError, match=r"^commander 'lazy' is not one of noisy, bayesian"):
         study_arguments(2, 0, "lazy")
 
 
@@ -159,6 +159,11 @@ def test_the_study_library_names_its_parameters_not_cli_flags():
         (["scout", "study", "--participants", "1"], "argument --participants: 1 is below"),
         (["scout", "study", "--participants", "1e9"], "argument --participants: '1e9' is not"),
         (["scout", "study", "--participants", "1000000000"], "above the maximum 1000"),
+        (["scout", "study", "--horizon", "0"], "argument --horizon: 0 rounds: need at least 1"),
+        (["scout", "study", "--horizon", "soon"], "argument --horizon: 'soon' is not a number"),
+        (["scout", "study", "--noise-sweep", "1,-2"], "argument --noise-sweep: '1,-2': every"),
+        (["scout", "study", "--update", "laplace"], "argument --update: invalid choice"),
+        (["scout", "study", "--commander", "lazy"], "argument --commander: invalid choice"),
     ],
 )
 def test_bad_options_exit_2_with_one_line_at_parse_time(argv, message, capsys):
@@ -348,6 +353,7 @@ def test_logged_forecasts_give_the_inputs_of_the_theta_posterior():
 
 def test_study_shows_progress_bars_when_asked_and_keeps_stdout_json(tmp_path, capsys):
     argv = ["scout", "study", "--participants", "2", "--workers", "1", "--json"]
+    argv += ["--posterior-games", "0"]  # no NUTS: these runs are about the output streams
     assert main([*argv, "--out", str(tmp_path / "a"), "--progress"]) == 0
     captured = capsys.readouterr()
     assert json.loads(captured.out)["data"] == "synthetic"  # bars go to stderr only
@@ -358,3 +364,38 @@ def test_study_shows_progress_bars_when_asked_and_keeps_stdout_json(tmp_path, ca
     assert "scout-alignment: games" not in captured.err and "scout-alignment" in captured.err
     assert main([*argv, "--out", str(tmp_path / "c"), "--progress", "--quiet"]) == 0
     assert capsys.readouterr().err == ""
+
+
+TODAYS_KEYS = {
+    "headline",
+    "participants_per_format",
+    "commander",
+    "data",
+    "l2",
+    "ttests",
+    "n",
+    "score",
+    "value_error",
+    "behavior_accuracy",
+    "satisfaction",
+    "anova_final_l2",
+    "notes",
+    "approaches_theta_star",
+    "explanation_closer_at_end",
+    "value_posterior",
+    "utility_hmm",
+}
+
+
+@pytest.mark.slow
+def test_the_bayesian_commander_and_the_receding_horizon_keep_the_json_keys(tmp_path, capsys):
+    argv = ["scout", "study", "--participants", "2", "--workers", "1", "--quiet", "--json"]
+    argv += ["--commander", "bayesian", "--horizon", "end", "--noise-sweep", "1,10"]
+    assert main([*argv, "--out", str(tmp_path / "run")]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert TODAYS_KEYS <= set(payload)
+    assert payload["commander"] == "bayesian" and payload["horizon"] == "end"
+    assert [row["ratio"] for row in payload["noise_sweep"]] == [1.0, 10.0]
+    comparison = payload["posterior_comparison"]["explanation"]
+    assert comparison["games"] == 2 and len(comparison["l2_exact_by_decile"]) == 10
+    assert comparison["nuts_l2_posterior_mean"] is not None

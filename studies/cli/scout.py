@@ -18,6 +18,7 @@ from howwhy.studies.cli import (
     run_study_command,
 )
 from howwhy.studies.scout.names import (
+    COMMANDER_ALIASES,
     COMMANDERS,
     DECILES,
     GROUPS,
@@ -25,6 +26,7 @@ from howwhy.studies.scout.names import (
     MIN_PARTICIPANTS,
     PARTICIPANTS_WHY,
     QUESTIONS,
+    UPDATES,
 )
 
 HELP = "chapter 4: the robot scout game, value alignment and explanations"
@@ -91,10 +93,44 @@ def configure(parser):
     )
     study.add_argument(
         "--commander",
-        choices=COMMANDERS,
-        default="boltzmann",
-        help="synthetic commander: Boltzmann-rational (default) or the "
-        "cooperative level-2 teacher of eq. 4.5",
+        choices=(*COMMANDERS, *COMMANDER_ALIASES),
+        default="noisy",
+        help="synthetic commander: noisy (default: Boltzmann-rational on the scouts' forecast"
+        " plus noise set per format), bayesian (Boltzmann-rational on its own posterior over"
+        " the plans' fluents given the map and the explanation's words) or cooperative (the"
+        " level-2 teacher of eq. 4.5, noisy view); boltzmann is the old name of noisy",
+    )
+    study.add_argument(
+        "--horizon",
+        type=horizon_option,
+        default=4,
+        metavar="ROUNDS|end",
+        help="rounds of the scouts' forward simulation (eq. 4.1), or 'end' for a receding"
+        " horizon to the game's end, the dissertation's (default 4)",
+    )
+    study.add_argument(
+        "--update",
+        choices=UPDATES,
+        default="gradient",
+        help="the scouts' belief update: gradient (projected gradient, eq. 4.4 / 4.6; default)"
+        " or posterior (the exact posterior over theta on a simplex grid from all feedback)",
+    )
+    study.add_argument(
+        "--noise-sweep",
+        type=ratio_list,
+        metavar="RATIOS",
+        help="also run the noisy commander in the proposal format at each ratio of guessed to"
+        " stated perception noise (e.g. 1,2,5,10,20; the default commander's ratio is 10) and"
+        " report explanation vs proposal t and p at 100%% of the game (the explanation format"
+        " states every fluent, so its games are played once)",
+    )
+    study.add_argument(
+        "--posterior-games",
+        type=integer(0, MAX_PARTICIPANTS),
+        metavar="N",
+        help="games per format whose NUTS posterior over theta is compared with thetabar"
+        " (default 1 quick, 3 paper; at most --participants; 0: none, the exact grid"
+        " posterior of every game is compared all the same)",
     )
     study.add_argument(
         "--log", type=Path, help="also copy every round (the run's games.jsonl) here"
@@ -146,6 +182,30 @@ def parse_percentages(text: str, what: str = "estimate") -> list[float]:
             hint = f" (percentages, not fractions: {','.join(f'{100 * v:g}' for v in values)})"
         raise ValueError(f"{expected}, got a sum of {sum(values):g}{hint}")
     return [v / 100 for v in values]
+
+
+def horizon_option(text: str):
+    """--horizon: a positive whole number of rounds, or "end"."""
+    if text == "end":
+        return text
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of rounds or 'end'") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} rounds: need at least 1 (or 'end')")
+    return value
+
+
+def ratio_list(text: str) -> list[float]:
+    """--noise-sweep: comma-separated positive finite ratios."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: need comma-separated numbers") from None
+    if not values or any(not math.isfinite(v) or v <= 0 for v in values):
+        raise argparse.ArgumentTypeError(f"{text!r}: every ratio must be a positive number")
+    return values
 
 
 def theta_percentages(text: str):
@@ -360,11 +420,15 @@ def _study(args) -> int:
     from howwhy.studies.run.registry import all_studies
 
     study = all_studies()["scout-alignment"]
-    options = run_options(
-        args,
-        study_options={"participants": args.participants, "commander": args.commander},
-        prefix="scout-",
-    )
+    chosen = {"participants": args.participants, "commander": args.commander}
+    # options left at their defaults stay out of config.json, as before they existed
+    for key, default in (("horizon", 4), ("update", "gradient")):
+        if getattr(args, key) != default:
+            chosen[key] = getattr(args, key)
+    for key in ("noise_sweep", "posterior_games"):
+        if getattr(args, key) is not None:
+            chosen[key] = getattr(args, key)
+    options = run_options(args, study_options=chosen, prefix="scout-")
     run_study_command(options, [study], quiet=args.quiet, progress=args.progress)
     folder = options.out / study.name
     if args.log:
@@ -377,7 +441,32 @@ def _study(args) -> int:
         print_json(results)
     else:
         _print_analysis(results)
+        _print_study_extras(results)
     return 0
+
+
+def _print_study_extras(results: dict) -> None:
+    """The study's posterior comparison and noise sweep, when present."""
+    print(
+        f"commander {results['commander']}, horizon {results['horizon']}, update"
+        f" {results['update']}"
+    )
+    for group, row in (results.get("posterior_comparison") or {}).items():
+        nuts = row["nuts_l2_posterior_mean"]
+        print(
+            f"L2 to theta* at game end, {group}: thetabar {row['l2_theta_bar_by_decile'][-1]:.3f},"
+            f" exact posterior mean {row['l2_exact_by_decile'][-1]:.3f} ({row['games']} games);"
+            f" NUTS posterior mean {'n/a' if nuts is None else f'{nuts:.3f}'}"
+            f" (thetabar {row['nuts_l2_theta_bar'] or float('nan'):.3f},"
+            f" {len(row['nuts_games'])} games)"
+        )
+    for row in results.get("noise_sweep") or []:
+        t = "n/a" if row["t"] is None else f"{row['t']:.2f}"
+        p = "n/a" if row["p"] is None else f"{row['p']:.3f}"
+        print(
+            f"noise ratio {row['ratio']:g}: L2 at 100% proposal {row['l2_proposal']:.3f},"
+            f" explanation {row['l2_explanation']:.3f}; t = {t}, p = {p}"
+        )
 
 
 def _analyze(args) -> int:
@@ -427,8 +516,9 @@ def _posteriors(records, seed: int) -> dict:
 
 def _print_analysis(payload: dict) -> None:
     """Figure 4.6's table, the t-tests and the other measures of a results payload."""
-    synthetic = payload["data"] == "synthetic"
-    label = "SYNTHETIC commanders" if synthetic else "logged games"
+    label = {"synthetic": "SYNTHETIC commanders", "human": "human participants"}.get(
+        payload["data"], "logged games"
+    )
     print(f"L2(thetabar, theta*) by percent of game ({label})")
     print("format        n  " + " ".join(f"{d:>6d}%" for d in DECILES))
     for group, means in payload["l2"].items():

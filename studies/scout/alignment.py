@@ -16,18 +16,26 @@ import numpy as np
 from howwhy.studies.run.registry import study
 from howwhy.studies.run.seeds import derive_rng
 from howwhy.studies.scout.names import (
+    COMMANDER_ALIASES,
     COMMANDERS,
     DECILES,
+    DEFAULT_NOISE_RATIO,
     GROUPS,
+    HORIZON_END,
     MAX_PARTICIPANTS,
     MIN_PARTICIPANTS,
     PARTICIPANTS_WHY,
     QUESTIONS,
+    UPDATES,
 )
 
 QUICK_PARTICIPANTS = 10
 PAPER_PARTICIPANTS = 35  # N = 35 in figure 4.6
 VALUE_CONCENTRATION = 2.0  # theta*_j ~ Dirichlet(2, 2, 2, 2): varied, rarely extreme
+# Games per format whose NUTS posterior over theta is set beside thetabar (the first ones; a
+# NUTS run takes ~40 s on a busy 2-core machine). The exact grid posterior covers every game.
+QUICK_POSTERIOR_GAMES = 1
+PAPER_POSTERIOR_GAMES = 3
 
 
 def participant_setup(index: int, seed: int) -> dict:
@@ -43,15 +51,34 @@ def participant_setup(index: int, seed: int) -> dict:
 
 
 def simulate_participant(
-    group: str, index: int, seed: int, kind: str = "boltzmann", include_forecast: bool = False
+    group: str,
+    index: int,
+    seed: int,
+    kind: str = "noisy",
+    include_forecast: bool = False,
+    horizon: int | str = 4,
+    update: str = "gradient",
+    noise_ratio: float | None = None,
 ) -> list[dict]:
-    """One SYNTHETIC participant's game: its round records (JSON-able)."""
-    from howwhy.studies.scout.commander import SyntheticCommander
-    from howwhy.studies.scout.game import play_game
+    """One SYNTHETIC participant's game: its round records (JSON-able).
+
+    ``kind`` the commander (``COMMANDERS``), ``horizon`` and ``update`` the scouts'
+    (``TeamSettings``), ``noise_ratio`` the noisy commander's guessed / stated noise (None: the
+    default ``PerceptionNoise``).
+    """
+    from howwhy.studies.scout.commander import PerceptionNoise, SyntheticCommander
+    from howwhy.studies.scout.game import TeamSettings, play_game
 
     setup = participant_setup(index, seed)
+    settings = TeamSettings(horizon=horizon, update=update)
+    noise = None if noise_ratio is None else PerceptionNoise.with_ratio(noise_ratio)
     commander = SyntheticCommander(
-        setup["theta_star"], setup["commander_seed"], kind=kind, question=setup["question"]
+        setup["theta_star"],
+        setup["commander_seed"],
+        kind=kind,
+        question=setup["question"],
+        noise=noise,
+        settings=settings,
     )
     return play_game(
         commander,
@@ -61,12 +88,55 @@ def simulate_participant(
         setup["team_seed"],
         participant=f"{group}-{index:03d}",
         question=setup["question"],
+        settings=settings,
         include_forecast=include_forecast,
     )
 
 
-def study_arguments(participants: int, seed: int, commander: str = "boltzmann") -> dict[str, tuple]:
-    """Executor units: one per (format, participant); participant 0 keeps its forecasts."""
+def study_unit(
+    group: str,
+    index: int,
+    seed: int,
+    kind: str,
+    keep_forecast: bool,
+    horizon: int | str,
+    update: str,
+    noise_ratio: float | None = None,
+) -> dict:
+    """One study game: ``{"records", "exact"}``, the round records (with forecasts only when
+    ``keep_forecast``) and ``exact_posterior_l2`` of the game (the exact posterior over theta
+    beside thetabar at every decile; None for the noise sweep's games)."""
+    from howwhy.studies.scout.posterior import exact_posterior_l2
+
+    records = simulate_participant(group, index, seed, kind, True, horizon, update, noise_ratio)
+    exact = None
+    if noise_ratio is None and any(r["proposal"] for r in records):
+        exact = exact_posterior_l2(records)
+    if not keep_forecast:
+        for record in records:
+            del record["forecast"]
+    return {"records": records, "exact": exact}
+
+
+def check_horizon(horizon) -> int | str:
+    """A forecast horizon: a positive number of rounds or "end"; a ValueError otherwise."""
+    if horizon == HORIZON_END:
+        return horizon
+    if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+        raise ValueError(f"horizon must be a positive number of rounds or 'end', got {horizon!r}")
+    return horizon
+
+
+def study_arguments(
+    participants: int,
+    seed: int,
+    commander: str = "noisy",
+    horizon: int | str = 4,
+    update: str = "gradient",
+    posterior_games: int = 1,
+) -> dict[str, tuple]:
+    """Executor units: one per (format, participant); the first ``posterior_games``
+    participants of each format keep their forecasts (the NUTS posterior needs them)."""
     if not isinstance(participants, int) or participants < MIN_PARTICIPANTS:
         raise ValueError(
             f"participants must be at least {MIN_PARTICIPANTS} per format, got {participants!r}"
@@ -76,13 +146,65 @@ def study_arguments(participants: int, seed: int, commander: str = "boltzmann") 
             f"participants must be at most {MAX_PARTICIPANTS} per format ({PARTICIPANTS_WHY}),"
             f" got {participants}"
         )
+    commander = COMMANDER_ALIASES.get(commander, commander)
     if commander not in COMMANDERS:
         raise ValueError(f"commander {commander!r} is not one of {', '.join(COMMANDERS)}")
+    if update not in UPDATES:
+        raise ValueError(f"update {update!r} is not one of {', '.join(UPDATES)}")
+    horizon = check_horizon(horizon)
     return {
-        f"{group}-{index:03d}": (group, index, seed, commander, index == 0)
+        f"{group}-{index:03d}": (
+            group,
+            index,
+            seed,
+            commander,
+            index < posterior_games,
+            horizon,
+            update,
+        )
         for group in GROUPS
         for index in range(participants)
     }
+
+
+def sweep_arguments(
+    participants: int, seed: int, ratios, horizon: int | str = 4, update: str = "gradient"
+) -> dict[str, tuple]:
+    """Units of the noise sweep: the noisy commander's proposal-format games at each guessed /
+    stated noise ratio, and its explanation-format games once (keys "sweep-explanation-..."):
+    that format states all four fluents in every proposal, so only the stated noise, which the
+    sweep holds fixed, reaches its feedback."""
+    ratios = [float(r) for r in ratios]
+    bad = [r for r in ratios if not r > 0 or not np.isfinite(r)]
+    if bad or not ratios:
+        raise ValueError(f"noise sweep ratios must be positive numbers, got {ratios!r}")
+    horizon = check_horizon(horizon)
+    units = {
+        f"sweep-{ratio:g}-proposal-{index:03d}": (
+            "proposal",
+            index,
+            seed,
+            "noisy",
+            False,
+            horizon,
+            update,
+            ratio,
+        )
+        for ratio in ratios
+        for index in range(participants)
+    }
+    for index in range(participants):
+        units[f"sweep-explanation-{index:03d}"] = (
+            "explanation",
+            index,
+            seed,
+            "noisy",
+            False,
+            horizon,
+            update,
+            ratios[0],
+        )
+    return units
 
 
 def satisfaction_sequences(games: list[list[dict]]):
@@ -112,18 +234,29 @@ def satisfaction_sequences(games: list[list[dict]]):
 )
 def scout_alignment(ctx):
     """Options (`howwhy scout study`; defaults under `howwhy reproduce`): ``participants`` per
-    format (10 quick, 35 paper) and ``commander`` (one of ``COMMANDERS``, boltzmann)."""
+    format (10 quick, 35 paper), ``commander`` (one of ``COMMANDERS``, noisy), ``horizon`` (4
+    or "end"), ``update`` (gradient or posterior), ``posterior_games`` per format (2 quick, 5
+    paper) and ``noise_sweep`` (a list of guessed / stated noise ratios, or none)."""
     from howwhy.studies.run import atomic
     from howwhy.studies.scout.analysis import analyze, split_games, summary_json
 
     participants = ctx.options.get(
         "participants", QUICK_PARTICIPANTS if ctx.quick else PAPER_PARTICIPANTS
     )
-    commander = ctx.options.get("commander", "boltzmann")
+    commander = ctx.options.get("commander", "noisy")
+    commander = COMMANDER_ALIASES.get(commander, commander)
+    horizon = ctx.options.get("horizon", 4)
+    update = ctx.options.get("update", "gradient")
+    posterior_games = min(
+        ctx.options.get(
+            "posterior_games", QUICK_POSTERIOR_GAMES if ctx.quick else PAPER_POSTERIOR_GAMES
+        ),
+        participants,
+    )
     seed = ctx.seed_for("participants")
-    arguments = study_arguments(participants, seed, commander)
-    results = ctx.units(simulate_participant, arguments, "games")
-    records = [record for game in results.values() for record in game]
+    arguments = study_arguments(participants, seed, commander, horizon, update, posterior_games)
+    results = ctx.units(study_unit, arguments, "games")
+    records = [record for unit in results.values() for record in unit["records"]]
     log = ctx.folder / "games.jsonl"
     atomic.write_text(log, "".join(atomic.json_text(r, indent=None) + "\n" for r in records))
     ctx.attach("table", log.name, "Every round of every synthetic game (JSON Lines)")
@@ -141,9 +274,14 @@ def scout_alignment(ctx):
         _plot_measures(analysis),
         "Score, value-estimate error and behaviour-prediction accuracy per explanation format",
     )
-    posterior = _value_posterior(ctx, games[f"explanation-{0:03d}"])
+    exact = {key: unit["exact"] for key, unit in results.items()}
+    comparison = _posterior_comparison(ctx, games, exact, posterior_games)
+    posterior = comparison.pop("_first_explanation")
     hmm = _fit_utility(ctx, [g for g in games.values() if g[0]["group"] != "proposal"])
     _map_figure(ctx)
+    sweep = None
+    if ctx.options.get("noise_sweep"):
+        sweep = _noise_sweep(ctx, participants, seed, ctx.options["noise_sweep"], horizon, update)
     final = {g: analysis["l2"][g][-1] for g in analysis["l2"]}
     first = {g: analysis["l2"][g][0] for g in analysis["l2"]}
     test = analysis["ttests"]["explanation_vs_proposal"][-1]
@@ -157,22 +295,165 @@ def scout_alignment(ctx):
     )
     ctx.note(
         f"explanation closer than proposal at game end: {'holds' if closer else 'does not hold'}"
-        f" (t = {_fmt(test['t'])}, p = {_fmt(test['p'])}; dissertation: t = -2.64, p = .01)"
+        f" (t = {_fmt(test['t'])}, p = {_fmt(test['p'])}; dissertation: t = -2.64, p = .01;"
+        f" {commander} commander, horizon {horizon}, {update} update)"
     )
     return {
         "headline": (
             f"L2 at game end: proposal {final['proposal']:.3f}, explanation "
             f"{final['explanation']:.3f}, ritualized {final['ritualized']:.3f}; explanation vs "
-            f"proposal t = {_fmt(test['t'])}, p = {_fmt(test['p'])} (synthetic commanders)"
+            f"proposal t = {_fmt(test['t'])}, p = {_fmt(test['p'])} (synthetic {commander}"
+            f" commanders, horizon {horizon}, {update} update)"
         ),
         "participants_per_format": participants,
         "commander": commander,
+        "horizon": horizon,
+        "update": update,
         **summary_json(analysis),
         "approaches_theta_star": approaches,
         "explanation_closer_at_end": closer,
         "value_posterior": posterior,
+        "posterior_comparison": comparison,
+        "noise_sweep": sweep,
         "utility_hmm": hmm,
     }
+
+
+def _posterior_comparison(ctx, games: dict, exact: dict, per_format: int) -> dict:
+    """Per format: L2 to theta* of the scouts' thetabar and of the exact (grid) posterior mean
+    at every decile over all games, and of the NUTS posterior mean at game end for the first
+    ``per_format`` games. Also returns participant 0 of the explanation format's NUTS result
+    under the key "_first_explanation" (the study's "value_posterior", with its arviz files)."""
+    from howwhy.studies.run import atomic
+    from howwhy.studies.scout.posterior import value_posterior
+
+    result = {}
+    first = None
+    with ctx.bar(per_format * len(GROUPS), "NUTS over theta") as advance:
+        for group in GROUPS:
+            keys = [k for k in exact if k.startswith(f"{group}-") and exact[k] is not None]
+            rows = [exact[k] for k in keys]
+            nuts_rows = []
+            for key in keys[:per_format]:
+                game = games[key]
+                nuts, summary, idata = value_posterior(
+                    game, ctx.seed_for("nuts", key), num_samples=500 if ctx.quick else 1500
+                )
+                nuts_rows.append({**nuts, "l2_exact": exact[key]["l2_exact_by_decile"][-1]})
+                if first is None and group == "explanation":
+                    first = nuts
+                    atomic.write_frame(ctx.folder / "theta_posterior_summary.csv", summary)
+                    ctx.attach(
+                        "table",
+                        "theta_posterior_summary.csv",
+                        f"NUTS posterior over theta from {nuts['proposals']} proposals of "
+                        f"{nuts['participant']}: L2 to theta* "
+                        f"{nuts['l2_posterior_mean_to_theta_star']:.3f} (posterior mean) vs "
+                        f"{nuts['l2_theta_bar_to_theta_star']:.3f} (point estimate thetabar),"
+                        f" max R-hat {nuts['max_rhat']:.3f}",
+                    )
+                    ctx.netcdf("theta_posterior", idata, "NUTS posterior over theta")
+                advance()
+            result[group] = {
+                "games": len(rows),
+                "l2_theta_bar_by_decile": np.mean(
+                    [r["l2_theta_bar_by_decile"] for r in rows], 0
+                ).tolist(),
+                "l2_exact_by_decile": np.mean([r["l2_exact_by_decile"] for r in rows], 0).tolist(),
+                "nuts_games": [r["participant"] for r in nuts_rows],
+                "nuts_l2_theta_bar": _mean_of(nuts_rows, "l2_theta_bar_to_theta_star"),
+                "nuts_l2_posterior_mean": _mean_of(nuts_rows, "l2_posterior_mean_to_theta_star"),
+                "nuts_l2_exact": _mean_of(nuts_rows, "l2_exact"),
+                "nuts_max_rhat": max((r["max_rhat"] for r in nuts_rows), default=None),
+            }
+    ctx.table(
+        "posterior_comparison",
+        [
+            {
+                "format": g,
+                "percent_of_game": d,
+                "l2_theta_bar": _round(r["l2_theta_bar_by_decile"][i]),
+                "l2_exact_posterior_mean": _round(r["l2_exact_by_decile"][i]),
+                "games": r["games"],
+            }
+            for g, r in result.items()
+            for i, d in enumerate(DECILES)
+        ],
+        "L2 to theta* of thetabar and of the exact posterior mean given all feedback so far",
+    )
+    ctx.note(
+        "L2 to theta* at game end, thetabar vs exact posterior mean ("
+        + ", ".join(
+            f"{g} {r['l2_theta_bar_by_decile'][-1]:.3f} vs {r['l2_exact_by_decile'][-1]:.3f}"
+            for g, r in result.items()
+        )
+        + "); NUTS posterior mean on the first "
+        + f"{per_format} game(s) per format: "
+        + ", ".join(f"{g} {_fmt(r['nuts_l2_posterior_mean'])}" for g, r in result.items())
+    )
+    result["_first_explanation"] = first
+    return result
+
+
+def _mean_of(rows: list[dict], key: str) -> float | None:
+    return float(np.mean([r[key] for r in rows])) if rows else None
+
+
+def _noise_sweep(ctx, participants: int, seed: int, ratios, horizon, update) -> list[dict]:
+    """Explanation vs proposal at 100% for the noisy commander at each noise ratio."""
+    from howwhy.studies.scout.analysis import analyze
+    from howwhy.studies.scout.commander import PerceptionNoise
+
+    arguments = sweep_arguments(participants, seed, ratios, horizon, update)
+    results = ctx.units(study_unit, arguments, "noise sweep")
+    rows = []
+    for ratio in dict.fromkeys(float(r) for r in ratios):
+        keys = [k for k in results if k.startswith((f"sweep-{ratio:g}-", "sweep-explanation-"))]
+        records = [r for key in keys for r in results[key]["records"]]
+        analysis = analyze(records)
+        test = analysis["ttests"]["explanation_vs_proposal"][-1]
+        noise = PerceptionNoise.with_ratio(ratio)
+        rows.append(
+            {
+                "ratio": ratio,
+                "guess_sd": noise.guess,
+                "explained_sd": noise.explained,
+                "l2_proposal": analysis["l2"]["proposal"][-1],
+                "l2_explanation": analysis["l2"]["explanation"][-1],
+                "t": test["t"],
+                "p": test["p"],
+            }
+        )
+    ctx.table(
+        "noise_sweep",
+        [{k: _round(v) if isinstance(v, float) else v for k, v in r.items()} for r in rows],
+        "Noisy commander: explanation vs proposal L2 t-test at 100% of the game per ratio of"
+        " guessed to stated perception noise (default ratio "
+        f"{DEFAULT_NOISE_RATIO:g})",
+    )
+    ctx.figure(
+        "noise_sweep", _plot_sweep(rows), "Explanation vs proposal t and p at 100% by noise ratio"
+    )
+    ctx.note(
+        "noise sweep (explanation vs proposal at 100%): "
+        + ", ".join(f"ratio {r['ratio']:g}: t = {_fmt(r['t'])}, p = {_fmt(r['p'])}" for r in rows)
+    )
+    return rows
+
+
+def _plot_sweep(rows):
+    import matplotlib.pyplot as plt
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(8, 3.2))
+    ratios = [r["ratio"] for r in rows]
+    left.plot(ratios, [np.nan if r["t"] is None else r["t"] for r in rows], marker="o")
+    left.axhline(0, color="grey", lw=0.8)
+    left.set(xscale="log", xlabel="guessed / stated noise", ylabel="t (explanation - proposal)")
+    right.plot(ratios, [np.nan if r["p"] is None else r["p"] for r in rows], marker="o")
+    right.axhline(0.05, color="grey", lw=0.8, ls="--")
+    right.set(xscale="log", xlabel="guessed / stated noise", ylabel="p", ylim=(0, 1))
+    fig.tight_layout()
+    return fig
 
 
 def _fmt(value) -> str:
@@ -258,29 +539,6 @@ def _plot_measures(analysis):
         ax.tick_params(axis="x", labelsize=8)
     fig.tight_layout()
     return fig
-
-
-def _value_posterior(ctx, game: list[dict]) -> dict:
-    """NUTS posterior over theta from one game's feedback, against thetabar and theta*."""
-    from howwhy.studies.run import atomic
-    from howwhy.studies.scout.posterior import value_posterior
-
-    with ctx.bar(1, "NUTS over theta") as advance:
-        result, summary, idata = value_posterior(
-            game, ctx.seed_for("nuts"), num_samples=500 if ctx.quick else 1500
-        )
-        advance()
-    atomic.write_frame(ctx.folder / "theta_posterior_summary.csv", summary)
-    ctx.attach(
-        "table",
-        "theta_posterior_summary.csv",
-        f"NUTS posterior over theta from {result['proposals']} proposals of "
-        f"{result['participant']}: L2 to theta* {result['l2_posterior_mean_to_theta_star']:.3f}"
-        f" (posterior mean) vs {result['l2_theta_bar_to_theta_star']:.3f} (point estimate "
-        f"thetabar), max R-hat {result['max_rhat']:.3f}",
-    )
-    ctx.netcdf("theta_posterior", idata, "NUTS posterior over the value function theta")
-    return result
 
 
 def _fit_utility(ctx, games: list[list[dict]]) -> dict:

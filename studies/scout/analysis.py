@@ -20,7 +20,7 @@ import numpy as np
 from scipy import stats
 
 from howwhy.sims.scout.names import FLUENTS, SUBGOALS
-from howwhy.studies.scout.names import DECILES, GROUPS, QUESTIONS
+from howwhy.studies.scout.names import DECILES, GROUPS, QUESTIONS, SOURCES
 
 REQUIRED = ("participant", "group", "round", "theta_star", "theta_bar", "executed", "score")
 # Why a per-format measure is null (there is nothing to average), in ``analyze``'s "notes".
@@ -103,6 +103,8 @@ def check_record(record, source: str) -> None:
         raise ValueError(
             f"{source}: question {record['question']!r:.200} is not one of {QUESTIONS}"
         )
+    if record.get("source", "synthetic") not in SOURCES:
+        raise ValueError(f"{source}: source {record['source']!r:.200} is not one of {SOURCES}")
     if not isinstance(record["participant"], str | int) or isinstance(record["participant"], bool):
         raise bad("participant", "a string or an integer", record["participant"])
     for key in ("theta_star", "theta_bar"):
@@ -181,10 +183,14 @@ def split_games(records: list[dict]) -> dict[str, list[dict]]:
     return dict(games)
 
 
+def decile_rows(n: int) -> list[int]:
+    """Index of the round at 10%, 20%, ..., 100% of a game of ``n`` rounds."""
+    return [max(math.ceil(d / 100 * n) - 1, 0) for d in DECILES]
+
+
 def l2_at_deciles(game: list[dict]) -> list[float]:
     """||thetabar - theta*|| after the round at 10%, ..., 100% of the game (figure 4.6)."""
-    n = len(game)
-    rows = [max(math.ceil(d / 100 * n) - 1, 0) for d in DECILES]
+    rows = decile_rows(len(game))
     return [
         float(np.linalg.norm(np.subtract(game[i]["theta_bar"], game[i]["theta_star"])))
         for i in rows
@@ -305,19 +311,30 @@ def analyze(records: list[dict]) -> dict:
         if any(result[key][g] is None for g in present)
     }
     result["synthetic"] = all(r.get("synthetic", False) for r in records)
+    result["human"] = all(r.get("source") == "human" and not r.get("synthetic") for r in records)
     return result
+
+
+def data_label(analysis: dict) -> str:
+    """ "synthetic" (simulated commanders), "human" (every record's "source" is "human": people
+    in the study server's browser game) or "logged games" (anything else, such as a mix, or
+    `scout play` at a terminal, which a script may be typing into)."""
+    if analysis["synthetic"]:
+        return "synthetic"
+    return "human" if analysis.get("human") else "logged games"
 
 
 def summary_json(analysis: dict) -> dict:
     """The JSON-able headline of ``analyze``: figure 4.6 means, per-decile t-tests, the other
     measures and where the data came from (the study's results.json, `scout analyze --json`).
 
-    Degenerate cases are null, never NaN: a t-test or ANOVA that is undefined (fewer than 2
-    games in a format, fewer than 2 formats, no variance) has t/F and p null and a "note"
-    saying why; a measure with nothing to average is null and "notes" says why.
+    ``"data"`` is ``data_label``'s. Degenerate cases are null, never NaN: a t-test or ANOVA
+    that is undefined (fewer than 2 games in a format, fewer than 2 formats, no variance) has
+    t/F and p null and a "note" saying why; a measure with nothing to average is null and
+    "notes" says why.
     """
     return {
-        "data": "synthetic" if analysis["synthetic"] else "logged games",
+        "data": data_label(analysis),
         "l2": analysis["l2"],
         "ttests": analysis["ttests"],
         "n": analysis["n"],

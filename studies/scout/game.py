@@ -1,11 +1,45 @@
-"""One game of chapter 4 (algorithm 1): the scout team's round loop against a commander.
+"""One game of chapter 4 (algorithm 1): the scout team's round loop, round by round.
 
 A round: observe (the map as seen), plan (fbar by Monte Carlo over state samples, eq. 4.1),
 propose by expected belief change (section 4.2.2.3), explain (algorithm 2, eq. 4.7, only for
-the explanation formats), receive accept/reject per scout, update thetabar (eq. 4.4 / 4.6),
-act on the best plan consistent with the feedback, transition. Every round becomes one JSON
-record (see ``ROUND_KEYS``); `howwhy scout play` and the study write the same records and
-``howwhy.studies.scout.analysis`` reads them.
+the explanation formats), receive accept/reject per scout, update thetabar (eq. 4.4 / 4.6, or
+the exact posterior with ``TeamSettings.update = "posterior"``), act on the best plan
+consistent with the feedback, transition. Every round becomes one JSON record (``ROUND_KEYS``,
+plus the optional "source" and "forecast"); `howwhy scout play`, the study and the study
+server write the same records and ``howwhy.studies.scout.analysis`` reads them.
+
+The round-by-round driver ``ScoutGame`` is what a commander outside this process (a person in
+the browser, through the study server) plays against; ``play_game`` drives the same class with
+a commander object, so a server game runs algorithm 1 exactly as the simulated study does::
+
+    game = ScoutGame("explanation", theta_star, map_seed, team_seed, participant="p7",
+                     question="value", source="human")
+    while not game.finished:
+        payload = game.round_json()   # {"round", "map", "proposals", "ask", "finished"}
+        record = game.apply({"accept": [True, False, True], "rating": 4,
+                             "answer": [0.1, 0.4, 0.1, 0.4]})   # one ROUND_KEYS record
+    again = ScoutGame.replay(game.feedback_log(), "explanation", theta_star, map_seed,
+                             team_seed, participant="p7", question="value", source="human")
+    assert again.records == game.records      # the state is rebuilt exactly from the log
+
+- ``round_json()``: ``"map"`` is the map as the commander sees it (``map_json``: size, tiles
+  row-major with -1 unknown / 0 free / 1 obstacle / 2 device / 3 resource, ``legend``, scout
+  positions and base/destination as [row, col], investigated devices and collected resources as
+  [row, col] lists); ``"proposals"`` one ``{"scout", "plan", "explanation"}`` per scout (plan
+  a sub-goal name, explanation the format's text or null), or an empty list in a round where the
+  scouts propose nothing; ``"ask"`` what the round asks (``asks()``): "rating" (the
+  explanation-satisfaction score 1-5, explanation formats only), "value" (the participant's
+  estimate of the scouts' value function, 4 non-negative numbers summing to 1 within
+  ``VALUE_SUM_TOLERANCE``) or "behavior"
+  (one predicted next sub-goal per scout: destination, device, frontier or resource).
+- ``apply(feedback)``: ``{"accept": [K bools] (null or [] when nothing is proposed),
+  "rating": 1-5 or null, "answer": the value list, the behaviour list, a record's answer
+  object, or null}``. A bad value raises ValueError naming the key; nothing changes then.
+  Returns the round's record (``ROUND_KEYS``).
+- ``feedback_log()`` / ``replay(log, ...)``: the feedback of every round so far, and a new
+  game rebuilt from it with the same arguments (the driver is deterministic given its seeds).
+- The stages ``view()``, ``give_feedback``, ``rate``, ``act``, ``close_round`` are what
+  ``apply`` runs in this order; ``play_game`` calls them with a commander in between.
 """
 
 from __future__ import annotations
@@ -17,6 +51,7 @@ import numpy as np
 
 from howwhy.inference.hmm import ExplanationChooser
 from howwhy.inference.tom import (
+    GridPosterior,
     ToMConfig,
     belief_update,
     choose_proposal,
@@ -37,9 +72,16 @@ from howwhy.models.explanation import (
 )
 from howwhy.sims.scout import GameConfig, GameState, execute_round, new_game
 from howwhy.sims.scout.forecast import HORIZON_ROUNDS, joint_plans, plan_fluents, sample_world
-from howwhy.sims.scout.names import DEVICE, FLUENTS, RESOURCE, SUBGOALS
+from howwhy.sims.scout.names import (
+    DEVICE,
+    FLUENTS,
+    OBSTACLE,
+    RESOURCE,
+    SUBGOALS,
+    UNKNOWN,
+)
 from howwhy.sims.scout.paths import subgoal_target
-from howwhy.studies.scout.names import GROUPS, QUESTIONS
+from howwhy.studies.scout.names import GROUPS, QUESTIONS, SOURCES, UPDATES
 
 ROUND_KEYS = (
     "participant",
@@ -64,18 +106,60 @@ ROUND_KEYS = (
 )
 # Rounds of explaining a fluent after which it is common ground (o_t of the utility HMM).
 COMMON_MIND_ROUNDS = 4
+# A value answer's sum may be off 1 by this much (percentages rounded to whole numbers).
+VALUE_SUM_TOLERANCE = 0.01
+# The behaviour question's answer names, as the browser offers them; "frontier" is the
+# sub-goal ``SUBGOALS`` calls "explore".
+ANSWER_SUBGOALS = {
+    "destination": "destination",
+    "device": "device",
+    "frontier": "explore",
+    "explore": "explore",
+    "resource": "resource",
+}
 
 
 @dataclass(frozen=True)
 class TeamSettings:
     """The scouts' constants (identical in every group): N_S state samples, horizon, ToM
-    update, explanation cost weight lambda_c of eq. 4.7 and the explainer's HMM."""
+    update, explanation cost weight lambda_c of eq. 4.7 and the explainer's HMM.
+
+    ``horizon``: rounds of the forward simulation of eq. 4.1, or "end" for a receding
+    horizon to the game's end (every plan followed until a scout reaches the destination or
+    the round limit; the dissertation's f(tau, s) is the fluent "when the game terminates").
+    ``update``: "gradient" (the projected-gradient BU of eq. 4.4 / 4.6) or "posterior" (the
+    exact posterior over theta from all feedback so far, ``GridPosterior`` with
+    ``posterior_resolution``).
+    """
 
     n_samples: int = 4
-    horizon: int = HORIZON_ROUNDS
+    horizon: int | str = HORIZON_ROUNDS
     tom: ToMConfig = field(default_factory=ToMConfig)
     cost_weight: float = 0.02
     explainer: UtilityHMM = DEFAULT_EXPLAINER
+    update: str = "gradient"
+    posterior_resolution: int = 30
+
+    def __post_init__(self):
+        if self.horizon != "end" and not (
+            isinstance(self.horizon, int)
+            and not isinstance(self.horizon, bool)
+            and self.horizon >= 1
+        ):
+            raise ValueError(
+                f"TeamSettings.horizon must be a positive number of rounds or 'end', got"
+                f" {self.horizon!r}"
+            )
+        if self.update not in UPDATES:
+            raise ValueError(
+                f"TeamSettings.update must be one of {', '.join(UPDATES)}, got {self.update!r}"
+            )
+
+    def horizon_rounds(self, state: GameState) -> int:
+        """The forward simulation's rounds from ``state`` (eq. 4.1)."""
+        if self.horizon == "end":
+            return max(state.config.max_rounds - state.round, 1)
+        return self.horizon
 
 
 @dataclass
@@ -136,6 +220,12 @@ class ScoutTeam:
         self.rng = np.random.default_rng(seed)
         self.explained = np.zeros(N_FLUENT_ATTRIBUTES)
         self.chooser = None
+        self.posterior = None
+        if settings.update == "posterior":
+            self.posterior = GridPosterior(
+                len(FLUENTS), settings.posterior_resolution, settings.tom.beta1
+            )
+            self.theta = self.posterior.mean()
         if group != "proposal":
             forms = full_forms() if group == "explanation" else ritualized_forms()
             costs = [explanation_cost(a, TYPICAL_SLOTS) for a in forms]
@@ -147,10 +237,33 @@ class ScoutTeam:
         """fbar(tau) of eq. 4.1 for every joint plan."""
         return monte_carlo_fluents(
             lambda: plan_fluents(
-                state, sample_world(state, self.rng), self.plans, self.settings.horizon
+                state,
+                sample_world(state, self.rng),
+                self.plans,
+                self.settings.horizon_rounds(state),
             ),
             self.settings.n_samples,
         )
+
+    def propose(self, fbar: np.ndarray, t: int) -> np.ndarray | None:
+        """Section 4.2.2.3: the joint plan to propose, or None under the threshold."""
+        if self.posterior is None:
+            best, _ = choose_proposal(self.theta, fbar, self.plans, t, self.settings.tom)
+        else:
+            delta = self.posterior.expected_change(fbar, self.plans)
+            best = int(np.argmax(delta))
+            best = best if delta[best] > self.settings.tom.threshold else None
+        return None if best is None else self.plans[best]
+
+    def update(self, fbar: np.ndarray, proposal, feedback, t: int) -> None:
+        """BU: thetabar after the commander's feedback (eq. 4.4 / 4.6, or the posterior)."""
+        if self.posterior is None:
+            self.theta = belief_update(
+                self.theta, fbar, self.plans, proposal, feedback, t, self.settings.tom
+            )
+        else:
+            self.posterior.observe(fbar, self.plans, proposal, feedback)
+            self.theta = self.posterior.mean()
 
     def explain(self, state: GameState, fbar: np.ndarray, proposal: np.ndarray):
         """Algorithm 2: pick the attribute form (eq. 4.7) and fill one explanation per scout."""
@@ -193,6 +306,357 @@ class ScoutTeam:
         return self.plans[int(np.argmax(p))]
 
 
+def map_json(state: GameState) -> dict:
+    """The map as the commander sees it (the scouts' revealed tiles), JSON-able."""
+    size = state.config.size
+
+    def cells(mask) -> list[list[int]]:
+        return [list(divmod(int(t), size)) for t in np.flatnonzero(mask)]
+
+    return {
+        "size": size,
+        "tiles": state.observed_tiles().reshape(size, size).tolist(),
+        "legend": {
+            "unknown": UNKNOWN,
+            "free": 0,
+            "obstacle": OBSTACLE,
+            "device": DEVICE,
+            "resource": RESOURCE,
+        },
+        "scouts": [list(divmod(int(p), size)) for p in state.positions],
+        "base": list(divmod(state.config.base, size)),
+        "destination": list(divmod(state.config.destination, size)),
+        "investigated": cells(state.investigated),
+        "collected": cells(state.collected),
+        "round": state.round,
+        "max_rounds": state.config.max_rounds,
+    }
+
+
+class ScoutGame:
+    """One game of algorithm 1 played round by round (see the module docstring for the API).
+
+    The scouts' side (forecast, proposal, explanation, belief update, action) runs here; the
+    commander's side comes in through ``give_feedback`` / ``rate`` / ``close_round`` or
+    ``apply``. Deterministic given ``map_seed`` and ``team_seed``.
+    """
+
+    def __init__(
+        self,
+        group: str,
+        theta_star,
+        map_seed: int,
+        team_seed: int,
+        participant: str = "p0",
+        question: str | None = None,
+        config: GameConfig | None = None,
+        settings: TeamSettings | None = None,
+        synthetic: bool = False,
+        source: str = "human",
+        include_forecast: bool = False,
+    ):
+        if question is not None and question not in QUESTIONS:
+            raise ValueError(f"unknown question type {question!r} (known: {QUESTIONS})")
+        if source not in SOURCES:
+            raise ValueError(f"unknown record source {source!r} (known: {SOURCES})")
+        self.config = config or GameConfig()
+        self.settings = settings or TeamSettings()
+        self.group = group
+        self.question = question
+        self.participant = participant
+        self.synthetic = synthetic
+        self.source = source
+        self.include_forecast = include_forecast
+        self.theta_star = np.asarray(theta_star, dtype=float)
+        self.state = new_game(self.config, map_seed)
+        self.team = ScoutTeam(group, self.settings, self.config.n_scouts, team_seed)
+        self.records: list[dict] = []
+        self._log: list[dict] = []
+        self._open_round()
+
+    @property
+    def finished(self) -> bool:
+        return self.state.done
+
+    @property
+    def round(self) -> int:
+        """The round now waiting for the commander (1-based)."""
+        return len(self.records) + 1
+
+    def _open_round(self) -> None:
+        """Observe, forecast, propose and explain: the round as the commander will see it."""
+        self._stage = "feedback"
+        self._view = self._fbar = self._index = None
+        self._feedback = self._satisfaction = self._executed = None
+        if self.state.done:
+            return
+        t = self.round
+        team = self.team
+        self._fbar = fbar = team.forecast(self.state)
+        self._before = team.theta.copy()
+        proposal = team.propose(fbar, t)
+        view = RoundView(
+            self.state,
+            t,
+            self.group,
+            team.plans,
+            fbar,
+            self._before,
+            proposal,
+            None,
+            None,
+            common_mind_level(team.explained),
+            team.explained.copy(),
+        )
+        if proposal is not None and team.chooser is not None:
+            self._index, view.attributes, view.explanations = team.explain(
+                self.state, fbar, proposal
+            )
+        self._view = view
+
+    def view(self) -> RoundView:
+        """The current round's ``RoundView`` (a ValueError once the game is over)."""
+        if self._view is None:
+            raise ValueError(f"participant {self.participant}: the game is over")
+        return self._view
+
+    def asks(self) -> list[str]:
+        """What the current round asks of the commander besides accept/reject."""
+        view = self.view()
+        ask = []
+        if view.proposal is not None and self.team.chooser is not None:
+            ask.append("rating")
+        if self.question is not None:
+            ask.append(self.question)
+        return ask
+
+    def round_json(self) -> dict:
+        """The current round for a browser: ``{"round", "map", "proposals", "ask", "finished"}``;
+        once the game is over only ``round`` (the rounds played) and ``finished``."""
+        if self.finished:
+            return {"round": len(self.records), "finished": True}
+        view = self.view()
+        proposals = []
+        if view.proposal is not None:
+            proposals = [
+                {
+                    "scout": scout + 1,
+                    "plan": SUBGOALS[g],
+                    "explanation": None if view.explanations is None else view.explanations[scout],
+                }
+                for scout, g in enumerate(view.proposal)
+            ]
+        return {
+            "round": view.round,
+            "map": map_json(self.state),
+            "proposals": proposals,
+            "ask": self.asks(),
+            "finished": False,
+        }
+
+    def _expect(self, stage: str) -> RoundView:
+        view = self.view()
+        if self._stage != stage:
+            raise ValueError(
+                f"participant {self.participant} round {view.round}: {stage} comes after"
+                f" {self._stage} (order: feedback, rating, act, answer)"
+            )
+        return view
+
+    def give_feedback(self, accept) -> None:
+        """Accept/reject per scout (None when nothing was proposed), then BU (eq. 4.4 / 4.6)."""
+        view = self._expect("feedback")
+        if view.proposal is None:
+            if accept not in (None, []):
+                raise ValueError(
+                    f"round {view.round}: accept must be null, nothing was proposed, got {accept!r}"
+                )
+            feedback = None
+        else:
+            feedback = _check_accept(accept, len(view.proposal), view.round)
+            view.feedback = feedback
+            self.team.update(self._fbar, view.proposal, feedback, view.round)
+        self._feedback = feedback
+        self._stage = "rating" if "rating" in self.asks() else "act"
+
+    def rate(self, score) -> None:
+        """The explanation-satisfaction score ss (1-5), folded into alpha (eq. 4.10)."""
+        view = self._expect("rating")
+        if isinstance(score, bool) or score not in (1, 2, 3, 4, 5):
+            raise ValueError(
+                f"round {view.round}: rating must be a whole number 1-5, got {score!r}"
+            )
+        score = int(score)
+        self.team.chooser.observe(self._index, score, view.common_mind)
+        self.team.explained += view.attributes[:N_FLUENT_ATTRIBUTES]
+        self._satisfaction = score
+        self._stage = "act"
+
+    def act(self) -> np.ndarray:
+        """pi of algorithm 1 and the transition: the scouts move; returns their sub-goals."""
+        view = self._expect("act")
+        executed = self.team.act(self._fbar, view.proposal, self._feedback)
+        execute_round(self.state, executed)
+        view.theta_bar = self.team.theta.copy()
+        self._executed = executed
+        self._stage = "answer"
+        return executed
+
+    def close_round(self, answer) -> dict:
+        """The answer to the round's question (None when none is asked); returns the record
+        and opens the next round."""
+        view = self._expect("answer")
+        answer = _check_answer(answer, self.question, self.config.n_scouts, view.round)
+        record = {
+            "participant": self.participant,
+            "group": self.group,
+            "question": self.question,
+            "round": view.round,
+            "theta_star": self.theta_star.tolist(),
+            "theta_bar_before": self._before.tolist(),
+            "theta_bar": self.team.theta.tolist(),
+            "proposal": None if view.proposal is None else [SUBGOALS[g] for g in view.proposal],
+            "explanation": view.explanations,
+            "attributes": None
+            if view.attributes is None
+            else [a for a, used in zip(ATTRIBUTES, view.attributes, strict=True) if used],
+            "common_mind": view.common_mind,
+            "feedback": self._feedback,
+            "satisfaction": self._satisfaction,
+            "executed": [SUBGOALS[g] for g in self._executed],
+            "answer": answer,
+            "fluents": self.state.fluents().tolist(),
+            "score": self.state.score(self.theta_star),
+            "done": self.state.done,
+            "synthetic": self.synthetic,
+            "source": self.source,
+        }
+        if self.include_forecast:
+            record["forecast"] = np.round(self._fbar, 6).tolist()
+        self.records.append(record)
+        self._log.append(
+            {
+                "round": view.round,
+                "accept": self._feedback,
+                "rating": self._satisfaction,
+                "answer": answer,
+            }
+        )
+        self._open_round()
+        return record
+
+    def apply(self, feedback: dict) -> dict:
+        """One whole round from ``{"accept", "rating", "answer"}``; returns its record.
+
+        Everything is checked before anything changes, so a refused round leaves the game as
+        it was (a server can answer 4xx and wait for a corrected one).
+        """
+        view = self.view()
+        if not isinstance(feedback, dict):
+            raise ValueError(f"round {view.round}: feedback must be an object, got {feedback!r}")
+        unknown = set(feedback) - {"round", "accept", "rating", "answer"}
+        if unknown:
+            raise ValueError(f"round {view.round}: unknown feedback key {sorted(unknown)[0]!r}")
+        if "round" in feedback and feedback["round"] != view.round:
+            raise ValueError(f"round {feedback['round']!r} is not the current round {view.round}")
+        ask = self.asks()
+        accept, rating, answer = (feedback.get(k) for k in ("accept", "rating", "answer"))
+        if view.proposal is not None:
+            _check_accept(accept, len(view.proposal), view.round)
+        elif accept not in (None, []):
+            raise ValueError(
+                f"round {view.round}: accept must be null, nothing was proposed, got {accept!r}"
+            )
+        if "rating" in ask:
+            if isinstance(rating, bool) or rating not in (1, 2, 3, 4, 5):
+                raise ValueError(
+                    f"round {view.round}: rating must be a whole number 1-5, got {rating!r}"
+                )
+        elif rating is not None:
+            raise ValueError(f"round {view.round}: rating must be null (not asked), got {rating!r}")
+        _check_answer(answer, self.question, self.config.n_scouts, view.round)
+        self.give_feedback(accept)
+        if "rating" in ask:
+            self.rate(rating)
+        self.act()
+        return self.close_round(answer)
+
+    def feedback_log(self) -> list[dict]:
+        """Every round's ``{"round", "accept", "rating", "answer"}`` so far (for ``replay``)."""
+        return [dict(entry) for entry in self._log]
+
+    @classmethod
+    def replay(cls, log, *args, **kwargs) -> ScoutGame:
+        """A new game (``ScoutGame(*args, **kwargs)``) with every logged round applied again.
+
+        ``log`` is ``feedback_log()``'s list or a game's round records (their "feedback",
+        "satisfaction" and "answer"); the rebuilt state, records and beliefs equal the original.
+        """
+        game = cls(*args, **kwargs)
+        for entry in log:
+            if "feedback" in entry and "accept" not in entry:
+                entry = {
+                    "round": entry["round"],
+                    "accept": entry["feedback"],
+                    "rating": entry.get("satisfaction"),
+                    "answer": entry.get("answer"),
+                }
+            game.apply(entry)
+        return game
+
+
+def _check_accept(accept, n_scouts: int, round_: int) -> list[int]:
+    """accept/reject per scout as 0/1 (bools or 0/1 integers), or a ValueError."""
+    if (
+        not isinstance(accept, list | tuple)
+        or len(accept) != n_scouts
+        or any(a not in (0, 1) or isinstance(a, float) for a in accept)
+    ):
+        raise ValueError(
+            f"round {round_}: accept must be {n_scouts} booleans, one per scout, got {accept!r}"
+        )
+    return [int(a) for a in accept]
+
+
+def _check_answer(answer, question: str | None, n_scouts: int, round_: int) -> dict | None:
+    """The record's answer object from what a commander gave, or a ValueError."""
+    if question is None:
+        if answer is not None:
+            raise ValueError(f"round {round_}: answer must be null (no question), got {answer!r}")
+        return None
+    if isinstance(answer, dict):
+        if set(answer) != {question}:
+            raise ValueError(
+                f"round {round_}: answer must have the key {question!r}, got {answer!r}"
+            )
+        answer = answer[question]
+    if question == "value":
+        ok = (
+            isinstance(answer, list | tuple)
+            and len(answer) == len(FLUENTS)
+            and all(
+                isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v) and v >= 0
+                for v in answer
+            )
+        )
+        if not ok or abs(sum(answer) - 1.0) > VALUE_SUM_TOLERANCE:
+            raise ValueError(
+                f"round {round_}: answer must be {len(FLUENTS)} non-negative numbers summing to 1"
+                f" (time, devices, explored, resources), got {answer!r}"
+            )
+        return {"value": [float(v) for v in answer]}
+    if (
+        not isinstance(answer, list | tuple)
+        or len(answer) != n_scouts
+        or any(a not in ANSWER_SUBGOALS for a in answer)
+    ):
+        raise ValueError(
+            f"round {round_}: answer must be {n_scouts} sub-goals, one per scout, each one of"
+            f" destination, device, frontier, resource; got {answer!r}"
+        )
+    return {"behavior": [ANSWER_SUBGOALS[a] for a in answer]}
+
+
 def play_game(
     commander: Commander,
     group: str,
@@ -206,84 +670,35 @@ def play_game(
     synthetic: bool = True,
     on_round=None,
     include_forecast: bool = False,
+    source: str | None = None,
 ) -> list[dict]:
-    """Play one game to the end; returns one record per round (``ROUND_KEYS``).
+    """Play one game to the end against ``commander``; returns one record per round.
 
     ``on_round(record, state)`` is called after every round (the play command prints there).
     ``include_forecast`` adds the round's fbar (P, 4) as "forecast", which the NUTS posterior
-    over theta needs.
+    over theta needs. ``source`` (default "synthetic" when ``synthetic``, else "terminal")
+    is the records' optional "source" key (``SOURCES``).
     """
-    config = config or GameConfig()
-    settings = settings or TeamSettings()
-    if question is not None and question not in QUESTIONS:
-        raise ValueError(f"unknown question type {question!r} (known: {QUESTIONS})")
-    theta_star = np.asarray(theta_star, dtype=float)
-    state = new_game(config, map_seed)
-    team = ScoutTeam(group, settings, config.n_scouts, team_seed)
-    records = []
-    t = 0
-    while not state.done:
-        t += 1
-        fbar = team.forecast(state)
-        before = team.theta.copy()
-        best, _ = choose_proposal(team.theta, fbar, team.plans, t, settings.tom)
-        proposal = None if best is None else team.plans[best]
-        view = RoundView(
-            state,
-            t,
-            group,
-            team.plans,
-            fbar,
-            before,
-            proposal,
-            None,
-            None,
-            common_mind_level(team.explained),
-            team.explained.copy(),
-        )
-        feedback = satisfaction = index = None
-        if proposal is not None:
-            if team.chooser is not None:
-                index, view.attributes, view.explanations = team.explain(state, fbar, proposal)
-            feedback = [int(b) for b in commander.feedback(view)]
-            view.feedback = feedback
-            team.theta = belief_update(
-                team.theta, fbar, team.plans, proposal, feedback, t, settings.tom
-            )
-            if team.chooser is not None:
-                satisfaction = int(commander.satisfaction(view))
-                team.chooser.observe(index, satisfaction, view.common_mind)
-                team.explained += view.attributes[:N_FLUENT_ATTRIBUTES]
-        executed = team.act(fbar, proposal, feedback)
-        execute_round(state, executed)
-        view.theta_bar = team.theta.copy()
-        answer = commander.answer(view, executed) if question else None
-        record = {
-            "participant": participant,
-            "group": group,
-            "question": question,
-            "round": t,
-            "theta_star": theta_star.tolist(),
-            "theta_bar_before": before.tolist(),
-            "theta_bar": team.theta.tolist(),
-            "proposal": None if proposal is None else [SUBGOALS[g] for g in proposal],
-            "explanation": view.explanations,
-            "attributes": None
-            if view.attributes is None
-            else [a for a, used in zip(ATTRIBUTES, view.attributes, strict=True) if used],
-            "common_mind": view.common_mind,
-            "feedback": feedback,
-            "satisfaction": satisfaction,
-            "executed": [SUBGOALS[g] for g in executed],
-            "answer": answer,
-            "fluents": state.fluents().tolist(),
-            "score": state.score(theta_star),
-            "done": state.done,
-            "synthetic": synthetic,
-        }
-        if include_forecast:
-            record["forecast"] = np.round(fbar, 6).tolist()
-        records.append(record)
+    game = ScoutGame(
+        group,
+        theta_star,
+        map_seed,
+        team_seed,
+        participant=participant,
+        question=question,
+        config=config,
+        settings=settings,
+        synthetic=synthetic,
+        source=source or ("synthetic" if synthetic else "terminal"),
+        include_forecast=include_forecast,
+    )
+    while not game.finished:
+        view = game.view()
+        game.give_feedback(None if view.proposal is None else commander.feedback(view))
+        if "rating" in game.asks():
+            game.rate(commander.satisfaction(view))
+        executed = game.act()
+        record = game.close_round(commander.answer(view, executed) if question else None)
         if on_round is not None:
-            on_round(record, state)
-    return records
+            on_round(record, game.state)
+    return game.records

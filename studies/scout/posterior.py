@@ -68,3 +68,35 @@ def value_posterior(game: list[dict], seed: int, num_samples: int = 500):
         "converged": check.ok,
     }
     return result, summary, idata
+
+
+def exact_posterior_l2(game: list[dict], resolution: int = 30) -> dict:
+    """The exact (simplex-grid) posterior over theta after every round of ``game``.
+
+    Returns the L2 to theta* of its mean and of the scouts' thetabar at 10%, ..., 100% of the
+    game (the rounds of figure 4.6) and the final posterior mean. Rounds without a proposal
+    keep the previous posterior. Needs the game's logged forecasts.
+    """
+    from howwhy.inference.tom import GridPosterior
+    from howwhy.sims.scout.forecast import joint_plans
+    from howwhy.sims.scout.names import SUBGOALS
+    from howwhy.studies.scout.analysis import decile_rows
+
+    value_posterior_inputs(game)  # a clear error when there is nothing to condition on
+    plans = joint_plans(len(game[0]["executed"]))
+    posterior = GridPosterior(len(game[0]["theta_star"]), resolution)
+    means = []
+    for record in game:
+        if record.get("proposal") and "forecast" in record:
+            proposal = [SUBGOALS.index(g) for g in record["proposal"]]
+            posterior.observe(np.array(record["forecast"]), plans, proposal, record["feedback"])
+        means.append(posterior.mean())
+    theta_star = np.asarray(game[-1]["theta_star"])
+    rows = decile_rows(len(game))
+    return {
+        "exact_posterior_mean": means[-1].tolist(),
+        "l2_exact_by_decile": [float(np.linalg.norm(means[i] - theta_star)) for i in rows],
+        "l2_theta_bar_by_decile": [
+            float(np.linalg.norm(np.subtract(game[i]["theta_bar"], theta_star))) for i in rows
+        ],
+    }
