@@ -82,7 +82,7 @@ def full_study(weights: Path, runs: int, workers: int) -> None:
             results = dict(executor.run(fn, arguments.values()))
             return {key: results[i] for i, key in enumerate(arguments)}
 
-        return br.run_matrix(bottles, PLANNERS, runs, 0, str(weights), run_units)
+        return br.run_matrix(bottles, PLANNERS, runs, 0, br.weights_text(weights), run_units)
 
     pool = LocalExecutor(workers)
     started = time.perf_counter()

@@ -17,7 +17,11 @@ load nothing: the caller passes the grammar and the trained haptic model to :fun
 - :class:`GEPPlanner`: the generalized Earley parser online (eq. 2.7): each step's matrix row is
   the haptic softmax, executed rows become one-hot, and the robot takes the argmax of
   p(a_{t+1} | a_{0:t}, f_t, G); "<end>" stops (chosen only once the grammar allows nothing else,
-  since the haptic model gives "<end>" no mass).
+  since the haptic model gives "<end>" no mass). The product g(k | a_{0:t}) q_k is formed in
+  log space, in float64, from the haptic model's log-softmax: a sharp model's tiny row entries
+  stay positive instead of rounding to 0. When every grammatical action's haptic probability is
+  below ``haptic_floor`` the haptic row carries no usable evidence: the step takes the grammar's
+  law alone and says so in :attr:`GEPPlanner.notes` (the episode record's ``planner_notes``).
 """
 
 from __future__ import annotations
@@ -38,10 +42,14 @@ if TYPE_CHECKING:  # the planners only call the model: importing torch here woul
     from howwhy.models.haptic import HapticModel
 
 
+HAPTIC_FLOOR = 1e-12  # below this for every grammatical action, GEP falls back to the grammar
+
+
 @dataclass
 class Decision:
     action: str | None  # None: the planner stops
     distribution: dict[str, float]  # what the action was chosen from (sums to 1)
+    note: str | None = None  # why this step departed from the planner's rule, if it did
 
 
 def _sample(distribution: Mapping[str, float], rng: np.random.Generator) -> str:
@@ -65,6 +73,11 @@ class HapticPolicy:
         self._index = {a: i for i, a in enumerate(self.actions)}
 
     def distribution(self, executed: Sequence[str], condition: np.ndarray) -> dict[str, float]:
+        """p(a_{t+1} | f_t, a_t) by action name (eq. 2.1)."""
+        return {a: float(np.exp(v)) for a, v in self.log_distribution(executed, condition).items()}
+
+    def log_distribution(self, executed: Sequence[str], condition: np.ndarray) -> dict[str, float]:
+        """log p(a_{t+1} | f_t, a_t) by action name, float64 from the model's log-softmax."""
         condition = np.asarray(condition, dtype=float)
         if condition.shape != (4,) or not np.isfinite(condition).all():
             raise ValueError(
@@ -79,8 +92,8 @@ class HapticPolicy:
                     f"model (knows: {', '.join(self.actions)})"
                 )
             current = self._index[executed[-1]]
-        probs = self.model.next_action_probabilities(condition, current)
-        return {a: float(p) for a, p in zip(self.actions, probs, strict=True)}
+        log_probs = self.model.next_action_log_probabilities(condition, current)
+        return {a: float(v) for a, v in zip(self.actions, log_probs, strict=True)}
 
 
 class SymbolicPlanner:
@@ -116,6 +129,14 @@ class SymbolicPlanner:
         law = self.distribution(executed)
         action = _sample(law, rng)
         return Decision(None if action == END else action, law)
+
+    def look_ahead(
+        self, executed: Sequence[str], distribution: Mapping[str, float], depth: int = 3
+    ) -> PrefixTree:
+        """Section 2.3's look-ahead: the next ``depth`` planning steps below ``executed`` with
+        their path probabilities under the grammar (``distribution`` is the first step's law,
+        what :meth:`choose` returned)."""
+        return look_ahead_tree(self.parser, executed, distribution, depth, "symbolic")
 
     def prefix_tree(self, executed: Sequence[str] = (), depth: int = 8) -> PrefixTree:
         """Figure 2.7B: the grammar prefix tree below ``executed``, up to ``depth`` levels.
@@ -160,38 +181,150 @@ class HapticPlanner:
 
 
 class GEPPlanner:
-    """The online generalized Earley parser over haptic rows (eq. 2.7), argmax action."""
+    """The online generalized Earley parser over haptic rows (eq. 2.7), argmax action.
+
+    log p(k | a_{0:t}, f_t, G) = log g(k | a_{0:t}) + log q_k - log Z, in float64; ``notes``
+    lists the steps (since :meth:`reset`) that fell back to the grammar's law because every
+    grammatical action had haptic probability below ``haptic_floor``.
+    """
 
     name = "gep"
 
-    def __init__(self, grammar: Grammar, policy: HapticPolicy, parser: EarleyParser | None = None):
+    def __init__(
+        self,
+        grammar: Grammar,
+        policy: HapticPolicy,
+        parser: EarleyParser | None = None,
+        haptic_floor: float = HAPTIC_FLOOR,
+    ):
         missing = set(grammar.terminals) - set(policy.actions)
         if missing:
             raise ValueError(f"grammar terminals {sorted(missing)} are not haptic-model actions")
+        if not 0 <= haptic_floor < 1:
+            raise ValueError(f"haptic_floor must be in [0, 1), got {haptic_floor!r}")
         self.policy = policy
+        self.haptic_floor = float(haptic_floor)
         self.online = OnlinePlanner(grammar, parser)
+        self.notes: list[str] = []
 
     def reset(self) -> None:
         self.online.reset()
+        self.notes = []
 
     def _catch_up(self, executed: tuple[str, ...]) -> None:
         known = self.online.executed
         if executed[: len(known)] != known:
             self.online.reset()
+            self.notes = []
             known = ()
         for action in executed[len(known) :]:
             self.online.observe(action)  # the executed row becomes one-hot
 
-    def choose(self, executed, condition, rng: np.random.Generator) -> Decision:
+    def log_distribution(self, executed, condition) -> tuple[dict[str, float], str | None]:
+        """Eq. 2.7 in log space over the terminals and "<end>", with the fallback note (None
+        when the haptic row was used)."""
         executed = tuple(executed)
         self._catch_up(executed)
-        haptic = self.policy.distribution(executed, condition)
-        terminals = set(self.online.grammar.terminals)
-        law = self.online.next_action_distribution(
-            {a: p for a, p in haptic.items() if a in terminals}
-        )
-        action = max(law, key=law.__getitem__)
-        return Decision(None if action == END else action, law)
+        haptic = self.policy.log_distribution(executed, condition)
+        law = self.online.grammar_law()  # g(. | a_{0:t}), END last
+        names = list(law)
+        g = np.array([law[n] for n in names], dtype=np.float64)
+        with np.errstate(divide="ignore"):
+            log_g = np.log(g)
+        # The haptic model gives "<end>" no mass: END wins only when nothing else is grammatical.
+        log_q = np.array([haptic.get(n, -np.inf) for n in names], dtype=np.float64)
+        grammatical = g[:-1] > 0
+        note = None
+        floor = np.log(self.haptic_floor) if self.haptic_floor > 0 else -np.inf
+        if grammatical.any() and np.all(log_q[:-1][grammatical] < floor):
+            best = max(np.exp(log_q[:-1][grammatical]))
+            note = (
+                f"step {len(executed)}: every grammatical next action has haptic probability "
+                f"below {self.haptic_floor:g} (largest {best:.3g}) after "
+                f"{' '.join(executed) or 'the empty prefix'!r}: the grammar's law alone was used"
+            )
+            log_w = log_g
+        elif not grammatical.any():
+            log_w = log_g  # the sentence is complete: only ending is possible
+        else:
+            log_w = log_g + log_q
+        finite = np.isfinite(log_w)
+        if not finite.any():
+            raise ValueError(
+                f"step {len(executed)}: the grammar allows nothing after "
+                f"{' '.join(executed) or 'the empty prefix'!r}"
+            )
+        top = log_w[finite].max()
+        log_z = top + np.log(np.exp(log_w[finite] - top).sum())
+        return {n: float(v - log_z) for n, v in zip(names, log_w, strict=True)}, note
+
+    def choose(self, executed, condition, rng: np.random.Generator) -> Decision:
+        log_law, note = self.log_distribution(executed, condition)
+        if note is not None:
+            self.notes.append(note)
+        action = max(log_law, key=log_law.__getitem__)
+        law = {n: float(np.exp(v)) for n, v in log_law.items()}
+        return Decision(None if action == END else action, law, note)
+
+    def look_ahead(
+        self, executed: Sequence[str], distribution: Mapping[str, float], depth: int = 3
+    ) -> PrefixTree:
+        """Section 2.3's look-ahead: the candidates of the next step with their eq. 2.7
+        probabilities (``distribution``, what :meth:`choose` returned), each followed
+        ``depth - 1`` further planning steps down the grammar's prefix tree with the path
+        probability (candidate probability x p(next | path, G) ...)."""
+        return look_ahead_tree(self.online.parser, executed, distribution, depth, "GEP")
+
+
+def look_ahead_tree(
+    parser: EarleyParser,
+    executed: Sequence[str],
+    distribution: Mapping[str, float],
+    depth: int,
+    who: str,
+    min_probability: float = 1e-3,
+) -> PrefixTree:
+    """A prefix tree below ``executed``: its first level carries ``distribution`` (what the
+    planner chose the next action from), each deeper level the path probability times the
+    grammar's next-symbol law, for ``depth`` levels in all; paths below ``min_probability``
+    are left out (a panel cannot show them), and a path the grammar does not allow (a
+    scripted or haptic run may leave it) has no look-ahead below it."""
+    if depth < 1:
+        raise ValueError(f"look-ahead depth must be at least 1, got {depth}")
+    tree = PrefixTree.empty(f"{who} planner look-ahead: next {depth} steps, path probabilities")
+    node = tree.root
+    executed = tuple(executed)
+    for i, action in enumerate(executed):
+        node = node.add(action, parser.prefix_probability(executed[: i + 1]), "executed")
+    codes = parser.encode(executed)
+    terminals = parser.grammar.terminals
+
+    def grow(parent, codes, probability, left):
+        if left <= 0:
+            return
+        law = parser.next_distribution_codes(codes)
+        for k in np.flatnonzero(law > 0):
+            p = probability * float(law[k])
+            if p < min_probability:
+                continue
+            if k == len(law) - 1:
+                parent.add(END, p, "end")
+            else:
+                child = parent.add(terminals[k], p, "lookahead")
+                grow(child, codes + (int(k),), p, left - 1)
+
+    index = {t: i for i, t in enumerate(terminals)}
+    for name, p in distribution.items():
+        if p < min_probability:
+            continue
+        if name == END:
+            node.add(END, p, "end")
+            continue
+        child = node.add(name, p, "candidate")
+        path = codes + (index[name],)
+        if parser.chart_probabilities(path)[0] > 0:  # an ungrammatical path has no look-ahead
+            grow(child, path, p, depth - 1)
+    return tree
 
 
 def make_planner(

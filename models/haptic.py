@@ -15,8 +15,18 @@
   samples come with next actions, the term of the forward pass through mapping and predictor
   (predictor on z_r): the text describes both, and only the second lets the prediction loss
   shape the mapping, which is what makes L_planning one loss rather than two.
+  ``prediction_loss="human"`` keeps only the human term (the ablation of the mapping path).
 - The robot's next-action distribution p(a_{t+1} | f_t, a_t) (eq. 2.1) is
-  ``softmax(predictor(mapping(f_t), a_t))``.
+  ``softmax(predictor(mapping(f_t), a_t))``; :meth:`HapticModel.next_action_log_probabilities`
+  gives its logarithm in float64 straight from the logits (log-softmax), so a sharp model's
+  small probabilities stay finite where a float32 softmax would round them to 0 (eq. 2.7 adds
+  them to the grammar's log-probabilities).
+- Schedule: table 2.4 (lr 5e-5, 150 epochs) by default; with a validation set and
+  ``patience`` > 0, training stops once the held-out L_prediction (the terms being trained) has
+  not improved for ``patience`` epochs and returns the weights of its best epoch (early
+  stopping: the epoch count is chosen on held-out data, never on the robot's success).
+  L_mapping is left out of the criterion: its target z_h moves as the autoencoder trains, so
+  its value is not comparable from one epoch to the next.
 
 Choices the text leaves open, stated here: inputs are standardised with the training set's mean
 and standard deviation (stored in the weights); the embedding is the 8-unit layer before its
@@ -26,6 +36,7 @@ optimiser; next-action label -1 ("no next action recorded") is left out of L_pre
 
 from __future__ import annotations
 
+import io
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -35,6 +46,9 @@ import torch
 from torch import nn
 
 EMBEDDING = 8
+# "both": L_prediction over the human path and the robot's path through the mapping (eq. 2.3 as
+# one loss); "human": the human path only (the ablation).
+PREDICTION_LOSSES = ("both", "human")
 
 
 @dataclass(frozen=True)
@@ -51,6 +65,8 @@ class HapticConfig:
     batch_size: int = 16  # table 2.4
     epochs: int = 150  # table 2.4
     action_names: tuple[str, ...] = ()  # names of the action indices (optional)
+    prediction_loss: str = "both"  # "both": human and mapping-path terms of eq. 2.3; "human"
+    patience: int = 0  # early stopping on held-out planning loss after this many epochs (0: off)
 
     def __post_init__(self):
         object.__setattr__(self, "action_names", tuple(self.action_names))
@@ -61,8 +77,15 @@ class HapticConfig:
         for name in ("input_size", "actions", "embedding", "batch_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"HapticConfig.{name} must be at least 1")
-        if self.epochs < 0 or self.learning_rate <= 0 or self.beta < 0:
-            raise ValueError("HapticConfig: epochs >= 0, learning_rate > 0 and beta >= 0")
+        if self.epochs < 0 or self.learning_rate <= 0 or self.beta < 0 or self.patience < 0:
+            raise ValueError(
+                "HapticConfig: epochs >= 0, learning_rate > 0, beta >= 0 and patience >= 0"
+            )
+        if self.prediction_loss not in PREDICTION_LOSSES:
+            raise ValueError(
+                f"HapticConfig.prediction_loss {self.prediction_loss!r} not one of "
+                f"{', '.join(PREDICTION_LOSSES)}"
+            )
 
 
 class _Standardise(nn.Module):
@@ -219,13 +242,18 @@ class HapticModel(nn.Module):
         self.predictor = ActionPredictor(c.actions, c.embedding, c.predictor_hidden)
 
     @torch.no_grad()
-    def next_action_probabilities(self, robot_post, current) -> np.ndarray:
-        """Eq. 2.1: p(a_{t+1} | f_t, a_t) for robot post-conditions (n, 4) or one (4,)."""
+    def next_action_log_probabilities(self, robot_post, current) -> np.ndarray:
+        """log p(a_{t+1} | f_t, a_t) (eq. 2.1) in float64: log-softmax of the logits, finite
+        for every action however sharp the model; rows (n, 4) or one (4,)."""
         post = torch.as_tensor(np.atleast_2d(robot_post), dtype=torch.float32)
         current = torch.as_tensor(np.atleast_1d(current), dtype=torch.long)
-        logits = self.predictor(self.mapping(post), current)
-        probs = torch.softmax(logits, dim=1).numpy()
-        return probs[0] if np.ndim(robot_post) == 1 else probs
+        logits = self.predictor(self.mapping(post), current).double()
+        log_probs = torch.log_softmax(logits, dim=1).numpy()
+        return log_probs[0] if np.ndim(robot_post) == 1 else log_probs
+
+    def next_action_probabilities(self, robot_post, current) -> np.ndarray:
+        """Eq. 2.1: p(a_{t+1} | f_t, a_t) for robot post-conditions (n, 4) or one (4,)."""
+        return np.exp(self.next_action_log_probabilities(robot_post, current))
 
     @torch.no_grad()
     def human_next_action_probabilities(self, human_post, current) -> np.ndarray:
@@ -240,10 +268,30 @@ class HapticModel(nn.Module):
         post = torch.as_tensor(np.atleast_2d(human_post), dtype=torch.float32)
         return float(self.autoencoder.reconstruction_loss(post))
 
+    def to_bytes(self) -> bytes:
+        """Config and weights as bytes (what :meth:`save` writes): a model passed by value,
+        for example to executor units on machines without a shared disk."""
+        buffer = io.BytesIO()
+        torch.save({"config": asdict(self.config), "state": self.state_dict()}, buffer)
+        return buffer.getvalue()
+
+    @classmethod
+    def from_bytes(cls, data: bytes, source: str = "haptic model bytes") -> HapticModel:
+        """The model of :meth:`to_bytes` (``weights_only=True``: no pickled code runs);
+        ValueError naming ``source`` when the bytes are not such a model."""
+        try:
+            saved = torch.load(io.BytesIO(data), weights_only=True)
+            model = cls(HapticConfig(**saved["config"]))
+            model.load_state_dict(saved["state"])
+        except Exception as error:  # torch raises many types for corrupt or foreign files
+            raise ValueError(f"{source}: not a haptic model weights file ({error})") from None
+        model.eval()
+        return model
+
     def save(self, path: str | Path) -> None:
         """Write config and weights to ``path`` (studies: ``atomic.write_atomically(path,
         model.save)``, so a reader never sees half a file)."""
-        torch.save({"config": asdict(self.config), "state": self.state_dict()}, Path(path))
+        Path(path).write_bytes(self.to_bytes())
 
     @classmethod
     def load(cls, path: str | Path) -> HapticModel:
@@ -253,14 +301,7 @@ class HapticModel(nn.Module):
         """
         if not Path(path).is_file():
             raise FileNotFoundError(f"{path}: no such haptic model weights file")
-        try:
-            saved = torch.load(Path(path), weights_only=True)
-            model = cls(HapticConfig(**saved["config"]))
-            model.load_state_dict(saved["state"])
-        except Exception as error:  # torch raises many types for corrupt or foreign files
-            raise ValueError(f"{path}: not a haptic model weights file ({error})") from None
-        model.eval()
-        return model
+        return cls.from_bytes(Path(path).read_bytes(), str(path))
 
 
 def _pairing_pools(data: HapticData) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -291,21 +332,80 @@ def _cross_entropy(loss, logits: torch.Tensor, labels: torch.Tensor) -> torch.Te
     return loss(logits, labels) if bool((labels >= 0).any()) else torch.zeros(())
 
 
+def held_out_losses(
+    model: HapticModel, data: HapticData, config: HapticConfig | None = None
+) -> dict[str, float]:
+    """Each loss term of eq. 2.2-2.3 on ``data`` (for example a validation split), without
+    sampling: the mapping error of a robot sample is its mean 1/2 (z_r - z_h)^2 over every
+    human sample it may be paired with. ``planning`` = mapping + beta * prediction, with the
+    prediction terms ``config.prediction_loss`` trains (``prediction`` is the early-stopping
+    criterion)."""
+    config = config or model.config
+    data.check(config)
+    human = torch.as_tensor(data.human_post, dtype=torch.float32)
+    robot = torch.as_tensor(data.robot_post, dtype=torch.float32)
+    cross_entropy = nn.CrossEntropyLoss(ignore_index=-1)
+    robot_group, pools = _pairing_pools(data)
+    with torch.no_grad():
+        z_human = model.autoencoder.encode(human)
+        z_robot = model.mapping(robot)
+        errors = torch.stack(
+            [
+                0.5 * ((z_robot[i] - z_human[torch.as_tensor(pools[g])]) ** 2).sum(dim=1).mean()
+                for i, g in enumerate(robot_group)
+            ]
+        )
+        human_term = _cross_entropy(
+            cross_entropy,
+            model.predictor(z_human, torch.as_tensor(data.human_action, dtype=torch.long)),
+            torch.as_tensor(data.human_next, dtype=torch.long),
+        )
+        robot_term = torch.zeros(())
+        if data.robot_next is not None:
+            robot_term = _cross_entropy(
+                cross_entropy,
+                model.predictor(z_robot, torch.as_tensor(data.robot_action, dtype=torch.long)),
+                torch.as_tensor(data.robot_next, dtype=torch.long),
+            )
+        reconstruct = model.autoencoder.reconstruction_loss(human)
+    prediction = human_term + (robot_term if config.prediction_loss == "both" else 0.0)
+    mapping = errors.mean()
+    return {
+        "reconstruct": float(reconstruct),
+        "mapping": float(mapping),
+        "prediction_human": float(human_term),
+        "prediction_robot": float(robot_term),
+        "prediction": float(prediction),
+        "planning": float(mapping + config.beta * prediction),
+    }
+
+
 def train_haptic_model(
     data: HapticData,
     config: HapticConfig | None = None,
     seed: int = 0,
     on_epoch: Callable[[int, dict[str, float]], None] | None = None,
+    validation: HapticData | None = None,
 ) -> tuple[HapticModel, list[dict[str, float]]]:
     """Train with the two-step scheme of eq. 2.2-2.3; returns the model and per-epoch losses.
 
+    Each epoch's row holds the training losses per term (``reconstruct``, ``mapping``,
+    ``prediction``, with ``prediction_human`` and ``prediction_robot``) and, given
+    ``validation``, the same terms on it as ``validation_*`` (:func:`held_out_losses`). With
+    ``config.patience`` > 0 (and a validation set) training stops after ``patience`` epochs
+    without a better validation L_prediction, and the weights of the best epoch are returned
+    (its row has ``"kept": True``; without early stopping the last row has it).
     ``config.epochs`` must be at least 1: zero epochs would return an untrained model.
     ``on_epoch(epoch, losses)``, if given, is called after each epoch (epoch counts from 1),
     e.g. to draw a progress bar; it does not change the training."""
     config = config or HapticConfig()
     if config.epochs < 1:
         raise ValueError(f"epochs must be at least 1 to train, got {config.epochs}")
+    if config.patience and validation is None:
+        raise ValueError("early stopping (patience > 0) needs a validation set")
     data.check(config)
+    if validation is not None:
+        validation.check(config)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model = HapticModel(config)
@@ -325,11 +425,13 @@ def train_haptic_model(
     cross_entropy = nn.CrossEntropyLoss(ignore_index=-1)
     n, m = len(human), len(robot)
     batches = max(1, -(-n // config.batch_size))
-    history = []
+    history: list[dict[str, float]] = []
+    best, best_state, waited = np.inf, None, 0
     for _ in range(config.epochs):
+        model.train()
         order = rng.permutation(n)
         robot_order = rng.integers(0, m, size=batches * config.batch_size)
-        totals = np.zeros(3)
+        totals = np.zeros(4)
         for b in range(batches):
             rows = torch.as_tensor(order[b * config.batch_size : (b + 1) * config.batch_size])
             # (i) eq. 2.2 on the autoencoder alone.
@@ -346,24 +448,51 @@ def train_haptic_model(
             robot_rows = torch.as_tensor(robot_rows)
             z_robot = model.mapping(robot[robot_rows])
             mapping_loss = 0.5 * ((z_robot - z_target) ** 2).sum(dim=1).mean()
-            prediction_loss = _cross_entropy(
+            human_term = _cross_entropy(
                 cross_entropy, model.predictor(z_human, human_action[rows]), human_next[rows]
             )
+            robot_term = torch.zeros(())
             if robot_next is not None:
                 # The same forward pass through mapping and predictor (eq. 2.3's single loss).
-                prediction_loss = prediction_loss + _cross_entropy(
+                robot_term = _cross_entropy(
                     cross_entropy,
                     model.predictor(z_robot, robot_action[robot_rows]),
                     robot_next[robot_rows],
                 )
+            prediction_loss = human_term + (robot_term if config.prediction_loss == "both" else 0.0)
             planning = mapping_loss + config.beta * prediction_loss
             planning_opt.zero_grad()
             planning.backward()
             planning_opt.step()
-            totals += [loss.item(), mapping_loss.item(), prediction_loss.item()]
+            totals += [loss.item(), mapping_loss.item(), human_term.item(), robot_term.item()]
         totals /= batches
-        history.append({"reconstruct": totals[0], "mapping": totals[1], "prediction": totals[2]})
+        row = {
+            "epoch": len(history) + 1,
+            "reconstruct": totals[0],
+            "mapping": totals[1],
+            "prediction": totals[2] + (totals[3] if config.prediction_loss == "both" else 0.0),
+            "prediction_human": totals[2],
+            "prediction_robot": totals[3],
+        }
+        if validation is not None:
+            model.eval()
+            held = held_out_losses(model, validation, config)
+            row.update({f"validation_{k}": v for k, v in held.items()})
+            if held["prediction"] < best:
+                best, waited = held["prediction"], 0
+                best_state = {k: v.clone() for k, v in model.state_dict().items()}
+                best_epoch = row["epoch"]
+            else:
+                waited += 1
+        history.append(row)
         if on_epoch is not None:
-            on_epoch(len(history), dict(history[-1]))
+            on_epoch(len(history), dict(row))
+        if config.patience and waited >= config.patience:
+            break
+    if config.patience and best_state is not None:
+        model.load_state_dict(best_state)
+        history[best_epoch - 1]["kept"] = True
+    else:
+        history[-1]["kept"] = True
     model.eval()
     return model, history

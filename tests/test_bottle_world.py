@@ -152,3 +152,42 @@ def test_push_lock_never_opens_without_a_push(actions):
             world.execute(action)
         assert not world.success
         assert world.cap_turn < world.bottle.unscrew_angle
+
+
+def _grasp_posts(bottle, seeds):
+    posts = []
+    for seed in seeds:
+        with BottleWorld(bottle, seed=seed) as world:
+            world.execute("approach")
+            posts.append(world.execute("grasp").post_condition)
+    return np.array(posts)
+
+
+def test_bottles_2_and_3_share_a_diameter_and_differ_only_in_lock_kind():
+    push, pinch = get_bottle("2"), get_bottle("3")
+    assert push.cap_radius == pinch.cap_radius  # the fingers close on the same diameter
+    differing = {k for k in vars(push) if getattr(push, k) != getattr(pinch, k)}
+    assert differing == {"name", "lock"}
+
+
+def test_a_probe_on_the_grasp_post_condition_tells_the_lock_not_the_size():
+    """The lock's haptic signature: the grasp's squeeze is saturated on a rigid cap and low
+    where the pinch tabs give. A linear probe fitted on bottles 2 vs 3 (same diameter) must
+    separate them on held-out seeds and, on the squeeze channel alone, every rigid cap from
+    every pinch cap whatever its size (bottles 1, 4, 5, 6 vs 7)."""
+    train = {b: _grasp_posts(b, range(3)) for b in ("2", "3")}
+    x = np.concatenate([train["2"], train["3"]])
+    y = np.r_[np.zeros(3), np.ones(3)]
+    scale = x.std(axis=0) + 1e-9
+    features = np.c_[(x - x.mean(axis=0)) / scale, np.ones(len(x))]
+    weights = np.linalg.lstsq(features, y - 0.5, rcond=None)[0]
+
+    def probe(posts):
+        return np.c_[(posts - x.mean(axis=0)) / scale, np.ones(len(posts))] @ weights > 0
+
+    assert not probe(_grasp_posts("2", (7, 8))).any()
+    assert probe(_grasp_posts("3", (7, 8))).all()
+    threshold = (train["2"][:, 1].min() + train["3"][:, 1].max()) / 2  # squeeze only
+    for bottle in ("1", "4", "5", "6", "7"):
+        squeeze = _grasp_posts(bottle, (11,))[:, 1]
+        assert (squeeze < threshold).all() == (get_bottle(bottle).lock == "pinch"), bottle

@@ -150,3 +150,61 @@ def test_zero_epochs_is_refused_not_an_untrained_model():
     with pytest.raises(ValueError, match="epochs must be at least 1 to train, got 0"):
         train_haptic_model(toy_data(), HapticConfig(input_size=12, actions=4, epochs=0))
     HapticConfig(epochs=0)  # a config (of saved weights) may still say 0
+
+
+def toy_with_robot_next(seed=0):
+    data = toy_data(seed=seed)
+    data.robot_next = data.human_next[:60].copy()
+    return data
+
+
+def test_early_stopping_keeps_the_best_held_out_epoch():
+    from howwhy.models.haptic import held_out_losses
+
+    # lr far too high for the toy task: the held-out loss turns up, training must stop
+    config = HapticConfig(input_size=12, actions=4, epochs=200, learning_rate=3e-2, patience=5)
+    model, history = train_haptic_model(
+        toy_with_robot_next(0), config, seed=0, validation=toy_with_robot_next(1)
+    )
+    assert len(history) < 200  # it stopped early
+    for term in ("reconstruct", "mapping", "prediction_human", "prediction_robot", "planning"):
+        assert f"validation_{term}" in history[0]
+    [kept] = [row for row in history if row.get("kept")]
+    best = min(row["validation_prediction"] for row in history)
+    assert kept["validation_prediction"] == best
+    assert len(history) == kept["epoch"] + config.patience
+    # the returned weights are the kept epoch's, not the last epoch's
+    held = held_out_losses(model, toy_with_robot_next(1), config)
+    assert held["prediction"] == pytest.approx(best, rel=1e-5)
+    with pytest.raises(ValueError, match="needs a validation set"):
+        train_haptic_model(toy_data(), config, seed=0)
+
+
+def test_prediction_loss_human_drops_the_mapping_path_term():
+    data = toy_with_robot_next()
+    both = HapticConfig(input_size=12, actions=4, epochs=15, learning_rate=3e-3)
+    human = HapticConfig(**{**vars(both), "prediction_loss": "human"})
+    _, with_path = train_haptic_model(data, both, seed=0)
+    model, without = train_haptic_model(data, human, seed=0)
+    assert all(r["prediction"] == pytest.approx(r["prediction_human"]) for r in without)
+    assert all(
+        r["prediction"] == pytest.approx(r["prediction_human"] + r["prediction_robot"])
+        for r in with_path
+    )
+    # only the mapping-path term teaches the robot path to predict: without it, it stays worse
+    assert without[-1]["prediction_robot"] > with_path[-1]["prediction_robot"]
+    with pytest.raises(ValueError, match="prediction_loss 'robot' not one of both, human"):
+        HapticConfig(prediction_loss="robot")
+
+
+def test_weights_travel_as_bytes():
+    config = HapticConfig(input_size=12, actions=4, epochs=1)
+    model, _ = train_haptic_model(toy_data(), config, seed=0)
+    copy = HapticModel.from_bytes(model.to_bytes())
+    x = toy_data().robot_post[:3]
+    np.testing.assert_array_equal(
+        copy.next_action_log_probabilities(x, [0, 1, 2]),
+        model.next_action_log_probabilities(x, [0, 1, 2]),
+    )
+    with pytest.raises(ValueError, match="unit weights: not a haptic model weights file"):
+        HapticModel.from_bytes(b"junk", "unit weights")

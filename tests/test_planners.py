@@ -44,6 +44,10 @@ class FixedModel(HapticModel):
     def next_action_probabilities(self, robot_post, current):
         return self.table(int(np.atleast_1d(current)[0]))
 
+    def next_action_log_probabilities(self, robot_post, current):
+        with np.errstate(divide="ignore"):
+            return np.log(self.next_action_probabilities(robot_post, current))
+
 
 def prefer(action, weight=0.9):
     row = np.full(len(ACTIONS), (1 - weight) / (len(ACTIONS) - 1))
@@ -302,3 +306,171 @@ def test_bottle_robot_study_refuses_bad_counts_before_training(options, message,
 
     with pytest.raises(ValueError, match=message):
         all_studies()["bottle-robot"].run(Context())
+
+
+def sharp_model(favourite: str, gap: float) -> HapticModel:
+    """A real haptic model whose logits ignore the input: ``favourite`` leads every other
+    action by ``gap`` nats (a deliberately over-confident, sharp model)."""
+    model = HapticModel(HapticConfig(action_names=ACTIONS))
+    with torch.no_grad():
+        model.predictor.out.weight.zero_()
+        model.predictor.out.bias.fill_(-gap / 2)
+        model.predictor.out.bias[ACTIONS.index(favourite)] = gap / 2
+    return model.eval()
+
+
+def test_eq_2_7_in_log_space_survives_a_sharp_model(grammar):
+    """After a twist against a locked push cap the grammar allows only unpush; a sharp model
+    that bets on pull gives unpush a probability that a float32 softmax rounds to exactly 0
+    (the ValueError of the old step). In float64 log space it stays positive and wins."""
+    model = sharp_model("pull", 150.0)
+    logits = torch.tensor(model.next_action_log_probabilities(REST, 4), dtype=torch.float32)
+    assert torch.softmax(logits, 0)[ACTIONS.index("unpush")].item() == 0.0  # float32 underflow
+    log_probs = model.next_action_log_probabilities(REST, ACTIONS.index("twist"))
+    assert log_probs.dtype == np.float64 and np.isfinite(log_probs).all()
+    assert log_probs[ACTIONS.index("unpush")] == pytest.approx(-150.0, abs=1e-6)
+    planner = GEPPlanner(grammar, HapticPolicy(model), haptic_floor=0.0)  # no fallback
+    executed = tuple("approach grasp push twist".split())
+    decision = planner.choose(executed, REST, np.random.default_rng(0))
+    assert decision.action == "unpush" and decision.distribution["unpush"] == 1.0
+    assert decision.note is None and planner.notes == []
+    # Where several actions are grammatical the haptic row still decides, however small.
+    decision = planner.choose(("approach", "grasp"), REST, np.random.default_rng(0))
+    assert decision.action == "push" and decision.note is None  # grammar's favourite
+
+
+def test_gep_falls_back_to_the_grammar_below_the_haptic_floor_and_says_so(grammar):
+    model = sharp_model("pull", 150.0)  # unpush: e^-150, far below the 1e-12 floor
+    planner = GEPPlanner(grammar, HapticPolicy(model), haptic_floor=1e-12)
+    executed = ("approach", "grasp", "push", "twist")
+    decision = planner.choose(executed, REST, np.random.default_rng(0))
+    assert decision.action == "unpush"
+    assert decision.distribution == pytest.approx(
+        EarleyParser(grammar).next_symbol_distribution(executed)
+    )
+    assert "below 1e-12" in decision.note and "grammar's law alone" in decision.note
+    assert planner.notes == [decision.note]
+    # A floor of 0 keeps the haptic row however small (no fallback, no note).
+    planner = GEPPlanner(grammar, HapticPolicy(model), haptic_floor=0.0)
+    assert planner.choose(executed, REST, np.random.default_rng(0)).note is None
+    with pytest.raises(ValueError, match="haptic_floor must be in"):
+        GEPPlanner(grammar, HapticPolicy(model), haptic_floor=1.5)
+
+
+def test_episode_record_lists_the_fallback_notes(grammar):
+    planner = GEPPlanner(grammar, HapticPolicy(sharp_model("move", 200.0)))
+    episode = run_episode("1", planner, seed=0, max_actions=6)
+    assert episode["planner_notes"], episode["actions"]
+    assert all("grammar's law alone" in note for note in episode["planner_notes"])
+
+
+def test_look_ahead_shows_the_next_steps_with_path_probabilities(grammar):
+    planner = GEPPlanner(grammar, HapticPolicy(FixedModel(lambda c: prefer("pinch", 0.6))))
+    executed = ("approach", "grasp")
+    decision = planner.choose(executed, REST, np.random.default_rng(0))
+    tree = planner.look_ahead(executed, decision.distribution, depth=3)
+    node = tree.find(executed)
+    candidates = {c.symbol: c for c in node.children}
+    assert candidates["pinch"].probability == pytest.approx(decision.distribution["pinch"])
+    # Two more levels below each candidate: path probability x p(next | path, G).
+    parser = EarleyParser(grammar)
+    law = parser.next_symbol_distribution(executed + ("pinch",))
+    twist = next(c for c in candidates["pinch"].children if c.symbol == "twist")
+    assert twist.kind == "lookahead"
+    assert twist.probability == pytest.approx(decision.distribution["pinch"] * law["twist"])
+    assert {c.symbol for c in twist.children} == {"unpinch"}
+    assert not twist.children[0].children  # depth 3: candidate + 2 look-ahead levels
+    shallow = planner.look_ahead(executed, decision.distribution, depth=1)
+    assert all(not c.children for c in shallow.find(executed).children)
+    symbolic = SymbolicPlanner(grammar)
+    law = symbolic.distribution(executed)
+    deep = symbolic.look_ahead(executed, law, depth=4)
+    assert max(len(n.prefix) for n in deep.nodes()) == len(executed) + 4
+    with pytest.raises(ValueError, match="depth must be at least 1"):
+        symbolic.look_ahead(executed, law, depth=0)
+
+
+def test_study_units_get_the_haptic_model_by_value():
+    """Episode units carry the model itself (base64 text), never a path: a unit on a machine
+    without the study's disk still has it. Keys and arguments are deterministic."""
+    import base64
+
+    weights = br.encode_weights(sharp_model("push", 5.0))
+    captured = []
+
+    def record(fn, arguments):
+        captured.append(arguments)
+        return {key: fn(*args) for key, args in list(arguments.items())[:1]}
+
+    br.run_matrix(["2"], ["symbolic", "gep"], 2, 7, weights, record, max_actions=2, replicate=1)
+    br.run_matrix(["2"], ["symbolic", "gep"], 2, 7, weights, record, max_actions=2, replicate=1)
+    first, second = captured
+    assert first == second and list(first) == [
+        "b2_symbolic_t1_r00",
+        "b2_gep_t1_r00",
+        "b2_symbolic_t1_r01",
+        "b2_gep_t1_r01",
+    ]
+    for _, planner, _, text, _ in first.values():
+        assert isinstance(text, str)
+        if planner == "gep":
+            assert HapticModel.from_bytes(base64.b64decode(text)).config.action_names == ACTIONS
+        else:
+            assert text == ""  # symbolic units carry no model
+    # replicate 0 of the main model keeps the keys of a single-model study
+    keys = br.run_matrix(["2"], ["gep"], 1, 7, weights, lambda fn, a: a, max_actions=2)
+    assert list(keys) == ["b2_gep_r00"]
+    tagged = br.run_matrix(["2"], ["gep"], 1, 7, weights, lambda fn, a: a, 2, 0, "-human")
+    assert list(tagged) == ["b2_gep-human_t0_r00"]
+
+
+def test_training_study_runs_every_training_seed_and_the_ablation(tmp_path, monkeypatch):
+    """The study with training: K models per reading of L_prediction, one matrix each, rates
+    with their range over the seeds, and the held-out tables (small data: 2 demonstrations
+    per bottle, 2 epochs)."""
+    import base64
+
+    from howwhy.studies.bottle import haptic_training
+    from howwhy.studies.run.executor import LocalExecutor
+    from howwhy.studies.run.folder import StudyContext
+    from howwhy.studies.run.registry import select_studies
+
+    def small_unit(kind, seed, epochs, prediction_loss="both"):
+        model, history, info = haptic_training.train_simulated_haptic(
+            seed=seed,
+            epochs=epochs,
+            counts={"1": 2, "2": 2, "3": 2},
+            prediction_loss=prediction_loss,
+        )
+        return {**info, "history": history, "weights": br.encode_weights(model)}
+
+    monkeypatch.setattr(br, "training_unit", small_unit)
+    (study,) = select_studies(["bottle-robot"])
+    ctx = StudyContext(study, tmp_path, "quick", 0, LocalExecutor(1))
+    ctx.options = {
+        "bottles": ["2"],
+        "runs": 1,
+        "epochs": 2,
+        "max_actions": 4,
+        "training_seeds": 2,
+        "real_haptic": False,
+    }
+    ctx.folder.mkdir(parents=True, exist_ok=True)
+    result = study.run(ctx)
+    assert result["training_seeds"] == 2 and result["prediction_loss"] == "both"
+    assert set(result["haptic_simulated"]) == {
+        f"haptic_{loss}_t{k}" for loss in ("both", "human") for k in (0, 1)
+    }
+    low, high = result["success_range"]["gep"]["2"]
+    assert low <= result["success"]["gep"]["2"] <= high
+    assert result["ablation"]["prediction_loss"] == "human"
+    assert set(result["ablation"]["success"]) == {"haptic", "gep"}
+    units = sorted(p.stem for p in (ctx.folder / "units").glob("b2_*.json"))
+    assert "b2_gep_r00" in units and "b2_gep_t1_r00" in units and "b2_gep-human_t1_r00" in units
+    for name in ("haptic_training", "haptic_held_out", "haptic_cells", "haptic_grasp_rows"):
+        assert (ctx.folder / f"{name}.csv").is_file(), name
+    saved = HapticModel.load(ctx.folder / "haptic_simulated.pt")  # training seed 0, "both"
+    assert saved.config.prediction_loss == "both"
+    assert base64.b64encode(saved.to_bytes()).decode() == br.weights_text(
+        ctx.folder / "haptic_simulated.pt"
+    )

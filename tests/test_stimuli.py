@@ -1,6 +1,7 @@
 import csv
 import itertools
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -222,3 +223,91 @@ def test_explanation_panels_study_replaces_its_own_stimuli(found, tmp_path, monk
         str(p.relative_to(tmp_path / "stimuli")) for p in (tmp_path / "stimuli").rglob("*.gif")
     )
     assert results["stimulus_files"] == len(on_disk["files"])
+
+
+def test_tree_panels_show_the_look_ahead_with_path_probabilities(found):
+    from howwhy.models.grammar import load_bottle_grammar
+
+    grammar = load_bottle_grammar()
+    run = found["success"]  # approach grasp push twist unpush pull, one-hot distributions
+    deep = stimuli.PanelRenderer(run, STYLE, grammar, look_ahead=3)
+    view = deep.view(1)  # during the grasp
+    assert view.chosen == "grasp" and len(view.ahead) == 3
+    first = dict(view.ahead[0])  # what may follow the grasp: the grammar's law x p(grasp) = 1
+    assert first["push"] == pytest.approx(0.631, abs=1e-3)
+    assert set(first) == {"push", "pinch", "twist"}
+    # the second row continues below the most probable first step (push): push twist 0.631
+    assert dict(view.ahead[1]) == pytest.approx({"twist": 0.631}, abs=1e-3)
+    assert dict(view.ahead[2]) == pytest.approx({"unpush": 0.631}, abs=1e-3)
+    shallow = stimuli.PanelRenderer(run, STYLE, grammar, look_ahead=1).view(1)
+    assert len(shallow.ahead) == 1
+    assert stimuli.PanelRenderer(run, STYLE, grammar, look_ahead=0).view(1).ahead == ()
+    # the look-ahead changes the drawn panel (dashed rows below the current action)
+    frame = next(f for f in run.frames if f.step == 1)
+    plain = stimuli.PanelRenderer(run, STYLE).panel("symbolic", frame)
+    assert not np.array_equal(deep.panel("symbolic", frame), plain)
+    assert deep.panel("gep", frame).shape == plain.shape
+    with pytest.raises(stimuli.StimulusError, match="look_ahead must be 0 or more"):
+        stimuli.PanelRenderer(run, STYLE, grammar, look_ahead=-1)
+
+
+def test_write_stimuli_mp4_is_h264_and_the_manifest_says_so(found, tmp_path):
+    import imageio_ffmpeg
+
+    from howwhy.models.grammar import load_bottle_grammar
+
+    manifest = stimuli.write_stimuli(
+        found,
+        tmp_path,
+        STYLE,
+        "mp4",
+        fps=6,
+        planner="symbolic",
+        groups=("baseline", "gep"),
+        grammar=load_bottle_grammar(),
+        look_ahead=2,
+    )
+    video = tmp_path / "familiarisation" / "gep" / "success.mp4"
+    assert video.is_file() and str(video.relative_to(tmp_path)) in manifest["files"]
+    assert manifest["video_format"] == "mp4" and manifest["look_ahead"] == 2
+    assert manifest["manifest_format"] == 1 and manifest["planner"] == "symbolic"
+    # the keys readers of format-0 manifests use are all still there
+    assert {"bottle", "lock", "planner", "executions", "questions", "files", "steps"} <= set(
+        manifest
+    )
+    reader = imageio_ffmpeg.read_frames(str(video))
+    meta = reader.__next__()
+    frames = list(reader)
+    assert meta["codec"].startswith("h264") and meta["size"][0] % 2 == 0
+    assert len(frames) >= len(found["success"].frames)  # the last frame is held
+    assert all(Path(tmp_path / f).suffix == ".mp4" for f in manifest["files"])
+
+
+def test_auto_films_gep_when_it_never_fails_and_borrows_the_failure(monkeypatch):
+    """GEP opening the bottle every time is filmed (success and prediction); the failure video
+    comes from the symbolic planner, and the executions and a shortfall line say so."""
+    choosers = {
+        "gep": lambda seed: scripted(OPENS),
+        "symbolic": lambda seed: scripted(FORGETS_PUSH),
+    }
+    monkeypatch.setattr(stimuli, "planner_choosers", lambda name, grammar, haptic: choosers[name])
+    monkeypatch.setattr(stimuli, "record_execution", _small(stimuli.record_execution))
+    planner, found, shortfalls = stimuli.find_planned_executions(
+        "2", 0, "auto", 8, 40, grammar=None, haptic=object()
+    )
+    assert planner == "gep"
+    assert {slot: run.planner for slot, run in found.items()} == {
+        "success": "gep",
+        "prediction": "gep",
+        "failure": "symbolic",
+    }
+    assert found["failure"].success is False and found["success"].success
+    assert "opened bottle 2 in all 3 runs" in shortfalls[0]
+    assert found["failure"].describe()["planner"] == "symbolic"
+
+
+def _small(record):
+    def small(bottle, seed, choose, every=8, max_actions=20, camera_size=CAMERA):
+        return record(bottle, seed, choose, every, max_actions, camera_size=CAMERA)
+
+    return small

@@ -11,6 +11,10 @@ has to work, not a flag:
   the cap can be pulled off. Success = the lift joint rises past ``off_height``.
 - pinch-twist caps add two ``tab`` joints (prismatic, radially inward) on springs at
   ``tab_angle``; the lugs clear only while both tabs are squeezed in past ``tab_threshold``.
+  The tabs' outer faces sit at ``cap_radius`` (the cap's wall between them is
+  ``tab_protrusion`` lower), so a pinch cap and a plain cap of the same ``cap_radius`` have the
+  same diameter where the fingers close: what tells them apart is the tabs' give under the
+  grasp's squeeze (:mod:`.world`), not the cap's size.
 
 Lock kinds: "none" (the lugs never engage), "push" (engaged unless the cap is pressed down past
 ``press_threshold``), "pinch" (engaged unless both tabs are squeezed in; only over the first
@@ -61,9 +65,13 @@ class BottleSpec:
             raise ValueError(f"bottle {self.name}: press_threshold must be in (0, press_travel]")
         if self.lock == "pinch" and not 0 < self.tab_threshold <= self.tab_protrusion:
             raise ValueError(f"bottle {self.name}: tab_threshold must be in (0, tab_protrusion]")
+        if self.lock == "pinch" and not self.tab_protrusion < self.cap_radius:
+            raise ValueError(f"bottle {self.name}: tab_protrusion must be below cap_radius")
 
 
 BOTTLE_1 = BottleSpec("1", "none")
+# Bottles 2 and 3 share every parameter, the 32 mm cap (measured over the tabs) included, and
+# differ only in the lock kind: the pair on which a probe must find the lock's feel, not its size.
 BOTTLE_2 = BottleSpec("2", "push")
 BOTTLE_3 = BottleSpec("3", "pinch")
 # Generalisation bottles (figure 2.10B): same lock kinds, other size, stiffness and forces.
@@ -88,6 +96,11 @@ BOTTLE_5 = BottleSpec(
     press_threshold=0.004,
 )
 # Modified 3D-printed caps (figure 2.11): lock kinds from the demonstrations, forces far from them.
+# Each keeps its lock's haptic signature in the same direction as the demonstration bottle of
+# that lock (the grasp's squeeze: saturated on a rigid cap, low where tabs give), only far off
+# in size and in the forces the lock needs.
+# Cap 6 (push): wider (36 mm) and grippier; a soft spring with long travel, so the push that
+# clears the lugs needs much less force but 9 mm instead of 5 mm of travel. Rigid under the grasp.
 BOTTLE_6 = replace(
     BOTTLE_2,
     name="6",
@@ -99,11 +112,14 @@ BOTTLE_6 = replace(
     press_threshold=0.009,
     cap_friction=1.4,
 )
+# Cap 7 (pinch): a narrower bottle (30 mm over the tabs, against 32 mm) whose tabs are longer,
+# stick out further and are 2.5 times softer: the grasp's squeeze drops further below a rigid
+# cap's than on bottle 3 (more give), and the lugs clear only after 5 mm of tab travel.
 BOTTLE_7 = replace(
     BOTTLE_3,
     name="7",
     body_radius=0.026,
-    cap_radius=0.028,
+    cap_radius=0.030,
     tab_protrusion=0.007,
     tab_stiffness=4000.0,
     tab_threshold=0.005,
@@ -151,13 +167,15 @@ def _joint(name, kind, parent, child, axis, low, high, xyz="0 0 0"):
 def bottle_urdf(spec: BottleSpec) -> str:
     """URDF of the bottle: body (fixed base) -> press -> twist -> cap (lift) [-> two tabs]."""
     h, ch = spec.body_height, spec.cap_height
+    # A pinch cap's wall sits tab_protrusion inside the tabs' outer faces (at cap_radius).
+    wall = spec.cap_radius - (spec.tab_protrusion if spec.lock == "pinch" else 0.0)
+    cap_shape = _cylinder(wall, ch, ch / 2, "0.9 0.5 0.1 1")
     links = [
         f'<link name="body">{_inertial(0.0)}{_cylinder(spec.body_radius, h, h / 2, "1 1 1 1")}'
         "</link>",
         f'<link name="press">{_inertial(SPRING_MASS)}</link>',
         f'<link name="twist">{_inertial(0.01)}</link>',
-        f'<link name="cap">{_inertial(0.03)}'
-        f"{_cylinder(spec.cap_radius, ch, ch / 2, '0.9 0.5 0.1 1')}</link>",
+        f'<link name="cap">{_inertial(0.03)}{cap_shape}</link>',
     ]
     joints = [
         _joint("press", "prismatic", "body", "press", "0 0 1", -spec.press_travel, 0.0, f"0 0 {h}"),
@@ -165,7 +183,7 @@ def bottle_urdf(spec: BottleSpec) -> str:
         _joint("lift", "prismatic", "twist", "cap", "0 0 1", 0.0, 0.08),
     ]
     if spec.lock == "pinch":
-        r, t, w = spec.cap_radius, spec.tab_protrusion, spec.tab_half_width
+        r, t, w = wall, spec.tab_protrusion, spec.tab_half_width
         box = f'<geometry><box size="{2 * t} {2 * w} {ch * 0.8}"/></geometry>'
         tab_link = (
             f'{_inertial(SPRING_MASS)}<visual><origin xyz="0 0 0"/>{box}'

@@ -287,6 +287,15 @@ def training_arrays(
     }
 
 
+def row_bottles(
+    demonstrations: list[Demonstration], executions: list[RobotExecution]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The bottle of every human and robot row of :func:`training_arrays` (same order)."""
+    human = [d.bottle for d in demonstrations if d.success for _ in range(len(d.steps) + 1)]
+    robot = [run.bottle for run in executions for _ in range(len(run.post_conditions) + 1)]
+    return np.asarray(human), np.asarray(robot)
+
+
 def _pair_key(bottle: str, sentence: tuple[str, ...], position: int) -> int:
     """Equivalent states: the same step of the same sentence on the same bottle."""
     return zlib.crc32(f"{bottle}|{' '.join(sentence)}|{position}".encode())

@@ -11,6 +11,13 @@ Sensors per frame: gripper opening (1, m) and the gripper force vector (3, N) in
 a fixed 3 cm lever arm, and the z motor's force minus the carried weight (negative = pushing
 down, positive = pulling up). The robot's 4-d post-condition of an action is the mean of its
 last ``post_frames`` (10, section 2.2.1) frames of ``[opening, squeeze, tangential, axial]``.
+
+The grasp feels the lock (the cap's "haptic signature"): it closes through two set-points, first
+gently (``contact_force``) until the fingers touch, then ``grasp_closure`` further with at most
+``grasp_force``. A rigid cap stops the fingers, so the motors saturate and the squeeze reads
+``grasp_force``; a pinch cap's sprung tabs give, so the fingers close the extra distance and the
+squeeze reads only the tabs' spring force. The squeeze channel of a grasp's post-condition thus
+carries the lock's give, whatever the cap's diameter.
 """
 
 from __future__ import annotations
@@ -61,7 +68,7 @@ PALM_GAP = 0.003  # m between the palm and the cap top after approach
 # Frames per action (at 240 Hz): long enough for the motors to settle.
 ACTION_FRAMES = {
     "approach": 120,
-    "grasp": 60,
+    "grasp": 100,
     "push": 70,
     "pinch": 60,
     "twist": 130,
@@ -74,6 +81,7 @@ ACTION_FRAMES = {
 TWIST_TURN = 1.5  # rad the wrist turns per twist action
 PUSH_DEPTH = 0.014  # m below the approach height the push controller aims for
 PULL_HEIGHT = 0.06  # m the pull controller lifts
+GRASP_CONTACT_SHARE = 0.6  # share of the grasp's frames at the first (contact) set-point
 
 
 @dataclass(frozen=True)
@@ -118,6 +126,7 @@ class _Targets:
     z: float = 0.0
     yaw: float = 0.0
     finger: float = g.FINGER_OPEN  # finger joint target
+    finger_pair: tuple[float, float] | None = None  # per-finger targets (the grasp's closure)
     finger_force: float = 20.0
     z_force: float = 80.0
 
@@ -339,7 +348,7 @@ class BottleWorld:
             self.gripper_id,
             GRIPPER_JOINTS,
             pybullet.POSITION_CONTROL,
-            targetPositions=[t.x, t.y, t.z, t.yaw, t.finger, t.finger],
+            targetPositions=[t.x, t.y, t.z, t.yaw, *(t.finger_pair or (t.finger, t.finger))],
             forces=[
                 gains.xy_force,
                 gains.xy_force,
@@ -378,6 +387,8 @@ class BottleWorld:
     def _controller(self, action: str) -> Callable[[float], None]:
         """The target schedule of one action primitive: fn(progress in [0, 1]) sets targets."""
         ref, gains, t = self._reference, self.gains, self._targets
+        if action in ("approach", "pinch", "unpinch", "ungrasp"):
+            t.finger_pair = None  # the grasp's per-finger closure holds until the hand changes
         start = _Targets(**vars(t))
 
         def towards(**goal):
@@ -399,7 +410,7 @@ class BottleWorld:
             t.finger, t.finger_force, t.z_force = g.FINGER_OPEN, gains.open_force, gains.z_force
             return towards(x=ref.x, y=ref.y, z=ref.z, yaw=ref.yaw)
         if action == "grasp":
-            return hold(finger=0.0, finger_force=gains.grasp_force)
+            return self._two_set_point_grasp()
         if action == "pinch":
             return hold(finger=0.0, finger_force=gains.pinch_force)
         if action == "unpinch":
@@ -422,6 +433,22 @@ class BottleWorld:
             t.z_force = gains.z_force
             return towards(z=start.z + PULL_HEIGHT)
         raise ValueError(f"unknown action {action!r} (known: {', '.join(ACTIONS)})")
+
+    def _two_set_point_grasp(self) -> Callable[[float], None]:
+        """Close at ``contact_force`` until touching, then ``grasp_closure`` past that opening
+        with at most ``grasp_force`` (the module docstring says what the squeeze then reads)."""
+        t, gains = self._targets, self.gains
+
+        def schedule(s: float) -> None:
+            if s <= GRASP_CONTACT_SHARE:
+                t.finger, t.finger_force, t.finger_pair = 0.0, gains.contact_force, None
+            elif t.finger_pair is None:
+                states = self._client.getJointStates(self.gripper_id, list(g.FINGERS))
+                half = gains.grasp_closure / 2
+                t.finger_pair = (max(0.0, states[0][0] - half), max(0.0, states[1][0] - half))
+                t.finger_force = gains.grasp_force
+
+        return schedule
 
     def frames(self, action: str) -> Iterator[Frame]:
         """Run ``action``'s controller one physics frame at a time, yielding the sensors.

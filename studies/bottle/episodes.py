@@ -104,6 +104,8 @@ def run_episode(
         "post_conditions": [[round(float(x), 5) for x in post] for post in run.post_conditions],
         "peak_force": [round(peak, 4) for peak in run.peak_force],
         "stopped_by_planner": run.stopped_by_planner,
+        # steps where the planner departed from its rule (GEP: haptic row below the floor)
+        "planner_notes": list(getattr(planner, "notes", [])),
         "data": "simulated",
     }
 

@@ -369,6 +369,12 @@ def grammar_induction(ctx):
         f"{matches} of {cells} printed cells match; best parse "
         f"{' '.join(result.best)} {result.probability:.3f}",
     )
+    ctx.finding(
+        "GEP on figure 2.8's worked example gives the figure's table",
+        matches == cells,
+        f"{matches} of {cells} printed cells match",
+        dissertation="figure 2.8B",
+    )
     ctx.figure(
         "figure_2_8_gep_tree",
         result.prefix_tree().figure(highlight=result.best),

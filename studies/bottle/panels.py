@@ -5,7 +5,9 @@ chose each action from, the gripper's force and opening) and returns an RGB imag
 ``(height, width, 3)`` uint8, so a panel can sit beside a camera frame in a video:
 
 - symbolic (mechanistic) panel: the grammar prefix tree the planner walked, with its
-  probabilities over each next step, the executed path highlighted (figure 2.9, left);
+  probabilities over each next step, the executed path highlighted (figure 2.9, left), and the
+  look-ahead (section 2.3): the next few planning steps below the action being taken, each
+  with its path probability, drawn dashed (:func:`look_ahead_rows` makes them);
 - haptic (functional) panel: the gripper drawn with its palm coloured linearly from pure green
   (no force) to pure red (the largest force magnitude in the demonstrations) (section 2.3);
 - GEP panel: both, stacked;
@@ -70,6 +72,25 @@ class PrefixTreeView:
     executed: tuple[str, ...]
     rows: tuple[tuple[tuple[str, float], ...], ...]
     chosen: str | None = None  # the action picked from the last row (drawn as the plan)
+    # Look-ahead rows below ``chosen``: row j holds the continuations of the most probable
+    # path so far, each with its path probability; the path goes on through the row's first.
+    ahead: tuple[tuple[tuple[str, float], ...], ...] = ()
+
+
+def look_ahead_rows(
+    tree, start: Sequence[str], max_children: int = 4
+) -> tuple[tuple[tuple[str, float], ...], ...]:
+    """The look-ahead rows of a view from a prefix tree (for example
+    ``howwhy.inference.planners.look_ahead_tree``): starting at the node of path ``start`` (the
+    executed actions and the chosen one), each row lists that node's children by probability
+    (at most ``max_children``) and the next row continues below the most probable action."""
+    node = tree.find(tuple(start))
+    rows = []
+    while node is not None and node.children:
+        ranked = sorted(node.children, key=lambda c: -c.probability)[:max_children]
+        rows.append(tuple((c.symbol, c.probability) for c in ranked))
+        node = next((c for c in ranked if c.kind != "end"), None)
+    return tuple(rows)
 
 
 def prefix_tree_view(
@@ -78,13 +99,17 @@ def prefix_tree_view(
     chosen: str | None = None,
     min_probability: float = 0.01,
     max_children: int = 5,
+    ahead: Sequence[Sequence[tuple[str, float]]] = (),
 ) -> PrefixTreeView:
     """Build the view from the distribution the planner chose each action from.
 
     ``distributions[k]`` is p(a_{k+1} | a_{0:k}, ...) (eq. 2.5-2.7, whichever planner ran); one
     per executed action, plus optionally the current one. Children below ``min_probability``
-    are left out (the executed one never is), at most ``max_children`` per row.
+    are left out (the executed one never is), at most ``max_children`` per row. ``ahead``:
+    look-ahead rows below ``chosen`` (:func:`look_ahead_rows`); they need a chosen action.
     """
+    if ahead and chosen is None:
+        raise ValueError("look-ahead rows continue below the chosen action: give chosen")
     executed = tuple(executed)
     if not len(executed) <= len(distributions) <= len(executed) + 1:
         raise ValueError(
@@ -103,14 +128,16 @@ def prefix_tree_view(
         if keep is not None and keep not in (a for a, _ in row):
             row[-1] = (keep, float(distribution.get(keep, 0.0)))
         rows.append(tuple(row))
-    return PrefixTreeView(executed, tuple(rows), chosen)
+    ahead = tuple(tuple((a, float(p)) for a, p in row) for row in ahead)
+    return PrefixTreeView(executed, tuple(rows), chosen, ahead)
 
 
 def _draw_tree(ax, view: PrefixTreeView, window: int) -> None:
     """Rows top to bottom; the highlighted node of each row is the parent of the next row."""
     ax.set_axis_off()
     first = max(0, len(view.rows) - window)
-    rows = view.rows[first:]
+    planned_rows = len(view.rows) - first
+    rows = view.rows[first:] + view.ahead
     depth_count = len(rows) + 1
     ax.set_xlim(0, 1)
     ax.set_ylim(-0.5, depth_count - 0.5)
@@ -130,14 +157,23 @@ def _draw_tree(ax, view: PrefixTreeView, window: int) -> None:
     for offset, row in enumerate(rows):
         depth = first + offset
         y = offset + 1
-        highlighted = view.executed[depth] if depth < len(view.executed) else view.chosen
+        looking = offset >= planned_rows  # a look-ahead row: continue through its first node
+        if looking:
+            highlighted = next((a for a, _ in row if a != "<end>"), None)
+        else:
+            highlighted = view.executed[depth] if depth < len(view.executed) else view.chosen
         xs = np.linspace(0, 1, len(row) + 2)[1:-1]
         next_parent = None
         for x, (action, probability) in zip(xs, row, strict=True):
-            on_path = action == highlighted and depth < len(view.executed)
-            planned = action == highlighted and depth >= len(view.executed)
+            on_path = action == highlighted and depth < len(view.executed) and not looking
+            planned = action == highlighted and (depth >= len(view.executed) or looking)
             colour = PATH_COLOUR if on_path else PLAN_COLOUR if planned else OTHER_COLOUR
-            edge = dict(arrowstyle="-", color=colour, lw=2.2 if on_path or planned else 0.8)
+            edge = dict(
+                arrowstyle="-",
+                color=colour,
+                lw=2.2 if on_path or planned else 0.8,
+                linestyle="--" if looking else "-",
+            )
             ax.annotate("", xy=(x, y - 0.22), xytext=(parent[0], parent[1] + 0.22), arrowprops=edge)
             label_x, label_y = x + 0.35 * (parent[0] - x), y - 0.35
             ax.text(
@@ -162,7 +198,7 @@ def _draw_tree(ax, view: PrefixTreeView, window: int) -> None:
                     boxstyle="round", fc=colour if on_path or planned else "white", ec=colour
                 ),
             )
-            if on_path:
+            if on_path or (planned and offset + 1 < len(rows)):
                 next_parent = (x, y)
         if next_parent is None:
             break
@@ -172,15 +208,20 @@ def _draw_tree(ax, view: PrefixTreeView, window: int) -> None:
 def symbolic_panel(
     view: PrefixTreeView, width: int = 320, height: int = 240, window: int = 4
 ) -> np.ndarray:
-    """The mechanistic panel: prefix tree, probabilities, executed path (figure 2.9 left).
+    """The mechanistic panel: prefix tree, probabilities, executed path (figure 2.9 left), and
+    the look-ahead rows of ``view.ahead`` dashed below the action being taken.
 
-    Only the last ``window`` steps fit; earlier ones collapse into the root node.
+    Only the last ``window`` rows fit (look-ahead rows included, at least two of the walked
+    path); earlier ones collapse into the root node.
     """
     fig = _figure(width, height)
     ax = fig.add_axes((0.02, 0.02, 0.96, 0.86))
-    _draw_tree(ax, view, window)
+    _draw_tree(ax, view, max(2, window - len(view.ahead)))
     action = len(view.executed) + (view.chosen is not None)
-    fig.text(0.5, 0.95, f"symbolic planner: action {action}", ha="center", va="center", fontsize=8)
+    title = f"planner: action {action}"
+    if view.ahead:
+        title += f", look-ahead {len(view.ahead)} steps (dashed, path probabilities)"
+    fig.text(0.5, 0.95, title, ha="center", va="center", fontsize=7)
     return _to_rgb(fig)
 
 

@@ -8,14 +8,29 @@ demonstrations, and once more on the real OpenBottle data for its held-out score
 
 All robot results are from the simulator: they are labelled simulated in every file.
 
+The simulated-data haptic model is trained ``training_seeds`` times (3 at paper scale, 1 at
+quick; seed streams ("sim-haptic", k), the same as `howwhy bottle train --seed S` for k = 0),
+each with early stopping on a held-out split of whole demonstrations; replicate k runs every
+bottle x planner ``runs`` times with its own model and run seeds, and success rates are
+reported as the mean over replicates with their range. The model of the other reading of
+L_prediction (``prediction_loss`` "both" vs "human", eq. 2.3) is trained on the same data and
+seeds and runs the haptic and GEP planners again (the ablation; ``ablation`` False skips it).
+Trained models travel to the episode units by value (base64 text of
+``HapticModel.to_bytes``), so units need no shared disk.
+
 Options (``ctx.options``, from `howwhy bottle study`; none under `howwhy reproduce`): ``bottles``,
-``planners``, ``runs``, ``max_actions``, ``epochs``, ``weights`` (a trained haptic model: no
-simulated training) and ``real_haptic`` (False: skip the real-data evaluation).
+``planners``, ``runs``, ``max_actions``, ``epochs`` (most epochs of a simulated-data training),
+``training_seeds``, ``prediction_loss``, ``ablation``, ``weights`` (a trained haptic model's
+file: no simulated training, one replicate, no ablation) and ``real_haptic`` (False: skip the
+real-data evaluation).
 """
 
 from __future__ import annotations
 
+import base64
+import hashlib
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -28,26 +43,60 @@ from howwhy.sims.bottle.names import (
     GENERALISATION_BOTTLES,
     MODIFIED_CAP_BOTTLES,
 )
-from howwhy.studies.bottle.episodes import MAX_ACTIONS, load_planner, run_episode
-from howwhy.studies.bottle.haptic_training import PAPER_EPOCHS, QUICK_EPOCHS, training_unit
+from howwhy.studies.bottle.episodes import MAX_ACTIONS, run_episode
+from howwhy.studies.bottle.haptic_training import (
+    PAPER_EPOCHS,
+    QUICK_EPOCHS,
+    SIM_PAPER_EPOCHS,
+    SIM_QUICK_EPOCHS,
+    training_unit,
+)
+from howwhy.studies.run import atomic
 from howwhy.studies.run.registry import study
 from howwhy.studies.run.seeds import derive_rng, derive_seed
 
 PAPER_RUNS, QUICK_RUNS = 31, 4
+PAPER_TRAINING_SEEDS, QUICK_TRAINING_SEEDS = 3, 1
+PREDICTION_LOSSES = ("both", "human")  # models.haptic.PREDICTION_LOSSES (no torch import here)
 
 
 _PLANNER_CACHE: dict[tuple[str, str], Any] = {}
 
 
+def encode_weights(model) -> str:
+    """A trained haptic model as text that travels by value in a unit's arguments."""
+    return base64.b64encode(model.to_bytes()).decode("ascii")
+
+
+def weights_text(path) -> str:
+    """The text of :func:`encode_weights` for a weights file saved by ``HapticModel.save``."""
+    return base64.b64encode(Path(path).read_bytes()).decode("ascii")
+
+
 def _cached_planner(name: str, weights: str):
-    key = (name, weights)
+    """Planner ``name`` on the shipped grammar with the haptic model in ``weights`` (base64
+    text, "" for none), built once per process and model."""
+    key = (name, hashlib.sha256(weights.encode("ascii")).hexdigest())
     if key not in _PLANNER_CACHE:
-        _PLANNER_CACHE[key] = load_planner(name, weights or None)
+        from howwhy.inference.planners import make_planner
+        from howwhy.models.grammar import load_bottle_grammar
+
+        haptic = None
+        if weights:
+            import torch
+
+            from howwhy.models.haptic import HapticModel
+
+            torch.set_num_threads(1)  # units share the machine's cores
+            haptic = HapticModel.from_bytes(base64.b64decode(weights), "episode unit weights")
+        grammar = load_bottle_grammar() if name != "haptic" else None
+        _PLANNER_CACHE[key] = make_planner(name, grammar, haptic)
     return _PLANNER_CACHE[key]
 
 
 def episode_unit(bottle: str, planner: str, seed: int, weights: str, max_actions: int) -> dict:
-    """One episode as an executor unit (module level, JSON-able result)."""
+    """One episode as an executor unit (module level, JSON-able result); ``weights`` is the
+    haptic model as text (:func:`encode_weights`), passed by value."""
     return run_episode(bottle, _cached_planner(planner, weights), seed, max_actions)
 
 
@@ -59,23 +108,40 @@ def run_matrix(
     weights: str,
     run_units: Callable,
     max_actions: int = MAX_ACTIONS,
+    replicate: int = 0,
+    tag: str = "",
 ) -> dict[str, dict]:
     """Every bottle x planner x run through ``run_units(fn, {key: args})`` (ctx.units or a
-    local stand-in); run r on bottle b has the seed of stream ("bottle", b, r) of ``seed``, the
-    same for every planner."""
+    local stand-in); run r on bottle b has the seed of stream ("bottle", b, r) of ``seed``
+    (("bottle", b, r, "replicate", k) for replicate k > 0), the same for every planner.
+    ``weights`` is the haptic model as text (:func:`encode_weights`; "" for symbolic only);
+    ``tag`` names a variant in the unit keys (for example "-human")."""
     arguments = {}
+    suffix = f"{tag}_t{replicate}" if replicate or tag else ""
     for bottle in bottles:
         for r in range(runs):
-            run_seed = derive_seed(seed, "bottle", bottle, r)
+            names = ("bottle", bottle, r) + (("replicate", replicate) if replicate else ())
+            run_seed = derive_seed(seed, *names)
             for planner in planners:
-                arguments[f"b{bottle}_{planner}_r{r:02d}"] = (
+                arguments[f"b{bottle}_{planner}{suffix}_r{r:02d}"] = (
                     bottle,
                     planner,
                     run_seed,
-                    weights,
+                    weights if planner != "symbolic" else "",
                     max_actions,
                 )
     return run_units(episode_unit, arguments)
+
+
+def rate_ranges(per_replicate: list[dict[str, dict[str, float]]]) -> dict[str, dict[str, list]]:
+    """{planner: {bottle: [min, max]}} of the success rate over the replicates."""
+    ranges: dict[str, dict[str, list]] = {}
+    for rates in per_replicate:
+        for planner, by_bottle in rates.items():
+            for bottle, rate in by_bottle.items():
+                low, high = ranges.setdefault(planner, {}).get(bottle, [rate, rate])
+                ranges[planner][bottle] = [min(low, rate), max(high, rate)]
+    return ranges
 
 
 def success_rates(episodes: dict[str, dict]) -> dict[str, dict[str, float]]:
@@ -260,6 +326,92 @@ def headline(rates, tests) -> str:
     return text
 
 
+def curves_figure(trainings: dict[str, dict]):
+    """Training (solid) and validation (dashed) curves per loss term of every simulated-data
+    training; the epoch whose weights were kept is marked."""
+    import matplotlib.pyplot as plt
+
+    terms = ("reconstruct", "mapping", "prediction_human", "prediction_robot")
+    fig, axes = plt.subplots(1, len(terms), figsize=(3.1 * len(terms), 3.0))
+    palette = plt.get_cmap("tab10")
+    for i, (name, info) in enumerate(sorted(trainings.items())):
+        history = info["history"]
+        epochs = [row["epoch"] for row in history]
+        kept = info["kept_epoch"]
+        for ax, term in zip(axes, terms, strict=True):
+            ax.plot(epochs, [row[term] for row in history], color=palette(i % 10), lw=0.8)
+            if f"validation_{term}" in history[0]:
+                ax.plot(
+                    epochs,
+                    [row[f"validation_{term}"] for row in history],
+                    color=palette(i % 10),
+                    lw=0.8,
+                    ls="--",
+                    label=name,
+                )
+                ax.axvline(kept, color=palette(i % 10), lw=0.5, alpha=0.5)
+    for ax, term in zip(axes, terms, strict=True):
+        ax.set_title(term.replace("_", " "), fontsize=8)
+        ax.set_xlabel("epoch", fontsize=8)
+    axes[0].set_ylabel("loss (solid: training, dashed: held out)", fontsize=7)
+    axes[-1].legend(fontsize=6)
+    fig.suptitle(
+        "haptic model on SIMULATED demonstrations: loss per term (eq. 2.2, 2.3)", fontsize=9
+    )
+    fig.tight_layout()
+    return fig
+
+
+def _training_tables(ctx, trainings: dict[str, dict]) -> None:
+    """Curves, held-out losses, held-out accuracy per (bottle, current action) cell and the
+    grasp -> pinch / push rows of every simulated-data training."""
+    curves, held, cells, grasp = [], [], [], []
+    for name, info in sorted(trainings.items()):
+        label = {"training": name, "prediction_loss": info["prediction_loss"]}
+        curves += [{**label, **row, "kept": bool(row.get("kept"))} for row in info["history"]]
+        held.append(
+            {
+                **label,
+                "seed": info["seed"],
+                "kept_epoch": info["kept_epoch"],
+                "epochs_run": info["epochs_run"],
+                **{f"held_out_{k}": v for k, v in info.get("held_out", {}).items()},
+                "held_out_accuracy_robot": info["held_out_accuracy"]["overall"]["robot"],
+                "held_out_accuracy_human": info["held_out_accuracy"]["overall"]["human"],
+            }
+        )
+        cells += [{**label, **cell} for cell in info["held_out_accuracy"]["cells"]]
+        for bottle, row in info["held_out_accuracy"]["grasp_rows"].items():
+            grasp.append(
+                {**label, "bottle": bottle, **row, "true_next": " ".join(row["true_next"])}
+            )
+    ctx.table(
+        "haptic_training",
+        curves,
+        "per-epoch training and held-out (validation_*) losses per term (eq. 2.2, 2.3) of each "
+        "haptic model on SIMULATED demonstrations; kept = the epoch whose weights are used",
+    )
+    ctx.table(
+        "haptic_held_out",
+        held,
+        "held-out losses of each SIMULATED-data haptic model at its kept epoch: mapping error "
+        "1/2 (z_r - z_h)^2 and next-action accuracy on held-out demonstrations",
+    )
+    ctx.table(
+        "haptic_cells",
+        cells,
+        "held-out next-action accuracy per (bottle, current action) cell, robot path (mapping + "
+        "predictor, what the planners use) and human path, SIMULATED demonstrations",
+    )
+    ctx.table(
+        "haptic_grasp_rows",
+        grasp,
+        "after a grasp (held out, robot path): mean p(pinch), p(push), p(twist) per bottle: the "
+        "decision the pinch bottle turns on",
+    )
+    ctx.figure("haptic_curves", curves_figure(trainings), "haptic training and held-out curves")
+
+
 def _check_counts(**counts) -> None:
     """ValueError naming the first option that is not a whole number >= 1 (before any work:
     ``epochs`` 0 would train nothing and hand that model to the planners)."""
@@ -270,6 +422,17 @@ def _check_counts(**counts) -> None:
             )
 
 
+def _success_rows(rates, ranges) -> list[dict]:
+    rows = []
+    for planner in rates:
+        row = {"planner": planner}
+        for bottle, rate in rates[planner].items():
+            low, high = ranges[planner][bottle]
+            row.update({f"bottle_{bottle}": rate, f"min_{bottle}": low, f"max_{bottle}": high})
+        rows.append(row)
+    return rows
+
+
 # ----- the registered study ----------------------------------------------------------------
 @study(
     "bottle-robot",
@@ -278,25 +441,43 @@ def _check_counts(**counts) -> None:
     synthetic=True,
 )
 def bottle_robot(ctx) -> dict[str, Any]:
-    """Section 2.4.1 in the simulator; quick scale: 4 runs per cell and 100 training epochs."""
+    """Section 2.4.1 in the simulator; quick scale: 4 runs per cell, one training seed and at
+    most 150 training epochs; paper: 31 runs, three training seeds, at most 300 epochs."""
     options = ctx.options
     bottles = list(options.get("bottles", BOTTLES))
     planners = list(options.get("planners", PLANNERS))
     runs = options.get("runs", QUICK_RUNS if ctx.quick else PAPER_RUNS)
-    epochs = options.get("epochs", QUICK_EPOCHS if ctx.quick else PAPER_EPOCHS)
+    epochs = options.get("epochs", SIM_QUICK_EPOCHS if ctx.quick else SIM_PAPER_EPOCHS)
+    real_epochs = QUICK_EPOCHS if ctx.quick else PAPER_EPOCHS
     max_actions = options.get("max_actions", MAX_ACTIONS)
-    _check_counts(runs=runs, epochs=epochs, max_actions=max_actions)
     weights = options.get("weights")
+    replicates = options.get(
+        "training_seeds", QUICK_TRAINING_SEEDS if ctx.quick else PAPER_TRAINING_SEEDS
+    )
+    main_loss = options.get("prediction_loss", "both")
+    _check_counts(runs=runs, epochs=epochs, max_actions=max_actions, training_seeds=replicates)
+    if main_loss not in PREDICTION_LOSSES:
+        raise ValueError(
+            f"bottle-robot option prediction_loss must be one of {', '.join(PREDICTION_LOSSES)}, "
+            f"got {main_loss!r}"
+        )
     needs_haptic = bool(set(planners) - {"symbolic"})
+    if weights is not None:
+        replicates = 1
+    losses = [main_loss]
+    if weights is None and needs_haptic and options.get("ablation", True):
+        losses.append(next(loss for loss in PREDICTION_LOSSES if loss != main_loss))
     # The trainings are independent units: they run side by side on the executor.
     trainings = {}
     if options.get("real_haptic", True):
-        trainings["haptic_real"] = ("real", ctx.seed_for("real-haptic"), epochs, "")
+        trainings["haptic_real"] = ("real", ctx.seed_for("real-haptic"), real_epochs)
     if weights is None and needs_haptic:
-        weights = str(ctx.folder / "haptic_simulated.pt")
-        trainings["haptic_simulated"] = ("simulated", ctx.seed_for("sim-haptic"), epochs, weights)
+        for loss in losses:
+            for k in range(replicates):
+                seed = ctx.seed_for("sim-haptic", k)
+                trainings[f"haptic_{loss}_t{k}"] = ("simulated", seed, epochs, loss)
     trained = ctx.units(training_unit, trainings, "haptic training") if trainings else {}
-    real, info = trained.get("haptic_real"), trained.get("haptic_simulated")
+    real = trained.pop("haptic_real", None)
     if real is not None:
         ctx.table(
             "haptic_real",
@@ -316,34 +497,73 @@ def bottle_robot(ctx) -> dict[str, Any]:
             "baselines",
             synthetic=False,  # real data in a synthetic study: no [SYNTHETIC DATA] label
         )
-    if info is not None:
-        history = info.pop("history")
-        ctx.attach(
-            "weights", "haptic_simulated.pt", "haptic model trained on SIMULATED demonstrations"
-        )
-        ctx.table(
-            "haptic_training",
-            [{"epoch": i + 1, **losses} for i, losses in enumerate(history)],
-            "per-epoch losses (eq. 2.2, 2.3) of the haptic model on SIMULATED demonstrations",
-        )
+    models: dict[tuple[str, int], str] = {}
+    if trained:
+        for name, info in trained.items():
+            _, loss, k = name.split("_")
+            models[(loss, int(k[1:]))] = info.pop("weights")
+            filename = "haptic_simulated.pt" if name == f"haptic_{main_loss}_t0" else f"{name}.pt"
+            data = base64.b64decode(models[(loss, int(k[1:]))])
+            atomic.write_atomically(ctx.folder / filename, lambda tmp, d=data: tmp.write_bytes(d))
+            ctx.attach(
+                "weights", filename, f"haptic model {name} trained on SIMULATED demonstrations"
+            )
+        _training_tables(ctx, trained)
     elif weights:
+        models[(main_loss, 0)] = weights_text(weights)
         ctx.note(f"haptic model: the trained weights {weights}")
-    episodes = run_matrix(
-        bottles,
-        planners,
-        runs,
-        ctx.seed_for("episodes"),
-        weights or "",
-        lambda fn, args: ctx.units(fn, args, "robot episodes"),
-        max_actions,
-    )
+    per_replicate, per_replicate_ablation, episodes, ablation_episodes = [], [], {}, {}
+    run_units = lambda fn, args: ctx.units(fn, args, "robot episodes")  # noqa: E731
+    for k in range(replicates):
+        found = run_matrix(
+            bottles,
+            planners,
+            runs,
+            ctx.seed_for("episodes"),
+            models.get((main_loss, k), ""),
+            run_units,
+            max_actions,
+            replicate=k,
+        )
+        episodes.update(found)
+        per_replicate.append(success_rates(found))
+        if len(losses) > 1:
+            found = run_matrix(
+                bottles,
+                [p for p in planners if p != "symbolic"],
+                runs,
+                ctx.seed_for("episodes"),
+                models[(losses[1], k)],
+                run_units,
+                max_actions,
+                replicate=k,
+                tag=f"-{losses[1]}",
+            )
+            ablation_episodes.update(found)
+            per_replicate_ablation.append(success_rates(found))
     rates = success_rates(episodes)
+    ranges = rate_ranges(per_replicate)
     tests = chi_square_tests(episodes)
     ctx.table(
         "success",
-        [{"planner": p, **{f"bottle_{b}": r for b, r in rates[p].items()}} for p in rates],
-        f"success rate per planner and bottle over {runs} SIMULATED runs (figure 2.10, 2.11)",
+        _success_rows(rates, ranges),
+        f"success rate per planner and bottle over {runs} SIMULATED runs x {replicates} "
+        f"training seeds (mean; min / max over the training seeds) (figure 2.10, 2.11)",
+        key=True,
     )
+    ablation = None
+    if ablation_episodes:
+        ablation = {
+            "prediction_loss": losses[1],
+            "success": success_rates(ablation_episodes),
+            "range": rate_ranges(per_replicate_ablation),
+        }
+        ctx.table(
+            "success_ablation",
+            _success_rows(ablation["success"], ablation["range"]),
+            f"the same with the haptic model trained on prediction loss {losses[1]!r} (the "
+            f"other reading of eq. 2.3): SIMULATED runs",
+        )
     if tests:
         ctx.table(
             "chi_square",
@@ -351,7 +571,8 @@ def bottle_robot(ctx) -> dict[str, Any]:
                 {"test": k, "chi2": v["chi2"], "dof": v["dof"], "p": v["p"]}
                 for k, v in tests.items()
             ],
-            "chi-square tests between planners pooled over bottles 1-5 (section 2.4.1)",
+            "chi-square tests between planners pooled over bottles 1-5 and training seeds "
+            "(section 2.4.1)",
         )
     else:  # one planner, or none of bottles 1-5: nothing to compare
         ctx.note(
@@ -367,8 +588,9 @@ def bottle_robot(ctx) -> dict[str, Any]:
                 "seed": e["seed"],
                 "success": e["success"],
                 "actions": " ".join(e["actions"]),
+                "notes": "; ".join(e.get("planner_notes", [])),
             }
-            for k, e in episodes.items()
+            for k, e in {**episodes, **ablation_episodes}.items()
         ],
         "every SIMULATED run: its actions and outcome (forces per run in units/*.json)",
     )
@@ -380,14 +602,22 @@ def bottle_robot(ctx) -> dict[str, Any]:
     )
     checks = trends(rates)
     for name, held in checks.items():
-        verdict = "holds" if held else "does NOT hold"
+        verdict = "not measured" if held is None else "holds" if held else "does NOT hold"
         ctx.note(f"dissertation trend {name.replace('_', ' ')}: {verdict} here")
+    simulated = {
+        name: {k: v for k, v in info.items() if k != "history"} for name, info in trained.items()
+    }
     return {
         "headline": headline(rates, tests),
         "runs_per_cell": runs,
+        "training_seeds": replicates,
+        "prediction_loss": main_loss,
         "success": rates,
+        "success_range": ranges,
+        "success_by_training_seed": per_replicate,
         "chi2": tests,
         "trends": checks,
+        **({"ablation": ablation} if ablation is not None else {}),
         **({"haptic_real": real} if real is not None else {}),
-        **({"haptic_simulated": info} if info is not None else {}),
+        **({"haptic_simulated": simulated} if simulated else {}),
     }

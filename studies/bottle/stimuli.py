@@ -6,7 +6,10 @@ new successful execution for the prediction phase. Then:
 
 - ``familiarisation/<group>/{success,failure}.gif``: the camera view with the group's panel on
   its right (baseline: camera only; symbolic, haptic, GEP: live panels from the planner's state
-  at every frame; text: a blank panel during the run, then the generated summary, held);
+  at every frame; text: a blank panel during the run, then the generated summary, held). The
+  symbolic and GEP panels show the planner's look-ahead (section 2.3): below the action being
+  taken, the next ``look_ahead`` planning steps of the grammar's prefix tree along the most
+  probable path, each with its path probability (0 turns it off);
 - ``prediction/clip_NN.gif``: the new execution from its start up to its NN-th action boundary,
   camera only, and ``prediction/questions.csv`` with each clip's correct answer among the 8
   choices of figure 2.14 (clips before unpush / unpinch are left out: no choice names them);
@@ -14,6 +17,23 @@ new successful execution for the prediction phase. Then:
   successful familiarisation run, for a report;
 - ``responses_template.csv``: the header of the participant-response CSV;
 - ``manifest.json``: bottle, planner, seeds, each execution's actions and outcome, every file.
+
+Video formats (``video_format``): ``gif`` (animated GIF, ``<name>.gif``), ``mp4`` (H.264 in an
+MP4 container, ``<name>.mp4``, yuv420p, frames padded white to even sizes, written with
+imageio-ffmpeg's bundled ffmpeg: what every browser plays; the last frame is repeated for its
+hold time) or ``frames`` (a folder ``<name>/`` of PNG frames with ``durations.csv``).
+
+Manifest (``manifest.json``, format 1; keys are only ever added, so readers of older files keep
+working): ``data`` (always simulated), ``bottle``, ``lock``, ``planner`` (the planner filmed:
+"gep", "haptic" or "symbolic"; ``--planner auto`` records what it picked),
+``planners_that_fell_short`` (one line per candidate ``auto`` tried first), ``max_force``,
+``executions`` ({"success" | "failure" | "prediction": {seed, success, actions, distributions,
+video_frames}}), ``text_summaries`` (per execution), ``questions`` (list of {question, clip,
+shown_actions, correct_action}, as in ``prediction/questions.csv``), ``files`` ({path relative
+to the folder: what it shows}), ``steps`` (the step images), and since format 1
+``manifest_format`` (1), ``video_format`` ("gif", "mp4" or "frames") and ``look_ahead`` (the
+panels' look-ahead depth). A video's path is the ``files`` key: ``familiarisation/gep/
+success.mp4`` and the like.
 
 The panels are drawn by ``howwhy.studies.bottle.panels`` from what the planner returns per step
 (the distribution it chose from) and the sensors; no other planner internals are needed. The
@@ -42,6 +62,8 @@ from howwhy.studies.run.registry import study
 from howwhy.studies.run.seeds import derive_seed
 
 VIDEO_FPS = 30
+VIDEO_FORMATS = ("gif", "mp4", "frames")
+MANIFEST_FORMAT = 1
 TEXT_HOLD_SECONDS = 8  # how long the text group's summary stays up after the run
 END_HOLD_SECONDS = 1
 CAMERA_DISTANCE = 0.27  # m from the bottle: closer than the world's default, the cap fills more
@@ -79,9 +101,11 @@ class Execution:
     frames: list[VideoFrame] = field(default_factory=list)
     boundaries: list[int] = field(default_factory=list)  # frame count at each action's end
     success: bool = False
+    planner: str = ""  # the planner that ran it (set by find_planned_executions)
 
     def describe(self) -> dict:
         return {
+            "planner": self.planner,
             "seed": self.seed,
             "success": self.success,
             "actions": self.actions,
@@ -191,20 +215,53 @@ class PanelStyle:
     height: int = 300
 
 
-class PanelRenderer:
-    """Each group's panel for each frame of an execution; symbolic panels cached per step."""
+LOOK_AHEAD = 2  # planning steps the symbolic and GEP panels show beyond the current action
 
-    def __init__(self, run: Execution, style: PanelStyle):
+
+class PanelRenderer:
+    """Each group's panel for each frame of an execution; symbolic panels cached per step.
+
+    With a ``grammar`` and ``look_ahead`` > 0 the tree panels also show the next
+    ``look_ahead`` planning steps below the current action (path probabilities: the
+    probability the planner gave the current action times the grammar's next-step law)."""
+
+    def __init__(
+        self, run: Execution, style: PanelStyle, grammar=None, look_ahead: int = LOOK_AHEAD
+    ):
+        if look_ahead < 0:
+            raise StimulusError(f"look_ahead must be 0 or more, got {look_ahead}", "look_ahead")
         self.run, self.style = run, style
+        self.look_ahead = look_ahead if grammar is not None else 0
+        self._parser = None
+        if self.look_ahead:
+            from howwhy.inference.earley import EarleyParser
+
+            self._parser = EarleyParser(grammar)
         self._symbolic: dict[tuple[int, int], np.ndarray] = {}
 
+    def ahead(self, step: int) -> tuple:
+        """The look-ahead rows below action ``step`` (none without a grammar)."""
+        if not self.look_ahead or step < 0:
+            return ()
+        from howwhy.inference.planners import look_ahead_tree
+
+        executed = tuple(self.run.actions[:step])
+        chosen = self.run.actions[step]
+        first = {chosen: self.run.distributions[step][chosen]}
+        tree = look_ahead_tree(self._parser, executed, first, self.look_ahead + 1, "the")
+        return ep.look_ahead_rows(tree, executed + (chosen,))
+
     def view(self, step: int) -> ep.PrefixTreeView:
-        """During action ``step``: the path so far and the distribution it was chosen from."""
+        """During action ``step``: the path so far, the distribution it was chosen from and
+        the look-ahead below it."""
         if step < 0:
             return ep.PrefixTreeView((), ())
         executed = tuple(self.run.actions[:step])
         return ep.prefix_tree_view(
-            executed, self.run.distributions[: step + 1], chosen=self.run.actions[step]
+            executed,
+            self.run.distributions[: step + 1],
+            chosen=self.run.actions[step],
+            ahead=self.ahead(step),
         )
 
     def symbolic(self, step: int, height: int) -> np.ndarray:
@@ -278,12 +335,15 @@ def _write_png(path: Path, image: np.ndarray) -> None:
 def write_video(
     frames: Sequence[np.ndarray], path: Path, video_format: str, fps: int, hold: float
 ) -> Path:
-    """An animated GIF ``path``.gif, or a folder ``path`` of PNG frames plus ``durations.csv``.
+    """An animated GIF ``path``.gif, an H.264 MP4 ``path``.mp4, or a folder ``path`` of PNG
+    frames plus ``durations.csv``.
 
     Every frame shows for 1/fps s, the last for ``hold`` s.
     """
     from PIL import Image
 
+    if video_format == "mp4":
+        return _write_mp4(frames, path.with_suffix(".mp4"), fps, hold)
     durations = [round(1000 / fps)] * (len(frames) - 1) + [round(1000 * hold)]
     if video_format == "frames":
         rows = []
@@ -293,7 +353,7 @@ def write_video(
         atomic.write_csv(path / "durations.csv", rows, ["frame", "milliseconds"])
         return path
     if video_format != "gif":
-        raise ValueError(f"video format {video_format!r} is not gif or frames")
+        raise ValueError(f"video format {video_format!r} is not one of {', '.join(VIDEO_FORMATS)}")
     # Fast octree quantisation: the default median cut takes most of the stimuli's time.
     images = [
         Image.fromarray(f).quantize(256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
@@ -306,6 +366,46 @@ def write_video(
             tmp, "GIF", save_all=True, append_images=images[1:], duration=durations, loop=0
         ),
     )
+    return target
+
+
+def _even(frame: np.ndarray, height: int, width: int) -> np.ndarray:
+    """``frame`` padded white at the bottom and right to ``height`` x ``width``."""
+    padded = np.full((height, width, 3), 255, np.uint8)
+    padded[: frame.shape[0], : frame.shape[1]] = frame
+    return padded
+
+
+def _write_mp4(frames: Sequence[np.ndarray], target: Path, fps: int, hold: float) -> Path:
+    """H.264 (libx264, yuv420p) MP4 through imageio-ffmpeg: yuv420p needs even sizes, so the
+    frames are padded white to the largest even size; the last frame repeats for ``hold`` s."""
+    import imageio_ffmpeg
+
+    height = max(f.shape[0] for f in frames)
+    width = max(f.shape[1] for f in frames)
+    height, width = height + height % 2, width + width % 2
+    repeats = max(1, round(hold * fps))
+
+    def write(tmp: Path) -> None:
+        writer = imageio_ffmpeg.write_frames(
+            str(tmp),
+            (width, height),
+            fps=fps,
+            codec="libx264",
+            pix_fmt_out="yuv420p",
+            macro_block_size=1,
+            ffmpeg_log_level="error",
+            output_params=["-f", "mp4", "-movflags", "+faststart"],
+        )
+        writer.send(None)  # start ffmpeg
+        for frame in frames:
+            writer.send(np.ascontiguousarray(_even(frame, height, width)))
+        last = np.ascontiguousarray(_even(frames[-1], height, width))
+        for _ in range(repeats - 1):
+            writer.send(last)
+        writer.close()
+
+    atomic.write_atomically(target, write)
     return target
 
 
@@ -421,8 +521,11 @@ def find_executions(
     every: int,
     camera_size: tuple[int, int] = (400, 300),
     progress: Callable[[], None] = lambda: None,
+    slots: Sequence[str] = ("success", "failure", "prediction"),
+    partial: bool = False,
 ) -> dict[str, Execution]:
-    """Robot runs ``k = 0, 1, ...`` until one failure and two successes are recorded.
+    """Robot runs ``k = 0, 1, ...`` until one failure and two successes are recorded (only
+    the ``slots`` asked for; ``partial``: return what was found instead of raising).
 
     Run ``k``'s world is seeded ``derive_seed(seed, "stimulus run", bottle, k)`` and its chooser
     (``new_chooser``) that seed's "planner" stream, as in ``episodes.run_episode``.
@@ -437,10 +540,13 @@ def find_executions(
             slot = "success" if "success" not in found else "prediction"
         else:
             slot = "failure"
-        found.setdefault(slot, run)
-        if len(found) == 3:
+        if slot in slots:
+            found.setdefault(slot, run)
+        if len(found) == len(slots):
             return found
-    missing = [s for s in ("success", "failure", "prediction") if s not in found]
+    if partial:
+        return found
+    missing = [s for s in slots if s not in found]
     outcomes = {"success": "success", "failure": "failure", "prediction": "second success"}
     raise StimulusError(
         f"bottle {bottle}: no {' and no '.join(outcomes[m] for m in missing)} in {max_tries} robot "
@@ -463,8 +569,11 @@ def find_planned_executions(
     that yields a success, a failure and a second success.
 
     Under ``auto`` every candidate but the last gets a quarter of ``max_tries`` (GEP picks the
-    argmax, so its runs differ only by the physics' noise). Returns the planner used, the
-    executions and one line per candidate that fell short.
+    argmax, so its runs differ only by the physics' noise). A candidate that opens the bottle
+    in every one of its runs is still filmed (its success and prediction runs): the failure
+    video then comes from the next candidate, and says so (``Execution.planner``, the
+    manifest's ``executions.failure.planner`` and a shortfall line). Returns the planner used,
+    the executions and one line per candidate that fell short.
     """
     candidates = candidate_planners(planner, haptic is not None)
     shortfalls = []
@@ -473,15 +582,37 @@ def find_planned_executions(
         tries = max_tries if last else max(3, max_tries // 4)
         new_chooser = planner_choosers(name, grammar, haptic)
         try:
-            return (
-                name,
-                find_executions(bottle, seed, new_chooser, tries, every, progress=progress),
-                shortfalls,
+            found = find_executions(
+                bottle, seed, new_chooser, tries, every, progress=progress, partial=not last
             )
-        except StimulusError as error:
-            if last:
-                raise StimulusError(f"{name} planner: {error}", error.parameter) from None
-            shortfalls.append(f"{name} planner: {error}")
+        except StimulusError as error:  # the last candidate: nothing else to try
+            raise StimulusError(f"{name} planner: {error}", error.parameter) from None
+        for run in found.values():
+            run.planner = name
+        if len(found) == 3:
+            return name, found, shortfalls
+        if {"success", "prediction"} <= set(found):  # it never failed: borrow the failure
+            fallback = candidates[position + 1]
+            other = find_executions(
+                bottle,
+                seed,
+                planner_choosers(fallback, grammar, haptic),
+                max_tries,
+                every,
+                progress=progress,
+                slots=("failure",),
+            )
+            other["failure"].planner = fallback
+            shortfalls.append(
+                f"{name} planner: opened bottle {bottle} in all {tries} runs, so the failure "
+                f"video is the {fallback} planner's (seed {other['failure'].seed})"
+            )
+            return name, {**found, "failure": other["failure"]}, shortfalls
+        missing = [s for s in ("success", "failure", "prediction") if s not in found]
+        shortfalls.append(
+            f"{name} planner: bottle {bottle}: no {' and no '.join(missing)} in {tries} robot "
+            f"runs (seed {seed})"
+        )
     raise AssertionError("unreachable: the last candidate returns or raises")
 
 
@@ -502,13 +633,19 @@ def step_images(run: Execution, renderer: PanelRenderer) -> list[tuple[str, np.n
     return images
 
 
-def step_sheet(images: Sequence[tuple[str, np.ndarray]], title: str, columns: int = 3):
-    """A matplotlib figure of the step images in a grid, for the report."""
+def step_sheet(
+    images: Sequence[tuple[str, np.ndarray]], title: str, columns: int = 2, dpi: int = 110
+):
+    """A matplotlib figure of the step images in a grid, for the report.
+
+    Each image is drawn at its own pixel size when saved at ``dpi`` (atomic.write_figure's):
+    scaled down into three columns, the panels' labels were too small to read in the report."""
     from matplotlib.figure import Figure
 
     rows = -(-len(images) // columns)
     height, width = images[0][1].shape[:2]
-    fig = Figure(figsize=(4.6 * columns, 4.6 * rows * height / width + 0.5))
+    title_inches = 0.3  # each step's title above its image
+    fig = Figure(figsize=(columns * width / dpi, rows * (height / dpi + title_inches) + 0.5))
     for index, (name, image) in enumerate(images):
         ax = fig.add_subplot(rows, columns, index + 1)
         ax.imshow(image)
@@ -529,16 +666,25 @@ def write_stimuli(
     shortfalls: Sequence[str] = (),
     groups: Sequence[str] = GROUPS,
     overwrite: bool = False,
+    grammar=None,
+    look_ahead: int = LOOK_AHEAD,
 ) -> dict:
     """Write every video, clip, step image and table of the module docstring into ``out``.
 
     ``out`` must be empty (or absent), or, with ``overwrite``, hold only stimuli, which are
-    deleted first (``clear_stimuli``): old and new stimuli never mix.
+    deleted first (``clear_stimuli``): old and new stimuli never mix. With ``grammar`` the
+    tree panels show ``look_ahead`` planning steps ahead.
     """
+    if video_format not in VIDEO_FORMATS:
+        raise StimulusError(
+            f"video format {video_format!r} is not one of {', '.join(VIDEO_FORMATS)}", "format"
+        )
     out = Path(out)
     clear_stimuli(out, overwrite)
     files: dict[str, str] = {}
-    renderers = {slot: PanelRenderer(run, style) for slot, run in found.items()}
+    renderers = {
+        slot: PanelRenderer(run, style, grammar, look_ahead) for slot, run in found.items()
+    }
     for group in groups:
         for slot in ("success", "failure"):
             frames, hold = group_video(found[slot], group, renderers[slot])
@@ -566,12 +712,15 @@ def write_stimuli(
     for name, image in steps:
         _write_png(out / "explanation_steps" / f"{name}.png", image)
     manifest = {
+        "manifest_format": MANIFEST_FORMAT,
         "data": "simulated robot executions (pybullet)",
         "bottle": found["success"].bottle,
         "lock": found["success"].lock,
         "planner": planner,
         "planners_that_fell_short": list(shortfalls),
         "max_force": style.max_force,
+        "video_format": video_format,
+        "look_ahead": renderers["success"].look_ahead,
         "executions": {slot: run.describe() for slot, run in found.items()},
         "text_summaries": {
             slot: ep.text_summary(run.actions, run.success, run.lock) for slot, run in found.items()
@@ -597,7 +746,8 @@ def explanation_panels_study(ctx):
     """Options (``ctx.options``, from `howwhy bottle stimuli`; defaults under `howwhy
     reproduce`): ``bottle`` ("2"), ``planner`` ("symbolic": it needs only the shipped grammar,
     where "auto" would depend on whether this machine holds a trained haptic model), ``format``
-    ("gif" or "frames"), ``every`` (8 physics frames per video frame), ``max_tries`` (40) and
+    ("gif", "mp4" or "frames"), ``look_ahead`` (2 planning steps shown ahead), ``every`` (8
+    physics frames per video frame), ``max_tries`` (40) and
     ``max_force`` (default: the demonstrations' largest force, replaying 5 sentences per
     bottle at quick scale and all of them at paper scale). The stimuli go to ``stimuli/``,
     replacing any there (`howwhy bottle stimuli` refuses a folder with stimuli unless
@@ -609,8 +759,10 @@ def explanation_panels_study(ctx):
     planner = options.get("planner", "symbolic")
     every = options.get("every", 8)
     tries = options.get("max_tries", 40)
+    look_ahead = options.get("look_ahead", LOOK_AHEAD)
     check_parameters(bottle, planner)
     haptic = load_haptic(planner)
+    grammar = load_bottle_grammar()
     with ctx.bar(tries, f"robot runs on bottle {bottle}") as advance:
         planner, found, shortfalls = find_planned_executions(
             bottle,
@@ -618,7 +770,7 @@ def explanation_panels_study(ctx):
             planner,
             tries,
             every,
-            load_bottle_grammar(),
+            grammar,
             haptic,
             progress=advance,
         )
@@ -636,10 +788,12 @@ def explanation_panels_study(ctx):
         planner=planner,
         shortfalls=shortfalls,
         overwrite=True,  # the study's own folder: a rerun replaces it whole
+        grammar=grammar,
+        look_ahead=look_ahead,
     )
     for line in shortfalls:
         ctx.note(f"not filmed: {line}")
-    renderer = PanelRenderer(found["success"], style)
+    renderer = PanelRenderer(found["success"], style, grammar, look_ahead)
     steps = step_images(found["success"], renderer)
     ctx.figure(
         "success_steps",
@@ -654,7 +808,7 @@ def explanation_panels_study(ctx):
     ctx.figure(
         "failure_steps",
         step_sheet(
-            step_images(failure, PanelRenderer(failure, style)),
+            step_images(failure, PanelRenderer(failure, style, grammar, look_ahead)),
             f"SIMULATED robot run on bottle {bottle}: failure",
         ),
         f"the same panels for the failed run (seed {failure.seed}): {' '.join(failure.actions)}",

@@ -88,9 +88,18 @@ def configure_stimuli(parser):
     )
     parser.add_argument(
         "--format",
-        choices=("gif", "frames"),
+        choices=("gif", "mp4", "frames"),
         default="gif",
-        help="animated GIF per video (default) or a folder of PNG frames per video",
+        help="animated GIF per video (default), H.264 MP4 (plays in every browser) or a folder "
+        "of PNG frames per video",
+    )
+    parser.add_argument(
+        "--look-ahead",
+        type=integer(0, 6, why="planning steps drawn below the current action; 0 turns it off"),
+        default=2,
+        metavar="N",
+        help="planning steps the symbolic and GEP panels show beyond the current action, with "
+        "their path probabilities (0-6, default 2; 0: none)",
     )
     parser.add_argument(
         "--every",
@@ -157,6 +166,7 @@ def run_stimuli(args) -> int:
         "bottle": args.bottle,
         "planner": args.planner,
         "format": args.format,
+        "look_ahead": args.look_ahead,
         "every": args.every,
         "max_tries": args.max_tries,
         "max_force": args.max_force,
@@ -269,10 +279,64 @@ def run_analyze(args) -> int:
 
 
 def configure_train(parser):
-    parser.add_argument(
-        "--epochs", type=COUNT, default=150, help="training epochs (default 150, table 2.4)"
+    from howwhy.studies.bottle.haptic_training import (
+        LEARNING_RATE,
+        PAPER_EPOCHS,
+        PATIENCE,
+        SIM_PAPER_EPOCHS,
     )
-    parser.add_argument("--seed", type=SEED, default=0, help="seed (default 0)")
+
+    parser.add_argument(
+        "--epochs",
+        type=COUNT,
+        default=SIM_PAPER_EPOCHS,
+        help=f"most epochs of the simulated-data training (default {SIM_PAPER_EPOCHS}; it stops "
+        f"early once the held-out prediction loss has not improved for --patience epochs)",
+    )
+    parser.add_argument(
+        "--real-epochs",
+        type=COUNT,
+        default=PAPER_EPOCHS,
+        help=f"epochs of the real-data training (default {PAPER_EPOCHS}, table 2.4)",
+    )
+    parser.add_argument(
+        "--learning-rate",
+        type=positive_number,
+        default=LEARNING_RATE,
+        metavar="LR",
+        help=f"Adam learning rate of the simulated-data training (default {LEARNING_RATE:g}, "
+        "chosen on held-out loss; table 2.4 has 5e-5)",
+    )
+    parser.add_argument(
+        "--patience",
+        type=integer(0, 10_000, why="epochs without a better held-out loss; 0 turns it off"),
+        default=PATIENCE,
+        metavar="N",
+        help=f"early stopping after N epochs without a better held-out prediction loss "
+        f"(default {PATIENCE}; 0: run every epoch)",
+    )
+    parser.add_argument(
+        "--prediction-loss",
+        choices=("both", "human"),
+        default="both",
+        help="L_prediction of eq. 2.3: both = the human term and the robot's term through the "
+        "embodiment mapping (default), human = the human term only (the ablation)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=SEED,
+        default=0,
+        help="run seed (default 0): the model and figures of `bottle study --seed S` "
+        "(training seed 0 of its three)",
+    )
+    parser.add_argument(
+        "--training-seed",
+        type=integer(0, 19, why="the study's training seeds are 0 to --training-seeds - 1"),
+        default=0,
+        metavar="K",
+        help="which of `bottle study --train`'s training seeds to train (0-19, default 0): "
+        "the model of its replicate K, for the same --seed",
+    )
     parser.add_argument(
         "--glove-size",
         type=integer(
@@ -291,7 +355,8 @@ def configure_train(parser):
         type=Path,
         metavar="PATH",
         help="where to save the simulated-data model's weights (default: the user cache, "
-        "$HOWWHY_HAPTIC_WEIGHTS or ~/.cache/howwhy/haptic-sim.pt, which `bottle study` reads)",
+        "$HOWWHY_HAPTIC_WEIGHTS or ~/.cache/howwhy/haptic-sim.pt, which `bottle study` reads); "
+        "the training curves and held-out figures go beside it as PATH.training.json",
     )
     parser.add_argument(
         "--demonstrations",
@@ -299,7 +364,7 @@ def configure_train(parser):
         default=(29, 23, 12),
         metavar="N1,N2,N3",
         help="simulated demonstrations for bottles 1, 2, 3 (each 1-"
-        f"{MAX_DEMONSTRATIONS}; default 29,23,12)",
+        f"{MAX_DEMONSTRATIONS}; default 29,23,12; a fifth of each is held out)",
     )
     parser.add_argument("--skip-real", action="store_true", help="do not train on the real data")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
@@ -314,20 +379,20 @@ def configure_train(parser):
 
 @contextmanager
 def _epoch_bars(args):
-    """``bar(description)``: a context giving an ``on_epoch`` callback that advances a bar of
-    ``args.epochs`` epochs on stderr (the bars of `reproduce`; none when they are off)."""
+    """``bar(description, total)``: a context giving an ``on_epoch`` callback that advances a
+    bar of ``total`` epochs on stderr (the bars of `reproduce`; none when they are off)."""
     from howwhy.studies.run.driver import progress_columns, progress_console, show_progress
 
     if not show_progress(args.quiet, args.progress):
-        yield lambda description: nullcontext(None)
+        yield lambda description, total: nullcontext(None)
         return
     from rich.progress import Progress
 
     progress = Progress(*progress_columns(), console=progress_console(args.quiet, args.progress))
 
     @contextmanager
-    def bar(description):
-        task = progress.add_task(description, total=args.epochs)
+    def bar(description, total):
+        task = progress.add_task(description, total=total)
         try:
             yield lambda epoch, losses: progress.update(task, completed=epoch)
         except BaseException:
@@ -349,23 +414,30 @@ def run_train(args) -> int:
     report = {}
     with _epoch_bars(args) as bar:
         if not args.skip_real:
-            with bar("real data: epochs") as on_epoch:
+            with bar("real data: epochs", args.real_epochs) as on_epoch:
                 report["real"] = haptic_training.evaluate_real_haptic(
-                    seed=args.seed, epochs=args.epochs, on_epoch=on_epoch
+                    seed=haptic_training.training_seed(args.seed, "real"),
+                    epochs=args.real_epochs,
+                    on_epoch=on_epoch,
                 )
-        with bar("simulated data: epochs") as on_epoch:
+        with bar("simulated data: epochs", args.epochs) as on_epoch:
             model, history, info = haptic_training.train_simulated_haptic(
-                seed=args.seed,
+                seed=haptic_training.training_seed(args.seed, replicate=args.training_seed),
                 epochs=args.epochs,
                 glove_size=args.glove_size,
                 counts=dict(zip("123", args.demonstrations, strict=True)),
                 on_epoch=on_epoch,
+                learning_rate=args.learning_rate,
+                patience=args.patience,
+                prediction_loss=args.prediction_loss,
             )
+    curves = out.with_name(out.name + ".training.json")
     try:
         atomic.write_atomically(out, model.save)
+        atomic.write_text(curves, atomic.json_text({**info, "history": history}) + "\n")
     except OSError as error:
         raise UsageError(f"--out {out}: cannot write ({error.strerror})") from None
-    report["simulated"] = {**info, "weights": str(out)}
+    report["simulated"] = {**info, "weights": str(out), "curves": str(curves)}
     if args.json:
         print_json(report, indent=2)
         return 0
@@ -382,11 +454,36 @@ def run_train(args) -> int:
             " for the training mean"
         )
     print(
-        f"SIMULATED demonstrations: {info['demonstrations']} demonstrations, "
-        f"{info['robot_executions']} robot replays; training next-action accuracy "
-        f"{info['train_next_action_accuracy']:.3f}; weights in {out}"
+        f"SIMULATED demonstrations: {info['demonstrations']} demonstrations "
+        f"({info['validation_demonstrations']} held out), {info['robot_executions']} robot "
+        f"replays; lr {info['learning_rate']:g}, kept epoch {info['kept_epoch']} of "
+        f"{info['epochs_run']} run; training next-action accuracy "
+        f"{info['train_next_action_accuracy']:.3f}"
     )
+    for line in held_out_lines(info):
+        print(line)
+    print(f"weights in {out}; curves and held-out figures in {curves}")
     return 0
+
+
+def held_out_lines(info: dict) -> list[str]:
+    """The held-out figures of one simulated-data training as text lines."""
+    if "held_out" not in info:
+        return ["no held-out demonstrations (too few per bottle): no held-out figures"]
+    held, accuracy = info["held_out"], info["held_out_accuracy"]
+    lines = [
+        f"held out: mapping error {held['mapping']:.3f}, prediction loss human "
+        f"{held['prediction_human']:.3f} robot {held['prediction_robot']:.3f}, next-action "
+        f"accuracy robot path {accuracy['overall']['robot']:.3f} human path "
+        f"{accuracy['overall']['human']:.3f}"
+    ]
+    for bottle, row in accuracy["grasp_rows"].items():
+        lines.append(
+            f"  after grasp on bottle {bottle} ({row['rows']} held-out rows, next: "
+            f"{'/'.join(row['true_next'])}): p(pinch) {row['p_pinch']:.3f}, p(push) "
+            f"{row['p_push']:.3f}, p(twist) {row['p_twist']:.3f}, accuracy {row['accuracy']:.3f}"
+        )
+    return lines
 
 
 # --- study: every bottle x planner, success rates, chi-square (section 2.4.1) ---------------
@@ -419,11 +516,22 @@ def _check_robot_weights(weights: Path) -> None:
         )
 
 
-def rates_table(bottles: list[str], planners: list[str], rates: dict) -> list[str]:
-    """The text table of success rates: a planner per row, a 10-wide column per bottle."""
-    lines = ["planner   " + "".join(f"{'bottle ' + b:>10}" for b in bottles)]
+def rates_table(
+    bottles: list[str], planners: list[str], rates: dict, ranges: dict | None = None
+) -> list[str]:
+    """The text table of success rates: a planner per row, a column per bottle (10 wide; 17
+    with ``ranges``, "mean [min-max]")."""
+    width = 17 if ranges else 10
+    lines = ["planner   " + "".join(f"{'bottle ' + b:>{width}}" for b in bottles)]
     for planner in planners:
-        lines.append(f"{planner:9s} " + "".join(f"{rates[planner][b]:10.2f}" for b in bottles))
+        cells = []
+        for b in bottles:
+            cell = f"{rates[planner][b]:.2f}"
+            if ranges:
+                low, high = ranges[planner][b]
+                cell += f" [{low:.2f}-{high:.2f}]"
+            cells.append(f"{cell:>{width}}")
+        lines.append(f"{planner:9s} " + "".join(cells))
     return lines
 
 
@@ -462,8 +570,30 @@ def configure_study(parser):
     parser.add_argument(
         "--epochs",
         type=COUNT,
-        default=150,
-        help="epochs if the haptic model must be trained (at least 1; default 150)",
+        default=300,
+        help="most epochs of each simulated-data training if the haptic model must be trained "
+        "(at least 1; default 300, early stopping on held-out loss)",
+    )
+    parser.add_argument(
+        "--train",
+        action="store_true",
+        help="train the haptic models in the run folder (--training-seeds of them, and the "
+        "--prediction-loss ablation) even when a trained model exists",
+    )
+    parser.add_argument(
+        "--training-seeds",
+        type=integer(1, 20, why="each is a haptic training (about a minute) and a full matrix"),
+        default=3,
+        metavar="K",
+        help="haptic trainings when the study trains (1-20, default 3): each runs every "
+        "bottle x planner; rates are the mean with the range over them",
+    )
+    parser.add_argument(
+        "--prediction-loss",
+        choices=("both", "human"),
+        default="both",
+        help="L_prediction of eq. 2.3 for the trained models (both: human + robot path, "
+        "default; human: human path only); a training study also runs the other as ablation",
     )
     parser.add_argument(
         "--max-actions",
@@ -498,13 +628,18 @@ def run_study(args) -> int:
         "epochs": args.epochs,
         "max_actions": args.max_actions,
         "real_haptic": False,
+        "training_seeds": args.training_seeds,
+        "prediction_loss": args.prediction_loss,
     }
     needs_haptic = bool(set(planners) - {"symbolic"})
     train_into = None
-    if needs_haptic and weights.exists():
+    if args.train and args.weights:
+        raise UsageError("--train trains the haptic models: it cannot be combined with --weights")
+    # --train: the study trains its models in the run folder and leaves the cache alone
+    if needs_haptic and not args.train and weights.exists():
         _check_robot_weights(weights)
         study_options["weights"] = str(weights.resolve())
-    elif needs_haptic:
+    elif needs_haptic and not args.train:
         train_into = weights
         _writable_file(weights, "the haptic model cache")  # before the study trains it
         print(f"training the haptic model ({args.epochs} epochs) into {weights}", file=sys.stderr)
@@ -520,15 +655,45 @@ def run_study(args) -> int:
             raise UsageError(f"--weights {train_into}: cannot write ({error.strerror})") from None
     results = json.loads((folder / "results.json").read_text())
     rates, tests = results["success"], results["chi2"]
-    payload = {"data": "simulated", "runs": args.runs, "success": rates, "chi2": tests}
+    payload = {
+        "data": "simulated",
+        "runs": args.runs,
+        "training_seeds": results["training_seeds"],
+        "success": rates,
+        "success_range": results["success_range"],
+        "chi2": tests,
+        "trends": results["trends"],
+    }
+    if "ablation" in results:
+        payload["ablation"] = results["ablation"]
     if args.json:
         print_json(payload, indent=2)
         return 0
-    print(f"SIMULATED success rates over {args.runs} runs:")
-    for line in rates_table(bottles, planners, rates):
+    seeds = results["training_seeds"]
+    print(
+        f"SIMULATED success rates over {args.runs} runs x {seeds} training seed(s)"
+        + (" (mean [min-max over training seeds])" if seeds > 1 else "")
+        + ":"
+    )
+    for line in rates_table(
+        bottles, planners, rates, results["success_range"] if seeds > 1 else None
+    ):
         print(line)
     for name, test in tests.items():
         print(f"{name}: chi2({test['dof']}) = {test['chi2']:.3f}, p = {test['p']:.4g}")
+    if "ablation" in results:
+        ablation = results["ablation"]
+        print(
+            f"ablation: haptic models trained with --prediction-loss {ablation['prediction_loss']}:"
+        )
+        shown = [p for p in planners if p in ablation["success"]]
+        for line in rates_table(
+            bottles, shown, ablation["success"], ablation["range"] if seeds > 1 else None
+        ):
+            print(line)
+    for name, held in results["trends"].items():
+        verdict = "not measured" if held is None else "holds" if held else "does NOT hold"
+        print(f"trend {name.replace('_', ' ')}: {verdict}")
     return 0
 
 
