@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 SCALE ?= quick
 OUT ?= runs/latest
 
-.PHONY: install reproduce test lint bench clean
+.PHONY: install reproduce test browser lint bench clean
 
 $(BIN)/howwhy: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -20,7 +20,22 @@ install: $(BIN)/howwhy
 reproduce: install
 	$(BIN)/howwhy reproduce --scale $(SCALE) --out $(OUT)
 
-test: install
+# The browser tests (tests/conftest.py's `browser` fixture) drive a system Chromium; Playwright's
+# own browser download is not used. As root (CI), Debian's chromium is installed when missing;
+# otherwise the browser tests skip, and this says why without failing.
+browser:
+	@if command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 \
+		|| [ -n "$${HOWWHY_CHROMIUM:-}" ]; then \
+		:; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+		{ apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y chromium; } \
+			|| echo "browser: apt-get install chromium failed; the browser tests will be skipped"; \
+	else \
+		echo "browser: no chromium on PATH and not root with apt-get;" \
+			"the browser tests will be skipped (install chromium or set HOWWHY_CHROMIUM)"; \
+	fi
+
+test: install browser
 	# the pytest script, not `python -m pytest`: the checkout itself must not be on sys.path, so
 	# that tests import the installed `howwhy` names only (never a top-level `models`, say)
 	JAX_PLATFORMS=cpu $(BIN)/pytest -q

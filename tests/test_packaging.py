@@ -114,3 +114,22 @@ def test_version_option_prints_the_distribution_version():
     )
     assert result.returncode == 0
     assert result.stdout.strip() == f"howwhy {metadata.version('howwhy')}"
+
+
+def test_the_project_has_a_licence_and_a_citation_of_the_dissertation():
+    # issue 15 item 7: the project's own code is MIT; the OpenBottle data keeps its MIT licence
+    import yaml  # a test dependency (pyproject's `test` extra)
+
+    root = ROOT
+    licence = (root / "LICENSE").read_text()
+    assert licence.startswith("MIT License") and "Copyright (c) 2026 the howwhy authors" in licence
+    assert "Yixin Zhu" in (root / "sims/bottle/data/openbottle/LICENSE").read_text()
+    citation = yaml.safe_load((root / "CITATION.cff").read_text())
+    assert citation["cff-version"] == "1.2.0"
+    assert {"message", "title", "authors", "version"} <= set(citation)
+    assert citation["version"] == "0.1.0" and citation["license"] == "MIT"
+    thesis = citation["preferred-citation"]
+    assert thesis["type"] == "thesis" and thesis["year"] == 2021
+    assert thesis["title"].startswith("Learning How and Why: Causal Learning and Explanation")
+    assert thesis["authors"] == [{"family-names": "Edmonds", "given-names": "Mark"}]
+    assert thesis["institution"]["name"] == "University of California, Los Angeles"

@@ -45,7 +45,7 @@ def test_run_writes_folder_and_report(tmp_path, toy):
         f"unit{x}.json" for x in range(4)
     ]
     report = (tmp_path / "report.html").read_text()
-    assert "A toy study" in report and "x and its square" in report and "<td>9</td>" in report
+    assert "A toy study" in report and "x and its square" in report and ">9</td>" in report
     assert not list(tmp_path.rglob("*.tmp"))
 
 
@@ -291,27 +291,6 @@ def test_the_synthetic_mark_covers_no_title(tmp_path):
         assert not box.overlaps(title)
         assert abs(title.y0 - old.y0) < 1  # the panels stay where they were, in pixels
     assert box.y1 <= fig.bbox.y1 + 1  # inside the figure
-
-
-def test_the_project_has_a_licence_and_a_citation_of_the_dissertation():
-    # issue 15 item 7 (kept here beside the run's other provenance: config.json, versions)
-    from pathlib import Path
-
-    import yaml
-
-    root = Path(__file__).resolve().parent.parent
-    licence = (root / "LICENSE").read_text()
-    assert licence.startswith("MIT License") and "Copyright (c) 2026 the howwhy authors" in licence
-    assert "Yixin Zhu" in (root / "sims/bottle/data/openbottle/LICENSE").read_text()
-    citation = yaml.safe_load((root / "CITATION.cff").read_text())
-    assert citation["cff-version"] == "1.2.0"
-    assert {"message", "title", "authors", "version"} <= set(citation)
-    assert citation["version"] == "0.1.0" and citation["license"] == "MIT"
-    thesis = citation["preferred-citation"]
-    assert thesis["type"] == "thesis" and thesis["year"] == 2021
-    assert thesis["title"].startswith("Learning How and Why: Causal Learning and Explanation")
-    assert thesis["authors"] == [{"family-names": "Edmonds", "given-names": "Mark"}]
-    assert thesis["institution"]["name"] == "University of California, Los Angeles"
 
 
 def test_bottle_robot_s_real_data_table_is_not_labelled_synthetic(tmp_path, monkeypatch):

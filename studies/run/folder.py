@@ -4,7 +4,8 @@ Layout::
 
     RUN/config.json                every option, seed and package version
     RUN/<study>/results.json       the study's headline numbers (written last: marks it finished)
-    RUN/<study>/manifest.json      tables, figures and NetCDF files with a one-line reading each
+    RUN/<study>/manifest.json      tables, figures and NetCDF files with a one-line reading each,
+                                   and the study's findings against the dissertation's
     RUN/<study>/units/<key>.json   finished units (agents, seeds, ...) for --resume
     RUN/report.html                every figure and table of every study
 """
@@ -69,6 +70,17 @@ class Artifact:
     kind: str  # "table" | "figure" | "netcdf" | "note"
     path: str  # relative to the study folder ("" for notes)
     reading: str  # one line saying what the artifact shows
+    key: bool = False  # the study's key table: the report shows its first 20 rows, not 5
+
+
+@dataclass
+class Finding:
+    """One of the dissertation's findings, checked on this run (the report's summary rows)."""
+
+    claim: str  # the dissertation's finding, in words ("CE4 harder than CC4")
+    holds: bool | None  # whether it holds here; None: not assessed at this scale
+    measured: str  # what this run measured ("CE4 8.65 vs CC4 4.55 attempts per room")
+    dissertation: str = ""  # the dissertation's own figures, where it gives them ("t(79) = 3.0")
 
 
 @dataclass
@@ -83,6 +95,7 @@ class StudyContext:
     progress: Any = None  # a rich.progress.Progress, or None when running silently
     options: dict[str, Any] = field(default_factory=dict)  # the study's own options, if any
     artifacts: list[Artifact] = field(default_factory=list)
+    findings: list[Finding] = field(default_factory=list)
 
     @property
     def name(self) -> str:
@@ -108,16 +121,24 @@ class StudyContext:
         return f"[SYNTHETIC DATA] {text}" if self._synthetic(synthetic) else text
 
     def table(
-        self, name: str, rows: list[dict[str, Any]], reading: str, synthetic: bool | None = None
+        self,
+        name: str,
+        rows: list[dict[str, Any]],
+        reading: str,
+        synthetic: bool | None = None,
+        key: bool = False,
     ) -> Path:
         """Write ``rows`` (dicts with the same keys) as ``<name>.csv``.
 
         ``synthetic`` (here and in ``figure``, ``netcdf``, ``attach``, ``note``) says whether
-        the artifact shows synthetic data; None, the default, takes the study's flag."""
+        the artifact shows synthetic data; None, the default, takes the study's flag. ``key``
+        marks the study's key table, which the report shows at more length before folding
+        (without one, its shortest table is the key table)."""
         if not rows:
             raise ValueError(f"study {self.name}: table {name!r} has no rows")
         path = atomic.write_csv(self.folder / f"{name}.csv", rows)
-        self.artifacts.append(Artifact("table", path.name, self._label(reading, synthetic)))
+        label = self._label(reading, synthetic)
+        self.artifacts.append(Artifact("table", path.name, label, key=bool(key)))
         return path
 
     def figure(self, name: str, fig, reading: str, synthetic: bool | None = None) -> Path:
@@ -171,6 +192,22 @@ class StudyContext:
     def note(self, reading: str, synthetic: bool | None = None) -> None:
         """A line of the study's reading in the report (a finding, a caveat)."""
         self.artifacts.append(Artifact("note", "", self._label(reading, synthetic)))
+
+    def finding(
+        self, claim: str, holds: bool | None, measured: str, dissertation: str = ""
+    ) -> None:
+        """Record one of the dissertation's findings as checked here: the report's summary
+        puts ``claim`` (the dissertation's finding) beside ``measured`` and whether it
+        ``holds`` (None: not assessed, e.g. at quick scale); ``dissertation`` gives the
+        text's own figures where it has them. Stored in manifest.json under "findings"."""
+        if holds is not None:
+            if not isinstance(holds, (bool, np.bool_)):
+                raise TypeError(
+                    f"study {self.name}: finding {claim!r} holds must be True, False or None, "
+                    f"got {holds!r}"
+                )
+            holds = bool(holds)
+        self.findings.append(Finding(claim, holds, str(measured), str(dissertation)))
 
     @contextmanager
     def bar(self, total: int, description: str):
@@ -408,6 +445,7 @@ def run_study(study: Study, folder: Path, options: RunOptions, executor, progres
         "synthetic": study.synthetic,
         "seconds": round(time.perf_counter() - started, 2),
         "artifacts": [vars(a) for a in ctx.artifacts],
+        "findings": [vars(f) for f in ctx.findings],
     }
     atomic.write_json(folder / "manifest.json", manifest)
     payload = {"study": study.name, "scale": options.scale, "seed": options.seed, **results}
