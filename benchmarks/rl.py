@@ -7,6 +7,8 @@ Prints, each against a baseline timed in the same run:
   on a Ray cluster of N workers. A paper run's step count is bounded above by every trial
   using all 700 attempts of 3 actions; solved rooms end sooner, so these are upper bounds.
 
+``--dqn-trace ITERATIONS`` instead traces DQN both ways (table 3.2 / the reference script):
+epsilon, Q-values at each room's start state, the entropy of the actions played, solutions.
 ``--dqn-drift STEPS`` instead times one long DQN run (table 3.2 settings) in windows, with
 subnormal floats flushed to zero (as `studies.openlock.rl_protocol` trains) and without, to show
 whether the cost per step grows with the length of the run.
@@ -113,8 +115,47 @@ def dqn_drift(steps: int, windows: int = 8) -> None:
 
 
 def paper_run_steps(phase: str) -> int:
-    rooms = len(FOUR_LEVER_ROOMS) + (len(THREE_LEVER_ROOMS) if phase == "transfer" else 0)
+    # both transfer phases (congruent and incongruent) play the six 3-lever rooms first
+    rooms = len(FOUR_LEVER_ROOMS) + (len(THREE_LEVER_ROOMS) if phase != "baseline" else 0)
     return PAPER.iterations * rooms * PAPER.attempt_limit * 3
+
+
+def dqn_trace(iterations: int, attempt_limit: int, schema: str = "CC4") -> None:
+    """Why table-3.2 DQN does worse than random: its epsilon, Q-values and action entropy.
+
+    Runs the DQN baseline both ways (table 3.2's decaying epsilon; the reference script's fixed
+    0.9 with one update per trial) and prints, per iteration, the means over its rooms of the
+    traced quantities (`rl_protocol.dqn_trace_point`): a uniformly random policy plays 15
+    actions with entropy log2(15) = 3.91 bits and finds a 4-lever solution about once per
+    1,100 attempts.
+    """
+    from howwhy.studies.openlock.rl_protocol import ProtocolConfig, run_protocol
+
+    for mode in ("table", "authors"):
+        config = ProtocolConfig(
+            algo="dqn",
+            schema=schema,
+            iterations=iterations,
+            attempt_limit=attempt_limit,
+            hyperparameters={"dqn_exploration": mode},
+        )
+        result = run_protocol(config)
+        print(
+            f"DQN {schema} baseline, exploration {mode}: {iterations} iterations x "
+            f"{attempt_limit} attempts, {result['env_steps']:,} steps, {result['seconds']:.0f} s"
+        )
+        print("iteration  epsilon  q_max    q_spread  greedy actions  played entropy  found")
+        for iteration in range(iterations):
+            points = [p for p in result["dqn_trace"] if p["iteration"] == iteration]
+            greedy = sorted({p["greedy_action"] for p in points})
+            print(
+                f"{iteration:9d}  {np.mean([p['epsilon'] for p in points]):7.3f}  "
+                f"{np.mean([p['q_max'] for p in points]):7.3f}  "
+                f"{np.mean([p['q_spread'] for p in points]):8.4f}  "
+                f"{','.join(map(str, greedy)):>14}  "
+                f"{np.mean([p['played_entropy_bits'] for p in points]):14.2f}  "
+                f"{np.mean([p['solutions_found'] for p in points]):5.3f}"
+            )
 
 
 def main():
@@ -154,10 +195,15 @@ def main():
         f"({paper_run_steps('transfer'):,} steps)"
     )
     cells = PAPER.cells()
-    total_h = sum(paper_run_steps(phase) * per_step[algo] for algo, _, _, phase in cells) / 3600
+    units = len(cells) * PAPER.seeds
+    cell_h = sum(paper_run_steps(phase) * per_step[algo] for algo, _, _, phase in cells) / 3600
+    total_h = cell_h * PAPER.seeds
     longest_h = max(paper_run_steps(phase) * per_step[algo] for algo, _, _, phase in cells) / 3600
-    print(f"full paper matrix: {len(cells)} runs, <= {total_h:.0f} CPU-hours")
-    for workers in (2, 16, 64, len(cells)):
+    print(
+        f"full paper matrix: {len(cells)} cells x {PAPER.seeds} seeds = {units} units "
+        f"(Ray tasks), <= {total_h:.0f} CPU-hours"
+    )
+    for workers in (2, 16, 64, 124):
         wall = max(total_h / workers, longest_h)
         label = "this machine (2 cores)" if workers == 2 else f"Ray cluster of {workers} workers"
         print(f"  on {label}: <= {wall:.1f} h")
@@ -172,8 +218,19 @@ if __name__ == "__main__":
         metavar="STEPS",
         help="time one long DQN run in windows instead (e.g. 40000)",
     )
+    parser.add_argument(
+        "--dqn-trace",
+        type=int,
+        metavar="ITERATIONS",
+        help="trace DQN's epsilon, Q-values and action entropy both ways instead (e.g. 2)",
+    )
+    parser.add_argument(
+        "--attempt-limit", type=int, default=700, help="attempts per room for --dqn-trace"
+    )
     arguments = parser.parse_args()
-    if arguments.dqn_drift:
+    if arguments.dqn_trace:
+        dqn_trace(arguments.dqn_trace, arguments.attempt_limit)
+    elif arguments.dqn_drift:
         dqn_drift(arguments.dqn_drift)
     else:
         main()

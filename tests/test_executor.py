@@ -1,16 +1,36 @@
 import importlib.util
+import json
 import sys
+import time
+from pathlib import Path
 
 import pytest
 
 from howwhy.studies.run.driver import run_studies
-from howwhy.studies.run.executor import LocalExecutor, make_executor
+from howwhy.studies.run.executor import LocalExecutor, UnitsFailed, make_executor, stage_project
 from howwhy.studies.run.folder import RunOptions
 from howwhy.studies.run.registry import Study
+
+CHECKOUT = Path(__file__).resolve().parents[1]
 
 
 def cube(x):
     return x**3
+
+
+def fails_on_two(x):
+    if x == 2:
+        raise ValueError(f"unit {x} is bad")
+    return x
+
+
+def fails_first_time(marker: str, x):
+    """Fails the first time it is called for ``marker`` (a file), then succeeds."""
+    path = Path(marker)
+    if not path.exists():
+        path.write_text("failed once")
+        raise RuntimeError("first try fails")
+    return x
 
 
 def test_local_pool_returns_every_result():
@@ -27,21 +47,109 @@ def test_unknown_executor_is_rejected():
         make_executor("spark")
 
 
+def test_a_failing_unit_is_retried_then_reported_after_the_others(tmp_path):
+    executor = LocalExecutor(workers=1, retries=1)
+    seen = []
+    with pytest.raises(UnitsFailed, match=r"1 unit\(s\) failed .*indices \[2\].*unit 2 is bad"):
+        for index, result in executor.run(fails_on_two, [(x,) for x in range(4)]):
+            seen.append((index, result))
+    assert seen == [(0, 0), (1, 1), (3, 3)]
+    marker = tmp_path / "marker"
+    assert list(executor.run(fails_first_time, [(str(marker), 7)])) == [(0, 7)]
+
+
+def test_staged_project_holds_the_four_packages(tmp_path):
+    staged = stage_project(tmp_path)
+    assert staged.name == "howwhy"
+    assert (staged / "studies" / "run" / "executor.py").is_file()
+    assert {p.name for p in staged.iterdir()} == {"models", "inference", "sims", "studies"}
+    assert not list(staged.rglob("__pycache__"))
+
+
 def cube_study(ctx):
     results = ctx.units(cube, {f"u{x}": (x,) for x in range(3)})
     return {"sum": sum(results.values())}
 
 
-@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed")
-def test_tiny_study_through_local_ray(tmp_path):
+def where(x):
+    """Which node ran the unit, and from which copy of howwhy."""
     import ray
+
+    import howwhy.studies.run.executor as executor
+
+    time.sleep(1.0)  # long enough that the two single-CPU nodes share the units
+    return {"x": x, "node": ray.get_runtime_context().get_node_id(), "file": executor.__file__}
+
+
+def where_study(ctx):
+    results = ctx.units(where, {f"u{x}": (x,) for x in range(4)})
+    return {"nodes": sorted({r["node"] for r in results.values()}), "results": results}
+
+
+needs_ray = pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="needs ray")
+
+
+@pytest.fixture(scope="module")
+def two_nodes():
+    """A Ray cluster of two nodes on this machine, every node and the driver on 127.0.0.1."""
+    import ray
+    from ray.cluster_utils import Cluster
 
     # this test module is not importable by Ray's workers: ship its functions by value
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")
-    try:
-        options = RunOptions(scale="quick", seed=0, out=tmp_path, executor="ray")
-        run_studies(options, [Study("cubes", "Cubes", "tests", cube_study)], quiet=True)
-    finally:
-        ray.shutdown()
-    assert (tmp_path / "cubes" / "results.json").read_text().count('"sum": 9') == 1
+    loopback = {"node_ip_address": "127.0.0.1", "num_cpus": 1, "include_dashboard": False}
+    cluster = Cluster(
+        initialize_head=True, head_node_args={**loopback, "resources": {"head_node": 1}}
+    )
+    cluster.add_node(**loopback, resources={"second_node": 1})
+    cluster.wait_for_nodes()
+    yield cluster
+    ray.shutdown()
+    cluster.shutdown()
+
+
+@needs_ray
+def test_tiny_study_on_two_nodes_ships_the_code_and_keeps_going(two_nodes, tmp_path, monkeypatch):
+    import ray
+
+    monkeypatch.setenv("HOWWHY_RAY_NODE_IP", "127.0.0.1")
+    options = RunOptions(
+        scale="quick", seed=0, out=tmp_path / "where", executor="ray", address=two_nodes.address
+    )
+    results = run_studies(options, [Study("where", "Where", "tests", where_study)], quiet=True)
+    assert ray.is_initialized()
+    assert all(node["NodeManagerAddress"] == "127.0.0.1" for node in ray.nodes())
+    assert len(results["where"]["nodes"]) == 2  # both nodes ran units
+    for unit in results["where"]["results"].values():
+        # the workers imported the copy shipped through runtime_env, not this checkout
+        assert not Path(unit["file"]).is_relative_to(CHECKOUT)
+    options = RunOptions(**{**vars(options), "out": tmp_path / "cubes"})
+    run_studies(options, [Study("cubes", "Cubes", "tests", cube_study)], quiet=True)
+    assert json.loads((tmp_path / "cubes" / "cubes" / "results.json").read_text())["sum"] == 9
+
+    executor = make_executor("ray", address=two_nodes.address)
+    marker = tmp_path / "marker"  # one machine: the nodes share this disk
+    assert list(executor.run(fails_first_time, [(str(marker), 5)])) == [(0, 5)]
+    got = []
+    with pytest.raises(UnitsFailed, match=r"indices \[2\]"):
+        for index, result in executor.run(fails_on_two, [(x,) for x in range(4)]):
+            got.append((index, result))
+    assert sorted(got) == [(0, 0), (1, 1), (3, 3)]
+    executor.close()
+
+
+@needs_ray
+def test_tiny_rl_sweep_on_two_nodes_saves_every_agent(two_nodes, tmp_path, monkeypatch, howwhy):
+    monkeypatch.setenv("HOWWHY_RAY_NODE_IP", "127.0.0.1")
+    out = tmp_path / "sweep"
+    code, _, err = howwhy(
+        "rl", "sweep", "--algos", "a2c", "--schemas", "CC4", "--iterations", "1",
+        "--attempt-limit", "3", "--executor", "ray", "--address", two_nodes.address,
+        "--quiet", "--out", str(out),
+    )  # fmt: skip
+    assert code == 0, err
+    units = out / "openlock-rl" / "units"
+    for phase in ("baseline", "transfer"):
+        assert (units / f"a2c_U_CC4_{phase}_seed0" / "agent.zip").stat().st_size > 1000
+    results = json.loads((out / "openlock-rl" / "results.json").read_text())
+    assert results["cells"] == 2

@@ -24,7 +24,8 @@ TINY = {
     "learning_starts": 16,
     "replay_size": 200,
     "hidden": (16,),
-    "maml_shots": 3,
+    "maml_support_steps": 8,
+    "maml_query_steps": 8,
 }
 
 
@@ -275,7 +276,9 @@ def test_matrix_runs_maml_with_reward_u_only():
         ("ppo", "B", "CC4", "baseline"),
         ("maml", "U", "CC4", "baseline"),
     ]
-    assert len(MATRICES["paper"].cells()) == 5 * 6 * 2 * 2 + 2 * 2
+    # 5 learners x 6 rewards x 2 schemas x 3 phases, MAML with U only; 3 seeds per cell
+    assert len(MATRICES["paper"].cells()) == 5 * 6 * 2 * 3 + 2 * 3
+    assert MATRICES["paper"].seeds == 3
 
 
 def test_final_table_and_findings_read_the_numbers():
@@ -339,7 +342,7 @@ def _cli(argv):
 
 def test_rl_run_json_prints_the_contract_keys(capsys, monkeypatch):
     monkeypatch.setattr(
-        "howwhy.studies.openlock.rl_protocol.run_protocol.__defaults__", (toy_factory, None)
+        "howwhy.studies.openlock.rl_protocol.run_protocol.__defaults__", (toy_factory, None, None)
     )
     assert (
         _cli(
@@ -359,13 +362,15 @@ def test_rl_run_json_prints_the_contract_keys(capsys, monkeypatch):
         == 0
     )
     printed = json.loads(capsys.readouterr().out)
-    assert set(printed) == {"attempts", "solutions_found", "final_attempts"}
-    assert len(printed["attempts"]) == 2
+    assert set(printed) == {"seeds", "mean"}
+    (only,) = printed["seeds"]
+    assert set(only) == {"seed", "attempts", "solutions_found", "final_attempts"}
+    assert len(only["attempts"]) == 2 and printed["mean"]["attempts"] == only["attempts"]
 
 
 def test_rl_sweep_resumes_from_finished_units(tmp_path, monkeypatch):
     monkeypatch.setattr(
-        "howwhy.studies.openlock.rl_protocol.run_protocol.__defaults__", (toy_factory, None)
+        "howwhy.studies.openlock.rl_protocol.run_protocol.__defaults__", (toy_factory, None, None)
     )
     out = tmp_path / "sweep"
     argv = [
@@ -378,6 +383,8 @@ def test_rl_sweep_resumes_from_finished_units(tmp_path, monkeypatch):
         "a2c",
         "--schemas",
         "CC4",
+        "--set",
+        "a2c.n_steps=16",
         "--workers",
         "1",
         "--quiet",
@@ -385,22 +392,29 @@ def test_rl_sweep_resumes_from_finished_units(tmp_path, monkeypatch):
     assert _cli([*argv, "--out", str(out)]) == 0
     units = out / "openlock-rl" / "units"
     assert sorted(p.name for p in units.iterdir()) == [
-        "a2c_U_CC4_baseline.json",
-        "a2c_U_CC4_transfer.json",
+        "a2c_U_CC4_baseline_seed0",
+        "a2c_U_CC4_baseline_seed0.json",
+        "a2c_U_CC4_transfer_seed0",
+        "a2c_U_CC4_transfer_seed0.json",
     ]
-    kept = (units / "a2c_U_CC4_baseline.json").stat().st_mtime_ns
-    (units / "a2c_U_CC4_transfer.json").unlink()
+    assert (units / "a2c_U_CC4_baseline_seed0" / "agent.zip").stat().st_size > 0
+    kept = (units / "a2c_U_CC4_baseline_seed0.json").stat().st_mtime_ns
+    (units / "a2c_U_CC4_transfer_seed0.json").unlink()
     (out / "openlock-rl" / "results.json").unlink()
     assert _cli([*argv, "--resume", str(out)]) == 0
-    assert (units / "a2c_U_CC4_baseline.json").stat().st_mtime_ns == kept
-    assert (units / "a2c_U_CC4_transfer.json").exists()
+    assert (units / "a2c_U_CC4_baseline_seed0.json").stat().st_mtime_ns == kept
+    assert (units / "a2c_U_CC4_transfer_seed0.json").exists()
     results = json.loads((out / "openlock-rl" / "results.json").read_text())
     assert results["data"] == "synthetic" and results["cells"] == 2
     assert results["matrix"]["algos"] == ["a2c"] and results["matrix"]["iterations"] == 1
     config = json.loads((out / "config.json").read_text())
     assert config["options"]["study_options"]["schemas"] == ["CC4"]
+    # the override is recorded in the run folder and reaches every unit
+    assert config["options"]["study_options"]["set"] == {"a2c.n_steps": 16}
+    unit = json.loads((units / "a2c_U_CC4_baseline_seed0.json").read_text())
+    assert unit["result"]["hyperparameters"]["a2c.n_steps"] == 16
     with pytest.raises(UsageError, match="--schemas \\['CE4'\\] contradicts the run"):
-        _cli([*argv[:-5], "--schemas", "CE4", "--workers", "1", "--quiet", "--resume", str(out)])
+        _cli([*argv[:-7], "--schemas", "CE4", "--workers", "1", "--quiet", "--resume", str(out)])
     with pytest.raises(UsageError, match="--algos: foo"):
         _cli(["sweep", "--algos", "foo", "--out", str(tmp_path / "x")])
 
@@ -467,14 +481,19 @@ def test_rl_run_defaults_to_the_quick_scale_like_sweep(capsys, monkeypatch, howw
     """Issue 14 item 15: one default scale (quick) for `rl run`, `rl sweep` and `reproduce`."""
     seen = []
 
-    def fake(config, env_factory=None, on_trial=None):
+    def fake(config, env_factory=None, on_trial=None, tensorboard=None):
         seen.append(config)
         n = config.iterations
-        return {"attempts": [1.0] * n, "solutions_found": [1.0] * n, "final_attempts": 1.0}
+        return {
+            "seed": config.seed,
+            "attempts": [1.0] * n,
+            "solutions_found": [1.0] * n,
+            "final_attempts": 1.0,
+        }
 
     monkeypatch.setattr("howwhy.studies.openlock.rl_protocol.run_protocol", fake)
     code, out, _ = howwhy("rl", "run", "--json")
-    assert code == 0 and json.loads(out)["final_attempts"] == 1.0
+    assert code == 0 and json.loads(out)["mean"]["final_attempts"] == 1.0
     quick = MATRICES["quick"]
     [config] = seen
     assert (config.iterations, config.attempt_limit) == (quick.iterations, quick.attempt_limit)
@@ -501,3 +520,113 @@ def test_maml_runs_with_reward_u_only_as_the_protocol_defines(
     )
     assert code == 2 and not out.exists()
     assert err.startswith("howwhy rl: error: --rewards: MAML is defined with reward U only")
+
+
+# Issue 18: seeds, incongruent transfer, the reference scripts' settings, saved agents.
+
+
+def test_incongruent_transfer_trains_on_the_other_three_lever_schema():
+    from howwhy.studies.openlock.trials import parse_condition
+
+    assert ProtocolConfig(schema="CC4", phase="incongruent").parts()[0][1] == "CE3"
+    assert ProtocolConfig(schema="CE4", phase="incongruent").parts()[0][1] == "CC3"
+    assert ProtocolConfig(schema="CE4", phase="transfer").condition == "CE3-CE4"
+    assert parse_condition("CE3-CC4") == ("CC4", "incongruent")
+    assert parse_condition("CC3-CC4") == ("CC4", "transfer")
+    assert parse_condition("CE4") == ("CE4", "baseline")
+    with pytest.raises(ValueError, match="^transfer: source 'CC4' of 'CC4-CE4' is not a 3-lever"):
+        parse_condition("CC4-CE4")
+
+
+def test_rl_run_transfer_and_seeds_print_each_seed_and_their_mean(capsys, monkeypatch):
+    seen = []
+
+    def fake(config, env_factory=None, on_trial=None, tensorboard=None):
+        seen.append(config)
+        value = 10.0 * (config.seed + 1)
+        return {"seed": config.seed, "attempts": [value, value / 2], "solutions_found": [0.5, 1.0],
+                "final_attempts": value / 2}  # fmt: skip
+
+    monkeypatch.setattr("howwhy.studies.openlock.rl_protocol.run_protocol", fake)
+    argv = ["run", "--algo", "ppo", "--transfer", "CE3-CC4", "--seeds", "2", "--seed", "4"]
+    assert _cli([*argv, "--iterations", "2", "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert [s["seed"] for s in printed["seeds"]] == [4, 5]
+    assert printed["mean"] == {"attempts": [55.0, 27.5], "solutions_found": [0.5, 1.0],
+                               "final_attempts": 27.5}  # fmt: skip
+    assert {(c.schema, c.phase, c.source_schema) for c in seen} == {("CC4", "incongruent", "CE3")}
+
+
+def test_ppo_and_dqn_follow_the_reference_scripts_and_sb3_defaults_stay_reachable():
+    from howwhy.inference.rl.agents import Hyperparameters, make_agent
+
+    env = ToyRoom("CC4", 7, 5, "U")
+    ppo = make_agent("ppo", env, 0, Hyperparameters())
+    assert (ppo.n_steps, ppo.batch_size, ppo.n_epochs, ppo.max_grad_norm) == (2048, 512, 5, 40.0)
+    sb3 = Hyperparameters().with_overrides(**{"ppo.batch_size": 64, "ppo.n_epochs": 10})
+    ppo = make_agent("ppo", env, 0, sb3)
+    assert (ppo.batch_size, ppo.n_epochs) == (64, 10)
+    dqn = make_agent("dqn", env, 0, Hyperparameters())
+    assert dqn.target_update_interval == 10 * 4  # 10 updates of SB3's 4 steps each
+    with pytest.raises(ValueError, match="'n_epoch' is not an argument of PPO"):
+        Hyperparameters().with_overrides(**{"ppo.n_epoch": 3})
+    with pytest.raises(ValueError, match="unknown hyper-parameter 'ppo_minibatches'"):
+        Hyperparameters().with_overrides(ppo_minibatches=3)
+    with pytest.raises(ValueError, match="dqn_exploration: 'greedy'"):
+        Hyperparameters().with_overrides(dqn_exploration="greedy")
+
+
+def test_authors_dqn_keeps_epsilon_at_0_9_and_updates_once_per_trial():
+    config = ProtocolConfig(
+        algo="dqn",
+        schema="CC4",
+        iterations=3,
+        attempt_limit=6,
+        seed=1,
+        hyperparameters={**TINY, "batch_size": 8, "dqn_exploration": "authors"},
+    )
+    result = run_protocol(config, toy_factory)
+    trace = result["dqn_trace"]
+    assert len(trace) == 15 and {point["epsilon"] for point in trace} == {0.9}
+    assert set(trace[0]) >= {"q_max", "q_spread", "played_entropy_bits", "solutions_found"}
+    table = run_protocol(ProtocolConfig(**{**vars(config), "hyperparameters": TINY}), toy_factory)
+    assert table["dqn_trace"][-1]["epsilon"] < 0.9  # table 3.2: decays with the attempts
+
+
+def test_every_learner_is_saved_and_a_saved_agent_plays_without_training(tmp_path):
+    from howwhy.studies.openlock.rl import save_agents
+    from howwhy.studies.openlock.rl_protocol import evaluate_agent
+
+    for algo in ("ppo", "dqn", "maml"):
+        config = ProtocolConfig(
+            algo=algo, schema="CE4", iterations=1, attempt_limit=4, hyperparameters=TINY
+        )
+        result = run_protocol(config, toy_factory)
+        save_agents(tmp_path, {algo: result})
+        assert "agent" not in result
+        (path,) = (tmp_path / algo).iterdir()
+        assert path.name == ("agent.pt" if algo == "maml" else "agent.zip")
+        played = evaluate_agent(path, "CE4", 7, 3, attempt_limit=4, env_factory=toy_factory)
+        assert played["algo"] == algo and len(played["attempts"]) == 3
+        assert all(1 <= a <= 4 for a in played["attempts"])
+    with pytest.raises(ValueError, match="is not a file"):
+        evaluate_agent(tmp_path / "none.zip", "CE4", 7, 1)
+
+
+def test_final_table_gives_the_spread_over_seeds_and_both_transfer_gaps():
+    results = {}
+    for seed, (base, congruent, incongruent) in enumerate([(10, 30, 50), (20, 20, 70)]):
+        for phase, value in (("baseline", base), ("transfer", congruent),
+                             ("incongruent", incongruent)):  # fmt: skip
+            results[f"ppo_U_CC4_{phase}_seed{seed}"] = {
+                "algo": "ppo", "reward": "U", "schema": "CC4", "phase": phase, "seed": seed,
+                "final_attempts": value, "final_solutions_found": 1.0, "attempts": [value],
+            }  # fmt: skip
+    (row,) = final_table(results)
+    assert (row["seeds"], row["baseline_attempts"], row["baseline_attempts_min"]) == (2, 15, 10)
+    assert row["baseline_attempts_sd"] == pytest.approx(7.0711, abs=1e-4)
+    assert (row["transfer_gap"], row["transfer_gap_sd"]) == (10.0, pytest.approx(14.1421, 1e-4))
+    assert row["incongruent_gap"] == 45.0
+    matrix = Matrix(("ppo",), ("U",), schemas=("CC4",), seeds=2)
+    assert any("congruent in 1/1 cells (incongruent - congruent: ppo CC4 (+35.0))" in f
+               for f in assess([row], matrix))  # fmt: skip

@@ -4,18 +4,25 @@ Shared (table 3.2): Adam, learning rate 3e-4, gamma 0.99, policy and value netwo
 with tanh, batch 2048, L2 0.001. L2 is the loss term 0.001 * sum(w^2) on the *value* network
 (for DQN the Q-network) only, as in the dissertation's reference agents (OpenLockLearner-AAAI20,
 `update_params` of A2C / PPO / TRPO / DQN), i.e. Adam weight decay 2 * 0.001 on those parameters
-and none on the policy. (Decaying the policy too stops PPO from learning at all: with sparse
-rewards its 320 Adam steps per batch are then driven by the decay term; see the README.)
-"Batch 2048" is read as the environment steps collected per policy update for A2C, PPO and
-TRPO (``n_steps``) and as the replay minibatch for DQN; PPO splits its batch into SB3's default
-minibatches of 64 for 10 epochs.
+and none on the policy. "Batch 2048" is read as the environment steps collected per policy
+update for A2C, PPO and TRPO (``n_steps``) and as the replay minibatch for DQN.
+
+Where table 3.2 is silent the reference scripts (OpenLockLearner-AAAI20 ``*_open_lock.py`` and
+``core.py``) decide, each a field of `Hyperparameters`: PPO minibatches of 512 for 5 epochs
+(``optim_batch_size``, ``optim_epochs``: 20 Adam steps per batch, where SB3's 64 x 10 gives 320),
+clip 0.2; GAE lambda 0.95 for A2C, PPO and TRPO (their ``epsilon``); policy gradients clipped at
+norm 40 (A2C, PPO); TRPO's line search halving the step (0.5^k); DQN's target network synced
+every 10 updates (``target_update``). Any SB3 constructor argument can be set per algorithm
+with an override ``"ppo.batch_size": 64`` (`Hyperparameters.with_overrides`), which is how the
+SB3 defaults stay reachable.
 DQN / DQN-PE: replay 10000, epsilon 0.9 -> 0.05 exponentially with interval 50 (see
-`howwhy.inference.rl.exploration`). TRPO: max KL 0.01, damping 0.01.
+`howwhy.inference.rl.exploration`), or the reference script's behaviour (``dqn_exploration =
+"authors"``). TRPO: max KL 0.01, damping 0.01.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import torch
@@ -38,17 +45,101 @@ class Hyperparameters:
     epsilon_end: float = 0.05
     epsilon_interval: float = 50.0
     learning_starts: int = 1000  # DQN steps of random play before training (not in table 3.2)
+    # DQN target sync period in gradient updates: the reference scripts' ``target_update`` 10
+    # (SB3 counts env steps: 10 updates x train_freq 4 = 40 steps; SB3's default is 10,000)
+    dqn_target_update: int = 10
+    # "table": table 3.2's decaying epsilon, SB3's update every 4 steps; "authors": the
+    # reference script as it runs (epsilon stays 0.9, one update per trial; see exploration.py)
+    dqn_exploration: str = "table"
     max_kl: float = 0.01
     damping: float = 0.01
-    ppo_minibatch: int = 64  # SB3 default; table 3.2 gives only the batch
-    maml_inner_lr: float = 0.1  # MAML inner step size (not in table 3.2)
-    maml_shots: int = 10  # N of "N-shot adaptation": attempts per support / query set
+    trpo_line_search_shrink: float = 0.5  # reference `line_search`: step fractions 0.5^k
+    gae_lambda: float = 0.95  # the reference scripts' "epsilon" in `estimate_advantages`
+    max_grad_norm: float = 40.0  # reference A2C / PPO clip the policy gradient at norm 40
+    ppo_minibatch: int = 512  # reference PPO ``optim_batch_size``
+    ppo_epochs: int = 5  # reference PPO ``optim_epochs``
+    ppo_clip: float = 0.2  # reference PPO ``clip_epsilon``
+    # MAML as the reference script sets it up (`howwhy.studies.openlock.maml`)
+    maml_inner_lr: float = 1e-3  # ``lr_pre_update``
+    maml_support_steps: int = 2048  # ``pre_batch_size``: support steps per task
+    maml_query_steps: int = 2048  # ``meta_batch_size``: query steps per task
+    # per-algorithm SB3 constructor arguments, {"ppo": {"batch_size": 64}}: set through
+    # `with_overrides` with keys "ppo.batch_size"; they win over the values built from the above
+    sb3: dict = field(default_factory=dict)
 
     def with_overrides(self, **overrides: Any) -> Hyperparameters:
-        unknown = set(overrides) - set(asdict(self))
-        if unknown:
-            raise ValueError(f"unknown hyper-parameter(s) {sorted(unknown)}")
-        return replace(self, **overrides)
+        """These parameters with ``overrides``: field names, or "ALGO.ARGUMENT" for an SB3
+        constructor argument of one algorithm (``"ppo.batch_size": 64``: SB3's minibatch)."""
+        fields = set(asdict(self)) - {"sb3"}
+        sb3 = {algo: dict(kwargs) for algo, kwargs in self.sb3.items()}
+        flat = {}
+        for key, value in overrides.items():
+            algo, dot, argument = key.partition(".")
+            if key == "sb3":
+                for name, kwargs in value.items():
+                    for argument, item in kwargs.items():
+                        _check_sb3_argument(name, argument, f"sb3.{name}.{argument}")
+                        sb3.setdefault(name, {})[argument] = item
+            elif dot:
+                _check_sb3_argument(algo, argument, key)
+                sb3.setdefault(algo, {})[argument] = value
+            elif key in fields:
+                flat[key] = value
+            else:
+                raise ValueError(
+                    f"unknown hyper-parameter {key!r} (known: {', '.join(sorted(fields))}, "
+                    "or ALGO.ARGUMENT for an SB3 constructor argument, e.g. ppo.batch_size)"
+                )
+        if "hidden" in flat:
+            flat["hidden"] = tuple(flat["hidden"])
+        chosen = replace(self, **flat, sb3=sb3)
+        if chosen.dqn_exploration not in DQN_EXPLORATION:
+            raise ValueError(
+                f"dqn_exploration: {chosen.dqn_exploration!r} is not one of "
+                f"{', '.join(DQN_EXPLORATION)}"
+            )
+        return chosen
+
+
+DQN_EXPLORATION = ("table", "authors")
+# Arguments the protocol sets itself: overriding them would detach the agent from its env.
+_RESERVED = {"self", "policy", "env", "seed", "verbose", "_init_setup_model"}
+
+
+def sb3_class(algo: str):
+    """The SB3 / sb3-contrib class that ``algo`` builds on."""
+    if algo in ("dqn", "dqn-per"):
+        from stable_baselines3 import DQN
+
+        return DQN
+    if algo == "a2c":
+        from stable_baselines3 import A2C
+
+        return A2C
+    if algo == "ppo":
+        from stable_baselines3 import PPO
+
+        return PPO
+    if algo == "trpo":
+        from sb3_contrib import TRPO
+
+        return TRPO
+    raise ValueError(f"unknown algorithm {algo!r} (choose from {', '.join(ALGORITHMS)})")
+
+
+def _check_sb3_argument(algo: str, argument: str, key: str) -> None:
+    import inspect
+
+    if algo not in ALGORITHMS:
+        raise ValueError(
+            f"hyper-parameter {key!r}: {algo!r} is not an SB3 learner ({', '.join(ALGORITHMS)})"
+        )
+    known = set(inspect.signature(sb3_class(algo).__init__).parameters) - _RESERVED
+    if argument not in known:
+        raise ValueError(
+            f"hyper-parameter {key!r}: {argument!r} is not an argument of "
+            f"{sb3_class(algo).__name__} ({', '.join(sorted(known))})"
+        )
 
 
 def _policy_kwargs(h: Hyperparameters, on_policy: bool) -> dict:
@@ -98,44 +189,54 @@ def make_agent(algo: str, env, seed: int, h: Hyperparameters = Hyperparameters()
 
 def _build(algo: str, env, seed: int, h: Hyperparameters):
     common = {"learning_rate": h.learning_rate, "gamma": h.gamma, "seed": seed, "verbose": 0}
+    cls = sb3_class(algo)
     if algo in ("dqn", "dqn-per"):
         from howwhy.inference.rl.exploration import EpsilonDQN
         from howwhy.inference.rl.per import PrioritizedDQN
 
         cls = PrioritizedDQN if algo == "dqn-per" else EpsilonDQN
-        return cls(
-            "MlpPolicy",
-            env,
-            buffer_size=h.replay_size,
-            batch_size=h.batch_size,
-            learning_starts=h.learning_starts,
-            epsilon_start=h.epsilon_start,
-            epsilon_end=h.epsilon_end,
-            epsilon_interval=h.epsilon_interval,
-            policy_kwargs=_policy_kwargs(h, on_policy=False),
-            **common,
-        )
-    kwargs = {"n_steps": h.batch_size, "policy_kwargs": _policy_kwargs(h, on_policy=True)}
-    if algo == "a2c":
-        from stable_baselines3 import A2C
-
-        return A2C("MlpPolicy", env, **kwargs, **common)
-    if algo == "ppo":
-        from stable_baselines3 import PPO
-
-        minibatch = min(h.ppo_minibatch, h.batch_size)
-        return PPO("MlpPolicy", env, batch_size=minibatch, **kwargs, **common)
-    if algo == "trpo":
-        from sb3_contrib import TRPO
-
-        critic_minibatch = min(128, h.batch_size)  # sb3-contrib's default, within the batch
-        return TRPO(
-            "MlpPolicy",
-            env,
-            target_kl=h.max_kl,
-            cg_damping=h.damping,
-            batch_size=critic_minibatch,
-            **kwargs,
-            **common,
-        )
-    raise ValueError(f"unknown algorithm {algo!r} (choose from {', '.join(ALGORITHMS)})")
+        kwargs = {
+            "buffer_size": h.replay_size,
+            "batch_size": h.batch_size,
+            "learning_starts": h.learning_starts,
+            "train_freq": 4,
+            "epsilon_start": h.epsilon_start,
+            "epsilon_end": h.epsilon_end,
+            "epsilon_interval": h.epsilon_interval,
+            "policy_kwargs": _policy_kwargs(h, on_policy=False),
+        }
+        kwargs["target_update_interval"] = h.dqn_target_update * kwargs["train_freq"]
+        if h.dqn_exploration == "authors":
+            # the reference script: epsilon never leaves 0.9 (its decay counter is never
+            # advanced), greedy acting from the first step, and one update per trial, with
+            # the target synced by the script (`exploration.TrialUpdates`); SB3 trains nothing
+            kwargs |= {
+                "epsilon_end": h.epsilon_start,
+                "learning_starts": 0,
+                "train_freq": (2**62, "step"),
+                "target_update_interval": 2**62,
+                "max_grad_norm": float("inf"),  # the reference update clips nothing
+            }
+    else:
+        kwargs = {
+            "n_steps": h.batch_size,
+            "gae_lambda": h.gae_lambda,
+            "policy_kwargs": _policy_kwargs(h, on_policy=True),
+        }
+        if algo in ("a2c", "ppo"):
+            kwargs["max_grad_norm"] = h.max_grad_norm
+        if algo == "ppo":
+            kwargs |= {
+                "batch_size": min(h.ppo_minibatch, h.batch_size),
+                "n_epochs": h.ppo_epochs,
+                "clip_range": h.ppo_clip,
+            }
+        if algo == "trpo":
+            kwargs |= {
+                "target_kl": h.max_kl,
+                "cg_damping": h.damping,
+                "line_search_shrinking_factor": h.trpo_line_search_shrink,
+                "batch_size": min(128, h.batch_size),  # critic minibatch: sb3-contrib's
+            }
+    kwargs = {**common, **kwargs, **h.sb3.get(algo, {})}
+    return cls("MlpPolicy", env, **kwargs)

@@ -43,3 +43,30 @@ class ExponentialEpsilonMixin:
 
 class EpsilonDQN(ExponentialEpsilonMixin, DQN):
     """SB3's DQN with the table 3.2 exponential epsilon schedule."""
+
+
+class TrialUpdates:
+    """The reference DQN script's learning schedule, driven by the protocol at each trial's end.
+
+    OpenLockLearner-AAAI20 ``dqn_open_lock.py`` acts epsilon-greedily with epsilon fixed at its
+    start value (``QDiscretePolicy.iter`` is never advanced, so the exponential decay never
+    starts), and after each *trial* (up to 700 attempts) takes one gradient step on a
+    ``batch_size`` replay sample once the memory holds more than that, then copies the Q-network
+    into the target network whenever ``(updates + 1) % target_update`` is non-zero: 9 of every
+    10 updates, where the parameter's name suggests every 10th.
+    """
+
+    def __init__(self, model, batch_size: int, target_update: int = 10):
+        self.model = model
+        self.batch_size = batch_size
+        self.target_update = target_update
+        self.updates = 0
+
+    def trial_finished(self) -> None:
+        model = self.model
+        if model.replay_buffer.size() <= self.batch_size:
+            return
+        model.train(gradient_steps=1, batch_size=self.batch_size)
+        self.updates += 1
+        if (self.updates + 1) % self.target_update:
+            model.q_net_target.load_state_dict(model.q_net.state_dict())

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import sys
+from pathlib import Path
 
 from howwhy.studies.cli import (
     SEED,
@@ -15,11 +17,16 @@ from howwhy.studies.cli import (
 )
 from howwhy.studies.openlock.names import ALGORITHMS, PHASES
 
+MAX_SEEDS = 100
+
 HELP = "chapter 3: model-free RL baselines on OpenLock (DQN, DQN-PER, A2C, TRPO, PPO, MAML)"
 DESCRIPTION = (
-    HELP + "\n\n  howwhy rl run    one agent through the baseline or transfer protocol"
-    "\n  howwhy rl sweep  the algorithm x reward x schema x phase matrix, through the executor,"
-    "\n                   resumable, into a run folder with tables, figure 3.6 and report.html"
+    HELP
+    + "\n\n  howwhy rl run       agents (--seeds K) through the baseline or a transfer protocol"
+    "\n  howwhy rl sweep     the algorithm x reward x schema x phase x seed matrix, through the"
+    "\n                      executor, resumable, into a run folder with tables, figure 3.6,"
+    "\n                      report.html and every trained agent"
+    "\n  howwhy rl evaluate  play a saved agent (agent.zip / agent.pt) without training"
     "\n\nPaper scale is 200 iterations x up to 700 attempts per room with table 3.2 settings;"
     "\none PPO run takes tens of minutes on one core (see README and benchmarks/rl.py)."
 )
@@ -53,6 +60,28 @@ def _size_options(parser):
             "with it",
         ),
         help=f"attempts per room (paper 700, quick 80; at most {MAX_ATTEMPT_LIMIT})",
+    )
+    parser.add_argument(
+        "--seeds",
+        type=integer(1, MAX_SEEDS, why="agents per cell"),
+        help="agents per cell, each with its own seed (paper 3, quick 1)",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=None,
+        metavar="KEY=VALUE",
+        dest="overrides",
+        help="override a hyper-parameter (repeatable): a field of Hyperparameters "
+        "(ppo_minibatch=64, maml_inner_lr=0.01) or ALGO.ARGUMENT for an SB3 constructor "
+        "argument (ppo.batch_size=64 ppo.n_epochs=10: SB3's PPO defaults); VALUE is read as "
+        "JSON, else as text. Recorded in the run folder (config.json) and in every unit",
+    )
+    parser.add_argument(
+        "--dqn-exploration",
+        choices=("table", "authors"),
+        help="DQN / DQN-PE: table = table 3.2's epsilon 0.9 -> 0.05 (default); authors = the "
+        "reference script as it runs: epsilon stays 0.9, one update per trial",
     )
 
 
@@ -88,7 +117,25 @@ def configure(parser):
         "--phase",
         choices=PHASES,
         default="baseline",
-        help="baseline: 4-lever rooms from scratch; transfer: 3-lever rooms then 4-lever rooms",
+        help="baseline: 4-lever rooms from scratch; transfer: the congruent 3-lever rooms then "
+        "the 4-lever rooms; incongruent: the other 3-lever schema's rooms first",
+    )
+    run.add_argument(
+        "--transfer",
+        metavar="SOURCE-TARGET",
+        help="a condition by name instead of --schema/--phase: CC3-CC4, CE3-CE4 (congruent), "
+        "CE3-CC4, CC3-CE4 (incongruent), or CC4 / CE4 (baseline)",
+    )
+    run.add_argument(
+        "--save",
+        type=Path,
+        metavar="DIR",
+        help="write each seed's trained agent to DIR/seed<S>/agent.zip (MAML: agent.pt)",
+    )
+    run.add_argument(
+        "--tensorboard",
+        metavar="DIR",
+        help="SB3 TensorBoard logs into DIR (needs the tensorboard package)",
     )
     run.add_argument(
         "--scale",
@@ -97,20 +144,52 @@ def configure(parser):
         help="protocol size and batch sizes (default quick, as for sweep and reproduce)",
     )
     _size_options(run)
-    run.add_argument("--seed", type=SEED, default=0, help="seed (default 0)")
+    run.add_argument(
+        "--seed", type=SEED, default=0, help="seed of the first agent; agent k gets seed + k"
+    )
     run.add_argument(
         "--json",
         action="store_true",
-        help='print {"attempts": [...], "solutions_found": [...], "final_attempts": x}',
+        help='print {"seeds": [{"seed", "attempts": [...], "solutions_found": [...], '
+        '"final_attempts"}, ...], "mean": {the same keys, averaged over seeds}}',
     )
     run.set_defaults(rl_run=_run)
 
+    evaluate = sub.add_parser(
+        "evaluate",
+        help="play a saved agent without training",
+        description="Play --trials trials of one room with an agent saved by `rl run --save` or "
+        "`rl sweep` (units/<unit>/agent.zip or agent.pt); nothing is learnt.",
+    )
+    evaluate.add_argument("--model", type=Path, required=True, help="agent.zip or agent.pt")
+    evaluate.add_argument("--schema", choices=subsets["schemas"], default="CE4")
+    evaluate.add_argument(
+        "--room", type=integer(1, 11, why="rooms 1-11"), default=7, help="room (default 7)"
+    )
+    evaluate.add_argument(
+        "--trials", type=integer(1, 10_000, why="trials"), default=10, help="default 10"
+    )
+    evaluate.add_argument(
+        "--attempt-limit",
+        type=integer(1, MAX_ATTEMPT_LIMIT, why="attempts per room"),
+        default=700,
+        help="attempts per trial (default 700)",
+    )
+    evaluate.add_argument("--reward", choices=subsets["rewards"], default="U")
+    evaluate.add_argument("--seed", type=SEED, default=0, help="seed (default 0)")
+    evaluate.add_argument("--json", action="store_true", help="print the result as JSON")
+    evaluate.set_defaults(rl_run=_evaluate)
+
     sweep = sub.add_parser(
         "sweep",
-        help="run the algorithm x reward x schema x phase matrix",
+        help="run the algorithm x reward x schema x phase x seed matrix",
         description=f"The registered study {STUDY} with a matrix of your choice. Quick: ppo,a2c "
-        "x reward U x both schemas and phases, 4 iterations x 80 attempts; paper: all 6 "
-        "algorithms x 6 rewards (MAML with U only), 200 iterations x 700 attempts.",
+        "x reward U x both schemas x baseline and congruent transfer, 1 seed, 4 iterations x 80 "
+        "attempts; paper: all 6 algorithms x 6 rewards (MAML with U only) x both schemas x "
+        "baseline, congruent and incongruent transfer x 3 seeds, 200 iterations x 700 "
+        "attempts. Every unit's trained agent is saved in units/<unit>/. With --executor ray "
+        "the code is shipped to the nodes (HOWWHY_RAY_SHIP=installed: it is installed there);"
+        " HOWWHY_RAY_NODE_IP sets the driver's address (127.0.0.1 for a loopback cluster).",
     )
     add_run_options(sweep, default_scale=None)
     _size_options(sweep)
@@ -126,9 +205,34 @@ def run(args) -> int:
 
 
 def _sizes(args) -> dict:
-    """The protocol sizes given on the command line (the scale gives the others)."""
-    sizes = {"iterations": args.iterations, "attempt_limit": args.attempt_limit}
-    return {key: value for key, value in sizes.items() if value}
+    """The protocol sizes and overrides given on the command line (the scale gives the rest)."""
+    sizes = {
+        "iterations": args.iterations,
+        "attempt_limit": args.attempt_limit,
+        "seeds": args.seeds,
+    }
+    sizes = {key: value for key, value in sizes.items() if value}
+    overrides = _overrides(args)
+    if overrides:
+        sizes["set"] = overrides
+    return sizes
+
+
+def _overrides(args) -> dict:
+    """``--set KEY=VALUE`` (VALUE as JSON, else text) and ``--dqn-exploration``."""
+    overrides = {}
+    for item in args.overrides or ():
+        key, equals, text = item.partition("=")
+        if not equals or not key.strip():
+            raise UsageError(f"--set {item!r}: expected KEY=VALUE, e.g. ppo.batch_size=64")
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        overrides[key.strip()] = value
+    if args.dqn_exploration:
+        overrides["dqn_exploration"] = args.dqn_exploration
+    return overrides
 
 
 def _config_error(error: ValueError) -> UsageError:
@@ -138,41 +242,94 @@ def _config_error(error: ValueError) -> UsageError:
 
 
 def _run(args) -> int:
-    """One protocol run, printed (it writes no files, so it needs no run folder)."""
+    """Agents of one cell, one per seed, printed (files only with --save)."""
     from howwhy.studies.openlock.rl import matrix_for
     from howwhy.studies.openlock.rl_protocol import ProtocolConfig, run_protocol
+    from howwhy.studies.openlock.trials import parse_condition
 
-    matrix = matrix_for(args.scale, _sizes(args))
+    schema, phase = args.schema, args.phase
+    if args.transfer:
+        try:
+            schema, phase = parse_condition(args.transfer)
+        except ValueError as error:
+            raise _config_error(error) from None
     try:
-        config = ProtocolConfig(
-            algo=args.algo,
-            reward=args.reward,
-            schema=args.schema,
-            phase=args.phase,
-            iterations=matrix.iterations,
-            attempt_limit=matrix.attempt_limit,
-            seed=args.seed,
-            hyperparameters=matrix.hyperparameters,
-        )
+        matrix = matrix_for(args.scale, _sizes(args))
+        configs = [
+            ProtocolConfig(
+                algo=args.algo,
+                reward=args.reward,
+                schema=schema,
+                phase=phase,
+                iterations=matrix.iterations,
+                attempt_limit=matrix.attempt_limit,
+                seed=args.seed + index,
+                hyperparameters=matrix.hyperparameters,
+            )
+            for index in range(matrix.seeds)
+        ]
     except ValueError as error:
         raise _config_error(error) from None
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
-    # MAML reports only its 4-lever adaptation trials (its meta-steps are not trials)
+    config = configs[0]
+    # MAML reports only its 4-lever trials
     parts = config.parts()[-1:] if config.algo == "maml" else config.parts()
     rooms = sum(len(rooms) for _, _, rooms in parts)
     columns = ("{task.description}", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    results = []
     with Progress(*columns, console=Console(stderr=True), transient=True) as progress:
-        task = progress.add_task("trials", total=rooms * config.iterations)
-        result = run_protocol(config, on_trial=lambda: progress.advance(task))
+        task = progress.add_task("trials", total=rooms * config.iterations * len(configs))
+        for each in configs:
+            try:
+                result = run_protocol(
+                    each, on_trial=lambda: progress.advance(task), tensorboard=args.tensorboard
+                )
+            except RuntimeError as error:
+                if "--tensorboard" in str(error):
+                    raise UsageError(str(error)) from None
+                raise
+            if args.save:
+                _save_agent(args.save / f"seed{each.seed}", result)
+            results.append(result)
     if args.json:
         keys = ("attempts", "solutions_found", "final_attempts")
-        print_json({key: result[key] for key in keys})
+        seeds = [{"seed": r["seed"], **{key: r[key] for key in keys}} for r in results]
+        mean = {
+            "attempts": _mean_curve([r["attempts"] for r in results]),
+            "solutions_found": _mean_curve([r["solutions_found"] for r in results]),
+            "final_attempts": round(sum(r["final_attempts"] for r in results) / len(results), 4),
+        }
+        print_json({"seeds": seeds, "mean": mean})
         return 0
+    for result in results:
+        _print_run(args, config.condition, result)
+    if len(results) > 1:
+        finals = [r["final_attempts"] for r in results]
+        print(
+            f"final attempts over {len(finals)} seeds: mean {sum(finals) / len(finals):.1f}, "
+            f"min {min(finals):.1f}, max {max(finals):.1f}"
+        )
+    return 0
+
+
+def _mean_curve(curves: list[list[float]]) -> list[float]:
+    return [round(sum(values) / len(values), 4) for values in zip(*curves, strict=True)]
+
+
+def _save_agent(folder: Path, result: dict) -> None:
+    from howwhy.studies.openlock.rl import save_agents
+
+    save_agents(folder.parent, {folder.name: result})
+    print(f"agent written to {folder}", file=sys.stderr)
+
+
+def _print_run(args, condition: str, result: dict) -> None:
     print(
-        f"{args.algo} reward {args.reward} {args.schema} {args.phase}: "
-        f"{config.iterations} iterations, <= {config.attempt_limit} attempts per room"
+        f"{args.algo} reward {args.reward} {condition} ({result['phase']}), seed "
+        f"{result['seed']}: {result['iterations']} iterations, <= {result['attempt_limit']} "
+        "attempts per room"
     )
     print("iteration  attempts  solutions_found  reward_per_attempt")
     for i, row in enumerate(
@@ -184,6 +341,31 @@ def _run(args) -> int:
     print(
         f"final attempts {result['final_attempts']:.1f} ({result['env_steps']} env steps, "
         f"{result['seconds']:.1f} s)"
+    )
+
+
+def _evaluate(args) -> int:
+    from howwhy.studies.openlock.rl_protocol import evaluate_agent
+
+    try:
+        result = evaluate_agent(
+            args.model,
+            args.schema,
+            args.room,
+            args.trials,
+            attempt_limit=args.attempt_limit,
+            reward=args.reward,
+            seed=args.seed,
+        )
+    except ValueError as error:
+        raise UsageError(f"--{error}") from None
+    if args.json:
+        print_json(result)
+        return 0
+    print(
+        f"{result['algo']} agent {args.model} on {args.schema} room {args.room}: "
+        f"{args.trials} trials, mean attempts {result['mean_attempts']:.1f} (limit "
+        f"{args.attempt_limit}), mean solutions found {result['mean_solutions_found']:.2f}"
     )
     return 0
 
@@ -210,7 +392,11 @@ def _sweep(args) -> int:
             name: list(_subset(getattr(args, name), choices, name, getattr(defaults, name)))
             for name, choices in sweep_subsets().items()
         }
-        chosen |= {"iterations": defaults.iterations, "attempt_limit": defaults.attempt_limit}
+        chosen |= {
+            "iterations": defaults.iterations,
+            "attempt_limit": defaults.attempt_limit,
+            "seeds": defaults.seeds,
+        }
         chosen |= _sizes(args)
         try:
             matrix_for(scale, chosen)  # combinations the protocol does not define (MAML with B)
@@ -218,7 +404,13 @@ def _sweep(args) -> int:
             raise _config_error(error) from None
         return chosen
 
+    from howwhy.studies.run.executor import UnitsFailed
+
     options = run_options(args, matrix_options, prefix="rl-")
-    run_study_command(options, [all_studies()[STUDY]], quiet=args.quiet, progress=args.progress)
-    print(f"tables and figure: {options.out / STUDY}", file=sys.stderr)
+    try:
+        run_study_command(options, [all_studies()[STUDY]], quiet=args.quiet, progress=args.progress)
+    except UnitsFailed as error:
+        print(f"howwhy rl: {error}; resume with --resume {options.out}", file=sys.stderr)
+        return 1
+    print(f"tables, figure and agents: {options.out / STUDY}", file=sys.stderr)
     return 0

@@ -1,30 +1,40 @@
-"""MAML on OpenLock (table 3.1): meta-learning over rooms as tasks, N-shot adaptation trials.
+"""MAML on OpenLock (table 3.1) as the reference script sets it up: scenarios as tasks.
 
-Each protocol iteration does one meta-step and one evaluation sweep:
+OpenLockLearner-AAAI20 ``maml_open_lock.py`` meta-learns over *scenario-level* tasks: each task
+is one schema's environment (the 3-lever and the 4-lever one, "meta learning with 3 and 4-lever
+tasks"), and each iteration
 
-- meta-step: every task room contributes a support set (N attempts in a fresh trial with the
-  meta-parameters theta) and a query set (N attempts in another fresh trial with the adapted
-  theta'); theta moves along the exact second-order MAML gradient (`howwhy.inference.rl.maml`).
-  Transfer phase: tasks are the six 3-lever rooms of the source schema and the five 4-lever
-  rooms of the target schema ("meta learning with 3 and 4-lever tasks"); baseline phase: the
-  4-lever rooms only.
-- evaluation ("N-shot adaptation on 4-lever task"): each 4-lever room is played as a trial of
-  up to ``attempt_limit`` attempts starting from theta, taking one inner policy-gradient step
-  on the last N attempts after every N attempts. These trials give the protocol's metrics.
+- plays every room of every task as a full trial (up to ``attempt_limit`` attempts) with the
+  meta-parameters theta, keeping each task's steps in its own memory; the 4-lever trials are
+  the protocol's metrics (`trials`);
+- once a task's memory holds more than support + query steps (``maml_support_steps`` and
+  ``maml_query_steps``, 2,048 each: their ``pre_batch_size`` / ``meta_batch_size``), draws a
+  support and a query batch from it at random (disjoint here) and empties it;
+- takes one meta-step on the tasks that had batches: an inner REINFORCE step of size
+  ``maml_inner_lr`` (1e-3, their ``lr_pre_update``) on the support batch, then TRPO on the
+  adapted policies' query surrogate (table 3.2: max KL 0.01, damping 0.01;
+  `MAML.trpo_meta_step`, second order through the inner step).
 
-The meta-optimiser is TRPO on the adapted policies (table 3.2: max KL 0.01, damping 0.01; see
-`MAML.trpo_meta_step`); the meta-loss curve is the surrogate after each accepted step.
+Baseline phase: the 4-lever task alone; transfer phases: the 3-lever task of the source schema
+(congruent or incongruent) and the 4-lever task. Differences from their script, each because
+theirs loses information: advantages are discounted returns-to-go computed on whole attempts
+before sampling (theirs estimates GAE over the shuffled sample); every task with a batch enters
+the meta-step (theirs re-creates its batch lists inside the task loop, so only the last task's
+batch reached the update); and the meta-step is the exact MAML-TRPO step of Finn et al. where
+theirs sums per-task TRPO steps (a first-order mixture).
 """
 
 from __future__ import annotations
 
+import base64
+import io
 import time
 from dataclasses import asdict
 
 import numpy as np
 import torch
 
-from howwhy.sims.openlock.names import FOUR_LEVER_ROOMS, SOURCE_SCHEMA, THREE_LEVER_ROOMS
+from howwhy.sims.openlock.names import FOUR_LEVER_ROOMS, THREE_LEVER_ROOMS
 from howwhy.studies.openlock.trials import (
     TrialRecord,
     final_value,
@@ -69,52 +79,92 @@ def _trial_options(schema, room, attempt_limit):
     return {"schema": schema, "room": room, "attempt_limit": attempt_limit, "new_trial": True}
 
 
+class TaskMemory:
+    """One task's steps since its last meta-step, with attempt ids unique across trials."""
+
+    def __init__(self):
+        self.parts: list[tuple] = []
+        self.attempts = 0
+
+    def add(self, observations, actions, rewards, attempt_ids) -> None:
+        self.parts.append((observations, actions, rewards, attempt_ids + self.attempts))
+        self.attempts += int(attempt_ids.max()) + 1 if len(attempt_ids) else 0
+
+    def __len__(self) -> int:
+        return sum(len(part[0]) for part in self.parts)
+
+    def draw(self, support: int, query: int, gamma: float, rng) -> tuple:
+        """Disjoint random (support, query) policy batches; empties the memory."""
+        from howwhy.inference.rl.maml import episode_batch
+
+        observations, actions, rewards, ids = (
+            np.concatenate(x) for x in zip(*self.parts, strict=True)
+        )
+        batch = episode_batch(observations, actions, rewards, ids, gamma)
+        order = rng.permutation(len(observations))
+        chosen = (order[:support], order[support : support + query])
+        self.parts, self.attempts = [], 0
+        return tuple(tuple(tensor[index] for tensor in batch) for index in chosen)
+
+
 def run_maml_protocol(config, env_factory, on_trial=None) -> dict:
     """Play ``config``'s protocol with MAML (a `trials.ProtocolConfig` with algo "maml")."""
     from howwhy.inference.rl.agents import Hyperparameters
-    from howwhy.inference.rl.maml import MAML, episode_batch, mlp_policy, policy_gradient_loss
+    from howwhy.inference.rl.maml import MAML, mlp_policy, policy_gradient_loss
 
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     h = Hyperparameters().with_overrides(**config.hyperparameters)
-    if h.maml_shots < 1:
-        raise ValueError(f"maml_shots must be at least 1, got {h.maml_shots}")
+    for name in ("maml_support_steps", "maml_query_steps"):
+        if getattr(h, name) < 1:
+            raise ValueError(f"{name}: must be at least 1, got {getattr(h, name)}")
     started = time.perf_counter()
     target_rooms = room_order(FOUR_LEVER_ROOMS, config.seed, "target")
-    tasks = [(config.schema, room) for room in target_rooms]
-    if config.phase == "transfer":
+    tasks = [("target", config.schema, target_rooms)]
+    if config.source_schema is not None:
         source_rooms = room_order(THREE_LEVER_ROOMS, config.seed, "source")
-        tasks = [(SOURCE_SCHEMA[config.schema], room) for room in source_rooms] + tasks
+        tasks.insert(0, ("source", config.source_schema, source_rooms))
     env = env_factory(config.schema, target_rooms[0], config.attempt_limit, config.reward)
     env.reset(seed=config.seed)
-    model = mlp_policy(env.observation_space.shape[0], env.action_space.n, h.hidden)
+    model = mlp_policy(int(env.observation_space.shape[0]), int(env.action_space.n), h.hidden)
     maml = MAML(model, policy_gradient_loss, inner_lr=h.maml_inner_lr)
-
-    def batch(steps):
-        return episode_batch(steps[0], steps[1], steps[2], steps[3], h.gamma)
-
+    memories = {part: TaskMemory() for part, _, _ in tasks}
     records: list[TrialRecord] = []
     steps = 0
-    meta_losses = []
+    meta_losses: list[float | None] = []
     for iteration in range(config.iterations):
-        task_batches = []
         theta = maml.params()
-        for schema, room in tasks:
-            options = _trial_options(schema, room, config.attempt_limit)
-            support = play_attempts(env, model, theta, h.maml_shots, rng, options)
-            adapted = maml.adapt(theta, batch(support))
-            query = play_attempts(env, model, adapted, h.maml_shots, rng, options)
-            task_batches.append((batch(support), batch(query)))
-            steps += len(support[0]) + len(query[0])
-        step = maml.trpo_meta_step(task_batches, max_kl=h.max_kl, damping=h.damping)
-        meta_losses.append(round(step["loss_after"], 5))
-        theta = maml.params()
-        for room in target_rooms:
-            record, played = adaptation_trial(env, maml, theta, config, room, h, rng)
-            records.append(TrialRecord("target", iteration, config.schema, room, *record))
-            steps += played
-            if on_trial is not None:
-                on_trial()
+        for part, schema, rooms in tasks:
+            for room in rooms:
+                options = _trial_options(schema, room, config.attempt_limit)
+                *played, info = play_attempts(env, model, theta, config.attempt_limit, rng, options)
+                memories[part].add(*played)
+                steps += len(played[0])
+                attempts = int(info["attempts"])
+                if part == "target":
+                    records.append(
+                        TrialRecord(
+                            "target",
+                            iteration,
+                            schema,
+                            room,
+                            attempts,
+                            found_count(info) / int(info["num_solutions"]),
+                            float(played[2].sum()) / max(attempts, 1),
+                        )
+                    )
+                    if on_trial is not None:
+                        on_trial()
+        batches = [
+            memory.draw(h.maml_support_steps, h.maml_query_steps, h.gamma, rng)
+            for memory in memories.values()
+            if len(memory) > h.maml_support_steps + h.maml_query_steps
+        ]
+        if batches:
+            step = maml.trpo_meta_step(batches, max_kl=h.max_kl, damping=h.damping)
+            meta_losses.append(round(step["loss_after"], 5))
+        else:
+            meta_losses.append(None)  # no task has a full batch yet: no meta-step
     curves = iteration_curves(records, config.iterations)
     return {
         **asdict(config),
@@ -126,30 +176,40 @@ def run_maml_protocol(config, env_factory, on_trial=None) -> dict:
         "meta_loss": meta_losses,
         "env_steps": steps,
         "seconds": round(time.perf_counter() - started, 2),
+        "agent": maml_agent_bytes(model, h.hidden),
     }
 
 
-def adaptation_trial(env, maml, theta, config, room, h, rng):
-    """One N-shot adaptation trial; returns (attempts, solution fraction, reward/attempt)."""
-    from howwhy.inference.rl.maml import episode_batch
+def maml_agent_bytes(model, hidden) -> dict:
+    """The meta-parameters theta as a torch state dict (plain tensors and sizes), base64."""
+    first, last = model[0], model[len(model) - 1]
+    state = {
+        "algo": "maml",
+        "observation_size": int(first.in_features),
+        "actions": int(last.out_features),
+        "hidden": list(hidden),
+        "state_dict": model.state_dict(),
+    }
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    return {
+        "format": "torch-state-dict",
+        "base64": base64.b64encode(buffer.getvalue()).decode("ascii"),
+    }
 
-    options = _trial_options(config.schema, room, config.attempt_limit)
-    params = theta
-    total_reward = 0.0
-    played = 0
-    while True:
-        steps = play_attempts(env, maml.model, params, h.maml_shots, rng, options)
-        options = None  # later chunks continue the same trial
-        total_reward += float(steps[2].sum())
-        played += len(steps[0])
-        info = steps[4]
-        if info["room_finished"] or info["attempts"] >= config.attempt_limit:
-            break
-        params = maml.adapt(params, episode_batch(*steps[:4], h.gamma))
-        params = {name: p.detach() for name, p in params.items()}
-    attempts = int(info["attempts"])
-    return (
-        attempts,
-        found_count(info) / int(info["num_solutions"]),
-        total_reward / attempts,
-    ), played
+
+def load_maml_policy(path):
+    """The policy network of a MAML ``agent.pt`` (loaded with ``weights_only=True``)."""
+    from howwhy.inference.rl.maml import mlp_policy
+
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # torch raises several types for a file that is not its own
+        raise ValueError(
+            f"model: {path} is neither an SB3 .zip nor a MAML state dict ({error})"
+        ) from None
+    if not isinstance(state, dict) or state.get("algo") != "maml":
+        raise ValueError(f"model: {path} is not a MAML agent saved by howwhy")
+    model = mlp_policy(state["observation_size"], state["actions"], tuple(state["hidden"]))
+    model.load_state_dict(state["state_dict"])
+    return model

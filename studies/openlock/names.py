@@ -8,8 +8,12 @@ from __future__ import annotations
 
 # The SB3 learners of `howwhy.inference.rl.agents`, then MAML (`howwhy.inference.rl.maml`).
 ALGORITHMS = ("dqn", "dqn-per", "a2c", "trpo", "ppo", "maml")
-# baseline: the 4-lever rooms from scratch; transfer: the 3-lever rooms, then the 4-lever rooms.
-PHASES = ("baseline", "transfer")
+# baseline: the 4-lever rooms from scratch; transfer: the 3-lever rooms of the congruent schema
+# (CC3 for CC4, CE3 for CE4), then the 4-lever rooms; incongruent: the same with the other 3-lever
+# schema (CE3 -> CC4, CC3 -> CE4), as in the human protocol's transfer conditions (section 3.3.2).
+PHASES = ("baseline", "transfer", "incongruent")
+TRANSFER_PHASES = ("transfer", "incongruent")
+INCONGRUENT_SOURCE = {"CC4": "CE3", "CE4": "CC3"}
 # The dissertation ran MAML with reward U only (section 3.4.2): no other pairing is defined.
 MAML_REWARD = "U"
 MAML_DEFINED = f"MAML is defined with reward {MAML_REWARD} only (dissertation section 3.4.2)"

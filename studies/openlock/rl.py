@@ -1,19 +1,28 @@
 """Study: model-free RL baselines on OpenLock (section 3.3.3-3.4.2, tables 3.1-3.2, figure 3.6).
 
-Runs the algorithm x reward x schema x phase matrix through the executor (one unit per cell,
-resumable), then writes the per-iteration curves, a table of final performance and transfer
-gap, a figure like 3.6 and a reading against the dissertation's claims. The data are simulated
-agents in the simulated OpenLock room.
+Runs the algorithm x reward x schema x phase x seed matrix through the executor (one unit per
+run, resumable; each trained agent saved beside its unit file as ``units/<unit>/agent.zip``, or
+``agent.pt`` for MAML), then writes the per-iteration curves, a table of final performance and
+transfer gaps with their spread over seeds, a figure like 3.6 with a min-max band over seeds and
+a reading against the dissertation's claims. Phases: baseline, congruent transfer ("transfer")
+and incongruent transfer. The data are simulated agents in the simulated OpenLock room.
 """
 
 from __future__ import annotations
 
+import base64
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from howwhy.sims.openlock.names import REWARD_STRATEGIES, TARGET_SCHEMAS
-from howwhy.studies.openlock.names import ALGORITHMS, MAML_DEFINED, MAML_REWARD, PHASES
+from howwhy.studies.openlock.names import (
+    ALGORITHMS,
+    MAML_DEFINED,
+    MAML_REWARD,
+    PHASES,
+)
+from howwhy.studies.run import atomic
 from howwhy.studies.run.registry import study
 
 
@@ -27,9 +36,12 @@ class Matrix:
     phases: tuple[str, ...] = PHASES
     iterations: int = 200
     attempt_limit: int = 700
+    seeds: int = 3  # agents per cell, each with its own seed (the spread of every figure)
     hyperparameters: dict = field(default_factory=dict)
 
     def __post_init__(self):
+        if self.seeds < 1:
+            raise ValueError(f"seeds: must be at least 1, got {self.seeds}")
         for name, allowed in (
             ("algos", ALGORITHMS),
             ("rewards", REWARD_STRATEGIES),
@@ -62,21 +74,41 @@ class Matrix:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in vars(self).items()}
 
 
-# Quick: 2 algorithms x reward U x CC4/CE4 x baseline/transfer, 4 iterations, 80 attempts per
-# room and 256-step batches: about a minute on 2 cores, far too short for learning to show.
-QUICK_HYPERPARAMETERS = {"batch_size": 256, "learning_starts": 256, "replay_size": 5000}
+# Quick: 2 algorithms x reward U x CC4/CE4 x baseline/congruent transfer, one seed, 4
+# iterations, 80 attempts per room and 256-step batches (PPO minibatch 128, MAML support/query
+# 256): about a minute on 2 cores, far too short for learning to show.
+QUICK_HYPERPARAMETERS = {
+    "batch_size": 256,
+    "learning_starts": 256,
+    "replay_size": 5000,
+    "ppo_minibatch": 128,
+    "maml_support_steps": 256,
+    "maml_query_steps": 256,
+}
 MATRICES = {
     "quick": Matrix(
         ("ppo", "a2c"),
         ("U",),
+        phases=("baseline", "transfer"),
         iterations=4,
         attempt_limit=80,
+        seeds=1,
         hyperparameters=QUICK_HYPERPARAMETERS,
     ),
     "paper": Matrix(ALGORITHMS, REWARD_STRATEGIES),
 }
-# The options of `howwhy rl sweep` (ctx.options): a subset of the matrix, the rest from the scale.
-MATRIX_OPTIONS = ("algos", "rewards", "schemas", "phases", "iterations", "attempt_limit")
+# The options of `howwhy rl sweep` (ctx.options): a subset of the matrix, the rest from the scale;
+# "set" holds hyper-parameter overrides (`--set ppo.batch_size=64`) laid over the scale's.
+MATRIX_OPTIONS = (
+    "algos",
+    "rewards",
+    "schemas",
+    "phases",
+    "iterations",
+    "attempt_limit",
+    "seeds",
+    "set",
+)
 
 
 def matrix_for(scale: str, options: dict) -> Matrix:
@@ -87,22 +119,50 @@ def matrix_for(scale: str, options: dict) -> Matrix:
             f"openlock-rl options: unknown {sorted(unknown)} (known: {MATRIX_OPTIONS})"
         )
     matrix = MATRICES[scale]
+    options = dict(options)
+    hyperparameters = {**matrix.hyperparameters, **(options.pop("set", None) or {})}
+    check_hyperparameters(hyperparameters, "--set")
     overrides = {  # JSON gives lists where the matrix holds tuples
         key: tuple(value) if isinstance(getattr(matrix, key), tuple) else value
         for key, value in options.items()
     }
-    return replace(matrix, **overrides)
+    return replace(matrix, **overrides, hyperparameters=hyperparameters)
 
 
-def cell_key(algo: str, reward: str, schema: str, phase: str) -> str:
-    return f"{algo}_{reward}_{schema}_{phase}"
+def check_hyperparameters(overrides: dict, source: str) -> None:
+    """Refuse unknown overrides before any unit runs, naming where they came from."""
+    from howwhy.inference.rl.agents import Hyperparameters
+
+    try:
+        Hyperparameters().with_overrides(**overrides)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{source.lstrip('-')}: {error}") from None
+
+
+def cell_key(algo: str, reward: str, schema: str, phase: str, seed_index: int | None = None) -> str:
+    key = f"{algo}_{reward}_{schema}_{phase}"
+    return key if seed_index is None else f"{key}_seed{seed_index}"
 
 
 def run_cell(config: dict) -> dict:
-    """Executor unit: one protocol run (module-level so that it pickles)."""
+    """Executor unit: one protocol run (module-level so that it pickles); the trained agent
+    comes back inside the result as bytes, never as a path on the worker's disk."""
     from howwhy.studies.openlock.rl_protocol import ProtocolConfig, run_protocol
 
     return run_protocol(ProtocolConfig(**config))
+
+
+AGENT_FILES = {"sb3-zip": "agent.zip", "torch-state-dict": "agent.pt"}
+
+
+def save_agents(folder, results: dict) -> None:
+    """Write each unit's agent to ``folder/<unit>/agent.zip|.pt`` and drop it from the result."""
+    for key, result in results.items():
+        agent = result.pop("agent", None)
+        if agent:
+            data = base64.b64decode(agent["base64"])
+            path = folder / key / AGENT_FILES[agent["format"]]
+            atomic.write_atomically(path, lambda tmp, data=data: tmp.write_bytes(data))
 
 
 def smooth(curve, window: int) -> np.ndarray:
@@ -113,29 +173,34 @@ def smooth(curve, window: int) -> np.ndarray:
 
 
 def run_matrix(ctx, matrix: Matrix) -> dict:
-    """Run every cell of ``matrix`` as a resumable unit and write the study's artifacts."""
+    """Run every cell x seed of ``matrix`` as a resumable unit and write the study's artifacts."""
     arguments = {}
     for algo, reward, schema, phase in matrix.cells():
-        config = {
-            "algo": algo,
-            "reward": reward,
-            "schema": schema,
-            "phase": phase,
-            "iterations": matrix.iterations,
-            "attempt_limit": matrix.attempt_limit,
-            "seed": ctx.seed_for(algo, reward, schema),
-            "hyperparameters": matrix.hyperparameters,
-        }
-        arguments[cell_key(algo, reward, schema, phase)] = (config,)
+        for index in range(matrix.seeds):
+            config = {
+                "algo": algo,
+                "reward": reward,
+                "schema": schema,
+                "phase": phase,
+                "iterations": matrix.iterations,
+                "attempt_limit": matrix.attempt_limit,
+                # one seed per (algorithm, reward, schema, index): the phases of a seed are paired
+                "seed": ctx.seed_for(algo, reward, schema, index),
+                "hyperparameters": matrix.hyperparameters,
+            }
+            arguments[cell_key(algo, reward, schema, phase, index)] = (config,)
     results = ctx.units(run_cell, arguments, description="RL protocol runs")
+    save_agents(ctx.folder / "units", results)
     write_curves(ctx, results)
     rows = final_table(results)
     ctx.table(
         "final_performance",
         rows,
         f"Final attempts per room (mean of the last 10% of {matrix.iterations} iterations, "
-        f"limit {matrix.attempt_limit}) on 4-lever rooms; transfer_gap = transfer - baseline, "
-        "> 0 is negative transfer; *_mean_attempts and mean_gap: the same over all iterations",
+        f"limit {matrix.attempt_limit}) on 4-lever rooms, mean over {matrix.seeds} seed(s) "
+        "with sd, min and max; transfer_gap = transfer - baseline (congruent), incongruent_gap "
+        "= incongruent - baseline, paired by seed, > 0 is negative transfer; *_mean_attempts "
+        "and mean_gap: the same over all iterations",
     )
     ctx.figure("attempts_per_iteration", figure_3_6(results, matrix), figure_reading(matrix))
     findings = assess(rows, matrix)
@@ -171,11 +236,12 @@ def write_curves(ctx, results: dict) -> None:
         ):
             rows.append(
                 {
-                    "cell": key,
+                    "unit": key,
                     "algo": r["algo"],
                     "reward": r["reward"],
                     "schema": r["schema"],
                     "phase": r["phase"],
+                    "seed": r["seed"],
                     "iteration": i,
                     "attempts": a,
                     "solutions_found": s,
@@ -185,23 +251,64 @@ def write_curves(ctx, results: dict) -> None:
     ctx.table("curves", rows, "Per-iteration attempts, solution fraction and reward per attempt")
 
 
+def _runs(results: dict, algo: str, reward: str, schema: str, phase: str) -> dict[int, dict]:
+    """The runs of one cell keyed by seed."""
+    return {
+        r.get("seed", 0): r
+        for r in results.values()
+        if (r["algo"], r["reward"], r["schema"], r["phase"]) == (algo, reward, schema, phase)
+    }
+
+
+def _spread(values) -> dict:
+    values = np.asarray(values, dtype=float)
+    return {
+        "mean": round(float(values.mean()), 4),
+        "sd": round(float(values.std(ddof=1)), 4) if len(values) > 1 else 0.0,
+        "min": round(float(values.min()), 4),
+        "max": round(float(values.max()), 4),
+    }
+
+
 def final_table(results: dict) -> list[dict]:
+    """One row per (algorithm, reward, schema): each phase's final attempts as mean, sd, min and
+    max over seeds, and the transfer gaps paired by seed (mean and sd)."""
     rows = []
     groups = sorted({(r["algo"], r["reward"], r["schema"]) for r in results.values()})
     for algo, reward, schema in groups:
         row = {"algo": algo, "reward": reward, "schema": schema}
+        runs = {phase: _runs(results, algo, reward, schema, phase) for phase in PHASES}
+        row["seeds"] = max(len(r) for r in runs.values())
         for phase in PHASES:
-            cell = results.get(cell_key(algo, reward, schema, phase))
-            row[f"{phase}_attempts"] = cell["final_attempts"] if cell else ""
-            row[f"{phase}_solutions"] = cell["final_solutions_found"] if cell else ""
+            cell = runs[phase]
+            final = _spread([r["final_attempts"] for r in cell.values()]) if cell else None
+            row[f"{phase}_attempts"] = final["mean"] if cell else ""
+            for name in ("sd", "min", "max"):
+                row[f"{phase}_attempts_{name}"] = final[name] if cell else ""
+            row[f"{phase}_solutions"] = (
+                _spread([r["final_solutions_found"] for r in cell.values()])["mean"] if cell else ""
+            )
             # mean over every iteration: how fast it learnt, where the final level cannot tell
             row[f"{phase}_mean_attempts"] = (
-                round(float(np.mean(cell["attempts"])), 4) if cell else ""
+                _spread([np.mean(r["attempts"]) for r in cell.values()])["mean"] if cell else ""
             )
-        both = row["baseline_attempts"] != "" and row["transfer_attempts"] != ""
-        for name, key in (("transfer_gap", "attempts"), ("mean_gap", "mean_attempts")):
-            gap = row[f"transfer_{key}"] - row[f"baseline_{key}"] if both else ""
-            row[name] = round(gap, 4) if both else ""
+        for phase, names in (
+            ("transfer", ("transfer_gap", "mean_gap")),
+            ("incongruent", ("incongruent_gap", "incongruent_mean_gap")),
+        ):
+            paired = sorted(set(runs["baseline"]) & set(runs[phase]))
+            for column, key in zip(names, ("final_attempts", "attempts"), strict=True):
+                if not paired:
+                    row[column] = ""
+                    row[f"{column}_sd"] = ""
+                    continue
+                gaps = [
+                    float(np.mean(runs[phase][s][key]) - np.mean(runs["baseline"][s][key]))
+                    for s in paired
+                ]
+                spread = _spread(gaps)
+                row[column] = spread["mean"]
+                row[f"{column}_sd"] = spread["sd"]
         rows.append(row)
     return rows
 
@@ -224,13 +331,22 @@ def figure_3_6(results: dict, matrix: Matrix):
         squeeze=False,
     )
     window = smoothing_window(matrix)
+    colours = {"baseline": "tab:blue", "transfer": "tab:red", "incongruent": "tab:orange"}
     for row, schema in enumerate(matrix.schemas):
         for col, algo in enumerate(algos):
             ax = axes[row, col]
-            for phase, colour in zip(PHASES, ("tab:blue", "tab:red"), strict=True):
-                cell = results.get(cell_key(algo, reward, schema, phase))
-                if cell:
-                    ax.plot(smooth(cell["attempts"], window), color=colour, label=phase)
+            for phase in PHASES:
+                runs = _runs(results, algo, reward, schema, phase)
+                if not runs:
+                    continue
+                curves = np.array([smooth(r["attempts"], window) for r in runs.values()])
+                x = np.arange(curves.shape[1])
+                label = {"transfer": "congruent transfer"}.get(phase, phase)
+                ax.plot(x, curves.mean(0), color=colours[phase], label=label, lw=1.2)
+                if len(curves) > 1:  # min-max band over seeds
+                    ax.fill_between(
+                        x, curves.min(0), curves.max(0), color=colours[phase], alpha=0.2, lw=0
+                    )
             ax.axhline(matrix.attempt_limit, color="grey", ls=":", lw=0.8)
             ax.axhline(4, color="green", ls=":", lw=0.8)  # optimal: N + 1 for 3 solutions
             ax.set_ylim(0, 1.05 * matrix.attempt_limit)
@@ -249,17 +365,23 @@ def figure_reading(matrix: Matrix) -> str:
     window = smoothing_window(matrix)
     return (
         f"Like figure 3.6: attempts per 4-lever room, moving average over {window} iterations, "
-        "baseline (from scratch) vs transfer (after 3-lever training), per algorithm and schema; "
+        "baseline (from scratch) vs congruent and incongruent transfer (after 3-lever training),"
+        f" per algorithm and schema; line: mean over {matrix.seeds} seed(s), band: their min-max; "
         "dotted: the attempt limit (grey) and the optimal 4 attempts (green)"
     )
 
 
-def _final(rows, algo, schema, phase, reward="U"):
+def _final(rows, algo, schema, phase, reward="U", column="attempts"):
     for row in rows:
         if (row["algo"], row["schema"], row["reward"]) == (algo, schema, reward):
-            value = row[f"{phase}_attempts"]
+            value = row.get(f"{phase}_{column}", "")
             return None if value == "" else value
     return None
+
+
+def _sd(rows, algo, schema, phase) -> str:
+    sd = _final(rows, algo, schema, phase, column="attempts_sd")
+    return "" if not sd else f" sd {sd:.1f}"
 
 
 def assess(rows: list[dict], matrix: Matrix) -> list[str]:
@@ -270,10 +392,12 @@ def assess(rows: list[dict], matrix: Matrix) -> list[str]:
         cc4, ce4 = _final(rows, algo, "CC4", "baseline"), _final(rows, algo, "CE4", "baseline")
         if cc4 is None or ce4 is None:
             continue
-        ok = cc4 <= 15 and ce4 <= 35  # "about 10 / 25", with some slack for one seed
+        ok = cc4 <= 15 and ce4 <= 35  # "about 10 / 25", with some slack for the seed spread
         findings.append(
             f"{algo.upper()} baseline ends at or below about 10 (CC4) / 25 (CE4) attempts: "
-            f"{'holds' if ok else 'does not hold'} (CC4 {cc4:.1f}, CE4 {ce4:.1f}, limit {limit}; "
+            f"{'holds' if ok else 'does not hold'} (CC4 {cc4:.1f}"
+            f"{_sd(rows, algo, 'CC4', 'baseline')}, CE4 {ce4:.1f}"
+            f"{_sd(rows, algo, 'CE4', 'baseline')}, limit {limit}; "
             f"CE4/CC4 ratio {ce4 / cc4:.2f}, about 2.5 in the dissertation)"
         )
     # MAML is not fine-tuning: it has its own claim below
@@ -283,11 +407,31 @@ def assess(rows: list[dict], matrix: Matrix) -> list[str]:
         negative = [g for g in gaps if g[2] > 0]
         positive = [f"{a} {s} ({g:+.1f})" for a, s, g in gaps if g < 0]
         slower = sum(r["mean_gap"] > 0 for r in tuned)
+        # a gap "beyond the spread" when its mean exceeds the sd over seeds of the paired gaps
+        clear = sum(r["transfer_gap"] > (r["transfer_gap_sd"] or 0) for r in tuned)
         findings.append(
             f"Transfer negative in nearly every cell: {len(negative)}/{len(gaps)} cells negative "
-            f"(transfer needs more attempts); positive: {', '.join(positive) or 'none'}"
+            f"(transfer needs more attempts; {clear} beyond the sd over seeds); positive: "
+            f"{', '.join(positive) or 'none'}"
             f" (dissertation: only A2C on CC4 positive); over all iterations (mean attempts) "
             f"{slower}/{len(gaps)} negative"
+        )
+    both = [
+        r
+        for r in rows
+        if r["algo"] != "maml" and r["transfer_attempts"] != "" and r["incongruent_attempts"] != ""
+    ]
+    if both:
+        harder = [
+            f"{r['algo']} {r['schema']} ({r['incongruent_attempts'] - r['transfer_attempts']:+.1f})"
+            for r in both
+        ]
+        worse = sum(r["incongruent_attempts"] > r["transfer_attempts"] for r in both)
+        findings.append(
+            f"Incongruent transfer (CE3 -> CC4, CC3 -> CE4) ends with more attempts than congruent "
+            f"in {worse}/{len(both)} cells (incongruent - congruent: {', '.join(harder)}); the "
+            "causal model and people find congruent transfer easier on CE4 (section 3.4.1), the "
+            "dissertation reports no incongruent RL runs"
         )
     dqn = [
         r["baseline_attempts"]
@@ -302,7 +446,8 @@ def assess(rows: list[dict], matrix: Matrix) -> list[str]:
         )
     for schema in matrix.schemas:  # section 3.4.2, "Empirical results of MAML"
         maml = _final(rows, "maml", schema, "transfer")
-        tuned, oracle = (_final(rows, "trpo", schema, phase) for phase in PHASES[::-1])
+        tuned = _final(rows, "trpo", schema, "transfer")
+        oracle = _final(rows, "trpo", schema, "baseline")
         if maml is None or tuned is None or oracle is None:
             continue
         findings.append(

@@ -1,9 +1,11 @@
 """The RL protocol of section 3.3.4.1 for the SB3 learners, and `run_protocol` for every learner.
 
 Baseline: ``iterations`` iterations over the five 4-lever rooms of the target schema from
-scratch. Transfer: ``iterations`` over the six 3-lever rooms of the congruent source schema
-(CC3 for CC4, CE3 for CE4), then ``iterations`` over the 4-lever rooms with the same network
-(fine-tuning). Attempts, trials, iterations and the metrics are defined in `trials`.
+scratch. Transfer: ``iterations`` over the six 3-lever rooms of the source schema (congruent:
+CC3 for CC4, CE3 for CE4; incongruent: CE3 for CC4, CC3 for CE4), then ``iterations`` over the
+4-lever rooms with the same network (fine-tuning). Attempts, trials, iterations and the metrics
+are defined in `trials`. Every run returns its trained agent as bytes (``result["agent"]``: an
+SB3 ``.zip``, or MAML's torch state dict), so that a result travels as a value from any worker.
 
 SB3 learners drive the env themselves, so the protocol lives in an env wrapper
 (`TrialSchedule`) that moves to the next room when a trial ends and records it; a callback
@@ -12,11 +14,15 @@ stops learning when the schedule is exhausted. MAML has its own loop (`maml`).
 
 from __future__ import annotations
 
+import base64
+import io
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict
 
 import gymnasium as gym
+import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from howwhy.studies.openlock.maml import run_maml_protocol
@@ -55,6 +61,9 @@ class TrialSchedule(gym.Wrapper):
         self.trials = [(i, room) for i in range(iterations) for room in rooms]
         self.attempt_limit = attempt_limit
         self.records: list[TrialRecord] = []
+        self.action_counts: list[list[int]] = []  # per recorded trial, actions played
+        self.start_observations: list = []  # per opened trial, its first observation
+        self._counts = [0] * int(env.action_space.n)
         self.steps = 0
         self._seed = seed
         self._next = 0
@@ -74,6 +83,7 @@ class TrialSchedule(gym.Wrapper):
         self._next += 1
         self._in_trial = True
         self._reward = 0.0
+        self._counts = [0] * len(self._counts)
         options = {
             "schema": self.schema,
             "room": room,
@@ -81,11 +91,14 @@ class TrialSchedule(gym.Wrapper):
             "new_trial": True,
         }
         first_seed, self._seed = self._seed, None
-        return self.env.reset(seed=first_seed, options=options)
+        observation, info = self.env.reset(seed=first_seed, options=options)
+        self.start_observations.append(observation)
+        return observation, info
 
     def step(self, action):
         observation, reward, terminated, truncated, info = self.env.step(action)
         self.steps += 1
+        self._counts[int(action)] += 1
         self._reward += float(reward)
         finished = info["room_finished"] or info["attempts"] >= self.attempt_limit
         if (terminated or truncated) and finished and self._in_trial:
@@ -103,22 +116,31 @@ class TrialSchedule(gym.Wrapper):
                         self._reward / max(int(info["attempts"]), 1),
                     )
                 )
+                self.action_counts.append(list(self._counts))
         return observation, reward, terminated, truncated, info
 
 
 class StopWhenScheduleDone(BaseCallback):
     """Stops SB3's learn() once every trial of the schedule has been played."""
 
-    def __init__(self, schedule: TrialSchedule, on_trial: Callable[[], None] | None = None):
+    def __init__(
+        self,
+        schedule: TrialSchedule,
+        on_trial: Callable[[], None] | None = None,
+        trial_hooks: tuple[Callable[[], None], ...] = (),
+    ):
         super().__init__()
         self.schedule = schedule
         self.on_trial = on_trial
+        self.trial_hooks = trial_hooks  # run at each trial's end, before `on_trial`
         self._seen = 0
 
     def _on_step(self) -> bool:
-        if self.on_trial is not None:
-            while self._seen < len(self.schedule.records):
-                self._seen += 1
+        while self._seen < len(self.schedule.records):
+            self._seen += 1
+            for hook in self.trial_hooks:
+                hook()
+            if self.on_trial is not None:
                 self.on_trial()
         return not self.schedule.done
 
@@ -127,8 +149,12 @@ def run_protocol(
     config: ProtocolConfig,
     env_factory: EnvFactory = openlock_env,
     on_trial: Callable[[], None] | None = None,
+    tensorboard: str | None = None,
 ) -> dict:
-    """Play ``config``'s protocol; returns the target-room curves (and the source ones)."""
+    """Play ``config``'s protocol; returns the target-room curves (and the source ones).
+
+    ``tensorboard``: a folder for SB3's TensorBoard logs (needs the tensorboard package).
+    """
     import torch
 
     torch.manual_seed(config.seed)
@@ -140,20 +166,22 @@ def run_protocol(
     try:
         if config.algo == "maml":
             return run_maml_protocol(config, env_factory, on_trial)
-        return _run_learners(config, env_factory, on_trial)
+        return _run_learners(config, env_factory, on_trial, tensorboard)
     finally:
         if flush_supported:
             torch.set_flush_denormal(False)
 
 
-def _run_learners(config: ProtocolConfig, env_factory: EnvFactory, on_trial) -> dict:
+def _run_learners(config: ProtocolConfig, env_factory: EnvFactory, on_trial, tensorboard) -> dict:
     from howwhy.inference.rl.agents import Hyperparameters, make_agent
+    from howwhy.inference.rl.exploration import TrialUpdates
 
     hyper = Hyperparameters().with_overrides(**config.hyperparameters)
     started = time.perf_counter()
     model = None
     results: dict = {}
     steps = 0
+    trace: list[dict] = []
     for index, (part, schema, rooms) in enumerate(config.parts()):
         rooms = room_order(rooms, config.seed, part)
         env = env_factory(schema, rooms[0], config.attempt_limit, config.reward)
@@ -162,17 +190,30 @@ def _run_learners(config: ProtocolConfig, env_factory: EnvFactory, on_trial) -> 
         )
         if model is None:
             model = make_agent(config.algo, schedule, config.seed, hyper)
+            if tensorboard:
+                _log_to_tensorboard(model, tensorboard, config)
+            updates = (
+                TrialUpdates(model, hyper.batch_size, hyper.dqn_target_update)
+                if config.algo.startswith("dqn") and hyper.dqn_exploration == "authors"
+                else None
+            )
         else:
             model.set_env(schedule)  # fine-tune: same networks, optimiser state and replay
+        hooks = [] if updates is None else [updates.trial_finished]
+        if config.algo.startswith("dqn"):
+            hooks.append(lambda m=model, s=schedule, p=part: trace.append(dqn_trace_point(m, s, p)))
         bound = len(schedule.trials) * config.attempt_limit * 3 + 2 * hyper.batch_size
         model.learn(
-            bound, callback=StopWhenScheduleDone(schedule, on_trial), reset_num_timesteps=index == 0
+            bound,
+            callback=StopWhenScheduleDone(schedule, on_trial, tuple(hooks)),
+            reset_num_timesteps=index == 0,
+            tb_log_name=f"{config.condition}_{part}",
         )
         curves = iteration_curves(schedule.records, config.iterations)
         results[part] = {**curves, "room_order": list(rooms), "schema": schema}
         steps += schedule.steps
     target = results.pop("target")
-    return {
+    result = {
         **asdict(config),
         "attempts": target["attempts"],
         "solutions_found": target["solutions_found"],
@@ -183,4 +224,168 @@ def _run_learners(config: ProtocolConfig, env_factory: EnvFactory, on_trial) -> 
         "source": results.get("source"),
         "env_steps": steps,
         "seconds": round(time.perf_counter() - started, 2),
+        "agent": agent_bytes(model, config),
     }
+    if trace:
+        result["dqn_trace"] = trace
+    return result
+
+
+AGENT_NOTE = "howwhy.json"  # inside an agent .zip: which learner and run it is
+
+
+def agent_bytes(model, config: ProtocolConfig) -> dict:
+    """An SB3 model as its ``.zip`` (networks and optimiser; no replay buffer), base64, with a
+    note naming the algorithm and the run (SB3's loader ignores the extra member)."""
+    import json
+    import zipfile
+
+    buffer = io.BytesIO()
+    model.save(buffer)
+    with zipfile.ZipFile(buffer, "a") as archive:
+        archive.writestr(AGENT_NOTE, json.dumps(asdict(config)))
+    return {"format": "sb3-zip", "base64": base64.b64encode(buffer.getvalue()).decode("ascii")}
+
+
+def load_agent(path) -> tuple[str, object]:
+    """(algorithm, policy) of an agent file saved by a run: an SB3 ``.zip`` or MAML's ``.pt``
+    (a torch state dict, loaded with ``weights_only=True``)."""
+    import json
+    import zipfile
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"model: {path} is not a file")
+    # torch.save writes a zip too: an SB3 agent is the zip that carries our note
+    sb3 = False
+    if zipfile.is_zipfile(path):
+        with zipfile.ZipFile(path) as archive:
+            sb3 = AGENT_NOTE in archive.namelist()
+            if sb3:
+                algo = json.loads(archive.read(AGENT_NOTE))["algo"]
+    if sb3:
+        from stable_baselines3.common.save_util import load_from_zip_file
+
+        from howwhy.inference.rl.agents import sb3_class
+        from howwhy.inference.rl.exploration import EpsilonDQN
+        from howwhy.inference.rl.per import PrioritizedDQN
+
+        cls = {"dqn": EpsilonDQN, "dqn-per": PrioritizedDQN}.get(algo) or sb3_class(algo)
+        # SB3's own `load` also restores the optimiser, built with SB3's single parameter group;
+        # ours has two (L2 on the value network only), and acting needs the networks alone
+        data, params, _ = load_from_zip_file(path, device="cpu")
+        model = cls(policy=data["policy_class"], env=None, device="cpu", _init_setup_model=False)
+        model.__dict__.update(data)
+        model._setup_model()
+        model.policy.load_state_dict(params["policy"])
+        return algo, model
+    from howwhy.studies.openlock.maml import load_maml_policy
+
+    return "maml", load_maml_policy(path)
+
+
+def evaluate_agent(
+    path,
+    schema: str,
+    room: int,
+    trials: int,
+    attempt_limit: int = 700,
+    reward: str = "U",
+    seed: int = 0,
+    env_factory: EnvFactory = openlock_env,
+) -> dict:
+    """Play ``trials`` trials of one room with a saved agent, without learning.
+
+    Actions are drawn as in training: the categorical policy of A2C / PPO / TRPO / MAML,
+    epsilon-greedy with the saved epsilon for DQN (a greedy policy repeats one attempt for ever,
+    and reward U pays only new solutions).
+    """
+    import torch
+
+    torch.manual_seed(seed)
+    algo, policy = load_agent(path)
+    env = env_factory(schema, room, attempt_limit, reward)
+    rng = np.random.default_rng(seed)
+    options = {"schema": schema, "room": room, "attempt_limit": attempt_limit, "new_trial": True}
+    attempts, found = [], []
+    for trial in range(trials):
+        observation, info = env.reset(seed=seed if trial == 0 else None, options=options)
+        while True:
+            action = _act(algo, policy, observation, rng)
+            observation, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                if info["room_finished"] or info["attempts"] >= attempt_limit:
+                    break
+                observation, _ = env.reset()
+        attempts.append(int(info["attempts"]))
+        found.append(found_count(info) / int(info["num_solutions"]))
+    return {
+        "model": str(path),
+        "algo": algo,
+        "schema": schema,
+        "room": room,
+        "trials": trials,
+        "attempt_limit": attempt_limit,
+        "attempts": attempts,
+        "solutions_found": found,
+        "mean_attempts": round(float(np.mean(attempts)), 4),
+        "mean_solutions_found": round(float(np.mean(found)), 4),
+    }
+
+
+def _act(algo: str, policy, observation, rng) -> int:
+    if algo == "maml":
+        from howwhy.inference.rl.maml import sample_actions
+
+        params = {name: p.detach() for name, p in policy.named_parameters()}
+        return int(sample_actions(policy, params, np.asarray(observation)[None], rng)[0])
+    action, _ = policy.predict(observation, deterministic=False)
+    return int(action)
+
+
+def dqn_trace_point(model, schedule: TrialSchedule, part: str) -> dict:
+    """What a DQN agent does after a trial: its epsilon, Q-values at the room's start state,
+    the entropy of the actions it played and of its greedy choice, and the solutions found.
+
+    Measures why a DQN can do worse than random: a greedy policy that has collapsed onto one
+    action (greedy entropy 0) plays it with probability 1 - epsilon + epsilon / 15.
+    """
+    import torch
+
+    record = schedule.records[-1]
+    counts = schedule.action_counts[-1]
+    # the trial's first observation: by now the vector env has already opened the next trial
+    start = np.asarray(schedule.start_observations[len(schedule.records) - 1], np.float32)
+    with torch.no_grad():
+        q = model.q_net(torch.as_tensor(start[None], dtype=torch.float32))[0].numpy()
+    return {
+        "part": part,
+        "iteration": record.iteration,
+        "room": record.room,
+        "epsilon": round(float(model.exploration_rate), 5),
+        "q_max": round(float(q.max()), 5),
+        "q_spread": round(float(q.max() - q.min()), 5),
+        "greedy_action": int(q.argmax()),
+        "played_entropy_bits": round(_entropy_bits(counts), 4),
+        "attempts": record.attempts,
+        "solutions_found": record.solutions_found,
+    }
+
+
+def _entropy_bits(counts) -> float:
+    total = sum(counts)
+    return -sum(c / total * math.log2(c / total) for c in counts if c) if total else 0.0
+
+
+def _log_to_tensorboard(model, folder: str, config: ProtocolConfig) -> None:
+    from stable_baselines3.common.logger import configure
+
+    try:
+        import tensorboard  # noqa: F401
+    except ImportError:
+        raise RuntimeError(
+            f"--tensorboard {folder}: SB3 writes TensorBoard logs only with the tensorboard "
+            "package installed (pip install tensorboard)"
+        ) from None
+    model.set_logger(configure(f"{folder}/{config.condition}_{config.algo}", ["tensorboard"]))

@@ -23,7 +23,13 @@ from howwhy.sims.openlock.names import (
     TARGET_SCHEMAS,
     THREE_LEVER_ROOMS,
 )
-from howwhy.studies.openlock.names import ALGORITHMS, MAML_DEFINED, MAML_REWARD, PHASES
+from howwhy.studies.openlock.names import (
+    ALGORITHMS,
+    INCONGRUENT_SOURCE,
+    MAML_DEFINED,
+    MAML_REWARD,
+    PHASES,
+)
 from howwhy.studies.run.seeds import derive_seed
 
 EnvFactory = Callable[..., gym.Env]
@@ -73,12 +79,49 @@ class ProtocolConfig:
         if self.algo == "maml" and self.reward != MAML_REWARD:
             raise ValueError(f"reward: {MAML_DEFINED}, got {self.reward!r}")
 
-    def parts(self) -> list[tuple[str, str, tuple[int, ...]]]:
-        """(part name, schema, rooms) of each stage: "source" (transfer only), then "target"."""
-        target = ("target", self.schema, FOUR_LEVER_ROOMS)
+    @property
+    def source_schema(self) -> str | None:
+        """The 3-lever schema trained on first: congruent for "transfer", the other for
+        "incongruent", None for "baseline"."""
         if self.phase == "transfer":
-            return [("source", SOURCE_SCHEMA[self.schema], THREE_LEVER_ROOMS), target]
+            return SOURCE_SCHEMA[self.schema]
+        if self.phase == "incongruent":
+            return INCONGRUENT_SOURCE[self.schema]
+        return None
+
+    @property
+    def condition(self) -> str:
+        """The human protocol's name of this run's condition: "CC4", "CE3-CC4", ..."""
+        source = self.source_schema
+        return self.schema if source is None else f"{source}-{self.schema}"
+
+    def parts(self) -> list[tuple[str, str, tuple[int, ...]]]:
+        """(part name, schema, rooms) of each stage: "source" (transfers only), then "target"."""
+        target = ("target", self.schema, FOUR_LEVER_ROOMS)
+        source = self.source_schema
+        if source is not None:
+            return [("source", source, THREE_LEVER_ROOMS), target]
         return [target]
+
+
+def parse_condition(text: str) -> tuple[str, str]:
+    """(schema, phase) of a condition "CC4" or "SOURCE-TARGET" ("CE3-CC4": incongruent)."""
+    source, _, target = text.partition("-")
+    if not target:
+        source, target = None, source
+    if target not in TARGET_SCHEMAS:
+        raise ValueError(
+            f"transfer: target {target!r} of {text!r} is not one of {', '.join(TARGET_SCHEMAS)}"
+        )
+    if source is None:
+        return target, "baseline"
+    for phase, table in (("transfer", SOURCE_SCHEMA), ("incongruent", INCONGRUENT_SOURCE)):
+        if table[target] == source:
+            return target, phase
+    sources = (SOURCE_SCHEMA[target], INCONGRUENT_SOURCE[target])
+    raise ValueError(
+        f"transfer: source {source!r} of {text!r} is not a 3-lever schema ({' or '.join(sources)})"
+    )
 
 
 def room_order(rooms: tuple[int, ...], seed: int, part: str) -> tuple[int, ...]:
