@@ -7,12 +7,16 @@ from pathlib import Path
 
 from howwhy.studies.cli import UsageError
 
-HELP = "export the study server's data (OpenLock attempts or action log, trust responses)"
+HELP = (
+    "export the study server's data (OpenLock attempts or action log, scout games, trust responses)"
+)
 DESCRIPTION = (
     HELP + "\n\n  howwhy participants export --data study-data --study openlock --out attempts.csv"
     "\n  howwhy openlock analyze attempts.csv --json"
+    "\n  howwhy participants export --data study-data --study scout --out games.jsonl"
+    "\n  howwhy scout analyze games.jsonl --json"
 )
-STUDIES = ("openlock", "trust")
+STUDIES = ("openlock", "scout", "trust")
 
 
 def configure(parser):
@@ -25,7 +29,12 @@ def configure(parser):
             "the columns of `howwhy openlock study`'s attempts.csv (ablation 'human', agent the "
             "participant ID), participants who finished every room only unless "
             "--include-unfinished. openlock, --format jsonl: one JSON line per acknowledged "
-            "action {participant, seq, action, condition, schema, room, attempt, time}. trust: "
+            "action {participant, seq, action, condition, schema, room, attempt, time}. scout "
+            "(always JSON Lines): one line per round of each game, the log `howwhy scout "
+            "analyze` reads, rebuilt by replaying the logged feedback through algorithm 1 "
+            "(source 'human'; the last round of a game carries the end-of-game survey), "
+            "participants who finished the game and survey only unless --include-unfinished. "
+            "trust: "
             "the responses CSV `howwhy bottle analyze` reads; participants who failed the "
             "recognition check are left out unless --include-excluded (then marked in the "
             "'excluded' column)."
@@ -35,12 +44,15 @@ def configure(parser):
     export.add_argument("--study", choices=STUDIES, required=True, help="which study")
     export.add_argument("--out", type=Path, required=True, help="file to write")
     export.add_argument(
-        "--format", choices=("csv", "jsonl"), default="csv", help="csv (default) or jsonl"
+        "--format",
+        choices=("csv", "jsonl"),
+        help="openlock: csv (default) or jsonl; scout: jsonl only; trust: csv only",
     )
     export.add_argument(
         "--include-unfinished",
         action="store_true",
-        help="openlock csv: also the finished rooms of participants who did not finish",
+        help="openlock csv: also the finished rooms of participants who did not finish; scout:"
+        " also the rounds of games not finished",
     )
     export.add_argument(
         "--include-excluded",
@@ -58,8 +70,22 @@ def run(args) -> int:
         database = export.open_database(args.data)
     except ValueError as error:
         raise UsageError(str(error)) from None
+    formats = {"openlock": "csv", "scout": "jsonl", "trust": "csv"}
+    if args.format is not None and args.study != "openlock" and args.format != formats[args.study]:
+        database.close()
+        raise UsageError(
+            f"--format {args.format}: --study {args.study} exports {formats[args.study]} only"
+        )
     try:
-        if args.study == "openlock" and args.format == "jsonl":
+        if args.study == "scout":
+            try:
+                records = export.scout_game_records(database, args.include_unfinished)
+            except RuntimeError as error:  # a logged game that does not replay as it was shown
+                raise UsageError(f"--data {args.data}: {error}") from None
+            text = "".join(atomic.json_text(r, indent=None) + "\n" for r in records)
+            games = len({r["participant"] for r in records})
+            count = f"{len(records)} rounds of {games} games"
+        elif args.study == "openlock" and args.format == "jsonl":
             records = export.openlock_action_records(database)
             text = "".join(atomic.json_text(r, indent=None) + "\n" for r in records)
             count = f"{len(records)} actions"
@@ -67,8 +93,6 @@ def run(args) -> int:
             rows = export.openlock_attempt_rows(database, args.include_unfinished)
             text = atomic.csv_text(rows, ATTEMPT_COLUMNS)
             count = f"{len(rows)} rooms of {len({r['agent'] for r in rows})} participants"
-        elif args.format == "jsonl":
-            raise UsageError("--format jsonl is the OpenLock action log; trust exports csv")
         else:
             rows, columns = export.trust_response_rows(database, args.include_excluded)
             text = atomic.csv_text(rows, columns)

@@ -1,4 +1,4 @@
-"""`howwhy serve`: the study server for human participants (OpenLock, trust survey)."""
+"""`howwhy serve`: the study server for human participants (OpenLock, scout game, trust survey)."""
 
 from __future__ import annotations
 
@@ -7,10 +7,14 @@ from pathlib import Path
 
 from howwhy.studies.cli import UsageError, integer
 
-HELP = "run the study server: participants' pages and the JSON API (OpenLock, trust survey)"
+HELP = (
+    "run the study server: participants' pages and the JSON API (OpenLock, scout game, trust"
+    " survey)"
+)
 DESCRIPTION = (
     HELP + "\n\n  howwhy serve --data study-data                 then send participants "
     "http://HOST:PORT/openlock"
+    " or /scout"
     "\n\nThe database is DATA/studies.sqlite (SQLite, WAL mode): random participant IDs, "
     "conditions,\ntimestamps and answers only. Admin routes (GET /api/admin/summary) need the "
     "header\n'Authorization: Bearer TOKEN'; without --admin-token a token is generated and "
@@ -38,6 +42,14 @@ def configure(parser):
         metavar="DIR",
         help="a `howwhy bottle stimuli` folder: opens the trust survey at /trust",
     )
+    parser.add_argument(
+        "--scout-rounds",
+        type=integer(1, 60, "the simulated study plays 60 rounds at most"),
+        metavar="N",
+        help="rounds of the scout game at /scout for new participants (default 60, the "
+        "simulated study's; fewer for a pilot or a test; the game still ends early when a scout "
+        "reaches the destination)",
+    )
 
 
 def run(args) -> int:
@@ -50,7 +62,9 @@ def run(args) -> int:
 
     token = args.admin_token or secrets.token_urlsafe(24)
     try:
-        app = create_app(args.data, admin_token=token, stimuli=args.stimuli)
+        app = create_app(
+            args.data, admin_token=token, stimuli=args.stimuli, scout_rounds=args.scout_rounds
+        )
     except SchemaError as error:
         raise UsageError(f"--data {args.data}: {error}") from None
     except (OSError, ValueError) as error:

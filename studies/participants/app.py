@@ -17,7 +17,7 @@ from fastapi import FastAPI, Header
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
-from howwhy.studies.participants import errors, openlock
+from howwhy.studies.participants import errors, openlock, scout
 from howwhy.studies.participants.database import Database
 from howwhy.studies.participants.errors import ApiError
 
@@ -98,9 +98,12 @@ def create_app(
     admin_token: str | None = None,
     stimuli: str | Path | None = None,
     seed: int | None = None,
+    scout_rounds: int | None = None,
 ) -> FastAPI:
     """The study server on the database in ``data``; ``stimuli`` (a `howwhy bottle stimuli`
-    folder) opens the trust survey; ``seed`` makes assignments reproducible (tests)."""
+    folder) opens the trust survey; ``seed`` makes assignments reproducible (tests);
+    ``scout_rounds`` caps the scout game's rounds of new participants (default the simulated
+    study's 60: a shorter game is for tests and pilots)."""
     database = Database(data)
     token = admin_token or secrets.token_urlsafe(24)
     app = FastAPI(title="howwhy study server", docs_url=None, redoc_url=None, openapi_url=None)
@@ -111,6 +114,11 @@ def create_app(
     openlock_study = openlock.OpenLockStudy(database, seed=seed)
     app.state.openlock = openlock_study
     app.include_router(openlock.router(openlock_study))
+    scout_study = scout.ScoutStudy(database, seed=seed, max_rounds=scout_rounds)
+    app.state.scout = scout_study
+    app.include_router(scout.router(scout_study))
+    studies["scout"] = "Command robot scouts: guide them across a map (about 30 minutes)"
+    scout.warm_up()
     trust_study = None
     if stimuli is not None:
         from howwhy.studies.participants import trust
@@ -140,7 +148,10 @@ def create_app(
             authorization.encode(), expected.encode()
         ):
             raise ApiError(401, "admin routes need the header 'Authorization: Bearer TOKEN'")
-        summary = {"openlock": await openlock_study.summary()}
+        summary = {
+            "openlock": await openlock_study.summary(),
+            "scout": await scout_study.summary(),
+        }
         if trust_study is not None:
             summary["trust"] = await trust_study.summary()
         return JSONResponse(summary)

@@ -6,6 +6,9 @@
 - OpenLock action log (``openlock_action_records``): one record per acknowledged action.
 - Trust responses (``trust_response_rows``): the participant-response CSV of
   ``studies/bottle/trust_responses.py``.
+- Scout games (``scout_game_records``): one JSON record per round, the log format of
+  `howwhy scout play` / `scout study` (``ROUND_KEYS``, "source": "human"), which
+  `howwhy scout analyze` reads and labels "human".
 """
 
 from __future__ import annotations
@@ -87,3 +90,11 @@ def trust_response_rows(database: Database, include_excluded: bool = False):
 
     rows = response_rows(database, include_excluded)
     return rows, (*COLUMNS, "excluded") if include_excluded else COLUMNS
+
+
+def scout_game_records(database: Database, include_unfinished: bool = False) -> list[dict]:
+    """The scout games, each rebuilt by replaying its logged rounds through algorithm 1:
+    one record per round (see ``scout.game_records``)."""
+    from howwhy.studies.participants.scout import game_records
+
+    return game_records(database, include_unfinished)

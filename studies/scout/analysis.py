@@ -136,6 +136,12 @@ def check_record(record, source: str) -> None:
     ):
         raise bad("feedback", "null or a 0/1 per proposed sub-goal", feedback)
     _check_answer(record.get("answer"), scouts, bad)
+    survey = record.get("survey")  # the study server's end-of-game questionnaire, if any
+    if survey is not None and not (
+        isinstance(survey, dict)
+        and all(isinstance(k, str) and _is_number(v) for k, v in survey.items())
+    ):
+        raise bad("survey", "an object of questionnaire item: number", survey)
     if "forecast" in record:
         plans = len(SUBGOALS) ** scouts
         forecast = record["forecast"]
@@ -298,6 +304,12 @@ def analyze(records: list[dict]) -> dict:
         },
         "rounds": {g: _mean([len(game) for game in by_group[g]]) for g in present},
     }
+    surveys = {
+        g: [game[-1]["survey"] for game in by_group[g] if game[-1].get("survey")] for g in present
+    }
+    if any(surveys.values()):
+        # people's trust and satisfaction items (H4, H5), from `participants export`
+        result["survey"] = {g: _item_means(surveys[g]) for g in present}
     for name, (a, b) in COMPARISONS.items():
         if a in l2 and b in l2:
             result["ttests"][name] = [_ttest(l2[a][:, d], l2[b][:, d]) for d in range(10)]
@@ -313,6 +325,12 @@ def analyze(records: list[dict]) -> dict:
     result["synthetic"] = all(r.get("synthetic", False) for r in records)
     result["human"] = all(r.get("source") == "human" and not r.get("synthetic") for r in records)
     return result
+
+
+def _item_means(answers: list[dict]) -> dict | None:
+    """Mean of each questionnaire item over the games that answered it (None: no answers)."""
+    items = sorted({key for answer in answers for key in answer})
+    return {k: _mean([a.get(k) for a in answers]) for k in items} if answers else None
 
 
 def data_label(analysis: dict) -> str:
@@ -331,9 +349,10 @@ def summary_json(analysis: dict) -> dict:
     ``"data"`` is ``data_label``'s. Degenerate cases are null, never NaN: a t-test or ANOVA
     that is undefined (fewer than 2 games in a format, fewer than 2 formats, no variance) has
     t/F and p null and a "note" saying why; a measure with nothing to average is null and
-    "notes" says why.
+    "notes" says why. Logs exported from the study server add "survey": the mean of each
+    end-of-game questionnaire item per format.
     """
-    return {
+    summary = {
         "data": data_label(analysis),
         "l2": analysis["l2"],
         "ttests": analysis["ttests"],
@@ -345,3 +364,6 @@ def summary_json(analysis: dict) -> dict:
         "anova_final_l2": analysis["anova_final_l2"],
         "notes": analysis["notes"],
     }
+    if "survey" in analysis:  # only logs with the study server's questionnaire have it
+        summary["survey"] = analysis["survey"]
+    return summary
