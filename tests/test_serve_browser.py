@@ -6,25 +6,19 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
 import threading
 import time
 
 import httpx
 import pytest
 import uvicorn
+from serve_support import free_port
 from test_serve_trust import QUESTIONS, build_stimuli
 
 from howwhy.sims.openlock.core import compile_room
 from howwhy.sims.openlock.names import NUM_POSITIONS, PUSH_DOOR
 from howwhy.studies.participants.app import create_app
 from howwhy.studies.participants.trust import CHECK_ANSWER, CHECKED_GROUPS
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 @pytest.fixture

@@ -5,7 +5,6 @@ action (and nothing else) is in the export, and everyone continues where they we
 from __future__ import annotations
 
 import asyncio
-import concurrent.futures
 import signal
 import subprocess
 import sys
@@ -13,7 +12,7 @@ import time
 
 import httpx
 import numpy as np
-from test_serve_browser import free_port
+from serve_support import free_port, run_async, start_server
 
 from howwhy.sims.openlock.names import NUM_ACTIONS, PUSH_DOOR
 from howwhy.studies.participants.export import open_database, openlock_action_records
@@ -23,40 +22,6 @@ ACTIONS_EACH = 12  # bounded: nobody can finish their rooms in 12 movements
 KILL_AFTER = 200  # acknowledged actions before the kill (of 50 x 12 = 600)
 DEADLINE_S = 240
 LIMITS = httpx.Limits(max_connections=PARTICIPANTS, max_keepalive_connections=PARTICIPANTS)
-
-
-def run_async(coroutine):
-    """``asyncio.run`` in a thread of its own: Playwright's sync API (the browser tests of the
-    same session) keeps an event loop running in the main thread."""
-    with concurrent.futures.ThreadPoolExecutor(1) as pool:
-        return pool.submit(asyncio.run, coroutine).result()
-
-
-def start_server(data, port) -> subprocess.Popen:
-    command = [
-        sys.executable,
-        "-m",
-        "howwhy.studies.cli.main",
-        "serve",
-        "--data",
-        str(data),
-        "--host",
-        "127.0.0.1",
-        "--port",
-        str(port),
-        "--admin-token",
-        "t",
-    ]
-    server = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 120  # generous: CI machines can be loaded
-    while True:
-        assert server.poll() is None, server.stderr.read().decode()
-        assert time.monotonic() < deadline, "the server did not start in 120 s"
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/", timeout=1).status_code == 200:
-                return server
-        except httpx.TransportError:
-            time.sleep(0.1)
 
 
 async def act(client, url, participant, action, seq):

@@ -11,8 +11,8 @@ import httpx
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from serve_support import run_async
 from test_serve_browser import serve_in_thread
-from test_serve_kill import run_async
 
 from howwhy.studies.participants.app import create_app
 from howwhy.studies.participants.export import open_database, scout_game_records

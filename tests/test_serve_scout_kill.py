@@ -8,13 +8,9 @@ from __future__ import annotations
 
 import asyncio
 import signal
-import subprocess
-import sys
-import time
 
 import httpx
-from test_serve_browser import free_port
-from test_serve_kill import run_async
+from serve_support import free_port, run_async, start_server
 from test_serve_scout import feedback_for
 
 from howwhy.studies.participants.export import open_database, scout_game_records
@@ -24,24 +20,6 @@ PARTICIPANTS = 6
 ROUNDS = 4
 KILL_AFTER = 8  # acknowledged rounds at least before the kill (of at most 6 x 4)
 DEADLINE_S = 300
-
-
-def start_server(data, port) -> subprocess.Popen:
-    command = [
-        sys.executable, "-m", "howwhy.studies.cli.main", "serve", "--data", str(data),
-        "--host", "127.0.0.1", "--port", str(port), "--admin-token", "t",
-        "--scout-rounds", str(ROUNDS),
-    ]  # fmt: skip
-    server = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 120
-    while True:
-        assert server.poll() is None, server.stderr.read().decode()
-        assert time.monotonic() < deadline, "the server did not start in 120 s"
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/", timeout=1).status_code == 200:
-                return server
-        except httpx.TransportError:
-            time.sleep(0.1)
 
 
 async def commander(client, info, log, acked, killed):
@@ -122,13 +100,13 @@ async def after_the_restart(url, logs) -> int:
 def test_a_killed_server_loses_no_acknowledged_round(tmp_path):
     data, port = tmp_path / "data", free_port()
     url = f"http://127.0.0.1:{port}"
-    server = start_server(data, port)
+    server = start_server(data, port, "--scout-rounds", str(ROUNDS))
     try:
         logs = run_async(before_the_kill(url, server))
         assert server.wait(timeout=10) == -signal.SIGKILL
         in_flight = sum(log["pending"] is not None for log in logs.values())
         assert in_flight > 0  # the kill did land mid-game
-        server = start_server(data, port)
+        server = start_server(data, port, "--scout-rounds", str(ROUNDS))
         committed_in_flight = run_async(after_the_restart(url, logs))
     finally:
         server.send_signal(signal.SIGTERM)

@@ -278,15 +278,20 @@ def run_study(args) -> int:
     for artifact in manifest["artifacts"]:
         if artifact["kind"] == "figure":
             print(f"figure {artifact['path']}: {artifact['reading']}")
+    print_protocol_summary(summary)
+    for claim, check in results["findings"].items():
+        print(f"{claim}: {'holds' if check['holds'] else 'does not hold'} ({check['detail']})")
+    return 0
+
+
+def print_protocol_summary(summary: dict) -> None:
+    """The human-protocol lines shared by `openlock study` and `openlock analyze`."""
     for condition, means in summary["baseline"].items():
         print(f"baseline {condition}: attempts per room {means}")
     for condition, mean in summary["transfer"].items():
         print(f"transfer {condition}: {mean} attempts in the transfer room")
     for target, test in summary["ttests"].items():
         print(f"t-test transfer to {target}: t({test['df']}) = {test['t']}, p = {test['p']}")
-    for claim, check in results["findings"].items():
-        print(f"{claim}: {'holds' if check['holds'] else 'does not hold'} ({check['detail']})")
-    return 0
 
 
 def run_analyze(args) -> int:
@@ -307,12 +312,7 @@ def run_analyze(args) -> int:
     print(f"data: {summary['data']}; participants {summary['participants']}; figure {figure}")
     if summary["unfinished_left_out"]:
         print(f"left out, not finished: {summary['unfinished_left_out']}")
-    for condition, means in summary["baseline"].items():
-        print(f"baseline {condition}: attempts per room {means}")
-    for condition, mean in summary["transfer"].items():
-        print(f"transfer {condition}: {mean} attempts in the transfer room")
-    for target, test in summary["ttests"].items():
-        print(f"t-test transfer to {target}: t({test['df']}) = {test['t']}, p = {test['p']}")
+    print_protocol_summary(summary)
     return 0
 
 

@@ -1,4 +1,4 @@
-// Shared by the study pages: JSON requests that report errors, and screen switching.
+// Shared by the study pages: JSON requests that report errors, screen switching, joining a study.
 "use strict";
 
 async function api(method, path, body) {
@@ -21,4 +21,22 @@ function remembered(key) { try { return localStorage.getItem(key); } catch (e) {
 function remember(key, value) {
   try { value === null ? localStorage.removeItem(key) : localStorage.setItem(key, value); }
   catch (e) { /* private mode: a reload starts again */ }
+}
+
+// The consent page's "I agree" button: create a participant at `path`, remember its ID under
+// `key`, then hand the server's reply to `joined`; a refusal is shown and the button re-enabled.
+function onConsent(path, key, joined) {
+  document.getElementById("agree").addEventListener("click", async () => {
+    const agree = document.getElementById("agree");
+    agree.disabled = true;
+    const reply = await api("POST", path);
+    if (!reply.ok) {
+      document.getElementById("consent-error").textContent =
+        `The study could not start: ${reply.data.error}`;
+      agree.disabled = false;
+      return;
+    }
+    remember(key, reply.data.participant);
+    await joined(reply.data);
+  });
 }

@@ -173,17 +173,9 @@ async function start() {
   show("consent");
 }
 
-$("agree").addEventListener("click", async () => {
-  $("agree").disabled = true;
-  const reply = await api("POST", "/api/openlock/participants");
-  if (!reply.ok) {
-    $("consent-error").textContent = `The study could not start: ${reply.data.error}`;
-    $("agree").disabled = false;
-    return;
-  }
-  participant = reply.data.participant;
-  remember(KEY, participant);
-  state = reply.data.state;
+onConsent("/api/openlock/participants", KEY, (data) => {
+  participant = data.participant;
+  state = data.state;
   show("instructions");
 });
 $("begin").addEventListener("click", () => { remember(READ, "1"); render(state); });

@@ -437,16 +437,8 @@ async function start() {
   show("consent");
 }
 
-$("agree").addEventListener("click", async () => {
-  $("agree").disabled = true;
-  const reply = await api("POST", "/api/scout/participants");
-  if (!reply.ok) {
-    $("consent-error").textContent = `The study could not start: ${reply.data.error}`;
-    $("agree").disabled = false;
-    return;
-  }
-  participant = reply.data.participant;
-  remember(KEY, participant);
+onConsent("/api/scout/participants", KEY, async (data) => {
+  participant = data.participant;
   await load();
 });
 $("begin").addEventListener("click", familiarisation);

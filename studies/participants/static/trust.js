@@ -89,17 +89,9 @@ async function start() {
   show("consent");
 }
 
-$("agree").addEventListener("click", async () => {
-  $("agree").disabled = true;
-  const reply = await api("POST", "/api/trust/participants");
-  if (!reply.ok) {
-    $("consent-error").textContent = `The study could not start: ${reply.data.error}`;
-    $("agree").disabled = false;
-    return;
-  }
-  participant = reply.data.participant;
-  remember(KEY, participant);
-  render(reply.data.state);
+onConsent("/api/trust/participants", KEY, (data) => {
+  participant = data.participant;
+  render(data.state);
 });
 $("video-next").addEventListener("click", () => showVideo(videoIndex + 1));
 $("rating-value").addEventListener("input", () => {
