@@ -399,3 +399,26 @@ def test_the_bayesian_commander_and_the_receding_horizon_keep_the_json_keys(tmp_
     comparison = payload["posterior_comparison"]["explanation"]
     assert comparison["games"] == 2 and len(comparison["l2_exact_by_decile"]) == 10
     assert comparison["nuts_l2_posterior_mean"] is not None
+
+
+def test_variants_report_both_commanders_at_both_horizons_on_the_same_games(tmp_path, capsys):
+    argv = ["scout", "study", "--participants", "2", "--workers", "2", "--quiet", "--json"]
+    argv += ["--commander", "bayesian", "--posterior-games", "0", "--variants"]
+    assert main([*argv, "--out", str(tmp_path / "run")]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    rows = payload["variants"]
+    assert [(r["commander"], r["horizon"]) for r in rows] == [
+        ("noisy", 4),
+        ("bayesian", 4),
+        ("noisy", "end"),
+        ("bayesian", "end"),
+    ]
+    # the main run's pair is reported from the main run's own games
+    main_row = rows[1]
+    assert main_row["l2_explanation"] == payload["l2"]["explanation"][-1]
+    assert main_row["t"] == payload["ttests"]["explanation_vs_proposal"][-1]["t"]
+    # the other pairs are other games: a commander or a horizon changes what the scouts learn
+    assert len({r["l2_proposal"] for r in rows}) == 4
+    folder = tmp_path / "run" / "scout-alignment"
+    assert (folder / "commanders_and_horizons.csv").exists()
+    assert len(list((folder / "units").glob("variant-*.json"))) == 3 * 3 * 2

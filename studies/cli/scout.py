@@ -125,6 +125,13 @@ def configure(parser):
         " states every fluent, so its games are played once)",
     )
     study.add_argument(
+        "--variants",
+        action=argparse.BooleanOptionalAction,
+        help="also play both commanders (noisy, bayesian) at both horizons (4, end) on the same"
+        " participants and report L2 at 100%% and explanation vs proposal for each (default:"
+        " on at --scale paper, off at quick)",
+    )
+    study.add_argument(
         "--posterior-games",
         type=integer(0, MAX_PARTICIPANTS),
         metavar="N",
@@ -425,7 +432,7 @@ def _study(args) -> int:
     for key, default in (("horizon", 4), ("update", "gradient")):
         if getattr(args, key) != default:
             chosen[key] = getattr(args, key)
-    for key in ("noise_sweep", "posterior_games"):
+    for key in ("noise_sweep", "posterior_games", "variants"):
         if getattr(args, key) is not None:
             chosen[key] = getattr(args, key)
     options = run_options(args, study_options=chosen, prefix="scout-")
@@ -459,6 +466,14 @@ def _print_study_extras(results: dict) -> None:
             f" NUTS posterior mean {'n/a' if nuts is None else f'{nuts:.3f}'}"
             f" (thetabar {row['nuts_l2_theta_bar'] or float('nan'):.3f},"
             f" {len(row['nuts_games'])} games)"
+        )
+    for row in results.get("variants") or []:
+        t = "n/a" if row["t"] is None else f"{row['t']:.2f}"
+        p = "n/a" if row["p"] is None else f"{row['p']:.3f}"
+        print(
+            f"{row['commander']} commander, horizon {row['horizon']}: L2 at 100% proposal"
+            f" {row['l2_proposal']:.3f}, explanation {row['l2_explanation']:.3f}, ritualized"
+            f" {row['l2_ritualized']:.3f}; t = {t}, p = {p}"
         )
     for row in results.get("noise_sweep") or []:
         t = "n/a" if row["t"] is None else f"{row['t']:.2f}"

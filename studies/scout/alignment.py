@@ -35,6 +35,8 @@ VALUE_CONCENTRATION = 2.0  # theta*_j ~ Dirichlet(2, 2, 2, 2): varied, rarely ex
 # Games per format whose NUTS posterior over theta is set beside thetabar (the first ones; a
 # NUTS run takes ~40 s on a busy 2-core machine). The exact grid posterior covers every game.
 QUICK_POSTERIOR_GAMES = 1
+# the commander x forecast-horizon pairs the study reports side by side (``variants``)
+VARIANTS = (("noisy", 4), ("bayesian", 4), ("noisy", HORIZON_END), ("bayesian", HORIZON_END))
 PAPER_POSTERIOR_GAMES = 3
 
 
@@ -236,7 +238,9 @@ def scout_alignment(ctx):
     """Options (`howwhy scout study`; defaults under `howwhy reproduce`): ``participants`` per
     format (10 quick, 35 paper), ``commander`` (one of ``COMMANDERS``, noisy), ``horizon`` (4
     or "end"), ``update`` (gradient or posterior), ``posterior_games`` per format (2 quick, 5
-    paper) and ``noise_sweep`` (a list of guessed / stated noise ratios, or none)."""
+    paper), ``noise_sweep`` (a list of guessed / stated noise ratios, or none) and ``variants``
+    (also play the other commander x horizon pairs of ``VARIANTS`` and report them beside the
+    main run; default on at paper scale, off at quick scale to keep `howwhy reproduce` short)."""
     from howwhy.studies.run import atomic
     from howwhy.studies.scout.analysis import analyze, split_games, summary_json
 
@@ -282,6 +286,9 @@ def scout_alignment(ctx):
     sweep = None
     if ctx.options.get("noise_sweep"):
         sweep = _noise_sweep(ctx, participants, seed, ctx.options["noise_sweep"], horizon, update)
+    variants = None
+    if ctx.options.get("variants", not ctx.quick):
+        variants = _variants(ctx, participants, seed, commander, horizon, update, analysis)
     final = {g: analysis["l2"][g][-1] for g in analysis["l2"]}
     first = {g: analysis["l2"][g][0] for g in analysis["l2"]}
     test = analysis["ttests"]["explanation_vs_proposal"][-1]
@@ -315,6 +322,7 @@ def scout_alignment(ctx):
         "value_posterior": posterior,
         "posterior_comparison": comparison,
         "noise_sweep": sweep,
+        "variants": variants,
         "utility_hmm": hmm,
     }
 
@@ -397,6 +405,54 @@ def _posterior_comparison(ctx, games: dict, exact: dict, per_format: int) -> dic
 
 def _mean_of(rows: list[dict], key: str) -> float | None:
     return float(np.mean([r[key] for r in rows])) if rows else None
+
+
+def _variants(ctx, participants, seed, commander, horizon, update, analysis) -> list[dict]:
+    """Every (commander, horizon) pair of ``VARIANTS`` on the same participants and seed, the
+    main run's pair from its own games: L2 to theta* at 100% per format and explanation vs
+    proposal (issue: report both commanders and both horizons of eq. 4.1)."""
+    from howwhy.studies.scout.analysis import analyze
+
+    rows = []
+    for variant_commander, variant_horizon in VARIANTS:
+        if (variant_commander, variant_horizon) == (commander, horizon):
+            variant = analysis
+        else:
+            arguments = study_arguments(
+                participants, seed, variant_commander, variant_horizon, update, 0
+            )
+            prefix = f"variant-{variant_commander}-{variant_horizon}-"
+            results = ctx.units(
+                study_unit,
+                {prefix + key: args for key, args in arguments.items()},
+                f"{variant_commander} commander, horizon {variant_horizon}",
+            )
+            variant = analyze([r for unit in results.values() for r in unit["records"]])
+        test = variant["ttests"]["explanation_vs_proposal"][-1]
+        rows.append(
+            {
+                "commander": variant_commander,
+                "horizon": variant_horizon,
+                **{f"l2_{g}": variant["l2"][g][-1] for g in variant["l2"]},
+                "t": test["t"],
+                "p": test["p"],
+            }
+        )
+    ctx.table(
+        "commanders_and_horizons",
+        [{k: _round(v) if isinstance(v, float) else v for k, v in r.items()} for r in rows],
+        "L2(thetabar, theta*) at 100% of the game per format and explanation vs proposal t-test,"
+        f" for each commander and forecast horizon of eq. 4.1 ({participants} games per format,"
+        " the same participants and seed)",
+    )
+    ctx.note(
+        "commanders and horizons (explanation vs proposal at 100%): "
+        + ", ".join(
+            f"{r['commander']} / horizon {r['horizon']}: t = {_fmt(r['t'])}, p = {_fmt(r['p'])}"
+            for r in rows
+        )
+    )
+    return rows
 
 
 def _noise_sweep(ctx, participants: int, seed: int, ratios, horizon, update) -> list[dict]:
