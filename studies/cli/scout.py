@@ -468,20 +468,23 @@ def _print_study_extras(results: dict) -> None:
             f" {len(row['nuts_games'])} games)"
         )
     for row in results.get("variants") or []:
-        t = "n/a" if row["t"] is None else f"{row['t']:.2f}"
-        p = "n/a" if row["p"] is None else f"{row['p']:.3f}"
         print(
             f"{row['commander']} commander, horizon {row['horizon']}: L2 at 100% proposal"
             f" {row['l2_proposal']:.3f}, explanation {row['l2_explanation']:.3f}, ritualized"
-            f" {row['l2_ritualized']:.3f}; t = {t}, p = {p}"
+            f" {row['l2_ritualized']:.3f}; {_t_and_p(row)}"
         )
     for row in results.get("noise_sweep") or []:
-        t = "n/a" if row["t"] is None else f"{row['t']:.2f}"
-        p = "n/a" if row["p"] is None else f"{row['p']:.3f}"
         print(
             f"noise ratio {row['ratio']:g}: L2 at 100% proposal {row['l2_proposal']:.3f},"
-            f" explanation {row['l2_explanation']:.3f}; t = {t}, p = {p}"
+            f" explanation {row['l2_explanation']:.3f}; {_t_and_p(row)}"
         )
+
+
+def _t_and_p(row: dict) -> str:
+    """ "t = ..., p = ..." of a t-test row, n/a where the test was degenerate (null)."""
+    t = "n/a" if row["t"] is None else f"{row['t']:.2f}"
+    p = "n/a" if row["p"] is None else f"{row['p']:.3f}"
+    return f"t = {t}, p = {p}"
 
 
 def _analyze(args) -> int:

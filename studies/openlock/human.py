@@ -40,16 +40,9 @@ ATTEMPT_COLUMNS = (
     "solutions_found",
     "num_solutions",
 )
-REQUIRED_COLUMNS = (
-    "ablation",
-    "condition",
-    "agent",
-    "room_index",
-    "schema",
-    "room",
-    "attempts",
-    "solutions_found",
-    "num_solutions",
+# the columns people's rows must fill: all but the model's own
+REQUIRED_COLUMNS = tuple(
+    c for c in ATTEMPT_COLUMNS if c not in ("study_seed", "variant", "top_down")
 )
 INTEGER_COLUMNS = ("room_index", "room", "attempts", "solutions_found", "num_solutions")
 

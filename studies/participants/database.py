@@ -55,6 +55,19 @@ def utc_now() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(now)) + f".{int(now % 1 * 1000):03d}Z"
 
 
+def progress_summary(cells, outcomes, label: str) -> dict:
+    """The admin summary's counts from ``(cell, finished)`` pairs: participants, finished and in
+    progress, in all and per cell (``label``: what a cell is, "conditions" or "groups")."""
+    per_cell = {c: {"participants": 0, "finished": 0, "in_progress": 0} for c in cells}
+    for cell, finished in outcomes:
+        entry = per_cell[cell]
+        entry["participants"] += 1
+        entry["finished" if finished else "in_progress"] += 1
+    counts = ("participants", "finished", "in_progress")
+    totals = {k: sum(e[k] for e in per_cell.values()) for k in counts}
+    return {**totals, label: per_cell}
+
+
 class Database:
     """The study database in ``folder/studies.sqlite``; one connection, one writer at a time.
 

@@ -27,7 +27,12 @@ from pydantic import BaseModel, ConfigDict, Field, StrictInt
 from howwhy.sims.openlock.core import OpenLockCore
 from howwhy.sims.openlock.names import CONDITIONS, HUMAN_ATTEMPT_LIMIT, NUM_ACTIONS
 from howwhy.sims.openlock.protocol import condition_rooms
-from howwhy.studies.participants.database import Database, GroupCommit, utc_now
+from howwhy.studies.participants.database import (
+    Database,
+    GroupCommit,
+    progress_summary,
+    utc_now,
+)
 from howwhy.studies.participants.errors import ApiError
 
 STUDY = "openlock"
@@ -237,21 +242,11 @@ class OpenLockStudy:
         }
 
     async def summary(self) -> dict:
-        participants = self.database.participants(STUDY)
-        per_condition = {
-            c: {"participants": 0, "finished": 0, "in_progress": 0} for c in CONDITIONS
-        }
-        for participant in participants:
-            session = await self.session(participant["id"])
-            entry = per_condition[participant["condition"]]
-            entry["participants"] += 1
-            entry["finished" if session.finished else "in_progress"] += 1
-        return {
-            "participants": len(participants),
-            "finished": sum(e["finished"] for e in per_condition.values()),
-            "in_progress": sum(e["in_progress"] for e in per_condition.values()),
-            "conditions": per_condition,
-        }
+        outcomes = [
+            (p["condition"], (await self.session(p["id"])).finished)
+            for p in self.database.participants(STUDY)
+        ]
+        return progress_summary(CONDITIONS, outcomes, "conditions")
 
 
 def router(study: OpenLockStudy) -> APIRouter:

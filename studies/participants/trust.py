@@ -24,7 +24,12 @@ from fastapi.responses import FileResponse, JSONResponse
 from pydantic import BaseModel, ConfigDict, Field, StrictInt, StrictStr
 
 from howwhy.studies.bottle.trust_responses import CHOICES, GROUPS
-from howwhy.studies.participants.database import Database, GroupCommit, utc_now
+from howwhy.studies.participants.database import (
+    Database,
+    GroupCommit,
+    progress_summary,
+    utc_now,
+)
 from howwhy.studies.participants.errors import ApiError
 
 STUDY = "trust"
@@ -248,19 +253,10 @@ class TrustStudy:
             return progress.state()
 
     async def summary(self) -> dict:
-        participants = self.database.participants(STUDY)
-        per_group = {g: {"participants": 0, "finished": 0, "in_progress": 0} for g in GROUPS}
-        for participant in participants:
-            progress = self.get(participant["id"])
-            entry = per_group[participant["condition"]]
-            entry["participants"] += 1
-            entry["finished" if progress.finished else "in_progress"] += 1
-        return {
-            "participants": len(participants),
-            "finished": sum(e["finished"] for e in per_group.values()),
-            "in_progress": sum(e["in_progress"] for e in per_group.values()),
-            "groups": per_group,
-        }
+        outcomes = [
+            (p["condition"], self.get(p["id"]).finished) for p in self.database.participants(STUDY)
+        ]
+        return progress_summary(GROUPS, outcomes, "groups")
 
 
 def replay(record: dict, events: list[dict]) -> Progress:
