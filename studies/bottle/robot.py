@@ -513,6 +513,7 @@ def bottle_robot(ctx) -> dict[str, Any]:
         models[(main_loss, 0)] = weights_text(weights)
         ctx.note(f"haptic model: the trained weights {weights}")
     per_replicate, per_replicate_ablation, episodes, ablation_episodes = [], [], {}, {}
+    tests_by_replicate = []
     run_units = lambda fn, args: ctx.units(fn, args, "robot episodes")  # noqa: E731
     for k in range(replicates):
         found = run_matrix(
@@ -527,6 +528,7 @@ def bottle_robot(ctx) -> dict[str, Any]:
         )
         episodes.update(found)
         per_replicate.append(success_rates(found))
+        tests_by_replicate.append(chi_square_tests(found))
         if len(losses) > 1:
             found = run_matrix(
                 bottles,
@@ -574,6 +576,16 @@ def bottle_robot(ctx) -> dict[str, Any]:
             "chi-square tests between planners pooled over bottles 1-5 and training seeds "
             "(section 2.4.1)",
         )
+        if replicates > 1:
+            ctx.table(
+                "chi_square_by_training_seed",
+                [
+                    {"training_seed": k, "test": name, "chi2": v["chi2"], "p": v["p"]}
+                    for k, by_test in enumerate(tests_by_replicate)
+                    for name, v in by_test.items()
+                ],
+                "the same tests on each training seed's runs alone (bottles 1-5)",
+            )
     else:  # one planner, or none of bottles 1-5: nothing to compare
         ctx.note(
             "no chi-square test: it compares two planners on bottles 1-5; this run has no pair"
@@ -601,9 +613,14 @@ def bottle_robot(ctx) -> dict[str, Any]:
         "glove and robot force traces of one push-twist sentence, by action (figure 2.5)",
     )
     checks = trends(rates)
+    checks_by_replicate = [trends(r) for r in per_replicate]
     for name, held in checks.items():
         verdict = "not measured" if held is None else "holds" if held else "does NOT hold"
-        ctx.note(f"dissertation trend {name.replace('_', ' ')}: {verdict} here")
+        seeds = sum(bool(c[name]) for c in checks_by_replicate)
+        ctx.note(
+            f"dissertation trend {name.replace('_', ' ')}: {verdict} here (pooled); holds on "
+            f"{seeds} of {replicates} training seeds"
+        )
     simulated = {
         name: {k: v for k, v in info.items() if k != "history"} for name, info in trained.items()
     }
@@ -616,7 +633,9 @@ def bottle_robot(ctx) -> dict[str, Any]:
         "success_range": ranges,
         "success_by_training_seed": per_replicate,
         "chi2": tests,
+        "chi2_by_training_seed": tests_by_replicate,
         "trends": checks,
+        "trends_by_training_seed": checks_by_replicate,
         **({"ablation": ablation} if ablation is not None else {}),
         **({"haptic_real": real} if real is not None else {}),
         **({"haptic_simulated": simulated} if simulated else {}),
