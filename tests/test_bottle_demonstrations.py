@@ -96,6 +96,9 @@ def test_bottle_train_and_study_cli(tmp_path, capsys):
     assert set(result["success"]["gep"]) == {"1", "2"}
     assert set(result["chi2"]) == {"gep_vs_symbolic", "gep_vs_haptic", "symbolic_vs_haptic"}
     assert {"chi2", "p", "dof"} <= set(result["chi2"]["gep_vs_haptic"])
+    # one training seed: its own tests are the pooled ones
+    assert result["chi2_by_training_seed"] == [result["chi2"]]
+    assert result["trends_by_training_seed"] == [result["trends"]]
     # The registered study ran in the run folder with this command's options.
     folder = tmp_path / "study" / "bottle-robot"
     run = json.loads((folder / "units" / "b1_gep_r00.json").read_text())["result"]

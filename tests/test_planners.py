@@ -465,7 +465,10 @@ def test_training_study_runs_every_training_seed_and_the_ablation(tmp_path, monk
     assert low <= result["success"]["gep"]["2"] <= high
     # one set of tests and trends per training seed, from that seed's own rates
     assert len(result["chi2_by_training_seed"]) == len(result["trends_by_training_seed"]) == 2
-    for rates, checks in zip(result["success_by_training_seed"], result["trends_by_training_seed"]):
+    by_seed = zip(
+        result["success_by_training_seed"], result["trends_by_training_seed"], strict=True
+    )
+    for rates, checks in by_seed:
         assert checks == br.trends(rates)
     assert result["ablation"]["prediction_loss"] == "human"
     assert set(result["ablation"]["success"]) == {"haptic", "gep"}

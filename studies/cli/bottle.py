@@ -662,7 +662,9 @@ def run_study(args) -> int:
         "success": rates,
         "success_range": results["success_range"],
         "chi2": tests,
+        "chi2_by_training_seed": results["chi2_by_training_seed"],
         "trends": results["trends"],
+        "trends_by_training_seed": results["trends_by_training_seed"],
     }
     if "ablation" in results:
         payload["ablation"] = results["ablation"]
@@ -680,7 +682,13 @@ def run_study(args) -> int:
     ):
         print(line)
     for name, test in tests.items():
-        print(f"{name}: chi2({test['dof']}) = {test['chi2']:.3f}, p = {test['p']:.4g}")
+        line = f"{name}: chi2({test['dof']}) = {test['chi2']:.3f}, p = {test['p']:.4g}"
+        if seeds > 1:
+            line += "; per training seed " + ", ".join(
+                f"{by_seed[name]['chi2']:.3f} (p = {by_seed[name]['p']:.3g})"
+                for by_seed in results["chi2_by_training_seed"]
+            )
+        print(line)
     if "ablation" in results:
         ablation = results["ablation"]
         print(
@@ -693,7 +701,8 @@ def run_study(args) -> int:
             print(line)
     for name, held in results["trends"].items():
         verdict = "not measured" if held is None else "holds" if held else "does NOT hold"
-        print(f"trend {name.replace('_', ' ')}: {verdict}")
+        holding = sum(bool(checks[name]) for checks in results["trends_by_training_seed"])
+        print(f"trend {name.replace('_', ' ')}: {verdict} (holds on {holding} of {seeds} seeds)")
     return 0
 
 
