@@ -1,10 +1,13 @@
 """Generalized Earley parser: offline throughput and memory, large grammars, online planning.
 
 Throughput: the compiled kernel of howwhy.inference.gep (all children of a prefix in one pass
-each) against the vectorised numpy implementation it replaced (``kernel="numpy"``, kept in the
-module as the reference), on the OpenBottle grammar and the figure 2.8 grammar with random
-noisy probability rows (Dirichlet(1), seed 0), T = 1,200 / 10,000 / 100,000 frames; both give
-the same parse (checked here), and the peak traced memory of one parse is printed per frame.
+each, in scaled linear space) against the vectorised numpy implementation it replaced
+(``kernel="numpy"``, kept in the module as the reference), on the OpenBottle grammar and the
+figure 2.8 grammar with random noisy probability rows (Dirichlet(1), seed 0), T = 1,200 /
+10,000 / 100,000 frames; both give the same parse (checked here), and the peak traced memory
+of one parse is printed per frame.  Each bottle-grammar row says whether issue 17's goal
+(>= 300,000 frames/s at T = 1,200, >= 1,000,000 at T = 10,000 and 100,000) is met, with the
+machine's load average at the time.
 Against a straightforward pure-Python version of the same recursions too (T <= 10,000).
 Large grammar: a generated 5,000-rule, 30-terminal grammar at 1,000 frames, per-prefix cost of
 the Earley parser that makes predicted states lazily against one that stores every predicted
@@ -19,6 +22,8 @@ from __future__ import annotations
 
 import heapq
 import math
+import os
+import sys
 import time
 import tracemalloc
 
@@ -99,7 +104,27 @@ def _same_parse(a, b) -> None:
         )
 
 
-def offline(name: str, grammar: Grammar, python_baseline: bool) -> None:
+# Issue 17's throughput goals on the bottle grammar (frames per second, by T).
+GOALS = {1_200: 300_000, 10_000: 1_000_000, 100_000: 1_000_000}
+
+
+def _best_cpu_time(fn, repeat: int) -> float:
+    """The least CPU time of this thread over ``repeat`` calls (time spent descheduled by a
+    busy machine is not counted, unlike harness.best_time's wall clock)."""
+    times = []
+    for _ in range(repeat):
+        started = time.thread_time()
+        fn()
+        times.append(time.thread_time() - started)
+    return min(times)
+
+
+def _load() -> str:
+    one, five, _ = os.getloadavg()
+    return f"load average {one:.2f} (1 min), {five:.2f} (5 min)"
+
+
+def offline(name: str, grammar: Grammar, python_baseline: bool, goals=None) -> None:
     compiled = GeneralizedEarleyParser(grammar)
     reference = GeneralizedEarleyParser(grammar, compiled.parser, kernel="numpy")
     rng = np.random.default_rng(0)
@@ -111,8 +136,14 @@ def offline(name: str, grammar: Grammar, python_baseline: bool) -> None:
         repeat = 5 if frames < 100_000 else 3
         fast = harness.best_time(lambda y=y: compiled.parse(y), repeat=repeat)
         slow = harness.best_time(lambda y=y: reference.parse(y), repeat=repeat)
-        peak_fast = _peak_bytes(lambda y=y: compiled.parse(y))
-        peak_slow = _peak_bytes(lambda y=y: reference.parse(y))
+        # a new parser object for the memory peak: one that has parsed before keeps its scratch
+        # (transposed y, Viterbi rows), which a second parse would not count
+        peak_fast = _peak_bytes(
+            lambda y=y: GeneralizedEarleyParser(grammar, compiled.parser).parse(y)
+        )
+        peak_slow = _peak_bytes(
+            lambda y=y: GeneralizedEarleyParser(grammar, compiled.parser, kernel="numpy").parse(y)
+        )
         evaluated = len(result.log_prefix_probability)
         harness.report(
             f"{name} offline parse T={frames}",
@@ -122,6 +153,19 @@ def offline(name: str, grammar: Grammar, python_baseline: bool) -> None:
             f"{evaluated} prefixes; {frames / fast:,.0f} frames/s vs {frames / slow:,.0f}; "
             f"peak {peak_fast / frames:.0f} B/frame vs {peak_slow / frames:.0f}",
         )
+        if goals:
+            verdict = "met" if frames / fast >= goals[frames] else "NOT met"
+            cpu = _best_cpu_time(lambda y=y: compiled.parse(y), repeat)
+            # a parser object that has not parsed before maps all its memory fresh
+            first = harness.best_time(
+                lambda y=y: GeneralizedEarleyParser(grammar, compiled.parser).parse(y), repeat
+            )
+            print(
+                f"  goal >= {goals[frames]:,} frames/s at T={frames}: {verdict} "
+                f"({frames / fast:,.0f} wall-clock, parsing again; {frames / cpu:,.0f} per "
+                f"second of this thread's CPU time, which other jobs inflate less; "
+                f"{frames / first:,.0f} as a new parser object's first parse; {_load()})"
+            )
         if python_baseline and frames <= 10_000:
             best, value = python_parse(compiled.parser, y)
             assert best == tuple(grammar.terminals.index(s) for s in result.best)
@@ -283,15 +327,23 @@ def online(grammar):
     )
 
 
-def main():
+def main(argv: list[str]) -> None:
+    """``python benchmarks/gep.py``: everything; ``python benchmarks/gep.py offline``: only the
+    offline throughput rows (the goals), without the pure-Python baseline."""
+    only_offline = argv == ["offline"]
+    if argv and not only_offline:
+        raise SystemExit(f"usage: python benchmarks/gep.py [offline], got {' '.join(argv)!r}")
     grammar = load_bottle_grammar()
     print(f"OpenBottle grammar: {len(grammar.rules)} rules, {len(grammar.terminals)} terminals")
-    offline("bottle grammar", grammar, python_baseline=True)
+    print(_load())
+    offline("bottle grammar", grammar, python_baseline=not only_offline, goals=GOALS)
     offline("figure 2.8 grammar", Grammar.from_string(FIGURE_2_8), python_baseline=False)
+    if only_offline:
+        return
     large_grammar()
     scan()
     online(grammar)
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])

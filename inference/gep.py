@@ -13,16 +13,19 @@ Best-first search over the grammar's prefix tree, ordered by Pre; since Pre(l) b
 parsing probability of every extension of l (when no label repeats back to back in the
 language), the search stops once the best parsing probability found beats every open prefix.
 
-Everything runs in log space, so 100,000 frames do not underflow.  Per prefix, the recursion
-over t is a first-order linear recurrence h_t = a_t h_{t-1} + b_t.  All children of a prefix
-are evaluated by one compiled (numba) kernel, a single pass over t per child that computes
-log P(l, t) and log Pre(l) together; a log-sum-exp step whose smaller term is below e^-50 of
-the larger is skipped (it cannot change the sum beyond 2e-22), so most frames cost additions
-and comparisons only.  ``kernel="numpy"`` keeps the vectorised scans this module used before
-(``cumsum`` and a blocked log-space running sum, or an associative scan when a frame has
-probability exactly 0): the reference the tests and ``benchmarks/gep.py`` compare against.
-Memory is one length-T array per evaluated prefix, never K x T x T; the segmentation of the
-best sentence is a Viterbi pass of the same form (max instead of sum).
+Nothing underflows at 100,000 frames.  Per prefix, the recursion over t is a first-order
+linear recurrence h_t = a_t h_{t-1} + b_t.  All children of a prefix are evaluated by one
+compiled (numba) kernel, a single pass over t per child that computes P(l, t) and Pre(l)
+together in scaled linear space: each block of 32 frames of a row shares one power-of-two
+exponent, so a frame costs three products and two sums, with no exp or log, and every scaling
+is exact.  A child whose values would leave float64's range within a block (rows sharper than
+about 20 nats per frame) is recomputed by an exact log-space kernel, as is everything below it;
+rows are turned into log P(l, t) only when looked up.  ``kernel="numpy"`` keeps the
+vectorised log-space scans this module used before (``cumsum`` and a blocked log-space running
+sum, or an associative scan when a frame has probability exactly 0): the reference the tests
+and ``benchmarks/gep.py`` compare against.  Memory is one length-T array per evaluated prefix,
+never K x T x T; the segmentation of the best sentence is a Viterbi pass of the same form
+(max instead of sum).
 
 :class:`OnlinePlanner` is the robot's online use (eq. 2.7): one row per action, executed rows
 one-hot, the newest row the haptic model's softmax.
@@ -32,6 +35,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import weakref
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -83,7 +87,9 @@ class MissingTerminalsError(ProbabilityMatrixError):
 class CheckedProbabilities(NamedTuple):
     """The outcome of :func:`validate_probabilities`."""
 
-    matrix: np.ndarray  # float64, rows rescaled where reported in ``renormalized``
+    # float64, rows rescaled where reported in ``renormalized``; the input array itself (not a
+    # copy) when it is a float64 array that needs no rescaling, so treat it as read-only
+    matrix: np.ndarray
     labels: tuple[str, ...]
     renormalized: tuple[int, ...]  # rows that were rescaled to sum to 1
 
@@ -115,7 +121,7 @@ def validate_probabilities(
     if missing not in MISSING:
         raise ValueError(f"missing must be 'error' or 'zero', got {missing!r}")
     try:
-        matrix = np.array(probs, dtype=float)
+        matrix = np.asarray(probs, dtype=float)  # no copy of a float64 array: read only here
     except (TypeError, ValueError):
         raise ProbabilityMatrixError(f"{source}: not a numeric matrix") from None
     if matrix.ndim != 2 or matrix.shape[0] == 0 or matrix.shape[1] == 0:
@@ -153,13 +159,12 @@ def validate_probabilities(
             f"of the grammar (the columns must name all {len(grammar.terminals)})",
             absent,
         )
-    bad = ~np.isfinite(matrix).all(axis=1) | (matrix < 0).any(axis=1)
-    if bad.any():
-        row = int(np.flatnonzero(bad)[0])
+    sums = np.empty(len(matrix))
+    row = _row_sums(matrix, sums)
+    if row >= 0:
         raise ProbabilityMatrixError(
             f"{where(row)} has a negative or non-finite value: {matrix[row].tolist()}"
         )
-    sums = matrix.sum(axis=1)
     deviation = np.abs(sums - 1.0)
     if renormalize:
         empty = np.flatnonzero(sums <= 0)
@@ -172,8 +177,27 @@ def validate_probabilities(
             row = int(off[0])
             raise RowSumError(f"{where(row)} sums to {sums[row]:.9g}, not 1", tolerance)
     rescale = np.flatnonzero(deviation > EXACT_ROW)
-    matrix[rescale] /= sums[rescale, None]
+    if len(rescale):
+        if isinstance(probs, np.ndarray) and np.may_share_memory(matrix, probs):
+            matrix = matrix.copy()  # never rescale the caller's array in place
+        matrix[rescale] /= sums[rescale, None]
     return CheckedProbabilities(matrix, labels, tuple(int(r) for r in rescale))
+
+
+@numba.njit(cache=True, nogil=True)
+def _row_sums(matrix, sums) -> int:  # pragma: no cover
+    """``sums[r]`` = the sum of row r, in one pass; the first row with a negative or non-finite
+    value, or -1 (numpy's isfinite / any / sum would take four passes and three temporaries)."""
+    bad = -1
+    for r in range(matrix.shape[0]):
+        total = 0.0
+        for c in range(matrix.shape[1]):
+            value = matrix[r, c]
+            if bad < 0 and not (0.0 <= value < math.inf):  # nan fails both comparisons
+                bad = r
+            total += value
+        sums[r] = total
+    return bad
 
 
 # ----- scans over t ---------------------------------------------------------------------------
@@ -298,7 +322,8 @@ def _log_add(a: float, b: float) -> float:
 @numba.njit(cache=True, nogil=True)
 def _expand_kernel(parent, log_y, children, log_g, parsing, bounds):  # pragma: no cover
     """log P(l, t) (into ``parsing[i]``) and log Pre(l) (into ``bounds[i]``) of every child
-    l = parent + children[i], with log grammar transition log_g[i] (figure 2.8B):
+    l = parent + children[i], with log grammar transition log_g[i] (figure 2.8B), exactly in
+    log space: the fallback of :func:`_linear_kernel` for rows too sharp for its blocks.
 
     x_t = log g + log y[t, k] + log P(l^-, t-1),  log P(l, t) = logaddexp(log P(l, t-1) +
     log y[t, k], x_t),  log Pre(l) = logsumexp_{t >= 1} x_t.
@@ -329,26 +354,184 @@ def _expand_kernel(parent, log_y, children, log_g, parsing, bounds):  # pragma: 
         bounds[i] = total
 
 
+# The linear kernel's block length: each block of a row shares one power-of-two exponent.
+# Short enough that a row decaying at a few nats per frame stays far above _TINY_MANTISSA
+# within a block, long enough that the per-block work (a few table lookups) is small.
+_LINEAR_BLOCK = 32
+# A mantissa below this (in units of its block's exponent, where the largest lies in
+# [2^-30, 2^30]) may turn subnormal and lose digits: the child is recomputed in log space.
+_TINY_MANTISSA = 1e-290
+_LOG2_TINY = math.log2(_TINY_MANTISSA) + 1.0  # bound, log2, on a block sum below _TINY_MANTISSA
+_DOUBT_MARGIN = 40.0  # nats: such a block is negligible in Pre(l) if Pre exceeds it by e^40
+_LN2 = math.log(2.0)
+
+
+# Powers of two 2^-1074 .. 2^1023: x * _POW2[k + 1074] is x * 2^k exactly (one rounding only
+# where the result is subnormal), without a call to ldexp.
+_POW2 = np.ldexp(1.0, np.arange(-1074, 1024))
+# A block's mantissas are rescaled by a power of two only when its largest leaves this range:
+# within it no product or sum of the kernel can overflow or lose digits (see _linear_kernel).
+_RESCALE_ABOVE = 2.0**30
+_RESCALE_BELOW = 2.0**-30
+
+
+@numba.njit(inline="always")
+def _times_pow2(x: float, k: float) -> float:
+    """x * 2^k for an integer-valued k <= 1023 (0 below 2^-1074: negligible where used)."""
+    if k < -1074.0:
+        return 0.0
+    return x * _POW2[int(k) + 1074]
+
+
 @numba.njit(cache=True, nogil=True)
-def _viterbi_kernel(log_y, cumulative, previous, start_here, best, start):  # pragma: no cover
+def _linear_kernel(  # pragma: no cover
+    parent_m, parent_e, y, children, g, out_m, out_e, bounds, finals, failed
+):
+    """The recursion of figure 2.8B in scaled linear space, every child of one prefix:
+
+    P(l, t) = y[t, k] (P(l, t-1) + g(k | l^-) P(l^-, t-1)),  Pre(l) = sum_{t>=1} g y[t, k]
+    P(l^-, t-1),  P(l, 0) = g y[0, k] and Pre(l) = g y[0, k] for the empty parent.
+
+    Rows are :class:`_LinearRow` (mantissas ``out_m[i]``, block exponents ``out_e[i]``);
+    ``parent_m`` / ``parent_e`` are the parent's (empty for the empty prefix).  A block's
+    exponent is the largest of the carried value's and the parent's two blocks' (frame t reads
+    parent frame t-1), so every factor is at most 1 and, with every stored mantissa below
+    2^30, no value exceeds 2^36; a block whose largest mantissa leaves [2^-30, 2^30] is
+    rescaled by a power of two.  All scalings are exact (powers of two); a frame costs three
+    products and two sums, with no exp or log.  ``bounds`` gets log Pre(l), ``finals``
+    log P(l, T-1); ``failed[i]`` is set when a nonzero value fell below _TINY_MANTISSA of its
+    block (or underflowed to 0), where float64 could lose digits: the caller redoes that child
+    in log space.
+    """
+    frames = y.shape[1]
+    blocks = out_e.shape[1]
+    size = _LINEAR_BLOCK
+    root = parent_m.shape[0] == 0
+    for i in range(children.shape[0]):
+        row = y[children[i]]
+        gi = g[i]
+        m = out_m[i]
+        e = out_e[i]
+        ok = True
+        h = 0.0  # the running P(l, t), in units of 2^ec
+        ec = -math.inf
+        pre_m = 0.0  # Pre(l) so far, in units of 2^pre_e, kept within [2^-100, 2^100]
+        pre_e = 0.0
+        doubt = -math.inf  # log2 bound on the blocks of Pre too small to sum exactly
+        for b in range(blocks):
+            if not ok:
+                break  # the caller redoes this child in log space
+            start = b * size
+            end = min(start + size, frames)
+            if root:
+                new = 0.0 if b == 0 else ec
+                ep_prev = ep_cur = -math.inf
+            else:
+                ep_prev = parent_e[b - 1] if b > 0 else -math.inf
+                ep_cur = parent_e[b]
+                new = max(ec, max(ep_prev, ep_cur))
+            if new == -math.inf:
+                new = 0.0  # nothing so far: h is 0
+            if h != 0.0:
+                h = _times_pow2(h, ec - new)
+            top = 0.0
+            first = start
+            if b == 0:
+                h = gi * row[0] if root else 0.0
+                if 0.0 < h < _TINY_MANTISSA:
+                    ok = False
+                m[0] = h
+                top = h
+                first = 1
+            if root:
+                for t in range(first, end):
+                    hp = h
+                    h = row[t] * hp
+                    if h < _TINY_MANTISSA and (h != 0.0 or (row[t] != 0.0 and hp != 0.0)):
+                        ok = False
+                    top = max(top, h)
+                    m[t] = h
+            else:
+                f_prev = 0.0 if ep_prev == -math.inf else _times_pow2(gi, ep_prev - new)
+                f_cur = 0.0 if ep_cur == -math.inf else _times_pow2(gi, ep_cur - new)
+                f = f_prev if first == start else f_cur
+                acc = 0.0
+                for t in range(first, end):
+                    hp = h
+                    pm = parent_m[t - 1]
+                    yt = row[t]
+                    term = yt * (f * pm)
+                    h = yt * hp + term
+                    acc += term
+                    if h < _TINY_MANTISSA and (
+                        h != 0.0 or (yt != 0.0 and (hp != 0.0 or pm != 0.0))
+                    ):
+                        ok = False
+                    top = max(top, h)
+                    m[t] = h
+                    f = f_cur
+                if acc >= _TINY_MANTISSA:
+                    if pre_m == 0.0:
+                        pre_m, pre_e = acc, new
+                    elif new > pre_e:
+                        pre_m = _times_pow2(pre_m, pre_e - new) + acc
+                        pre_e = new
+                    else:
+                        pre_m += _times_pow2(acc, new - pre_e)
+                    if not 2.0**-100 <= pre_m <= 2.0**100:
+                        fraction, k = math.frexp(pre_m)
+                        pre_m, pre_e = fraction, pre_e + k
+                elif ep_prev != -math.inf or ep_cur != -math.inf:
+                    doubt = max(doubt, new + _LOG2_TINY)
+            if top == 0.0:
+                ec = -math.inf
+                e[b] = -math.inf
+                continue
+            if ok and not _RESCALE_BELOW <= top <= _RESCALE_ABOVE:
+                _, k = math.frexp(top)  # top >= _TINY_MANTISSA here: -962 <= k <= 41
+                scale = _POW2[1074 - k]
+                for t in range(start, end):
+                    m[t] *= scale
+                h *= scale
+                new += k
+            ec = new
+            e[b] = ec
+        if root:
+            bounds[i] = math.log(gi) + (math.log(row[0]) if row[0] > 0.0 else -math.inf)
+        else:
+            total = math.log(pre_m) + pre_e * _LN2 if pre_m > 0.0 else -math.inf
+            if doubt > -math.inf and doubt * _LN2 > total - _DOUBT_MARGIN:
+                ok = False
+            bounds[i] = total
+        finals[i] = math.log(h) + ec * _LN2 if h > 0.0 else -math.inf
+        failed[i] = not ok
+
+
+@numba.njit(cache=True, nogil=True)
+def _viterbi_kernel(y, previous, start_here, best, start):  # pragma: no cover
     """One label of the Viterbi segmentation (a label without zero probabilities):
 
     best[t] = A_t + max_{s<=t} (log b_s - A_s), A the cumulative log y, log b_s the segment
     starting at s (``start_here``: only s = 0, as the first label; else log y[s] + previous[s-1]);
-    start[t] the first s that attains the max (numpy's argmax, the reference's tie rule).
+    start[t] the first s that attains the max (numpy's argmax, the reference's tie rule).  log y
+    and A are made here frame by frame, the same float64 operations as ``np.log`` and
+    ``np.cumsum`` (bit for bit), so ties resolve as in the reference.
     """
     running = -math.inf
     where = 0
-    for t in range(log_y.shape[0]):
+    cumulative = 0.0
+    for t in range(y.shape[0]):
+        log_y = math.log(y[t])
+        cumulative += log_y
         if start_here:
-            log_b = log_y[0] if t == 0 else -math.inf
+            log_b = log_y if t == 0 else -math.inf
         else:
-            log_b = -math.inf if t == 0 else log_y[t] + previous[t - 1]
-        offset = log_b - cumulative[t]
+            log_b = -math.inf if t == 0 else log_y + previous[t - 1]
+        offset = log_b - cumulative
         if offset > running:
             running = offset
             where = t
-        best[t] = cumulative[t] + running
+        best[t] = cumulative + running
         start[t] = where
 
 
@@ -363,7 +546,9 @@ class GEPResult:
     best: tuple[str, ...]
     log_probability: float
     log_prefix_probability: dict[str, float]
-    log_parsing_probability: dict[str, np.ndarray] = field(repr=False)
+    # log P(l, t) of every evaluated prefix, a length-T array per key (made on access from
+    # the parser's own form of the row, so a parse need not take T logs per prefix)
+    log_parsing_probability: Mapping[str, np.ndarray] = field(repr=False)
     segmentation: list[list]
     frames: int
     exhausted: bool  # False when max_prefixes stopped the search early
@@ -418,7 +603,12 @@ class GeneralizedEarleyParser:
 
     ``kernel="compiled"`` (the default) evaluates all children of a prefix in one compiled
     pass per child; ``kernel="numpy"`` is the earlier vectorised implementation, the reference
-    that gives the same results to float rounding.
+    that gives the same results to float rounding.  Between parses the compiled kernel keeps
+    its temporaries (about 8 (K + 2 + n / 2) bytes per frame for K terminals and a best
+    sentence of n labels) and, once a result is dropped, its rows (8 bytes per frame and
+    evaluated prefix), each up to 64 MiB, so that parsing again at the same length writes
+    into memory already mapped (a first touch of fresh memory costs about as much as the
+    arithmetic on it).
     """
 
     def __init__(
@@ -429,6 +619,11 @@ class GeneralizedEarleyParser:
         self.grammar = grammar
         self.parser = parser or EarleyParser(grammar)
         self.kernel = kernel
+        # one _Scratch kept between parses (a list: pop and append are atomic, so two threads
+        # parsing at once each get their own)
+        self._scratch: list[_Scratch] = []
+        # row blocks of a dropped result, by shape, for the next parse (see _give_back)
+        self._spare_rows: dict[tuple[int, int], list[np.ndarray]] = {}
 
     def parse(
         self,
@@ -470,11 +665,27 @@ class GeneralizedEarleyParser:
             missing=missing,
             row_lines=row_lines,
         )
+        scratch = self._scratch.pop() if self._scratch else _Scratch()
+        try:
+            return self._parse(
+                matrix, labels, renormalized, scratch, complete, exhaustive, max_prefixes, progress
+            )
+        finally:
+            if not self._scratch and scratch.nbytes() <= _SCRATCH_KEPT:
+                self._scratch.append(scratch)
+
+    def _parse(
+        self, matrix, labels, renormalized, scratch, complete, exhaustive, max_prefixes, progress
+    ) -> GEPResult:
         terminals = self.grammar.terminals
-        frames = (_CompiledFrames if self.kernel == "compiled" else _Frames)(
-            matrix, labels, terminals
-        )
-        parsing: dict[tuple[int, ...], np.ndarray] = {(): np.full(frames.count, -np.inf)}
+        if self.kernel == "compiled":
+            frames = _CompiledFrames(matrix, labels, terminals, scratch, self._spare_rows)
+        else:
+            frames = _Frames(matrix, labels, terminals)
+        # each prefix's P(l, .) in the kernel's own form (None for the empty prefix, whose
+        # P(eps, t) is 0 for every t) and its log P(l, T-1), the value of ending there
+        parsing: dict[tuple[int, ...], object] = {(): None}
+        final: dict[tuple[int, ...], float] = {(): -np.inf}
         prefix: dict[tuple[int, ...], float] = {(): 0.0}
         heap: list[tuple[float, int, tuple[int, ...]]] = [(-0.0, 0, ())]
         best, best_value, pushed, exhausted = (), -np.inf, 1, True
@@ -484,7 +695,7 @@ class GeneralizedEarleyParser:
                 break
             law = self.parser.next_distribution_codes(node)
             if node:
-                value = parsing[node][-1]
+                value = final[node]
                 if complete:
                     value = value + np.log(law[-1]) if law[-1] > 0 else -np.inf
                 if value > best_value:
@@ -496,22 +707,29 @@ class GeneralizedEarleyParser:
             if not len(children):
                 continue
             log_g = np.log(law[children])
-            bounds, rows = frames.expand(parsing[node] if node else None, children, log_g)
-            for k, bound, row in zip(children.tolist(), bounds.tolist(), rows, strict=True):
+            bounds, finals, rows = frames.expand(parsing[node], children, log_g)
+            for k, bound, last, row in zip(
+                children.tolist(), bounds.tolist(), finals.tolist(), rows, strict=True
+            ):
                 child = node + (k,)
                 prefix[child] = bound
                 parsing[child] = row
+                final[child] = last
                 if bound > -np.inf:
                     heapq.heappush(heap, (-bound, pushed, child))
                 pushed += 1
             if progress is not None:
                 progress(pushed)
         words = {n: " ".join(terminals[c] for c in n) for n in prefix}
+        rows = _LogRows({words[n]: parsing[n] for n in prefix}, frames.count)
+        if isinstance(frames, _CompiledFrames):
+            # once the result's rows are dropped, their memory serves the next parse
+            weakref.finalize(rows, _give_back, self._spare_rows, frames.used).atexit = False
         return GEPResult(
             best=tuple(terminals[c] for c in best),
             log_probability=float(best_value),
             log_prefix_probability={words[n]: v for n, v in prefix.items()},
-            log_parsing_probability={words[n]: parsing[n] for n in prefix},
+            log_parsing_probability=rows,
             segmentation=frames.segment(best, terminals) if best_value > -np.inf else [],
             frames=frames.count,
             exhausted=exhausted,
@@ -558,7 +776,8 @@ class _Frames:
         return offset
 
     def expand(self, parent: np.ndarray | None, children: np.ndarray, log_g: np.ndarray):
-        """(log Pre(l), log P(l, .)) of every child l = parent's prefix + k, k in ``children``."""
+        """(log Pre(l), log P(l, T-1), log P(l, .)) of every child l = parent's prefix + k,
+        k in ``children``."""
         bounds = self.prefix_probabilities(parent, children, log_g)
         rows = [
             self.parsing_probabilities(parent, k, g)
@@ -566,7 +785,7 @@ class _Frames:
             else np.full(self.count, -np.inf)  # Pre(l) = sum_t b_t = 0: every P(l, t) is 0
             for k, g, bound in zip(children.tolist(), log_g, bounds, strict=True)
         ]
-        return bounds, rows
+        return bounds, np.array([row[-1] for row in rows]), rows
 
     def prefix_probabilities(self, parent: np.ndarray | None, children, log_g) -> np.ndarray:
         """log Pre(l) of every child l = parent + k, as one matrix-vector product over t."""
@@ -608,55 +827,160 @@ class _Frames:
         return segments[::-1]
 
 
-class _CompiledFrames(_Frames):
-    """:class:`_Frames` with every child of a prefix evaluated by :func:`_expand_kernel`.
+class _LinearRow(NamedTuple):
+    """P(l, t) in scaled linear form: ``mantissa[t] * 2 ** exponent[t // _LINEAR_BLOCK]``.
 
-    Keeps only log y (T floats per label); a label's cumulative sum is made when the Viterbi
-    segmentation needs it.
+    Each block of _LINEAR_BLOCK frames has its own power-of-two exponent (-inf for a block of
+    zeros), chosen so that the block's largest mantissa lies in [2^-30, 2^30]: no overflow, no
+    rounding from the scaling itself, and log P(l, t) = log mantissa + exponent * ln 2.
     """
 
-    def __init__(self, matrix: np.ndarray, labels: Sequence[str], terminals: Sequence[str]):
-        self.count = len(matrix)
-        column_of = {label: j for j, label in enumerate(labels)}
-        self.log_y = np.full((len(terminals), self.count), -np.inf)
+    mantissa: np.ndarray
+    exponent: np.ndarray
+
+
+def _as_log(row, count: int) -> np.ndarray:
+    """log P(l, .) of a row in any of the parser's forms (None: the empty prefix, all 0)."""
+    if row is None:
+        return np.full(count, -np.inf)
+    if isinstance(row, _LinearRow):
         with np.errstate(divide="ignore"):
+            out = np.log(row.mantissa)
+        out += np.repeat(row.exponent * _LN2, _LINEAR_BLOCK)[:count]
+        return out
+    return row
+
+
+class _LogRows(Mapping):
+    """``{prefix: log P(l, .)}``, each row converted to log space when it is looked up."""
+
+    def __init__(self, rows: dict, count: int):
+        self._rows = rows
+        self._count = count
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return _as_log(self._rows[key], self._count)
+
+    def __iter__(self):
+        return iter(self._rows)
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+
+class _CompiledFrames(_Frames):
+    """:class:`_Frames` with every child of a prefix evaluated by :func:`_linear_kernel`.
+
+    Keeps the probabilities y in linear space (T floats per label) and the rows in the scaled
+    linear form of :class:`_LinearRow`.  A child that the linear kernel cannot represent to
+    float64 rounding (a value below 1e-290 of its block's scale: rows sharper than about
+    20 nats per frame) is recomputed by the exact log-space :func:`_expand_kernel`, and so is
+    every prefix below it.  log y is made only where the log-space kernel needs it.
+    """
+
+    def __init__(
+        self,
+        matrix: np.ndarray,
+        labels: Sequence[str],
+        terminals: Sequence[str],
+        scratch: _Scratch | None = None,
+        spare_rows: dict[tuple[int, int], list[np.ndarray]] | None = None,
+    ):
+        self.count = len(matrix)
+        self.blocks = -(-self.count // _LINEAR_BLOCK)
+        self.scratch = scratch or _Scratch()
+        self.spare_rows = {} if spare_rows is None else spare_rows
+        self.used: list[np.ndarray] = []  # the row blocks this parse wrote
+        column_of = {label: j for j, label in enumerate(labels)}
+        self.y_by_label = self.scratch.rows("y", len(terminals), self.count, np.float64)
+        if tuple(labels) == tuple(terminals):
+            np.copyto(self.y_by_label, matrix.T)  # one transposing copy
+        else:
+            self.y_by_label.fill(0.0)
             for k, terminal in enumerate(terminals):
                 if terminal in column_of:
-                    column = np.ascontiguousarray(matrix[:, column_of[terminal]])
-                    np.log(column, out=self.log_y[k])
-        self.finite = np.isfinite(self.log_y).all(axis=1)
-        self.cumulative = _LazyCumulative(self.log_y)
+                    self.y_by_label[k] = matrix[:, column_of[terminal]]
+        self.finite = self.y_by_label.min(axis=1) > 0
+        self._log_y: np.ndarray | None = None
 
-    def expand(self, parent: np.ndarray | None, children: np.ndarray, log_g: np.ndarray):
+    @property
+    def log_y(self) -> np.ndarray:
+        if self._log_y is None:
+            self._log_y = _log(self.y_by_label)
+        return self._log_y
+
+    def expand(self, parent, children: np.ndarray, log_g: np.ndarray):
+        children = children.astype(np.int64)
+        log_g = np.ascontiguousarray(log_g, dtype=np.float64)
+        if parent is not None and not isinstance(parent, _LinearRow):
+            return self._expand_log(parent, children, log_g)  # below a child that needed it
+        n = len(children)
+        mantissa = self._new_rows(n)
+        exponent = np.empty((n, self.blocks))
+        bounds, finals = np.empty(n), np.empty(n)
+        failed = np.zeros(n, dtype=np.bool_)
+        _linear_kernel(
+            _NO_PARENT if parent is None else parent.mantissa,
+            _NO_PARENT if parent is None else parent.exponent,
+            self.y_by_label,
+            children,
+            np.exp(log_g),
+            mantissa,
+            exponent,
+            bounds,
+            finals,
+            failed,
+        )
+        rows: list = [_LinearRow(mantissa[i], exponent[i]) for i in range(n)]
+        redo = np.flatnonzero(failed)
+        if len(redo):
+            log_parent = _NO_PARENT if parent is None else _as_log(parent, self.count)
+            again, finals_again, exact = self._expand_log(log_parent, children[redo], log_g[redo])
+            bounds[redo], finals[redo] = again, finals_again
+            for i, row in zip(redo.tolist(), exact, strict=True):
+                rows[i] = row
+        return bounds, finals, rows
+
+    def _new_rows(self, n: int) -> np.ndarray:
+        """An (n x T) block for the mantissas of n children: a dropped result's if one fits."""
+        rows = None
+        spare = self.spare_rows.get((n, self.count))
+        if spare:
+            try:
+                rows = spare.pop()
+            except IndexError:  # another thread took the last one
+                rows = None
+        if rows is None:
+            rows = np.empty((n, self.count))
+        self.used.append(rows)
+        return rows
+
+    def _expand_log(self, parent: np.ndarray, children: np.ndarray, log_g: np.ndarray):
+        """The exact log-space kernel; ``parent`` is a log row (empty for the empty prefix)."""
         rows = np.empty((len(children), self.count))
         bounds = np.empty(len(children))
-        _expand_kernel(
-            _NO_PARENT if parent is None else parent,
-            self.log_y,
-            children.astype(np.int64),
-            np.ascontiguousarray(log_g, dtype=np.float64),
-            rows,
-            bounds,
-        )
-        return bounds, rows
+        _expand_kernel(parent, self.log_y, children, log_g, rows, bounds)
+        return bounds, rows[:, -1].copy(), list(rows)
 
     def segment(self, sentence: tuple[int, ...], terminals) -> list[list]:
+        # two length-T buffers for the running Viterbi row, one int32 start row per label
+        buffers = self.scratch.rows("viterbi", 2, self.count, np.float64)
+        start_rows = self.scratch.rows("starts", len(sentence), self.count, np.int32)
         starts = []
         previous = _NO_PARENT
         for position, k in enumerate(sentence):
             if self.finite[k]:
-                best = np.empty(self.count)
-                start = np.empty(self.count, dtype=np.int64)
-                _viterbi_kernel(
-                    self.log_y[k], self.cumulative[k], previous, position == 0, best, start
-                )
+                best = buffers[position % 2]
+                start = start_rows[position]
+                _viterbi_kernel(self.y_by_label[k], previous, position == 0, best, start)
             else:
+                log_y = _log(self.y_by_label[k])
                 log_b = np.full(self.count, -np.inf)
                 if position == 0:
-                    log_b[0] = self.log_y[k, 0]
+                    log_b[0] = log_y[0]
                 else:
-                    log_b[1:] = self.log_y[k, 1:] + previous[:-1]
-                best, start = log_max_scan(self.log_y[k], log_b)
+                    log_b[1:] = log_y[1:] + previous[:-1]
+                best, start = log_max_scan(log_y, log_b)
             starts.append(start)
             previous = best
         segments, end = [], self.count
@@ -668,19 +992,40 @@ class _CompiledFrames(_Frames):
 
 
 _NO_PARENT = np.empty(0)
+_SCRATCH_KEPT = 64 * 2**20  # bytes: a parser keeps its scratch between parses up to this size
 
 
-class _LazyCumulative:
-    """``cumulative[k]``: the cumulative sum of log y[k], made on first use and kept."""
+def _give_back(spare_rows: dict, blocks: list[np.ndarray]) -> None:
+    """The finaliser of a result's rows: its row blocks replace the parser's spare ones (up to
+    _SCRATCH_KEPT bytes), so that parsing again at the same length writes into memory already
+    mapped.  Nothing else refers to a block by then: a lookup in ``log_parsing_probability``
+    returns a new array for every linear row."""
+    if sum(block.nbytes for block in blocks) > _SCRATCH_KEPT:
+        return
+    spare_rows.clear()
+    for block in blocks:
+        spare_rows.setdefault(block.shape, []).append(block)
 
-    def __init__(self, log_y: np.ndarray):
-        self._log_y = log_y
-        self._made: dict[int, np.ndarray] = {}
 
-    def __getitem__(self, k: int) -> np.ndarray:
-        if k not in self._made:
-            self._made[k] = np.cumsum(self._log_y[k])
-        return self._made[k]
+class _Scratch:
+    """A parse's temporaries (the transposed y, the Viterbi rows), kept by its parser so that
+    the next parse of the same length writes into memory already mapped: a first touch of
+    fresh memory costs about as much as the kernel's arithmetic on it.  Nothing a result
+    keeps lives here."""
+
+    def __init__(self):
+        self._arrays: dict[str, np.ndarray] = {}
+
+    def rows(self, name: str, count: int, frames: int, dtype) -> np.ndarray:
+        """A (count x frames) array (its old contents, if any, are garbage)."""
+        array = self._arrays.get(name)
+        if array is None or array.shape[1] != frames or len(array) < count or array.dtype != dtype:
+            array = np.empty((count, frames), dtype=dtype)
+            self._arrays[name] = array
+        return array[:count]
+
+    def nbytes(self) -> int:
+        return sum(array.nbytes for array in self._arrays.values())
 
 
 # ----- online planning ------------------------------------------------------------------------
@@ -726,37 +1071,69 @@ class OnlinePlanner:
         return dict(zip(names, law.tolist(), strict=True))
 
     def next_action_distribution(self, haptic_probs: Mapping[str, float]) -> dict[str, float]:
-        """p(a_{t+1} | a_{0:t}, f_t, G) over the terminals and "<end>" (eq. 2.7); sums to 1."""
+        """p(a_{t+1} | a_{0:t}, f_t, G) over the terminals and "<end>" (eq. 2.7); sums to 1.
+
+        Computed in log space (:meth:`next_action_log_distribution`); a value is 0 here only
+        where its log-probability is below float64's range (about -745).
+        """
         q = np.zeros(len(self.grammar.terminals) + 1)
         for name, value in haptic_probs.items():
-            if name == END:
-                slot = -1
-            elif name in self._index:
-                slot = self._index[name]
-            else:
-                raise ValueError(
-                    f"haptic_probs: {name!r} is not a terminal of the grammar "
-                    f"(terminals: {', '.join(self.grammar.terminals)})"
-                )
+            slot = self._slot(name, "haptic_probs")
             value = float(value)
             if not np.isfinite(value) or value < 0:
                 raise ValueError(f"haptic_probs[{name!r}] = {value!r} is not a probability")
             q[slot] = value
+        log_law = self._combine(_log(q))
+        return {name: float(np.exp(value)) for name, value in log_law.items()}
+
+    def next_action_log_distribution(
+        self, haptic_log_probs: Mapping[str, float]
+    ) -> dict[str, float]:
+        """log p(a_{t+1} | a_{0:t}, f_t, G) over the terminals and "<end>" (eq. 2.7 in log
+        space, float64): log g(k | a_{0:t}) + log q_k - log Z from the haptic model's
+        log-probabilities (a log-softmax straight from its logits), so a grammatical action
+        keeps a finite value however far below the others it is.  A name left out has log q
+        = -inf ("<end>" included)."""
+        log_q = np.full(len(self.grammar.terminals) + 1, -np.inf)
+        for name, value in haptic_log_probs.items():
+            slot = self._slot(name, "haptic_log_probs")
+            value = float(value)
+            if np.isnan(value) or value > 1e-12:  # a log-softmax can round a hair above 0
+                raise ValueError(
+                    f"haptic_log_probs[{name!r}] = {value!r} is not a log-probability (<= 0)"
+                )
+            log_q[slot] = min(value, 0.0)
+        return self._combine(log_q)
+
+    def _slot(self, name: str, source: str) -> int:
+        if name == END:
+            return -1
+        if name in self._index:
+            return self._index[name]
+        raise ValueError(
+            f"{source}: {name!r} is not a terminal of the grammar "
+            f"(terminals: {', '.join(self.grammar.terminals)})"
+        )
+
+    def _combine(self, log_q: np.ndarray) -> dict[str, float]:
+        """Eq. 2.7 in log space: log g + log q, normalised by a log-sum-exp (END last)."""
         law = self.parser.next_distribution_codes(self._codes)
-        weights = law * q
-        total = weights.sum()
-        if total <= 0:
+        log_g = _log(law)
+        log_w = log_g + log_q
+        if not np.isfinite(log_w).any():
             if law[-1] > 0 and law[:-1].sum() == 0:
-                weights, total = law, 1.0  # the sentence is complete: only ending is possible
+                log_w = log_g  # the sentence is complete: only ending is possible
             else:
                 raise ValueError(
                     f"step {len(self.executed)}: every grammatical next action has haptic "
                     f"probability 0 after {' '.join(self.executed) or 'the empty prefix'!r}"
                 )
-        self._pending = q[:-1]
+        top = log_w.max()
+        log_law = log_w - (top + np.log(np.exp(log_w - top).sum()))
+        self._pending = np.exp(log_q[:-1])
         names = self.grammar.terminals + (END,)
-        self._last = {n: float(w / total) for n, w in zip(names, weights, strict=True)}
-        return dict(self._last)
+        self._last = {n: float(np.exp(v)) for n, v in zip(names, log_law, strict=True)}
+        return {n: float(v) for n, v in zip(names, log_law, strict=True)}
 
     def next_action(self, haptic_probs: Mapping[str, float]) -> str:
         """a*_{t+1} = argmax p(a_{t+1} | a_{0:t}, f_t, G) (eq. 2.7)."""

@@ -590,3 +590,121 @@ def test_cli_json_gives_frames_per_second_and_progress_when_asked(tmp_path, howw
     assert code == 0 and "gep parse: prefixes evaluated, 6 frames" in err
     code, _, err = howwhy(*command, "--progress", "--quiet")
     assert code == 0 and err == ""
+
+
+# ----- issue 17 item 7: the scaled linear kernel, and its log-space fallback -----------------
+def _log_space_rows(result) -> int:
+    """How many of a compiled parse's rows the exact log-space kernel made (white-box)."""
+    return sum(isinstance(row, np.ndarray) for row in result.log_parsing_probability._rows.values())
+
+
+@pytest.mark.parametrize("sharpness", [1.0, 6.0, 25.0, 150.0])
+def test_linear_kernel_equals_the_reference_on_sharp_rows_and_falls_back(sharpness):
+    # softmax rows whose labels lie about `sharpness` nats apart: at 150 a block of 32 frames
+    # spans far more than float64's ~1,400 nats, so those children go to the log-space kernel
+    rng = np.random.default_rng(int(sharpness))
+    grammar = load_bottle_grammar()
+    compiled = GeneralizedEarleyParser(grammar)
+    reference = GeneralizedEarleyParser(grammar, compiled.parser, kernel="numpy")
+    logits = sharpness * rng.standard_normal((300, len(grammar.terminals)))
+    y = np.exp(logits - logits.max(axis=1, keepdims=True))
+    y /= y.sum(axis=1, keepdims=True)
+    for options in ({}, {"exhaustive": True, "max_prefixes": 120}):
+        result = compiled.parse(y, **options)
+        _same_result(result, reference.parse(y, **options))
+        if sharpness <= 1.0:
+            assert _log_space_rows(result) == 0
+        if sharpness >= 150.0:
+            assert _log_space_rows(result) > 0
+
+
+def test_linear_kernel_mixes_linear_and_log_space_rows():
+    # grasp has probability exactly 0 from frame 100 on (legitimate zeros, kept linear); in
+    # frames 100-139 push, twist and pull are e^-400: "grasp push" then decays past float64's
+    # range within a block with no parent term to hold it up, so it (and everything below it)
+    # goes to the log-space kernel, while "grasp pinch" stays linear (so does "grasp pinch
+    # twist", e^-400 below its parent there; "... pull", e^-800 below, may not)
+    grammar = Grammar.from_string(FIGURE_2_8)
+    y = np.random.default_rng(5).dirichlet(np.ones(5), size=400)
+    y[100:, 0] = 0.0
+    y[100:140] = [0.0, math.exp(-400.0), 1.0, math.exp(-400.0), math.exp(-400.0)]
+    y /= y.sum(axis=1, keepdims=True)
+    compiled = GeneralizedEarleyParser(grammar)
+    reference = GeneralizedEarleyParser(grammar, compiled.parser, kernel="numpy")
+    result = compiled.parse(y, LABELS, exhaustive=True)
+    _same_result(result, reference.parse(y, LABELS, exhaustive=True))
+    in_log = {
+        k for k, row in result.log_parsing_probability._rows.items() if isinstance(row, np.ndarray)
+    }
+    assert {"grasp push", "grasp push twist", "grasp push twist pull"} <= in_log
+    assert not in_log & {"grasp", "grasp pinch", "grasp pinch twist"}
+
+
+# ----- brief item 2: OnlinePlanner's eq. 2.7 in log space -------------------------------------
+def test_online_planner_keeps_a_sharp_row_above_zero():
+    planner = OnlinePlanner(Grammar.from_string(FIGURE_2_8))
+    planner.observe("grasp")  # g(push) = 0.6, g(pinch) = 0.4
+    log_law = planner.next_action_log_distribution({"pinch": 0.0, "push": -150.0})
+    expected = math.log(0.6) - 150.0 - np.logaddexp(math.log(0.4), math.log(0.6) - 150.0)
+    assert log_law["push"] == pytest.approx(expected, rel=1e-12)
+    assert log_law["pinch"] == pytest.approx(0.0, abs=1e-60)
+    assert log_law["twist"] == -math.inf and log_law[END] == -math.inf
+    # the linear form of the same row: a 150-nat gap is far from float64's underflow
+    law = planner.next_action_distribution({"pinch": 1.0, "push": math.exp(-150.0)})
+    assert 0 < law["push"] == pytest.approx(math.exp(expected), rel=1e-9)
+    # an 800-nat gap has no linear form at all (e^-800 = 0), but stays finite in log space
+    log_law = planner.next_action_log_distribution({"pinch": 0.0, "push": -800.0})
+    assert log_law["push"] == pytest.approx(math.log(1.5) - 800.0, rel=1e-12)
+    assert planner.next_action({"pinch": 0.1, "push": 0.9}) == "push"
+    with pytest.raises(ValueError, match=r"haptic_log_probs\['push'\] = 0.5 is not a log-prob"):
+        planner.next_action_log_distribution({"push": 0.5})
+    with pytest.raises(ValueError, match="haptic_log_probs: 'open' is not a terminal"):
+        planner.next_action_log_distribution({"open": 0.0})
+
+
+def test_parse_reads_the_callers_matrix_without_changing_it():
+    # validate_probabilities no longer copies a float64 matrix; rescaling must still copy
+    gep = GeneralizedEarleyParser(Grammar.from_string(FIGURE_2_8))
+    rounded = figure_matrix()
+    rounded[1] = [0.6, 0.1, 0.1, 0.1, 0.0999]
+    before = rounded.copy()
+    for kernel in ("compiled", "numpy"):
+        parser = GeneralizedEarleyParser(gep.grammar, gep.parser, kernel=kernel)
+        assert parser.parse(rounded, LABELS).renormalized_rows == (1,)
+        assert parser.parse(rounded.T.copy().T, LABELS).renormalized_rows == (1,)  # F order
+        np.testing.assert_array_equal(rounded, before)
+
+
+def test_a_parser_reuses_its_scratch_without_mixing_parses():
+    # the transposed y and the Viterbi rows are kept between parses: a result must not depend
+    # on what the parser parsed before, nor change when it parses again
+    grammar = load_bottle_grammar()
+    kept = GeneralizedEarleyParser(grammar)
+    rng = np.random.default_rng(11)
+    terminals = list(grammar.terminals)
+    inputs = []
+    for frames in (300, 120, 300, 300):
+        y = rng.dirichlet(np.ones(len(terminals)), size=frames)
+        labels = terminals if frames != 120 else terminals[::-1]  # a column order, once
+        inputs.append((y, labels))
+    first = kept.parse(*inputs[0])
+    snapshot = {k: v.copy() for k, v in first.log_parsing_probability.items()}
+    segments = [list(s) for s in first.segmentation]
+    for y, labels in inputs[1:]:
+        fresh = GeneralizedEarleyParser(grammar, kept.parser)
+        _same_result(kept.parse(y, labels), fresh.parse(y, labels))
+    assert first.segmentation == segments
+    for key, row in snapshot.items():
+        np.testing.assert_array_equal(first.log_parsing_probability[key], row)
+    # a dropped result's row blocks serve the next parse of the same length (white-box)
+    y, labels = inputs[0]
+    kept.parse(y, labels)  # dropped at once: its blocks become the spare ones
+    spare = {id(block) for blocks in kept._spare_rows.values() for block in blocks}
+    again = kept.parse(y, labels)
+    reused = {
+        id(row.mantissa.base)
+        for row in again.log_parsing_probability._rows.values()
+        if row is not None
+    }
+    assert spare and reused <= spare
+    _same_result(again, GeneralizedEarleyParser(grammar, kept.parser).parse(y, labels))
