@@ -7,6 +7,9 @@ Baselines, timed in the same run:
   would take many minutes: REF needed 684 s for 2,573,523 schemas);
 - a decision: the faithful learner (collapsed by action sequence) against the compact
   42-chain learner in the same 4-lever room;
+- the sampled learner (`inference.sampled_agent`): one Monte Carlo estimate of the 4-lever
+  room's g^I (default samples) against the exact build above, and its decisions in a
+  5-lever room (this toolkit's room 13, CE5) where nothing is enumerated;
 - optionally (``--protocol``) the 240-agent human protocol on the faithful space, 2 workers
   against 1.
 """
@@ -25,6 +28,7 @@ from howwhy.inference import faithful_agent
 from howwhy.inference import hypothesis_space as hs
 from howwhy.inference.causal_agent import CausalAgent
 from howwhy.inference.faithful_agent import FaithfulCausalAgent
+from howwhy.inference.sampled_agent import DEFAULT_SAMPLES, SampledCausalAgent, estimate_schemas
 from howwhy.sims.openlock.core import compile_room
 from howwhy.sims.openlock.names import CONDITIONS
 from howwhy.sims.openlock.protocol import condition_rooms, run_rooms
@@ -90,11 +94,15 @@ def _clear_caches() -> None:
         cached.cache_clear()
 
 
-def space_build() -> None:
-    _clear_caches()
-    started, cpu = time.perf_counter(), time.process_time()
-    sizes = hs.space_sizes(grey(7), 3, compile_room("CE4", 7).solutions[0])
-    seconds, cpu = time.perf_counter() - started, time.process_time() - cpu
+def space_build() -> float:
+    walls, cpus = [], []
+    for _ in range(3):  # best of three: on a shared machine one build can be slowed by others
+        _clear_caches()
+        started, cpu = time.perf_counter(), time.process_time()
+        sizes = hs.space_sizes(grey(7), 3, compile_room("CE4", 7).solutions[0])
+        walls.append(time.perf_counter() - started)
+        cpus.append(time.process_time() - cpu)
+    seconds, cpu = min(walls), min(cpus)
     _clear_caches()
     tracemalloc.start()  # a second build, traced for memory (tracing slows it: not timed)
     hs.space_sizes(grey(7), 3, compile_room("CE4", 7).solutions[0])
@@ -104,7 +112,8 @@ def space_build() -> None:
         f"4-lever space (CE4 room 7): {sizes['chains']:,} chains, "
         f"{sizes['chains_after_colour_pruning']:,} after colour pruning, "
         f"{sizes['abstract_schemas']} abstract schemas, {sizes['instantiated_schemas']:,} g^I "
-        f"after the first solution, built in {seconds:.2f} s wall, {cpu:.2f} s CPU (target < 2 s), "
+        f"after the first solution, built in {seconds:.2f} s wall, {cpu:.2f} s CPU (best of 3; "
+        "target < 2 s), "
         f"peak traced memory {peak / 2**20:.0f} MiB (target < 500 MB), collapsed arrays "
         f"{sizes['bytes'] / 2**20:.1f} MiB"
     )
@@ -124,6 +133,33 @@ def space_build() -> None:
         vectorised,
         objects,
         "object-level loop",
+    )
+    return seconds
+
+
+def sampled(exact_seconds: float) -> None:
+    room = hs.room_chains(grey(7))
+    solution = hs.solution_chain(room, compile_room("CE4", 7).solutions[0])
+    unpruned = np.ones(len(room), dtype=bool)
+    rng = np.random.default_rng(0)
+    estimate_schemas(room, [solution], 3, unpruned, DEFAULT_SAMPLES, rng)  # warm
+    started = time.perf_counter()
+    estimate = estimate_schemas(room, [solution], 3, unpruned, DEFAULT_SAMPLES, rng)
+    seconds = time.perf_counter() - started
+    print(
+        f"sampled g^I, 4-lever room: {estimate.samples:,} draws ({DEFAULT_SAMPLES} per abstract "
+        f"schema) estimate {estimate.alive.sum():,.0f} g^I (exact 13,510,150)"
+    )
+    report("4-lever g^I: one sampled estimate", seconds, exact_seconds, "the exact build")
+    agent = SampledCausalAgent(seed=0)
+    run_rooms(agent, [("CE5", 12)])  # warm: the 124 abstract schemas and their distances
+    timed = TimedAgent(agent)
+    [result] = run_rooms(timed, [("CE5", 13)])
+    acts = np.array([t for kind, t in timed.decisions if kind == "act"])
+    print(
+        f"sampled learner, 5-lever room (CE5 room 13, {result.attempts} attempts): "
+        f"{len(acts)} decisions, median {np.median(acts) * 1e3:.2f} ms, "
+        f"max {acts.max() * 1e3:.1f} ms (a decision after pruning redraws the estimate)"
     )
 
 
@@ -168,8 +204,9 @@ def protocol() -> None:
 
 
 def main():
-    space_build()
+    exact_seconds = space_build()
     decisions()
+    sampled(exact_seconds)
     if "--protocol" in sys.argv[1:]:
         protocol()
 

@@ -52,7 +52,12 @@ from functools import lru_cache
 import numpy as np
 
 from howwhy.inference import hypothesis_space as hs
-from howwhy.inference.causal_agent import BottomUpBelief, exact_graph_edit_distance, nearest_atomic
+from howwhy.inference.causal_agent import (
+    BottomUpBelief,
+    _partial_injections,
+    exact_graph_edit_distance,
+    nearest_atomic,
+)
 from howwhy.models import causal
 
 ABLATIONS = ("none", "top-down", "bottom-up", "no-learning")
@@ -86,6 +91,34 @@ def _abstract_edges(schemas: hs.AbstractSchemas, index: int):
     return [tuple(e) for e in np.argwhere(schemas.adjacency[index])]
 
 
+@lru_cache(maxsize=16)
+def _node_maps(n1: int, n2: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every partial injection of n1 nodes into n2 (targets, n2 = deleted) and its node cost."""
+    maps = _partial_injections(n1, n2)
+    mapped = maps >= 0
+    node_cost = (~mapped).sum(axis=1) + n2 - mapped.sum(axis=1)
+    return np.where(mapped, maps, n2), node_cost
+
+
+def _edit_distance(edges1, edges2) -> int:
+    """`exact_graph_edit_distance` for unlabelled graphs, by the same search over node maps.
+
+    With 0/1 adjacency the edge cost is |E1| + |E2| - 2 * (edges of graph 1 whose image is an
+    edge of graph 2), so each map needs one lookup per edge rather than its whole image, and
+    the maps are built once per pair of sizes: what makes the 9-node graphs of 5-lever rooms
+    (124 x 3 distances) take seconds instead of half a minute. Equal to the direct search
+    (tested on the 3- and 4-lever rooms' schemas).
+    """
+    (_, a1), (_, a2) = _graph(edges1), _graph(edges2)
+    target, node_cost = _node_maps(len(a1), len(a2))
+    padded = np.zeros((len(a2) + 1,) * 2, dtype=np.int8)
+    padded[:-1, :-1] = a2
+    overlap = np.zeros(len(target), dtype=np.int64)
+    for u, v in np.argwhere(a1):
+        overlap += padded[target[:, u], target[:, v]]
+    return int((node_cost + a1.sum() + a2.sum() - 2 * overlap).min())
+
+
 @lru_cache(maxsize=4)
 def text_distances(num_solutions: int) -> np.ndarray:
     """D(g^A, g^M) of eq. 3.10, (abstract, CC/CE/chain), atomic graphs at the room's size."""
@@ -93,10 +126,7 @@ def text_distances(num_solutions: int) -> np.ndarray:
     return np.array(
         [
             [
-                exact_graph_edit_distance(
-                    *_graph(_abstract_edges(schemas, a)),
-                    *_graph(_atomic_edges(m, num_solutions)),
-                )
+                _edit_distance(_abstract_edges(schemas, a), _atomic_edges(m, num_solutions))
                 for m in causal.ATOMIC_SCHEMAS
             ]
             for a in range(len(schemas))
@@ -176,6 +206,10 @@ def _schema_index(colours: tuple, solutions: tuple, num_solutions: int) -> _Sche
 class FaithfulCausalAgent:
     """An OpenLock agent (sims.openlock.protocol interface) on the authors' hypothesis space."""
 
+    # the most solutions a room may have for its g^I to be enumerated (3: 13.5 million g^I
+    # after a 4-lever room's first solution; a 5-lever room's would be ~10^4 times more)
+    MAX_ENUMERATED_SOLUTIONS = 3
+
     def __init__(
         self,
         ablation: str = "none",
@@ -208,6 +242,12 @@ class FaithfulCausalAgent:
         self.room = hs.room_chains(grey)
         self.colours = self.room.colours
         self.num_solutions = int(info["num_solutions"])
+        if self.num_solutions > self.MAX_ENUMERATED_SOLUTIONS:
+            raise ValueError(
+                f"room {info.get('room')!r} ({info.get('schema')}): {self.num_solutions} "
+                "solutions; the exact learner enumerates g^I for rooms with up to "
+                f"{self.MAX_ENUMERATED_SOLUTIONS}: use inference.sampled_agent.SampledCausalAgent"
+            )
         self.multiplicity = np.bincount(
             self.room.sequence[self.room.goal], minlength=hs.NUM_SEQUENCES
         ).astype(float)

@@ -234,17 +234,17 @@ def _valid_graphs(adjacency: np.ndarray, present: np.ndarray, num_solutions: int
     ids_ok = (present.sum(axis=1) - 1) == np.where(
         present.any(axis=1), nodes - 1 - np.argmax(present[:, ::-1], axis=1), -1
     )
-    a = adjacency.astype(np.int64)
-    undirected = ((a + a.transpose(0, 2, 1)) > 0).astype(np.int64) + np.eye(nodes, dtype=np.int64)
-    reach = undirected
-    for _ in range(nodes):
-        reach = (np.einsum("sij,sjk->sik", reach, undirected) > 0).astype(np.int64)
+    # batched matmul in float32 (exact: path counts of these small graphs stay far below 2**24)
+    a = adjacency.astype(np.float32)
+    reach = ((a + a.transpose(0, 2, 1)) > 0).astype(np.float32) + np.eye(nodes, dtype=np.float32)
+    for _ in range(int(np.ceil(np.log2(nodes))) + 1):  # squaring: walks of length >= nodes
+        reach = ((reach @ reach) > 0).astype(np.float32)
     first = np.argmax(present, axis=1)
     from_first = reach[np.arange(count), first]
     connected = ((from_first > 0) | ~present).all(axis=1)
     powers = [a]
     for _ in range(nodes):
-        powers.append(np.einsum("sij,sjk->sik", powers[-1], a))
+        powers.append(powers[-1] @ a)
     acyclic = ~np.any(np.stack([np.trace(p, axis1=1, axis2=2) for p in powers]), axis=0)
     roots = present & (a.sum(axis=1) == 0)
     leaves = present & (a.sum(axis=2) == 0)
@@ -254,17 +254,85 @@ def _valid_graphs(adjacency: np.ndarray, present: np.ndarray, num_solutions: int
     return ids_ok & connected & acyclic & (other_lengths == 0) & (paths >= num_solutions)
 
 
-@lru_cache(maxsize=4)
-def abstract_schemas(num_solutions: int) -> AbstractSchemas:
-    """REF's generator: connected, acyclic, equal-depth graphs up to isomorphism (6, 21)."""
+def _grown_schemas(num_solutions: int) -> AbstractSchemas:
+    """This toolkit's generator for N = 4 (5-lever rooms; not the dissertation's or REF's).
+
+    REF's generator tries every combination of N - 1 extra chains over 2N + 1 node ids, which
+    is 31.6 million combinations for N = 4. The same classes come from growing graphs one
+    chain at a time, deduplicated up to isomorphism after each step: a graph first reached
+    with k chains is kept with those k chains (REF: fewer chains first), and a graph that
+    is cyclic or has a four-node path is dropped as it appears (adding chains never removes
+    either). The final checks are REF's. For N = 2 and 3 this gives REF's 6 and 21 classes
+    in REF's order with REF's chain counts (tested); for N = 4 it gives 124 classes, 117 of
+    them represented by four chains. Where a graph has more root-to-leaf paths than chains,
+    the chains kept are the first found by this growth, not necessarily REF's choice.
+    """
     import networkx as nx  # only here: the generator runs once per process
 
+    max_nodes = 2 * num_solutions + 1
+    seen: dict = {}
+
+    def invariant(graph) -> tuple:
+        return tuple(sorted((graph.in_degree(v), graph.out_degree(v)) for v in graph))
+
+    def is_new(graph) -> bool:
+        same = seen.setdefault(invariant(graph), [])
+        if any(nx.is_isomorphic(graph, other) for other in same):
+            return False
+        same.append(graph)
+        return True
+
+    base = nx.DiGraph([(0, 1), (1, 2)])
+    is_new(base)
+    layers = [[(base, ((0, 1, 2),))]]
+    for _ in range(1, num_solutions):
+        grown = []
+        for graph, chains in layers[-1]:
+            nodes = graph.number_of_nodes()
+            for chain in itertools.product(range(nodes + 3), repeat=3):
+                fresh = [v for i, v in enumerate(chain) if v >= nodes and v not in chain[:i]]
+                if fresh != list(range(nodes, nodes + len(fresh))):
+                    continue  # new nodes take the next ids in order of appearance: one labelling
+                a, b, c = chain
+                if a == b or b == c or chain in chains or nodes + len(fresh) > max_nodes:
+                    continue
+                candidate = graph.copy()
+                candidate.add_edges_from([(a, b), (b, c)])
+                if not nx.is_directed_acyclic_graph(candidate):
+                    continue
+                if nx.dag_longest_path_length(candidate) > CHAIN_LENGTH - 1:
+                    continue
+                if is_new(candidate):
+                    grown.append((candidate, (*chains, chain)))
+        layers.append(grown)
+    kept_chains, kept_adjacency = [], []
+    for graph, chains in (entry for layer in layers for entry in layer):
+        adjacency = np.zeros((1, max_nodes, max_nodes), dtype=np.int8)
+        for u, v in graph.edges:
+            adjacency[0, u, v] = 1
+        present = (adjacency.sum(axis=1) + adjacency.sum(axis=2)) > 0
+        if _valid_graphs(adjacency, present, num_solutions)[0]:
+            kept_chains.append(np.array(chains, dtype=np.int8))
+            kept_adjacency.append(adjacency[0])
+    return AbstractSchemas(num_solutions, tuple(kept_chains), tuple(kept_adjacency))
+
+
+@lru_cache(maxsize=4)
+def abstract_schemas(num_solutions: int) -> AbstractSchemas:
+    """REF's generator: connected, acyclic, equal-depth graphs up to isomorphism (6, 21); for
+    N = 4 (5-lever rooms) this toolkit's equivalent growth, `_grown_schemas` (124)."""
+    import networkx as nx  # only here: the generator runs once per process
+
+    if num_solutions == 4:
+        return _grown_schemas(num_solutions)
     if not 2 <= num_solutions <= 3:
-        raise ValueError(f"num_solutions: the generator is defined for 2 or 3, got {num_solutions}")
+        raise ValueError(
+            f"num_solutions: the generator is defined for 2, 3 or 4 solutions, got {num_solutions}"
+        )
     nodes = 2 * num_solutions + 1
     candidates = _candidate_chains(nodes)
     base, others = candidates[0], np.arange(1, len(candidates))
-    kept_chains, kept_adjacency, kept_graphs = [], [], {}
+    kept_chains, kept_adjacency, kept_graphs, seen = [], [], {}, set()
     for extra in range(1, num_solutions):  # REF: 1..N-1 extra chains, fewer first
         combos = np.array(list(itertools.combinations(others, extra)), dtype=np.int32)
         chains = np.concatenate(
@@ -280,6 +348,10 @@ def abstract_schemas(num_solutions: int) -> AbstractSchemas:
         # an isomorphism invariant (sorted in/out degrees) narrows the exact checks
         degrees = np.stack([adjacency[valid].sum(axis=1), adjacency[valid].sum(axis=2)], axis=2)
         for row, index in enumerate(valid):
+            labelled = adjacency[index].tobytes()
+            if labelled in seen:  # the same labelled graph again: isomorphic to one seen
+                continue
+            seen.add(labelled)
             invariant = tuple(sorted(map(tuple, degrees[row].tolist())))
             graph = nx.DiGraph([tuple(e) for e in np.argwhere(adjacency[index])])
             same = kept_graphs.setdefault(invariant, [])
@@ -303,8 +375,55 @@ def _placements(num_slots: int, num_found: int) -> list[tuple[int, ...]]:
     return sorted(seen)
 
 
-def _fill_slot(table, slot, filled, schema_chains, room: RoomChains, candidates):
-    """Extend every row of ``table`` by the candidate chains allowed in ``slot``."""
+_DIRECT_EXCLUSION_PAIRS = 200_000  # below this many (row, candidate) pairs no index is built
+
+
+def _expand(counts: np.ndarray):
+    """(parent row, offset within the parent's range) of every pair, as int32 where it fits."""
+    total = int(counts.sum())
+    dtype = np.int32 if total < 2**31 and len(counts) < 2**31 else np.int64
+    rows = np.repeat(np.arange(len(counts), dtype=dtype), counts)
+    first = (np.cumsum(counts) - counts).astype(dtype)
+    return rows, np.arange(total, dtype=dtype) - first[rows], first
+
+
+def _candidate_order(room: RoomChains, candidates, positions: tuple, cache: dict):
+    """Candidates sorted by their atoms at ``positions``, with the sorted keys and the inverted
+    index (relation * C + place in that order); cached per build: a few position sets recur.
+    The index is built only for joins large enough to need it (see `_fill_slot`)."""
+    if positions not in cache:
+        if positions:
+            columns = room.atoms[candidates][:, list(positions)].astype(np.int64)
+            keys = (columns * len(ATOMS) ** np.arange(len(positions))).sum(axis=1)
+            order = np.argsort(keys, kind="stable")
+            sorted_keys = keys[order]
+        else:
+            order, sorted_keys = np.arange(len(candidates)), None
+        cache[positions] = (order, sorted_keys)
+    return cache[positions]
+
+
+def _relation_index(room: RoomChains, candidates, order, positions: tuple, cache: dict):
+    """Sorted codes relation * C + place in ``order`` of every relation each candidate holds."""
+    key = ("index", positions)
+    if key not in cache:
+        held = room.relations[candidates[order]].astype(np.int64)
+        size = len(candidates)
+        cache[key] = np.sort((held * size + np.arange(size)[:, None]).ravel())  # repeats: harmless
+    return cache[key]
+
+
+def _fill_slot(table, slot, filled, schema_chains, room: RoomChains, candidates, cache=None):
+    """Extend every row of ``table`` by the candidate chains allowed in ``slot``.
+
+    A sort-merge join: candidates sorted by their atoms at the nodes the slot shares, each row
+    a range of them. REF's exclusion (no relation of a filled chain again, except those at
+    the shared nodes) is applied through an inverted index from relation to the sorted
+    candidates that hold it: per row, only the few excluded relations are looked up, so no
+    (row x candidate) table of relations is built (joins under `_DIRECT_EXCLUSION_PAIRS`
+    pairs compare each pair directly: there the index would cost more than it saves).
+    """
+    cache = {} if cache is None else cache
     constraints = [
         (j, g, i)
         for j in range(CHAIN_LENGTH)
@@ -324,42 +443,43 @@ def _fill_slot(table, slot, filled, schema_chains, room: RoomChains, candidates)
             consistent &= ~clash
             required[:, column] = value
         table, required = table[consistent], required[consistent]
-        base = len(ATOMS)
-        key_of = lambda cols: (cols * base ** np.arange(len(positions))).sum(axis=1)  # noqa: E731
-        candidate_keys = key_of(atoms[candidates][:, positions].astype(np.int64))
-        order = np.argsort(candidate_keys, kind="stable")
-        sorted_keys = candidate_keys[order]
-        wanted = key_of(required.astype(np.int64))
+        order, sorted_keys = _candidate_order(room, candidates, tuple(positions), cache)
+        wanted = (required.astype(np.int64) * len(ATOMS) ** np.arange(len(positions))).sum(axis=1)
         start = np.searchsorted(sorted_keys, wanted, side="left")
         counts = np.searchsorted(sorted_keys, wanted, side="right") - start
-        rows = np.repeat(np.arange(len(table)), counts)
-        offsets = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-        new = candidates[order[np.repeat(start, counts) + offsets]]
     else:
-        rows = np.repeat(np.arange(len(table)), len(candidates))
-        new = np.tile(candidates, len(table))
-    table = table[rows]
-    if len(table) == 0:
-        return table
-    # exclusion: no relation (precondition included) of a filled chain, except shared nodes'
-    used = room.relations[table[:, filled]].reshape(len(table), -1)
-    shared = (
-        np.stack([room.relations[table[:, g], i] for _, g, i in constraints], axis=1)
-        if constraints
-        else np.empty((len(table), 0), dtype=used.dtype)
-    )
-    own = room.relations[new]
-    keep = np.ones(len(table), dtype=bool)
-    for j in range(CHAIN_LENGTH):  # column by column: memory stays O(rows)
-        hit = np.zeros(len(table), dtype=bool)
-        for column in range(used.shape[1]):
-            hit |= own[:, j] == used[:, column]
-        for column in range(shared.shape[1]):
-            hit &= own[:, j] != shared[:, column]
-        keep &= ~hit
-    table = table[keep]
-    table[:, slot] = new[keep]
-    return table
+        positions = []
+        order, _ = _candidate_order(room, candidates, (), cache)
+        start = np.zeros(len(table), dtype=np.int64)
+        counts = np.full(len(table), len(candidates), dtype=np.int64)
+    if len(table) == 0 or counts.sum() == 0:
+        return table[:0]
+    # each row's excluded relations: those of its filled chains, less the shared nodes' ones
+    used = room.relations[table[:, filled]].reshape(len(table), -1).astype(np.int64)
+    if constraints:
+        shared = np.stack([room.relations[table[:, g], i] for _, g, i in constraints], axis=1)
+        used[(used[:, :, None] == shared[:, None, :]).any(axis=2)] = -1
+    size = len(candidates)
+    rows, offsets, first = _expand(counts)
+    if len(rows) <= _DIRECT_EXCLUSION_PAIRS:  # small join: compare each pair directly
+        own = room.relations[candidates[order[start[rows] + offsets]]]
+        excluded = used[rows]
+        keep = ~(own[:, :, None] == excluded[:, None, :]).any(axis=(1, 2))
+    else:
+        index = _relation_index(room, candidates, order, tuple(positions), cache)
+        parent, column = np.nonzero(used >= 0)
+        relation = used[parent, column]
+        low = np.searchsorted(index, relation * size + start[parent], side="left")
+        high = np.searchsorted(index, relation * size + start[parent] + counts[parent])
+        hit_parent, hit_offset, _ = _expand(high - low)
+        hit_position = index[low[hit_parent] + hit_offset] % size
+        keep = np.ones(len(rows), dtype=bool)
+        parent = parent[hit_parent]
+        keep[first[parent] + (hit_position - start[parent])] = False
+    rows, offsets = rows[keep], offsets[keep]
+    out = table[rows]
+    out[:, slot] = candidates[order[start[rows] + offsets]]
+    return out
 
 
 def _instantiation_tables(schemas: AbstractSchemas, room: RoomChains, solutions, excluded):
@@ -367,6 +487,7 @@ def _instantiation_tables(schemas: AbstractSchemas, room: RoomChains, solutions,
     solutions = [int(s) for s in solutions]
     allowed = np.ones(len(room), dtype=bool) if excluded is None else ~np.asarray(excluded)
     candidates = np.flatnonzero(allowed).astype(np.int32)
+    cache: dict = {}  # the candidates' sort orders, shared by every slot of this build
     for index, chains in enumerate(schemas.chains):
         if len(chains) != schemas.num_solutions:  # REF skips these (see the module docstring)
             continue
@@ -378,7 +499,7 @@ def _instantiation_tables(schemas: AbstractSchemas, room: RoomChains, solutions,
             for slot in range(len(chains)):
                 if placement[slot] >= 0 or len(table) == 0:
                     continue
-                table = _fill_slot(table, slot, filled, chains, room, candidates)
+                table = _fill_slot(table, slot, filled, chains, room, candidates, cache)
                 filled = [*filled, slot]
             yield index, table
 
@@ -425,11 +546,12 @@ class CollapsedSchemas:
 _CODES = 2 * NUM_SEQUENCES  # sequence * 2 + goal flag
 
 
-def _collapse_keys(room: RoomChains, index: int, table: np.ndarray) -> np.ndarray:
-    codes = room.sequence[table].astype(np.int64) * 2 + room.goal[table]
+def _collapse_keys(code: np.ndarray, index: int, table: np.ndarray) -> np.ndarray:
+    """Key (abstract id, code of each slot) of each row; ``code``: sequence * 2 + goal per chain."""
     key = np.full(len(table), index, dtype=np.int64)
     for column in range(table.shape[1]):
-        key = key * _CODES + codes[:, column]
+        key *= _CODES
+        key += code[table[:, column]]
     return key
 
 
@@ -440,9 +562,10 @@ def collapse_tables(room: RoomChains, tables, num_slots: int) -> CollapsedSchema
     comes, so the full list of g^I is never held at once.
     """
     keys, counts, total = [], [], 0
+    code = room.sequence.astype(np.int64) * 2 + room.goal
     for index, table in tables:
         total += len(table)
-        unique, count = np.unique(_collapse_keys(room, index, table), return_counts=True)
+        unique, count = np.unique(_collapse_keys(code, index, table), return_counts=True)
         keys.append(unique)
         counts.append(count)
     if not keys:

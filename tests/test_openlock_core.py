@@ -156,8 +156,8 @@ def test_seeded_random_agents_are_reproducible():
 def test_bad_input_gives_clear_errors():
     with pytest.raises(ValueError, match="unknown schema 'XX4'"):
         OpenLockEnv(schema="XX4")
-    with pytest.raises(ValueError, match="unknown room 12"):
-        OpenLockEnv(room=12)
+    with pytest.raises(ValueError, match="unknown room 17"):
+        OpenLockEnv(room=17)
     with pytest.raises(ValueError, match="roles"):
         OpenLockEnv(schema="CC3", room=7)
     with pytest.raises(ValueError, match="unknown reward strategy 'Q'"):

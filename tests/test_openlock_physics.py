@@ -90,7 +90,7 @@ def test_play_command_logs_every_action(tmp_path, monkeypatch, capsys):
     assert records[-1]["room_finished"] and records[2]["new_solution"]
     assert "out of range" in capsys.readouterr().out
     with pytest.raises(SystemExit) as refused:  # refused when parsed
-        main(["openlock", "play", "--room", "12"])
+        main(["openlock", "play", "--room", "17"])
     assert refused.value.code == 2
 
 

@@ -126,7 +126,7 @@ def nothing_runs(monkeypatch):
         (["study", "--seed", "-1"], "argument --seed: -1 is below the minimum 0"),
         (["play", "--attempt-limit", "0"], "argument --attempt-limit: 0 is below the minimum 1"),
         (["play", "--room", "7.5"], "argument --room: '7.5' is not a whole number"),
-        (["play", "--room", "12"], "argument --room: 12 is above the maximum 11"),
+        (["play", "--room", "17"], "argument --room: 17 is above the maximum 16"),
     ],
 )
 def test_openlock_options_are_refused_on_one_line(argv, message, tmp_path, nothing_runs, howwhy):

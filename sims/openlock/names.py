@@ -42,6 +42,10 @@ SOURCE_SCHEMA = {"CC4": "CC3", "CE4": "CE3"}  # the congruent 3-lever schema of 
 # Room configurations 1-11 (`rooms.py`): 3-lever rooms train, 4-lever rooms test.
 THREE_LEVER_ROOMS = (1, 2, 3, 4, 5, 6)
 FOUR_LEVER_ROOMS = (7, 8, 9, 10, 11)
+# This toolkit's 5-lever rooms 12-16 and their schemas (not the dissertation's): the baseline
+# conditions of `howwhy openlock study --levers 5` (each schema's five rooms in random order).
+FIVE_LEVER_ROOMS = (12, 13, 14, 15, 16)
+FIVE_LEVER_CONDITIONS = ("CC5", "CE5")
 
 # Reward strategies of section 3.3.3.1, and "C" (state change), the authors' code's seventh.
 REWARD_STRATEGIES = ("B", "U", "B+N", "U+N", "N+M", "N+M+P")

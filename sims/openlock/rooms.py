@@ -1,4 +1,11 @@
-"""The OpenLock room: seven lever positions, the door, and the eleven room configurations.
+"""The OpenLock room: seven lever positions, the door, and the room configurations.
+
+Rooms 1-11 are the dissertation's (3-lever rooms 1-6, 4-lever rooms 7-11). Rooms 12-16 are
+THIS TOOLKIT'S 5-lever rooms, not the dissertation's: for the CC5 and CE5 schemas, which no
+study of the dissertation used, they exist to run the sampled learner where the authors'
+hypothesis space no longer enumerates (section 3.5.1's future work). Each puts the roles
+l0-l4 at five of the seven positions, a different role at each position from room to room,
+and leaves two inactive (white) levers, like the 4-lever rooms leave three.
 
 Positions are indexed 0 UPPERRIGHT .. 6 LOWERRIGHT everywhere (actions, observations, logs).
 A room configuration assigns lever roles (l0, l1, ...) of a schema to positions; every other
@@ -68,11 +75,17 @@ ROOMS: dict[int, Room] = {
     9: _room("9", UPPER="l1", UPPERLEFT="l0", LEFT="l2", LOWERLEFT="l3"),
     10: _room("10", UPPERLEFT="l1", LEFT="l2", LOWERLEFT="l0", LOWER="l3"),
     11: _room("11", LEFT="l1", LOWERLEFT="l2", LOWER="l3", LOWERRIGHT="l0"),
+    # this toolkit's 5-lever rooms (see the module docstring), not the dissertation's
+    12: _room("12", UPPERRIGHT="l0", UPPER="l1", UPPERLEFT="l2", LEFT="l3", LOWERLEFT="l4"),
+    13: _room("13", UPPER="l2", UPPERLEFT="l0", LEFT="l4", LOWERLEFT="l1", LOWER="l3"),
+    14: _room("14", UPPERLEFT="l3", LEFT="l1", LOWERLEFT="l0", LOWER="l2", LOWERRIGHT="l4"),
+    15: _room("15", UPPERRIGHT="l4", LEFT="l2", LOWERLEFT="l3", LOWER="l0", LOWERRIGHT="l1"),
+    16: _room("16", UPPERRIGHT="l1", UPPER="l3", LOWERLEFT="l2", LOWER="l4", LOWERRIGHT="l0"),
 }
 
 
 def get_room(room: int | str | Room, source: str = "room") -> Room:
-    """A room configuration by number 1-11 (or a Room passed through).
+    """A room configuration by number 1-16 (or a Room passed through).
 
     The number is an int (numpy's too) or its decimal string; anything else (7.5, True) is
     refused, never truncated: ValueError naming ``source``.

@@ -34,9 +34,19 @@ ABLATION_HELP = (
     "figure_3_5.png (default none). The full model's figure is figure_3_4.png (fig. 3.4)"
 )
 SPACE_HELP = (
-    "faithful (default): the authors' hypothesis space (1,980 relations, 216,000 chains, "
-    "abstract schemas from their generator, g^I built after each solution); compact: the "
-    "42-chain push-push-door learner this toolkit had before"
+    "faithful (default with --levers 4): the authors' hypothesis space (1,980 relations, "
+    "216,000 chains, abstract schemas from their generator, g^I built after each solution); "
+    "sampled (default and only choice with --levers 5): the same learner with g^I sampled "
+    "within each abstract schema instead of enumerated (section 3.5.1's future work, "
+    "--samples per abstract schema); compact: the 42-chain push-push-door learner this "
+    "toolkit had before"
+)
+LEVERS_HELP = (
+    "4 (default): the human protocol of section 3.3.2 (3-lever training rooms 1-6, 4-lever "
+    "rooms 7-11); 5: this toolkit's 5-lever extension, not the dissertation's: the baseline "
+    "conditions CC5 and CE5, each agent the 5-lever rooms 12-16 in random order, with the "
+    "sampled learner (the authors' space does not enumerate there); --json prints "
+    "{baseline: {CC5: [...], CE5: [...]}, transfer: {}, ttests: {}}"
 )
 TOP_DOWN_HELP = (
     "text (default): exp(-GED) mixture over atomic schemas at the room's size (eq. 3.9-3.10) "
@@ -55,7 +65,9 @@ def _study_description(conditions, attempt_limit: int) -> str:
         "Run the causal theory induction learner through the human protocol (section 3.3.2): "
         f"baselines {', '.join(conditions[:2])} (five 4-lever rooms) and transfers "
         f"{', '.join(conditions[2:])} (six 3-lever rooms, then room 7), {attempt_limit} "
-        f"attempts per room: the registered study {STUDY} with these options. Writes a run "
+        "attempts per room; or, with --levers 5, the baselines CC5 and CE5 on this toolkit's "
+        "5-lever rooms 12-16 with the sampled learner: "
+        f"the registered study {STUDY} with these options. Writes a run "
         f"folder (RUN/{STUDY}/attempts.csv, figures 3.4 / 3.5, results.json; RUN/report.html); "
         "--json prints {baseline, transfer, ttests} alone on stdout and the study's folder "
         "on stderr. Agents are written as they finish; "
@@ -66,7 +78,7 @@ def _study_description(conditions, attempt_limit: int) -> str:
 def configure(parser):
     # the vocabulary is imported here, not at module level: importing the sim package registers
     # its gymnasium env, which `howwhy --help` should not pay for when it only lists subcommands
-    from howwhy.sims.openlock.names import CONDITIONS, HUMAN_ATTEMPT_LIMIT
+    from howwhy.sims.openlock.names import CONDITIONS, FIVE_LEVER_CONDITIONS, HUMAN_ATTEMPT_LIMIT
     from howwhy.sims.openlock.rooms import ROOMS
 
     commands = parser.add_subparsers(dest="openlock_command", metavar="COMMAND", required=True)
@@ -80,7 +92,11 @@ def configure(parser):
     )
     play.add_argument("--schema", default="CE3", help="CC3, CE3, CC4, CE4, ... (default CE3)")
     play.add_argument(
-        "--room", type=integer(1, len(ROOMS)), default=1, help="room configuration 1-11 (default 1)"
+        "--room",
+        type=integer(1, len(ROOMS)),
+        default=1,
+        help="room configuration 1-16 (1-11 the dissertation's, 12-16 this toolkit's 5-lever "
+        "rooms; default 1)",
     )
     play.add_argument(
         "--attempt-limit",
@@ -110,14 +126,24 @@ def configure(parser):
     )
     study.add_argument(
         "--conditions",
-        default=",".join(CONDITIONS),
-        help=f"comma-separated conditions (default all: {','.join(CONDITIONS)})",
+        help=f"comma-separated conditions (default all: {','.join(CONDITIONS)}; with "
+        f"--levers 5: {','.join(FIVE_LEVER_CONDITIONS)})",
+    )
+    study.add_argument(
+        "--levers",
+        type=integer(4, 5, why="4: the human protocol; 5: the 5-lever baselines"),
+        help=LEVERS_HELP,
     )
     # the names are the causal agent's (checked when the study runs: its module is heavy)
     study.add_argument("--ablation", default="none", help=ABLATION_HELP)
     study.add_argument("--json", action="store_true", help="print the summary as JSON")
+    study.add_argument("--space", choices=("faithful", "sampled", "compact"), help=SPACE_HELP)
     study.add_argument(
-        "--space", default="faithful", choices=("faithful", "compact"), help=SPACE_HELP
+        "--samples",
+        type=integer(2, 100_000, why="sampled g^I per abstract schema per estimate"),
+        help="--space sampled: g^I drawn per abstract schema on average each time pruning "
+        "changed the space, shared out in proportion to p(g^A) and split over the placements "
+        "of the solutions found (default 256)",
     )
     study.add_argument(
         "--top-down", default="text", choices=("text", "authors"), help=TOP_DOWN_HELP
@@ -239,16 +265,30 @@ def run_study(args) -> int:
     import json
 
     from howwhy.inference.faithful_agent import ABLATIONS
-    from howwhy.sims.openlock.names import CONDITIONS
+    from howwhy.sims.openlock.names import CONDITIONS, FIVE_LEVER_CONDITIONS
     from howwhy.studies.run.registry import all_studies
 
-    conditions = [c.strip() for c in args.conditions.split(",") if c.strip()]
+    five = args.levers == 5
+    known_conditions = FIVE_LEVER_CONDITIONS if five else CONDITIONS
+    given = args.conditions if args.conditions is not None else ",".join(known_conditions)
+    conditions = [c.strip() for c in given.split(",") if c.strip()]
     if not conditions:
-        known = ", ".join(CONDITIONS)
+        known = ", ".join(known_conditions)
         raise UsageError(f"--conditions {args.conditions!r} selects nothing (choose from {known})")
-    unknown = [c for c in conditions if c not in CONDITIONS]
+    unknown = [c for c in conditions if c not in known_conditions]
     if unknown:
-        raise UsageError(f"--conditions: unknown {unknown} (known: {CONDITIONS})")
+        levers = "--levers 5" if five else "the human protocol (--levers 4)"
+        raise UsageError(
+            f"--conditions: unknown {unknown} for {levers} (known: {known_conditions})"
+        )
+    space = args.space or ("sampled" if five else "faithful")
+    if five and space != "sampled":
+        raise UsageError(
+            f"--space {space}: the g^I of 5-lever rooms cannot be enumerated; --levers 5 runs "
+            "the sampled learner (--space sampled, its default)"
+        )
+    if args.samples is not None and space != "sampled":
+        raise UsageError(f"--samples: applies to --space sampled only, not --space {space}")
     if args.ablation not in (*ABLATIONS, "all"):
         known = ", ".join((*ABLATIONS, "all"))
         raise UsageError(f"--ablation: unknown {args.ablation!r} (known: {known})")
@@ -256,12 +296,16 @@ def run_study(args) -> int:
         "agents": args.agents,
         "conditions": conditions,
         "ablation": args.ablation,
-        "space": args.space,
+        "space": space,
         "likelihood": args.likelihood,
         "top_down": args.top_down,
         "scoring": args.scoring,
         "study_seeds": args.study_seeds,
     }
+    # recorded only when given, so that runs of the human protocol keep their config.json
+    for key in ("levers", "samples"):
+        if getattr(args, key) is not None:
+            study_options[key] = getattr(args, key)
     options = run_options(args, study_options, prefix="openlock-study-")
     run_study_command(
         options, [all_studies()[STUDY]], quiet=args.quiet or args.json, progress=args.progress
@@ -327,8 +371,9 @@ def run_space(args) -> int:
         raise UsageError(f"--schema/--room: {error}") from None
     if tables.num_solutions not in (2, 3):
         raise UsageError(
-            f"--schema {args.schema}: {tables.num_solutions} solutions; the authors' schema "
-            "generator covers rooms with 2 or 3"
+            f"--schema {args.schema}: {tables.num_solutions} solutions; the space is "
+            "enumerated for rooms with 2 or 3 (5-lever rooms: `openlock study --levers 5` "
+            "samples it)"
         )
     grey = [role is not None for role in ROOMS[args.room].roles]
     sizes = space_sizes(grey, tables.num_solutions, tables.solutions[0])

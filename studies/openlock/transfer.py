@@ -6,6 +6,11 @@ order, then room 7), 30 attempts per room, for the full model and its two ablati
 agent is one unit (resumable); its room order and tie-breaking come from its own seed, shared
 by the full model and the ablations so that they face the same rooms in the same order.
 
+With ``levers`` 5 the study runs instead the baseline conditions CC5 and CE5 on this
+toolkit's 5-lever rooms 12-16 (not the dissertation's; `sims.openlock.rooms`), each agent the
+five rooms in random order, with the sampled learner (``space`` "sampled",
+`inference.sampled_agent`): the authors' space does not enumerate there.
+
 All numbers are from simulated agents in the simulated room (no human data ships with the
 project): the study is labelled synthetic.
 """
@@ -15,12 +20,18 @@ from __future__ import annotations
 import numpy as np
 
 from howwhy.inference.faithful_agent import ABLATIONS, LIKELIHOODS, SCORING, TOP_DOWN
-from howwhy.sims.openlock.names import CONDITIONS, HUMAN_ATTEMPT_LIMIT
+from howwhy.sims.openlock.names import (
+    CONDITIONS,
+    FIVE_LEVER_CONDITIONS,
+    FIVE_LEVER_ROOMS,
+    HUMAN_ATTEMPT_LIMIT,
+)
 from howwhy.studies.run.registry import study
 
 # transfer target -> (congruent, incongruent) conditions, for the t-tests of section 3.4.1
 TRANSFER_PAIRS = {"CE4": ("CE3-CE4", "CC3-CE4"), "CC4": ("CC3-CC4", "CE3-CC4")}
-SPACES = ("faithful", "compact")
+SPACES = ("faithful", "compact", "sampled")
+LEVERS = (4, 5)  # 4: the human protocol (3- and 4-lever rooms); 5: the 5-lever baselines
 
 
 def make_agent(
@@ -30,8 +41,21 @@ def make_agent(
     likelihood: str = "sample",
     top_down: str = "text",
     scoring: str = "subchain",
+    samples: int | None = None,
 ):
-    """The causal learner on the authors' space ("faithful") or the 42-chain one ("compact")."""
+    """The causal learner on the authors' space ("faithful"), the same with g^I sampled
+    ("sampled", ``samples`` per abstract schema) or the 42-chain one ("compact")."""
+    if space == "sampled":
+        from howwhy.inference.sampled_agent import DEFAULT_SAMPLES, SampledCausalAgent
+
+        return SampledCausalAgent(
+            ablation,
+            seed=seed,
+            samples=DEFAULT_SAMPLES if samples is None else samples,
+            top_down=top_down,
+            likelihood=likelihood,
+            scoring=scoring,
+        )
     if space == "faithful":
         from howwhy.inference.faithful_agent import FaithfulCausalAgent
 
@@ -54,14 +78,18 @@ def run_agent(
     likelihood: str = "sample",
     top_down: str = "text",
     scoring: str = "subchain",
+    samples: int | None = None,
 ) -> dict:
     """One agent through its condition's rooms; JSON-able attempts per room."""
-    from howwhy.sims.openlock.protocol import condition_rooms, run_rooms
+    from howwhy.sims.openlock.protocol import run_rooms
 
     rng = np.random.default_rng(seed)
-    rooms = condition_rooms(condition, rng)
-    agent = make_agent(space, ablation, int(rng.integers(2**31)), likelihood, top_down, scoring)
+    rooms = study_rooms(condition, rng)
+    agent = make_agent(
+        space, ablation, int(rng.integers(2**31)), likelihood, top_down, scoring, samples
+    )
     results = run_rooms(agent, rooms, attempt_limit=HUMAN_ATTEMPT_LIMIT)
+    extra = {"samples": agent.samples} if space == "sampled" else {}
     return {
         "condition": condition,
         "agent": index,
@@ -70,6 +98,7 @@ def run_agent(
         "likelihood": likelihood,
         "top_down": top_down,
         "seed": seed,
+        **extra,
         "rooms": [
             {
                 "schema": r.schema,
@@ -81,6 +110,16 @@ def run_agent(
             for r in results
         ],
     }
+
+
+def study_rooms(condition: str, rng: np.random.Generator) -> list[tuple[str, int]]:
+    """The (schema, room) sequence of one agent: the human protocol's (`condition_rooms`), or
+    for CC5 / CE5 the five 5-lever rooms 12-16 in random order (this toolkit's baselines)."""
+    from howwhy.sims.openlock.protocol import condition_rooms
+
+    if condition in FIVE_LEVER_CONDITIONS:
+        return [(condition, int(r)) for r in rng.permutation(FIVE_LEVER_ROOMS)]
+    return condition_rooms(condition, rng)
 
 
 def attempts_matrix(units: list[dict], condition: str) -> np.ndarray:
@@ -114,7 +153,7 @@ def summarise(units: list[dict]) -> dict:
     """The --json summary: baseline attempts per room, transfer-room means, t-tests."""
     present = {u["condition"] for u in units}
     summary: dict = {"baseline": {}, "transfer": {}, "ttests": {}}
-    for condition in ("CC4", "CE4"):
+    for condition in ("CC4", "CE4", *FIVE_LEVER_CONDITIONS):
         if condition in present:
             summary["baseline"][condition] = [
                 round(float(m), 3) for m in attempts_matrix(units, condition).mean(axis=0)
@@ -152,6 +191,21 @@ def findings(by_ablation: dict[str, list[dict]]) -> dict[str, dict]:
             "detail": f"CC4 room 1 {cc[:, 0].mean():.2f} -> room 5 {cc[:, -1].mean():.2f}; "
             f"CE4 room 1 {ce[:, 0].mean():.2f} -> room 5 {ce[:, -1].mean():.2f}",
         }
+    if set(FIVE_LEVER_CONDITIONS) <= present:  # this toolkit's 5-lever rooms, not the text's
+        cc, ce = attempts_matrix(full, "CC5"), attempts_matrix(full, "CE5")
+        welch_t, welch_p = _ttest_ind(ce.mean(axis=1), cc.mean(axis=1), equal_var=False)
+        checks["CE5 harder than CC5 (5-lever rooms)"] = {
+            "holds": bool(ce.mean() > cc.mean()),
+            "detail": f"mean attempts per room CE5 {ce.mean():.2f} vs CC5 {cc.mean():.2f}; "
+            f"Welch t {welch_t:.2f}, p {welch_p:.3g}",
+        }
+        checks["attempts fall over 5-lever rooms"] = {
+            "holds": bool(
+                cc[:, -1].mean() < cc[:, 0].mean() and ce[:, -1].mean() < ce[:, 0].mean()
+            ),
+            "detail": f"CC5 room 1 {cc[:, 0].mean():.2f} -> room 5 {cc[:, -1].mean():.2f}; "
+            f"CE5 room 1 {ce[:, 0].mean():.2f} -> room 5 {ce[:, -1].mean():.2f}",
+        }
     if {"CE3-CE4", "CC3-CE4"} <= present:
         test = ttest(
             attempts_matrix(full, "CE3-CE4")[:, -1], attempts_matrix(full, "CC3-CE4")[:, -1]
@@ -187,7 +241,7 @@ def findings(by_ablation: dict[str, list[dict]]) -> dict[str, dict]:
     return checks
 
 
-BASELINE_COLOURS = {"CC4": "tab:blue", "CE4": "tab:red"}
+BASELINE_COLOURS = {"CC4": "tab:blue", "CE4": "tab:red", "CC5": "tab:green", "CE5": "tab:purple"}
 TRANSFER_COLOURS = {
     "CC3-CC4": "tab:blue",
     "CE3-CC4": "tab:cyan",
@@ -295,12 +349,17 @@ def transfer_study(
     study_seeds: int = 1,
     compare_top_down: bool = False,
     scoring: str = "subchain",
+    samples: int | None = None,
 ) -> dict:
     """Run ``agents`` per condition for each variant and study seed; write outputs."""
     import matplotlib.pyplot as plt
 
     if space == "compact":
         compare_top_down = False  # the compact learner has the text's top-down only
+    if space == "sampled" and samples is None:
+        from howwhy.inference.sampled_agent import DEFAULT_SAMPLES
+
+        samples = DEFAULT_SAMPLES
     variants = _variants(ablations, top_down, compare_top_down)
     arguments = {
         _unit_key(k, variant, condition, index): (
@@ -312,6 +371,7 @@ def transfer_study(
             likelihood,
             semantics,
             scoring,
+            samples,
         )
         for k in range(study_seeds)
         for variant, (ablation, semantics) in variants.items()
@@ -426,6 +486,7 @@ def transfer_study(
         "likelihood": likelihood,
         "top_down": top_down,
         "scoring": scoring,
+        **({"samples": samples} if space == "sampled" else {}),
         "study_seeds": study_seeds,
         "summaries": summaries,
         "findings": checks,
@@ -442,6 +503,8 @@ STUDY_OPTIONS = (
     "top_down",
     "scoring",
     "study_seeds",
+    "levers",
+    "samples",
 )
 
 
@@ -455,7 +518,8 @@ def openlock_transfer(ctx):
     """``ctx.options`` (from `howwhy openlock study`, named like its flags): ``agents``,
     ``conditions``, ``ablation`` (one, or "all"; every variant when absent), ``space``,
     ``likelihood``, ``top_down``, ``scoring``, ``study_seeds`` (default 1; 3 at paper
-    scale)."""
+    scale), ``levers`` (4, default: the human protocol; 5: CC5 and CE5 on the 5-lever rooms,
+    sampled space) and ``samples`` (the sampled learner's draws per abstract schema)."""
     options = ctx.options
     unknown = set(options) - set(STUDY_OPTIONS)
     if unknown:
@@ -469,17 +533,46 @@ def openlock_transfer(ctx):
     for name, allowed in choices:
         if name in options and options[name] not in allowed:
             raise ValueError(f"openlock-transfer option {name}: {options[name]!r} not in {allowed}")
+    levers = options.get("levers") or 4
+    if levers not in LEVERS:
+        raise ValueError(f"openlock-transfer option levers: {levers!r} not in {LEVERS}")
+    space = options.get("space") or ("sampled" if levers == 5 else "faithful")
+    conditions = tuple(
+        options.get("conditions") or (FIVE_LEVER_CONDITIONS if levers == 5 else CONDITIONS)
+    )
+    if levers == 5:
+        if space != "sampled":
+            raise ValueError(
+                f"openlock-transfer option space: {space!r} cannot enumerate the g^I of 5-lever "
+                "rooms; use 'sampled' (the default with levers 5)"
+            )
+        wrong = [c for c in conditions if c not in FIVE_LEVER_CONDITIONS]
+        if wrong:
+            raise ValueError(
+                f"openlock-transfer option conditions: {wrong} with levers 5 "
+                f"(the 5-lever conditions are {', '.join(FIVE_LEVER_CONDITIONS)})"
+            )
+    elif any(c in FIVE_LEVER_CONDITIONS for c in conditions):
+        raise ValueError(
+            f"openlock-transfer option conditions: {list(conditions)} needs levers 5 for "
+            f"{', '.join(FIVE_LEVER_CONDITIONS)}"
+        )
+    if options.get("samples") is not None:
+        from howwhy.inference.sampled_agent import check_samples
+
+        check_samples(options["samples"], "openlock-transfer option samples")
     ablation = options.get("ablation", "all")
     every = ablation == "all"
     return transfer_study(
         ctx,
         agents=options.get("agents") or (16 if ctx.quick else 40),
-        conditions=tuple(options.get("conditions", CONDITIONS)),
+        conditions=conditions,
         ablations=ABLATIONS if every else (ablation,),
-        space=options.get("space", "faithful"),
+        space=space,
         likelihood=options.get("likelihood", "sample"),
         top_down=options.get("top_down", "text"),
         study_seeds=options.get("study_seeds") or (1 if ctx.quick else 3),
         compare_top_down=every,
         scoring=options.get("scoring", "subchain"),
+        samples=options.get("samples"),
     )
