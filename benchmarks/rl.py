@@ -9,6 +9,7 @@ Prints, each against a baseline timed in the same run:
 
 ``--dqn-trace ITERATIONS`` instead traces DQN both ways (table 3.2 / the reference script):
 epsilon, Q-values at each room's start state, the entropy of the actions played, solutions.
+``--trace-from UNIT_JSON ...`` prints the same trace from a sweep's DQN unit files.
 ``--dqn-drift STEPS`` instead times one long DQN run (table 3.2 settings) in windows, with
 subnormal floats flushed to zero (as `studies.openlock.rl_protocol` trains) and without, to show
 whether the cost per step grows with the length of the run.
@@ -144,18 +145,49 @@ def dqn_trace(iterations: int, attempt_limit: int, schema: str = "CC4") -> None:
             f"DQN {schema} baseline, exploration {mode}: {iterations} iterations x "
             f"{attempt_limit} attempts, {result['env_steps']:,} steps, {result['seconds']:.0f} s"
         )
-        print("iteration  epsilon  q_max    q_spread  greedy actions  played entropy  found")
-        for iteration in range(iterations):
-            points = [p for p in result["dqn_trace"] if p["iteration"] == iteration]
-            greedy = sorted({p["greedy_action"] for p in points})
-            print(
-                f"{iteration:9d}  {np.mean([p['epsilon'] for p in points]):7.3f}  "
-                f"{np.mean([p['q_max'] for p in points]):7.3f}  "
-                f"{np.mean([p['q_spread'] for p in points]):8.4f}  "
-                f"{','.join(map(str, greedy)):>14}  "
-                f"{np.mean([p['played_entropy_bits'] for p in points]):14.2f}  "
-                f"{np.mean([p['solutions_found'] for p in points]):5.3f}"
-            )
+        print_trace(result)
+
+
+def print_trace(result: dict, every: int = 1) -> None:
+    """The per-iteration means of a DQN run's trace (every ``every``-th iteration and the last)."""
+    iterations = len(result["attempts"])
+    print("iteration  epsilon  q_max    q_spread  greedy actions  played entropy  found")
+    for iteration in range(iterations):
+        if iteration % every and iteration != iterations - 1:
+            continue
+        points = [p for p in result["dqn_trace"] if p["iteration"] == iteration]
+        greedy = sorted({p["greedy_action"] for p in points})
+        print(
+            f"{iteration:9d}  {np.mean([p['epsilon'] for p in points]):7.3f}  "
+            f"{np.mean([p['q_max'] for p in points]):7.3f}  "
+            f"{np.mean([p['q_spread'] for p in points]):8.4f}  "
+            f"{','.join(map(str, greedy)):>14}  "
+            f"{np.mean([p['played_entropy_bits'] for p in points]):14.2f}  "
+            f"{np.mean([p['solutions_found'] for p in points]):5.3f}"
+        )
+
+
+def trace_from(paths) -> None:
+    """Print the DQN trace kept in finished sweep unit files (``units/dqn_*.json``), every 5th
+    iteration, with the solutions opened over all trials (a 4-lever room has 3)."""
+    import json
+
+    for path in paths:
+        result = json.loads(open(path).read())["result"]
+        if "dqn_trace" not in result:
+            raise SystemExit(f"--trace-from: {path} holds no dqn_trace (not a DQN unit)")
+        rooms = len(FOUR_LEVER_ROOMS)
+        attempts = rooms * sum(result["attempts"])
+        per_iteration = [3 * rooms * found for found in result["solutions_found"]]
+        third = len(per_iteration) // 3
+        early, late = round(sum(per_iteration[:third])), round(sum(per_iteration[third:]))
+        print(
+            f"{path}: {result['hyperparameters'].get('dqn_exploration', 'table')} exploration, "
+            f"{len(result['attempts'])} iterations, {early + late} solutions in "
+            f"{attempts:,.0f} attempts ({early} in the first {third} iterations, {late} after), "
+            f"{result['env_steps']:,} steps, {result['seconds']:.0f} s"
+        )
+        print_trace(result, every=5)
 
 
 def main():
@@ -227,8 +259,16 @@ if __name__ == "__main__":
     parser.add_argument(
         "--attempt-limit", type=int, default=700, help="attempts per room for --dqn-trace"
     )
+    parser.add_argument(
+        "--trace-from",
+        nargs="+",
+        metavar="UNIT_JSON",
+        help="print the DQN trace kept in sweep unit files instead (units/dqn_*.json)",
+    )
     arguments = parser.parse_args()
-    if arguments.dqn_trace:
+    if arguments.trace_from:
+        trace_from(arguments.trace_from)
+    elif arguments.dqn_trace:
         dqn_trace(arguments.dqn_trace, arguments.attempt_limit)
     elif arguments.dqn_drift:
         dqn_drift(arguments.dqn_drift)

@@ -603,8 +603,9 @@ def test_every_learner_is_saved_and_a_saved_agent_plays_without_training(tmp_pat
         )
         result = run_protocol(config, toy_factory)
         save_agents(tmp_path, {algo: result})
-        assert "agent" not in result
+        assert set(result["agent"]) == {"file", "format", "sha256", "bytes"}  # no bytes left
         (path,) = (tmp_path / algo).iterdir()
+        assert result["agent"]["file"] == f"{algo}/{path.name}"
         assert path.name == ("agent.pt" if algo == "maml" else "agent.zip")
         played = evaluate_agent(path, "CE4", 7, 3, attempt_limit=4, env_factory=toy_factory)
         assert played["algo"] == algo and len(played["attempts"]) == 3
@@ -630,3 +631,105 @@ def test_final_table_gives_the_spread_over_seeds_and_both_transfer_gaps():
     matrix = Matrix(("ppo",), ("U",), schemas=("CC4",), seeds=2)
     assert any("congruent in 1/1 cells (incongruent - congruent: ppo CC4 (+35.0))" in f
                for f in assess([row], matrix))  # fmt: skip
+
+
+def _ppo_updates(monkeypatch, config) -> list[tuple[float, ...]]:
+    """(learning rates of every optimiser group, clip range) at each PPO update of a run."""
+    from stable_baselines3 import PPO
+
+    seen = []
+    train = PPO.train
+
+    def recording(self):
+        train(self)  # SB3 sets the optimiser's rate inside train()
+        rates = {group["lr"] for group in self.policy.optimizer.param_groups}
+        seen.append((*sorted(rates), self.clip_range(self._current_progress_remaining)))
+
+    monkeypatch.setattr(PPO, "train", recording)
+    run_protocol(config, toy_factory)
+    return seen
+
+
+def test_ppo_decays_learning_rate_and_clip_linearly_over_the_iterations(monkeypatch):
+    """The reference PPO's lr_mult = 1 - iteration / iterations, per protocol part."""
+    config = ProtocolConfig(
+        algo="ppo",
+        schema="CC4",
+        phase="transfer",
+        iterations=4,
+        attempt_limit=6,
+        seed=2,
+        hyperparameters={**TINY, "batch_size": 8, "ppo_minibatch": 8},
+    )
+    seen = _ppo_updates(monkeypatch, config)
+    factors = []
+    for update in seen:
+        assert len(update) == 2  # policy and value groups share one rate
+        lr, clip = update
+        assert lr / 3e-4 == pytest.approx(clip / 0.2)
+        factors.append(round(lr / 3e-4, 6))
+    assert set(factors) == {1.0, 0.75, 0.5, 0.25}  # every iteration of 4, never 0
+    # two parts (3-lever source, then 4-lever fine-tuning): each decays from 1 again
+    restarts = [i for i in range(1, len(factors)) if factors[i] > factors[i - 1]]
+    assert len(restarts) == 1 and factors[restarts[0]] == 1.0
+    assert factors[0] == 1.0 and factors[restarts[0] - 1] == factors[-1] == 0.25
+    assert factors[: restarts[0]] == sorted(factors[: restarts[0]], reverse=True)
+
+    constant = {**config.hyperparameters, "ppo_linear_decay": False}
+    seen = _ppo_updates(
+        monkeypatch, ProtocolConfig(**{**vars(config), "hyperparameters": constant})
+    )
+    assert len(seen) > 4 and set(seen) == {(3e-4, 0.2)}
+
+
+def test_unit_files_name_their_agent_file_and_a_lost_agent_is_recomputed(
+    tmp_path, monkeypatch, capsys
+):
+    import hashlib
+
+    monkeypatch.setattr(
+        "howwhy.studies.openlock.rl_protocol.run_protocol.__defaults__", (toy_factory, None, None)
+    )
+    out = tmp_path / "sweep"
+    argv = ["sweep", "--iterations", "1", "--attempt-limit", "3", "--algos", "ppo"]
+    argv += ["--schemas", "CC4", "--phases", "baseline", "--set", "batch_size=16"]
+    argv += ["--workers", "1", "--quiet"]
+    assert _cli([*argv, "--out", str(out)]) == 0
+    study = out / "openlock-rl"
+    unit_file = study / "units" / "ppo_U_CC4_baseline_seed0.json"
+    agent_file = study / "units" / "ppo_U_CC4_baseline_seed0" / "agent.zip"
+    text = unit_file.read_text()
+    assert "base64" not in text and len(text) < agent_file.stat().st_size
+    data = agent_file.read_bytes()
+    assert json.loads(text)["result"]["agent"] == {
+        "file": "ppo_U_CC4_baseline_seed0/agent.zip",
+        "format": "sb3-zip",
+        "sha256": hashlib.sha256(data).hexdigest(),
+        "bytes": len(data),
+    }
+
+    def recomputed() -> bool:
+        # SB3's zip carries the time it was written: compare the curves, and the new file to
+        # the sha256 its unit names
+        result = json.loads(unit_file.read_text())["result"]
+        fresh = hashlib.sha256(agent_file.read_bytes()).hexdigest()
+        return result["agent"]["sha256"] == fresh and result["attempts"] == attempts
+
+    attempts = json.loads(text)["result"]["attempts"]
+
+    def resume() -> str:
+        (study / "results.json").unlink()
+        capsys.readouterr()
+        assert _cli([*argv, "--resume", str(out)]) == 0
+        return capsys.readouterr().err
+
+    kept = unit_file.stat().st_mtime_ns
+    assert "recomputing" not in resume()  # intact agent: the unit is reused
+    assert unit_file.stat().st_mtime_ns == kept
+    agent_file.write_bytes(data[:-1] + bytes([data[-1] ^ 1]))
+    err = resume()
+    assert "recomputing unit ppo_U_CC4_baseline_seed0" in err and "does not match the sha256" in err
+    assert unit_file.stat().st_mtime_ns != kept and recomputed()
+    agent_file.unlink()
+    assert f"its agent file {agent_file} is missing" in resume()
+    assert recomputed()

@@ -10,11 +10,12 @@ update for A2C, PPO and TRPO (``n_steps``) and as the replay minibatch for DQN.
 Where table 3.2 is silent the reference scripts (OpenLockLearner-AAAI20 ``*_open_lock.py`` and
 ``core.py``) decide, each a field of `Hyperparameters`: PPO minibatches of 512 for 5 epochs
 (``optim_batch_size``, ``optim_epochs``: 20 Adam steps per batch, where SB3's 64 x 10 gives 320),
-clip 0.2; GAE lambda 0.95 for A2C, PPO and TRPO (their ``epsilon``); policy gradients clipped at
-norm 40 (A2C, PPO); TRPO's line search halving the step (0.5^k); DQN's target network synced
-every 10 updates (``target_update``). Any SB3 constructor argument can be set per algorithm
-with an override ``"ppo.batch_size": 64`` (`Hyperparameters.with_overrides`), which is how the
-SB3 defaults stay reachable.
+clip 0.2, learning rate and clip decaying linearly over the iterations (``lr_mult``,
+`IterationDecay`); GAE lambda 0.95 for A2C, PPO and TRPO (their ``epsilon``); policy gradients
+clipped at norm 40 (A2C, PPO); TRPO's line search halving the step (0.5^k); DQN's target
+network synced every 10 updates (``target_update``). Any SB3 constructor argument can be set
+per algorithm with an override ``"ppo.batch_size": 64`` (`Hyperparameters.with_overrides`),
+which is how the SB3 defaults stay reachable.
 DQN / DQN-PE: replay 10000, epsilon 0.9 -> 0.05 exponentially with interval 50 (see
 `howwhy.inference.rl.exploration`), or the reference script's behaviour (``dqn_exploration =
 "authors"``). TRPO: max KL 0.01, damping 0.01.
@@ -59,6 +60,10 @@ class Hyperparameters:
     ppo_minibatch: int = 512  # reference PPO ``optim_batch_size``
     ppo_epochs: int = 5  # reference PPO ``optim_epochs``
     ppo_clip: float = 0.2  # reference PPO ``clip_epsilon``
+    # reference PPO ``lr_mult = max(1 - i_iter / num_training_iters, 0)``: learning rate (policy
+    # and value) and clip range scaled by it, i_iter the iteration of the protocol part being
+    # played (each protocol part starts again at factor 1); False: both constant (`IterationDecay`)
+    ppo_linear_decay: bool = True
     # MAML as the reference script sets it up (`howwhy.studies.openlock.maml`)
     maml_inner_lr: float = 1e-3  # ``lr_pre_update``
     maml_support_steps: int = 2048  # ``pre_batch_size``: support steps per task
@@ -170,6 +175,57 @@ def _value_only_l2(model, h: Hyperparameters) -> None:
         {"params": [p for p in policy.parameters() if id(p) not in value_ids], "weight_decay": 0.0},
     ]
     policy.optimizer = torch.optim.Adam(groups, lr=h.learning_rate)
+
+
+@dataclass
+class IterationDecay:
+    """The reference PPO's linear decay, driven by protocol iterations rather than SB3's progress.
+
+    ``factor`` = max(1 - iteration / iterations, 0) (``lr_mult`` of the reference ``update_params``:
+    1 in the first iteration, 1 / iterations in the last); the protocol sets ``iteration`` as
+    trials are played (`rl_protocol`). SB3's own schedules run on ``progress_remaining``, the
+    share left of a step budget that the protocol only bounds (an attempt ends early once a
+    room is solved), so `DecayedValue` ignores it.
+    """
+
+    iterations: int
+    iteration: int = 0
+
+    def __post_init__(self):
+        if self.iterations < 1:
+            raise ValueError(f"IterationDecay: iterations must be >= 1, got {self.iterations}")
+
+    def factor(self) -> float:
+        return max(1.0 - self.iteration / self.iterations, 0.0)
+
+
+@dataclass(frozen=True)
+class DecayedValue:
+    """An SB3 schedule (``progress_remaining -> value``): ``base`` x the decay's factor."""
+
+    base: float
+    decay: IterationDecay
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.base * self.decay.factor()
+
+
+def iteration_decay(model, h: Hyperparameters, iterations: int) -> IterationDecay | None:
+    """Make a PPO model's learning rate and clip range decay linearly over ``iterations``
+    (``h.ppo_linear_decay``); None, and nothing changed, for other learners or when it is off.
+
+    The bases are the model's own values, so ``ppo.learning_rate`` / ``ppo.clip_range``
+    overrides decay too. SB3 applies the rate to every parameter group of the optimiser at
+    each ``train()``, as the reference scales both its policy and value optimisers.
+    """
+    from stable_baselines3 import PPO
+
+    if not (h.ppo_linear_decay and isinstance(model, PPO)):
+        return None
+    decay = IterationDecay(iterations)
+    model.lr_schedule = DecayedValue(float(model.lr_schedule(1.0)), decay)
+    model.clip_range = DecayedValue(float(model.clip_range(1.0)), decay)
+    return decay
 
 
 def make_agent(algo: str, env, seed: int, h: Hyperparameters = Hyperparameters()):

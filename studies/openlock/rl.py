@@ -11,6 +11,8 @@ and incongruent transfer. The data are simulated agents in the simulated OpenLoc
 from __future__ import annotations
 
 import base64
+import hashlib
+import sys
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -155,14 +157,43 @@ def run_cell(config: dict) -> dict:
 AGENT_FILES = {"sb3-zip": "agent.zip", "torch-state-dict": "agent.pt"}
 
 
+def write_agent(folder, key: str, result: dict) -> dict:
+    """``result`` with its agent's bytes written to ``folder/<key>/agent.zip|.pt`` and replaced
+    by a reference to that file (``{"file": "<key>/agent.zip", "format", "sha256", "bytes"}``,
+    the file relative to ``folder``), so that a unit's JSON holds no agent bytes."""
+    agent = result.get("agent")
+    if not (isinstance(agent, dict) and "base64" in agent):
+        return result
+    data = base64.b64decode(agent["base64"])
+    name = f"{key}/{AGENT_FILES[agent['format']]}"
+    atomic.write_atomically(folder / name, lambda tmp: tmp.write_bytes(data))
+    reference = {
+        "file": name,
+        "format": agent["format"],
+        "sha256": hashlib.sha256(data).hexdigest(),
+        "bytes": len(data),
+    }
+    return {**result, "agent": reference}
+
+
+def agent_file_problem(folder, key: str, result: dict) -> str | None:
+    """Why a stored unit's agent file cannot be trusted (missing, or not the bytes its unit
+    file names by sha256), or None when it is intact."""
+    agent = result.get("agent")
+    if not (isinstance(agent, dict) and {"file", "sha256"} <= set(agent)):
+        return f"units/{key}.json names no agent file"
+    path = folder / agent["file"]
+    if not path.is_file():
+        return f"its agent file {path} is missing"
+    if hashlib.sha256(path.read_bytes()).hexdigest() != agent["sha256"]:
+        return f"its agent file {path} does not match the sha256 in units/{key}.json"
+    return None
+
+
 def save_agents(folder, results: dict) -> None:
-    """Write each unit's agent to ``folder/<unit>/agent.zip|.pt`` and drop it from the result."""
+    """Write each result's agent to ``folder/<key>/agent.zip|.pt`` (`write_agent`), in place."""
     for key, result in results.items():
-        agent = result.pop("agent", None)
-        if agent:
-            data = base64.b64decode(agent["base64"])
-            path = folder / key / AGENT_FILES[agent["format"]]
-            atomic.write_atomically(path, lambda tmp, data=data: tmp.write_bytes(data))
+        result.update(write_agent(folder, key, result))
 
 
 def smooth(curve, window: int) -> np.ndarray:
@@ -189,8 +220,23 @@ def run_matrix(ctx, matrix: Matrix) -> dict:
                 "hyperparameters": matrix.hyperparameters,
             }
             arguments[cell_key(algo, reward, schema, phase, index)] = (config,)
-    results = ctx.units(run_cell, arguments, description="RL protocol runs")
-    save_agents(ctx.folder / "units", results)
+    units = ctx.folder / "units"
+
+    def intact(key: str, result: dict) -> bool:
+        # a unit whose agent file is gone or altered is recomputed (its curves alone would leave
+        # a run folder that cannot give back the agent it reports), and says so
+        problem = agent_file_problem(units, key, result)
+        if problem:
+            print(f"openlock-rl: recomputing unit {key}: {problem}", file=sys.stderr)
+        return problem is None
+
+    results = ctx.units(
+        run_cell,
+        arguments,
+        description="RL protocol runs",
+        store=lambda key, result: write_agent(units, key, result),
+        reuse=intact,
+    )
     write_curves(ctx, results)
     rows = final_table(results)
     ctx.table(
@@ -211,8 +257,14 @@ def run_matrix(ctx, matrix: Matrix) -> dict:
             (
                 f"Scale caveat: {matrix.iterations} iterations x {matrix.attempt_limit} attempts "
                 f"per room, against the dissertation's {paper.iterations} x {paper.attempt_limit}; "
-                "at this size a random policy rarely finds a 4-lever solution, so the claims below "
-                "are tested only at paper scale (`howwhy rl sweep --scale paper`)"
+                + (
+                    # a uniform policy finds a 4-lever solution about once per 1,100 attempts
+                    "at this size a random policy rarely finds a 4-lever solution, so the claims "
+                    "below are tested only at paper scale (`howwhy rl sweep --scale paper`)"
+                    if matrix.attempt_limit < paper.attempt_limit
+                    else "the claims below are read after these iterations only, not after "
+                    f"the dissertation's {paper.iterations}"
+                )
             ),
         )
     for finding in findings:

@@ -71,6 +71,12 @@ class TrialSchedule(gym.Wrapper):
         self._reward = 0.0
 
     @property
+    def iteration(self) -> int:
+        """The iteration of the trial in play (before the first reset: 0; after the last: the
+        last)."""
+        return self.trials[min(max(self._next - 1, 0), len(self.trials) - 1)][0]
+
+    @property
     def done(self) -> bool:
         # not "no trial open": a vector env resets (opening a trial) before callbacks run
         return len(self.records) >= len(self.trials)
@@ -173,7 +179,7 @@ def run_protocol(
 
 
 def _run_learners(config: ProtocolConfig, env_factory: EnvFactory, on_trial, tensorboard) -> dict:
-    from howwhy.inference.rl.agents import Hyperparameters, make_agent
+    from howwhy.inference.rl.agents import Hyperparameters, iteration_decay, make_agent
     from howwhy.inference.rl.exploration import TrialUpdates
 
     hyper = Hyperparameters().with_overrides(**config.hyperparameters)
@@ -197,9 +203,15 @@ def _run_learners(config: ProtocolConfig, env_factory: EnvFactory, on_trial, ten
                 if config.algo.startswith("dqn") and hyper.dqn_exploration == "authors"
                 else None
             )
+            decay = iteration_decay(model, hyper, config.iterations)
         else:
             model.set_env(schedule)  # fine-tune: same networks, optimiser state and replay
         hooks = [] if updates is None else [updates.trial_finished]
+        if decay is not None:
+            # each part is one run of the reference script, its iteration count from 0 again
+            decay.iteration = 0
+            # at a trial's end the vector env has already opened the next trial: its iteration
+            hooks.append(lambda d=decay, s=schedule: setattr(d, "iteration", s.iteration))
         if config.algo.startswith("dqn"):
             hooks.append(lambda m=model, s=schedule, p=part: trace.append(dqn_trace_point(m, s, p)))
         bound = len(schedule.trials) * config.attempt_limit * 3 + 2 * hyper.batch_size

@@ -229,7 +229,12 @@ class StudyContext:
         self.progress.update(task, completed=total)
 
     def units(
-        self, fn: Callable[..., Any], arguments: dict[str, tuple], description: str = "units"
+        self,
+        fn: Callable[..., Any],
+        arguments: dict[str, tuple],
+        description: str = "units",
+        store: Callable[[str, Any], Any] | None = None,
+        reuse: Callable[[str, Any], bool] | None = None,
     ) -> dict[str, Any]:
         """Run ``fn(*args)`` for every ``key: args`` through the executor, resumably.
 
@@ -237,6 +242,12 @@ class StudyContext:
         moment it finishes, with its identity (``unit_identity``); a unit already on disk is
         read instead of rerun only when its identity matches, so a file left by a run with
         another seed, scale, option or code is recomputed, never reused.
+
+        ``store(key, result)``, called on the driver as each unit comes back, returns what is
+        written instead of ``result``: a study moves large binary parts into files of its own
+        under ``units/`` before the JSON is written. ``reuse(key, stored_result)``: a stored
+        unit whose identity matches is reused only when it returns True (its files are intact),
+        else the unit is recomputed.
         """
         folder = self.folder / "units"
         results: dict[str, Any] = {}
@@ -245,7 +256,11 @@ class StudyContext:
         todo: list[str] = []
         for key in arguments:
             stored = _read_unit(folder / f"{key}.json")
-            if stored is not None and stored.get("identity") == identities[key]:
+            if (
+                stored is not None
+                and stored.get("identity") == identities[key]
+                and (reuse is None or reuse(key, stored["result"]))
+            ):
                 results[key] = stored["result"]
             else:
                 todo.append(key)
@@ -253,6 +268,8 @@ class StudyContext:
             advance(len(results))
             for index, result in self.executor.run(fn, (arguments[key] for key in todo)):
                 key = todo[index]
+                if store is not None:
+                    result = store(key, result)
                 stored = {"identity": identities[key], "result": result}
                 text = atomic.json_text(atomic.json_safe(stored, _tag_float))
                 atomic.write_text(folder / f"{key}.json", text + "\n")
