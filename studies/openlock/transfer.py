@@ -171,41 +171,38 @@ def summarise(units: list[dict]) -> dict:
     return summary
 
 
+def _baseline_checks(full: list[dict], cc_name: str, ce_name: str, size: str = "") -> dict:
+    """The two baseline claims of section 3.4.1 for one room size: CE harder than CC, and
+    attempts falling from the first room to the last (``size`` names a size beyond the text's,
+    "5-lever", in the claims' names)."""
+    cc, ce = attempts_matrix(full, cc_name), attempts_matrix(full, ce_name)
+    welch_t, welch_p = _ttest_ind(ce.mean(axis=1), cc.mean(axis=1), equal_var=False)
+    label = f" ({size} rooms)" if size else ""
+    return {
+        f"{ce_name} harder than {cc_name}{label}": {
+            "holds": bool(ce.mean() > cc.mean()),
+            "detail": f"mean attempts per room {ce_name} {ce.mean():.2f} vs {cc_name} "
+            f"{cc.mean():.2f}; Welch t {welch_t:.2f}, p {welch_p:.3g}",
+        },
+        f"attempts fall over {size + ' ' if size else ''}rooms": {
+            "holds": bool(
+                cc[:, -1].mean() < cc[:, 0].mean() and ce[:, -1].mean() < ce[:, 0].mean()
+            ),
+            "detail": f"{cc_name} room 1 {cc[:, 0].mean():.2f} -> room 5 {cc[:, -1].mean():.2f}; "
+            f"{ce_name} room 1 {ce[:, 0].mean():.2f} -> room 5 {ce[:, -1].mean():.2f}",
+        },
+    }
+
+
 def findings(by_ablation: dict[str, list[dict]]) -> dict[str, dict]:
     """Section 3.4.1's claims, each checked on the full model: holds true/false and the numbers."""
     full = by_ablation["none"]
     checks: dict[str, dict] = {}
     present = {u["condition"] for u in full}
     if {"CC4", "CE4"} <= present:
-        cc, ce = attempts_matrix(full, "CC4"), attempts_matrix(full, "CE4")
-        welch_t, welch_p = _ttest_ind(ce.mean(axis=1), cc.mean(axis=1), equal_var=False)
-        checks["CE4 harder than CC4"] = {
-            "holds": bool(ce.mean() > cc.mean()),
-            "detail": f"mean attempts per room CE4 {ce.mean():.2f} vs CC4 {cc.mean():.2f}; "
-            f"Welch t {welch_t:.2f}, p {welch_p:.3g}",
-        }
-        checks["attempts fall over rooms"] = {
-            "holds": bool(
-                cc[:, -1].mean() < cc[:, 0].mean() and ce[:, -1].mean() < ce[:, 0].mean()
-            ),
-            "detail": f"CC4 room 1 {cc[:, 0].mean():.2f} -> room 5 {cc[:, -1].mean():.2f}; "
-            f"CE4 room 1 {ce[:, 0].mean():.2f} -> room 5 {ce[:, -1].mean():.2f}",
-        }
+        checks.update(_baseline_checks(full, "CC4", "CE4"))
     if set(FIVE_LEVER_CONDITIONS) <= present:  # this toolkit's 5-lever rooms, not the text's
-        cc, ce = attempts_matrix(full, "CC5"), attempts_matrix(full, "CE5")
-        welch_t, welch_p = _ttest_ind(ce.mean(axis=1), cc.mean(axis=1), equal_var=False)
-        checks["CE5 harder than CC5 (5-lever rooms)"] = {
-            "holds": bool(ce.mean() > cc.mean()),
-            "detail": f"mean attempts per room CE5 {ce.mean():.2f} vs CC5 {cc.mean():.2f}; "
-            f"Welch t {welch_t:.2f}, p {welch_p:.3g}",
-        }
-        checks["attempts fall over 5-lever rooms"] = {
-            "holds": bool(
-                cc[:, -1].mean() < cc[:, 0].mean() and ce[:, -1].mean() < ce[:, 0].mean()
-            ),
-            "detail": f"CC5 room 1 {cc[:, 0].mean():.2f} -> room 5 {cc[:, -1].mean():.2f}; "
-            f"CE5 room 1 {ce[:, 0].mean():.2f} -> room 5 {ce[:, -1].mean():.2f}",
-        }
+        checks.update(_baseline_checks(full, "CC5", "CE5", "5-lever"))
     if {"CE3-CE4", "CC3-CE4"} <= present:
         test = ttest(
             attempts_matrix(full, "CE3-CE4")[:, -1], attempts_matrix(full, "CC3-CE4")[:, -1]
