@@ -108,17 +108,6 @@ def _same_parse(a, b) -> None:
 GOALS = {1_200: 300_000, 10_000: 1_000_000, 100_000: 1_000_000}
 
 
-def _best_cpu_time(fn, repeat: int) -> float:
-    """The least CPU time of this thread over ``repeat`` calls (time spent descheduled by a
-    busy machine is not counted, unlike harness.best_time's wall clock)."""
-    times = []
-    for _ in range(repeat):
-        started = time.thread_time()
-        fn()
-        times.append(time.thread_time() - started)
-    return min(times)
-
-
 def _load() -> str:
     one, five, _ = os.getloadavg()
     return f"load average {one:.2f} (1 min), {five:.2f} (5 min)"
@@ -155,7 +144,7 @@ def offline(name: str, grammar: Grammar, python_baseline: bool, goals=None) -> N
         )
         if goals:
             verdict = "met" if frames / fast >= goals[frames] else "NOT met"
-            cpu = _best_cpu_time(lambda y=y: compiled.parse(y), repeat)
+            cpu = harness.best_time(lambda y=y: compiled.parse(y), repeat, clock=time.thread_time)
             # a parser object that has not parsed before maps all its memory fresh
             first = harness.best_time(
                 lambda y=y: GeneralizedEarleyParser(grammar, compiled.parser).parse(y), repeat

@@ -16,13 +16,17 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
-def best_time(fn: Callable[[], object], repeat: int = 5) -> float:
-    """The fastest of ``repeat`` wall-clock timings of ``fn()`` in seconds (least noisy)."""
+def best_time(
+    fn: Callable[[], object], repeat: int = 5, clock: Callable[[], float] = time.perf_counter
+) -> float:
+    """The fastest of ``repeat`` timings of ``fn()`` in seconds (least noisy); wall clock by
+    default, ``clock=time.thread_time`` for this thread's CPU time (time spent descheduled by a
+    busy machine not counted)."""
     times = []
     for _ in range(repeat):
-        started = time.perf_counter()
+        started = clock()
         fn()
-        times.append(time.perf_counter() - started)
+        times.append(clock() - started)
     return min(times)
 
 

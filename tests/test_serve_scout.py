@@ -389,16 +389,14 @@ def test_the_export_is_the_log_scout_analyze_reads_as_human_data(client, tmp_pat
         assert answer_survey(client, created["participant"]).status_code == 200
     create(client)  # unfinished: not exported
     out = tmp_path / "games.jsonl"
-    code, _, err = howwhy(
-        "participants",
-        "export",
-        "--data",
-        str(tmp_path / "data"),
-        "--study",
-        "scout",
-        "--out",
-        str(out),
-    )
+
+    def export(*extra):
+        data = str(tmp_path / "data")
+        return howwhy(
+            "participants", "export", "--data", data, "--study", "scout", "--out", str(out), *extra
+        )
+
+    code, _, err = export()
     assert code == 0, err
     lines = [json.loads(line) for line in out.read_text().splitlines()]
     assert len({r["participant"] for r in lines}) == 6 and "of 6 games" in err
@@ -414,16 +412,5 @@ def test_the_export_is_the_log_scout_analyze_reads_as_human_data(client, tmp_pat
     assert result["survey"] == {g: {k: 5.0 for k in sorted(SURVEY)} for g in result["n"]}
     assert result["satisfaction"]["proposal"] is None
     assert result["satisfaction"]["explanation"] in (None, 3.0)  # None: nothing proposed
-    code, _, err = howwhy(
-        "participants",
-        "export",
-        "--data",
-        str(tmp_path / "data"),
-        "--study",
-        "scout",
-        "--out",
-        str(out),
-        "--format",
-        "csv",
-    )
+    code, _, err = export("--format", "csv")
     assert code == 2 and "jsonl only" in err
