@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 SCALE ?= quick
 OUT ?= runs/latest
 
-.PHONY: install reproduce test browser lint bench clean
+.PHONY: install reproduce test browser lint docs bench clean
 
 $(BIN)/howwhy: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -63,6 +63,16 @@ test: install browser
 lint: install
 	$(BIN)/ruff format --check .
 	$(BIN)/ruff check .
+
+# The manual (mkdocs.yml) into site/; --strict makes every warning an error, as in CI. Run as
+# `python -m mkdocs` so that .venv/bin, whose `howwhy` script griffe would take for the package,
+# stays off sys.path.
+$(VENV)/.docs-installed: pyproject.toml $(BIN)/howwhy
+	$(BIN)/pip install -e '.[docs]'
+	touch $@
+
+docs: $(VENV)/.docs-installed
+	NO_MKDOCS_2_WARNING=1 $(BIN)/python -m mkdocs build --strict
 
 bench: install
 	for script in benchmarks/[a-z]*.py; do $(BIN)/python $$script || exit 1; done
