@@ -2,7 +2,8 @@
 
 Layout::
 
-    RUN/config.json                every option, seed and package version
+    RUN/config.json                every option, seed and package version, and each study's
+                                   options resolved over its defaults ("resolved_options")
     RUN/<study>/results.json       the study's headline numbers (written last: marks it finished)
     RUN/<study>/manifest.json      tables, figures and NetCDF files with a one-line reading each,
                                    and the study's findings against the dissertation's
@@ -29,6 +30,7 @@ import numpy as np
 from howwhy.studies.run import atomic
 from howwhy.studies.run.executor import Executor
 from howwhy.studies.run.locks import LockHeld, exclusive_lock
+from howwhy.studies.run.options import options_record, resolve_options
 from howwhy.studies.run.registry import Study
 from howwhy.studies.run.seeds import derive_seed
 
@@ -93,7 +95,9 @@ class StudyContext:
     seed: int
     executor: Executor
     progress: Any = None  # a rich.progress.Progress, or None when running silently
-    options: dict[str, Any] = field(default_factory=dict)  # the study's own options, if any
+    # the study's resolved options (its options dataclass), or the given dict for a study
+    # that declares none
+    options: Any = field(default_factory=dict)
     artifacts: list[Artifact] = field(default_factory=list)
     findings: list[Finding] = field(default_factory=list)
 
@@ -301,7 +305,7 @@ class StudyContext:
             "study": self.name,
             "scale": self.scale,
             "seed": self.seed,
-            "options": self.options,
+            "options": options_record(self.options),
             **function,
             "arguments": list(args),
         }
@@ -363,7 +367,7 @@ class RunOptions:
     address: str | None = None
     resume: bool = False
     # Options of a study run by its own subcommand ({} under `howwhy reproduce`): JSON-able,
-    # recorded in config.json and handed to the study as ``ctx.options``.
+    # only those the user gave; each study resolves them over its defaults (`resolved_options`).
     study_options: dict[str, Any] = field(default_factory=dict)
 
     def as_config(self) -> dict[str, Any]:
@@ -378,8 +382,22 @@ class RunOptions:
         }
 
 
-# The options that decide what a run computes (the executor and its workers do not).
-IDENTITY_OPTIONS = ("scale", "seed", "only", "study_options")
+# The options that decide what a run computes (the executor and its workers do not); with
+# config.json's "resolved_options", every study's options over its defaults.
+IDENTITY_OPTIONS = ("scale", "seed", "only")
+
+
+def resolved_options(options: RunOptions, studies: Iterable[Study]) -> dict[str, dict[str, Any]]:
+    """Each study's options resolved over its defaults at the run's scale, as config.json
+    records them (RunError naming the study when they are refused)."""
+    resolved = {}
+    for study in studies:
+        try:
+            chosen = resolve_options(study.options, options.scale, options.study_options)
+        except (TypeError, ValueError) as error:
+            raise RunError(f"study {study.name}: {error}") from None
+        resolved[study.name] = options_record(chosen)
+    return resolved
 
 
 def read_config(folder: Path) -> dict | None:
@@ -398,12 +416,20 @@ def read_config(folder: Path) -> dict | None:
 
 def check_folder_config(folder: Path, options: RunOptions, studies: Iterable[Study]) -> None:
     """Refuse to mix runs: a folder that holds a run of another configuration is written only by
-    nothing (RunError); a resumed run must match the configuration it started with."""
+    nothing (RunError); a resumed run must match the configuration it started with, its
+    studies' resolved options included. A folder of an older howwhy, whose config.json does
+    not record them, is refused whole: its units were identified otherwise."""
+    studies = list(studies)
     config = read_config(folder)
     if config is None:
         if options.resume:
             raise RunError(f"run folder {folder}: no config.json there, so nothing to resume")
         return
+    if "resolved_options" not in config:
+        raise RunError(
+            f"run folder {folder} was written by an older howwhy (its config.json records no "
+            "resolved study options), so it cannot be resumed or reused: start a new run with --out"
+        )
     previous = {key: config["options"].get(key) for key in IDENTITY_OPTIONS}
     previous["studies"] = config.get("studies")
     current = atomic.json_safe(options.as_config())  # as config.json holds it
@@ -412,6 +438,15 @@ def check_folder_config(folder: Path, options: RunOptions, studies: Iterable[Stu
     differences = [
         f"{k}={previous[k]!r}, not {current[k]!r}" for k in current if previous[k] != current[k]
     ]
+    if not differences:  # the same studies: compare their options, one by one
+        before = config["resolved_options"]
+        for name, now in resolved_options(options, studies).items():
+            then = before.get(name) or {}
+            differences += [
+                f"{name} option {key}={then.get(key)!r}, not {now.get(key)!r}"
+                for key in sorted(set(then) | set(now))
+                if then.get(key) != now.get(key)
+            ]
     if not differences:
         return
     if options.resume:
@@ -438,8 +473,10 @@ def folder_lock(folder: Path):
 
 
 def write_config(folder: Path, options: RunOptions, executor: Executor, studies: Iterable[Study]):
+    studies = list(studies)
     config = {
         "options": options.as_config(),
+        "resolved_options": resolved_options(options, studies),
         "executor": executor.describe(),
         "studies": [s.name for s in studies],
         "command": sys.argv,
@@ -464,7 +501,7 @@ def run_study(study: Study, folder: Path, options: RunOptions, executor, progres
         options.seed,
         executor,
         progress,
-        options=options.study_options,
+        options=resolve_options(study.options, options.scale, options.study_options),
     )
     started = time.perf_counter()
     results = study.run(ctx)

@@ -29,18 +29,24 @@ class Study:
     chapter: str
     run: Callable[..., dict[str, Any]]  # run(ctx: folder.StudyContext) -> results
     synthetic: bool = False  # True when the study's data are simulated / synthetic
+    # its options dataclass (`options.StudyOptions`); None: ``ctx.options`` is the given dict
+    options: type | None = None
 
 
 _STUDIES: dict[str, Study] = {}
 
 
-def study(name: str, title: str, chapter: str, synthetic: bool = False):
-    """Register ``fn(ctx) -> results dict`` as the study ``name`` for `howwhy reproduce`."""
+def study(
+    name: str, title: str, chapter: str, synthetic: bool = False, options: type | None = None
+):
+    """Register ``fn(ctx) -> results dict`` as the study ``name`` for `howwhy reproduce`;
+    ``options`` is its options dataclass (`howwhy.studies.run.options`), resolved from what the
+    user gave and handed to ``fn`` as ``ctx.options``."""
 
     def register(fn):
         if name in _STUDIES and _STUDIES[name].run is not fn:
             raise ValueError(f"study {name!r} registered twice")
-        _STUDIES[name] = Study(name, title, chapter, fn, synthetic)
+        _STUDIES[name] = Study(name, title, chapter, fn, synthetic, options)
         return fn
 
     return register

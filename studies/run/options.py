@@ -1,0 +1,95 @@
+"""A study's options: one frozen dataclass per study, the one home of their defaults.
+
+A study declares ``@study(..., options=SomeOptions)`` with ``SomeOptions`` a frozen dataclass
+subclassing :class:`StudyOptions`; its field defaults are the study's defaults, and
+``scale_defaults`` gives those that depend on the scale. A subcommand passes only the options
+the user gave (a JSON-able dict keyed by field name); the run resolves them with
+``from_options(scale, given)``, hands the instance to the study as ``ctx.options`` and records
+it in config.json (``resolved_options``), so a resumed run is checked against what was really
+computed. ``default_text`` writes a field's default for ``--help``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar, Protocol, Self, runtime_checkable
+
+from howwhy.studies.run.atomic import json_safe
+from howwhy.studies.run.registry import SCALES
+
+
+@runtime_checkable
+class OptionsType(Protocol):
+    """What the run machinery needs of a study's options class (``StudyOptions`` or any other,
+    ``openlock.rl.Matrix``): resolution from the user's options at a scale, and a record."""
+
+    @classmethod
+    def from_options(cls, scale: str, given: Mapping[str, Any]) -> Self: ...
+
+    def record(self) -> dict[str, Any]: ...
+
+
+@dataclass(frozen=True)
+class StudyOptions:
+    """Base of a study's options dataclass (subclass it with ``@dataclass(frozen=True)``).
+
+    A field whose default depends on another field defaults to None and is filled in the
+    subclass's ``__post_init__`` (with ``object.__setattr__``); ``__post_init__`` also refuses
+    bad values with a ValueError naming the field."""
+
+    study: ClassVar[str] = "study"  # the study's name, for error messages
+
+    @classmethod
+    def scale_defaults(cls, scale: str) -> dict[str, Any]:
+        """The defaults that differ by scale (the field defaults hold the rest)."""
+        return {}
+
+    @classmethod
+    def from_options(cls, scale: str, given: Mapping[str, Any]) -> Self:
+        """The options at ``scale`` with the user's ``given`` ones laid over the defaults
+        (ValueError for an unknown name; JSON lists become the tuples the fields hold)."""
+        names = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = sorted(set(given) - set(names))
+        if unknown:
+            raise ValueError(f"{cls.study} options: unknown {unknown} (known: {sorted(names)})")
+        chosen = {**cls.scale_defaults(scale), **given}
+        for name, value in chosen.items():
+            if isinstance(value, list) and str(names[name].type).startswith("tuple"):
+                chosen[name] = tuple(value)
+        return cls(**chosen)
+
+    def record(self) -> dict[str, Any]:
+        """The resolved options as config.json and the unit identities hold them."""
+        return json_safe(dataclasses.asdict(self))
+
+    @classmethod
+    def default_text(cls, name: str) -> str:
+        """``name``'s default for --help: "16 at quick scale, 40 at paper scale" when the
+        scales differ, else the one default ("chosen from the other options" for None)."""
+        field = next(f for f in dataclasses.fields(cls) if f.name == name)
+        fallback = field.default if field.default_factory is dataclasses.MISSING else None
+        shown = [cls.scale_defaults(scale).get(name, fallback) for scale in SCALES]
+        if shown[0] != shown[1]:
+            return ", ".join(
+                f"{_shown(v)} at {scale} scale" for v, scale in zip(shown, SCALES, strict=True)
+            )
+        return "chosen from the other options" if shown[0] is None else _shown(shown[0])
+
+
+def _shown(value: Any) -> str:
+    return ",".join(map(str, value)) if isinstance(value, tuple) else str(value)
+
+
+def resolve_options(options_type: type | None, scale: str, given: Mapping[str, Any]) -> Any:
+    """A study's resolved options: its options type's ``from_options``, or ``given`` itself
+    (a dict) for a study that declares none."""
+    if options_type is None:
+        return dict(given)
+    return options_type.from_options(scale, given)
+
+
+def options_record(options: Any) -> dict[str, Any]:
+    """What config.json records of resolved options (see ``resolve_options``)."""
+    return json_safe(options if isinstance(options, dict) else options.record())
