@@ -14,8 +14,8 @@ the Earley parser that makes predicted states lazily against one that stores eve
 state (the parser before; same answers, checked).
 The per-prefix running log-sum (blocked linear-space cumsum) is also timed on its own against
 np.logaddexp.accumulate, which it replaces.
-Online: one planning step (eq. 2.7) of howwhy.inference.gep.OnlinePlanner with its prefix cache,
-against the same step recomputing the Earley chart of the whole history.
+Online: one planning step (eq. 2.7) of howwhy.inference.gep_online.OnlinePlanner with its
+prefix cache, against the same step recomputing the Earley chart of the whole history.
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ import harness
 import numpy as np
 
 from howwhy.inference.earley import EarleyParser
-from howwhy.inference.gep import GeneralizedEarleyParser, OnlinePlanner, log_cumsum_exp
+from howwhy.inference.gep import GeneralizedEarleyParser, log_cumsum_exp
+from howwhy.inference.gep_online import OnlinePlanner
 from howwhy.models.grammar import Grammar, Rule, load_bottle_grammar
 from howwhy.sims.bottle.openbottle import load_sentences
 

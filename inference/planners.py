@@ -1,6 +1,8 @@
 """The robot's three planners of chapter 2: symbolic (eq. 2.6), haptic (eq. 2.1), GEP (eq. 2.7).
 
-Each planner is a small stateful object with one call per step::
+Each planner is a small stateful object with one call per step (the :class:`Planner`
+Protocol; :data:`howwhy.inference.planner_names.PLANNERS` lists them, :func:`make_planner`
+builds one by name)::
 
     decision = planner.choose(executed, condition, rng)
 
@@ -28,12 +30,12 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from howwhy.inference.earley import EarleyParser
-from howwhy.inference.gep import OnlinePlanner
+from howwhy.inference.gep_online import OnlinePlanner
 from howwhy.inference.planner_names import PLANNERS
 from howwhy.inference.prefix_tree import PrefixTree
 from howwhy.models.grammar import END, Grammar
@@ -50,6 +52,28 @@ class Decision:
     action: str | None  # None: the planner stops
     distribution: dict[str, float]  # what the action was chosen from (sums to 1)
     note: str | None = None  # why this step departed from the planner's rule, if it did
+
+
+class Planner(Protocol):
+    """What an episode calls: ``reset()`` before it, then ``choose`` once per step with the
+    actions executed so far (a tuple), the robot's 4-d post-condition of the last one and the
+    episode's generator; ``decision.action`` None ends the episode."""
+
+    name: str
+
+    def reset(self) -> None: ...
+
+    def choose(
+        self, executed: Sequence[str], condition: np.ndarray, rng: np.random.Generator
+    ) -> Decision: ...
+
+
+class LookAheadPlanner(Planner, Protocol):
+    """A planner with a grammar, whose explanation panels show the next planning steps."""
+
+    def look_ahead(
+        self, executed: Sequence[str], distribution: Mapping[str, float], depth: int = 3
+    ) -> PrefixTree: ...
 
 
 def _sample(distribution: Mapping[str, float], rng: np.random.Generator) -> str:
@@ -96,7 +120,7 @@ class HapticPolicy:
         return {a: float(v) for a, v in zip(self.actions, log_probs, strict=True)}
 
 
-class SymbolicPlanner:
+class SymbolicPlanner(LookAheadPlanner):
     """The pure symbolic planner of section 2.2.2 on an Earley-Stolcke parser.
 
     p(a_{t+1} | a_{0:t}, G) = prefix(a_{0:t+1}) / prefix(a_{0:t}); :meth:`next_action` is the
@@ -125,7 +149,9 @@ class SymbolicPlanner:
         """a_{t+1} ~ p(. | a_{0:t}, G) (eq. 2.6)."""
         return _sample(self.distribution(executed), rng)
 
-    def choose(self, executed, condition, rng: np.random.Generator) -> Decision:
+    def choose(
+        self, executed: Sequence[str], condition: np.ndarray, rng: np.random.Generator
+    ) -> Decision:
         law = self.distribution(executed)
         action = _sample(law, rng)
         return Decision(None if action == END else action, law)
@@ -164,7 +190,7 @@ class SymbolicPlanner:
             self._grow(child, codes + (int(k),), depth - 1)
 
 
-class HapticPlanner:
+class HapticPlanner(Planner):
     """Samples the next action from the haptic model alone (eq. 2.1)."""
 
     name = "haptic"
@@ -175,12 +201,14 @@ class HapticPlanner:
     def reset(self) -> None:
         """Stateless: the haptic model sees only the last action and its post-condition."""
 
-    def choose(self, executed, condition, rng: np.random.Generator) -> Decision:
+    def choose(
+        self, executed: Sequence[str], condition: np.ndarray, rng: np.random.Generator
+    ) -> Decision:
         law = self.policy.distribution(tuple(executed), condition)
         return Decision(_sample(law, rng), law)
 
 
-class GEPPlanner:
+class GEPPlanner(LookAheadPlanner):
     """The online generalized Earley parser over haptic rows (eq. 2.7), argmax action.
 
     log p(k | a_{0:t}, f_t, G) = log g(k | a_{0:t}) + log q_k - log Z, in float64; ``notes``
@@ -200,11 +228,10 @@ class GEPPlanner:
         missing = set(grammar.terminals) - set(policy.actions)
         if missing:
             raise ValueError(f"grammar terminals {sorted(missing)} are not haptic-model actions")
-        if not 0 <= haptic_floor < 1:
-            raise ValueError(f"haptic_floor must be in [0, 1), got {haptic_floor!r}")
         self.policy = policy
-        self.haptic_floor = float(haptic_floor)
-        self.online = OnlinePlanner(grammar, parser)
+        self.online = OnlinePlanner(grammar, parser, haptic_floor)
+        self.haptic_floor = self.online.haptic_floor
+        self._terminals = frozenset(grammar.terminals)
         self.notes: list[str] = []
 
     def reset(self) -> None:
@@ -220,45 +247,22 @@ class GEPPlanner:
         for action in executed[len(known) :]:
             self.online.observe(action)  # the executed row becomes one-hot
 
-    def log_distribution(self, executed, condition) -> tuple[dict[str, float], str | None]:
-        """Eq. 2.7 in log space over the terminals and "<end>", with the fallback note (None
-        when the haptic row was used)."""
+    def log_distribution(
+        self, executed: Sequence[str], condition: np.ndarray
+    ) -> tuple[dict[str, float], str | None]:
+        """Eq. 2.7 in log space over the terminals and "<end>" (:class:`OnlinePlanner`), with
+        the fallback note (None when the haptic row was used)."""
         executed = tuple(executed)
         self._catch_up(executed)
         haptic = self.policy.log_distribution(executed, condition)
-        law = self.online.grammar_law()  # g(. | a_{0:t}), END last
-        names = list(law)
-        g = np.array([law[n] for n in names], dtype=np.float64)
-        with np.errstate(divide="ignore"):
-            log_g = np.log(g)
-        # The haptic model gives "<end>" no mass: END wins only when nothing else is grammatical.
-        log_q = np.array([haptic.get(n, -np.inf) for n in names], dtype=np.float64)
-        grammatical = g[:-1] > 0
-        note = None
-        floor = np.log(self.haptic_floor) if self.haptic_floor > 0 else -np.inf
-        if grammatical.any() and np.all(log_q[:-1][grammatical] < floor):
-            best = max(np.exp(log_q[:-1][grammatical]))
-            note = (
-                f"step {len(executed)}: every grammatical next action has haptic probability "
-                f"below {self.haptic_floor:g} (largest {best:.3g}) after "
-                f"{' '.join(executed) or 'the empty prefix'!r}: the grammar's law alone was used"
-            )
-            log_w = log_g
-        elif not grammatical.any():
-            log_w = log_g  # the sentence is complete: only ending is possible
-        else:
-            log_w = log_g + log_q
-        finite = np.isfinite(log_w)
-        if not finite.any():
-            raise ValueError(
-                f"step {len(executed)}: the grammar allows nothing after "
-                f"{' '.join(executed) or 'the empty prefix'!r}"
-            )
-        top = log_w[finite].max()
-        log_z = top + np.log(np.exp(log_w[finite] - top).sum())
-        return {n: float(v - log_z) for n, v in zip(names, log_w, strict=True)}, note
+        # the haptic model may know actions the grammar never uses: they are not candidates
+        row = {n: v for n, v in haptic.items() if n in self._terminals or n == END}
+        log_law = self.online.next_action_log_distribution(row)
+        return log_law, self.online.note
 
-    def choose(self, executed, condition, rng: np.random.Generator) -> Decision:
+    def choose(
+        self, executed: Sequence[str], condition: np.ndarray, rng: np.random.Generator
+    ) -> Decision:
         log_law, note = self.log_distribution(executed, condition)
         if note is not None:
             self.notes.append(note)
@@ -333,30 +337,31 @@ def make_planner(
     haptic: HapticModel | None = None,
     actions: Sequence[str] | None = None,
     parser: EarleyParser | None = None,
-):
+) -> Planner:
     """A planner by name: ``grammar`` is needed for symbolic and GEP, ``haptic`` (a trained
     model) for haptic and GEP; ``actions`` names the model's outputs when its config carries no
     ``action_names``."""
     if name not in PLANNERS:
         raise ValueError(f"unknown planner {name!r} (known: {', '.join(PLANNERS)})")
-    if name in ("symbolic", "gep"):
-        if grammar is None:
-            raise ValueError(f"planner {name!r} needs a grammar")
-        parser = parser or EarleyParser(grammar)
+    if name == "haptic":
+        return HapticPlanner(HapticPolicy(_trained(name, haptic), actions))
+    if grammar is None:
+        raise ValueError(f"planner {name!r} needs a grammar")
     if name == "symbolic":
         return SymbolicPlanner(grammar, parser)
+    return GEPPlanner(grammar, HapticPolicy(_trained(name, haptic), actions), parser)
+
+
+def _trained(name: str, haptic: HapticModel | None) -> HapticModel:
     if haptic is None:
         raise ValueError(f"planner {name!r} needs a trained haptic model")
-    policy = HapticPolicy(haptic, actions)
-    if name == "haptic":
-        return HapticPlanner(policy)
-    return GEPPlanner(grammar, policy, parser)
+    return haptic
 
 
 Chooser = Callable[[tuple[str, ...], np.ndarray], tuple[str | None, dict[str, float]]]
 
 
-def as_chooser(planner, seed: int) -> Chooser:
+def as_chooser(planner: Planner, seed: int) -> Chooser:
     """The planner as ``(executed, condition) -> (action or None, distribution)``, seeded."""
     rng = np.random.default_rng(seed)
     planner.reset()

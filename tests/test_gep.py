@@ -13,11 +13,12 @@ from test_grammar_helpers import FIGURE_2_8, finite_grammars, language
 from howwhy.inference.earley import EarleyParser
 from howwhy.inference.gep import (
     GeneralizedEarleyParser,
-    OnlinePlanner,
     ProbabilityMatrixError,
     log_linear_scan,
     log_max_scan,
 )
+from howwhy.inference.gep_online import OnlinePlanner
+from howwhy.inference.planners import look_ahead_tree
 from howwhy.inference.prefix_tree import format_probability
 from howwhy.models.grammar import END, Grammar, load_bottle_grammar
 from howwhy.studies.cli.main import main
@@ -281,7 +282,7 @@ def test_online_planner_errors_and_tree():
     planner.observe("grasp")
     law = planner.next_action_distribution({"push": 0.2, "pinch": 0.6, "twist": 0.2})
     assert law["pinch"] == pytest.approx(0.4 * 0.6 / (0.4 * 0.6 + 0.6 * 0.2))
-    tree = planner.prefix_tree(depth=2)
+    tree = look_ahead_tree(planner.parser, planner.executed, law, 2, "GEP")
     current = tree.find(("grasp",))
     assert current.kind == "executed"
     candidates = {c.symbol: c for c in current.children}
@@ -292,6 +293,19 @@ def test_online_planner_errors_and_tree():
         planner.next_action_distribution({"grasp": 1.0})
     planner.reset()
     assert planner.executed == () and planner.matrix.shape == (0, 5)
+
+
+def test_online_planner_falls_back_to_the_grammar_below_the_haptic_floor():
+    planner = OnlinePlanner(Grammar.from_string(FIGURE_2_8), haptic_floor=1e-12)
+    planner.observe("grasp")  # g(push) = 0.6, g(pinch) = 0.4
+    log_law = planner.next_action_log_distribution({"push": -200.0, "pinch": -300.0})
+    assert log_law["push"] == pytest.approx(math.log(0.6)) and planner.note.startswith(
+        "step 1: every grammatical next action has haptic probability below 1e-12"
+    )
+    log_law = planner.next_action_log_distribution({"push": -200.0, "pinch": -20.0})
+    assert planner.note is None and log_law["pinch"] > log_law["push"]
+    with pytest.raises(ValueError, match="haptic_floor must be in"):
+        OnlinePlanner(Grammar.from_string(FIGURE_2_8), haptic_floor=1.0)
 
 
 def test_cli_parse(tmp_path, capsys):
