@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from howwhy.studies.bottle import stimuli
+from howwhy.studies.bottle import explanation_panels, filming, stimuli
 from howwhy.studies.run.seeds import derive_seed
 
 OPENS = "approach grasp push twist unpush pull".split()  # opens bottle 2 (push-twist)
@@ -36,7 +36,7 @@ def alternating():
 
 @pytest.fixture(scope="module")
 def found():
-    return stimuli.find_executions("2", 0, alternating(), max_tries=4, every=40, camera_size=CAMERA)
+    return filming.find_executions("2", 0, alternating(), max_tries=4, every=40, camera_size=CAMERA)
 
 
 def test_find_executions_records_success_failure_and_a_new_success(found):
@@ -56,8 +56,8 @@ def test_find_executions_records_success_failure_and_a_new_success(found):
 
 
 def test_missing_outcome_is_a_clear_error():
-    with pytest.raises(stimuli.StimulusError, match="bottle 2: no failure in 2 robot runs") as e:
-        stimuli.find_executions("2", 0, lambda seed: scripted(OPENS), 2, 40, camera_size=CAMERA)
+    with pytest.raises(filming.StimulusError, match="bottle 2: no failure in 2 robot runs") as e:
+        filming.find_executions("2", 0, lambda seed: scripted(OPENS), 2, 40, camera_size=CAMERA)
     assert e.value.parameter == "max_tries"
 
 
@@ -126,16 +126,16 @@ def test_beside_pads_the_shorter_image():
 
 
 def test_bad_bottle_and_planner_are_named():
-    with pytest.raises(stimuli.StimulusError, match="unknown bottle '9'") as error:
-        stimuli.check_parameters("9", "symbolic")
+    with pytest.raises(filming.StimulusError, match="unknown bottle '9'") as error:
+        filming.check_parameters("9", "symbolic")
     assert error.value.parameter == "bottle"
-    with pytest.raises(stimuli.StimulusError, match="^planner 'random' is not one of") as error:
-        stimuli.candidate_planners("random", haptic_available=False)
+    with pytest.raises(filming.StimulusError, match="^planner 'random' is not one of") as error:
+        filming.candidate_planners("random", haptic_available=False)
     assert error.value.parameter == "planner"
-    assert stimuli.candidate_planners("auto", haptic_available=False) == ["symbolic"]
-    assert stimuli.candidate_planners("auto", haptic_available=True) == ["gep", "symbolic"]
-    with pytest.raises(stimuli.StimulusError, match="needs a trained haptic model"):
-        stimuli.planner_choosers("gep", grammar=None, haptic=None)
+    assert filming.candidate_planners("auto", haptic_available=False) == ["symbolic"]
+    assert filming.candidate_planners("auto", haptic_available=True) == ["gep", "symbolic"]
+    with pytest.raises(filming.StimulusError, match="needs a trained haptic model"):
+        filming.planner_choosers("gep", haptic=None)
 
 
 def _run_panels(folder, study_options=None):
@@ -152,7 +152,7 @@ def _run_panels(folder, study_options=None):
 
 
 def test_explanation_panels_study_reads_its_options(tmp_path):
-    with pytest.raises(stimuli.StimulusError, match="unknown bottle '9'"):
+    with pytest.raises(filming.StimulusError, match="unknown bottle '9'"):
         _run_panels(tmp_path, {"bottle": "9"})
 
 
@@ -171,10 +171,8 @@ def test_explanation_panels_study_runs(tmp_path):
 
 
 def test_symbolic_planner_drives_a_recorded_run():
-    from howwhy.models.grammar import load_bottle_grammar
-
-    choose = stimuli.planner_choosers("symbolic", load_bottle_grammar())(0)
-    run = stimuli.record_execution("2", 0, choose, every=60, camera_size=CAMERA)
+    choose = filming.planner_choosers("symbolic")(0)
+    run = filming.record_execution("2", 0, choose, every=60, camera_size=CAMERA)
     assert run.actions and len(run.distributions) == len(run.actions)
     for action, distribution in zip(run.actions, run.distributions, strict=True):
         assert distribution[action] > 0
@@ -188,7 +186,7 @@ def _files(folder):
 def test_write_stimuli_never_mixes_old_and_new(found, tmp_path):
     stimuli.write_stimuli(found, tmp_path, STYLE, "gif", fps=6, groups=("text",))
     before = _files(tmp_path)
-    with pytest.raises(stimuli.StimulusError, match="already holds stimuli") as error:
+    with pytest.raises(filming.StimulusError, match="already holds stimuli") as error:
         stimuli.write_stimuli(found, tmp_path, STYLE, "frames", fps=6, groups=("text",))
     assert error.value.parameter == "overwrite" and _files(tmp_path) == before
     manifest = stimuli.write_stimuli(
@@ -203,7 +201,7 @@ def test_write_stimuli_never_mixes_old_and_new(found, tmp_path):
 def test_overwrite_keeps_files_that_are_not_stimuli(found, tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
     (tmp_path / "manifest.json").write_text("{}")
-    with pytest.raises(stimuli.StimulusError, match="holds notes.txt, which are not stimuli"):
+    with pytest.raises(filming.StimulusError, match="holds notes.txt, which are not stimuli"):
         stimuli.write_stimuli(found, tmp_path, STYLE, "gif", groups=("text",), overwrite=True)
     assert (tmp_path / "notes.txt").read_text() == "mine"
     assert (tmp_path / "manifest.json").read_text() == "{}"
@@ -214,7 +212,9 @@ def test_explanation_panels_study_replaces_its_own_stimuli(found, tmp_path, monk
     stale.parent.mkdir(parents=True)
     stale.write_bytes(b"GIF89a")
     monkeypatch.setattr(
-        stimuli, "find_planned_executions", lambda *args, **kwargs: ("symbolic", found, [])
+        explanation_panels,
+        "find_planned_executions",
+        lambda *args, **kwargs: ("symbolic", found, []),
     )
     results = _run_panels(tmp_path, {"max_force": 50.0})
     assert not stale.exists()
@@ -247,7 +247,7 @@ def test_tree_panels_show_the_look_ahead_with_path_probabilities(found):
     plain = stimuli.PanelRenderer(run, STYLE).panel("symbolic", frame)
     assert not np.array_equal(deep.panel("symbolic", frame), plain)
     assert deep.panel("gep", frame).shape == plain.shape
-    with pytest.raises(stimuli.StimulusError, match="look_ahead must be 0 or more"):
+    with pytest.raises(filming.StimulusError, match="look_ahead must be 0 or more"):
         stimuli.PanelRenderer(run, STYLE, grammar, look_ahead=-1)
 
 
@@ -290,10 +290,10 @@ def test_auto_films_gep_when_it_never_fails_and_borrows_the_failure(monkeypatch)
         "gep": lambda seed: scripted(OPENS),
         "symbolic": lambda seed: scripted(FORGETS_PUSH),
     }
-    monkeypatch.setattr(stimuli, "planner_choosers", lambda name, grammar, haptic: choosers[name])
-    monkeypatch.setattr(stimuli, "record_execution", _small(stimuli.record_execution))
-    planner, found, shortfalls = stimuli.find_planned_executions(
-        "2", 0, "auto", 8, 40, grammar=None, haptic=object()
+    monkeypatch.setattr(filming, "planner_choosers", lambda name, haptic: choosers[name])
+    monkeypatch.setattr(filming, "record_execution", _small(filming.record_execution))
+    planner, found, shortfalls = filming.find_planned_executions(
+        "2", 0, "auto", 8, 40, haptic=object()
     )
     assert planner == "gep"
     assert {slot: run.planner for slot, run in found.items()} == {

@@ -16,6 +16,7 @@ import pytest
 from test_serve_trust import build_stimuli
 from test_stimuli import CAMERA, STYLE, alternating
 
+from howwhy.studies.bottle import filming, video_encoding
 from howwhy.studies.bottle import stimuli as bottle_stimuli
 from howwhy.studies.participants.app import create_app
 from howwhy.studies.participants.stimuli_manifest import load_stimuli
@@ -187,7 +188,7 @@ def test_the_writer_records_each_video_duration_and_its_folder_loads(tmp_path):
     """The MP4s hold as many frames as the manifest's seconds say (the held last frame too)."""
     import imageio_ffmpeg
 
-    found = bottle_stimuli.find_executions(
+    found = filming.find_executions(
         "2", 0, alternating(), max_tries=4, every=40, camera_size=CAMERA
     )
     fps = 6
@@ -210,10 +211,10 @@ def test_gif_durations_are_what_the_gif_says(tmp_path):
     from PIL import Image
 
     frames = [np.full((8, 8, 3), 40 * k, np.uint8) for k in range(5)]
-    path = bottle_stimuli.write_video(frames, tmp_path / "clip", "gif", 6, 2)
+    path = video_encoding.write_video(frames, tmp_path / "clip", "gif", 6, 2)
     with Image.open(path) as gif:
         shown = 0
         for index in range(gif.n_frames):
             gif.seek(index)
             shown += gif.info["duration"]
-    assert bottle_stimuli.video_seconds(5, "gif", 6, 2) == shown / 1000
+    assert video_encoding.video_seconds(5, "gif", 6, 2) == shown / 1000

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from howwhy.inference.planners import Chooser, as_chooser, make_planner
+from howwhy.models.grammar import load_bottle_grammar
 from howwhy.studies.bottle.haptic_training import load_haptic_model
 from howwhy.studies.run.seeds import derive_seed
 
@@ -110,12 +111,17 @@ def run_episode(
     }
 
 
-def load_planner(name: str, weights: Path | str | None = None):
-    """Planner ``name`` on the shipped bottle grammar; haptic and GEP also get the haptic model
-    at ``weights`` (default ``haptic_training.default_haptic_weights()``; FileNotFoundError
-    when there is none)."""
-    from howwhy.models.grammar import load_bottle_grammar
+def load_planner(name: str, haptic=None):
+    """Planner ``name`` (``howwhy.inference.planners.make_planner``) on the shipped bottle
+    grammar: the one loader of the chapter-2 studies.
 
+    The haptic and GEP planners also take the trained haptic model ``haptic``: a
+    ``HapticModel``, or the path of a weights file (None: ``default_haptic_weights()``;
+    FileNotFoundError when there is none). The symbolic planner needs no model.
+    """
+    if name == "symbolic":
+        haptic = None
+    elif haptic is None or isinstance(haptic, (str, Path)):
+        haptic = load_haptic_model(haptic)
     grammar = load_bottle_grammar() if name != "haptic" else None
-    haptic = load_haptic_model(weights) if name != "symbolic" else None
     return make_planner(name, grammar, haptic)

@@ -28,7 +28,7 @@ real-data evaluation).
 from __future__ import annotations
 
 import base64
-import hashlib
+import functools
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -43,7 +43,7 @@ from howwhy.sims.bottle.names import (
     GENERALISATION_BOTTLES,
     MODIFIED_CAP_BOTTLES,
 )
-from howwhy.studies.bottle.episodes import MAX_ACTIONS, run_episode
+from howwhy.studies.bottle.episodes import MAX_ACTIONS, load_planner, run_episode
 from howwhy.studies.bottle.haptic_training import (
     PAPER_EPOCHS,
     QUICK_EPOCHS,
@@ -61,9 +61,6 @@ PAPER_TRAINING_SEEDS, QUICK_TRAINING_SEEDS = 3, 1
 PREDICTION_LOSSES = ("both", "human")  # models.haptic.PREDICTION_LOSSES (no torch import here)
 
 
-_PLANNER_CACHE: dict[tuple[str, str], Any] = {}
-
-
 def encode_weights(model) -> str:
     """A trained haptic model as text that travels by value in a unit's arguments."""
     return base64.b64encode(model.to_bytes()).decode("ascii")
@@ -74,25 +71,20 @@ def weights_text(path) -> str:
     return base64.b64encode(Path(path).read_bytes()).decode("ascii")
 
 
+@functools.cache
 def _cached_planner(name: str, weights: str):
-    """Planner ``name`` on the shipped grammar with the haptic model in ``weights`` (base64
-    text, "" for none), built once per process and model."""
-    key = (name, hashlib.sha256(weights.encode("ascii")).hexdigest())
-    if key not in _PLANNER_CACHE:
-        from howwhy.inference.planners import make_planner
-        from howwhy.models.grammar import load_bottle_grammar
+    """``episodes.load_planner`` with the haptic model in ``weights`` (base64 text, "" for
+    none), built once per process and model."""
+    if not weights:
+        return load_planner(name)
+    import torch  # only units of the haptic and GEP planners need torch
 
-        haptic = None
-        if weights:
-            import torch
+    from howwhy.models.haptic import HapticModel
 
-            from howwhy.models.haptic import HapticModel
-
-            torch.set_num_threads(1)  # units share the machine's cores
-            haptic = HapticModel.from_bytes(base64.b64decode(weights), "episode unit weights")
-        grammar = load_bottle_grammar() if name != "haptic" else None
-        _PLANNER_CACHE[key] = make_planner(name, grammar, haptic)
-    return _PLANNER_CACHE[key]
+    torch.set_num_threads(1)  # units share the machine's cores
+    return load_planner(
+        name, HapticModel.from_bytes(base64.b64decode(weights), "episode unit weights")
+    )
 
 
 def episode_unit(bottle: str, planner: str, seed: int, weights: str, max_actions: int) -> dict:

@@ -158,7 +158,7 @@ def _check_stimuli_folder(folder: Path, out: Path, overwrite: bool) -> None:
 def run_stimuli(args) -> int:
     """The study ``explanation-panels`` with these options; the stimuli land in
     RUN/explanation-panels/stimuli/ (RUN = --out)."""
-    from howwhy.studies.bottle import stimuli
+    from howwhy.studies.bottle import filming
     from howwhy.studies.cli import run_options, run_study_command
     from howwhy.studies.run.registry import all_studies
 
@@ -173,7 +173,7 @@ def run_stimuli(args) -> int:
     }
     study = all_studies()["explanation-panels"]
     try:
-        stimuli.check_parameters(args.bottle, args.planner)
+        filming.check_parameters(args.bottle, args.planner)
         options = run_options(args, study_options, prefix="stimuli-")
         folder = options.out / study.name / "stimuli"
         if not options.resume:  # a resumed run redoes an unfinished study from scratch
@@ -181,7 +181,7 @@ def run_stimuli(args) -> int:
         results = run_study_command(options, [study], quiet=args.quiet, progress=args.progress)[
             study.name
         ]
-    except stimuli.StimulusError as error:
+    except filming.StimulusError as error:
         raise UsageError(_flagged(error)) from None
     seeds = results["run_seeds"]
     for line in results["planners_that_fell_short"]:

@@ -14,12 +14,38 @@ STUDY_MODULES: tuple[str, ...] = (
     "howwhy.studies.bottle.robot",
     "howwhy.studies.scout.alignment",
     "howwhy.studies.bottle.trust_study",
-    "howwhy.studies.bottle.stimuli",
+    "howwhy.studies.bottle.explanation_panels",
     "howwhy.studies.openlock.rl",
     "howwhy.studies.openlock.transfer",
 )
 
 SCALES = ("quick", "paper")
+
+MINUTE, HOUR = 60, 3600
+# How long each study runs with its scale's defaults on a 2-core machine: (low, high) wall
+# seconds, announced before a run starts (driver.announce_run). quick: the span of two
+# `howwhy reproduce --scale quick` runs at load average 3-7; paper: the measured runs quoted
+# in the manual, or the extrapolation named beside them. A study missing here is announced
+# as not measured.
+STUDY_SECONDS: dict[str, dict[str, tuple[float, float]]] = {
+    "diagnostics-demo": {"quick": (5, 10), "paper": (10, 20)},
+    "grammar-induction": {"quick": (8, 15), "paper": (15, 30)},
+    "bottle-robot": {"quick": (25, 45), "paper": (10 * MINUTE, 16 * MINUTE)},
+    "scout-alignment": {"quick": (25, 45), "paper": (5 * MINUTE, 6 * MINUTE)},
+    "trust-study-synthetic": {"quick": (0, 1), "paper": (1, 5)},
+    "explanation-panels": {"quick": (8, 15), "paper": (8, 15)},
+    "openlock-rl": {"quick": (8, 15), "paper": (100 * HOUR, 259 * HOUR)},
+    "openlock-transfer": {"quick": (50, 80), "paper": (18 * MINUTE, 23 * MINUTE)},
+}
+# The same for commands whose work is not their studies at the defaults (a study run with
+# options of the command's own, or no study at all), by command name, for
+# `run_study_command(..., command=...)` and `driver.announce_command`; "default" is a
+# command without --scale.
+COMMAND_SECONDS: dict[str, dict[str, tuple[float, float]]] = {
+    "bottle stimuli": {"quick": (20, 60), "paper": (1 * MINUTE, 5 * MINUTE)},
+    "bottle train": {"default": (3 * MINUTE, 7 * MINUTE)},
+    "rl run": {"quick": (5, 15), "paper": (1 * HOUR, 3 * HOUR)},
+}
 
 
 @dataclass(frozen=True)
@@ -70,3 +96,10 @@ def select_studies(only: list[str] | None) -> list[Study]:
             f"unknown study {', '.join(map(repr, unknown))} (known: {', '.join(studies)})"
         )
     return [studies[name] for name in only]
+
+
+def study_estimate(name: str, scale: str, command: str | None = None):
+    """Measured (low, high) wall seconds of ``command`` (``COMMAND_SECONDS``) or else of the
+    study ``name`` (``STUDY_SECONDS``) at ``scale``; None when not measured."""
+    table = COMMAND_SECONDS.get(command) if command else STUDY_SECONDS.get(name)
+    return (table or {}).get(scale)
