@@ -33,7 +33,6 @@ from howwhy.inference.tom import (
 from howwhy.models.explanation import (
     DEFAULT_EXPLAINER,
     SCORES,
-    TYPICAL_SLOTS,
     explanation_cost,
     log_emission,
     ritualized_forms,
@@ -253,7 +252,7 @@ def main():
     report("round's belief work, exact posterior", fast, 0.050, "the 50 ms target")
 
     forms = ritualized_forms()
-    costs = [explanation_cost(a, TYPICAL_SLOTS) for a in forms]
+    costs = [explanation_cost(a) for a in forms]
     chooser = ExplanationChooser(DEFAULT_EXPLAINER, forms, costs, 0.02)
     chooser.observe(3, 4, 0.2)
     assert chooser.choose(0.3) == uncached_choice(chooser, 0.3)

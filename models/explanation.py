@@ -1,10 +1,12 @@
-"""Explanations: attributed templates with costs, and the HMM over the commander's mental utility.
+"""Explanations: structured messages, their wording and cost, and the mental-utility HMM.
 
-Section 4.2.3: an explanation m^E fills template slots ("what": fluent consequences, what was
-observed, the belief over theta) and has an attribute vector a^E (which slots it uses) and a
-cost (its length in words). The commander's mental utility v of explanations is a hidden
-Markov chain: transition K(a^E_{t-1}, o_t) = p(v_t | v_{t-1}, a^E_{t-1}, o_t), emission
-F(a^E) = p(ss | v_t, a^E) over a satisfaction score ss in 1..5. ``explanation_hmm`` declares
+Section 4.2.3: an explanation m^E (``Explanation``, structured data: a ``Proposal`` and the
+"what" clauses: fluent consequences, what was observed, the belief over theta) has an attribute
+vector a^E (which slots it fills) and a cost (eq. 4.7, its length, ``explanation_cost``);
+``render`` is its only wording, and readers (the synthetic commanders) read the structure.
+The commander's mental utility v of explanations is a hidden Markov chain: transition
+K(a^E_{t-1}, o_t) = p(v_t | v_{t-1}, a^E_{t-1}, o_t), emission F(a^E) = p(ss | v_t, a^E) over
+a satisfaction score ss in 1..5. ``explanation_hmm`` declares
 it in numpyro with the discrete state enumerated (funsor), for fitting and as the reference
 for the hand-written forward filter in ``howwhy.inference.hmm``.
 """
@@ -12,7 +14,6 @@ for the hand-written forward filter in ``howwhy.inference.hmm``.
 from __future__ import annotations
 
 import itertools
-import re
 from dataclasses import dataclass, fields
 
 import jax
@@ -32,31 +33,24 @@ N_FLUENT_ATTRIBUTES = 4
 UTILITY_STATES = ("detail", "brevity", "context")
 SCORES = (1, 2, 3, 4, 5)  # satisfaction score ss
 
-PROPOSAL_TEMPLATES = {
-    "destination": "Scout {scout}: we can keep moving toward the destination",
-    "device": "Scout {scout}: we can investigate the suspicious device near {target}",
-    "explore": "Scout {scout}: we can explore the unknown area near {target}",
-    "resource": "Scout {scout}: we can collect the resource near {target}",
+# What a proposal heads for, as the map shows it: the destination (drawn "D"), a device or a
+# resource in the square the map marks with the scout's number, or the unknown area near it.
+HEADINGS = ("destination", "device", "resource", "frontier")
+# The unit of each fluent clause's amount, singular and plural ("more"/"fewer" amounts).
+UNITS = {
+    "time": ("round", "rounds"),
+    "devices": ("suspicious device", "suspicious devices"),
+    "explored": ("tile", "tiles"),
+    "resources": ("resource", "resources"),
 }
-CLAUSE_TEMPLATES = {
-    "time": "it {time_verb} about {time_rounds} rounds on the way to the destination",
-    "devices": "it investigates about {devices} suspicious devices",
-    "explored": "it reveals about {explored} tiles",
-    "resources": "it collects about {resources} resources",
-    "observation": "we have seen {seen_devices} suspicious devices and {seen_resources} resources",
-    "belief": "we think your priorities are {belief_text}",
-}
-# Slot values of a typical round, to price every attribute form once (the cost of eq. 4.7).
-TYPICAL_SLOTS = {
-    "time_verb": "saves",
-    "time_rounds": 2,
-    "devices": "0.5 more",
-    "explored": "12 more",
-    "resources": "0.5 more",
-    "seen_devices": 3,
-    "seen_resources": 3,
-    "belief_text": "time 25%, devices 25%, explored 25%, resources 25%",
-}
+# cost(m^E) of eq. 4.7, a pre-defined function of the attribute vector a^E: the words each
+# clause takes at a typical round (``TYPICAL_EXPLANATION``), plus one for "because" when any
+# clause is given. The dissertation leaves cost(.) open and the spec calls it the length;
+# these are the word counts the earlier word-counting cost gave, and a test checks them
+# against ``render(TYPICAL_EXPLANATION)``, so a change of wording is seen, not silently priced.
+CLAUSE_WORDS = {"time": 11, "devices": 7, "explored": 6, "resources": 6, "observation": 9,
+                "belief": 13}  # fmt: skip
+CONNECTIVE_WORDS = 1
 
 
 def attribute_vector(names) -> np.ndarray:
@@ -79,58 +73,167 @@ def ritualized_forms() -> np.ndarray:
     return np.array([s for s in subsets if any(s)])
 
 
-def fill_explanation(subgoal: str, attributes: np.ndarray, slots: dict) -> str:
-    """The sentence of one scout's proposal followed by the clauses its attributes select."""
-    if subgoal not in PROPOSAL_TEMPLATES:
-        raise ValueError(f"unknown sub-goal {subgoal!r} (known: {tuple(PROPOSAL_TEMPLATES)})")
-    try:
-        text = PROPOSAL_TEMPLATES[subgoal].format(**slots)
-        clauses = [
-            CLAUSE_TEMPLATES[name].format(**slots)
-            for name, used in zip(ATTRIBUTES, attributes, strict=True)
-            if used
-        ]
-    except KeyError as error:
-        raise ValueError(f"explanation slot {error.args[0]!r} has no value") from None
-    return text + (", because " + "; ".join(clauses) if clauses else "") + "."
+@dataclass(frozen=True)
+class Proposal:
+    """One scout's proposed sub-goal and where it leads on the commander's map.
 
-
-# How a reader recovers the number a fluent clause states: the clause's pattern, the slot
-# holding the number, and the word that makes it negative ("costs" rounds, "fewer" devices).
-_CLAUSE_NUMBER = {
-    "time": (r"it (saves|costs) about (\d+(?:\.\d+)?) rounds", "costs"),
-    "devices": (r"it investigates about (\d+(?:\.\d+)?) (more|fewer) suspicious devices", "fewer"),
-    "explored": (r"it reveals about (\d+(?:\.\d+)?) (more|fewer) tiles", "fewer"),
-    "resources": (r"it collects about (\d+(?:\.\d+)?) (more|fewer) resources", "fewer"),
-}
-
-
-def read_fluent_clauses(text: str) -> dict[str, tuple[float, float]]:
-    """What an explanation's fluent clauses state, as a reader takes it from the words.
-
-    Returns ``{fluent attribute: (amount, resolution)}`` for every fluent clause in ``text``:
-    the signed amount in the clause's own unit (rounds saved, devices, tiles, resources more)
-    and the resolution of its wording (1 for "about 2", 0.1 for "about 0.4"), the precision the
-    text carries. The inverse of ``fill_explanation`` on the ``CLAUSE_TEMPLATES`` clauses.
+    ``scout`` 1-based; ``subgoal`` one of the scouts' sub-goals; ``heading`` (``HEADINGS``)
+    what the map shows where the scout would go (a device sub-goal with no device in sight
+    heads for the frontier); ``target`` the [row, col] square the map marks with the scout's
+    number, or None (the destination, or the unknown area around the scout itself).
     """
-    stated = {}
-    for name, (pattern, negative) in _CLAUSE_NUMBER.items():
-        match = re.search(pattern, text)
-        if match is None:
-            continue
-        words = match.groups()
-        number = words[1] if name == "time" else words[0]
-        sign = -1.0 if negative in words else 1.0
-        decimals = len(number.split(".")[1]) if "." in number else 0
-        stated[name] = (sign * float(number), 10.0**-decimals)
-    return stated
+
+    scout: int
+    subgoal: str
+    heading: str
+    target: tuple[int, int] | None = None
+
+    def __post_init__(self):
+        if self.heading not in HEADINGS:
+            raise ValueError(f"unknown proposal heading {self.heading!r} (known: {HEADINGS})")
+        if self.heading == "destination" and self.target is not None:
+            raise ValueError(f"scout {self.scout}: the destination is not a marked square")
+        if self.heading in ("device", "resource") and self.target is None:
+            raise ValueError(f"scout {self.scout}: a {self.heading} heading needs its square")
 
 
-def explanation_cost(attributes: np.ndarray, slots: dict) -> float:
-    """cost(m^E) of eq. 4.7: the number of words the attribute clauses add."""
-    text = fill_explanation("destination", attributes, {"scout": 1, "target": "", **slots})
-    base = fill_explanation("destination", np.zeros(len(ATTRIBUTES)), {"scout": 1, "target": ""})
-    return float(len(text.split()) - len(base.split()))
+@dataclass(frozen=True)
+class FluentClause:
+    """A "what" clause of the plan: the proposal's consequence for one fluent.
+
+    ``amount`` the signed change in the clause's unit (``UNITS``: rounds saved, devices
+    investigated, tiles revealed, resources collected more), as stated: rounded to
+    ``decimals``, the precision the clause carries (``resolution``).
+    """
+
+    fluent: str
+    amount: float
+    decimals: int
+
+    def __post_init__(self):
+        if self.fluent not in UNITS:
+            raise ValueError(f"unknown fluent clause {self.fluent!r} (known: {tuple(UNITS)})")
+        object.__setattr__(self, "amount", round(float(self.amount), self.decimals) + 0.0)
+
+    @property
+    def resolution(self) -> float:
+        """The last digit the clause states (1 for "about 2", 0.1 for "about 0.4")."""
+        return 10.0**-self.decimals
+
+
+@dataclass(frozen=True)
+class Explanation:
+    """An explanation m^E (section 4.2.3): a proposal and the clauses its attributes select.
+
+    ``fluents`` the fluent clauses in ``ATTRIBUTES`` order; ``observation`` (devices,
+    resources) the scouts have seen; ``belief`` thetabar. A clause whose amount is zero stays
+    in the message (the reader takes its absence from the words as "about none", which the
+    page's instructions say) but is not worded. ``render`` gives the words.
+    """
+
+    proposal: Proposal
+    fluents: tuple[FluentClause, ...] = ()
+    observation: tuple[int, int] | None = None
+    belief: tuple[float, ...] | None = None
+
+    def __post_init__(self):
+        names = [c.fluent for c in self.fluents]
+        if names != [a for a in ATTRIBUTES[:N_FLUENT_ATTRIBUTES] if a in names]:
+            raise ValueError(f"fluent clauses must be distinct and in {ATTRIBUTES} order: {names}")
+
+    @property
+    def attributes(self) -> np.ndarray:
+        """a^E: the 0/1 vector of the slots this explanation fills."""
+        used = [c.fluent for c in self.fluents]
+        used += [name for name in ("observation", "belief") if getattr(self, name) is not None]
+        return attribute_vector(used)
+
+    def stated(self) -> dict[str, tuple[float, float]]:
+        """``{fluent: (amount, resolution)}`` of every fluent clause (what a reader is told)."""
+        return {c.fluent: (c.amount, c.resolution) for c in self.fluents}
+
+
+def _count(number: float, decimals: int, unit: tuple[str, str], comparison: str = "") -> str:
+    """ "1 tile", "12 more tiles", "0.5 fewer resources": the noun agrees with the printed
+    number (singular for a whole 1 only)."""
+    printed = f"{abs(number):.{decimals}f}"
+    return f"{printed} {comparison}{unit[0] if printed == '1' else unit[1]}"
+
+
+def _proposal_text(p: Proposal) -> str:
+    if p.heading == "destination":
+        return f"Scout {p.scout}: we can keep moving toward the destination"
+    place = f"square {p.scout} on the map" if p.target is not None else f"scout {p.scout}"
+    if p.heading == "device":
+        return f"Scout {p.scout}: we can investigate the suspicious device in {place}"
+    if p.heading == "resource":
+        return f"Scout {p.scout}: we can collect the resource in {place}"
+    near = "near" if p.target is not None else "around"
+    looking = {"device": "look for a suspicious device in", "resource": "look for a resource in"}
+    action = looking.get(p.subgoal, "explore")
+    return f"Scout {p.scout}: we can {action} the unknown area {near} {place}"
+
+
+def _fluent_text(clause: FluentClause) -> str | None:
+    """One fluent clause's words, or None for an amount of zero (nothing to say)."""
+    if clause.amount == 0:
+        return None
+    unit = UNITS[clause.fluent]
+    if clause.fluent == "time":
+        verb = "saves" if clause.amount > 0 else "costs"
+        counted = _count(clause.amount, clause.decimals, unit)
+        return f"it {verb} about {counted} on the way to the destination"
+    verb = {"devices": "investigates", "explored": "reveals", "resources": "collects"}
+    more = "more " if clause.amount > 0 else "fewer "
+    return f"it {verb[clause.fluent]} about {_count(clause.amount, clause.decimals, unit, more)}"
+
+
+def _observation_text(devices: int, resources: int) -> str:
+    seen = [
+        _count(n, 0, unit)
+        for n, unit in ((devices, UNITS["devices"]), (resources, UNITS["resources"]))
+        if n > 0
+    ]
+    if not seen:
+        return "we have not seen any suspicious devices or resources yet"
+    return "we have seen " + " and ".join(seen)
+
+
+def render(explanation: Explanation) -> str:
+    """The words of an explanation: its proposal, then ", because" and its clauses."""
+    clauses = [_fluent_text(c) for c in explanation.fluents]
+    if explanation.observation is not None:
+        clauses.append(_observation_text(*explanation.observation))
+    if explanation.belief is not None:
+        weights = zip(ATTRIBUTES[:N_FLUENT_ATTRIBUTES], explanation.belief, strict=True)
+        clauses.append(
+            "we think your priorities are " + ", ".join(f"{n} {100 * w:.0f}%" for n, w in weights)
+        )
+    said = [c for c in clauses if c is not None]
+    text = _proposal_text(explanation.proposal)
+    return text + (", because " + "; ".join(said) if said else "") + "."
+
+
+def explanation_cost(attributes: np.ndarray) -> float:
+    """cost(m^E) of eq. 4.7 for the attribute vector a^E (``CLAUSE_WORDS``)."""
+    attributes = np.asarray(attributes, dtype=float)
+    words = np.array([CLAUSE_WORDS[a] for a in ATTRIBUTES], dtype=float)
+    return float(attributes @ words + CONNECTIVE_WORDS * attributes.any())
+
+
+# A typical round (what ``CLAUSE_WORDS`` counts): 2 rounds saved, half a device and a resource
+# and 12 tiles more, 3 devices and 3 resources seen, an even belief.
+TYPICAL_EXPLANATION = Explanation(
+    Proposal(1, "destination", "destination"),
+    (
+        FluentClause("time", 2, 0),
+        FluentClause("devices", 0.5, 1),
+        FluentClause("explored", 12, 0),
+        FluentClause("resources", 0.5, 1),
+    ),
+    observation=(3, 3),
+    belief=(0.25, 0.25, 0.25, 0.25),
+)
 
 
 @dataclass(frozen=True)

@@ -8,17 +8,21 @@ from numpyro.contrib.funsor import enum, log_density
 from howwhy.inference.hmm import ExplanationChooser, fit_utility_hmm, forward_filter
 from howwhy.models.explanation import (
     ATTRIBUTES,
+    CLAUSE_WORDS,
     DEFAULT_EXPLAINER,
     SCORES,
-    TYPICAL_SLOTS,
+    TYPICAL_EXPLANATION,
+    Explanation,
+    FluentClause,
+    Proposal,
     UtilityHMM,
     attribute_vector,
     explanation_cost,
     explanation_hmm,
-    fill_explanation,
     full_forms,
     log_emission,
     log_transition,
+    render,
     ritualized_forms,
 )
 
@@ -66,7 +70,7 @@ def test_forward_filter_matches_brute_force_enumeration():
 
 def test_chooser_expected_scores_follow_eq_4_8_and_its_filter_matches():
     forms = full_forms()
-    costs = [explanation_cost(a, TYPICAL_SLOTS) for a in forms]
+    costs = [explanation_cost(a) for a in forms]
     chooser = ExplanationChooser(PARAMS, forms, costs, cost_weight=0.0)
     attributes, common_mind, scores = [], [], []
     for t, score in enumerate([4, 2, 5]):
@@ -88,27 +92,59 @@ def test_chooser_expected_scores_follow_eq_4_8_and_its_filter_matches():
 
 def test_a_large_cost_weight_picks_the_shortest_form():
     forms = ritualized_forms()
-    costs = np.array([explanation_cost(a, TYPICAL_SLOTS) for a in forms])
+    costs = np.array([explanation_cost(a) for a in forms])
     chooser = ExplanationChooser(DEFAULT_EXPLAINER, forms, costs, cost_weight=100.0)
     assert costs[chooser.choose(0.0)] == costs.min()
     with pytest.raises(ValueError, match="satisfaction score"):
         chooser.observe(0, 9, 0.0)
 
 
-def test_templates_fill_slots_and_longer_forms_cost_more():
-    slots = {"scout": 2, "target": "(3, 4)", **TYPICAL_SLOTS}
-    text = fill_explanation("device", attribute_vector(["devices", "belief"]), slots)
-    assert text.startswith("Scout 2: we can investigate the suspicious device near (3, 4)")
-    assert "0.5 more suspicious devices" in text and "priorities" in text
-    assert explanation_cost(attribute_vector(["time", "devices"]), slots) > explanation_cost(
-        attribute_vector(["time"]), slots
+def test_an_explanation_is_structured_and_rendered_once():
+    place = Proposal(2, "device", "device", (3, 4))
+    clauses = (FluentClause("devices", 0.54, 1), FluentClause("explored", -1.2, 0))
+    explanation = Explanation(place, clauses, belief=(0.1, 0.2, 0.3, 0.4))
+    assert explanation.stated() == {"devices": (0.5, 0.1), "explored": (-1.0, 1.0)}
+    assert (
+        explanation.attributes.tolist()
+        == attribute_vector(["devices", "explored", "belief"]).tolist()
     )
-    with pytest.raises(ValueError, match="slot 'belief_text'"):
-        fill_explanation("device", attribute_vector(["belief"]), {"scout": 1, "target": "x"})
+    assert render(explanation) == (
+        "Scout 2: we can investigate the suspicious device in square 2 on the map, because it"
+        " investigates about 0.5 more suspicious devices; it reveals about 1 fewer tile; we"
+        " think your priorities are time 10%, devices 20%, explored 30%, resources 40%."
+    )
+    # a zero amount stays in the message (read as "about none") but is not worded
+    quiet = Explanation(place, (FluentClause("time", 0.4, 0),), observation=(0, 1))
+    assert quiet.stated() == {"time": (0.0, 1.0)}
+    assert render(quiet).endswith("on the map, because we have seen 1 resource.")
+    with pytest.raises(ValueError, match="heading 'north'"):
+        Proposal(1, "device", "north")
+    with pytest.raises(ValueError, match="needs its square"):
+        Proposal(1, "device", "device")
+    with pytest.raises(ValueError, match="in .* order"):
+        Explanation(place, clauses[::-1])
     with pytest.raises(ValueError, match="attribute 'colour'"):
         attribute_vector(["colour"])
     assert len(ritualized_forms()) == 2 ** len(ATTRIBUTES) - 1
     assert np.all(full_forms()[:, :4] == 1)
+
+
+def test_the_cost_of_eq_4_7_is_each_clauses_words_at_a_typical_round():
+    """cost(a^E) is defined on the attributes; at the typical round it is the words the
+    clauses add to the proposal (the earlier word-counting cost, values unchanged)."""
+    bare = Explanation(TYPICAL_EXPLANATION.proposal)
+    for form in ritualized_forms():
+        used = [a for a, u in zip(ATTRIBUTES, form, strict=True) if u]
+        typical = Explanation(
+            bare.proposal,
+            tuple(c for c in TYPICAL_EXPLANATION.fluents if c.fluent in used),
+            TYPICAL_EXPLANATION.observation if "observation" in used else None,
+            TYPICAL_EXPLANATION.belief if "belief" in used else None,
+        )
+        words = len(render(typical).split()) - len(render(bare).split())
+        assert explanation_cost(form) == words
+    assert explanation_cost(attribute_vector(["time"])) == CLAUSE_WORDS["time"] + 1
+    assert explanation_cost(np.zeros(len(ATTRIBUTES))) == 0.0
 
 
 def test_bad_parameters_are_refused_with_the_field_name():

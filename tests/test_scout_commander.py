@@ -15,7 +15,7 @@ from howwhy.inference.tom import (
     linear_gaussian_posterior,
     simplex_grid,
 )
-from howwhy.models.explanation import TYPICAL_SLOTS, fill_explanation, read_fluent_clauses
+from howwhy.models.explanation import Explanation, FluentClause, Proposal
 from howwhy.sims.scout import GameConfig, joint_plans
 from howwhy.studies.scout.commander import BayesianPerception, SyntheticCommander, fluent_posterior
 from howwhy.studies.scout.game import ScoutGame, TeamSettings, play_game
@@ -75,19 +75,17 @@ def test_clause_weights_give_the_stated_gain_of_eq_4_4():
     np.testing.assert_allclose(clause_weights(theta, fbar, PLANS, proposal) @ fbar, gain)
 
 
-def test_the_reader_recovers_the_stated_numbers_and_their_precision():
-    slots = {**TYPICAL_SLOTS, "scout": 2, "target": "(3, 4)", "time_verb": "costs"}
-    slots["devices"] = "1.5 fewer"
-    text = fill_explanation("device", np.array([1, 1, 1, 1, 0, 1.0]), slots)
-    stated = read_fluent_clauses(text)
-    assert stated == {
-        "time": (-2.0, 1.0),
-        "devices": (-1.5, 0.1),
-        "explored": (12.0, 1.0),
-        "resources": (0.5, 0.1),
-    }
-    short = fill_explanation("device", np.array([0, 1, 0, 0, 1, 0.0]), slots)
-    assert set(read_fluent_clauses(short)) == {"devices"}
+def test_the_reader_takes_the_stated_numbers_and_their_precision_in_fluent_units():
+    theta = np.array([0.1, 0.4, 0.1, 0.4])
+    game = ScoutGame("explanation", theta, 3, 4)
+    view = game.view()
+    place = Proposal(1, "destination", "destination")
+    clauses = (FluentClause("time", -2, 0), FluentClause("devices", -1.5, 1))
+    view.explanations = [Explanation(place, clauses)] + [Explanation(place)] * 2
+    stated, resolution = SyntheticCommander(theta, 1, kind="bayesian")._read(view)
+    np.testing.assert_allclose(stated[0, :2], [-2 / 60, -1.5 / 8])
+    np.testing.assert_allclose(resolution[0, :2], [1 / 60, 0.1 / 8])
+    assert np.isnan(stated[0, 2:]).all() and np.isnan(stated[1:]).all()
 
 
 def test_the_bayesian_commander_plays_deterministically_from_what_it_is_shown():

@@ -10,7 +10,8 @@ view (``COMMANDERS``):
 - "bayesian": an observer with its own beliefs (``BayesianPerception``). Its prior over every
   plan's fluents comes from its own mental simulation of the map it has been shown (world
   samples drawn from the revealed tiles, plus a calibrated simulation error); each fluent
-  clause of an explanation is read back from the words (``read_fluent_clauses``) and enters
+  clause of an explanation (``Explanation.stated``: the amount and the precision it is stated
+  with; a clause of zero, which the words leave out, read as "about none") enters
   as a linear observation of the plans' fluents (``clause_weights``) with the precision its
   wording carries (the rounding of its last printed digit). Its posterior
   (``linear_gaussian_posterior``, Gaussian conjugate) and its uncertainty follow from what it
@@ -46,7 +47,6 @@ from howwhy.models.explanation import (
     UtilityHMM,
     log_emission,
     log_transition,
-    read_fluent_clauses,
 )
 from howwhy.sims.scout.forecast import plan_fluents, sample_world
 from howwhy.sims.scout.names import FLUENTS, SUBGOALS
@@ -231,13 +231,13 @@ class SyntheticCommander:
         return self._posterior
 
     def _read(self, view: RoundView):
-        """(stated, resolution), (K, F) in fluent units, read from the explanation texts."""
+        """(stated, resolution), (K, F) in fluent units, from the explanations' clauses."""
         units = fluent_units(view.state.config)
         k = len(view.proposal)
         stated = np.full((k, len(FLUENTS)), np.nan)
         resolution = np.ones((k, len(FLUENTS)))
-        for scout, text in enumerate(view.explanations):
-            for name, (amount, digit) in read_fluent_clauses(text).items():
+        for scout, explanation in enumerate(view.explanations):
+            for name, (amount, digit) in explanation.stated().items():
                 f = FLUENTS.index(name)
                 stated[scout, f] = amount / units[f]
                 resolution[scout, f] = digit / units[f]

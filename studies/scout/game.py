@@ -25,9 +25,12 @@ a commander object, so a server game runs algorithm 1 exactly as the simulated s
 - ``round_json()``: ``"map"`` is the map as the commander sees it (``map_json``: size, tiles
   row-major with -1 unknown / 0 free / 1 obstacle / 2 device / 3 resource, ``legend``, scout
   positions and base/destination as [row, col], investigated devices and collected resources as
-  [row, col] lists); ``"proposals"`` one ``{"scout", "plan", "explanation"}`` per scout (plan
-  a sub-goal name, explanation the format's text or null), or an empty list in a round where the
-  scouts propose nothing; ``"ask"`` what the round asks (``asks()``): "rating" (the
+  [row, col] lists); ``"proposals"`` one ``{"scout", "plan", "explanation", "heading",
+  "target"}`` per scout (plan a sub-goal name, explanation the format's text (``render`` of
+  the structured ``Explanation``) or null, heading what the map shows where the scout would go
+  and target that square as [row, col], which the page marks with the scout's number, or null
+  for the destination or the area around the scout itself), or an empty list in a round where
+  the scouts propose nothing; ``"ask"`` what the round asks (``asks()``): "rating" (the
   explanation-satisfaction score 1-5, explanation formats only), "value" (the participant's
   estimate of the scouts' value function, 4 non-negative numbers summing to 1 within
   ``VALUE_SUM_TOLERANCE``) or "behavior"
@@ -63,11 +66,13 @@ from howwhy.models.explanation import (
     ATTRIBUTES,
     DEFAULT_EXPLAINER,
     N_FLUENT_ATTRIBUTES,
-    TYPICAL_SLOTS,
+    Explanation,
+    FluentClause,
+    Proposal,
     UtilityHMM,
     explanation_cost,
-    fill_explanation,
     full_forms,
+    render,
     ritualized_forms,
 )
 from howwhy.sims.scout import GameConfig, GameState, execute_round, new_game
@@ -173,11 +178,12 @@ class RoundView:
     fbar: np.ndarray  # the scouts' forecast, (P, 4); a synthetic commander sees it with noise
     theta_bar: np.ndarray
     proposal: np.ndarray | None  # sub-goal index per scout
-    explanations: list[str] | None
+    explanations: list[Explanation] | None  # structured; ``render`` gives the words shown
     attributes: np.ndarray | None
     common_mind: float
     explained_counts: np.ndarray  # rounds each fluent attribute was explained so far
     feedback: list[int] | None = None
+    places: list[Proposal] | None = None  # where each proposal leads on the map, every format
 
 
 class Commander(Protocol):
@@ -195,16 +201,62 @@ def common_mind_level(explained_counts: np.ndarray) -> float:
     return float(np.mean(np.minimum(explained_counts / COMMON_MIND_ROUNDS, 1.0)))
 
 
-def _more_or_fewer(amount: float, digits: int) -> str:
-    """An explanation slot value such as "0.4 more" or "3 fewer"."""
-    return f"{abs(amount):.{digits}f} {'more' if amount >= 0 else 'fewer'}"
+# Decimals each fluent clause states its amount with (rounds, devices, tiles, resources).
+CLAUSE_DECIMALS = {"time": 0, "devices": 1, "explored": 0, "resources": 1}
 
 
-def tile_text(state: GameState, tile: int | None) -> str:
-    if tile is None:
-        return "its position"
-    row, col = divmod(int(tile), state.config.size)
-    return f"({row}, {col})"
+def proposal_places(state: GameState, proposal) -> list[Proposal]:
+    """Each scout's proposal as the commander's map shows it: the target square the scout
+    heads for under its sub-goal (``subgoal_target``) and what the map shows there."""
+    view = state.observed_tiles()
+    size, destination = state.config.size, state.config.destination
+    places = []
+    for scout, subgoal in enumerate(proposal):
+        name = SUBGOALS[int(subgoal)]
+        tile = subgoal_target(state, scout, int(subgoal))
+        if (tile is None and name == "destination") or tile == destination:
+            heading, target = "destination", None
+        else:
+            kind = None if tile is None else view[tile]
+            wanted = {"device": DEVICE, "resource": RESOURCE}.get(name)
+            heading = name if wanted is not None and kind == wanted else "frontier"
+            target = None if tile is None else tuple(divmod(int(tile), size))
+        places.append(Proposal(scout + 1, name, heading, target))
+    return places
+
+
+def explain_proposals(
+    state: GameState, theta, fbar, plans, places: list[Proposal], attributes
+) -> list[Explanation]:
+    """Algorithm 2's fill step: one explanation per scout with the clauses ``attributes`` select.
+
+    The fluent clauses state each scout's gain (its sub-goal's expected fluents against the
+    other sub-goals', eq. 4.4's conditional fluents under thetabar) in the clause units; the
+    observation counts the devices and resources the scouts have seen; the belief is thetabar.
+    """
+    used = dict(zip(ATTRIBUTES, np.asarray(attributes) > 0, strict=True))
+    _, inside, outside, _ = conditional_fluents(theta, fbar, plans)
+    c = state.config
+    units = (c.max_rounds, c.n_devices, c.n_tiles, c.n_resources)
+    seen = state.known
+    observation = None
+    if used["observation"]:
+        observation = (
+            int(((state.tiles == DEVICE) & seen).sum()),
+            int((((state.tiles == RESOURCE) | state.collected) & seen).sum()),
+        )
+    belief = tuple(float(w) for w in theta) if used["belief"] else None
+    out = []
+    for place in places:
+        scout, subgoal = place.scout - 1, SUBGOALS.index(place.subgoal)
+        gain = inside[scout, subgoal] - outside[scout, subgoal]
+        clauses = tuple(
+            FluentClause(name, gain[f] * units[f], CLAUSE_DECIMALS[name])
+            for f, name in enumerate(FLUENTS)
+            if used[name]
+        )
+        out.append(Explanation(place, clauses, observation, belief))
+    return out
 
 
 class ScoutTeam:
@@ -228,7 +280,7 @@ class ScoutTeam:
             self.theta = self.posterior.mean()
         if group != "proposal":
             forms = full_forms() if group == "explanation" else ritualized_forms()
-            costs = [explanation_cost(a, TYPICAL_SLOTS) for a in forms]
+            costs = [explanation_cost(a) for a in forms]
             self.chooser = ExplanationChooser(
                 settings.explainer, forms, costs, settings.cost_weight
             )
@@ -265,34 +317,12 @@ class ScoutTeam:
             self.posterior.observe(fbar, self.plans, proposal, feedback)
             self.theta = self.posterior.mean()
 
-    def explain(self, state: GameState, fbar: np.ndarray, proposal: np.ndarray):
+    def explain(self, state: GameState, fbar: np.ndarray, places: list[Proposal]):
         """Algorithm 2: pick the attribute form (eq. 4.7) and fill one explanation per scout."""
-        common_mind = common_mind_level(self.explained)
-        index = self.chooser.choose(common_mind)
+        index = self.chooser.choose(common_mind_level(self.explained))
         attributes = self.chooser.candidates[index]
-        _, inside, outside, _ = conditional_fluents(self.theta, fbar, self.plans)
-        c = state.config
-        seen = state.known
-        texts = []
-        for scout, subgoal in enumerate(proposal):
-            gain = inside[scout, subgoal] - outside[scout, subgoal]
-            rounds = gain[0] * c.max_rounds
-            slots = {
-                "scout": scout + 1,
-                "target": tile_text(state, subgoal_target(state, scout, int(subgoal))),
-                "time_verb": "saves" if rounds >= 0 else "costs",
-                "time_rounds": f"{abs(rounds):.0f}",
-                "devices": _more_or_fewer(gain[1] * c.n_devices, 1),
-                "explored": _more_or_fewer(gain[2] * c.n_tiles, 0),
-                "resources": _more_or_fewer(gain[3] * c.n_resources, 1),
-                "seen_devices": int(((state.tiles == DEVICE) & seen).sum()),
-                "seen_resources": int((((state.tiles == RESOURCE) | state.collected) & seen).sum()),
-                "belief_text": ", ".join(
-                    f"{name} {100 * w:.0f}%" for name, w in zip(FLUENTS, self.theta, strict=True)
-                ),
-            }
-            texts.append(fill_explanation(SUBGOALS[subgoal], attributes, slots))
-        return index, attributes, texts
+        explanations = explain_proposals(state, self.theta, fbar, self.plans, places, attributes)
+        return index, attributes, explanations
 
     def act(self, fbar: np.ndarray, proposal, feedback) -> np.ndarray:
         """The best plan under thetabar among those the feedback allows (pi of algorithm 1)."""
@@ -408,9 +438,11 @@ class ScoutGame:
             common_mind_level(team.explained),
             team.explained.copy(),
         )
+        if proposal is not None:
+            view.places = proposal_places(self.state, proposal)
         if proposal is not None and team.chooser is not None:
             self._index, view.attributes, view.explanations = team.explain(
-                self.state, fbar, proposal
+                self.state, fbar, view.places
             )
         self._view = view
 
@@ -438,13 +470,16 @@ class ScoutGame:
         view = self.view()
         proposals = []
         if view.proposal is not None:
+            texts = self.explanation_texts()
             proposals = [
                 {
-                    "scout": scout + 1,
-                    "plan": SUBGOALS[g],
-                    "explanation": None if view.explanations is None else view.explanations[scout],
+                    "scout": place.scout,
+                    "plan": place.subgoal,
+                    "explanation": None if texts is None else texts[scout],
+                    "heading": place.heading,
+                    "target": None if place.target is None else list(place.target),
                 }
-                for scout, g in enumerate(view.proposal)
+                for scout, place in enumerate(view.places)
             ]
         return {
             "round": view.round,
@@ -453,6 +488,11 @@ class ScoutGame:
             "ask": self.asks(),
             "finished": False,
         }
+
+    def explanation_texts(self) -> list[str] | None:
+        """The current round's explanations as the commander reads them (``render``)."""
+        view = self.view()
+        return None if view.explanations is None else [render(e) for e in view.explanations]
 
     def _expect(self, stage: str) -> RoundView:
         view = self.view()
@@ -516,7 +556,7 @@ class ScoutGame:
             "theta_bar_before": self._before.tolist(),
             "theta_bar": self.team.theta.tolist(),
             "proposal": None if view.proposal is None else [SUBGOALS[g] for g in view.proposal],
-            "explanation": view.explanations,
+            "explanation": self.explanation_texts(),
             "attributes": None
             if view.attributes is None
             else [a for a, used in zip(ATTRIBUTES, view.attributes, strict=True) if used],

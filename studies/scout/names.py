@@ -11,7 +11,7 @@ QUESTIONS = ("value", "behavior")
 SOURCES = ("synthetic", "terminal", "human")
 # Synthetic commanders (studies.scout.commander): Boltzmann-rational on the forecast plus noise
 # set per format ("noisy"), Boltzmann-rational on its own posterior over the plans' fluents
-# given the map and the explanation's words ("bayesian"), or the cooperative level-2 teacher of
+# given the map and the explanation's clauses ("bayesian"), or the cooperative level-2 teacher of
 # eq. 4.5 with the noisy perception ("cooperative"). "boltzmann" is the old name of "noisy".
 COMMANDERS = ("noisy", "bayesian", "cooperative")
 COMMANDER_ALIASES = {"boltzmann": "noisy"}
