@@ -3,6 +3,8 @@
 import itertools
 import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -722,3 +724,16 @@ def test_a_parser_reuses_its_scratch_without_mixing_parses():
     }
     assert spare and reused <= spare
     _same_result(again, GeneralizedEarleyParser(grammar, kept.parser).parse(y, labels))
+
+
+def test_validation_loads_neither_numba_nor_scipy():
+    # a command line refuses a malformed matrix before the parser's compiled kernels load
+    code = (
+        "import sys; from howwhy.inference.gep_validation import validate_probabilities; "
+        "from howwhy.models.grammar import load_bottle_grammar; "
+        "g = load_bottle_grammar(); "
+        "validate_probabilities([[1.0] + [0.0] * (len(g.terminals) - 1)], None, g); "
+        "print(sorted(m for m in ('numba', 'scipy') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
