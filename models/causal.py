@@ -33,11 +33,17 @@ def bottom_up_model(
     colour_counts=None,
     action_counts=None,
 ):
-    """Dirichlet priors over attribute values and actions in causal events, multinomial counts.
+    """Declare the beta theory: Dirichlet priors over attribute values and actions (section 3.2.1).
 
-    ``*_alpha`` are the prior (global or local) Dirichlet parameters; ``*_counts`` the number
-    of causal events observed with each value. The posterior of each ``theta`` is
-    Dirichlet(alpha + counts) (`dirichlet_posterior`).
+    The posterior of each ``theta`` is Dirichlet(alpha + counts) (`dirichlet_posterior`).
+
+    Parameters
+    ----------
+    position_alpha, colour_alpha, action_alpha : array_like
+        The prior (global or local) Dirichlet parameters over lever positions, lever colours
+        and action kinds.
+    position_counts, colour_counts, action_counts : array_like, optional
+        How many causal events were observed with each value; None samples the prior only.
     """
     import numpyro  # here, not at module level: the agent's exact path needs only numpy
     import numpyro.distributions as dist
@@ -54,7 +60,15 @@ def bottom_up_model(
 
 
 def top_down_model(atomic_alpha, schema_counts=None):
-    """The gamma theory's root: a Dirichlet over atomic schemas, one count per finished room."""
+    """Declare the gamma theory's root: a Dirichlet over atomic schemas (section 3.2.2).
+
+    Parameters
+    ----------
+    atomic_alpha : array_like
+        Dirichlet parameters over the atomic schemas (`ATOMIC_SCHEMAS` order).
+    schema_counts : array_like, optional
+        One count per finished room, on the atomic schema it was; None samples the prior only.
+    """
     import numpyro
     import numpyro.distributions as dist
 
@@ -65,20 +79,57 @@ def top_down_model(atomic_alpha, schema_counts=None):
 
 
 def dirichlet_posterior(alpha, counts) -> np.ndarray:
-    """Conjugate update of a Dirichlet by multinomial counts."""
+    """Update a Dirichlet by multinomial counts (the conjugate posterior).
+
+    Parameters
+    ----------
+    alpha : array_like
+        Prior Dirichlet parameters.
+    counts : array_like
+        Observed counts, the same shape as ``alpha``.
+
+    Returns
+    -------
+    numpy.ndarray
+        The posterior parameters ``alpha + counts``.
+    """
     return np.asarray(alpha, dtype=float) + np.asarray(counts, dtype=float)
 
 
 def dirichlet_mean(alpha) -> np.ndarray:
+    """Return a Dirichlet's mean, its predictive probabilities.
+
+    Parameters
+    ----------
+    alpha : array_like
+        Dirichlet parameters, over the last axis.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``alpha`` normalised to sum to 1 over the last axis.
+    """
     alpha = np.asarray(alpha, dtype=float)
     return alpha / alpha.sum(axis=-1, keepdims=True)
 
 
 def local_from_global(alpha_global, low: float = 1.0, high: float = 10.0) -> np.ndarray:
-    """The room's local Dirichlet: ``k * alpha^G`` mapped into [low, high] (section 3.2.1).
+    """Scale the global Dirichlet into a room's local one, ``k * alpha^G`` (section 3.2.1).
 
     The largest global parameter maps to ``high`` and the others keep their ratio to it,
     floored at ``low`` so that no value is ruled out; a flat global belief gives all ``low``.
+
+    Parameters
+    ----------
+    alpha_global : array_like
+        The global Dirichlet parameters, over the last axis.
+    low, high : float
+        The range of the local parameters.
+
+    Returns
+    -------
+    numpy.ndarray
+        The local Dirichlet parameters, the shape of ``alpha_global``.
     """
     alpha = np.asarray(alpha_global, dtype=float)
     top = alpha.max(axis=-1, keepdims=True)
@@ -90,10 +141,22 @@ def local_from_global(alpha_global, low: float = 1.0, high: float = 10.0) -> np.
 def subchain_likelihood(
     position_alpha, colour_alpha, action_alpha, positions, colours, actions
 ) -> np.ndarray:
-    """Eq. 3.8: p(rho_i | c_i; beta) ~ p(rho | a_i) * prod_j p(rho | phi_ij), per subchain.
+    """Score subchains by the naive-Bayes likelihood of eq. 3.8.
 
-    ``positions``, ``colours``, ``actions`` are integer arrays (one entry per subchain); with
-    p(rho) uniform, p(rho | value) is proportional to that value's Dirichlet predictive mean.
+    p(rho_i | c_i; beta) ~ p(rho | a_i) * prod_j p(rho | phi_ij); with p(rho) uniform,
+    p(rho | value) is proportional to that value's Dirichlet predictive mean.
+
+    Parameters
+    ----------
+    position_alpha, colour_alpha, action_alpha : array_like
+        The room's Dirichlet parameters over positions, colours and action kinds.
+    positions, colours, actions : array_like of int
+        Each subchain's position, colour and action kind (one entry per subchain).
+
+    Returns
+    -------
+    numpy.ndarray
+        The unnormalised likelihood of each subchain.
     """
     return (
         dirichlet_mean(position_alpha)[positions]
@@ -103,22 +166,59 @@ def subchain_likelihood(
 
 
 def abstract_given_atomic(distances) -> np.ndarray:
-    """Eq. 3.10: p(g^A | g^M) = exp(-D(g^A, g^M)) / Z; ``distances`` is (abstract, atomic)."""
+    """Return p(g^A | g^M) = exp(-D(g^A, g^M)) / Z (eq. 3.10).
+
+    Parameters
+    ----------
+    distances : array_like
+        Graph edit distances, shape (abstract schemas, atomic schemas).
+
+    Returns
+    -------
+    numpy.ndarray
+        The conditional, each column (atomic schema) summing to 1.
+    """
     weights = np.exp(-np.asarray(distances, dtype=float))
     return weights / weights.sum(axis=0, keepdims=True)
 
 
 def abstract_schema_prior(distances, atomic_alpha) -> np.ndarray:
-    """Eq. 3.9: p(g^A; gamma) = sum_M p(g^A | g^M) p(g^M; gamma) (gamma's predictive mean)."""
+    """Return the abstract-schema prior p(g^A; gamma) = sum_M p(g^A | g^M) p(g^M; gamma) (eq. 3.9).
+
+    Parameters
+    ----------
+    distances : array_like
+        Graph edit distances, shape (abstract schemas, atomic schemas).
+    atomic_alpha : array_like
+        The gamma Dirichlet over atomic schemas (its predictive mean is p(g^M; gamma)).
+
+    Returns
+    -------
+    numpy.ndarray
+        One probability per abstract schema.
+    """
     return abstract_given_atomic(distances) @ dirichlet_mean(atomic_alpha)
 
 
 def instantiated_schema_prior(abstract_of, consistent, abstract_prior) -> np.ndarray:
-    """Eq. 3.11: p(g^I | do(q)) = sum_A p(g^I | g^A, do(q)) p(g^A), uniform within each g^A.
+    """Return p(g^I | do(q)) = sum_A p(g^I | g^A, do(q)) p(g^A) (eq. 3.11).
 
-    ``abstract_of[i]`` is the abstract schema of instantiated schema i and ``consistent[i]``
-    whether it contains the solutions found so far (and nothing pruned). Unnormalised when
-    some abstract schema has no consistent instantiation left (its mass is dropped).
+    Uniform over the instantiations of each abstract schema.
+
+    Parameters
+    ----------
+    abstract_of : array_like of int
+        ``abstract_of[i]`` is the abstract schema of instantiated schema i.
+    consistent : array_like of bool
+        Whether instantiated schema i contains the solutions found so far (and nothing pruned).
+    abstract_prior : array_like
+        p(g^A), one entry per abstract schema.
+
+    Returns
+    -------
+    numpy.ndarray
+        One probability per instantiated schema; unnormalised when some abstract schema has no
+        consistent instantiation left (its mass is dropped).
     """
     abstract_of = np.asarray(abstract_of)
     consistent = np.asarray(consistent, dtype=bool)
@@ -130,14 +230,46 @@ def instantiated_schema_prior(abstract_of, consistent, abstract_prior) -> np.nda
 
 
 def chain_prior(schema_chains, schema_prior, num_chains: int) -> np.ndarray:
-    """Eq. 3.12: p(c | do(q)) = sum_I p(c | g^I) p(g^I), uniform over the chains of each g^I."""
+    """Return p(c | do(q)) = sum_I p(c | g^I) p(g^I) (eq. 3.12).
+
+    Uniform over the chains of each instantiated schema.
+
+    Parameters
+    ----------
+    schema_chains : array_like of int
+        The chains of each instantiated schema, shape (schemas, chains per schema).
+    schema_prior : array_like
+        p(g^I), one entry per instantiated schema.
+    num_chains : int
+        The number of chains in the space.
+
+    Returns
+    -------
+    numpy.ndarray
+        One probability per chain.
+    """
     schema_chains = np.asarray(schema_chains)
     weights = np.repeat(np.asarray(schema_prior) / schema_chains.shape[1], schema_chains.shape[1])
     return np.bincount(schema_chains.ravel(), weights=weights, minlength=num_chains)
 
 
 def subchain_posterior(likelihood, prior) -> np.ndarray:
-    """Eq. 3.14: p(c_i | rho, do(tau, q)) ~ p(rho | c_i; beta) p(c_i | do(tau, q); gamma)."""
+    """Combine likelihood and prior into the subchain posterior (eq. 3.14).
+
+    p(c_i | rho, do(tau, q)) ~ p(rho | c_i; beta) p(c_i | do(tau, q); gamma).
+
+    Parameters
+    ----------
+    likelihood : array_like
+        p(rho | c_i; beta) per subchain (`subchain_likelihood`).
+    prior : array_like
+        p(c_i | do(tau, q); gamma) per subchain.
+
+    Returns
+    -------
+    numpy.ndarray
+        The normalised posterior (all zeros when the joint mass is zero).
+    """
     joint = np.asarray(likelihood, dtype=float) * np.asarray(prior, dtype=float)
     total = joint.sum()
     return joint / total if total > 0 else joint

@@ -24,17 +24,47 @@ PROBABILITY_FLOOR = 1e-6
 
 
 def plan_log_probs(theta, fbar, beta1: float = BETA_1):
-    """log p(tau; theta) of eq. 4.2 for every plan: a softmax of beta_1 theta^T fbar(tau)."""
+    """Return log p(tau; theta) of eq. 4.2 for every plan: a softmax of beta_1 theta^T fbar(tau).
+
+    Parameters
+    ----------
+    theta : array_like
+        The value function on the simplex, shape (4,).
+    fbar : array_like
+        Expected fluents of every plan, shape (..., plans, 4).
+    beta1 : float
+        Boltzmann rationality beta_1.
+
+    Returns
+    -------
+    jax.Array
+        Log probabilities over the plans, shape (..., plans).
+    """
     logits = beta1 * fbar @ theta
     return logits - logsumexp(logits, axis=-1, keepdims=True)
 
 
 def value_model(fbars, plans, proposals, feedbacks=None, beta1: float = BETA_1, concentration=1.0):
-    """theta ~ Dirichlet(concentration); per round feedback_i ~ Bernoulli(p(tau_i; theta)).
+    """Declare the value belief and the feedback likelihood (eq. 4.2-4.4).
 
-    ``fbars`` (R, P, 4) expected fluents of every plan in each round that had a proposal,
-    ``proposals`` (R, K), ``feedbacks`` (R, K) in {0, 1}. With ``concentration`` 1 the prior
-    is flat on the simplex, so the log density's gradient is the likelihood's (eq. 4.4).
+    theta ~ Dirichlet(concentration); in each round, scout i's feedback ~
+    Bernoulli(p(tau_i; theta)). With ``concentration`` 1 the prior is flat on the simplex, so
+    the log density's gradient is the likelihood's (eq. 4.4).
+
+    Parameters
+    ----------
+    fbars : array_like
+        Expected fluents of every plan in each round that had a proposal, shape (R, P, 4).
+    plans : array_like of int
+        The joint plans, shape (P, K): each scout's sub-goal.
+    proposals : array_like of int
+        The proposed sub-goal of each scout in each round, shape (R, K).
+    feedbacks : array_like, optional
+        Accept (1) or reject (0) of each proposal, shape (R, K); None samples them.
+    beta1 : float
+        Boltzmann rationality beta_1.
+    concentration : float
+        The Dirichlet prior's concentration.
     """
     n_fluents = fbars.shape[-1]
     theta = numpyro.sample("theta", dist.Dirichlet(concentration * jnp.ones(n_fluents)))
