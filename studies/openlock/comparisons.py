@@ -30,15 +30,13 @@ def describe(values) -> dict:
     values = np.asarray(values, dtype=float)
     return {
         "n": int(len(values)),
-        "mean": round(float(values.mean()), 3) if len(values) else None,
-        "sd": round(float(values.std(ddof=1)), 3) if len(values) > 1 else None,
+        "mean": float(values.mean()) if len(values) else None,
+        "sd": float(values.std(ddof=1)) if len(values) > 1 else None,
     }
 
 
-def _finite(value, digits: int | None = 3):
-    if value is None or not math.isfinite(value):
-        return None
-    return round(float(value), digits) if digits is not None else float(value)
+def _finite(value) -> float | None:
+    return None if value is None or not math.isfinite(value) else float(value)
 
 
 def d_interval(t: float, df: int, scale: float) -> tuple[float, float] | None:
@@ -72,7 +70,7 @@ def compare(a, b, paired: bool = False, equal_var: bool = True) -> dict:
     """Group ``b`` against group ``a`` (t > 0 and d > 0: b's mean is larger).
 
     Returns ``a`` and ``b`` (n, mean, sd), ``test`` (Student, Welch or paired), ``t``, ``df``,
-    ``p`` (two-sided; 3 significant digits), ``d`` and ``d_ci`` (None where undefined: fewer
+    ``p`` (two-sided), ``d`` and ``d_ci`` (None where undefined: fewer
     than two values per group, or no spread at all)."""
     from scipy import stats
 
@@ -101,7 +99,7 @@ def compare(a, b, paired: bool = False, equal_var: bool = True) -> dict:
                 outcome = stats.ttest_ind(b, a, equal_var=equal_var)
                 t, p = outcome.statistic, outcome.pvalue
                 if not equal_var:  # Welch-Satterthwaite degrees of freedom
-                    welch_df = round(float(outcome.df), 1)
+                    welch_df = float(outcome.df)
             else:
                 t, p = math.nan, math.nan
             scale = math.sqrt(len(a) * len(b) / (len(a) + len(b))) if len(a) and len(b) else 0
@@ -113,9 +111,9 @@ def compare(a, b, paired: bool = False, equal_var: bool = True) -> dict:
         "test": test,
         "t": _finite(float(t)),
         "df": welch_df if welch_df is not None and math.isfinite(welch_df) else int(df),
-        "p": float(f"{p:.3g}") if math.isfinite(p) else None,
+        "p": _finite(float(p)),
         "d": _finite(d),
-        "d_ci": [round(interval[0], 3), round(interval[1], 3)] if interval else None,
+        "d_ci": [float(interval[0]), float(interval[1])] if interval else None,
     }
 
 
@@ -125,7 +123,8 @@ def test_text(result: dict) -> str:
         return f"t({result['df']}) undefined (no spread)"
     welch = " Welch" if result["test"] == "Welch" else ""
     paired = " paired" if result["test"] == "paired" else ""
-    text = f"{welch}{paired} t({result['df']:g}) = {result['t']:.2f}, p = {result['p']:.3g}".strip()
+    df = f"{result['df']:.1f}" if result["test"] == "Welch" else f"{result['df']}"
+    text = f"{welch}{paired} t({df}) = {result['t']:.2f}, p = {result['p']:.3g}".strip()
     if result["d"] is not None:
         low, high = result["d_ci"]
         name = "d_z" if result["test"] == "paired" else "d"

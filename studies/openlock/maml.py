@@ -160,7 +160,7 @@ def run_maml_protocol(config, env_factory, on_trial=None) -> dict:
         ]
         if batches:
             step = maml.trpo_meta_step(batches, max_kl=h.max_kl, damping=h.damping)
-            meta_losses.append(round(step["loss_after"], 5))
+            meta_losses.append(float(step["loss_after"]))
         else:
             meta_losses.append(None)  # no task has a full batch yet: no meta-step
     curves = iteration_curves(records, config.iterations)
