@@ -101,6 +101,16 @@ def test_a_commander_plays_a_short_game_to_its_end(page, scout_server, group):
         explained = page.locator(".proposal .explanation").count()
         assert (explained > 0) == (group != "proposal" and bool(view["proposals"]))
         assert page.is_visible("#rating") == ("rating" in view["ask"])
+        # each proposal's target square is drawn, numbered like the scout its words name
+        marked = [p["scout"] for p in view["proposals"] if p["target"] is not None]
+        assert page.locator("rect.target").count() == len(marked)
+        for scout in marked:
+            assert page.locator(f'rect.target[data-scout="{scout}"]').count() == 1
+        assert page.inner_text("#last-moves") == view["panel"]["moves"]
+        if round_ == 1:  # the first screen says what has happened: nothing yet
+            assert page.inner_text("#last-moves").startswith("No moves yet")
+            assert page.inner_text("#score").startswith("Score if the game ended now: ")
+            assert "rounds left" in page.inner_text("#fluents")
         keep = os.environ.get("HOWWHY_SCREENSHOT_DIR")
         if keep and round_ == 2 and group == "explanation":  # how the README's image is made
             page.locator("main").screenshot(path=os.path.join(keep, "scout_participant.png"))

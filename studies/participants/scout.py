@@ -126,6 +126,13 @@ SUBGOAL_WORDS = {  # how the page names the sub-goals (the behaviour question's 
     "resource": "collect a resource",
 }
 
+MOVE_WORDS = {  # the status line's words for a sub-goal a scout pursued last round
+    "destination": "toward the destination",
+    "device": "to investigate a device",
+    "explore": "to explore the frontier",
+    "resource": "to collect a resource",
+}
+
 
 def _import_game():
     # the driver imports JAX (the explainer's HMM): seconds, so not at `howwhy serve --help`
@@ -322,8 +329,9 @@ class Player:
     def round_view(self) -> dict:
         """``GET .../round``: ``{"round", "map", "proposals", "ask", "finished"}`` (see
         ``ScoutGame.round_json``), plus "score" (the Score panel: total and fluents under
-        theta*), "max_rounds", "previous" (the sub-goals the scouts executed last round) and,
-        once the game is over, "survey" (items, scale, answered). Once over, "round" is the
+        theta*), "max_rounds", "previous" (the sub-goals the scouts executed last round), "panel"
+        (``status_panel``: the status words the page shows) and, once the game is over,
+        "survey" (items, scale, answered). Once over, "round" is the
         number of rounds played, "proposals" and "ask" are empty."""
         game = self.game
         view = game.round_json()
@@ -337,9 +345,10 @@ class Player:
             "fluents": dict(zip(FLUENTS, np.round(state.fluents(), 4).tolist(), strict=True)),
         }
         view["max_rounds"] = game.config.max_rounds
-        if game.records:
-            last = game.records[-1]
+        last = game.records[-1] if game.records else None
+        if last is not None:
             view["previous"] = {"round": last["round"], "executed": last["executed"]}
+        view["panel"] = status_panel(state, view["score"]["total"], last)
         if game.finished:  # the end-of-game questionnaire
             view["survey"] = {
                 "items": SURVEY,
@@ -357,6 +366,42 @@ class Player:
         if out and self.survey is not None:
             out[-1]["survey"] = dict(self.survey)
         return out
+
+
+def status_panel(state, score: float, last: dict | None) -> dict:
+    """The Status and Score panels (fig. 4.4) in words, from what has happened so far.
+
+    ``{"score", "moves", "fluents": [{"fluent", "fraction", "text"}]}``: the score as the
+    value-weighted fluents of the state now (time counts the rounds still left, so it is
+    high before any move: the words say "if the game ended now"), the last round's moves or
+    that there were none yet, and each fluent as the counts behind its fraction.
+    """
+    c = state.config
+    fractions = state.fluents()
+    counts = (
+        f"{c.max_rounds - state.round} of {c.max_rounds} rounds left",
+        f"{int(state.investigated.sum())} of {c.n_devices} investigated",
+        f"{int(state.known.sum())} of {c.n_tiles} tiles seen",
+        f"{int(state.collected.sum())} of {c.n_resources} collected",
+    )
+    if last is None:
+        moves = "No moves yet: the scouts are at the base."
+    else:
+        moves = (
+            f"Last round ({last['round']}): "
+            + ", ".join(
+                f"scout {i + 1} went {MOVE_WORDS[plan]}" for i, plan in enumerate(last["executed"])
+            )
+            + "."
+        )
+    return {
+        "score": f"Score if the game ended now: {score:.1f}",
+        "moves": moves,
+        "fluents": [
+            {"fluent": name, "fraction": float(fraction), "text": text}
+            for name, fraction, text in zip(FLUENTS, fractions, counts, strict=True)
+        ],
+    }
 
 
 def _check_keys(answers: dict, expected: dict) -> None:

@@ -16,6 +16,7 @@ const PREDICTIONS = [  // the behaviour question's answers (the server's names)
   ["frontier", "explore the frontier"], ["resource", "collect a resource"],
 ];
 const TILE = { unknown: "#9e9e9e", free: "#f4f1e8", obstacle: "#5b4636" };
+const TARGET = "#b34700";  // the dashed squares where the scouts propose to go
 
 let participant = null, info = null, view = null, busy = false;
 let decisions = [], rating = null, predictions = [], values = [25, 25, 25, 25];
@@ -43,21 +44,22 @@ function message(text, warn) {
   $("message").className = warn ? "warn" : "";
 }
 
+// rows of [name, fraction, words]: the words (default the percentage) beside the bar
 function bars(target, entries) {
   target.replaceChildren();
-  for (const [name, fraction] of entries) {
+  for (const [name, fraction, words] of entries) {
     const row = html("div", { class: "bar", "data-name": name }, null, target);
     html("span", {}, name, row);
     const track = html("span", { class: "track" }, null, row);
     // CSSOM, not a style attribute: the content security policy refuses inline styles
     html("span", { class: "fill" }, null, track).style.width = `${Math.round(100 * fraction)}%`;
-    html("b", {}, `${Math.round(100 * fraction)}%`, row);
+    html(words ? "small" : "b", {}, words || `${Math.round(100 * fraction)}%`, row);
   }
 }
 
 // --- the map, as the scouts have seen it (tiles: -1 unknown, 0 free, 1 obstacle, 2 device,
 // 3 resource; positions [row, col])
-function drawMap(map) {
+function drawMap(map, proposals) {
   const svg = $("map"), size = map.size, cell = 400 / size;
   svg.replaceChildren();
   const key = (cells) => new Set(cells.map(([r, c]) => `${r},${c}`));
@@ -93,6 +95,19 @@ function drawMap(map) {
                                     "font-weight": 700, fill }, svg);
     label.textContent = text;
   };
+  // each proposal's target square, marked with its scout's number (the explanations name it)
+  for (const proposal of proposals) {
+    if (!proposal.target) continue;
+    const [r, c] = proposal.target;
+    element("rect", { x: c * cell + 1.5, y: r * cell + 1.5, width: cell - 3, height: cell - 3,
+                      fill: "none", stroke: TARGET, "stroke-width": 2.5,
+                      "stroke-dasharray": "4 2", class: "target",
+                      "data-scout": proposal.scout }, svg);
+    const label = element("text", { x: c * cell + 3, y: r * cell + 10, "font-size": 9,
+                                    "font-weight": 700, fill: TARGET, class: "target-label" },
+                          svg);
+    label.textContent = proposal.scout;
+  }
   mark(map.base, "B", "#1f4e99", "base");
   mark(map.destination, "D", "#b8860b", "destination");
   map.scouts.forEach(([r, c], i) => {
@@ -122,6 +137,9 @@ function drawLegend() {
     ["B base, D destination", (s) => element("rect", { x: 1, y: 1, width: 14, height: 14,
                                                         fill: "none", stroke: "#1f4e99",
                                                         "stroke-width": 2 }, s)],
+    ["square n: where scout n proposes to go", (s) => element("rect", {
+      x: 1.5, y: 1.5, width: 13, height: 13, fill: "none", stroke: TARGET, "stroke-width": 2,
+      "stroke-dasharray": "4 2" }, s)],
   ];
   for (const [text, draw] of entries) {
     const item = html("li", {}, null, list);
@@ -267,14 +285,12 @@ function render(next) {
   $("round-limit").textContent = view.max_rounds;
   focusHeading("play");  // each round starts at its heading, read out with its number
   markShown();
-  $("score").textContent = view.score.total.toFixed(1);
+  // the status words come from the server (what has happened so far)
+  $("score").textContent = view.panel.score;
   bars($("theta"), FLUENTS.map((f, i) => [f, info.theta_star[i]]));
-  bars($("fluents"), FLUENTS.map((f) => [f, view.score.fluents[f]]));
-  $("last-moves").textContent = view.previous
-    ? "Last round: " + view.previous.executed
-      .map((plan, i) => `scout ${i + 1} ${PLANS[plan] || plan}`).join(", ")
-    : "";
-  drawMap(view.map);
+  bars($("fluents"), view.panel.fluents.map((row) => [row.fluent, row.fraction, row.text]));
+  $("last-moves").textContent = view.panel.moves;
+  drawMap(view.map, view.proposals);
   drawProposals();
   drawRating();
   $("question-value").hidden = !view.ask.includes("value");
