@@ -7,7 +7,7 @@ label k and grammar transition g(k | l^-) = p(l... | G) / p(l^-... | G) (Earley-
 - parsing probability, frames 0..t are exactly the sentence l:
   P(l, t) = y[t, k] (P(l, t-1) + g(k | l^-) P(l^-, t-1)),  P(l, 0) = y[0, k] g(k | eps) if |l| = 1;
 - prefix probability, l is a prefix of the labelling of frames 0..T-1:
-  Pre(l) = g(k | eps) y[0, k] [|l| = 1] + sum_{t >= 1} g(k | l^-) y[t, k] P(l^-, t-1).
+  Pre(l) = g(k | eps) y[0, k] 1(|l| = 1) + sum_{t >= 1} g(k | l^-) y[t, k] P(l^-, t-1).
 
 Best-first search over the grammar's prefix tree, ordered by Pre; since Pre(l) bounds the
 parsing probability of every extension of l (when no label repeats back to back in the
