@@ -14,6 +14,11 @@ the Earley parser that makes predicted states lazily against one that stores eve
 state (the parser before; same answers, checked).
 The per-prefix running log-sum (blocked linear-space cumsum) is also timed on its own against
 np.logaddexp.accumulate, which it replaces.
+Command line (``python benchmarks/gep.py cli``): the whole `howwhy gep parse --probs P.csv
+--json` call, a fresh process each time (best of 3 wall-clock runs), at T = 1,200 and 100,000
+frames of the bottle grammar, against the command's former code path run the same way
+(benchmarks/gep_cli_baseline.py: the csv module's reader, the numba row-sum check, every
+per-frame table in the JSON); also with ``--frames`` (the tables written, as before).
 Online: one planning step (eq. 2.7) of howwhy.inference.gep_online.OnlinePlanner with its
 prefix cache, against the same step recomputing the Earley chart of the whole history.
 """
@@ -23,9 +28,12 @@ from __future__ import annotations
 import heapq
 import math
 import os
+import subprocess
 import sys
+import tempfile
 import time
 import tracemalloc
+from pathlib import Path
 
 import harness
 import numpy as np
@@ -317,13 +325,58 @@ def online(grammar):
     )
 
 
+_CLI = "import sys; from howwhy.studies.cli.main import main; sys.argv[0] = 'howwhy'; main()"
+
+
+def _wall(command: list[str], repeat: int = 3) -> float:
+    """The fastest of ``repeat`` wall-clock runs of a command, output discarded."""
+    best = float("inf")
+    for _ in range(repeat):
+        started = time.perf_counter()
+        subprocess.run(command, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        best = min(best, time.perf_counter() - started)
+    return best
+
+
+def cli(grammar: Grammar) -> None:
+    """`howwhy gep parse --json` start to finish in a fresh process, against its former path."""
+    here = Path(__file__).resolve().parent
+    rng = np.random.default_rng(0)
+    with tempfile.TemporaryDirectory() as folder:
+        for frames in (1_200, 100_000):
+            probs = Path(folder) / f"p{frames}.csv"
+            y = rng.dirichlet(np.ones(len(grammar.terminals)), size=frames)
+            with probs.open("w") as handle:
+                handle.write(",".join(grammar.terminals) + "\n")
+                np.savetxt(handle, y, delimiter=",", fmt="%.6f")
+            command = [sys.executable, "-c", _CLI, "gep", "parse", "--probs", str(probs), "--json"]
+            baseline = [sys.executable, str(here / "gep_cli_baseline.py"), str(probs)]
+            _wall(baseline, 1)  # numba's cache of the baseline's row-sum check
+            old = _wall(baseline)
+            harness.report(
+                "gep parse --json", _wall(command), old, "former path", f"T = {frames:,}"
+            )
+            harness.report(
+                "gep parse --json --frames",
+                _wall(command + ["--frames"]),
+                old,
+                "former path",
+                f"T = {frames:,}, per-frame tables written",
+            )
+    print(_load())
+
+
 def main(argv: list[str]) -> None:
     """``python benchmarks/gep.py``: everything; ``python benchmarks/gep.py offline``: only the
-    offline throughput rows (the goals), without the pure-Python baseline."""
+    offline throughput rows (the goals), without the pure-Python baseline; ``... cli``: only
+    the command-line timings."""
+    if argv not in ([], ["offline"], ["cli"]):
+        raise SystemExit(f"usage: python benchmarks/gep.py [offline | cli], got {' '.join(argv)!r}")
     only_offline = argv == ["offline"]
-    if argv and not only_offline:
-        raise SystemExit(f"usage: python benchmarks/gep.py [offline], got {' '.join(argv)!r}")
     grammar = load_bottle_grammar()
+    if argv == ["cli"]:
+        cli(grammar)
+        return
     print(f"OpenBottle grammar: {len(grammar.rules)} rules, {len(grammar.terminals)} terminals")
     print(_load())
     offline("bottle grammar", grammar, python_baseline=not only_offline, goals=GOALS)
@@ -333,6 +386,7 @@ def main(argv: list[str]) -> None:
     large_grammar()
     scan()
     online(grammar)
+    cli(grammar)
 
 
 if __name__ == "__main__":

@@ -120,18 +120,25 @@ class GEPResult:
     def parsing_probability(self) -> dict[str, list[float]]:
         return {k: np.exp(v).tolist() for k, v in self.log_parsing_probability.items()}
 
-    def to_json(self) -> dict:
-        return {
+    def to_json(self, frames: bool = True) -> dict:
+        """The result as JSON values; ``frames=False`` leaves out the per-frame table
+        ``parsing_probability`` (T values per evaluated prefix: most of a long matrix's
+        output and of the time spent writing it)."""
+        payload = {
             "best": list(self.best),
             "probability": self.probability,
             "prefix_probability": self.prefix_probability,
-            "parsing_probability": self.parsing_probability,
-            # the log values stay finite where the linear ones underflow (long matrices)
-            "log_probability": self.log_probability,
-            "log_prefix_probability": dict(self.log_prefix_probability),
-            "segmentation": self.segmentation,
-            "renormalized_rows": list(self.renormalized_rows),
         }
+        if frames:
+            payload["parsing_probability"] = self.parsing_probability
+        payload.update(
+            # the log values stay finite where the linear ones underflow (long matrices)
+            log_probability=self.log_probability,
+            log_prefix_probability=dict(self.log_prefix_probability),
+            segmentation=self.segmentation,
+            renormalized_rows=list(self.renormalized_rows),
+        )
+        return payload
 
     def prefix_tree(self) -> PrefixTree:
         """Figure 2.8C: evaluated prefixes with prefix probabilities; e leaves with P(l, T-1)."""

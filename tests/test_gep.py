@@ -327,6 +327,7 @@ def test_cli_parse(tmp_path, capsys):
                 "--probs",
                 str(probs),
                 "--json",
+                "--frames",
                 "--tree-png",
                 str(tree),
             ]
@@ -343,6 +344,11 @@ def test_cli_parse(tmp_path, capsys):
     bad.write_text("\n".join(rows[:3] + ["0.5,0.5,0.5,0,0"]) + "\n")
     assert main(["gep", "parse", "--grammar", str(grammar), "--probs", str(bad)]) == 2
     assert "row 2 sums to 1.5" in capsys.readouterr().err
+    # without --frames the JSON leaves out the per-frame table, and only it
+    assert main(["gep", "parse", "--grammar", str(grammar), "--probs", str(probs), "--json"]) == 0
+    short = json.loads(capsys.readouterr().out)
+    assert set(payload) - set(short) == {"parsing_probability"}
+    assert short["log_prefix_probability"] == payload["log_prefix_probability"]
     bad.write_text("grasp,open\n0.5,0.5\n")
     assert main(["gep", "parse", "--grammar", str(grammar), "--probs", str(bad)]) == 2
     assert "'open' is not a terminal" in capsys.readouterr().err
@@ -737,3 +743,26 @@ def test_validation_loads_neither_numba_nor_scipy():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_the_matrix_reader_keeps_the_csv_readings_and_file_lines(tmp_path):
+    from howwhy.studies.cli import UsageError
+    from howwhy.studies.cli.gep import read_probability_csv
+
+    path = tmp_path / "p.csv"
+    # a byte-order mark, CRLF line ends, blank and comma-only lines, spaces, quoted cells
+    path.write_bytes(
+        b'\xef\xbb\xbf\r\ngrasp, push\r\n0.25,0.75\r\n,\r\n 0.5 , 0.5\r\n\r\n"1.0","0"\r\n'
+    )
+    labels, matrix, lines = read_probability_csv(path)
+    assert labels == ["grasp", "push"] and lines == [3, 5, 7]
+    assert matrix.tolist() == [[0.25, 0.75], [0.5, 0.5], [1.0, 0.0]]
+    path.write_text("grasp,push\n0.5,0.5\n\n0.5,0.25,0.25\n")
+    with pytest.raises(UsageError, match=r"p.csv:4: 3 values, header has 2 columns"):
+        read_probability_csv(path)
+    path.write_text("grasp,push\n0.5,0.5\n\n0.5,nope\n")
+    with pytest.raises(UsageError, match=r"p.csv:4: non-numeric value in \['0.5', 'nope'\]"):
+        read_probability_csv(path)
+    path.write_text("\n\n")
+    with pytest.raises(UsageError, match="empty file"):
+        read_probability_csv(path)

@@ -7,9 +7,13 @@ import math
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from howwhy.studies.cli import UsageError, integer, print_json
 from howwhy.studies.cli.grammar import add_progress_options
+
+if TYPE_CHECKING:  # numpy is imported where a matrix is read: `howwhy --help` loads this module
+    import numpy as np
 
 HELP = "generalized Earley parser: parse a grammar against per-frame label probabilities"
 DESCRIPTION = (
@@ -60,6 +64,12 @@ def configure(parser):
         help="print JSON (with frames_per_second: frames / seconds the parse took)",
     )
     parse.add_argument(
+        "--frames",
+        action="store_true",
+        help="with --json: also the per-frame table parsing_probability (T values for every "
+        "evaluated prefix; by default left out, as it dominates the output of long matrices)",
+    )
+    parse.add_argument(
         "--complete",
         action="store_true",
         help="frames hold whole sentences (default: a prefix may win)",
@@ -98,44 +108,67 @@ def configure(parser):
     add_progress_options(parse, "prefixes evaluated (of at most --max-prefixes)")
 
 
-def read_probability_csv(path: Path) -> tuple[list[str], list[list[float]], list[int]]:
-    """Header of labels, rows of floats and each row's file line; errors name the file line.
+def read_probability_csv(path: Path) -> tuple[list[str], np.ndarray, list[int]]:
+    """Header of labels, the T x K matrix and each row's file line; errors name the file line.
 
-    Blank lines (before the header too) are skipped.
+    Blank lines (before the header too) are skipped.  The rows are parsed in one call to
+    numpy's C reader; only a file it refuses is read again line by line, to name the line.
     """
+    import numpy as np  # some 0.1-0.2 s, which `howwhy --help` need not pay
+
     try:
-        handle = path.open(newline="", encoding="utf-8-sig")
+        text = path.read_text(encoding="utf-8-sig")
     except OSError as error:
         raise UsageError(f"--probs {path}: cannot read ({error.strerror})") from None
-    labels = None
-    matrix, lines = [], []
-    with handle:
-        reader = csv.reader(handle)
-        try:
-            for row in reader:
-                line = reader.line_num
-                if not row or all(not cell.strip() for cell in row):
-                    continue
-                if labels is None:
-                    labels = [name.strip() for name in row]
-                    continue
-                if len(row) != len(labels):
-                    raise UsageError(
-                        f"--probs {path}:{line}: {len(row)} values, header has "
-                        f"{len(labels)} columns"
-                    )
-                try:
-                    matrix.append([float(cell) for cell in row])
-                except ValueError:
-                    raise UsageError(f"--probs {path}:{line}: non-numeric value in {row}") from None
-                lines.append(line)
-        except (UnicodeDecodeError, csv.Error) as error:
-            raise UsageError(f"--probs {path}: not a readable CSV file ({error})") from None
-    if labels is None:
+    except UnicodeDecodeError as error:
+        raise UsageError(f"--probs {path}: not a readable CSV file ({error})") from None
+    # str.splitlines also breaks at form feeds and the like, which the csv module does not
+    physical = text.split("\n")
+    kept = [n for n, line in enumerate(physical) if line.replace(",", "").strip()]
+    if not kept:
         raise UsageError(f"--probs {path}: empty file (expected a header of terminal names)")
-    if not matrix:
+    try:
+        labels = [name.strip() for name in next(csv.reader([physical[kept[0]]]))]
+    except csv.Error as error:
+        raise UsageError(f"--probs {path}: not a readable CSV file ({error})") from None
+    rows = [physical[n] for n in kept[1:]]
+    lines = [n + 1 for n in kept[1:]]
+    if not rows:
         raise UsageError(f"--probs {path}: no frames after the header")
+    commas = len(labels) - 1
+    for line, row in zip(lines, rows, strict=True):
+        if row.count(",") != commas and '"' not in row:
+            raise UsageError(
+                f"--probs {path}:{line}: {row.count(',') + 1} values, header has "
+                f"{len(labels)} columns"
+            )
+    try:
+        matrix = np.loadtxt(rows, delimiter=",", dtype=float, ndmin=2)
+    except ValueError:
+        matrix = _read_rows_one_by_one(path, labels, rows, lines)
+    if matrix.shape != (len(rows), len(labels)):
+        matrix = _read_rows_one_by_one(path, labels, rows, lines)
     return labels, matrix, lines
+
+
+def _read_rows_one_by_one(path: Path, labels, rows: list[str], lines: list[int]) -> np.ndarray:
+    """The csv module's reading of rows numpy refused (quoted cells): the error names the line."""
+    import numpy as np  # as in read_probability_csv
+
+    matrix = []
+    try:
+        for line, row in zip(lines, csv.reader(rows), strict=True):
+            if len(row) != len(labels):
+                raise UsageError(
+                    f"--probs {path}:{line}: {len(row)} values, header has {len(labels)} columns"
+                )
+            try:
+                matrix.append([float(cell) for cell in row])
+            except ValueError:
+                raise UsageError(f"--probs {path}:{line}: non-numeric value in {row}") from None
+    except csv.Error as error:
+        raise UsageError(f"--probs {path}: not a readable CSV file ({error})") from None
+    return np.array(matrix, dtype=float).reshape(len(rows), len(labels))
 
 
 def line_ranges(lines: list[int]) -> str:
@@ -152,12 +185,14 @@ def line_ranges(lines: list[int]) -> str:
 
 
 def _parse(args) -> int:
-    from howwhy.inference.gep import (
+    # the checks need numpy only: a malformed matrix is refused before the parser's compiled
+    # kernels load (numba's start-up, some 1 s)
+    from howwhy.inference.gep_validation import (
         ROW_TOLERANCE,
-        GeneralizedEarleyParser,
         MissingTerminalsError,
         ProbabilityMatrixError,
         RowSumError,
+        validate_probabilities,
     )
     from howwhy.studies.cli.grammar import (
         check_output,
@@ -169,24 +204,14 @@ def _parse(args) -> int:
     check_output(args.tree_png, "--tree-png")
     grammar = load_grammar(args.grammar, args.renormalize, command="gep")
     labels, matrix, lines = read_probability_csv(args.probs)
-    description = f"gep parse: prefixes evaluated, {len(matrix)} frames"
+    checks = {
+        "source": str(args.probs),
+        "renormalize": args.renormalize,
+        "missing": args.missing,
+        "row_lines": lines,
+    }
     try:
-        gep = GeneralizedEarleyParser(grammar)
-        with delayed_progress(args, description, args.max_prefixes) as update:
-            started = time.perf_counter()
-            result = gep.parse(
-                matrix,
-                labels,
-                complete=args.complete,
-                exhaustive=args.exhaustive,
-                max_prefixes=args.max_prefixes,
-                source=str(args.probs),
-                renormalize=args.renormalize,
-                missing=args.missing,
-                row_lines=lines,
-                progress=update,
-            )
-            seconds = time.perf_counter() - started
+        validate_probabilities(matrix, labels, grammar, **checks)
     except RowSumError as error:
         raise UsageError(
             f"--probs {error.detail} (tolerance {error.tolerance:g}; --renormalize rescales them)"
@@ -197,6 +222,24 @@ def _parse(args) -> int:
         ) from None
     except ProbabilityMatrixError as error:
         raise UsageError(f"--probs {error}") from None
+    from howwhy.inference.gep import GeneralizedEarleyParser
+
+    description = f"gep parse: prefixes evaluated, {len(matrix)} frames"
+    gep = GeneralizedEarleyParser(grammar)
+    with delayed_progress(args, description, args.max_prefixes) as update:
+        started = time.perf_counter()
+        # the parse checks the matrix again (a few ms at 100,000 frames) and rescales the
+        # same rows, which its result lists
+        result = gep.parse(
+            matrix,
+            labels,
+            complete=args.complete,
+            exhaustive=args.exhaustive,
+            max_prefixes=args.max_prefixes,
+            progress=update,
+            **checks,
+        )
+        seconds = time.perf_counter() - started
     if result.renormalized_rows:
         rows = result.renormalized_rows
         sums = [math.fsum(matrix[r]) for r in rows]
@@ -219,7 +262,8 @@ def _parse(args) -> int:
         print(f"wrote {args.tree_png}", file=sys.stderr)
     frames_per_second = result.frames / seconds if seconds > 0 else None
     if args.json:
-        print_json({**result.to_json(), "frames_per_second": frames_per_second})
+        payload = result.to_json(frames=args.frames)
+        print_json({**payload, "frames_per_second": frames_per_second})
         return 0
     print(
         f"best: {' '.join(result.best) or '(none)'}  probability {result.probability:.6g}"
