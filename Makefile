@@ -4,18 +4,25 @@ VENV := .venv
 BIN := $(VENV)/bin
 SCALE ?= quick
 OUT ?= runs/latest
+# Where pip finds torch (opt-in). Left empty, `pip install torch==2.13.0` takes pip's own
+# choice: from the public index on Linux that is the CUDA build with its nvidia-* wheels
+# (gigabytes). On a machine without a GPU, PyTorch's CPU index gives the CPU build instead:
+#   make TORCH_INDEX=https://download.pytorch.org/whl/cpu
+TORCH_INDEX ?=
 
 .PHONY: install reproduce test browser lint docs bench clean
 
 $(BIN)/howwhy: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --upgrade pip
-	# The CPU build of torch first: a bare `torch` requirement would pull a CUDA build.
-	$(BIN)/pip install torch==2.13.0
+	# torch first, from TORCH_INDEX when given; the project's own `torch>=2.13.0` then keeps it
+	$(BIN)/pip install torch==2.13.0$(if $(TORCH_INDEX), --index-url $(TORCH_INDEX))
 	$(BIN)/pip install -e '.[test,distributed]'
 	touch $@
 
+.DEFAULT_GOAL := install
 install: $(BIN)/howwhy
+	@echo "howwhy is installed in $(VENV): run $(BIN)/howwhy, or 'source $(BIN)/activate' first to have 'howwhy' on the PATH"
 
 reproduce: install
 	$(BIN)/howwhy reproduce --scale $(SCALE) --out $(OUT)

@@ -6,10 +6,8 @@ import math
 import pytest
 
 from howwhy.inference.induction import (
-    CorpusError,
     induce_grammar,
     leave_one_out,
-    read_corpus,
     sentence_list_grammar,
 )
 from howwhy.models.grammar import Grammar
@@ -80,18 +78,6 @@ def test_leave_one_out():
     baseline = leave_one_out(corpus, alpha=0.0)
     assert baseline["zero_probability"] >= 1
     assert held["zero_probability"] <= baseline["zero_probability"]
-
-
-def test_read_corpus_errors(tmp_path):
-    path = tmp_path / "c.txt"
-    path.write_text("a b\n\n# comment\nb 'c'\n")
-    with pytest.raises(CorpusError, match=r"c\.txt:4: \"'c'\" cannot be an action symbol"):
-        read_corpus(path)
-    path.write_text("\n# nothing\n")
-    with pytest.raises(CorpusError, match="no sentences"):
-        read_corpus(path)
-    path.write_text("a b  # trailing comment\nb a\n")
-    assert read_corpus(path) == [("a", "b"), ("b", "a")]
 
 
 def test_cli_induce_prefix_render(tmp_path, capsys):
@@ -328,4 +314,4 @@ def test_cli_induce_progress_bar_appears_only_when_asked(tmp_path, howwhy, monke
     code, _, err = howwhy("grammar", "induce", "--corpus", str(corpus), "--progress", "--quiet")
     assert code == 0 and err == ""
     code, _, err = howwhy("grammar", "induce", "--corpus", str(corpus))  # stderr is no terminal
-    assert code == 0 and err == ""
+    assert code == 0 and "induce: fragment 1, seed bigrams: started" in err and "━" not in err

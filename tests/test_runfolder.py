@@ -225,10 +225,11 @@ def test_progress_is_off_without_a_terminal_unless_asked(tmp_path, toy, capsys):
     assert not show_progress(quiet=True, force=True, stream=Stream(True))  # --quiet wins
     assert not show_progress(stream=object())  # a stream that cannot say
     assert any(isinstance(column, TimeRemainingColumn) for column in progress_columns())
-    # capsys's stderr is not a terminal: no bars, but the headline and the folder
+    # capsys's stderr is not a terminal: no bars but plain lines, the headline and the folder
     run_studies(RunOptions(scale="quick", seed=0, out=tmp_path / "a", workers=1), [toy])
     err = capsys.readouterr().err
-    assert "toy: units" not in err and "toy: ok" in err and "run folder:" in err
+    assert "toy: units: done, 4/4" in err and "━" not in err
+    assert "toy: ok" in err and "run folder:" in err
     options = RunOptions(scale="quick", seed=0, out=tmp_path / "b", workers=1)
     run_studies(options, [toy], progress=True)
     err = capsys.readouterr().err

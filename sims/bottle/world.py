@@ -46,21 +46,25 @@ from howwhy.sims.bottle.names import ACTIONS
 
 
 @contextmanager
-def _quiet_stdout():
-    """pybullet's C code prints to fd 1 (on import and connect); keep it off stdout, where
-    a command's JSON output goes."""
+def _quiet_c_output():
+    """pybullet's C code writes past Python's streams (its build banner, to fd 2, on import):
+    keep its import and connect off fds 1 and 2, where a command's JSON and progress go; a
+    failure still arrives as a Python exception."""
     sys.stdout.flush()
-    saved = os.dup(1)
+    sys.stderr.flush()
+    saved = {fd: os.dup(fd) for fd in (1, 2)}
     try:
         with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 1)
+            for fd in saved:
+                os.dup2(devnull.fileno(), fd)
             yield
     finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+        for fd, copy in saved.items():
+            os.dup2(copy, fd)
+            os.close(copy)
 
 
-with _quiet_stdout():
+with _quiet_c_output():
     import pybullet
     from pybullet_utils import bullet_client
 
@@ -177,7 +181,7 @@ class BottleWorld:
             self.bottle = get_bottle(self.bottle)
         if self.post_frames < 1:
             raise ValueError(f"post_frames must be at least 1, got {self.post_frames}")
-        with _quiet_stdout():
+        with _quiet_c_output():
             self._client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         self.reset(self.seed)
 

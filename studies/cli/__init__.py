@@ -87,7 +87,8 @@ def add_run_options(
         "--scale",
         choices=SCALES,
         default=default_scale,
-        help="quick: minutes on 2 cores; paper: the dissertation's protocol"
+        help="quick: the whole pipeline, small; paper: the dissertation's protocol (hours for "
+        "some studies); the command says its measured duration before it starts"
         + (f" (default {default_scale})" if default_scale else " (default: quick, or as resumed)"),
     )
     parser.add_argument("--out", metavar="DIR", type=Path, help=out_help)
@@ -108,12 +109,16 @@ def add_run_options(
         "--workers", type=COUNT, default=None, help="local worker processes (default: one per core)"
     )
     parser.add_argument("--address", help="Ray cluster address (with --executor ray)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no time estimate, progress or headlines on stderr",
+    )
     parser.add_argument(
         "--progress",
         action="store_true",
-        help="progress bars on stderr even when it is not a terminal (default: only at a "
-        "terminal; --quiet wins)",
+        help="progress bars on stderr even when it is not a terminal (default: bars at a "
+        "terminal, else a plain line per unit of work or every 10 s; --quiet wins)",
     )
 
 
@@ -192,13 +197,18 @@ def _resumed(chosen: dict, stored: dict, explicit: set[str], folder: Path) -> di
     }
 
 
-def run_study_command(options, studies, quiet: bool = False, progress: bool = False) -> dict:
-    """Run ``studies`` (registered Study objects) into the run folder of ``options``; bars on
-    stderr at a terminal, or with ``progress`` (--progress), never with ``quiet``."""
+def run_study_command(
+    options, studies, quiet: bool = False, progress: bool = False, command: str | None = None
+) -> dict:
+    """Run ``studies`` (registered Study objects) into the run folder of ``options``, as
+    :func:`howwhy.studies.run.driver.run_studies` does: a time estimate first (``command``'s
+    own, from ``registry.COMMAND_SECONDS``, when the command runs a study with options of its
+    own), then bars on stderr at a terminal or with ``progress`` (--progress), plain lines
+    otherwise, nothing with ``quiet``."""
     from howwhy.studies.run.driver import run_studies
     from howwhy.studies.run.folder import RunError
 
     try:
-        return run_studies(options, studies, quiet=quiet, progress=progress)
+        return run_studies(options, studies, quiet=quiet, progress=progress, command=command)
     except RunError as error:
         raise UsageError(str(error)) from None

@@ -30,28 +30,27 @@ PROGRESS_AFTER_S = 3.0
 
 def add_progress_options(parser, what: str) -> None:
     """--quiet / --progress, as on every command with progress bars (studies/run/driver.py)."""
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--quiet", action="store_true", help="no progress")
     parser.add_argument(
         "--progress",
         action="store_true",
         help=f"a bar of {what} on stderr once the work has run {PROGRESS_AFTER_S:g} s, even when "
-        "stderr is not a terminal (default: only at a terminal; --quiet wins)",
+        "stderr is not a terminal (default: a bar at a terminal, else plain lines; --quiet "
+        "wins)",
     )
 
 
 @contextmanager
 def delayed_progress(args, description: str, total: int | None):
-    """``update(completed, **fields)``: a rich bar on stderr that appears only once the work
-    has run PROGRESS_AFTER_S seconds (short runs print nothing), with the conventions of
-    :func:`howwhy.studies.run.driver.show_progress`; an interrupted bar says so."""
-    from howwhy.studies.run.driver import progress_columns, progress_console, show_progress
+    """``update(completed, **fields)``: progress on stderr that appears only once the work has
+    run PROGRESS_AFTER_S seconds (short runs print nothing), as
+    :func:`howwhy.studies.run.driver.progress_display` shows it; an interrupted one says so."""
+    from howwhy.studies.run.driver import progress_display
 
-    if not show_progress(args.quiet, args.progress):
+    if args.quiet:
         yield lambda completed, **fields: None
         return
-    from rich.progress import Progress
-
-    progress = Progress(*progress_columns(), console=progress_console(args.quiet, args.progress))
+    progress = progress_display(args.quiet, args.progress)
     started = time.monotonic()
     task = None
 
@@ -250,13 +249,14 @@ STOP_REASONS = {
 
 
 def _induce(args) -> int:
-    from howwhy.inference.induction import CorpusError, induce_grammar, read_corpus
+    from howwhy.inference.induction import induce_grammar
+    from howwhy.sims.bottle.openbottle import OpenBottleDataError, read_sentences
 
     check_output(args.out, "--out")
     check_output(args.png, "--png")
     try:
-        corpus = read_corpus(args.corpus)
-    except CorpusError as error:
+        corpus = read_sentences(args.corpus)
+    except OpenBottleDataError as error:
         raise UsageError(f"--corpus: {error}") from None
     if args.time_budget is not None and args.time_budget <= 0:
         raise UsageError(f"--time-budget {args.time_budget:g}: must be more than 0 seconds")

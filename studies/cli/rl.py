@@ -343,16 +343,15 @@ def _run(args) -> int:
         )
     if args.save:
         _writable_folder(args.save, "--save")
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+    from howwhy.studies.run.driver import announce_command, progress_display
 
     config = configs[0]
     # MAML reports only its 4-lever trials
     parts = config.parts()[-1:] if config.algo == "maml" else config.parts()
     rooms = sum(len(rooms) for _, _, rooms in parts)
-    columns = ("{task.description}", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    announce_command("rl run", f"{args.algo}, {len(configs)} seed(s) on {backend}", args.scale)
     results = []
-    with Progress(*columns, console=Console(stderr=True), transient=True) as progress:
+    with progress_display() as progress:
         task = progress.add_task("trials", total=rooms * config.iterations * len(configs))
         if backend == "jax":  # every seed in one lockstep batch
             from howwhy.studies.openlock.rl_protocol import run_protocol_jax

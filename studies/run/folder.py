@@ -280,6 +280,13 @@ class StudyContext:
                 results[key] = stored["result"]
             else:
                 todo.append(key)
+        if results and self.progress is not None:  # say it: a rerun must not look like new work
+            self.progress.console.print(
+                f"{self.name}: reused {len(results)} of {len(arguments)} {description} "
+                f"finished earlier ({folder})",
+                markup=False,
+                highlight=False,
+            )
         with self.bar(len(arguments), description) as advance:
             advance(len(results))
             if batch is None:

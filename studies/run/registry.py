@@ -98,8 +98,12 @@ def select_studies(only: list[str] | None) -> list[Study]:
     return [studies[name] for name in only]
 
 
-def study_estimate(name: str, scale: str, command: str | None = None):
-    """Measured (low, high) wall seconds of ``command`` (``COMMAND_SECONDS``) or else of the
-    study ``name`` (``STUDY_SECONDS``) at ``scale``; None when not measured."""
-    table = COMMAND_SECONDS.get(command) if command else STUDY_SECONDS.get(name)
-    return (table or {}).get(scale)
+def study_estimate(name: str, scale: str) -> tuple[float, float] | None:
+    """The study's measured (low, high) wall seconds at ``scale``; None when not measured."""
+    return STUDY_SECONDS.get(name, {}).get(scale)
+
+
+def command_estimate(command: str, scale: str | None) -> tuple[float, float] | None:
+    """The command's measured (low, high) wall seconds at ``scale`` (None: a command without
+    --scale); None when not measured."""
+    return COMMAND_SECONDS.get(command, {}).get(scale or "default")
