@@ -46,6 +46,8 @@ def test_play_reads_answers_from_stdin_and_logs_every_round(tmp_path, monkeypatc
     assert main(["scout", "play", "--seed", "2", "--log", str(log)]) == 0
     out = capsys.readouterr().out
     assert "need 3 letters, each y or n" in out and "game over after" in out
+    # the terminal's map has no marks, so each explanation's square is told in rows and columns
+    assert "square 1 on the map, because" in out and "(square 1: row " in out
     records = [json.loads(line) for line in log.read_text().splitlines()]
     assert records and all(set(ROUND_KEYS) <= set(r) for r in records)
     assert records[-1]["done"] and not records[-1]["synthetic"]

@@ -305,8 +305,10 @@ class TerminalCommander:
                 print(f"  {error}", file=self.out)
 
     def feedback(self, view) -> list[int]:
+        from howwhy.models.explanation import render
         from howwhy.sims.scout.names import SUBGOALS
         from howwhy.sims.scout.render import LEGEND, ascii_map
+        from howwhy.studies.scout.game import square_note
 
         state = view.state
         print(f"\n=== round {view.round} ===", file=self.out)
@@ -317,9 +319,9 @@ class TerminalCommander:
             f"your value function: {weights}   score {state.score(self.theta_star):.1f}",
             file=self.out,
         )
-        lines = view.explanations or [
-            f"Scout {i + 1} proposes: {SUBGOALS[g]}" for i, g in enumerate(view.proposal)
-        ]
+        lines = [f"Scout {i + 1} proposes: {SUBGOALS[g]}" for i, g in enumerate(view.proposal)]
+        if view.explanations:  # the terminal's map has no marks: say where each square is
+            lines = [render(e) + square_note(e.proposal) for e in view.explanations]
         for line in lines:
             print("  " + line, file=self.out)
         k = len(view.proposal)
