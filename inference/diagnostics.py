@@ -12,13 +12,25 @@ DEFAULT_MIN_ESS = 400  # bulk and tail effective sample size, same source
 
 
 def to_inference_data(mcmc, coords=None, dims=None, labels=None) -> az.InferenceData:
-    """numpyro MCMC (after ``run``) to arviz InferenceData (posterior + sample stats).
+    """Convert a numpyro MCMC run to arviz InferenceData (posterior and sample stats).
 
-    ``dims`` maps a variable to the names of its dimensions and ``coords`` a dimension to its
-    coordinate values (arviz's convention), so the NetCDF file says what each axis indexes
-    (``pi`` over ``sentence``) instead of ``pi_dim_0``. ``labels`` maps a dimension to one name
-    per position, stored as the extra coordinate ``<dim>_label`` beside the integer positions,
-    so summary rows keep their ``pi[0]`` names.
+    Parameters
+    ----------
+    mcmc : numpyro.infer.MCMC
+        The sampler, after ``run``.
+    coords : dict, optional
+        A dimension's coordinate values (arviz's convention).
+    dims : dict, optional
+        A variable's dimension names, so that the NetCDF file says what each axis indexes
+        (``pi`` over ``sentence``) instead of ``pi_dim_0``.
+    labels : dict, optional
+        One name per position of a dimension, stored as the extra coordinate ``<dim>_label``
+        beside the integer positions, so that summary rows keep their ``pi[0]`` names.
+
+    Returns
+    -------
+    arviz.InferenceData
+        The posterior and sample statistics with named dimensions.
     """
     idata = az.from_numpyro(mcmc, coords=coords, dims=dims)
     for dim, names in (labels or {}).items():
@@ -32,16 +44,41 @@ def to_inference_data(mcmc, coords=None, dims=None, labels=None) -> az.Inference
 
 
 def summary_table(idata, var_names=None, hdi_prob: float = 0.94):
-    """Mean, sd, HDI, ESS (bulk, tail) and R-hat per parameter (a pandas DataFrame indexed by
-    parameter; a study writes it with ``table.to_csv(path, index_label="parameter")``)."""
+    """Summarise a posterior: mean, sd, HDI, ESS (bulk, tail) and R-hat per parameter.
+
+    Parameters
+    ----------
+    idata : arviz.InferenceData
+        The posterior.
+    var_names : list of str, optional
+        The variables to summarise (default: all).
+    hdi_prob : float
+        The HDI's probability mass.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per parameter; a study writes it with
+        ``table.to_csv(path, index_label="parameter")``.
+    """
     return az.summary(idata, var_names=var_names, hdi_prob=hdi_prob, round_to="none")
 
 
 def plot_trace(idata, var_names=None):
-    """Trace plot (density and draws per chain); returns the matplotlib figure.
+    """Draw a trace plot: one row per variable, its density (left) and draws (right) per chain.
 
-    One row per variable: its posterior density per chain (left) and its draws per chain
-    (right), each axis labelled."""
+    Parameters
+    ----------
+    idata : arviz.InferenceData
+        The posterior.
+    var_names : list of str, optional
+        The variables to draw (default: all).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure, each axis labelled.
+    """
     axes = np.atleast_2d(az.plot_trace(idata, var_names=var_names, compact=True))
     for density, draws in axes:
         name = draws.get_title() or "value"
@@ -53,7 +90,22 @@ def plot_trace(idata, var_names=None):
 
 
 def plot_posterior(idata, var_names=None, hdi_prob: float = 0.94):
-    """Posterior densities with HDI and mean; returns the matplotlib figure."""
+    """Draw the posterior densities with their HDI and mean.
+
+    Parameters
+    ----------
+    idata : arviz.InferenceData
+        The posterior.
+    var_names : list of str, optional
+        The variables to draw (default: all).
+    hdi_prob : float
+        The HDI's probability mass.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+    """
     axes = az.plot_posterior(idata, var_names=var_names, hdi_prob=hdi_prob)
     fig = np.asarray(axes).ravel()[0].figure
     fig.tight_layout()
@@ -62,6 +114,8 @@ def plot_posterior(idata, var_names=None, hdi_prob: float = 0.94):
 
 @dataclass(frozen=True)
 class ConvergenceReport:
+    """What `check_convergence` found: one line per problem, and the extremes it checked."""
+
     problems: tuple[str, ...]
     max_rhat: float
     min_ess_bulk: float
@@ -69,13 +123,31 @@ class ConvergenceReport:
 
     @property
     def ok(self) -> bool:
+        """Whether no parameter was flagged."""
         return not self.problems
 
 
 def check_convergence(
     idata, var_names=None, max_rhat: float = DEFAULT_MAX_RHAT, min_ess: float = DEFAULT_MIN_ESS
 ) -> ConvergenceReport:
-    """Flag every parameter with R-hat above ``max_rhat`` or bulk/tail ESS below ``min_ess``."""
+    """Flag every parameter with R-hat above ``max_rhat`` or bulk/tail ESS below ``min_ess``.
+
+    Parameters
+    ----------
+    idata : arviz.InferenceData
+        The posterior.
+    var_names : list of str, optional
+        The variables to check (default: all).
+    max_rhat : float
+        The largest R-hat accepted.
+    min_ess : float
+        The smallest bulk and tail effective sample size accepted.
+
+    Returns
+    -------
+    ConvergenceReport
+        The problems found and the largest R-hat and smallest ESS.
+    """
     table = summary_table(idata, var_names=var_names)
     problems = []
     for name, row in table.iterrows():

@@ -59,10 +59,27 @@ def _sequence_arrays(params, attributes, common_mind):
 
 
 def forward_filter(params: UtilityHMM, attributes, common_mind, scores, lengths=None):
-    """alpha_t for every step and the log marginal likelihood of each sequence.
+    """Filter logged sequences: alpha_t and each log marginal likelihood (eq. 4.9-4.10).
 
-    ``attributes`` (N, T, A), ``common_mind`` (N, T), ``scores`` (N, T) ss - 1, ``lengths``
-    (N,) or None for full length. Returns ``(alphas (N, T, V), log_likelihood (N,))``.
+    Parameters
+    ----------
+    params : UtilityHMM
+        The HMM's parameters.
+    attributes : array_like
+        The explanation attributes shown at each step, shape (N, T, A).
+    common_mind : array_like
+        The common-mind value at each step, shape (N, T).
+    scores : array_like of int
+        The satisfaction scores minus 1 (0..4), shape (N, T).
+    lengths : array_like of int, optional
+        Each sequence's length, shape (N,); None: every sequence has length T.
+
+    Returns
+    -------
+    alphas : numpy.ndarray
+        p(v_t | ss_{1:t}), shape (N, T, V).
+    log_likelihood : numpy.ndarray
+        log p(ss_{1:T}) of each sequence, shape (N,).
     """
     scores = jnp.asarray(scores, dtype=jnp.int32)
     n, t_max = scores.shape
@@ -78,7 +95,16 @@ def forward_filter(params: UtilityHMM, attributes, common_mind, scores, lengths=
 class ExplanationChooser:
     """Algorithm 2: keeps alpha_t of one commander and picks each round's explanation (eq. 4.7).
 
-    ``candidates`` (C, A) attribute vectors, ``costs`` (C,), ``cost_weight`` lambda_c.
+    Parameters
+    ----------
+    params : UtilityHMM
+        The HMM's parameters.
+    candidates : array_like
+        The candidate explanations' attribute vectors, shape (C, A).
+    costs : array_like
+        Each candidate's cost, shape (C,).
+    cost_weight : float
+        lambda_c of eq. 4.7.
     """
 
     def __init__(self, params: UtilityHMM, candidates, costs, cost_weight: float):
@@ -93,23 +119,71 @@ class ExplanationChooser:
         self._log_f = np.asarray(log_emission(params, jnp.asarray(self.candidates)))  # (C,V,S)
 
     def predicted_state(self, common_mind: float) -> np.ndarray:
-        """p(v_t | ss_{1:t-1}, a^E_{1:t-1}, o_{1:t}) of eq. 4.9."""
+        """Return p(v_t | ss_{1:t-1}, a^E_{1:t-1}, o_{1:t}) of eq. 4.9.
+
+        Parameters
+        ----------
+        common_mind : float
+            This round's common-mind value.
+
+        Returns
+        -------
+        numpy.ndarray
+            One probability per utility state.
+        """
         if self.alpha is None:
             return np.asarray(self.params.initial)
         k = np.exp(np.asarray(log_transition(self.params, self.previous, common_mind)))
         return self.alpha @ k
 
     def expected_scores(self, common_mind: float) -> np.ndarray:
-        """E[ss(a^E)] of eq. 4.8 / 4.11 for every candidate."""
+        """Return E[ss(a^E)] of eq. 4.8 / 4.11 for every candidate.
+
+        Parameters
+        ----------
+        common_mind : float
+            This round's common-mind value.
+
+        Returns
+        -------
+        numpy.ndarray
+            The expected satisfaction score of each candidate, shape (C,).
+        """
         p_score = np.einsum("v,cvs->cs", self.predicted_state(common_mind), np.exp(self._log_f))
         return p_score @ np.asarray(SCORES, dtype=float)
 
     def choose(self, common_mind: float) -> int:
-        """eq. 4.7: argmax of expected score minus lambda_c cost (index into candidates)."""
+        """Choose this round's explanation: argmax of expected score minus lambda_c cost (eq. 4.7).
+
+        Parameters
+        ----------
+        common_mind : float
+            This round's common-mind value.
+
+        Returns
+        -------
+        int
+            The index of the chosen candidate.
+        """
         return int(np.argmax(self.expected_scores(common_mind) - self.cost_weight * self.costs))
 
     def observe(self, index: int, score: int, common_mind: float) -> None:
-        """Fold the commander's score ss (1..5) of candidate ``index`` into alpha (eq. 4.10)."""
+        """Fold the commander's score of candidate ``index`` into alpha (eq. 4.10).
+
+        Parameters
+        ----------
+        index : int
+            The candidate that was shown.
+        score : int
+            The commander's satisfaction score ss, 1..5.
+        common_mind : float
+            This round's common-mind value.
+
+        Raises
+        ------
+        ValueError
+            When ``score`` is not one of 1..5.
+        """
         if score not in SCORES:
             raise ValueError(f"satisfaction score must be one of {SCORES}, got {score!r}")
         joint = self.predicted_state(common_mind) * np.exp(self._log_f[index, :, score - 1])
@@ -118,10 +192,15 @@ class ExplanationChooser:
 
 
 def marginal_explanation_hmm(attributes, common_mind, scores, lengths):
-    """``explanation_hmm`` with v summed out by the forward filter instead of by funsor.
+    """Declare ``explanation_hmm`` with v summed out by the forward filter instead of by funsor.
 
     The same priors and the same density (the tests check the two marginals agree); it is
     one jitted function, where funsor's enumerated scan takes tens of seconds to compile.
+
+    Parameters
+    ----------
+    attributes, common_mind, scores, lengths : array_like
+        As for `forward_filter` (``lengths`` required).
     """
     p = utility_prior()
     log_z = _log_marginal(
@@ -157,12 +236,27 @@ def fit_utility_hmm(
     steps: int = 1500,
     enumerate_states: bool = False,
 ):
-    """MAP fit of the HMM parameters to logged sequences (SVI with an AutoDelta guide).
+    """Fit the HMM parameters to logged sequences by MAP (SVI with an AutoDelta guide).
 
-    ``enumerate_states`` fits ``howwhy.models.explanation.explanation_hmm`` with TraceEnum_ELBO
-    (funsor sums v out); the default fits the same density through the forward filter, which
-    compiles far faster. Returns ``(UtilityHMM, final loss)``, the loss being the negative log
-    joint at the MAP.
+    Parameters
+    ----------
+    attributes, common_mind, scores, lengths : array_like
+        As for `forward_filter` (``lengths`` required).
+    seed : int
+        Seed of the SVI key and of the starting point.
+    steps : int
+        SVI steps (Adam, learning rate 0.05).
+    enumerate_states : bool
+        Fit ``howwhy.models.explanation.explanation_hmm`` with TraceEnum_ELBO (funsor sums v
+        out); the default fits the same density through the forward filter, which compiles
+        far faster.
+
+    Returns
+    -------
+    params : UtilityHMM
+        The MAP parameters.
+    loss : float
+        The final loss, the negative log joint at the MAP.
     """
     from numpyro.handlers import block
     from numpyro.infer import SVI, Trace_ELBO, TraceEnum_ELBO
@@ -199,8 +293,11 @@ def fit_utility_hmm(
 
 
 def _start(seed: int) -> dict:
-    """Starting point of the MAP search: sticky, uniform, with random slot weights that break
-    the symmetry between utility states (drawn with numpy: no eager JAX sampling to compile)."""
+    """Return the MAP search's starting point: sticky, uniform, random slot weights.
+
+    The weights break the symmetry between utility states (drawn with numpy: no eager JAX
+    sampling to compile).
+    """
     rng = np.random.default_rng(seed)
     v, a = UtilityHMMArrays.shape()
     return {

@@ -19,12 +19,33 @@ def run_nuts(
     labels: dict | None = None,
     **kwargs,
 ):
-    """Sample ``model(*args, **kwargs)`` with NUTS; returns ``(mcmc, idata)``.
+    """Sample ``model(*args, **kwargs)`` with NUTS.
 
     Chains run one after another (``chain_method="sequential"``): on a 2-core CPU that avoids
     asking JAX for extra host devices, and R-hat still needs at least two chains.
-    ``coords``, ``dims`` and ``labels`` name the posterior's dimensions
-    (``howwhy.inference.diagnostics.to_inference_data``); they never reach the model.
+
+    Parameters
+    ----------
+    model : callable
+        A numpyro model.
+    *args, **kwargs
+        Passed to the model.
+    seed : int
+        Seed of the ``jax.random`` key.
+    num_warmup, num_samples, num_chains : int
+        NUTS warm-up steps, kept draws per chain, and chains.
+    progress_bar : bool
+        Numpyro's progress bar.
+    coords, dims, labels : dict, optional
+        Names of the posterior's dimensions and labels of their entries
+        (`howwhy.inference.diagnostics.to_inference_data`); they never reach the model.
+
+    Returns
+    -------
+    mcmc : numpyro.infer.MCMC
+        The sampler, after its run.
+    idata : arviz.InferenceData
+        The posterior (and sample statistics) with named dimensions.
     """
     from howwhy.inference.diagnostics import to_inference_data
 

@@ -36,6 +36,7 @@ class ToMConfig:
     level: int = 2
 
     def __post_init__(self):
+        """Refuse a level other than 1 or 2 and negative constants."""
         if self.level not in (1, 2):
             raise ValueError(f"ToMConfig.level must be 1 or 2, got {self.level}")
         for name in ("beta1", "beta2", "eta0", "threshold"):
@@ -43,13 +44,24 @@ class ToMConfig:
                 raise ValueError(f"ToMConfig.{name} must be >= 0, got {getattr(self, name)}")
 
     def learning_rate(self, t: int) -> float:
+        """Return eta_t = ``eta0`` / sqrt(t) for round ``t`` (rounds from 1)."""
         return self.eta0 / np.sqrt(max(t, 1))
 
 
 def monte_carlo_fluents(sample_fluents: Callable[[], np.ndarray], n_samples: int) -> np.ndarray:
-    """fbar(tau) of eq. 4.1: the mean of f(tau, s_n) over ``n_samples`` draws s_n ~ b(s).
+    """Estimate fbar(tau) of eq. 4.1: the mean of f(tau, s_n) over draws s_n ~ b(s).
 
-    ``sample_fluents()`` returns f(tau, s) for all plans on one fresh state sample, (P, F).
+    Parameters
+    ----------
+    sample_fluents : callable
+        Returns f(tau, s) for all plans on one fresh state sample, shape (P, F).
+    n_samples : int
+        How many state samples to average, at least 1.
+
+    Returns
+    -------
+    numpy.ndarray
+        fbar, shape (P, F).
     """
     if n_samples < 1:
         raise ValueError(f"monte_carlo_fluents: n_samples must be at least 1, got {n_samples}")
@@ -57,23 +69,65 @@ def monte_carlo_fluents(sample_fluents: Callable[[], np.ndarray], n_samples: int
 
 
 def plan_probabilities(theta: np.ndarray, fbar: np.ndarray, beta1: float = BETA_1) -> np.ndarray:
-    """p(tau; thetabar) of eq. 4.2 over the P plans."""
+    """Return p(tau; thetabar) of eq. 4.2 over the P plans.
+
+    Parameters
+    ----------
+    theta : numpy.ndarray
+        thetabar, shape (F,).
+    fbar : numpy.ndarray
+        Expected fluents of every plan, shape (P, F).
+    beta1 : float
+        Boltzmann rationality beta_1.
+
+    Returns
+    -------
+    numpy.ndarray
+        One probability per plan, shape (P,).
+    """
     logits = beta1 * fbar @ theta
     weights = np.exp(logits - logits.max())
     return weights / weights.sum()
 
 
 def all_feedbacks(n_scouts: int) -> np.ndarray:
-    """Every feedback message m^H(fb) in {0, 1}^K, (2^K, K)."""
+    """Return every feedback message m^H(fb) in {0, 1}^K.
+
+    Parameters
+    ----------
+    n_scouts : int
+        K.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (2^K, K), the first scout the most significant digit.
+    """
     return np.array(list(itertools.product((0, 1), repeat=n_scouts)), dtype=float)
 
 
 def conditional_fluents(theta, fbar, plans, beta1: float = BETA_1):
-    """The pieces of eq. 4.4 for every scout i and sub-goal g.
+    """Return the pieces of eq. 4.4 for every scout i and sub-goal g.
 
-    Returns ``(marginal, inside, outside, mean)``: marginal[i, g] = p(tau_i = g), inside[i, g]
-    and outside[i, g] the expected fluents over plans with / without tau_i = g, and mean the
-    expected fluents E_{tau ~ p}[fbar(tau)].
+    Parameters
+    ----------
+    theta : numpy.ndarray
+        thetabar, the scouts' belief about the commander's values, shape (F,).
+    fbar : numpy.ndarray
+        Expected fluents of every plan (eq. 4.1), shape (P, F).
+    plans : numpy.ndarray of int
+        The joint plans, shape (P, K): each scout's sub-goal.
+    beta1 : float
+        Boltzmann rationality beta_1.
+
+    Returns
+    -------
+    marginal : numpy.ndarray
+        marginal[i, g] = p(tau_i = g), clipped away from 0 and 1, shape (K, G).
+    inside, outside : numpy.ndarray
+        The expected fluents over the plans with / without tau_i = g, shape (K, G, F).
+    mean : numpy.ndarray
+        The expected fluents E_{tau ~ p}[fbar(tau)], shape (F,).
     """
     p = plan_probabilities(theta, fbar, beta1)
     n_subgoals = int(plans.max()) + 1
@@ -88,10 +142,29 @@ def conditional_fluents(theta, fbar, plans, beta1: float = BETA_1):
 
 
 def feedback_gradients(theta, fbar, plans, proposals, feedbacks, beta1: float = BETA_1):
-    """g(m) = d log p(m | tau; thetabar) / d thetabar of eq. 4.4, in closed form.
+    """Return g(m) = d log p(m | tau; thetabar) / d thetabar of eq. 4.4, in closed form.
 
-    ``proposals`` (N, K) joint proposals and ``feedbacks`` (M, K) messages; returns (N, M, F):
-    beta_1 sum_i [accept_i E(f | tau_i in tau) + reject_i E(f | tau_i not in tau) - E(f)].
+    g(m) = beta_1 sum_i [accept_i E(f | tau_i in tau) + reject_i E(f | tau_i not in tau) - E(f)].
+
+    Parameters
+    ----------
+    theta : numpy.ndarray
+        thetabar, the scouts' belief about the commander's values, shape (F,).
+    fbar : numpy.ndarray
+        Expected fluents of every plan (eq. 4.1), shape (P, F).
+    plans : numpy.ndarray of int
+        The joint plans, shape (P, K): each scout's sub-goal.
+    proposals : numpy.ndarray of int
+        Joint proposals, shape (N, K).
+    feedbacks : numpy.ndarray
+        Messages, 1 accept and 0 reject, shape (M, K).
+    beta1 : float
+        Boltzmann rationality beta_1.
+
+    Returns
+    -------
+    numpy.ndarray
+        The gradient for every proposal and message, shape (N, M, F).
     """
     _, inside, outside, mean = conditional_fluents(theta, fbar, plans, beta1)
     scouts = np.arange(plans.shape[1])
@@ -103,7 +176,28 @@ def feedback_gradients(theta, fbar, plans, proposals, feedbacks, beta1: float = 
 
 
 def feedback_probabilities(theta, fbar, plans, proposals, feedbacks, beta1: float = BETA_1):
-    """p(m | tau; thetabar) of eq. 4.3 for every proposal and message: (N, M)."""
+    """Return p(m | tau; thetabar) of eq. 4.3 for every proposal and message.
+
+    Parameters
+    ----------
+    theta : numpy.ndarray
+        thetabar, the scouts' belief about the commander's values, shape (F,).
+    fbar : numpy.ndarray
+        Expected fluents of every plan (eq. 4.1), shape (P, F).
+    plans : numpy.ndarray of int
+        The joint plans, shape (P, K): each scout's sub-goal.
+    proposals : numpy.ndarray of int
+        Joint proposals, shape (N, K).
+    feedbacks : numpy.ndarray
+        Messages, 1 accept and 0 reject, shape (M, K).
+    beta1 : float
+        Boltzmann rationality beta_1.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (N, M).
+    """
     marginal, _, _, _ = conditional_fluents(theta, fbar, plans, beta1)
     p = marginal[np.arange(plans.shape[1]), proposals]  # (N, K)
     accept = feedbacks[None]
@@ -111,7 +205,25 @@ def feedback_probabilities(theta, fbar, plans, proposals, feedbacks, beta1: floa
 
 
 def project_to_simplex(v: np.ndarray, floor: float = 0.0) -> np.ndarray:
-    """Euclidean projection of ``v`` (..., F) onto {theta >= floor, sum theta = 1}."""
+    """Project ``v`` onto {theta >= floor, sum theta = 1} (Euclidean).
+
+    Parameters
+    ----------
+    v : numpy.ndarray
+        Points, shape (..., F).
+    floor : float
+        The smallest weight allowed; ``floor * F`` must stay below 1.
+
+    Returns
+    -------
+    numpy.ndarray
+        The projections, the shape of ``v``.
+
+    Raises
+    ------
+    ValueError
+        When ``floor`` leaves no room on the simplex.
+    """
     v = np.asarray(v, dtype=float)
     n = v.shape[-1]
     if floor * n >= 1:
@@ -128,10 +240,32 @@ def project_to_simplex(v: np.ndarray, floor: float = 0.0) -> np.ndarray:
 
 
 def updated_beliefs(theta, fbar, plans, proposals, feedbacks, t: int, config: ToMConfig):
-    """thetabar^{t+1} for every proposal and message (N, M, F): eq. 4.4 (level 1) or 4.6.
+    """Return thetabar^{t+1} for every proposal and message: eq. 4.4 (level 1) or 4.6.
 
     Level 2 approximates theta* by the level-1 step, weighs every alternative message by the
     softmin q of eq. 4.5 and adds 2 beta_2 eta_t^2 (g(m) - E_q[g]) before projecting.
+
+    Parameters
+    ----------
+    theta : numpy.ndarray
+        thetabar, the scouts' belief about the commander's values, shape (F,).
+    fbar : numpy.ndarray
+        Expected fluents of every plan (eq. 4.1), shape (P, F).
+    plans : numpy.ndarray of int
+        The joint plans, shape (P, K): each scout's sub-goal.
+    proposals : numpy.ndarray of int
+        Joint proposals, shape (N, K).
+    feedbacks : numpy.ndarray
+        Messages, 1 accept and 0 reject, shape (M, K).
+    t : int
+        The round (from 1), for the learning rate eta_t.
+    config : ToMConfig
+        The update's constants and level.
+
+    Returns
+    -------
+    numpy.ndarray
+        The updated beliefs, shape (N, M, F).
     """
     eta = config.learning_rate(t)
     messages = all_feedbacks(plans.shape[1])
@@ -163,14 +297,56 @@ def _message_index(feedbacks: np.ndarray) -> np.ndarray:
 
 
 def belief_update(theta, fbar, plans, proposal, feedback, t: int, config: ToMConfig):
-    """BU_2: thetabar after the commander's ``feedback`` (K,) on ``proposal`` (K,)."""
+    """Update thetabar by the commander's feedback on one proposal (BU_2, eq. 4.6; BU_1 at level 1).
+
+    Parameters
+    ----------
+    theta : numpy.ndarray
+        thetabar, the scouts' belief about the commander's values, shape (F,).
+    fbar : numpy.ndarray
+        Expected fluents of every plan (eq. 4.1), shape (P, F).
+    plans : numpy.ndarray of int
+        The joint plans, shape (P, K): each scout's sub-goal.
+    proposal : array_like of int
+        The proposed sub-goal of each scout, shape (K,).
+    feedback : array_like
+        The commander's answer to each scout, 1 accept and 0 reject, shape (K,).
+    t : int
+        The round (from 1).
+    config : ToMConfig
+        The update's constants and level.
+
+    Returns
+    -------
+    numpy.ndarray
+        The new thetabar, shape (F,).
+    """
     proposal = np.asarray(proposal, dtype=np.intp)[None]
     feedback = np.asarray(feedback, dtype=float)[None]
     return updated_beliefs(theta, fbar, plans, proposal, feedback, t, config)[0, 0]
 
 
 def expected_belief_change(theta, fbar, plans, t: int, config: ToMConfig) -> np.ndarray:
-    """delta(tau, thetabar) = E_{m ~ p(m | tau)} ||thetabar'_m - thetabar||_2 for every plan."""
+    """Return delta(tau, thetabar) = E_{m ~ p(m | tau)} ||thetabar'_m - thetabar||_2 per plan.
+
+    Parameters
+    ----------
+    theta : numpy.ndarray
+        thetabar, the scouts' belief about the commander's values, shape (F,).
+    fbar : numpy.ndarray
+        Expected fluents of every plan (eq. 4.1), shape (P, F).
+    plans : numpy.ndarray of int
+        The joint plans, shape (P, K): each scout's sub-goal.
+    t : int
+        The round (from 1).
+    config : ToMConfig
+        The update's constants and level.
+
+    Returns
+    -------
+    numpy.ndarray
+        The expected belief change of proposing each plan, shape (P,).
+    """
     messages = all_feedbacks(plans.shape[1])
     updated = updated_beliefs(theta, fbar, plans, plans, messages, t, config)  # (P, M, F)
     change = np.linalg.norm(updated - theta, axis=-1)
@@ -179,20 +355,59 @@ def expected_belief_change(theta, fbar, plans, t: int, config: ToMConfig) -> np.
 
 
 def choose_proposal(theta, fbar, plans, t: int, config: ToMConfig):
-    """Section 4.2.2.3: the plan with the largest expected belief change, or None when even
-    that change stays under ``config.threshold``. Returns ``(plan_index or None, delta)``."""
+    """Choose the plan with the largest expected belief change (section 4.2.2.3).
+
+    Parameters
+    ----------
+    theta : numpy.ndarray
+        thetabar, the scouts' belief about the commander's values, shape (F,).
+    fbar : numpy.ndarray
+        Expected fluents of every plan (eq. 4.1), shape (P, F).
+    plans : numpy.ndarray of int
+        The joint plans, shape (P, K): each scout's sub-goal.
+    t : int
+        The round (from 1).
+    config : ToMConfig
+        The update's constants, ``threshold`` included.
+
+    Returns
+    -------
+    plan : int or None
+        The index of the chosen plan, or None when even the largest change stays under
+        ``config.threshold``.
+    delta : numpy.ndarray
+        Every plan's expected belief change (`expected_belief_change`).
+    """
     delta = expected_belief_change(theta, fbar, plans, t, config)
     best = int(np.argmax(delta))
     return (best if delta[best] > config.threshold else None), delta
 
 
 def clause_weights(theta, fbar, plans, proposal, beta1: float = BETA_1) -> np.ndarray:
-    """The linear map behind an explanation's fluent clause, (K, P): row i averages the plans.
+    """Return the linear map behind an explanation's fluent clause: row i averages the plans.
 
     A clause states scout i's gain inside[i, g] - outside[i, g] of eq. 4.4 for its proposed
     sub-goal g: the plan fluents averaged with weights p(tau) / p(tau_i = g) over the plans
     with tau_i = g, minus the same over the plans without. ``clause_weights(...) @ fbar`` is
     that gain, so a stated clause is a linear observation of the plans' fluents.
+
+    Parameters
+    ----------
+    theta : numpy.ndarray
+        thetabar, the scouts' belief about the commander's values, shape (F,).
+    fbar : numpy.ndarray
+        Expected fluents of every plan (eq. 4.1), shape (P, F).
+    plans : numpy.ndarray of int
+        The joint plans, shape (P, K): each scout's sub-goal.
+    proposal : array_like of int
+        The proposed sub-goal of each scout, shape (K,).
+    beta1 : float
+        Boltzmann rationality beta_1.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (K, P).
     """
     p = plan_probabilities(theta, fbar, beta1)
     member = plans == np.asarray(proposal)[None, :]  # (P, K)
@@ -203,12 +418,29 @@ def clause_weights(theta, fbar, plans, proposal, beta1: float = BETA_1) -> np.nd
 
 
 def linear_gaussian_posterior(mean, variance, weights, observed, noise_variance):
-    """Conjugate update of x ~ N(mean, diag(variance)) by y = weights @ x + e, e ~ N(0, diag(r)).
+    """Update x ~ N(mean, diag(variance)) by y = weights @ x + e, e ~ N(0, diag(r)) (conjugate).
 
-    ``mean``, ``variance`` (P,), ``weights`` (N, P), ``observed`` (N,), ``noise_variance`` (N,).
-    Returns the posterior mean (P,) and covariance (P, P): m + S A^T (A S A^T + R)^-1 (y - A m)
-    and S - S A^T (A S A^T + R)^-1 A S with S = diag(variance). With no observation (N = 0)
-    it is the prior.
+    The posterior mean is m + S A^T (A S A^T + R)^-1 (y - A m) and its covariance
+    S - S A^T (A S A^T + R)^-1 A S, with S = diag(variance); with no observation (N = 0) the
+    posterior is the prior.
+
+    Parameters
+    ----------
+    mean, variance : array_like
+        The prior's mean and variances, shape (P,).
+    weights : array_like
+        The observation map A, shape (N, P).
+    observed : array_like
+        y, shape (N,).
+    noise_variance : array_like
+        The diagonal of R, shape (N,).
+
+    Returns
+    -------
+    mean : numpy.ndarray
+        The posterior mean, shape (P,).
+    covariance : numpy.ndarray
+        The posterior covariance, shape (P, P).
     """
     mean, variance = np.asarray(mean, float), np.asarray(variance, float)
     weights = np.atleast_2d(np.asarray(weights, float))
@@ -221,10 +453,24 @@ def linear_gaussian_posterior(mean, variance, weights, observed, noise_variance)
 
 
 def linear_gaussian_draws(mean, variance, weights, observed, noise_variance, rng, n_draws: int):
-    """``n_draws`` samples (n_draws, P) from ``linear_gaussian_posterior``'s posterior.
+    """Draw samples from `linear_gaussian_posterior`'s posterior.
 
     Matheron's rule (a prior draw corrected by the gain times the residual of a simulated
     observation) needs no P x P factorisation.
+
+    Parameters
+    ----------
+    mean, variance, weights, observed, noise_variance : array_like
+        As for `linear_gaussian_posterior`.
+    rng : numpy.random.Generator
+        The source of the draws.
+    n_draws : int
+        How many samples.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (n_draws, P).
     """
     mean, variance = np.asarray(mean, float), np.asarray(variance, float)
     prior = mean + rng.normal(size=(n_draws, mean.size)) * np.sqrt(variance)
@@ -246,7 +492,20 @@ def _kalman_gain(variance, weights, noise_variance) -> np.ndarray:
 
 
 def simplex_grid(n_fluents: int, resolution: int) -> np.ndarray:
-    """Every point of the simplex with coordinates k / ``resolution``: (C(r + F - 1, F - 1), F)."""
+    """Return every point of the simplex whose coordinates are multiples of 1 / ``resolution``.
+
+    Parameters
+    ----------
+    n_fluents : int
+        F, the simplex's dimension plus one.
+    resolution : int
+        r, at least 1.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (C(r + F - 1, F - 1), F).
+    """
     if resolution < 1:
         raise ValueError(f"simplex_grid: resolution must be at least 1, got {resolution}")
     points = [
@@ -267,6 +526,15 @@ class GridPosterior:
     the ``--update posterior`` variant of the scouts: thetabar is the posterior mean instead of
     the projected-gradient step of eq. 4.4 / 4.6, and proposals maximise the expected change of
     that mean over the posterior-predictive messages (section 4.2.2.3 with BU replaced).
+
+    Parameters
+    ----------
+    n_fluents : int
+        F, the number of fluents theta weighs.
+    resolution : int
+        The grid's spacing is 1 / ``resolution``.
+    beta1 : float
+        Boltzmann rationality beta_1.
     """
 
     # Relative weight under which a grid point is left out of ``expected_change``, and the
@@ -280,15 +548,19 @@ class GridPosterior:
         self.beta1 = beta1
 
     def weights(self) -> np.ndarray:
+        """Return the posterior's normalised weight at each grid point."""
         w = np.exp(self.log_weights - self.log_weights.max())
         return w / w.sum()
 
     def mean(self) -> np.ndarray:
+        """Return the posterior mean of theta, shape (F,)."""
         return self.weights() @ self.grid
 
     def _chosen_marginals(self, fbar, plans, proposals, grid=None) -> np.ndarray:
-        """p(tau_i = proposal_i; theta) at every grid point (or at ``grid``): (G, N, K),
-        clipped as eq. 4.3's."""
+        """Return p(tau_i = proposal_i; theta) at every grid point (or at ``grid``): (G, N, K).
+
+        Clipped as eq. 4.3's.
+        """
         logits = self.beta1 * (self.grid if grid is None else grid) @ fbar.T  # (G, P)
         p = np.exp(logits - logits.max(1, keepdims=True))
         p /= p.sum(1, keepdims=True)
@@ -312,7 +584,19 @@ class GridPosterior:
         return grid[index], counts / self.MAX_POINTS
 
     def observe(self, fbar, plans, proposal, feedback) -> None:
-        """Multiply in one round's p(m | tau; theta) (eq. 4.3)."""
+        """Multiply in one round's p(m | tau; theta) (eq. 4.3).
+
+        Parameters
+        ----------
+        fbar : numpy.ndarray
+            Expected fluents of every plan, shape (P, F).
+        plans : numpy.ndarray of int
+            The joint plans, shape (P, K).
+        proposal : array_like of int
+            The proposed sub-goal of each scout, shape (K,).
+        feedback : array_like
+            The commander's answers, 1 accept and 0 reject, shape (K,).
+        """
         feedback = np.asarray(feedback, dtype=float)
         _message_index(feedback[None])  # a clear error for an answer that is not 0/1
         marginal = self._chosen_marginals(fbar, plans, np.asarray(proposal)[None])[:, 0]
@@ -325,6 +609,18 @@ class GridPosterior:
         the sum over theta runs over the grid points holding weight (at least ``PRUNE`` of the
         largest) and, when more than ``MAX_POINTS`` do, over ``MAX_POINTS`` of them drawn by
         systematic resampling (deterministic); ``observe`` and ``mean`` use every point.
+
+        Parameters
+        ----------
+        fbar : numpy.ndarray
+            Expected fluents of every plan, shape (P, F).
+        plans : numpy.ndarray of int
+            The joint plans, shape (P, K).
+
+        Returns
+        -------
+        numpy.ndarray
+            The expected change of the posterior mean for each plan, shape (P,).
         """
         grid, weights = self._support()
         marginal = self._chosen_marginals(fbar, plans, plans, grid)  # (G, P, K)
