@@ -28,36 +28,18 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from howwhy.inference.earley import EarleyParser
-from howwhy.models.grammar import AND_COST, END, OR_COST, Grammar, Rule, read_text_file
+from howwhy.models.grammar import AND_COST, OR_COST, Grammar, Rule
 
 Symbol = str | int  # a terminal (str) or a fragment index (int)
 
 
 class CorpusError(ValueError):
-    """A malformed corpus file; the message names the file and line."""
-
-
-def read_corpus(path) -> list[tuple[str, ...]]:
-    """One sentence per non-empty line, actions separated by whitespace; '#' starts a comment."""
-    path = Path(path)
-    text = read_text_file(path, "corpus", CorpusError)
-    sentences = []
-    for number, line in enumerate(text.splitlines(), start=1):
-        words = tuple(line.split("#", 1)[0].split())
-        if not words:
-            continue
-        for word in words:
-            if word == END or "'" in word or '"' in word or word in ("->", "|"):
-                raise CorpusError(f"{path}:{number}: {word!r} cannot be an action symbol")
-        sentences.append(words)
-    if not sentences:
-        raise CorpusError(f"{path}: no sentences")
-    return sentences
+    """An unusable corpus (sentence files are read by
+    :func:`howwhy.sims.bottle.openbottle.read_sentences`)."""
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,23 @@ def test_unknown_action_names_the_line(tmp_path):
         ob.load_sentences(path)
 
 
+def test_one_reader_for_every_sentence_file(tmp_path):
+    path = tmp_path / "c.txt"
+    path.write_text("a b\n\n# comment\nb 'c'\n")
+    with pytest.raises(ob.OpenBottleDataError, match=r"c\.txt:4: \"'c'\" cannot be an action"):
+        ob.read_sentences(path)
+    path.write_text("\n# nothing\n")
+    with pytest.raises(ob.OpenBottleDataError, match="no sentences"):
+        ob.read_sentences(path)
+    path.write_text("a b  # trailing comment\nb a\n")
+    assert ob.read_sentences(path) == [("a", "b"), ("b", "a")]
+    with pytest.raises(ob.OpenBottleDataError, match=r"c.txt:1: unknown action 'a'"):
+        ob.read_sentences(path, actions=("b",))
+    assert ob.load_sentences() == ob.read_sentences(
+        ob.DATA_DIR / "sentences_labeled.txt", ob.ACTIONS
+    )
+
+
 def test_glove_windows_shapes_and_labels():
     windows = ob.load_all_glove_windows()
     total = sum(len(w) for w in windows.values())

@@ -9,6 +9,7 @@ Three kinds of data (see that folder's README.md; MIT licence, copyright 2017 Yi
 from __future__ import annotations
 
 import csv
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,7 +55,8 @@ ROBOT_POST_CONDITION_FRAMES = 10  # the dissertation's N for the robot (section 
 
 
 class OpenBottleDataError(ValueError):
-    """A missing or malformed OpenBottle file; the message names the file (and line)."""
+    """A missing or malformed OpenBottle file or sentence file; the message names the file (and
+    line)."""
 
 
 def _require(path: Path) -> Path:
@@ -63,23 +65,48 @@ def _require(path: Path) -> Path:
     return path
 
 
-def load_sentences(path: Path | None = None) -> list[tuple[str, ...]]:
-    """The human demonstration corpus: one tuple of action symbols per non-empty line."""
-    path = _require(Path(path) if path else DATA_DIR / "sentences_labeled.txt")
+# Words a sentence cannot hold: the sentence end "<end>" of the grammar's next-symbol laws, and
+# the PCFG text format's arrow and bar (induced grammars are written in that format).
+RESERVED_WORDS = ("<end>", "->", "|")
+
+
+def read_sentences(path: Path, actions: Sequence[str] | None = None) -> list[tuple[str, ...]]:
+    """Action sentences from a text file: one per non-empty line, symbols separated by
+    whitespace, '#' starts a comment; with ``actions``, every symbol must be one of them.
+
+    The one reader of sentence files: the OpenBottle corpus (:func:`load_sentences`) and the
+    corpora of ``howwhy grammar induce``.  Errors name the file and line.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as failure:
+        raise OpenBottleDataError(f"{path}: cannot read ({failure.strerror})") from None
+    except UnicodeDecodeError:
+        raise OpenBottleDataError(f"{path}: not a text file") from None
+    known = None if actions is None else set(actions)
     sentences = []
-    for number, line in enumerate(path.read_text().splitlines(), start=1):
-        words = tuple(line.split())
-        if not words:
-            continue
-        unknown = [w for w in words if w not in ACTIONS]
-        if unknown:
-            raise OpenBottleDataError(
-                f"{path}:{number}: unknown action {unknown[0]!r} (known: {', '.join(ACTIONS)})"
-            )
-        sentences.append(words)
+    for number, line in enumerate(text.splitlines(), start=1):
+        words = tuple(line.split("#", 1)[0].split())
+        for word in words:
+            if word in RESERVED_WORDS or "'" in word or '"' in word:
+                raise OpenBottleDataError(f"{path}:{number}: {word!r} cannot be an action symbol")
+            if known is not None and word not in known:
+                raise OpenBottleDataError(
+                    f"{path}:{number}: unknown action {word!r} (known: {', '.join(actions)})"
+                )
+        if words:
+            sentences.append(words)
     if not sentences:
         raise OpenBottleDataError(f"{path}: no sentences")
     return sentences
+
+
+def load_sentences(path: Path | None = None) -> list[tuple[str, ...]]:
+    """The human demonstration corpus: one tuple of bottle actions per non-empty line."""
+    return read_sentences(
+        _require(Path(path) if path else DATA_DIR / "sentences_labeled.txt"), ACTIONS
+    )
 
 
 @dataclass(frozen=True)
