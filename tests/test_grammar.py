@@ -17,6 +17,7 @@ from howwhy.models.grammar import (
     load_bottle_grammar,
 )
 from howwhy.sims.bottle.openbottle import load_sentences
+from howwhy.studies.bottle.grammar_figure import grammar_figure
 
 
 def test_reads_the_figure_grammar():
@@ -172,7 +173,7 @@ def test_shipped_bottle_grammar_is_the_induced_one():
 def test_figure_draws_and_or_nodes():
     import matplotlib.pyplot as plt
 
-    fig = load_bottle_grammar().figure(title="bottle")
+    fig = grammar_figure(load_bottle_grammar(), title="bottle")
     labels = {t.get_text() for t in fig.axes[0].texts}
     assert {"S", "approach", "pull", "0.49"} <= labels
     assert "And-nodes" in fig.axes[0].get_title()
@@ -187,12 +188,12 @@ def test_parse_graph_highlight():
     used, leaves = g.viterbi_derivation(sentence)
     assert [g.rules[r].rhs[p] for r, p in leaves] == sentence
     assert g.viterbi_rule_counts(sentence).sum() == len(used)
-    fig = g.figure(highlight=sentence)
+    fig = grammar_figure(g, highlight=sentence)
     numbers = [t.get_text() for t in fig.axes[0].texts if t.get_color() == "red"]
     assert sorted(int(n) for text in numbers for n in text.split(",")) == list(range(1, 9))
     plt.close(fig)
     with pytest.raises(GrammarError, match="ungrammatical"):
-        g.figure(highlight=["pull"])
+        grammar_figure(g, highlight=["pull"])
 
 
 # ----- issue 14: whitespace in terminals, rounding tolerance, NLTK's file format -----------------
@@ -299,7 +300,7 @@ def _chain_grammar(rules: int) -> str:
 
 def test_render_refuses_a_grammar_too_large_to_draw(tmp_path, capsys):
     # issue 15 item 2: a 5,000-rule grammar raised RecursionError
-    from howwhy.models.grammar import MAX_DRAWN_RULES
+    from howwhy.studies.bottle.grammar_figure import MAX_DRAWN_RULES
     from howwhy.studies.cli.main import main
 
     big = tmp_path / "big.pcfg"

@@ -165,6 +165,7 @@ def grammar_induction(ctx):
         exact_branch_posterior,
     )
     from howwhy.sims.bottle.openbottle import load_sentences
+    from howwhy.studies.bottle.grammar_figure import grammar_figure
 
     corpus = load_sentences()
     alphas = ALPHAS[ctx.scale]
@@ -291,7 +292,8 @@ def grammar_induction(ctx):
             {"demonstrations": n, "description_length": grammar.size, **grammar.node_counts()}
         )
         last = n == DEMONSTRATIONS[-1]
-        fig = grammar.figure(
+        fig = grammar_figure(
+            grammar,
             title=f"induced from the first {n} demonstrations",
             highlight=most_common if last else None,
         )

@@ -285,11 +285,11 @@ def _induce(args) -> int:
     if args.out:
         write_output(args.out, result.grammar.to_string(), "--out")
     if args.png:
-        from howwhy.models.grammar import GrammarTooLargeError
+        from howwhy.studies.bottle.grammar_figure import GrammarTooLargeError, grammar_figure
 
         try:
-            fig = result.grammar.figure(
-                title=f"induced from {args.corpus.name} (alpha {args.alpha})"
+            fig = grammar_figure(
+                result.grammar, title=f"induced from {args.corpus.name} (alpha {args.alpha})"
             )
         except GrammarTooLargeError as error:
             raise UsageError(f"--png {args.png}: {error}; nothing drawn") from None
@@ -380,13 +380,15 @@ def _log_note(linear: float, log: float) -> str:
 
 
 def _render(args) -> int:
-    from howwhy.models.grammar import GrammarError, GrammarTooLargeError
+    from howwhy.models.grammar import GrammarError
+    from howwhy.studies.bottle.grammar_figure import GrammarTooLargeError, grammar_figure
 
     check_output(args.out, "--out")
     grammar = load_grammar(args.grammar, args.renormalize)
     highlight = args.highlight.split() if args.highlight else None
     try:
-        fig = grammar.figure(title=str(args.grammar or "OpenBottle grammar"), highlight=highlight)
+        title = str(args.grammar or "OpenBottle grammar")
+        fig = grammar_figure(grammar, title=title, highlight=highlight)
     except GrammarTooLargeError as error:
         raise UsageError(f"--grammar {args.grammar}: {error}; nothing drawn") from None
     except GrammarError as error:
