@@ -19,25 +19,49 @@ from howwhy.inference.causal.sampled import SampledCausalAgent
 
 @runtime_checkable
 class Learner(Protocol):
-    """What `run_rooms` calls, room by room: the learner sees what the env shows (observations
-    with the lever colours, rewards, ``info``: the room's number of solutions and whether an
-    action changed something), never the room's solutions."""
+    """What `run_rooms` calls, room by room.
+
+    The learner sees what the env shows (observations with the lever colours, rewards,
+    ``info``: the room's number of solutions and whether an action changed something), never
+    the room's solutions.
+    """
 
     ablation: str
 
-    def begin_room(self, observation, info) -> None: ...
+    def begin_room(self, observation, info) -> None:
+        """Start a room (trial) from the env's first observation and ``info``."""
+        ...
 
-    def act(self, observation, info) -> int: ...
+    def act(self, observation, info) -> int:
+        """Return the next action (0-14) for the current observation."""
+        ...
 
-    def update(self, action, observation, reward, terminated, info) -> None: ...
+    def update(self, action, observation, reward, terminated, info) -> None:
+        """Learn from what ``action`` did (the env's step return values)."""
+        ...
 
-    def end_room(self, info) -> None: ...
+    def end_room(self, info) -> None:
+        """Fold the finished room into what carries over to the next one."""
+        ...
 
 
 @dataclass(frozen=True)
 class Registration:
-    """One learner: how to build it, which options it takes besides ``ablation`` and ``seed``,
-    the most solutions a room may have for it, and one line for ``--help``."""
+    """One learner of the registry.
+
+    Attributes
+    ----------
+    name : str
+        Its name, as ``--space`` gives it.
+    build : callable
+        ``build(ablation, seed=..., **options)`` returns a `Learner`.
+    options : tuple of str
+        The options it takes besides ``ablation`` and ``seed``.
+    max_solutions : int
+        The most solutions a room may have for it.
+    summary : str
+        One line for ``--help``.
+    """
 
     name: str
     build: Callable[..., Learner]
@@ -78,14 +102,52 @@ LEARNERS = {
 
 
 def registration(name: str) -> Registration:
-    """The registry entry ``name``, or ValueError naming the known learners."""
+    """Return the registry entry ``name``.
+
+    Parameters
+    ----------
+    name : str
+        A key of `LEARNERS`.
+
+    Returns
+    -------
+    Registration
+        The entry.
+
+    Raises
+    ------
+    ValueError
+        Naming the known learners, when ``name`` is not one.
+    """
     if name not in LEARNERS:
         raise ValueError(f"space: unknown {name!r} (known: {', '.join(LEARNERS)})")
     return LEARNERS[name]
 
 
 def make_learner(name: str, ablation: str = "none", seed: int = 0, **options) -> Learner:
-    """A new learner ``name``; ValueError for an option it does not take."""
+    """Build a new learner.
+
+    Parameters
+    ----------
+    name : str
+        A key of `LEARNERS`.
+    ablation : str
+        One of `howwhy.inference.causal.names.ABLATIONS`.
+    seed : int
+        The learner's seed.
+    **options
+        The options its entry lists (``likelihood``, ``top_down``, ``scoring``, ``samples``).
+
+    Returns
+    -------
+    Learner
+        The new learner.
+
+    Raises
+    ------
+    ValueError
+        For an unknown learner or an option it does not take.
+    """
     entry = registration(name)
     unused = sorted(set(options) - set(entry.options))
     if unused:

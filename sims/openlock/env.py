@@ -39,7 +39,27 @@ RESET_OPTIONS = ("schema", "room", "physics", "attempt_limit", "reward_strategy"
 
 
 class OpenLockEnv(gymnasium.Env):
-    """The OpenLock escape room (dissertation section 3.1, 3.3.3) as a gymnasium environment."""
+    """The OpenLock escape room (dissertation section 3.1, 3.3.3) as a gymnasium environment.
+
+    Parameters
+    ----------
+    schema : str or Schema
+        The causal schema of the room's locks: "CC3", "CE3", "CC4", "CE4" (or any of
+        `howwhy.sims.openlock.schemas`).
+    room : int or Room
+        The room configuration, 1-16 (1-11 are the dissertation's).
+    physics : bool
+        Run every action in the pymunk world too, and raise if it disagrees with the FSM.
+    attempt_limit : int
+        The attempts a trial allows before the room is finished.
+    reward_strategy : str
+        One of the reward strategies of section 3.3.3.1 ("B", "U", "B+N", "U+N", "N+M",
+        "N+M+P"; "C" is the authors' code's extra one).
+    render_mode : {None, "rgb_array", "ansi"}
+        What `render` returns.
+    reward_values : RewardValues or dict, optional
+        The rewards' values (default: `RewardValues()`).
+    """
 
     metadata = {"render_modes": ["rgb_array", "ansi"], "render_fps": 4}
 
@@ -81,6 +101,24 @@ class OpenLockEnv(gymnasium.Env):
         return self._world
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start the next attempt, or a fresh trial (see the module's description).
+
+        Parameters
+        ----------
+        seed : int, optional
+            Seeds ``np_random`` and starts a fresh trial.
+        options : dict, optional
+            Any of ``schema``, ``room``, ``attempt_limit`` (each starts a fresh trial),
+            ``physics``, ``reward_strategy`` and ``new_trial`` (a bool).
+
+        Returns
+        -------
+        observation : numpy.ndarray
+            MultiBinary(16), as described for the module.
+        info : dict
+            ``attempts``, ``solutions_found``, ``num_solutions``, ``room_finished``,
+            ``state_changed``, ``schema`` and ``room``.
+        """
         options = self._check_options(options)
         super().reset(seed=seed)
         if "reward_strategy" in options:
@@ -104,7 +142,7 @@ class OpenLockEnv(gymnasium.Env):
         return core.observe(), self._info(changed=False)
 
     def _check_options(self, options) -> dict:
-        """The reset options as a dict, each value checked (nothing changes on an error)."""
+        """Return the reset options as a dict, each value checked (nothing changes on an error)."""
         if options is None:
             return {}
         if not isinstance(options, Mapping):
@@ -136,6 +174,26 @@ class OpenLockEnv(gymnasium.Env):
         return options
 
     def step(self, action):
+        """Take one action of the attempt.
+
+        Parameters
+        ----------
+        action : int
+            0-6 push the lever at that position, 7-13 pull it, 14 push the door.
+
+        Returns
+        -------
+        observation : numpy.ndarray
+            MultiBinary(16).
+        reward : float
+            The reward strategy's value for what the action did.
+        terminated : bool
+            Whether the attempt has ended (call `reset` for the next one).
+        truncated : bool
+            Always False.
+        info : dict
+            As for `reset`, plus ``solution`` and ``new_solution``.
+        """
         if self._needs_reset:
             raise RuntimeError("OpenLockEnv: call reset() before step() (the attempt has ended)")
         action = check_action(action, "OpenLockEnv.step action")
@@ -193,6 +251,7 @@ class OpenLockEnv(gymnasium.Env):
         return info
 
     def render(self):
+        """Draw the room: an RGB array ("rgb_array"), a text view ("ansi"), or None."""
         if self.render_mode is None:
             return None
         if self.render_mode == "ansi":
@@ -208,4 +267,5 @@ class OpenLockEnv(gymnasium.Env):
         return render_rgb(self.core.tables, resting_scene(self.core.tables, self.core.state))
 
     def close(self):
+        """Drop the pymunk world."""
         self._world = None
