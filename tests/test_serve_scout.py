@@ -102,6 +102,16 @@ def test_a_round_has_the_map_proposals_and_what_it_asks(client):
         assert proposal["scout"] == k + 1
         assert proposal["plan"] in ("destination", "device", "explore", "resource")
         assert (proposal["explanation"] is None) == (created["format"] == "proposal")
+        # where it leads: the square the page marks with the scout's number, what lies there
+        assert proposal["heading"] in ("destination", "device", "resource", "frontier")
+        target = proposal["target"]
+        if proposal["heading"] == "destination":
+            assert target is None  # the map's "D" is the landmark
+        elif proposal["heading"] != "frontier":
+            assert target is not None  # a frontier may be the area around the scout itself
+        if proposal["heading"] == "device":
+            assert tiles[tuple(target)] == view["map"]["legend"]["device"]
+    assert view["panel"]["moves"] == "No moves yet: the scouts are at the base."
     expected = ["rating"] if created["format"] != "proposal" and view["proposals"] else []
     assert view["ask"] == expected + [created["question"]]
 
