@@ -135,3 +135,55 @@ def test_an_empty_selection_is_an_error(only, toy_registry, tmp_path):
     result = run_cli("reproduce", "--only", only, "--out", str(tmp_path))
     assert result.returncode == 2 and "names no study" in result.stderr
     assert toy_registry == []
+
+
+def test_reproduce_json_prints_what_was_written_and_stdout_holds_only_it(tmp_path, toy_registry):
+    out = tmp_path / "run"
+    result = run_cli("reproduce", "--out", str(out), "--workers", "1", "--json")
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)  # the JSON alone: headlines and the folder on stderr
+    assert summary["run_folder"] == str(out) and summary["report"] == str(out / "report.html")
+    assert set(summary["studies"]) == {"toy-a", "toy-b"}
+    toy = summary["studies"]["toy-b"]
+    assert toy["headline"] == "toy-b done" and toy["files"] == []
+    assert json.loads(open(toy["results"]).read())["study"] == "toy-b"
+    assert "toy-b done" in result.stderr and "run folder:" in result.stderr
+
+
+def test_a_run_folder_of_an_older_howwhy_is_refused_in_one_line(tmp_path, toy_registry):
+    out = tmp_path / "run"
+    assert run_cli("reproduce", "--out", str(out), "--quiet", "--workers", "1").returncode == 0
+    config = json.loads((out / "config.json").read_text())
+    del config["resolved_options"]  # as an older howwhy wrote it
+    (out / "config.json").write_text(json.dumps(config))
+    for argv in (("--out", str(out)), ("--resume", str(out))):
+        result = run_cli("reproduce", *argv, "--quiet", "--workers", "1")
+        assert result.returncode == 2
+        assert result.stderr.count("\n") == 1 and "written by an older howwhy" in result.stderr
+
+
+def test_participants_export_json_summarises_the_files_written(tmp_path):
+    from howwhy.studies.participants.app import create_app
+
+    data = tmp_path / "data"
+    create_app(data, admin_token="t", seed=1).state.database.close()
+    out = tmp_path / "attempts.csv"
+    argv = ["--data", str(data), "--study", "openlock", "--out", str(out), "--json"]
+    result = run_cli("participants", "export", *argv)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary == {
+        "study": "openlock",
+        "table": "attempts",
+        "format": "csv",
+        "out": str(out),
+        "rows": 0,
+        "participants": 0,
+        "codebook": [
+            str(tmp_path / "attempts.codebook.json"),
+            str(tmp_path / "attempts.codebook.md"),
+        ],
+        "damaged": None,
+    }
+    assert all(os.path.exists(path) for path in (out, *summary["codebook"]))
+    assert "table attempts, 0 rows" in result.stderr

@@ -39,8 +39,11 @@ def test_study_command_json_and_resume(tmp_path, capsys):
     units = sorted(p.name for p in (folder / "units").iterdir())
     assert len(units) == 18 and (folder / "attempts.csv").exists()
     assert (folder / "figure_3_4.png").exists() and (out / "report.html").exists()
-    config = json.loads((out / "config.json").read_text())["options"]
-    assert config["study_options"] == {
+    config = json.loads((out / "config.json").read_text())
+    # the options given (the subcommand's --ablation default among them), and every option of
+    # the study as it ran, its defaults at the run's scale resolved
+    assert config["options"]["study_options"] == {"agents": 3, "ablation": "none"}
+    assert config["resolved_options"]["openlock-transfer"] == {
         "agents": 3,
         "conditions": list(CONDITIONS),
         "ablation": "none",
@@ -48,7 +51,9 @@ def test_study_command_json_and_resume(tmp_path, capsys):
         "likelihood": "sample",
         "top_down": "text",
         "scoring": "chain",
-        "study_seeds": None,
+        "study_seeds": 1,
+        "levers": 4,
+        "samples": None,
     }
     (folder / "units" / units[0]).unlink()
     (folder / "results.json").unlink()  # an interrupted run: not finished

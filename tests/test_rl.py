@@ -10,7 +10,7 @@ import pytest
 from howwhy.sims.openlock.names import FOUR_LEVER_ROOMS
 from howwhy.studies.cli import UsageError
 from howwhy.studies.cli import rl as rl_command
-from howwhy.studies.openlock.rl import MATRICES, Matrix, assess, final_table, matrix_for, smooth
+from howwhy.studies.openlock.rl import MATRICES, Matrix, assess, final_table, smooth
 from howwhy.studies.openlock.rl_protocol import TrialSchedule, run_protocol
 from howwhy.studies.openlock.trials import (
     ProtocolConfig,
@@ -18,6 +18,7 @@ from howwhy.studies.openlock.trials import (
     iteration_curves,
     room_order,
 )
+from howwhy.studies.run.seeds import derive_seed
 
 TINY = {
     "batch_size": 32,
@@ -260,13 +261,13 @@ def test_sb3_learners_and_maml_order_the_target_rooms_alike():
 
 
 def test_sweep_options_reach_the_matrix():
-    matrix = matrix_for("quick", {"algos": ["trpo"], "schemas": ["CC4"], "iterations": 2})
+    matrix = Matrix.from_options("quick", {"algos": ["trpo"], "schemas": ["CC4"], "iterations": 2})
     assert (matrix.algos, matrix.schemas, matrix.iterations) == (("trpo",), ("CC4",), 2)
     assert matrix.rewards == MATRICES["quick"].rewards
     assert matrix.hyperparameters == MATRICES["quick"].hyperparameters
-    assert matrix_for("paper", {}) == MATRICES["paper"]
+    assert Matrix.from_options("paper", {}) == MATRICES["paper"]
     with pytest.raises(ValueError, match="unknown"):
-        matrix_for("quick", {"algo": ["ppo"]})
+        Matrix.from_options("quick", {"algo": ["ppo"]})
 
 
 def test_matrix_runs_maml_with_reward_u_only():
@@ -379,7 +380,7 @@ def test_rl_run_json_prints_the_contract_keys(capsys, monkeypatch):
     assert len(only["attempts"]) == 2 and printed["mean"]["attempts"] == only["attempts"]
 
 
-def test_rl_sweep_resumes_from_finished_units(tmp_path, monkeypatch):
+def test_rl_sweep_resumes_from_finished_units(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(
         "howwhy.studies.openlock.rl_protocol.run_protocol.__defaults__", (toy_factory, None, None)
     )
@@ -412,7 +413,14 @@ def test_rl_sweep_resumes_from_finished_units(tmp_path, monkeypatch):
     kept = (units / "a2c_U_CC4_baseline_seed0.json").stat().st_mtime_ns
     (units / "a2c_U_CC4_transfer_seed0.json").unlink()
     (out / "openlock-rl" / "results.json").unlink()
-    assert _cli([*argv, "--resume", str(out)]) == 0
+    capsys.readouterr()
+    assert _cli([*argv, "--resume", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)  # what was written, alone on stdout
+    assert summary["run_folder"] == str(out)
+    assert summary["studies"]["openlock-rl"]["results"] == str(out / "openlock-rl" / "results.json")
+    assert summary["agents"] == [
+        str(units / f"a2c_U_CC4_{phase}_seed0" / "agent.zip") for phase in ("baseline", "transfer")
+    ]
     assert (units / "a2c_U_CC4_baseline_seed0.json").stat().st_mtime_ns == kept
     assert (units / "a2c_U_CC4_transfer_seed0.json").exists()
     results = json.loads((out / "openlock-rl" / "results.json").read_text())
@@ -420,6 +428,11 @@ def test_rl_sweep_resumes_from_finished_units(tmp_path, monkeypatch):
     assert results["matrix"]["algos"] == ["a2c"] and results["matrix"]["iterations"] == 1
     config = json.loads((out / "config.json").read_text())
     assert config["options"]["study_options"]["schemas"] == ["CC4"]
+    # only what was given is passed; the run folder records the matrix resolved at its scale
+    assert "rewards" not in config["options"]["study_options"]
+    resolved = config["resolved_options"]["openlock-rl"]
+    assert resolved["rewards"] == ["U"] and resolved["schemas"] == ["CC4"]
+    assert resolved["iterations"] == 1 and resolved["phases"] == ["baseline", "transfer"]
     # the override is recorded in the run folder and reaches every unit
     assert config["options"]["study_options"]["set"] == {"a2c.n_steps": 16}
     unit = json.loads((units / "a2c_U_CC4_baseline_seed0.json").read_text())
@@ -564,9 +577,12 @@ def test_rl_run_transfer_and_seeds_print_each_seed_and_their_mean(capsys, monkey
     argv += ["--backend", "sb3"]
     assert _cli([*argv, "--iterations", "2", "--json"]) == 0
     printed = json.loads(capsys.readouterr().out)
-    assert [s["seed"] for s in printed["seeds"]] == [4, 5]
-    assert printed["mean"] == {"attempts": [55.0, 27.5], "solutions_found": [0.5, 1.0],
-                               "final_attempts": 27.5}  # fmt: skip
+    # the one seed rule, with the names of `rl sweep`'s units: agent k of `rl run --seed 4` is
+    # the sweep's agent k of that cell (not 4 + k)
+    seeds = [derive_seed(4, "openlock-rl", "ppo", "U", "CC4", k) for k in (0, 1)]
+    assert [s["seed"] for s in printed["seeds"]] == seeds
+    values = [10.0 * (seed + 1) for seed in seeds]
+    assert printed["mean"]["attempts"] == pytest.approx([sum(values) / 2, sum(values) / 4])
     assert {(c.schema, c.phase, c.source_schema) for c in seen} == {("CC4", "incongruent", "CE3")}
 
 

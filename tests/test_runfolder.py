@@ -2,7 +2,8 @@ import json
 import os
 import shutil
 import stat
-from dataclasses import replace
+from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import pytest
 
@@ -10,6 +11,7 @@ from howwhy.studies.run import atomic, registry
 from howwhy.studies.run.driver import run_studies
 from howwhy.studies.run.executor import LocalExecutor
 from howwhy.studies.run.folder import RunError, RunOptions, StudyContext, folder_lock
+from howwhy.studies.run.options import StudyOptions, resolve_options
 
 CALLS = []
 
@@ -312,11 +314,74 @@ def test_bottle_robot_s_real_data_table_is_not_labelled_synthetic(tmp_path, monk
     }
     monkeypatch.setattr(robot, "run_matrix", no_matrix)
     (study,) = registry.select_studies(["bottle-robot"])
-    ctx = StudyContext(study, tmp_path, "quick", 0, LocalExecutor(1))
-    ctx.options = {"planners": ["symbolic"]}
+    options = resolve_options(study.options, "quick", {"planners": ["symbolic"]})
+    ctx = StudyContext(study, tmp_path, "quick", 0, LocalExecutor(1), options=options)
     monkeypatch.setattr(ctx, "units", lambda fn, arguments, description: {"haptic_real": real})
     with pytest.raises(Stop):
         study.run(ctx)
     [table] = ctx.artifacts
     assert table.path == "haptic_real.csv" and study.synthetic
     assert table.reading.startswith("haptic model on the REAL OpenBottle data")
+
+
+@dataclass(frozen=True)
+class SquaresOptions(StudyOptions):
+    """A toy study's options: one default by scale, one for every scale."""
+
+    study: ClassVar[str] = "typed"
+
+    size: int = 6
+    names: tuple[str, ...] = ("a",)
+
+    @classmethod
+    def scale_defaults(cls, scale: str) -> dict:
+        return {"size": 2} if scale == "quick" else {}
+
+    def __post_init__(self):
+        if self.size < 1:
+            raise ValueError(f"typed option size: {self.size} is below 1")
+
+
+def typed_study(ctx):
+    assert isinstance(ctx.options, SquaresOptions)
+    results = ctx.units(square, {f"unit{x}": (x,) for x in range(ctx.options.size)})
+    return {"headline": "ok", "total": sum(r["square"] for r in results.values())}
+
+
+@pytest.fixture
+def typed():
+    return registry.Study("typed", "A typed study", "tests", typed_study, options=SquaresOptions)
+
+
+def test_study_options_resolve_over_the_scale_defaults_and_are_recorded(tmp_path, typed):
+    given = {"names": ["b", "c"]}  # JSON's list for the tuple field
+    options = RunOptions(scale="quick", seed=0, out=tmp_path, workers=1, study_options=given)
+    assert run_studies(options, [typed], quiet=True)["typed"]["total"] == 0 + 1
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert config["options"]["study_options"] == given  # what was given, only
+    assert config["resolved_options"] == {"typed": {"size": 2, "names": ["b", "c"]}}
+    paper = SquaresOptions.from_options("paper", {})
+    assert (paper.size, paper.names) == (6, ("a",))
+    assert SquaresOptions.default_text("size") == "2 at quick scale, 6 at paper scale"
+    assert SquaresOptions.default_text("names") == "a"
+    for bad, message in (({"sizes": 3}, r"unknown \['sizes'\]"), ({"size": 0}, "below 1")):
+        refused = replace(options, out=tmp_path / "bad", study_options=bad)
+        with pytest.raises(RunError, match=f"^study typed: typed option.*{message}"):
+            run_studies(refused, [typed], quiet=True)
+
+
+def test_a_changed_default_or_an_older_run_folder_is_refused(tmp_path, typed):
+    options = RunOptions(scale="quick", seed=0, out=tmp_path, workers=1)
+    run_studies(options, [typed], quiet=True)
+    config_path = tmp_path / "config.json"
+    config = json.loads(config_path.read_text())
+    config["resolved_options"]["typed"]["size"] = 3  # as if the study's default had changed
+    config_path.write_text(json.dumps(config))
+    with pytest.raises(RunError, match="cannot resume .*typed option size=3, not 2"):
+        run_studies(replace(options, resume=True), [typed], quiet=True)
+    del config["resolved_options"]  # the config.json of a run before options were resolved
+    config_path.write_text(json.dumps(config))
+    for each in (options, replace(options, resume=True)):
+        with pytest.raises(RunError, match="written by an older howwhy") as refused:
+            run_studies(each, [typed], quiet=True)
+        assert "\n" not in str(refused.value)

@@ -29,7 +29,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from howwhy.inference.rl.agents import ALGORITHMS
+from howwhy.inference.rl.names import ALGORITHMS
 
 FORMAT = "howwhy-agent"
 FORMAT_VERSION = 1
@@ -38,7 +38,6 @@ WEIGHTS = "weights.pt"
 MAX_DESCRIPTION_BYTES = 1 << 20  # a description is a few kB; refuse to inflate more
 REQUIRED = ("algorithm", "observation_space", "action_space", "hyperparameters", "settings")
 _SB3_MEMBERS = ("data", "policy.pth", "howwhy.json")  # SB3's zip, and the note runs added
-LEARNERS = (*ALGORITHMS, "maml")
 
 
 def one_line(error: BaseException) -> str:
@@ -285,9 +284,9 @@ def read_agent_file(source, name: str | None = None) -> tuple[dict, dict]:
     for key in REQUIRED:
         if key not in description:
             raise reader.key(key, "missing")
-    if description["algorithm"] not in LEARNERS:
+    if description["algorithm"] not in ALGORITHMS:
         raise reader.key(
-            "algorithm", f"{description['algorithm']!r} is not one of {', '.join(LEARNERS)}"
+            "algorithm", f"{description['algorithm']!r} is not one of {', '.join(ALGORITHMS)}"
         )
     for key in ("hyperparameters", "settings"):
         if not isinstance(description[key], dict):

@@ -35,7 +35,7 @@ from typing import Any
 import torch
 from torch import nn
 
-ALGORITHMS = ("dqn", "dqn-per", "a2c", "trpo", "ppo")  # MAML: howwhy.inference.rl.maml
+from howwhy.inference.rl.names import SB3_ALGORITHMS
 
 
 @dataclass(frozen=True)
@@ -266,15 +266,15 @@ def sb3_class(algo: str):
         from sb3_contrib import TRPO
 
         return TRPO
-    raise ValueError(f"unknown algorithm {algo!r} (choose from {', '.join(ALGORITHMS)})")
+    raise ValueError(f"unknown algorithm {algo!r} (choose from {', '.join(SB3_ALGORITHMS)})")
 
 
 def _check_sb3_argument(algo: str, argument: str, value, key: str):
     """``value`` for SB3 argument ``argument`` of ``algo``, checked against SB3's annotation
     and `_SB3_RULES` (a list becomes a tuple where SB3 wants one, as JSON has no tuples)."""
-    if algo not in ALGORITHMS:
+    if algo not in SB3_ALGORITHMS:
         raise ValueError(
-            f"hyper-parameter {key!r}: {algo!r} is not an SB3 learner ({', '.join(ALGORITHMS)})"
+            f"hyper-parameter {key!r}: {algo!r} is not an SB3 learner ({', '.join(SB3_ALGORITHMS)})"
         )
     parameters = inspect.signature(sb3_class(algo).__init__).parameters
     known = set(parameters) - _RESERVED

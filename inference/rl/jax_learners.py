@@ -41,8 +41,8 @@ import optax
 from jax.flatten_util import ravel_pytree
 
 from howwhy.inference.rl import jax_protocol
+from howwhy.inference.rl.names import JAX_ALGORITHMS
 
-LEARNERS = ("ppo", "a2c", "trpo")
 VALUE_COEFFICIENT = 0.5  # SB3's vf_coef (PPO, A2C)
 CG_STEPS = 15  # sb3-contrib TRPO's cg_max_steps
 CG_TOLERANCE = 1e-10
@@ -77,8 +77,8 @@ class Settings:
     def from_hyperparameters(cls, algo: str, h, observation_size: int, actions: int) -> Settings:
         """The settings of ``algo`` from `agents.Hyperparameters` ``h`` (SB3 constructor
         arguments of ``algo`` have no meaning here: a ValueError names them)."""
-        if algo not in LEARNERS:
-            raise ValueError(f"algo: {algo!r} has no jitted learner ({', '.join(LEARNERS)})")
+        if algo not in JAX_ALGORITHMS:
+            raise ValueError(f"algo: {algo!r} has no jitted learner ({', '.join(JAX_ALGORITHMS)})")
         given = [f"{algo}.{key}" for key in h.sb3.get(algo, {})]
         if given:
             raise ValueError(

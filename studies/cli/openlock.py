@@ -91,9 +91,12 @@ def configure(parser):
     # its gymnasium env, which `howwhy --help` should not pay for when it only lists subcommands
     from howwhy.inference.causal.learners import LEARNERS
     from howwhy.inference.causal.names import SCORING
+    from howwhy.inference.causal.sampled import DEFAULT_SAMPLES
     from howwhy.sims.openlock.names import CONDITIONS, FIVE_LEVER_CONDITIONS, HUMAN_ATTEMPT_LIMIT
     from howwhy.sims.openlock.rooms import ROOMS
+    from howwhy.studies.openlock.transfer import TransferOptions
 
+    default = TransferOptions.default_text  # the study's own defaults, by scale
     commands = parser.add_subparsers(dest="openlock_command", metavar="COMMAND", required=True)
     play = commands.add_parser(
         "play",
@@ -135,7 +138,7 @@ def configure(parser):
             why="agents per condition; each takes up to 0.5 s of CPU and a 1 KB unit file, so "
             f"{MAX_AGENTS:,} per condition is up to 8 CPU-hours and 70 MB for six conditions",
         ),
-        help=f"agents per condition (default 16; 40 with --scale paper; at most {MAX_AGENTS:,})",
+        help=f"agents per condition (default {default('agents')}; at most {MAX_AGENTS:,})",
     )
     study.add_argument(
         "--conditions",
@@ -156,12 +159,10 @@ def configure(parser):
         type=integer(2, 100_000, why="sampled g^I per abstract schema per estimate"),
         help="--space sampled: g^I drawn per abstract schema on average each time pruning "
         "changed the space, shared out in proportion to p(g^A) and split over the placements "
-        "of the solutions found (default 256)",
+        f"of the solutions found (default {DEFAULT_SAMPLES})",
     )
     study.add_argument("--top-down", choices=("text", "authors"), help=TOP_DOWN_HELP)
-    study.add_argument(
-        "--likelihood", default="sample", choices=("sample", "mean"), help=LIKELIHOOD_HELP
-    )
+    study.add_argument("--likelihood", choices=("sample", "mean"), help=LIKELIHOOD_HELP)
     study.add_argument(
         "--scoring",
         choices=SCORING,
@@ -174,7 +175,7 @@ def configure(parser):
         "--study-seeds",
         type=integer(1, 100, why="whole protocol repeats with fresh agent seeds"),
         help="repeat the protocol with K independent seeds: per-condition SD, t with df, "
-        "Cohen's d and each finding per seed in results.json (default 1; 3 with --scale paper)",
+        f"Cohen's d and each finding per seed in results.json (default {default('study_seeds')})",
     )
     add_run_options(study, default_scale="quick")
     space = commands.add_parser(
@@ -279,23 +280,38 @@ def run_study(args) -> int:
     from howwhy.inference.causal.names import ABLATIONS
     from howwhy.sims.openlock.names import CONDITIONS, FIVE_LEVER_CONDITIONS
     from howwhy.studies.openlock.comparisons import test_text
+    from howwhy.studies.openlock.transfer import TransferOptions
     from howwhy.studies.run.registry import all_studies
     from howwhy.studies.run.report import HELD_TEXT
 
     five = args.levers == 5
     known_conditions = FIVE_LEVER_CONDITIONS if five else CONDITIONS
-    given = args.conditions if args.conditions is not None else ",".join(known_conditions)
-    conditions = [c.strip() for c in given.split(",") if c.strip()]
-    if not conditions:
-        known = ", ".join(known_conditions)
-        raise UsageError(f"--conditions {args.conditions!r} selects nothing (choose from {known})")
-    unknown = [c for c in conditions if c not in known_conditions]
-    if unknown:
-        levers = "--levers 5" if five else "the human protocol (--levers 4)"
-        raise UsageError(
-            f"--conditions: unknown {unknown} for {levers} (known: {known_conditions})"
-        )
-    space = args.space or ("sampled" if five else "faithful")
+    # only the options given go to the study; `TransferOptions` holds the defaults
+    study_options = {"ablation": args.ablation}
+    if args.conditions is not None:
+        conditions = [c.strip() for c in args.conditions.split(",") if c.strip()]
+        if not conditions:
+            known = ", ".join(known_conditions)
+            raise UsageError(
+                f"--conditions {args.conditions!r} selects nothing (choose from {known})"
+            )
+        unknown = [c for c in conditions if c not in known_conditions]
+        if unknown:
+            levers = "--levers 5" if five else "the human protocol (--levers 4)"
+            raise UsageError(
+                f"--conditions: unknown {unknown} for {levers} (known: {known_conditions})"
+            )
+        study_options["conditions"] = conditions
+    if args.ablation not in (*ABLATIONS, "all"):
+        known = ", ".join((*ABLATIONS, "all"))
+        raise UsageError(f"--ablation: unknown {args.ablation!r} (known: {known})")
+    for key in ("agents", "space", "likelihood", "top_down", "scoring", "study_seeds", "levers",
+                "samples"):  # fmt: skip
+        if getattr(args, key) is not None:
+            study_options[key] = getattr(args, key)
+    scale = args.scale or "quick"
+    levers = {"levers": args.levers} if args.levers else {}
+    space = args.space or TransferOptions.from_options(scale, levers).space  # the default
     entry = registration(space)
     if five and entry.max_solutions < 4:
         raise UsageError(
@@ -310,25 +326,10 @@ def run_study(args) -> int:
                 f"{flag} {value}: applies to --space {' and '.join(takers)}, not --space "
                 f"{space} (that learner has no such choice)"
             )
-    if args.ablation not in (*ABLATIONS, "all"):
-        known = ", ".join((*ABLATIONS, "all"))
-        raise UsageError(f"--ablation: unknown {args.ablation!r} (known: {known})")
-    study_options = {
-        "agents": args.agents,
-        "conditions": conditions,
-        "ablation": args.ablation,
-        "space": space,
-        "likelihood": args.likelihood,
-        "study_seeds": args.study_seeds,
-    }
-    # options the learner does not take are not recorded
-    for option, default in (("top_down", "text"), ("scoring", "chain")):
-        if option in entry.options:
-            study_options[option] = getattr(args, option) or default
-    # recorded only when given, so that runs of the human protocol keep their config.json
-    for key in ("levers", "samples"):
-        if getattr(args, key) is not None:
-            study_options[key] = getattr(args, key)
+    try:  # the rest checked now, so that a bad combination fails before the run folder is made
+        TransferOptions.from_options(scale, study_options)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
     options = run_options(args, study_options, prefix="openlock-study-")
     run_study_command(
         options, [all_studies()[STUDY]], quiet=args.quiet or args.json, progress=args.progress

@@ -6,7 +6,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from howwhy.studies.cli import UsageError
+from howwhy.studies.cli import UsageError, print_json
 
 HELP = "the study server's data: export it for the analyses, back it up; example study files"
 DESCRIPTION = (
@@ -100,6 +100,13 @@ def configure(parser):
     )
     export.add_argument(
         "--study-file", type=Path, metavar="FILE", help="the study file `serve --study` used"
+    )
+    export.add_argument(
+        "--json",
+        action="store_true",
+        help="print a summary of what was written on stdout: {study, table, format, out, rows, "
+        "participants, codebook: [json, md], damaged: {file, participants} or null} (the "
+        "one-line notes stay on stderr)",
     )
     backup = commands.add_parser(
         "backup",
@@ -215,6 +222,22 @@ def _export(args) -> int:
             + "; ".join(f"{d['participant']} ({d['reason']})" for d in damaged[:3])
             + (" ..." if len(damaged) > 3 else ""),
             file=sys.stderr,
+        )
+    if args.json:
+        print_json(
+            {
+                "study": args.study,
+                "table": table.name,
+                "format": table.format,
+                "out": str(args.out),
+                "rows": len(rows),
+                "participants": len(participants),
+                "codebook": [f"{codebook}.json", f"{codebook}.md"],
+                "damaged": {"file": str(sidecar), "participants": len(damaged)}
+                if damaged
+                else None,
+            },
+            indent=2,
         )
     return 0
 

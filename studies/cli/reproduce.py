@@ -2,7 +2,19 @@
 
 from __future__ import annotations
 
-from howwhy.studies.cli import UsageError, add_run_options, run_options, run_study_command
+from howwhy.studies.cli import (
+    UsageError,
+    add_run_options,
+    print_json,
+    run_options,
+    run_study_command,
+)
+
+JSON_HELP = (
+    "print a summary of what was written on stdout: {run_folder, config, report, studies: "
+    "{NAME: {folder, results, manifest, headline, files: [...]}}} (progress and headlines stay "
+    "on stderr)"
+)
 
 HELP = "run every registered study (or --only some) and write a run folder with report.html"
 DESCRIPTION = (
@@ -26,6 +38,7 @@ def configure(parser):
         help="comma-separated study names to run (default: all; see --list)",
     )
     parser.add_argument("--list", action="store_true", help="list the registered studies and exit")
+    parser.add_argument("--json", action="store_true", help=JSON_HELP)
 
 
 def run(args) -> int:
@@ -45,5 +58,9 @@ def run(args) -> int:
         studies = select_studies(options.only)
     except ValueError as error:
         raise UsageError(f"--only: {error}") from None
-    run_study_command(options, studies, quiet=args.quiet, progress=args.progress)
+    results = run_study_command(options, studies, quiet=args.quiet, progress=args.progress)
+    if args.json:
+        from howwhy.studies.run.summary import run_summary
+
+        print_json(run_summary(options.out, results), indent=2)
     return 0

@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+from howwhy.inference.rl.names import ALGORITHMS
 from howwhy.studies.cli import (
     SEED,
     UsageError,
@@ -15,7 +16,7 @@ from howwhy.studies.cli import (
     run_options,
     run_study_command,
 )
-from howwhy.studies.openlock.names import ALGORITHMS, PHASES
+from howwhy.studies.openlock.names import PHASES
 
 MAX_SEEDS = 100
 
@@ -47,6 +48,11 @@ MAX_ATTEMPT_LIMIT = 10_000  # 14x the dissertation's 700; an iteration's time gr
 
 
 def _size_options(parser):
+    from howwhy.studies.openlock.rl import MATRICES
+
+    def default(name: str) -> str:  # the study's own defaults (`Matrix`), by scale
+        return ", ".join(f"{scale} {getattr(MATRICES[scale], name)}" for scale in MATRICES)
+
     parser.add_argument(
         "--iterations",
         type=integer(
@@ -55,7 +61,7 @@ def _size_options(parser):
             why="iterations per phase; the dissertation's is 200 and one paper-scale iteration "
             "takes 40-90 s on one core",
         ),
-        help=f"iterations per phase (paper 200, quick 4; at most {MAX_ITERATIONS})",
+        help=f"iterations per phase ({default('iterations')}; at most {MAX_ITERATIONS})",
     )
     parser.add_argument(
         "--attempt-limit",
@@ -65,12 +71,12 @@ def _size_options(parser):
             why="attempts per room; the dissertation's is 700 and an iteration's time grows "
             "with it",
         ),
-        help=f"attempts per room (paper 700, quick 80; at most {MAX_ATTEMPT_LIMIT})",
+        help=f"attempts per room ({default('attempt_limit')}; at most {MAX_ATTEMPT_LIMIT})",
     )
     parser.add_argument(
         "--seeds",
         type=integer(1, MAX_SEEDS, why="agents per cell"),
-        help="agents per cell, each with its own seed (paper 3, quick 1)",
+        help=f"agents per cell, each with its own seed ({default('seeds')})",
     )
     parser.add_argument(
         "--set",
@@ -159,7 +165,13 @@ def configure(parser):
     )
     _size_options(run)
     run.add_argument(
-        "--seed", type=SEED, default=0, help="seed of the first agent; agent k gets seed + k"
+        "--seed",
+        type=SEED,
+        default=0,
+        help="run seed (default 0): agent k (k = 0, 1, ...) is seeded by the one seed rule "
+        "with the names of `rl sweep`'s units (derive_seed(SEED, 'openlock-rl', algo, reward, "
+        "schema, k)), so it is the agent of `rl sweep --seed SEED` for the same cell, scale "
+        "and options; before this rule agent k got SEED + k, whose numbers differ",
     )
     run.add_argument(
         "--json",
@@ -228,6 +240,12 @@ def configure(parser):
         sweep.add_argument(
             f"--{name}", metavar="LIST", help=f"comma-separated subset of {','.join(choices)}"
         )
+    sweep.add_argument(
+        "--json",
+        action="store_true",
+        help="print a summary of what was written on stdout: the run folder's files (as "
+        "`howwhy reproduce --json`) and agents: [every trained agent file]",
+    )
     sweep.set_defaults(rl_run=_sweep)
 
 
@@ -305,9 +323,10 @@ def _config_error(error: ValueError) -> UsageError:
 
 def _run(args) -> int:
     """Agents of one cell, one per seed, printed (files only with --save)."""
-    from howwhy.studies.openlock.rl import matrix_for
+    from howwhy.studies.openlock.rl import Matrix
     from howwhy.studies.openlock.rl_protocol import ProtocolConfig, run_protocol
     from howwhy.studies.openlock.trials import parse_condition
+    from howwhy.studies.run.seeds import derive_seed
 
     schema, phase = args.schema, args.phase
     if args.transfer:
@@ -317,7 +336,7 @@ def _run(args) -> int:
             raise _config_error(error) from None
     try:
         # the learner built with any --set values before anything trains
-        matrix = matrix_for(args.scale, {**_sizes(args), "algos": [args.algo]})
+        matrix = Matrix.from_options(args.scale, {**_sizes(args), "algos": [args.algo]})
         configs = [
             ProtocolConfig(
                 algo=args.algo,
@@ -326,7 +345,8 @@ def _run(args) -> int:
                 phase=phase,
                 iterations=matrix.iterations,
                 attempt_limit=matrix.attempt_limit,
-                seed=args.seed + index,
+                # the seed of `rl sweep`'s unit of this cell (`rl.run_matrix`)
+                seed=derive_seed(args.seed, STUDY, args.algo, args.reward, schema, index),
                 hyperparameters=matrix.hyperparameters,
             )
             for index in range(matrix.seeds)
@@ -472,9 +492,7 @@ def _convert(args) -> int:
     return 0
 
 
-def _subset(text: str | None, allowed: tuple[str, ...], option: str, default):
-    if text is None:
-        return tuple(default)
+def _subset(text: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]:
     names = tuple(n.strip() for n in text.split(",") if n.strip())
     if not names:
         raise UsageError(f"--{option} {text!r} selects nothing (choose from {','.join(allowed)})")
@@ -485,23 +503,19 @@ def _subset(text: str | None, allowed: tuple[str, ...], option: str, default):
 
 
 def _sweep(args) -> int:
-    from howwhy.studies.openlock.rl import matrix_for
+    from howwhy.studies.openlock.rl import Matrix
     from howwhy.studies.run.registry import all_studies
 
     def matrix_options(scale: str) -> dict:
-        defaults = matrix_for(scale, {})
+        """The options given on the command line only; the study's `Matrix` holds the rest."""
         chosen = {
-            name: list(_subset(getattr(args, name), choices, name, getattr(defaults, name)))
+            name: list(_subset(getattr(args, name), choices, name))
             for name, choices in sweep_subsets().items()
-        }
-        chosen |= {
-            "iterations": defaults.iterations,
-            "attempt_limit": defaults.attempt_limit,
-            "seeds": defaults.seeds,
+            if getattr(args, name) is not None
         }
         chosen |= _sizes(args)
         try:
-            matrix_for(scale, chosen)  # combinations the protocol does not define (MAML with B)
+            Matrix.from_options(scale, chosen)  # cells the protocol does not define (MAML, B)
         except ValueError as error:
             raise _config_error(error) from None
         return chosen
@@ -510,9 +524,19 @@ def _sweep(args) -> int:
 
     options = run_options(args, matrix_options, prefix="rl-")
     try:
-        run_study_command(options, [all_studies()[STUDY]], quiet=args.quiet, progress=args.progress)
+        results = run_study_command(
+            options, [all_studies()[STUDY]], quiet=args.quiet, progress=args.progress
+        )
     except UnitsFailed as error:
         print(f"howwhy rl: {error}; resume with --resume {options.out}", file=sys.stderr)
         return 1
     print(f"tables, figure and agents: {options.out / STUDY}", file=sys.stderr)
+    if args.json:
+        from howwhy.studies.openlock.rl import AGENT_FILE
+        from howwhy.studies.run.summary import run_summary
+
+        summary = run_summary(options.out, results)
+        units = options.out / STUDY / "units"
+        summary["agents"] = sorted(str(path) for path in units.glob(f"*/{AGENT_FILE}"))
+        print_json(summary, indent=2)
     return 0

@@ -84,19 +84,21 @@ def configure(parser):
     play.add_argument("--log", type=Path, help="append every round to this JSON Lines file")
     play.add_argument("--truth", action="store_true", help="also show the true map (cheating)")
 
+    from howwhy.studies.scout.alignment import AlignmentOptions
+
+    default = AlignmentOptions.default_text  # the study's own defaults, by scale
     study = sub.add_parser("study", help="the value-alignment study on SYNTHETIC commanders")
     study.add_argument(
         "--participants",
         type=integer(MIN_PARTICIPANTS, MAX_PARTICIPANTS, why=PARTICIPANTS_WHY),
-        default=35,
         help=f"synthetic participants per explanation format, {MIN_PARTICIPANTS} to"
-        f" {MAX_PARTICIPANTS} (default 35)",
+        f" {MAX_PARTICIPANTS} (default {default('participants')})",
     )
     study.add_argument(
         "--commander",
         choices=(*COMMANDERS, *COMMANDER_ALIASES),
-        default="noisy",
-        help="synthetic commander: noisy (default: Boltzmann-rational on the scouts' forecast"
+        help=f"synthetic commander (default {default('commander')}): noisy (Boltzmann-rational"
+        " on the scouts' forecast"
         " plus noise set per format), bayesian (Boltzmann-rational on its own posterior over"
         " the plans' fluents given the map and the explanation's words) or cooperative (the"
         " level-2 teacher of eq. 4.5, noisy view); boltzmann is the old name of noisy",
@@ -104,17 +106,16 @@ def configure(parser):
     study.add_argument(
         "--horizon",
         type=horizon_option,
-        default=4,
         metavar="ROUNDS|end",
         help="rounds of the scouts' forward simulation (eq. 4.1), or 'end' for a receding"
-        " horizon to the game's end, the dissertation's (default 4)",
+        f" horizon to the game's end, the dissertation's (default {default('horizon')})",
     )
     study.add_argument(
         "--update",
         choices=UPDATES,
-        default="gradient",
-        help="the scouts' belief update: gradient (projected gradient, eq. 4.4 / 4.6; default)"
-        " or posterior (the exact posterior over theta on a simplex grid from all feedback)",
+        help="the scouts' belief update: gradient (projected gradient, eq. 4.4 / 4.6) or"
+        " posterior (the exact posterior over theta on a simplex grid from all feedback;"
+        f" default {default('update')})",
     )
     study.add_argument(
         "--noise-sweep",
@@ -137,15 +138,15 @@ def configure(parser):
         action=argparse.BooleanOptionalAction,
         help="also play both commanders (noisy, bayesian) at both horizons (4, end) on the same"
         " participants and report L2 at 100%% and explanation vs proposal for each (default:"
-        " on at --scale paper, off at quick)",
+        f" {default('variants')})",
     )
     study.add_argument(
         "--posterior-games",
         type=integer(0, MAX_PARTICIPANTS),
         metavar="N",
         help="games per format whose NUTS posterior over theta is compared with thetabar"
-        " (default 1 quick, 3 paper; at most --participants; 0: none, the exact grid"
-        " posterior of every game is compared all the same)",
+        f" (default {default('posterior_games')}; at most --participants; 0: none, the exact"
+        " grid posterior of every game is compared all the same)",
     )
     study.add_argument(
         "--log", type=Path, help="also copy every round (the run's games.jsonl) here"
@@ -462,16 +463,12 @@ def _study(args) -> int:
     from howwhy.studies.run.registry import all_studies
 
     study = all_studies()["scout-alignment"]
-    chosen = {"participants": args.participants, "commander": args.commander}
-    # options left at their defaults stay out of config.json, as before they existed
-    for key, default in (("horizon", 4), ("update", "gradient")):
-        if getattr(args, key) != default:
-            chosen[key] = getattr(args, key)
     if args.sweep_horizons is not None and args.noise_sweep is None:
         raise UsageError("--sweep-horizons: needs --noise-sweep (the ratios to sweep)")
-    for key in ("noise_sweep", "sweep_horizons", "posterior_games", "variants"):
-        if getattr(args, key) is not None:
-            chosen[key] = getattr(args, key)
+    # only the options given; `AlignmentOptions` holds the defaults
+    names = ("participants", "commander", "horizon", "update", "noise_sweep", "sweep_horizons",
+             "posterior_games", "variants")  # fmt: skip
+    chosen = {key: getattr(args, key) for key in names if getattr(args, key) is not None}
     options = run_options(args, study_options=chosen, prefix="scout-")
     run_study_command(options, [study], quiet=args.quiet, progress=args.progress)
     folder = options.out / study.name

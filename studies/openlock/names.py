@@ -1,13 +1,12 @@
-"""The RL study's vocabulary: the learners and the phases of the protocol (section 3.3.4.1).
+"""The RL study's vocabulary: the phases of the protocol (section 3.3.4.1).
 
-Standard library only, so that the CLI can import it at module level. The OpenLock names (schemas,
-rooms, reward strategies) are the sim's: `howwhy.sims.openlock.names`.
+Standard library only, so that the CLI can import it at module level. The learners' names are
+`howwhy.inference.rl.names` (ALGORITHMS); the OpenLock names (schemas, rooms, reward strategies)
+are the sim's: `howwhy.sims.openlock.names`.
 """
 
 from __future__ import annotations
 
-# The SB3 learners of `howwhy.inference.rl.agents`, then MAML (`howwhy.inference.rl.maml`).
-ALGORITHMS = ("dqn", "dqn-per", "a2c", "trpo", "ppo", "maml")
 # baseline: the 4-lever rooms from scratch; transfer: the 3-lever rooms of the congruent schema
 # (CC3 for CC4, CE3 for CE4), then the 4-lever rooms; incongruent: the same with the other 3-lever
 # schema (CE3 -> CC4, CC3 -> CE4), as in the human protocol's transfer conditions (section 3.3.2).

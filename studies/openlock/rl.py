@@ -15,13 +15,15 @@ import base64
 import hashlib
 import json
 import sys
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
+from howwhy.inference.rl.names import ALGORITHMS, resolve_backend
 from howwhy.sims.openlock.names import REWARD_STRATEGIES, TARGET_SCHEMAS
 from howwhy.studies.openlock.names import (
-    ALGORITHMS,
     MAML_DEFINED,
     MAML_REWARD,
     PHASES,
@@ -46,8 +48,6 @@ class Matrix:
     backend: str | None = None  # "jax" or "sb3" for every learner; None: each learner's default
 
     def __post_init__(self):
-        from howwhy.studies.openlock.rl_protocol import resolve_backend
-
         if self.seeds < 1:
             raise ValueError(f"seeds: must be at least 1, got {self.seeds}")
         for name, allowed in (
@@ -73,8 +73,6 @@ class Matrix:
     def backends(self) -> dict[str, str]:
         """The backend each chosen learner runs on: the given one, else its default, or sb3
         when SB3 constructor arguments are set for it (``ppo.batch_size``)."""
-        from howwhy.studies.openlock.rl_protocol import resolve_backend
-
         sb3_arguments = {key.partition(".")[0] for key in self.hyperparameters if "." in key}
         return {
             algo: resolve_backend(algo, self.backend or ("sb3" if algo in sb3_arguments else None))
@@ -92,7 +90,32 @@ class Matrix:
                         cells.append((algo, reward, schema, phase))
         return cells
 
-    def as_dict(self) -> dict:
+    @classmethod
+    def from_options(cls, scale: str, options: Mapping[str, Any]) -> Matrix:
+        """The scale's matrix (`MATRICES`) with the cells and sizes in ``options`` (the keys of
+        `MATRIX_OPTIONS`, as `howwhy rl sweep` gives them); "set" is laid over the scale's
+        hyper-parameters. The study's options type (`howwhy.studies.run.options`)."""
+        unknown = set(options) - set(MATRIX_OPTIONS)
+        if unknown:
+            raise ValueError(
+                f"openlock-rl options: unknown {sorted(unknown)} (known: {MATRIX_OPTIONS})"
+            )
+        matrix = MATRICES[scale]
+        options = dict(options)
+        given = options.pop("set", None) or {}
+        hyperparameters = {**matrix.hyperparameters, **given}
+        overrides = {  # JSON gives lists where the matrix holds tuples
+            key: tuple(value) if isinstance(getattr(matrix, key), tuple) else value
+            for key, value in options.items()
+        }
+        chosen = replace(matrix, **overrides, hyperparameters=hyperparameters)
+        check_hyperparameters(
+            hyperparameters, "--set", chosen.algos if given else (), given, chosen.backends()
+        )
+        return chosen
+
+    def record(self) -> dict:
+        """The matrix as config.json and results.json hold it."""
         return {k: list(v) if isinstance(v, tuple) else v for k, v in vars(self).items()}
 
 
@@ -132,28 +155,6 @@ MATRIX_OPTIONS = (
     "set",
     "backend",
 )
-
-
-def matrix_for(scale: str, options: dict) -> Matrix:
-    """The scale's matrix with the cells and sizes in ``options`` (keys of MATRIX_OPTIONS)."""
-    unknown = set(options) - set(MATRIX_OPTIONS)
-    if unknown:
-        raise ValueError(
-            f"openlock-rl options: unknown {sorted(unknown)} (known: {MATRIX_OPTIONS})"
-        )
-    matrix = MATRICES[scale]
-    options = dict(options)
-    given = options.pop("set", None) or {}
-    hyperparameters = {**matrix.hyperparameters, **given}
-    overrides = {  # JSON gives lists where the matrix holds tuples
-        key: tuple(value) if isinstance(getattr(matrix, key), tuple) else value
-        for key, value in options.items()
-    }
-    chosen = replace(matrix, **overrides, hyperparameters=hyperparameters)
-    check_hyperparameters(
-        hyperparameters, "--set", chosen.algos if given else (), given, chosen.backends()
-    )
-    return chosen
 
 
 # Hyper-parameters of the SB3-only learners (DQN, MAML): set for a jitted learner they would
@@ -379,7 +380,7 @@ def run_matrix(ctx, matrix: Matrix) -> dict:
         ctx.note(line)
     return {
         "headline": headline(rows, matrix),
-        "matrix": matrix.as_dict(),
+        "matrix": matrix.record(),
         "cells": len(results),
         "final": rows,
         "findings": lines,
@@ -712,6 +713,8 @@ def headline(rows: list[dict], matrix: Matrix) -> str:
     title="Model-free RL baselines (DQN, DQN-PE, A2C, TRPO, PPO, MAML) on simulated OpenLock",
     chapter="chapter 3",
     synthetic=True,
+    options=Matrix,
 )
 def openlock_rl(ctx):
-    return run_matrix(ctx, matrix_for(ctx.scale, ctx.options))
+    """``ctx.options``: the `Matrix` of `howwhy rl sweep`'s options at the run's scale."""
+    return run_matrix(ctx, ctx.options)

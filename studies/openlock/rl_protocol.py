@@ -27,9 +27,9 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from howwhy.inference.rl.agent_file import LoadedAgent
+from howwhy.inference.rl.names import resolve_backend
 from howwhy.sims.openlock.names import FOUR_LEVER_ROOMS, THREE_LEVER_ROOMS
 from howwhy.studies.openlock.maml import run_maml_protocol
-from howwhy.studies.openlock.names import ALGORITHMS
 from howwhy.studies.openlock.trials import (
     EnvFactory,
     ProtocolConfig,
@@ -155,32 +155,6 @@ class StopWhenScheduleDone(BaseCallback):
         return not self.schedule.done
 
 
-BACKENDS = ("jax", "sb3")
-JAX_LEARNERS = ("ppo", "a2c", "trpo")  # `howwhy.inference.rl.jax_learners`
-# The backend a learner runs on when none is named: jax only for learners whose jitted version
-# agreed with SB3's in the validation (README, "validated against SB3").
-DEFAULT_BACKEND = {
-    **{algo: "sb3" for algo in ALGORITHMS},
-    "ppo": "jax",
-    "a2c": "jax",
-    "trpo": "jax",
-}
-
-
-def resolve_backend(algo: str, backend: str | None, source: str = "backend") -> str:
-    """``backend`` for ``algo`` (None: its default), or a ValueError starting with ``source``."""
-    if backend is None:
-        return DEFAULT_BACKEND[algo]
-    if backend not in BACKENDS:
-        raise ValueError(f"{source}: {backend!r} is not one of {', '.join(BACKENDS)}")
-    if backend == "jax" and algo not in JAX_LEARNERS:
-        raise ValueError(
-            f"{source}: jax has no {algo} learner (jitted: {', '.join(JAX_LEARNERS)}; "
-            f"{algo} runs on sb3)"
-        )
-    return backend
-
-
 def run_protocol(
     config: ProtocolConfig,
     env_factory: EnvFactory = openlock_env,
@@ -193,7 +167,7 @@ def run_protocol(
 
     ``tensorboard``: a folder for SB3's TensorBoard logs (needs the tensorboard package).
     ``backend``: "sb3" or "jax" (the jitted learners, `run_protocol_jax`; OpenLock only, so
-    ``env_factory`` must be the default); None: the learner's `DEFAULT_BACKEND`, or sb3 for
+    ``env_factory`` must be the default); None: the learner's `names.DEFAULT_BACKEND`, or sb3 for
     another env or with ``tensorboard``.
     """
     if backend is None and (env_factory is not openlock_env or tensorboard):

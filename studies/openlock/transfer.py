@@ -17,13 +17,18 @@ project): the study is labelled synthetic.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
 import numpy as np
 
 from howwhy.inference.causal.learners import LEARNERS, registration
 from howwhy.inference.causal.names import ABLATIONS, LIKELIHOODS, SCORING, TOP_DOWN
+from howwhy.inference.causal.sampled import DEFAULT_SAMPLES, check_samples
 from howwhy.sims.openlock.names import CONDITIONS, FIVE_LEVER_CONDITIONS, HUMAN_ATTEMPT_LIMIT
 from howwhy.studies.openlock.agents import run_agent
 from howwhy.studies.openlock.comparisons import compare, test_text
+from howwhy.studies.run.options import StudyOptions
 from howwhy.studies.run.registry import study
 from howwhy.studies.run.report import HELD_TEXT, verdict
 
@@ -356,29 +361,19 @@ def _agent_seed(ctx, seed_index: int, condition: str, index: int) -> int:
     return ctx.seed_for("study seed", seed_index, condition, index)
 
 
-def transfer_study(
-    ctx,
-    agents: int,
-    conditions=CONDITIONS,
-    ablations=ABLATIONS,
-    space: str = "faithful",
-    likelihood: str = "sample",
-    top_down: str = "text",
-    study_seeds: int = 1,
-    compare_top_down: bool = False,
-    scoring: str = "chain",
-    samples: int | None = None,
-) -> dict:
-    """Run ``agents`` per condition for each variant and study seed; write outputs."""
+def transfer_study(ctx, options: TransferOptions) -> dict:
+    """Run ``options.agents`` per condition for each variant and study seed; write outputs."""
     import matplotlib.pyplot as plt
 
+    agents, conditions, space = options.agents, options.conditions, options.space
+    likelihood, top_down, scoring = options.likelihood, options.top_down, options.scoring
+    study_seeds, samples = options.study_seeds, options.samples
+    # "all": every ablation, and the full model under the other top-down semantics
+    compare_top_down = options.ablation == "all"
+    ablations = ABLATIONS if compare_top_down else (options.ablation,)
     takes = registration(space).options
     if "top_down" not in takes:
         compare_top_down = False  # a learner with one top-down prior has no other to compare
-    if "samples" in takes and samples is None:
-        from howwhy.inference.causal.sampled import DEFAULT_SAMPLES
-
-        samples = DEFAULT_SAMPLES
     variants = _variants(ablations, top_down, compare_top_down)
     arguments = {
         _unit_key(k, variant, condition, index): (
@@ -542,18 +537,76 @@ def transfer_study(
     }
 
 
-STUDY_OPTIONS = (
-    "agents",
-    "conditions",
-    "ablation",
-    "space",
-    "likelihood",
-    "top_down",
-    "scoring",
-    "study_seeds",
-    "levers",
-    "samples",
-)
+@dataclass(frozen=True)
+class TransferOptions(StudyOptions):
+    """The study's options (`howwhy openlock study`, named like its flags; `howwhy reproduce`
+    runs the defaults). ``ablation``: one of ``ABLATIONS``, or "all" (every variant and the full
+    model under the other top-down semantics); ``space``: the causal learner
+    (`inference.causal.learners.LEARNERS`; "sampled" with ``levers`` 5, else "faithful");
+    ``likelihood``, ``top_down`` and ``scoring`` reach the learners that take them;
+    ``study_seeds``: whole protocol repeats; ``levers``: 4, the human protocol, or 5, CC5 and
+    CE5 on the 5-lever rooms; ``samples``: the sampled learner's draws per abstract schema
+    (`DEFAULT_SAMPLES` for a learner that takes them)."""
+
+    study: ClassVar[str] = "openlock-transfer"
+
+    agents: int = DISSERTATION_AGENTS  # per condition
+    conditions: tuple[str, ...] | None = None  # every condition of ``levers``
+    ablation: str = "all"
+    space: str | None = None
+    likelihood: str = "sample"
+    top_down: str = "text"
+    scoring: str = "chain"
+    study_seeds: int = 3
+    levers: int = 4
+    samples: int | None = None
+
+    @classmethod
+    def scale_defaults(cls, scale: str) -> dict[str, Any]:
+        return {"agents": 16, "study_seeds": 1} if scale == "quick" else {}
+
+    def __post_init__(self):
+        name = f"{self.study} option"
+        choices = (
+            ("space", SPACES),
+            ("likelihood", LIKELIHOODS),
+            ("top_down", TOP_DOWN),
+            ("scoring", SCORING),
+            ("ablation", (*ABLATIONS, "all")),
+            ("levers", LEVERS),
+        )
+        for option, allowed in choices:
+            value = getattr(self, option)
+            if value is not None and value not in allowed:
+                raise ValueError(f"{name} {option}: {value!r} not in {allowed}")
+        five = self.levers == 5
+        space = self.space or ("sampled" if five else "faithful")
+        conditions = tuple(self.conditions or (FIVE_LEVER_CONDITIONS if five else CONDITIONS))
+        if five:
+            if LEARNERS[space].max_solutions < FIVE_LEVER_SOLUTIONS:
+                raise ValueError(
+                    f"{name} space: {space!r} cannot enumerate the g^I of 5-lever rooms; use "
+                    "'sampled' (the default with levers 5)"
+                )
+            wrong = [c for c in conditions if c not in FIVE_LEVER_CONDITIONS]
+            if wrong:
+                raise ValueError(
+                    f"{name} conditions: {wrong} with levers 5 "
+                    f"(the 5-lever conditions are {', '.join(FIVE_LEVER_CONDITIONS)})"
+                )
+        elif any(c in FIVE_LEVER_CONDITIONS for c in conditions):
+            raise ValueError(
+                f"{name} conditions: {list(conditions)} needs levers 5 for "
+                f"{', '.join(FIVE_LEVER_CONDITIONS)}"
+            )
+        samples = self.samples
+        if samples is not None:
+            check_samples(samples, f"{name} samples")
+        elif "samples" in registration(space).options:
+            samples = DEFAULT_SAMPLES
+        object.__setattr__(self, "space", space)
+        object.__setattr__(self, "conditions", conditions)
+        object.__setattr__(self, "samples", samples)
 
 
 @study(
@@ -561,67 +614,8 @@ STUDY_OPTIONS = (
     title="Causal theory induction learner on the OpenLock human protocol (simulated agents)",
     chapter="chapter 3",
     synthetic=True,
+    options=TransferOptions,
 )
 def openlock_transfer(ctx):
-    """``ctx.options`` (from `howwhy openlock study`, named like its flags): ``agents``,
-    ``conditions``, ``ablation`` (one, or "all"; every variant when absent), ``space``,
-    ``likelihood``, ``top_down`` and ``scoring`` (recorded for the learners that take them,
-    `inference.causal.learners.LEARNERS`), ``study_seeds`` (default 1; 3 at paper scale), ``levers``
-    (4, default: the human protocol; 5: CC5 and CE5 on the 5-lever rooms, sampled space)
-    and ``samples`` (the sampled learner's draws per abstract schema)."""
-    options = ctx.options
-    unknown = set(options) - set(STUDY_OPTIONS)
-    if unknown:
-        raise ValueError(f"openlock-transfer options: unknown {sorted(unknown)}")
-    choices = (
-        ("space", SPACES),
-        ("likelihood", LIKELIHOODS),
-        ("top_down", TOP_DOWN),
-        ("scoring", SCORING),
-    )
-    for name, allowed in choices:
-        if name in options and options[name] not in allowed:
-            raise ValueError(f"openlock-transfer option {name}: {options[name]!r} not in {allowed}")
-    levers = options.get("levers") or 4
-    if levers not in LEVERS:
-        raise ValueError(f"openlock-transfer option levers: {levers!r} not in {LEVERS}")
-    space = options.get("space") or ("sampled" if levers == 5 else "faithful")
-    conditions = tuple(
-        options.get("conditions") or (FIVE_LEVER_CONDITIONS if levers == 5 else CONDITIONS)
-    )
-    if levers == 5:
-        if space in LEARNERS and LEARNERS[space].max_solutions < FIVE_LEVER_SOLUTIONS:
-            raise ValueError(
-                f"openlock-transfer option space: {space!r} cannot enumerate the g^I of 5-lever "
-                "rooms; use 'sampled' (the default with levers 5)"
-            )
-        wrong = [c for c in conditions if c not in FIVE_LEVER_CONDITIONS]
-        if wrong:
-            raise ValueError(
-                f"openlock-transfer option conditions: {wrong} with levers 5 "
-                f"(the 5-lever conditions are {', '.join(FIVE_LEVER_CONDITIONS)})"
-            )
-    elif any(c in FIVE_LEVER_CONDITIONS for c in conditions):
-        raise ValueError(
-            f"openlock-transfer option conditions: {list(conditions)} needs levers 5 for "
-            f"{', '.join(FIVE_LEVER_CONDITIONS)}"
-        )
-    if options.get("samples") is not None:
-        from howwhy.inference.causal.sampled import check_samples
-
-        check_samples(options["samples"], "openlock-transfer option samples")
-    ablation = options.get("ablation", "all")
-    every = ablation == "all"
-    return transfer_study(
-        ctx,
-        agents=options.get("agents") or (16 if ctx.quick else 40),
-        conditions=conditions,
-        ablations=ABLATIONS if every else (ablation,),
-        space=space,
-        likelihood=options.get("likelihood", "sample"),
-        top_down=options.get("top_down", "text"),
-        study_seeds=options.get("study_seeds") or (1 if ctx.quick else 3),
-        compare_top_down=every,
-        scoring=options.get("scoring", "chain"),
-        samples=options.get("samples"),
-    )
+    """``ctx.options``: the study's `TransferOptions`."""
+    return transfer_study(ctx, ctx.options)

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 
+from howwhy.inference.rl.names import ALGORITHMS
 from howwhy.sims.openlock.names import (
     FOUR_LEVER_ROOMS,
     REWARD_STRATEGIES,
@@ -24,7 +25,6 @@ from howwhy.sims.openlock.names import (
     THREE_LEVER_ROOMS,
 )
 from howwhy.studies.openlock.names import (
-    ALGORITHMS,
     INCONGRUENT_SOURCE,
     MAML_DEFINED,
     MAML_REWARD,

@@ -11,8 +11,12 @@ thetabar and theta* at 10%, ..., 100% of the game, with t-tests between formats.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
 import numpy as np
 
+from howwhy.studies.run.options import StudyOptions
 from howwhy.studies.run.registry import study
 from howwhy.studies.run.report import verdict
 from howwhy.studies.run.seeds import derive_rng
@@ -237,36 +241,73 @@ def satisfaction_sequences(games: list[list[dict]]):
     return attributes, common_mind, scores, lengths
 
 
+@dataclass(frozen=True)
+class AlignmentOptions(StudyOptions):
+    """The study's options (`howwhy scout study`; `howwhy reproduce` runs the defaults):
+    ``participants`` per format, ``commander`` (one of ``COMMANDERS``, or an alias),
+    ``horizon`` (rounds, or "end"), ``update`` (``UPDATES``), ``posterior_games`` per format
+    (at most ``participants``), ``noise_sweep`` (guessed / stated noise ratios, or None) at
+    each of ``sweep_horizons`` (None: ``horizon`` alone) and ``variants`` (also play the other
+    commander x horizon pairs of ``VARIANTS`` beside the main run; off at quick scale to keep
+    `howwhy reproduce` short)."""
+
+    study: ClassVar[str] = "scout-alignment"
+
+    participants: int = PAPER_PARTICIPANTS
+    commander: str = "noisy"
+    horizon: int | str = 4
+    update: str = "gradient"
+    posterior_games: int = PAPER_POSTERIOR_GAMES
+    noise_sweep: tuple[float, ...] | None = None
+    sweep_horizons: tuple[int | str, ...] | None = None
+    variants: bool = True
+
+    @classmethod
+    def scale_defaults(cls, scale: str) -> dict[str, Any]:
+        if scale != "quick":
+            return {}
+        return {
+            "participants": QUICK_PARTICIPANTS,
+            "posterior_games": QUICK_POSTERIOR_GAMES,
+            "variants": False,
+        }
+
+    def __post_init__(self):
+        name = f"{self.study} option"
+        commander = COMMANDER_ALIASES.get(self.commander, self.commander)
+        if commander not in COMMANDERS:
+            raise ValueError(f"{name} commander: {self.commander!r} not in {COMMANDERS}")
+        if self.update not in UPDATES:
+            raise ValueError(f"{name} update: {self.update!r} not in {UPDATES}")
+        if not MIN_PARTICIPANTS <= self.participants <= MAX_PARTICIPANTS:
+            raise ValueError(
+                f"{name} participants: {self.participants} not in {MIN_PARTICIPANTS}.."
+                f"{MAX_PARTICIPANTS} ({PARTICIPANTS_WHY})"
+            )
+        horizon = check_horizon(self.horizon)
+        sweep = self.sweep_horizons
+        object.__setattr__(self, "commander", commander)
+        object.__setattr__(self, "posterior_games", min(self.posterior_games, self.participants))
+        object.__setattr__(
+            self, "sweep_horizons", tuple(check_horizon(h) for h in sweep or (horizon,))
+        )
+
+
 @study(
     "scout-alignment",
     title="Robot scouts: value alignment with SYNTHETIC commanders under 3 explanation formats",
     chapter="chapter 4",
     synthetic=True,
+    options=AlignmentOptions,
 )
 def scout_alignment(ctx):
-    """Options (`howwhy scout study`; defaults under `howwhy reproduce`): ``participants`` per
-    format (10 quick, 35 paper), ``commander`` (one of ``COMMANDERS``, noisy), ``horizon`` (4
-    or "end"), ``update`` (gradient or posterior), ``posterior_games`` per format (2 quick, 5
-    paper), ``noise_sweep`` (a list of guessed / stated noise ratios, or none) at each of
-    ``sweep_horizons`` (default: ``horizon`` alone) and ``variants``
-    (also play the other commander x horizon pairs of ``VARIANTS`` and report them beside the
-    main run; default on at paper scale, off at quick scale to keep `howwhy reproduce` short)."""
+    """``ctx.options``: the study's `AlignmentOptions`."""
     from howwhy.studies.run import atomic
     from howwhy.studies.scout.analysis import analyze, pooled_spread, split_games, summary_json
 
-    participants = ctx.options.get(
-        "participants", QUICK_PARTICIPANTS if ctx.quick else PAPER_PARTICIPANTS
-    )
-    commander = ctx.options.get("commander", "noisy")
-    commander = COMMANDER_ALIASES.get(commander, commander)
-    horizon = ctx.options.get("horizon", 4)
-    update = ctx.options.get("update", "gradient")
-    posterior_games = min(
-        ctx.options.get(
-            "posterior_games", QUICK_POSTERIOR_GAMES if ctx.quick else PAPER_POSTERIOR_GAMES
-        ),
-        participants,
-    )
+    options = ctx.options
+    participants, commander = options.participants, options.commander
+    horizon, update, posterior_games = options.horizon, options.update, options.posterior_games
     seed = ctx.seed_for("participants")
     arguments = study_arguments(participants, seed, commander, horizon, update, posterior_games)
     results = ctx.units(study_unit, arguments, "games")
@@ -294,13 +335,13 @@ def scout_alignment(ctx):
     hmm = _fit_utility(ctx, [g for g in games.values() if g[0]["group"] != "proposal"])
     _map_figure(ctx)
     sweep = None
-    if ctx.options.get("noise_sweep"):
-        horizons = [check_horizon(h) for h in ctx.options.get("sweep_horizons", [horizon])]
+    if options.noise_sweep:
+        horizons = list(options.sweep_horizons)
         sweep = _noise_sweep(
-            ctx, participants, seed, ctx.options["noise_sweep"], horizons, horizon, update
+            ctx, participants, seed, options.noise_sweep, horizons, horizon, update
         )
     variants = None
-    if ctx.options.get("variants", not ctx.quick):
+    if options.variants:
         variants = _variants(ctx, participants, seed, commander, horizon, update, analysis, results)
     final = {g: analysis["l2"][g][-1] for g in analysis["l2"]}
     first = {g: analysis["l2"][g][0] for g in analysis["l2"]}
