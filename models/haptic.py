@@ -1,11 +1,11 @@
 """The embodied haptic model (section 2.2.1): autoencoder, embodiment mapping, action predictor.
 
-- :class:`Autoencoder` (table 2.1): human post-condition s_h -> 8-d human embedding z_h -> s'_h,
+- `Autoencoder` (table 2.1): human post-condition s_h -> 8-d human embedding z_h -> s'_h,
   trained on L_reconstruct = 1/2 (s'_h - s_h)^2 (eq. 2.2).
-- :class:`EmbodimentMapping` (table 2.2): robot forces (3) and gripper position (1), each through
+- `EmbodimentMapping` (table 2.2): robot forces (3) and gripper position (1), each through
   its own Linear to 128 and a ReLU, concatenated (the text's 256-d latent), then Linear to the
   8-d imagined human embedding z_r.
-- :class:`ActionPredictor` (table 2.3): z (8) and the current action's one-hot each through a
+- `ActionPredictor` (table 2.3): z (8) and the current action's one-hot each through a
   Linear to 64 and a ReLU, concatenated (128), then Linear to the next-action logits.
 - Training (eq. 2.3, two steps per batch): (i) the autoencoder on eq. 2.2; (ii) mapping and
   predictor jointly on L_planning = L_mapping + beta * L_prediction with L_mapping =
@@ -17,7 +17,7 @@
   shape the mapping, which is what makes L_planning one loss rather than two.
   ``prediction_loss="human"`` keeps only the human term (the ablation of the mapping path).
 - The robot's next-action distribution p(a_{t+1} | f_t, a_t) (eq. 2.1) is
-  ``softmax(predictor(mapping(f_t), a_t))``; :meth:`HapticModel.next_action_log_probabilities`
+  ``softmax(predictor(mapping(f_t), a_t))``; `HapticModel.next_action_log_probabilities`
   gives its logarithm in float64 straight from the logits (log-softmax), so a sharp model's
   small probabilities stay finite where a float32 softmax would round them to 0 (eq. 2.7 adds
   them to the grammar's log-probabilities).
@@ -53,7 +53,30 @@ PREDICTION_LOSSES = ("both", "human")
 
 @dataclass(frozen=True)
 class HapticConfig:
-    """Sizes and training settings; defaults are tables 2.1-2.4 (input size 80, 10 actions)."""
+    """Sizes and training settings; defaults are tables 2.1-2.4 (input size 80, 10 actions).
+
+    Attributes
+    ----------
+    input_size : int
+        The human post-condition's size (the glove's features).
+    actions : int
+        The number of action classes.
+    embedding : int
+        The size of the shared embedding z.
+    mapping_hidden, predictor_hidden : int
+        The hidden widths of the embodiment mapping (table 2.2) and the predictor (table 2.3).
+    learning_rate, beta, batch_size, epochs
+        Table 2.4's Adam learning rate, the weight of L_prediction in eq. 2.3, the batch size
+        and the number of epochs.
+    action_names : tuple of str
+        Names of the action indices (optional).
+    prediction_loss : {"both", "human"}
+        "both": the human and mapping-path terms of eq. 2.3; "human": the human term only
+        (the ablation).
+    patience : int
+        Early stopping on held-out L_prediction after this many epochs without a better one
+        (0: off).
+    """
 
     input_size: int = 80
     actions: int = 10
@@ -69,6 +92,7 @@ class HapticConfig:
     patience: int = 0  # early stopping on held-out planning loss after this many epochs (0: off)
 
     def __post_init__(self):
+        """Refuse sizes below 1, negative settings and an unknown ``prediction_loss``."""
         object.__setattr__(self, "action_names", tuple(self.action_names))
         if self.action_names and len(self.action_names) != self.actions:
             raise ValueError(
@@ -125,15 +149,16 @@ class Autoencoder(nn.Module):
         )
 
     def encode(self, s_h: torch.Tensor) -> torch.Tensor:
+        """Return the embedding z_h of human post-conditions ``s_h`` (n, input_size)."""
         return self.encoder(self.standardise(s_h))
 
     def forward(self, s_h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(reconstruction in standardised units, embedding z_h)."""
+        """Return (reconstruction in standardised units, embedding z_h)."""
         z = self.encode(s_h)
         return self.decoder(z), z
 
     def reconstruction_loss(self, s_h: torch.Tensor) -> torch.Tensor:
-        """Eq. 2.2, 1/2 (s'_h - s_h)^2, summed over features and averaged over the batch."""
+        """Return eq. 2.2, 1/2 (s'_h - s_h)^2, summed over features and averaged over the batch."""
         reconstruction, _ = self(s_h)
         return 0.5 * ((reconstruction - self.standardise(s_h)) ** 2).sum(dim=1).mean()
 
@@ -156,7 +181,7 @@ class EmbodimentMapping(nn.Module):
         self.out = nn.Linear(2 * hidden, embedding)
 
     def forward(self, robot_post: torch.Tensor) -> torch.Tensor:
-        """``robot_post`` is (n, position + force): [opening, fx, fy, fz] as the robot records."""
+        """Map robot post-conditions to z_r; ``robot_post`` is (n, 4): [opening, fx, fy, fz]."""
         x = self.standardise(robot_post)
         position, force = x[:, : self.position_size], x[:, self.position_size :]
         return self.out(torch.cat([self.force(force), self.position(position)], dim=1))
@@ -173,21 +198,40 @@ class ActionPredictor(nn.Module):
         self.out = nn.Linear(2 * hidden, actions)
 
     def one_hot(self, current: torch.Tensor) -> torch.Tensor:
-        """One-hot rows; -1 ("nothing done yet") gives an all-zero row."""
+        """Return one-hot rows of action indices; -1 ("nothing done yet") gives an all-zero row."""
         hot = torch.zeros(len(current), self.actions)
         valid = current >= 0
         hot[valid, current[valid]] = 1.0
         return hot
 
     def forward(self, z: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
+        """Return next-action logits from embeddings ``z`` (n, 8) and current actions (n,)."""
         return self.out(torch.cat([self.embedding(z), self.action(self.one_hot(current))], dim=1))
 
 
 @dataclass
 class HapticData:
-    """Training arrays. Human: post-conditions (n, input_size), their action and the next
-    action (indices; -1 = none). Robot: post-conditions (m, 4) and their action. Without keys a
-    robot sample is paired with any human sample of the same action (section 2.2.1)."""
+    """Training arrays for `train_haptic_model`.
+
+    Without keys a robot sample is paired with any human sample of the same action (section
+    2.2.1).
+
+    Attributes
+    ----------
+    human_post : numpy.ndarray
+        Human post-conditions, shape (n, input_size).
+    human_action, human_next : numpy.ndarray of int
+        Each human sample's action and the next action (indices; -1 = none).
+    robot_post : numpy.ndarray
+        Robot post-conditions [opening, fx, fy, fz], shape (m, 4).
+    robot_action : numpy.ndarray of int
+        Each robot sample's action.
+    human_key, robot_key : numpy.ndarray, optional
+        Pairing keys: a robot sample is paired only with human samples of the same action and
+        the same key (for example the same step of the same sentence on the same bottle).
+    robot_next : numpy.ndarray of int, optional
+        The next action after each robot sample (-1 = none): adds the robot path's term.
+    """
 
     human_post: np.ndarray
     human_action: np.ndarray
@@ -202,6 +246,7 @@ class HapticData:
     robot_next: np.ndarray | None = None
 
     def check(self, config: HapticConfig) -> None:
+        """Refuse arrays of the wrong shape, action indices out of range, non-finite values."""
         n = len(self.human_post)
         if self.human_post.ndim != 2 or self.human_post.shape[1] != config.input_size:
             raise ValueError(
@@ -231,7 +276,7 @@ class HapticData:
 
 
 class HapticModel(nn.Module):
-    """The three networks together, with eq. 2.1 as :meth:`next_action_probabilities`."""
+    """The three networks together, with eq. 2.1 as `next_action_probabilities`."""
 
     def __init__(self, config: HapticConfig | None = None):
         super().__init__()
@@ -243,8 +288,22 @@ class HapticModel(nn.Module):
 
     @torch.no_grad()
     def next_action_log_probabilities(self, robot_post, current) -> np.ndarray:
-        """log p(a_{t+1} | f_t, a_t) (eq. 2.1) in float64: log-softmax of the logits, finite
-        for every action however sharp the model; rows (n, 4) or one (4,)."""
+        """Return log p(a_{t+1} | f_t, a_t) (eq. 2.1) in float64.
+
+        A log-softmax of the logits, finite for every action however sharp the model.
+
+        Parameters
+        ----------
+        robot_post : array_like
+            Robot post-conditions [opening, fx, fy, fz], shape (n, 4) or one (4,).
+        current : array_like of int
+            The action just executed (-1: none), shape (n,) or one.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (n, actions), or (actions,) for one post-condition.
+        """
         post = torch.as_tensor(np.atleast_2d(robot_post), dtype=torch.float32)
         current = torch.as_tensor(np.atleast_1d(current), dtype=torch.long)
         logits = self.predictor(self.mapping(post), current).double()
@@ -252,33 +311,66 @@ class HapticModel(nn.Module):
         return log_probs[0] if np.ndim(robot_post) == 1 else log_probs
 
     def next_action_probabilities(self, robot_post, current) -> np.ndarray:
-        """Eq. 2.1: p(a_{t+1} | f_t, a_t) for robot post-conditions (n, 4) or one (4,)."""
+        """Return eq. 2.1, p(a_{t+1} | f_t, a_t): `next_action_log_probabilities` exponentiated."""
         return np.exp(self.next_action_log_probabilities(robot_post, current))
 
     @torch.no_grad()
     def human_next_action_probabilities(self, human_post, current) -> np.ndarray:
-        """The predictor on human embeddings: p(a_{t+1} | z_h(s_h), a_t)."""
+        """Return the predictor's law on human embeddings, p(a_{t+1} | z_h(s_h), a_t).
+
+        Parameters
+        ----------
+        human_post : array_like
+            Human post-conditions, shape (n, input_size) or one.
+        current : array_like of int
+            The action just executed (-1: none).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (n, actions).
+        """
         post = torch.as_tensor(np.atleast_2d(human_post), dtype=torch.float32)
         current = torch.as_tensor(np.atleast_1d(current), dtype=torch.long)
         return torch.softmax(self.predictor(self.autoencoder.encode(post), current), 1).numpy()
 
     @torch.no_grad()
     def reconstruction_error(self, human_post) -> float:
-        """Mean eq. 2.2 loss per sample (standardised units)."""
+        """Return the mean eq. 2.2 loss per sample (standardised units)."""
         post = torch.as_tensor(np.atleast_2d(human_post), dtype=torch.float32)
         return float(self.autoencoder.reconstruction_loss(post))
 
     def to_bytes(self) -> bytes:
-        """Config and weights as bytes (what :meth:`save` writes): a model passed by value,
-        for example to executor units on machines without a shared disk."""
+        """Return config and weights as bytes (what `save` writes).
+
+        A model passed by value, for example to executor units on machines without a shared
+        disk.
+        """
         buffer = io.BytesIO()
         torch.save({"config": asdict(self.config), "state": self.state_dict()}, buffer)
         return buffer.getvalue()
 
     @classmethod
     def from_bytes(cls, data: bytes, source: str = "haptic model bytes") -> HapticModel:
-        """The model of :meth:`to_bytes` (``weights_only=True``: no pickled code runs);
-        ValueError naming ``source`` when the bytes are not such a model."""
+        """Rebuild the model of `to_bytes` (``weights_only=True``: no pickled code runs).
+
+        Parameters
+        ----------
+        data : bytes
+            What `to_bytes` returned.
+        source : str
+            Where the bytes came from, for the error message.
+
+        Returns
+        -------
+        HapticModel
+            The model, in eval mode.
+
+        Raises
+        ------
+        ValueError
+            Naming ``source`` when the bytes are not such a model.
+        """
         try:
             saved = torch.load(io.BytesIO(data), weights_only=True)
             model = cls(HapticConfig(**saved["config"]))
@@ -289,15 +381,33 @@ class HapticModel(nn.Module):
         return model
 
     def save(self, path: str | Path) -> None:
-        """Write config and weights to ``path`` (studies: ``atomic.write_atomically(path,
-        model.save)``, so a reader never sees half a file)."""
+        """Write config and weights to ``path``.
+
+        Studies write through ``atomic.write_atomically(path, model.save)``, so that a reader
+        never sees half a file.
+        """
         Path(path).write_bytes(self.to_bytes())
 
     @classmethod
     def load(cls, path: str | Path) -> HapticModel:
-        """Load weights saved by :meth:`save` (``weights_only=True``: no pickled code runs).
+        """Load weights saved by `save` (``weights_only=True``: no pickled code runs).
 
-        FileNotFoundError when ``path`` does not exist; ValueError when it is not such a file.
+        Parameters
+        ----------
+        path : str or Path
+            The weights file.
+
+        Returns
+        -------
+        HapticModel
+            The model, in eval mode.
+
+        Raises
+        ------
+        FileNotFoundError
+            When ``path`` does not exist.
+        ValueError
+            When it is not such a file.
         """
         if not Path(path).is_file():
             raise FileNotFoundError(f"{path}: no such haptic model weights file")
@@ -335,11 +445,27 @@ def _cross_entropy(loss, logits: torch.Tensor, labels: torch.Tensor) -> torch.Te
 def held_out_losses(
     model: HapticModel, data: HapticData, config: HapticConfig | None = None
 ) -> dict[str, float]:
-    """Each loss term of eq. 2.2-2.3 on ``data`` (for example a validation split), without
-    sampling: the mapping error of a robot sample is its mean 1/2 (z_r - z_h)^2 over every
-    human sample it may be paired with. ``planning`` = mapping + beta * prediction, with the
-    prediction terms ``config.prediction_loss`` trains (``prediction`` is the early-stopping
-    criterion)."""
+    """Return each loss term of eq. 2.2-2.3 on ``data`` (for example a validation split).
+
+    Without sampling: the mapping error of a robot sample is its mean 1/2 (z_r - z_h)^2 over
+    every human sample it may be paired with.
+
+    Parameters
+    ----------
+    model : HapticModel
+        The trained model.
+    data : HapticData
+        The samples to score.
+    config : HapticConfig, optional
+        Its ``prediction_loss`` and ``beta`` (default: the model's).
+
+    Returns
+    -------
+    dict of str to float
+        ``reconstruct``, ``mapping``, ``prediction_human``, ``prediction_robot``,
+        ``prediction`` (the terms ``config.prediction_loss`` trains; the early-stopping
+        criterion) and ``planning`` = mapping + beta * prediction.
+    """
     config = config or model.config
     data.check(config)
     human = torch.as_tensor(data.human_post, dtype=torch.float32)
@@ -387,17 +513,43 @@ def train_haptic_model(
     on_epoch: Callable[[int, dict[str, float]], None] | None = None,
     validation: HapticData | None = None,
 ) -> tuple[HapticModel, list[dict[str, float]]]:
-    """Train with the two-step scheme of eq. 2.2-2.3; returns the model and per-epoch losses.
+    """Train with the two-step scheme of eq. 2.2-2.3.
 
     Each epoch's row holds the training losses per term (``reconstruct``, ``mapping``,
     ``prediction``, with ``prediction_human`` and ``prediction_robot``) and, given
-    ``validation``, the same terms on it as ``validation_*`` (:func:`held_out_losses`). With
+    ``validation``, the same terms on it as ``validation_*`` (`held_out_losses`). With
     ``config.patience`` > 0 (and a validation set) training stops after ``patience`` epochs
     without a better validation L_prediction, and the weights of the best epoch are returned
     (its row has ``"kept": True``; without early stopping the last row has it).
     ``config.epochs`` must be at least 1: zero epochs would return an untrained model.
     ``on_epoch(epoch, losses)``, if given, is called after each epoch (epoch counts from 1),
-    e.g. to draw a progress bar; it does not change the training."""
+    e.g. to draw a progress bar; it does not change the training.
+
+    Parameters
+    ----------
+    data : HapticData
+        The training arrays.
+    config : HapticConfig, optional
+        Sizes and settings (default: tables 2.1-2.4).
+    seed : int
+        Seeds torch and the batch order.
+    on_epoch : callable, optional
+        ``on_epoch(epoch, losses)`` after each epoch.
+    validation : HapticData, optional
+        A held-out split, scored after each epoch; needed for early stopping.
+
+    Returns
+    -------
+    model : HapticModel
+        The trained model (the best epoch's weights with early stopping).
+    history : list of dict
+        One row of losses per epoch.
+
+    Raises
+    ------
+    ValueError
+        For zero epochs, early stopping without a validation set, or bad arrays.
+    """
     config = config or HapticConfig()
     if config.epochs < 1:
         raise ValueError(f"epochs must be at least 1 to train, got {config.epochs}")
