@@ -55,8 +55,10 @@ ROBOT_POST_CONDITION_FRAMES = 10  # the dissertation's N for the robot (section 
 
 
 class OpenBottleDataError(ValueError):
-    """A missing or malformed OpenBottle file or sentence file; the message names the file (and
-    line)."""
+    """A missing or malformed OpenBottle file or sentence file.
+
+    The message names the file (and line).
+    """
 
 
 def _require(path: Path) -> Path:
@@ -71,11 +73,29 @@ RESERVED_WORDS = ("<end>", "->", "|")
 
 
 def read_sentences(path: Path, actions: Sequence[str] | None = None) -> list[tuple[str, ...]]:
-    """Action sentences from a text file: one per non-empty line, symbols separated by
-    whitespace, '#' starts a comment; with ``actions``, every symbol must be one of them.
+    """Read action sentences from a text file.
 
-    The one reader of sentence files: the OpenBottle corpus (:func:`load_sentences`) and the
-    corpora of ``howwhy grammar induce``.  Errors name the file and line.
+    One sentence per non-empty line, symbols separated by whitespace, '#' starts a comment.
+    The one reader of sentence files: the OpenBottle corpus (`load_sentences`) and the corpora
+    of ``howwhy grammar induce``.
+
+    Parameters
+    ----------
+    path : Path
+        The sentence file.
+    actions : sequence of str, optional
+        When given, every symbol must be one of them.
+
+    Returns
+    -------
+    list of tuple of str
+        The sentences.
+
+    Raises
+    ------
+    OpenBottleDataError
+        Naming the file and line: an unreadable file, a reserved or unknown symbol, no
+        sentences.
     """
     path = Path(path)
     try:
@@ -103,7 +123,18 @@ def read_sentences(path: Path, actions: Sequence[str] | None = None) -> list[tup
 
 
 def load_sentences(path: Path | None = None) -> list[tuple[str, ...]]:
-    """The human demonstration corpus: one tuple of bottle actions per non-empty line."""
+    """Load the human demonstration corpus (65 sentences): one tuple of bottle actions per line.
+
+    Parameters
+    ----------
+    path : Path, optional
+        Another sentence file (default: the shipped ``sentences_labeled.txt``).
+
+    Returns
+    -------
+    list of tuple of str
+        The sentences.
+    """
     return read_sentences(
         _require(Path(path) if path else DATA_DIR / "sentences_labeled.txt"), ACTIONS
     )
@@ -124,11 +155,30 @@ class GloveWindows:
     time: np.ndarray  # unix seconds (float) of each pre-condition window
 
     def __len__(self) -> int:
+        """Return the number of recorded instances."""
         return len(self.pre)
 
 
 def load_glove_windows(action: str, data_dir: Path | None = None) -> GloveWindows:
-    """Read ``glove_windows/<action>_windows.mat`` (rows alternate pre, post)."""
+    """Read the glove windows of one action, ``glove_windows/<action>_windows.mat``.
+
+    Parameters
+    ----------
+    action : str
+        One of the recorded actions, ``GLOVE_FILES``.
+    data_dir : Path, optional
+        Another OpenBottle folder (default: the shipped one).
+
+    Returns
+    -------
+    GloveWindows
+        Its pre- and post-condition windows (the file's rows alternate pre, post).
+
+    Raises
+    ------
+    OpenBottleDataError
+        For an unknown action or a missing or malformed file.
+    """
     from scipy.io import loadmat
 
     if action not in GLOVE_FILES:
@@ -162,6 +212,7 @@ def load_glove_windows(action: str, data_dir: Path | None = None) -> GloveWindow
 
 
 def load_all_glove_windows(data_dir: Path | None = None) -> dict[str, GloveWindows]:
+    """Read the glove windows of every recorded action, by action (see `load_glove_windows`)."""
     return {action: load_glove_windows(action, data_dir) for action in GLOVE_FILES}
 
 
@@ -177,7 +228,18 @@ class RobotSegment:
     gripper: np.ndarray  # (n,)
 
     def post_condition(self, frames: int = ROBOT_POST_CONDITION_FRAMES) -> np.ndarray:
-        """The robot's 4-d post-condition: [gripper, fx, fy, fz] averaged over the last frames."""
+        """Return the robot's 4-d post-condition: [gripper, fx, fy, fz] over the last frames.
+
+        Parameters
+        ----------
+        frames : int
+            How many of the segment's last frames to average.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (4,).
+        """
         tail = slice(max(0, len(self.gripper) - frames), None)
         return np.concatenate([[self.gripper[tail].mean()], self.force[tail].mean(axis=0)])
 
@@ -195,6 +257,7 @@ class RobotRun:
     labels: np.ndarray  # action label string per frame
 
     def segments(self) -> list[RobotSegment]:
+        """Split the run into its actions: runs of frames with the same label."""
         change = np.flatnonzero(self.labels[1:] != self.labels[:-1]) + 1
         bounds = np.concatenate([[0], change, [len(self.labels)]])
         return [
@@ -211,6 +274,23 @@ class RobotRun:
 
 
 def load_robot_run(path: Path) -> RobotRun:
+    """Read one robot run, ``bottle<id>_<n>_success.csv``.
+
+    Parameters
+    ----------
+    path : Path
+        The run's CSV file.
+
+    Returns
+    -------
+    RobotRun
+        Its frames.
+
+    Raises
+    ------
+    OpenBottleDataError
+        For a missing file, a name of another form, or a malformed row (named by line).
+    """
     path = _require(Path(path))
     stem = path.stem.split("_")
     if len(stem) < 2 or not stem[0].startswith("bottle") or not stem[1].isdigit():
@@ -242,7 +322,18 @@ def load_robot_run(path: Path) -> RobotRun:
 
 
 def load_robot_runs(data_dir: Path | None = None) -> list[RobotRun]:
-    """All nine real robot runs, sorted by bottle and run number."""
+    """Read all nine real robot runs, sorted by bottle and run number.
+
+    Parameters
+    ----------
+    data_dir : Path, optional
+        Another OpenBottle folder (default: the shipped one).
+
+    Returns
+    -------
+    list of RobotRun
+        The runs.
+    """
     folder = Path(data_dir or DATA_DIR) / "robot_ft"
     paths = sorted(folder.glob("bottle*_*.csv"))
     if not paths:
