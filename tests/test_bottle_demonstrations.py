@@ -194,7 +194,7 @@ def test_force_traces_for_figure_2_5():
 
 
 def test_study_table_header_lines_up_with_its_columns():
-    from howwhy.studies.cli.bottle import rates_table
+    from howwhy.studies.cli.bottle_study import rates_table
 
     rates = {"symbolic": {"1": 0.25, "2": 1.0}, "gep": {"1": 0.5, "2": 0.75}}
     lines = rates_table(["1", "2"], ["symbolic", "gep"], rates)
@@ -240,8 +240,10 @@ def test_train_shows_an_epoch_bar_and_the_callback_does_not_change_training(tmp_
     assert main([*argv, "--out", str(tmp_path / "h.pt"), "--progress"]) == 0
     err = capsys.readouterr().err
     assert "simulated data: epochs" in err and "3/3" in err
-    assert main([*argv, "--out", str(tmp_path / "h2.pt")]) == 0  # not a terminal: no bar
-    assert "epochs" not in capsys.readouterr().err
+    assert main([*argv, "--out", str(tmp_path / "h2.pt")]) == 0  # not a terminal: plain lines
+    err = capsys.readouterr().err
+    assert err.startswith("bottle train: training the haptic model: about ")
+    assert "simulated data: epochs: done, 3/3" in err and "━" not in err
 
 
 def test_a_study_of_one_planner_has_no_chi_square_but_a_note(tmp_path, capsys):

@@ -300,8 +300,8 @@ def test_bottle_robot_study_refuses_bad_counts_before_training(options, message,
     class Context:
         quick = True
 
-        def __init__(self):
-            self.options = options
+        def __init__(self):  # the run resolves the options before the study starts
+            self.options = robot.RobotOptions.from_options("quick", options)
             self.units = no_work
 
     with pytest.raises(ValueError, match=message):
@@ -447,14 +447,8 @@ def test_training_study_runs_every_training_seed_and_the_ablation(tmp_path, monk
     monkeypatch.setattr(br, "training_unit", small_unit)
     (study,) = select_studies(["bottle-robot"])
     ctx = StudyContext(study, tmp_path, "quick", 0, LocalExecutor(1))
-    ctx.options = {
-        "bottles": ["2"],
-        "runs": 1,
-        "epochs": 2,
-        "max_actions": 4,
-        "training_seeds": 2,
-        "real_haptic": False,
-    }
+    given = {"bottles": ["2"], "runs": 1, "epochs": 2, "max_actions": 4, "training_seeds": 2}
+    ctx.options = study.options.from_options("quick", {**given, "real_haptic": False})
     ctx.folder.mkdir(parents=True, exist_ok=True)
     result = study.run(ctx)
     assert result["training_seeds"] == 2 and result["prediction_loss"] == "both"

@@ -1,3 +1,4 @@
+import csv
 import json
 import math
 
@@ -201,7 +202,13 @@ def test_write_analysis_writes_every_file(tmp_path):
     assert json.loads((tmp_path / "analysis.json").read_text()) == json.loads(json.dumps(analysis))
     rows = (tmp_path / "statistics.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 * (1 + 3) and "data" not in rows[0]
-    assert rows[1] == 'trust,one-way ANOVA,all,F,6.75,"2, 6",0.0291,'  # no note: defined
+    assert rows[1] == 'trust,one-way ANOVA,all,F,6.75,"2, 6",0.029130632680928543,'  # no note
+    # every CSV keeps full precision (the report and the terminal round for people)
+    means = list(csv.DictReader((tmp_path / "group_means.csv").open()))[0]
+    group = analysis["trust"]["groups"]["baseline"]
+    assert float(means["trust_ci_low"]) == group["ci95"][0] == 25.1586228824967
+    prediction = analysis["prediction"]["groups"]["baseline"]
+    assert float(means["prediction_ci_high"]) == prediction["ci95"][1]
 
 
 def test_undefined_statistics_are_null_not_nan():

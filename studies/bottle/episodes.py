@@ -18,9 +18,8 @@ import numpy as np
 from howwhy.inference.planners import Chooser, as_chooser, make_planner
 from howwhy.models.grammar import load_bottle_grammar
 from howwhy.studies.bottle.haptic_training import load_haptic_model
+from howwhy.studies.bottle.options import MAX_ACTIONS
 from howwhy.studies.run.seeds import derive_seed
-
-MAX_ACTIONS = 20
 
 
 class Recorder:
@@ -101,9 +100,9 @@ def run_episode(
         "seed": run.seed,
         "success": run.success,
         "actions": run.actions,
-        "distributions": [{a: round(p, 6) for a, p in d.items()} for d in run.distributions],
-        "post_conditions": [[round(float(x), 5) for x in post] for post in run.post_conditions],
-        "peak_force": [round(peak, 4) for peak in run.peak_force],
+        "distributions": run.distributions,
+        "post_conditions": [[float(x) for x in post] for post in run.post_conditions],
+        "peak_force": run.peak_force,
         "stopped_by_planner": run.stopped_by_planner,
         # steps where the planner departed from its rule (GEP: haptic row below the floor)
         "planner_notes": list(getattr(planner, "notes", [])),

@@ -72,14 +72,19 @@ class PanelsOptions(StudyOptions):
 
 
 def step_sheet(
-    images: Sequence[tuple[str, np.ndarray]], title: str, columns: int = 2, dpi: int = 110
+    images: Sequence[tuple[str, np.ndarray]],
+    title: str,
+    columns: int = 1,
+    dpi: int = 110,
+    zoom: float = 1.6,
 ):
     """A matplotlib figure of the step images in a grid, for the report.
 
-    Each image is drawn at its own pixel size when saved at ``dpi`` (atomic.write_figure's):
-    scaled down into three columns, the panels' labels were too small to read in the report."""
+    Each image is drawn at ``zoom`` times its pixel size when saved at ``dpi``
+    (atomic.write_figure's), one per row: the panels' 6-7 pt labels, drawn for the videos' 320 px
+    panels, are too small to read at their own size, and two columns were wider than the page."""
     rows = -(-len(images) // columns)
-    height, width = images[0][1].shape[:2]
+    height, width = (zoom * n for n in images[0][1].shape[:2])
     title_inches = 0.3  # each step's title above its image
     fig = Figure(figsize=(columns * width / dpi, rows * (height / dpi + title_inches) + 0.5))
     for index, (name, image) in enumerate(images):

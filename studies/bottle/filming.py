@@ -20,8 +20,9 @@ import numpy as np
 from howwhy.inference.planner_names import STIMULUS_PLANNERS
 from howwhy.inference.planners import Chooser, as_chooser
 from howwhy.sims.bottle.bottles import get_bottle
-from howwhy.studies.bottle.episodes import MAX_ACTIONS, Recorder, load_planner, rollout
+from howwhy.studies.bottle.episodes import Recorder, load_planner, rollout
 from howwhy.studies.bottle.haptic_training import default_haptic_weights, load_haptic_model
+from howwhy.studies.bottle.options import MAX_ACTIONS
 from howwhy.studies.run.seeds import derive_seed
 
 CAMERA_DISTANCE = 0.27  # m from the bottle: closer than the world's default, the cap fills more

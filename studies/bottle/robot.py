@@ -18,11 +18,8 @@ seeds and runs the haptic and GEP planners again (the ablation; ``ablation`` Fal
 Trained models travel to the episode units by value (base64 text of
 ``HapticModel.to_bytes``), so units need no shared disk.
 
-Options (``ctx.options``, from `howwhy bottle study`; none under `howwhy reproduce`): ``bottles``,
-``planners``, ``runs``, ``max_actions``, ``epochs`` (most epochs of a simulated-data training),
-``training_seeds``, ``prediction_loss``, ``ablation``, ``weights`` (a trained haptic model's
-file: no simulated training, one replicate, no ablation) and ``real_haptic`` (False: skip the
-real-data evaluation).
+Options: :class:`RobotOptions` (from `howwhy bottle study`; its defaults under `howwhy
+reproduce`).
 """
 
 from __future__ import annotations
@@ -43,22 +40,22 @@ from howwhy.sims.bottle.names import (
     GENERALISATION_BOTTLES,
     MODIFIED_CAP_BOTTLES,
 )
-from howwhy.studies.bottle.episodes import MAX_ACTIONS, load_planner, run_episode
-from howwhy.studies.bottle.haptic_training import (
-    PAPER_EPOCHS,
-    QUICK_EPOCHS,
-    SIM_PAPER_EPOCHS,
-    SIM_QUICK_EPOCHS,
-    training_unit,
-)
+from howwhy.studies.bottle.episodes import load_planner, run_episode
+from howwhy.studies.bottle.haptic_training import PAPER_EPOCHS, QUICK_EPOCHS, training_unit
+from howwhy.studies.bottle.options import MAX_ACTIONS, PREDICTION_LOSSES, RobotOptions
 from howwhy.studies.run import atomic
 from howwhy.studies.run.registry import study
 from howwhy.studies.run.report import verdict
 from howwhy.studies.run.seeds import derive_rng, derive_seed
 
-PAPER_RUNS, QUICK_RUNS = 31, 4
-PAPER_TRAINING_SEEDS, QUICK_TRAINING_SEEDS = 3, 1
-PREDICTION_LOSSES = ("both", "human")  # models.haptic.PREDICTION_LOSSES (no torch import here)
+TRAINED_MODEL_FILE = "haptic_simulated.pt"  # the main model of training seed 0, in the study folder
+
+
+def install_trained_model(folder: Path, target: Path) -> None:
+    """Copy the model a run trained (``TRAINED_MODEL_FILE`` in its study ``folder``) to
+    ``target`` atomically: how `howwhy bottle study` fills the haptic model cache."""
+    trained = (Path(folder) / TRAINED_MODEL_FILE).read_bytes()
+    atomic.write_atomically(Path(target), lambda tmp: tmp.write_bytes(trained))
 
 
 def encode_weights(model) -> str:
@@ -482,16 +479,6 @@ def _training_tables(ctx, trainings: dict[str, dict]) -> None:
     ctx.figure("haptic_curves", curves_figure(trainings), "haptic training and held-out curves")
 
 
-def _check_counts(**counts) -> None:
-    """ValueError naming the first option that is not a whole number >= 1 (before any work:
-    ``epochs`` 0 would train nothing and hand that model to the planners)."""
-    for name, value in counts.items():
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(
-                f"bottle-robot option {name} must be a whole number >= 1, got {value!r}"
-            )
-
-
 def _success_rows(rates, ranges) -> list[dict]:
     rows = []
     for planner in rates:
@@ -509,37 +496,25 @@ def _success_rows(rates, ranges) -> list[dict]:
     "Robot opens medicine bottles: symbolic vs haptic vs GEP",
     "chapter 2",
     synthetic=True,
+    options=RobotOptions,
 )
 def bottle_robot(ctx) -> dict[str, Any]:
     """Section 2.4.1 in the simulator; quick scale: 4 runs per cell, one training seed and at
     most 150 training epochs; paper: 31 runs, three training seeds, at most 300 epochs."""
     options = ctx.options
-    bottles = list(options.get("bottles", BOTTLES))
-    planners = list(options.get("planners", PLANNERS))
-    runs = options.get("runs", QUICK_RUNS if ctx.quick else PAPER_RUNS)
-    epochs = options.get("epochs", SIM_QUICK_EPOCHS if ctx.quick else SIM_PAPER_EPOCHS)
+    bottles, planners = list(options.bottles), list(options.planners)
+    runs, epochs, replicates = options.runs, options.epochs, options.training_seeds
     real_epochs = QUICK_EPOCHS if ctx.quick else PAPER_EPOCHS
-    max_actions = options.get("max_actions", MAX_ACTIONS)
-    weights = options.get("weights")
-    replicates = options.get(
-        "training_seeds", QUICK_TRAINING_SEEDS if ctx.quick else PAPER_TRAINING_SEEDS
-    )
-    main_loss = options.get("prediction_loss", "both")
-    _check_counts(runs=runs, epochs=epochs, max_actions=max_actions, training_seeds=replicates)
-    if main_loss not in PREDICTION_LOSSES:
-        raise ValueError(
-            f"bottle-robot option prediction_loss must be one of {', '.join(PREDICTION_LOSSES)}, "
-            f"got {main_loss!r}"
-        )
+    max_actions, weights, main_loss = options.max_actions, options.weights, options.prediction_loss
     needs_haptic = bool(set(planners) - {"symbolic"})
     if weights is not None:
         replicates = 1
     losses = [main_loss]
-    if weights is None and needs_haptic and options.get("ablation", True):
+    if weights is None and needs_haptic and options.ablation:
         losses.append(next(loss for loss in PREDICTION_LOSSES if loss != main_loss))
     # The trainings are independent units: they run side by side on the executor.
     trainings = {}
-    if options.get("real_haptic", True):
+    if options.real_haptic:
         trainings["haptic_real"] = ("real", ctx.seed_for("real-haptic"), real_epochs)
     if weights is None and needs_haptic:
         for loss in losses:
@@ -572,7 +547,7 @@ def bottle_robot(ctx) -> dict[str, Any]:
         for name, info in trained.items():
             _, loss, k = name.split("_")
             models[(loss, int(k[1:]))] = info.pop("weights")
-            filename = "haptic_simulated.pt" if name == f"haptic_{main_loss}_t0" else f"{name}.pt"
+            filename = TRAINED_MODEL_FILE if name == f"haptic_{main_loss}_t0" else f"{name}.pt"
             data = base64.b64decode(models[(loss, int(k[1:]))])
             atomic.write_atomically(ctx.folder / filename, lambda tmp, d=data: tmp.write_bytes(d))
             ctx.attach(

@@ -55,6 +55,7 @@ from howwhy.inference.planners import look_ahead_tree
 from howwhy.sims.bottle.gripper import FINGER_OPEN
 from howwhy.studies.bottle import panels as ep
 from howwhy.studies.bottle.filming import Execution, StimulusError, VideoFrame
+from howwhy.studies.bottle.options import LOOK_AHEAD
 from howwhy.studies.bottle.trust_responses import COLUMNS, GROUPS, prediction_questions
 from howwhy.studies.bottle.video_encoding import (
     VIDEO_FORMATS,
@@ -109,9 +110,6 @@ class PanelStyle:
     max_opening: float = 2 * FINGER_OPEN  # both fingers fully open (m)
     width: int = 320
     height: int = 300
-
-
-LOOK_AHEAD = 2  # planning steps the symbolic and GEP panels show beyond the current action
 
 
 class PanelRenderer:

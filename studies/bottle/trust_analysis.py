@@ -222,12 +222,12 @@ def summary_rows(analysis: dict[str, Any]) -> list[dict[str, Any]]:
             {
                 "group": group,
                 "n": trust["n"],
-                "trust_mean": _round(trust["mean"], 2),
-                "trust_ci_low": _round(trust["ci95"][0], 2),
-                "trust_ci_high": _round(trust["ci95"][1], 2),
-                "prediction_mean": _round(prediction["mean"], 4),
-                "prediction_ci_low": _round(prediction["ci95"][0], 4),
-                "prediction_ci_high": _round(prediction["ci95"][1], 4),
+                "trust_mean": trust["mean"],
+                "trust_ci_low": trust["ci95"][0],
+                "trust_ci_high": trust["ci95"][1],
+                "prediction_mean": prediction["mean"],
+                "prediction_ci_low": prediction["ci95"][0],
+                "prediction_ci_high": prediction["ci95"][1],
             }
         )
     return rows
@@ -246,9 +246,9 @@ def statistics_rows(analysis: dict[str, Any]) -> list[dict[str, Any]]:
                     "test": "one-way ANOVA",
                     "groups": "all",
                     "statistic": "F",
-                    "value": _round(anova["f"], 3),
+                    "value": anova["f"],
                     "df": f"{anova['df_between']}, {anova['df_within']}",
-                    "p": _significant(anova["p"]),
+                    "p": anova["p"],
                     "note": anova.get("note", ""),
                 }
             )
@@ -259,9 +259,9 @@ def statistics_rows(analysis: dict[str, Any]) -> list[dict[str, Any]]:
                     "test": "two-tailed t-test",
                     "groups": pair.replace("_", " "),
                     "statistic": "t",
-                    "value": _round(test["t"], 3),
+                    "value": test["t"],
                     "df": str(test["df"]),
-                    "p": _significant(test["p"]),
+                    "p": test["p"],
                     "note": test.get("note", ""),
                 }
             )
@@ -270,15 +270,6 @@ def statistics_rows(analysis: dict[str, Any]) -> list[dict[str, Any]]:
 
 def _nan_if_none(value: float | None) -> float:
     return math.nan if value is None else value
-
-
-def _significant(value: float | None, digits: int = 3) -> float | None:
-    """p-values keep 3 significant digits, so 4.3e-05 is not printed as 0.0."""
-    return None if value is None else float(f"{value:.{digits}g}")
-
-
-def _round(value: float | None, digits: int) -> float | None:
-    return None if value is None else round(value, digits)
 
 
 def headline(analysis: dict[str, Any]) -> str:
@@ -353,7 +344,7 @@ def participant_rows(responses: Responses) -> list[dict[str, Any]]:
             "trust_rating": p.trust_rating,
             "questions": p.questions,
             "correct": p.correct,
-            "prediction_accuracy": round(p.prediction_accuracy, 4),
+            "prediction_accuracy": p.prediction_accuracy,
         }
         for p in responses.participants
     ]

@@ -11,10 +11,12 @@ the analysis of a lab's response file, which `howwhy reproduce` has none of).
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
 from howwhy.studies.bottle import synthetic_participants as sp
+from howwhy.studies.bottle.options import SYNTHETIC_STUDY, AnalysisOptions, SyntheticOptions
 from howwhy.studies.bottle.trust_analysis import MEASURES, OUTPUT_FILES, headline, write_analysis
 from howwhy.studies.bottle.trust_responses import (
     Responses,
@@ -27,7 +29,6 @@ from howwhy.studies.run import atomic
 from howwhy.studies.run.registry import Study, study
 from howwhy.studies.run.seeds import derive_seed
 
-SYNTHETIC_STUDY = "trust-study-synthetic"
 SYNTHETIC_FILE = "responses_synthetic.csv"
 
 # What the synthetic run cannot supply: the closing note of the study.
@@ -41,6 +42,11 @@ LAB_CHECKLIST = (
     "row per answer in the participant-response CSV format; then `howwhy bottle analyze "
     "responses.csv --out DIR`."
 )
+
+
+def read_analysis(folder: Path) -> dict:
+    """The analysis a trust study wrote into its study ``folder`` (``analysis.json``)."""
+    return json.loads((Path(folder) / "analysis.json").read_text())
 
 
 def participants_seed(run_seed: int) -> int:
@@ -80,14 +86,12 @@ def _synthetic_table(ctx, name: str, rows: list[dict[str, Any]], reading: str) -
     title="Trust-study pipeline on synthetic participants (section 2.4.2, figure 2.15)",
     chapter="chapter 2",
     synthetic=True,
+    options=SyntheticOptions,
 )
 def trust_study_synthetic(ctx):
-    """Options (``ctx.options``, named like `howwhy bottle analyze`'s flags): ``synthetic``,
-    participants per group (default 30, the dissertation's group size, cheap at either scale),
-    and ``questions``, the path of a stimuli's ``prediction/questions.csv`` for them to answer
-    (default: the clips of ``synthetic_participants.DEFAULT_EXECUTION``)."""
-    per_group = ctx.options.get("synthetic", 30)
-    questions_file = ctx.options.get("questions")
+    """The options are ``ctx.options`` (:class:`SyntheticOptions`)."""
+    per_group = ctx.options.synthetic
+    questions_file = ctx.options.questions
     answers = load_answers(questions_file) if questions_file else None
     text, responses = synthetic_responses(ctx.seed_for("participants"), per_group, answers)
     atomic.write_text(ctx.folder / SYNTHETIC_FILE, text)
@@ -103,10 +107,10 @@ def trust_study_synthetic(ctx):
             {
                 "group": group,
                 "generator_trust_mean": model.trust_mean,
-                "estimated_trust_mean": round(trust["mean"], 2),
+                "estimated_trust_mean": trust["mean"],
                 "trust_ci_covers": trust["ci95"][0] <= model.trust_mean <= trust["ci95"][1],
-                "generator_accuracy": round(model.expected_accuracy, 4),
-                "estimated_accuracy": round(prediction["mean"], 4),
+                "generator_accuracy": model.expected_accuracy,
+                "estimated_accuracy": prediction["mean"],
                 "accuracy_ci_covers": prediction["ci95"][0]
                 <= model.expected_accuracy
                 <= prediction["ci95"][1],
@@ -158,14 +162,11 @@ def trust_study_synthetic(ctx):
 
 
 def trust_analysis(ctx):
-    """The analysis of a participant-response CSV: ``ctx.options["responses"]`` (its path) and
-    optionally ``ctx.options["questions"]`` (the stimuli's ``questions.csv`` to check it
-    against). Writes ``trust_analysis.OUTPUT_FILES`` into the study folder."""
-    if not ctx.options.get("responses"):
-        raise ValueError("the trust analysis needs options['responses'], a response CSV path")
-    questions_file = ctx.options.get("questions")
+    """The analysis of a participant-response CSV (``ctx.options``: :class:`AnalysisOptions`).
+    Writes ``trust_analysis.OUTPUT_FILES`` into the study folder."""
+    questions_file = ctx.options.questions
     answers = load_answers(questions_file) if questions_file else None
-    responses = load_responses(Path(ctx.options["responses"]), answers)
+    responses = load_responses(Path(ctx.options.responses), answers)
     analysis = write_analysis(responses, ctx.folder)
     _attach_analysis(ctx, "SYNTHETIC participants: " if responses.synthetic else "")
     if not responses.synthetic:
@@ -187,4 +188,5 @@ TRUST_ANALYSIS = Study(
     title="Trust-study analysis of participant responses (section 2.4.2.2, figure 2.15)",
     chapter="chapter 2",
     run=trust_analysis,
+    options=AnalysisOptions,
 )

@@ -469,18 +469,19 @@ def transfer_study(ctx, options: TransferOptions) -> dict:
         fig.tight_layout()
         ctx.figure("figure_3_4", fig, "Fig. 3.4a,c: mean attempts per room (± s.e.m.), full model")
     if any(v != "none" for v in variants):
-        fig, axes = plt.subplots(2, len(variants), figsize=(4 * len(variants), 7), squeeze=False)
-        for column, variant in enumerate(variants):
+        # one row per variant, baseline beside transfer: as wide as fig. 3.4, whatever their number
+        fig, axes = plt.subplots(len(variants), 2, figsize=(10, 3.4 * len(variants)), squeeze=False)
+        for row, variant in enumerate(variants):
             label = "full model" if variant == "none" else variant
             plot_attempts(
-                axes[0, column],
+                axes[row, 0],
                 by_ablation[variant],
                 f"{label}: baseline",
                 BASELINE_COLOURS,
                 BASELINE_XLABEL,
             )
             plot_attempts(
-                axes[1, column],
+                axes[row, 1],
                 by_ablation[variant],
                 f"{label}: transfer",
                 TRANSFER_COLOURS,
