@@ -121,21 +121,45 @@ class InductionResult:
         The likelihoods come from the Earley-Stolcke parser (all derivations summed, in time
         linear in a sentence's length for these grammars), so 1,500-word sentences are cheap.
         """
-        counts = Counter(tuple(s) for s in corpus)
         rows = {}
         for name, grammar in (("initial", self.initial), ("induced", self.grammar)):
-            parser = EarleyParser(grammar)
-            log_likelihood = 0.0
-            for sentence, count in counts.items():
-                log_likelihood += count * parser.log_sentence_probability(sentence)
-            log_likelihood = float(log_likelihood)
+            log_likelihood = corpus_log_likelihood(grammar, corpus)
             rows[name] = {
                 "size": grammar.size,
                 "log_likelihood": log_likelihood,
-                "log_posterior": -self.alpha * grammar.size + log_likelihood,
+                "log_posterior": log_posterior(grammar.size, log_likelihood, self.alpha),
                 **grammar.node_counts(),
             }
         return rows
+
+
+def sentence_log_probability(parser: EarleyParser, sentence) -> float:
+    """log p(x | G) from the Earley-Stolcke parser (all derivations summed, in log space):
+    -inf for a sentence the grammar cannot generate, one with a symbol it lacks included."""
+    sentence = tuple(sentence)
+    if not sentence or not set(sentence) <= set(parser.grammar.terminals):
+        return float("-inf")
+    return parser.log_sentence_probability(sentence)
+
+
+def corpus_log_likelihood(grammar: Grammar, corpus, parser: EarleyParser | None = None) -> float:
+    """log p(X | G) = sum_i log p(x_i | G), the likelihood of eq. 2.4; -inf if a sentence is
+    ungrammatical.  Sentences are tuples of symbols or space-separated strings."""
+    parser = parser or EarleyParser(grammar)
+    counts = Counter(tuple(s.split() if isinstance(s, str) else s) for s in corpus)
+    total = 0.0
+    for sentence, count in counts.items():
+        log_p = sentence_log_probability(parser, sentence)
+        if log_p == float("-inf"):
+            return log_p
+        total += count * log_p
+    return float(total)
+
+
+def log_posterior(size: float, log_likelihood: float, alpha: float) -> float:
+    """Unnormalised log p(G | X) = -alpha |G| + sum_i log p(x_i | G) (eq. 2.4, without log Z),
+    from |G| and log p(X | G) (:func:`corpus_log_likelihood`): the score the search climbs."""
+    return -alpha * size + log_likelihood
 
 
 def _start_state(corpus) -> _State:
@@ -173,7 +197,7 @@ def _reduce(state: _State, left: frozenset, right: frozenset) -> _State | None:
 
 
 def _score(state: _State, alpha: float, and_cost: float, or_cost: float) -> float:
-    return -alpha * state.size(and_cost, or_cost) + state.log_likelihood()
+    return log_posterior(state.size(and_cost, or_cost), state.log_likelihood(), alpha)
 
 
 class _OutOfTime(Exception):
@@ -333,7 +357,11 @@ def induce_grammar(
         size = state.size(and_cost, or_cost)
         steps.append(
             InductionStep(
-                described, float(gain), size, log_likelihood, -alpha * size + log_likelihood
+                described,
+                float(gain),
+                size,
+                log_likelihood,
+                log_posterior(size, log_likelihood, alpha),
             )
         )
     return InductionResult(_grammar(state, source), initial, alpha, steps, stopped)
@@ -360,8 +388,7 @@ def leave_one_out(corpus, alpha: float = 1.0, *, learn=None, **options) -> dict:
         rest.remove(sentence)
         if not rest:
             raise ValueError("leave-one-out needs at least two sentences")
-        p = learn(rest).sentence_probability(sentence)
-        per_type[sentence] = float(np.log(p)) if p > 0 else float("-inf")
+        per_type[sentence] = sentence_log_probability(EarleyParser(learn(rest)), sentence)
     values = np.array([per_type[s] for s in corpus])
     finite = values[np.isfinite(values)]
     return {

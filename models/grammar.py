@@ -23,7 +23,9 @@ Sums within 1e-9 of 1 are float rounding: kept as they are and not listed.
 
 The grammar posterior (eq. 2.4), p(G|X) = exp(-alpha |G|) prod_i p(x_i|G) / Z, is declared in
 numpyro by :func:`grammar_posterior_model`, with Dirichlet priors on each Or-node's branch
-probabilities; :func:`exact_branch_posterior` gives its conjugate closed form.
+probabilities; :func:`exact_branch_posterior` gives its conjugate closed form.  Its log score
+for the structure search, -alpha |G| + log p(X|G), is ``howwhy.inference.induction``'s
+(``log_posterior``, ``corpus_log_likelihood``), with p(x|G) from the Earley-Stolcke parser.
 """
 
 from __future__ import annotations
@@ -454,18 +456,11 @@ class Grammar:
         """The description length |G| with the default costs (1 per And-child and Or-branch)."""
         return self.description_length()
 
-    # ----- likelihood ---------------------------------------------------------------------
-    @cached_property
-    def _unit_closure(self) -> np.ndarray:
-        """R_U = (I - P_U)^-1 with P_U[A, B] = total probability of the unit rules A -> B."""
-        p = np.zeros((len(self.nonterminals),) * 2)
-        for rule in self.rules:
-            if rule.is_unit:
-                p[self.index(rule.lhs), self.index(rule.rhs[0])] += rule.probability
-        return np.linalg.inv(np.eye(len(p)) - p)
-
-    def _chart(self, sentence, viterbi: bool):
-        """Inside (or Viterbi) probabilities chart[i][j][A] of A =>* sentence[i:j]."""
+    # ----- Viterbi parses (the parse counts of eq. 2.4's numpyro model) ---------------------
+    def _chart(self, sentence):
+        """Viterbi chart[i][j][A]: the most probable derivation of sentence[i:j] from A, with
+        back-pointers.  p(x | G) itself (all derivations summed) is the Earley-Stolcke parser's
+        (``howwhy.inference.earley``; ``howwhy.inference.induction.corpus_log_likelihood``)."""
         n, names = len(sentence), self.nonterminals
         count = len(names)
         chart = [[np.zeros(count) for _ in range(n + 1)] for _ in range(n + 1)]
@@ -483,7 +478,7 @@ class Grammar:
                 for index, rule in enumerate(self.rules):
                     if rule.is_unit or len(rule.rhs) > length:
                         continue
-                    # paths[q] = best/total way for rhs[:p] to derive sentence[i:q], with splits
+                    # paths[q] = the best way for rhs[:p] to derive sentence[i:q], with splits
                     paths = {i: (1.0, ())}
                     for p, (symbol, is_terminal) in enumerate(
                         zip(rule.rhs, rule.terminal, strict=True)
@@ -498,63 +493,32 @@ class Grammar:
                                 if v == 0.0:
                                     continue
                                 total = value * v
-                                if viterbi:
-                                    if total > nxt.get(r, (0.0,))[0]:
-                                        nxt[r] = (total, splits + (r,))
-                                else:
-                                    nxt[r] = (nxt.get(r, (0.0,))[0] + total, ())
+                                if total > nxt.get(r, (0.0,))[0]:
+                                    nxt[r] = (total, splits + (r,))
                         paths = nxt
                     if j in paths:
                         value = paths[j][0] * rule.probability
                         a = self.index(rule.lhs)
-                        if viterbi:
-                            if value > direct[a]:
-                                direct[a] = value
-                                back[(i, j, a)] = (index, paths[j][1])
-                        else:
-                            direct[a] += value
-                if viterbi:
-                    # max-product unit closure: a cycle never raises a derivation's probability,
-                    # so relaxing len(nonterminals) times reaches the optimum.
-                    best = direct.copy()
-                    for _ in range(count):
-                        changed = False
-                        for index, rule in enumerate(self.rules):
-                            if rule.is_unit:
-                                a, b = self.index(rule.lhs), self.index(rule.rhs[0])
-                                value = rule.probability * best[b]
-                                if value > best[a]:
-                                    best[a] = value
-                                    back[(i, j, a)] = (index, (j,))
-                                    changed = True
-                        if not changed:
-                            break
-                    chart[i][j] = best
-                else:
-                    chart[i][j] = self._unit_closure @ direct
+                        if value > direct[a]:
+                            direct[a] = value
+                            back[(i, j, a)] = (index, paths[j][1])
+                # max-product unit closure: a cycle never raises a derivation's probability,
+                # so relaxing len(nonterminals) times reaches the optimum.
+                best = direct.copy()
+                for _ in range(count):
+                    changed = False
+                    for index, rule in enumerate(self.rules):
+                        if rule.is_unit:
+                            a, b = self.index(rule.lhs), self.index(rule.rhs[0])
+                            value = rule.probability * best[b]
+                            if value > best[a]:
+                                best[a] = value
+                                back[(i, j, a)] = (index, (j,))
+                                changed = True
+                    if not changed:
+                        break
+                chart[i][j] = best
         return chart, back
-
-    def sentence_probability(self, sentence) -> float:
-        """p(x|G): the inside probability of the whole sentence from the start symbol."""
-        sentence = tuple(sentence)
-        if not sentence:
-            return 0.0
-        chart, _ = self._chart(sentence, viterbi=False)
-        return float(chart[0][len(sentence)][self.index(self.start)])
-
-    def log_likelihood(self, corpus) -> float:
-        """sum_i log p(x_i|G) over a corpus of sentences (-inf if one is ungrammatical)."""
-        total = 0.0
-        for sentence, count in _count_sentences(corpus).items():
-            p = self.sentence_probability(sentence)
-            if p <= 0.0:
-                return float("-inf")
-            total += count * np.log(p)
-        return float(total)
-
-    def log_posterior(self, corpus, alpha: float) -> float:
-        """Unnormalised log p(G|X) = -alpha |G| + sum_i log p(x_i|G) (eq. 2.4, without log Z)."""
-        return -alpha * self.size + self.log_likelihood(corpus)
 
     def posterior_model(self, corpus, alpha: float, concentration: float = 1.0):
         """The numpyro model of eq. 2.4 for this structure and ``corpus`` (no arguments).
@@ -576,7 +540,7 @@ class Grammar:
         ``leaves[t]`` is the (rule index, right-side position) that produced sentence[t].
         """
         sentence = tuple(sentence)
-        chart, back = self._chart(sentence, viterbi=True)
+        chart, back = self._chart(sentence)
         start = self.index(self.start)
         if not sentence or chart[0][len(sentence)][start] <= 0.0:
             raise GrammarError(f"{self.source}: sentence {' '.join(sentence)!r} is ungrammatical")

@@ -1,5 +1,7 @@
 """inference.earley: Earley-Stolcke prefix probabilities and the symbolic planner (eq. 2.5-2.6)."""
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -63,11 +65,15 @@ def test_left_recursion_and_unit_cycles():
     # the leftmost terminal is b with weight 0.2 against c with 0.5 * 0.6
     assert parser.prefix_probability(["b"]) == pytest.approx(0.4)
     assert parser.prefix_probability(["c"]) == pytest.approx(0.6)
+
+    def closed_form(sentence):
+        # p(S => b) = 0.2 / 0.8 through the cycle, p(S => c) = 0.5 * 0.6 / 0.8, and each 'a'
+        # multiplies by 0.3 / 0.8 (S -> S 'a', then the cycle again)
+        return {"b": 0.25, "c": 0.375}[sentence[0]] * 0.375 ** (len(sentence) - 1)
+
     for sentence in (("b",), ("c",), ("b", "a"), ("c", "a", "a", "a")):
-        assert parser.sentence_probability(sentence) == pytest.approx(
-            g.sentence_probability(sentence)
-        )
-        total = sum(g.sentence_probability(sentence + ("a",) * n) for n in range(60))
+        assert parser.sentence_probability(sentence) == pytest.approx(closed_form(sentence))
+        total = sum(closed_form(sentence + ("a",) * n) for n in range(60))
         assert parser.prefix_probability(sentence) == pytest.approx(total, rel=1e-9)
         assert sum(parser.next_symbol_distribution(sentence).values()) == pytest.approx(1.0)
 
@@ -76,9 +82,12 @@ def test_right_recursion_and_ambiguity():
     g = Grammar.from_string("S -> S S [0.2] | 'a' [0.5] | 'b' [0.3]")
     parser = EarleyParser(g)
     for sentence in (("a",), ("a", "b"), ("a", "b", "a"), ("b", "b", "a", "a")):
-        assert parser.sentence_probability(sentence) == pytest.approx(
-            g.sentence_probability(sentence), rel=1e-9
-        )
+        # every binary bracketing is a derivation: Catalan(n - 1) of them, each with n - 1
+        # uses of S -> S S
+        n = len(sentence)
+        leaves = math.prod(0.5 if x == "a" else 0.3 for x in sentence)
+        expected = math.comb(2 * (n - 1), n - 1) // n * 0.2 ** (n - 1) * leaves
+        assert parser.sentence_probability(sentence) == pytest.approx(expected, rel=1e-9)
     for prefix in ((), ("a",), ("b", "a")):
         assert sum(parser.next_symbol_distribution(prefix).values()) == pytest.approx(1.0)
 

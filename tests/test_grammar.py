@@ -7,6 +7,8 @@ import pytest
 from hypothesis import given, settings
 from test_grammar_helpers import FIGURE_2_8, finite_grammars, language
 
+from howwhy.inference.earley import EarleyParser
+from howwhy.inference.induction import corpus_log_likelihood, log_posterior
 from howwhy.models.grammar import (
     END,
     Grammar,
@@ -82,23 +84,23 @@ def test_from_file_names_the_path(tmp_path):
         Grammar.from_file(tmp_path / "missing.pcfg")
 
 
-def test_inside_probability_sums_derivations_and_unit_cycles():
+def test_sentence_probability_sums_derivations_and_unit_cycles():
     # S -> S 'a' | B | 'b'; B -> S | 'c': sentences (b|c) a^n, with a unit cycle S -> B -> S.
     g = Grammar.from_string("S -> S 'a' [0.3] | B [0.5] | 'b' [0.2]\nB -> S [0.4] | 'c' [0.6]")
     # p(b) = 0.2 / (1 - 0.5 * 0.4) * (1 - q) with q the left-recursion share: solve exactly.
     # Let s(x) = p(S => x): s(b) = 0.2 + 0.2 s(b)  (through S -> B -> S), so s(b) = 0.25.
-    assert g.sentence_probability(("b",)) == pytest.approx(0.25)
-    assert g.sentence_probability(("c",)) == pytest.approx(0.5 * 0.6 / 0.8)
+    assert EarleyParser(g).sentence_probability(("b",)) == pytest.approx(0.25)
+    assert EarleyParser(g).sentence_probability(("c",)) == pytest.approx(0.5 * 0.6 / 0.8)
     # s(b a) = 0.3 s(b) + 0.2 s(b a)  ->  s(b a) = 0.3 * 0.25 / 0.8
-    assert g.sentence_probability(("b", "a")) == pytest.approx(0.3 * 0.25 / 0.8)
-    assert g.sentence_probability(("a",)) == 0.0
+    assert EarleyParser(g).sentence_probability(("b", "a")) == pytest.approx(0.3 * 0.25 / 0.8)
+    assert EarleyParser(g).sentence_probability(("a",)) == 0.0
 
 
 @settings(max_examples=40, deadline=None)
 @given(finite_grammars())
-def test_inside_probabilities_match_enumeration(grammar):
+def test_sentence_probabilities_match_enumeration(grammar):
     for sentence, p in language(grammar).items():
-        assert grammar.sentence_probability(sentence) == pytest.approx(p, rel=1e-9)
+        assert EarleyParser(grammar).sentence_probability(sentence) == pytest.approx(p, rel=1e-9)
     assert sum(language(grammar).values()) == pytest.approx(1.0)
 
 
@@ -107,9 +109,10 @@ def test_viterbi_counts_and_log_posterior():
     corpus = ["grasp push twist pull"] * 3 + ["grasp pinch twist pull"]
     assert g.rule_counts(corpus).tolist() == [4, 3, 1]
     expected = 3 * math.log(0.6) + math.log(0.4)
-    assert g.log_likelihood(corpus) == pytest.approx(expected)
-    assert g.log_posterior(corpus, alpha=2.0) == pytest.approx(expected - 20.0)
-    assert g.log_likelihood(["grasp twist"]) == -math.inf
+    assert corpus_log_likelihood(g, corpus) == pytest.approx(expected)
+    assert log_posterior(g.size, expected, alpha=2.0) == pytest.approx(expected - 20.0)
+    assert corpus_log_likelihood(g, ["grasp twist"]) == -math.inf
+    assert corpus_log_likelihood(g, ["grasp open"]) == -math.inf  # 'open' is no terminal
     with pytest.raises(GrammarError, match="ungrammatical"):
         g.viterbi_rule_counts(("grasp", "twist"))
 
@@ -164,7 +167,7 @@ def test_shipped_bottle_grammar_is_the_induced_one():
     corpus = load_sentences()
     shipped = load_bottle_grammar()
     assert shipped == induce_grammar(corpus, alpha=1.0).grammar
-    assert all(shipped.sentence_probability(s) > 0 for s in corpus)
+    assert all(EarleyParser(shipped).sentence_probability(s) > 0 for s in corpus)
     assert shipped.size < sentence_list_grammar(corpus).size
     assert set(shipped.terminals) == {w for s in corpus for w in s}
     assert END not in shipped.terminals
@@ -251,14 +254,14 @@ def test_grammars_that_nltk_accepts_load():
         "Name -> 'Jack' [.52]\nName -> 'Bob' [.48]\nP -> 'with' [.61]\nP -> 'under' [.39]\n"
         "Det -> 'the' [.41]\nDet -> 'a' [.31]\nDet -> 'my' [.28]\n"
     )
-    assert toy.sentence_probability("Jack saw Bob".split()) > 0
+    assert EarleyParser(toy).sentence_probability("Jack saw Bob".split()) > 0
     # NLTK's %start directive, backslash continuations and nonterminal names (/, ^, digits)
     g = Grammar.from_string(
         "# comment\nVP/NP -> 'x' [1.0]\n%start S^1  # not the first rule\n"
         "S^1 -> 'a' \\\n   VP/NP [0.5] | 2B [0.5]\n2B -> 'b' [1.0]\n"
     )
     assert g.start == "S^1" and g.nonterminals == ("VP/NP", "S^1", "2B")
-    assert g.sentence_probability(("a", "x")) == pytest.approx(0.5)
+    assert EarleyParser(g).sentence_probability(("a", "x")) == pytest.approx(0.5)
     again = Grammar.from_string(g.to_string())
     assert again == g and again.start == "S^1"
     with pytest.raises(GrammarError, match=r":1: %start names no rule's left side \('T'\)"):

@@ -5,7 +5,9 @@ import math
 
 import pytest
 
+from howwhy.inference.earley import EarleyParser
 from howwhy.inference.induction import (
+    corpus_log_likelihood,
     induce_grammar,
     leave_one_out,
     sentence_list_grammar,
@@ -24,7 +26,9 @@ def split(corpus):
 def test_sentence_list_grammar_lists_every_sentence():
     g = sentence_list_grammar(split(TOY))
     assert len(g.rules) == 4
-    assert g.sentence_probability(tuple("go a x b c d".split())) == pytest.approx(3 / 8)
+    assert EarleyParser(g).sentence_probability(tuple("go a x b c d".split())) == pytest.approx(
+        3 / 8
+    )
     assert g.size == 4 * 6 + 4
 
 
@@ -34,7 +38,7 @@ def test_fragments_compress_and_keep_every_sentence():
     before, after = result.summary(corpus)["initial"], result.summary(corpus)["induced"]
     assert after["size"] < before["size"]
     assert after["log_posterior"] > before["log_posterior"]
-    assert all(result.grammar.sentence_probability(s) > 0 for s in corpus)
+    assert all(EarleyParser(result.grammar).sentence_probability(s) > 0 for s in corpus)
     posteriors = [s.log_posterior for s in result.steps]
     assert posteriors == sorted(posteriors) and all(s.gain > 0 for s in result.steps)
     # the search's own bookkeeping of |G| is the grammar's description length
@@ -43,7 +47,7 @@ def test_fragments_compress_and_keep_every_sentence():
     # Or-nodes over go | stop and x | y generalise to a sentence never seen
     assert result.grammar.or_nodes
     unseen = split(TOY[:-1])
-    assert induce_grammar(unseen, 1.0).grammar.sentence_probability(corpus[-1]) > 0
+    assert EarleyParser(induce_grammar(unseen, 1.0).grammar).sentence_probability(corpus[-1]) > 0
 
 
 def test_alpha_zero_keeps_the_sentence_list():
@@ -65,7 +69,7 @@ def test_openbottle_induction():
     corpus = load_sentences()
     result = induce_grammar(corpus, alpha=1.0)
     assert len(corpus) == 65
-    assert all(result.grammar.sentence_probability(s) > 0 for s in corpus)
+    assert all(EarleyParser(result.grammar).sentence_probability(s) > 0 for s in corpus)
     assert result.grammar.size < result.initial.size
     Grammar.from_string(result.grammar.to_string())  # writes a valid file
 
@@ -201,7 +205,9 @@ def test_cli_output_paths_are_checked_before_the_work(tmp_path, capsys):
     assert "is a file, not a folder" in capsys.readouterr().err
     out = tmp_path / "new" / "g.pcfg"
     assert main(["grammar", "induce", "--corpus", str(corpus), "--out", str(out)]) == 0
-    assert Grammar.from_file(out).sentence_probability(("a", "b")) == pytest.approx(0.5)
+    assert EarleyParser(Grammar.from_file(out)).sentence_probability(("a", "b")) == pytest.approx(
+        0.5
+    )
 
 
 def test_cli_rounded_grammar_files_load_with_one_note(tmp_path, capsys):
@@ -267,8 +273,8 @@ def test_summary_of_long_sentences_is_quick_and_matches_the_grammar():
     corpus = load_sentences()
     bottle = induce_grammar(corpus, alpha=1.0)
     rows = bottle.summary(corpus)
-    assert rows["induced"]["log_likelihood"] == pytest.approx(bottle.grammar.log_likelihood(corpus))
-    assert rows["initial"]["log_likelihood"] == pytest.approx(bottle.initial.log_likelihood(corpus))
+    assert rows["induced"]["log_likelihood"] == corpus_log_likelihood(bottle.grammar, corpus)
+    assert rows["initial"]["log_likelihood"] == corpus_log_likelihood(bottle.initial, corpus)
 
 
 def test_cli_max_iterations_and_time_budget_say_the_search_stopped(tmp_path, howwhy):

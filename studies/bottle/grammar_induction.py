@@ -156,8 +156,16 @@ def grammar_induction(ctx):
     import matplotlib.pyplot as plt
 
     from howwhy.inference import diagnostics
+    from howwhy.inference.earley import EarleyParser
     from howwhy.inference.gep import GeneralizedEarleyParser
-    from howwhy.inference.induction import induce_grammar, leave_one_out, sentence_list_grammar
+    from howwhy.inference.induction import (
+        corpus_log_likelihood,
+        induce_grammar,
+        leave_one_out,
+        log_posterior,
+        sentence_list_grammar,
+        sentence_log_probability,
+    )
     from howwhy.inference.planners import SymbolicPlanner
     from howwhy.models.grammar import (
         Grammar,
@@ -175,7 +183,8 @@ def grammar_induction(ctx):
     listing = sentence_list_grammar(corpus)
     listing_loo = leave_one_out(corpus, learn=sentence_list_grammar)
     reference, reference_counts = reference_grammar()
-    generated = sum(induced.sentence_probability(s) > 0 for s in corpus)
+    parser = EarleyParser(induced)
+    generated = sum(sentence_log_probability(parser, s) > -np.inf for s in corpus)
 
     # ----- sizes and fit beside the sentence list and the Java learner ----------------------
     rows = []
@@ -184,7 +193,7 @@ def grammar_induction(ctx):
         (f"induced, alpha {DEFAULT_ALPHA:g} (shipped)", induced, chosen),
     ):
         counts = grammar.node_counts()
-        log_likelihood = grammar.log_likelihood(corpus)
+        log_likelihood = corpus_log_likelihood(grammar, corpus)
         mean = loo["mean"] if "mean" in loo else loo["loo_mean"]
         zero = loo["zero_probability"] if "zero_probability" in loo else loo["loo_zero_probability"]
         rows.append(
@@ -194,7 +203,9 @@ def grammar_induction(ctx):
                 "or_nodes": counts["or_nodes"],
                 "description_length": grammar.size,
                 "log_likelihood": round(log_likelihood, 4),
-                "log_posterior": round(-DEFAULT_ALPHA * grammar.size + log_likelihood, 4),
+                "log_posterior": round(
+                    log_posterior(grammar.size, log_likelihood, DEFAULT_ALPHA), 4
+                ),
                 "loo_mean_log_likelihood": _finite(mean),
                 "loo_zero_probability": zero,
             }
@@ -405,7 +416,7 @@ def grammar_induction(ctx):
         "reference_size": reference.size,
         "reference_nodes": reference_counts,
         "corpus_sentences_generated": int(generated),
-        "log_likelihood": induced.log_likelihood(corpus),
+        "log_likelihood": corpus_log_likelihood(induced, corpus),
         "loo_mean_over_generated": held_mean,
         "loo_zero_probability": chosen["loo_zero_probability"],
         "sentence_list_loo_zero_probability": listing_loo["zero_probability"],
