@@ -39,10 +39,10 @@ def grammar_figure(grammar: Grammar, title: str = "", highlight=None):
     used: set[int] = set()
     order: dict[tuple[int, int], list[int]] = defaultdict(list)
     if highlight is not None:
-        rules_used, leaves = grammar.viterbi_derivation(highlight)
+        rules_used, parse_leaves = grammar.viterbi_derivation(highlight)
         used = set(rules_used)
-        for time, leaf in enumerate(leaves, start=1):
-            order[leaf].append(time)
+        for time, position in enumerate(parse_leaves, start=1):
+            order[position].append(time)
     expanded: set[str] = set()
 
     # Built and placed with explicit stacks (no recursion), in the order a recursive
@@ -95,11 +95,11 @@ def grammar_figure(grammar: Grammar, title: str = "", highlight=None):
         node["children"] = branches
         return opened
 
-    root = {"label": grammar.start, "kind": None, "children": []}
+    root: dict = {"label": grammar.start, "kind": None, "children": []}
     pending.append(root)
     while pending:
         pending.extend(reversed(expand(pending.pop())))
-    leaves = [0]
+    columns = [0]  # the next free column for a leaf
     placed: list[tuple[dict, float, int]] = []
     # post-order: a leaf takes the next column, a parent the mean of its children's
     stack: list[tuple[dict, int, bool]] = [(root, 0, False)]
@@ -113,12 +113,12 @@ def grammar_figure(grammar: Grammar, title: str = "", highlight=None):
             xs = [child["xy"][0] for child, _, _ in node["children"]]
             x = sum(xs) / len(xs)
         else:
-            x = float(leaves[0])
-            leaves[0] += 1
+            x = float(columns[0])
+            columns[0] += 1
         node["xy"] = (x, -depth)
         placed.append((node, x, depth))
     depth = max(d for _, _, d in placed) + 1
-    fig, ax = plt.subplots(figsize=(max(8.0, 0.45 * leaves[0]), max(3.0, 0.9 * depth)))
+    fig, ax = plt.subplots(figsize=(max(8.0, 0.45 * columns[0]), max(3.0, 0.9 * depth)))
     colours = {"and": "#74c476", "or": "#6baed6", "terminal": "#f0f0f0", "reference": "#ffffff"}
     for node, x, d in placed:
         for child, label, on_parse in node["children"]:
@@ -164,7 +164,7 @@ def grammar_figure(grammar: Grammar, title: str = "", highlight=None):
             bbox={"boxstyle": "round", "fc": colours[node["kind"]], "ec": "0.3", "ls": style},
         )
     ax.set_axis_off()
-    ax.set_xlim(-1, leaves[0])
+    ax.set_xlim(-1, columns[0])
     ax.set_ylim(-depth + 0.3, 0.7)
     counts = grammar.node_counts()
     ax.set_title(
