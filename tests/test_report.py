@@ -11,9 +11,12 @@ from howwhy.studies.run.folder import RunOptions
 from howwhy.studies.run.registry import Study
 from howwhy.studies.run.report import (
     KEY_ROWS,
+    MIN_SCALE,
     NOT_ASSESSED,
+    PAGE_WIDTH,
     PREVIEW_ROWS,
     SLACK_ROWS,
+    png_size,
     study_findings,
     verdict,
 )
@@ -56,7 +59,7 @@ def demo_study(ctx):
     ctx.table("long", _rows(40), "forty rows, folded after the first ones")
     ctx.table("main", _rows(30, "k"), "the key table", key=True)
     ctx.table("short", _rows(3, "s"), "three rows, shown whole")
-    fig, axes = plt.subplots()
+    fig, axes = plt.subplots(figsize=(4, 3))  # short enough to lead the section
     axes.plot([0, 1], [0, 1])
     ctx.figure("line", fig, "a line")
     ctx.finding(
@@ -96,26 +99,34 @@ def test_summary_comes_first_and_links_each_study(demo_report):
     assert summary < section
     head = page[summary:section]
     assert "href='#demo-study'" in head
-    # each finding beside the dissertation's, with its verdict
-    assert "CE4 harder than CC4" in head and "t(79) = 3.0" in head and "CE4 8.6 vs CC4 4.5" in head
-    assert re.search(r"class='holds'>holds<", head)
-    assert re.search(r"class='fails'>does not hold<", head)
-    assert re.search(r"class='open'>not assessed at this scale<", head)
-    assert "<td>Welch t(70) = 9.1, p = 1e-12</td>" in head  # the test beside the verdict
+    # each finding on one line: the claim, what was measured (opened: the dissertation's
+    # number and the test), the test beside the verdict
+    assert "<td title='CE4 harder than CC4'>CE4 harder than CC4</td>" in head
+    assert (
+        "<details><summary>CE4 8.6 vs CC4 4.5</summary><br><span class='meta'>dissertation: "
+        "t(79) = 3.0</span><br><span class='meta'>test: Welch t(70) = 9.1, p = 1e-12</span>"
+    ) in head
+    assert "<td title='Welch t(70) = 9.1, p = 1e-12'>Welch t(70) = 9.1, p = 1e-12</td>" in head
+    assert re.search(r"class='holds' title='holds'>holds<", head)
+    assert re.search(r"class='fails' title='does not hold'>does not hold<", head)
+    assert re.search(rf"class='open' title='{NOT_ASSESSED}'>not assessed<", head)
     assert "1 of the dissertation's findings hold here, 1 do not, 1 not assessed" in head
+    assert "href='#demo-study'>demo-study</a> <span class='synthetic'" in head  # the † mark
 
 
 def test_long_tables_fold_and_the_key_table_shows(demo_report):
     page = (demo_report / "report.html").read_text()
     tables = [t for t in tables_of(page) if t["class"].get("class") != "summary"]
-    # (rows incl. header, folded?) for long, main (key), short, in manifest order
+    # (rows incl. header, folded?): the key table first, then the section's folded part with
+    # the others in manifest order, each with its first rows shown once it is opened
     assert [(t["rows"], t["folded"]) for t in tables] == [
-        (PREVIEW_ROWS + 1, False),
-        (40 - PREVIEW_ROWS + 1, True),
         (KEY_ROWS + 1, False),
         (30 - KEY_ROWS + 1, True),
-        (3 + 1, False),
+        (PREVIEW_ROWS + 1, True),
+        (40 - PREVIEW_ROWS + 1, True),
+        (3 + 1, True),
     ]
+    assert "<summary>more of this study: 2 tables</summary>" in page
     assert f"rows {PREVIEW_ROWS + 1}-40 of 40" in page
     for name in ("long", "main", "short"):
         assert f"href='demo-study/{name}.csv'" in page
@@ -229,7 +240,7 @@ def test_the_quick_report_of_a_real_study(quick_report):
     page = (quick_report / "report.html").read_text()
     head = page[page.index("id='summary'") : page.index("id='grammar-induction'")]
     assert "GEP on figure 2.8&#x27;s worked example gives the figure&#x27;s table" in head
-    assert "(figure 2.8B)" in head and "class='holds'>holds<" in head
+    assert "dissertation: figure 2.8B" in head and "class='holds' title='holds'>holds<" in head
     folder = quick_report / "grammar-induction"
     manifest = json.loads((folder / "manifest.json").read_text())
     csvs = [a["path"] for a in manifest["artifacts"] if a["path"].endswith(".csv")]
@@ -244,4 +255,72 @@ def test_the_quick_report_of_a_real_study(quick_report):
             folded.append(name)
             assert f"rows {limit + 1}-{rows} of {rows}" in page, name
     assert folded, "the quick grammar-induction run should have a table long enough to fold"
-    assert sum(t["folded"] for t in tables_of(page)) == len(folded)
+    assert page.count("<summary>rows ") == len(folded)
+    # only the key table is out of the section's folded part
+    assert [t["folded"] for t in tables_of(page) if not t["class"]].count(False) == 1
+
+
+def figures_study(ctx):
+    """Three figures: a plain one, a tall one of the dissertation's, a short one of its."""
+    import matplotlib.pyplot as plt
+
+    for name, size, reading in (
+        ("plain", (4, 3), "a line"),
+        ("tall", (4, 9), "Figure 2.6: too tall to lead"),
+        ("short", (12, 3), "Like fig. 3.6: short"),
+    ):
+        fig, axes = plt.subplots(figsize=size)
+        axes.plot([0, 1], [0, 1])
+        ctx.figure(name, fig, reading)
+    return {"headline": "three figures"}
+
+
+def test_the_lead_figure_is_the_dissertations_that_fits_and_the_rest_fold(tmp_path):
+    study = Study("figures-study", "Figures", "chapter 0", figures_study)
+    run_studies(RunOptions(scale="quick", seed=0, out=tmp_path, workers=1), [study], quiet=True)
+    page = (tmp_path / "report.html").read_text()
+    section = page[page.index("id='figures-study'") :]
+    shown, folded = section.split("<details class='more'>")
+    assert "src='figures-study/short.png'" in shown and shown.count("<img") == 1
+    assert "src='figures-study/plain.png'" in folded and "src='figures-study/tall.png'" in folded
+    assert "<summary>more of this study: 2 figures</summary>" in folded
+    # 1,320 px wide: shrunk to the page (92%), never below MIN_SCALE, its size given to the page
+    assert png_size(tmp_path / "figures-study" / "short.png") == (1320, 330)
+    least = -(-1320 * MIN_SCALE // 1)
+    assert f"width='1320' height='330' style='width: {PAGE_WIDTH}px; min-width: {least:.0f}px'" in (
+        shown
+    )
+
+
+def test_png_size_reads_the_header_and_nothing_else(tmp_path):
+    text = tmp_path / "table.csv"
+    text.write_text("a,b\n1,2\n")
+    assert png_size(text) is None
+    empty = tmp_path / "empty.png"
+    empty.write_bytes(b"")
+    assert png_size(empty) is None
+
+
+def test_the_explanation_step_sheet_is_enlarged_and_fits_the_page():
+    """The panels' 6-7 pt labels were unreadable two to a row at 85%: one step a row, drawn
+    1.6 times its pixel size, no wider than the page."""
+    import numpy as np
+
+    from howwhy.studies.bottle.explanation_panels import step_sheet
+
+    images = [(f"step_{k}", np.zeros((300, 720, 3), np.uint8)) for k in range(3)]
+    fig = step_sheet(images, "title")
+    width, height = (fig.get_size_inches() * 110).round()  # atomic.write_figure's dpi
+    assert width == 1.6 * 720 <= PAGE_WIDTH
+    assert height >= 3 * 1.6 * 300
+
+
+def test_figure_3_5_puts_each_variant_on_its_own_row(tmp_path):
+    """Five variants side by side made fig. 3.5 2,200 px wide, shown at 55%: one row each,
+    baseline beside transfer, it is as wide as fig. 3.4 and shown whole."""
+    from howwhy.studies.cli.main import main
+
+    argv = ["openlock", "study", "--agents", "2", "--workers", "1", "--conditions", "CE4"]
+    assert main([*argv, "--ablation", "all", "--out", str(tmp_path), "--quiet"]) == 0
+    width, height = png_size(tmp_path / "openlock-transfer" / "figure_3_5.png")
+    assert width <= PAGE_WIDTH < 2 * width and height > width

@@ -1,16 +1,20 @@
-"""report.html: a summary of every study's findings first, then each study's figures and tables.
+"""report.html: one screen of findings first, then each study's section, its detail folded.
 
-The summary has one row per finding a study checked against the dissertation: its claim, what
-this run measured, the test that decided it, and the verdict. Every study declares its findings
-with ``StudyContext.finding`` (manifest.json "findings") and decides each verdict with `verdict`,
+The findings table has one line per finding a study checked against the dissertation: the
+study, its claim, what this run measured (click it for the whole text, the dissertation's
+number and the test), the test, and the verdict. Every study declares its findings with
+``StudyContext.finding`` (manifest.json "findings") and decides each verdict with `verdict`,
 the one rule for all of them: a finding *holds* only when its test passes at the level the
 finding states and the run's scale can assess it. A study without findings shows its headline,
 "not compared".
 
-In each study's section the figures and the key table (``ctx.table(..., key=True)``, else the
-study's shortest table) are shown; the other tables show their first rows and fold the rest into
-``<details>``, each with a link to its CSV. Tables sit in scrolling containers and their
-headers wrap, so the page never scrolls sideways at 1280 px.
+A study's section shows its headline, its lead figure (the first that reproduces one of the
+dissertation's, else its first, unless taller than a screen) and the first rows of its key table
+(``ctx.table(..., key=True)``, else its shortest); every other figure, table, note and file
+is folded into one ``<details>``. Every table shows its first rows, folds the rest and links
+its CSV. A figure is never shown below ``MIN_SCALE`` of its native width: one wider than the
+page scrolls sideways in its own box, as wide tables do, so the page itself never scrolls
+sideways at 1280 px; words wrap only between words (a token longer than a line excepted).
 """
 
 from __future__ import annotations
@@ -18,43 +22,68 @@ from __future__ import annotations
 import csv
 import html
 import json
+import math
+import re
+import struct
 from pathlib import Path
 from typing import Any
 
 from howwhy.studies.run import atomic
 
-PREVIEW_ROWS = 5  # rows of a folded table shown above its <details>
-KEY_ROWS = 20  # rows of a study's key table shown before the rest is folded
+PREVIEW_ROWS = 3  # rows of a table shown above its <details>
+KEY_ROWS = 3  # rows of a study's key table shown before the rest is folded
 MAX_TABLE_ROWS = 200  # rows put in the page at all; the CSV has the rest
 SLACK_ROWS = 2  # a table this many rows over its limit is shown whole rather than folded
 WIDE_COLUMNS = 14  # more columns than fit 1280 px: the page says the table scrolls sideways
+PAGE_WIDTH = 1216  # px of the page's column at 1280 px (STYLE's 76em of 16 px)
+MIN_SCALE = 0.85  # no figure is shown narrower than this share of its native width
+LEAD_FIGURE_HEIGHT = 360  # px: a taller lead figure is shrunk towards it, down to MIN_SCALE
+TALL_FIGURE = 450  # px: a lead figure still taller than this is folded with the rest
+
+# a figure's reading that names one of the dissertation's ("Figure 2.6", "fig. 3.4a,c")
+DISSERTATION_FIGURE = re.compile(r"\bfig(?:ure|\.)\s*\d+\.\d+", re.IGNORECASE)
 
 STYLE = """
 body { font-family: system-ui, sans-serif; margin: 1.5em auto; max-width: 76em;
-  padding: 0 1em; color: #222; overflow-wrap: anywhere; }
-h1 { margin-bottom: 0.2em; } h2 { border-bottom: 1px solid #ccc; padding-bottom: 0.2em;
-  margin-top: 2em; }
+  padding: 0 1em; color: #222; overflow-wrap: break-word; line-height: 1.3; }
+h1 { margin: 0 0 0.1em; font-size: 1.6em; } h2 { border-bottom: 1px solid #ccc;
+  padding-bottom: 0.1em; margin: 1.2em 0 0.3em; font-size: 1.3em; }
+p { margin: 0.4em 0; }
 .meta, .reading { color: #555; } .synthetic { color: #b22222; font-weight: bold; }
-.table-wrap { max-width: 100%; overflow-x: auto; margin: 0.5em 0 1em; }
+.table-wrap { max-width: 100%; overflow-x: auto; margin: 0.3em 0 0.6em; }
 table { border-collapse: collapse; font-size: 0.85em; }
-td, th { border: 1px solid #ddd; padding: 0.2em 0.5em; vertical-align: top; }
-th { background: #f4f4f4; overflow-wrap: normal; }
+td, th { border: 1px solid #ddd; padding: 0.15em 0.5em; vertical-align: top; }
+th { background: #f4f4f4; }
 /* a wide table scrolls in its container with its first column kept in view */
 .table-wrap td:first-child, .table-wrap th:first-child { position: sticky; left: 0;
   background: #fff; } .table-wrap th:first-child { background: #f4f4f4; }
-td.num { text-align: right; white-space: nowrap; } td.text { overflow-wrap: anywhere; }
-details { margin: 0 0 1.5em; } summary { cursor: pointer; color: #345; }
-img { max-width: 100%; height: auto; border: 1px solid #eee; }
-figure { margin: 0 0 1.5em; }
-table.summary { font-size: 0.9em; width: 100%; }
+td.num { text-align: right; white-space: nowrap; }
+details { margin: 0 0 0.6em; } summary { cursor: pointer; color: #345; }
+details.more { border-left: 3px solid #dde; padding-left: 0.8em; }
+details.more > summary { font-weight: 600; }
+figure { margin: 0.4em 0 0.8em; overflow-x: auto; }
+figure img { display: block; max-width: 100%; height: auto; border: 1px solid #eee; }
+figcaption { font-size: 0.9em; }
+/* the findings: one line each, the whole text a click away */
+table.summary { font-size: 0.85em; width: 100%; table-layout: fixed; }
 table.summary td:first-child, table.summary th:first-child { position: static; }
-table.summary td:first-child { white-space: nowrap; }
-.holds { color: #1a7f37; font-weight: bold; white-space: nowrap; }
-.fails { color: #b22222; font-weight: bold; white-space: nowrap; }
-.open { color: #777; white-space: nowrap; }
+table.summary td { white-space: nowrap; overflow: hidden; text-overflow: ellipsis;
+  padding: 0.1em 0.5em; }
+table.summary td.study { vertical-align: top; }
+table.summary details { margin: 0; }
+table.summary summary { overflow: hidden; text-overflow: ellipsis; color: inherit; }
+table.summary details[open], table.summary details[open] summary { white-space: normal; }
+table.summary td:has(details[open]) { white-space: normal; }
+details.headline > summary { font-weight: bold; color: inherit; display: -webkit-box;
+  -webkit-box-orient: vertical; -webkit-line-clamp: 2; overflow: hidden; }
+details.headline[open] > summary { display: block; }
+.holds { color: #1a7f37; font-weight: bold; }
+.fails { color: #b22222; font-weight: bold; }
+.open { color: #777; }
 """
 
 NOT_ASSESSED = "not assessed at this scale"
+SYNTHETIC = "synthetic or simulated data, not human results"
 HELD_TEXT = {
     True: ("holds", "holds"),
     False: ("does not hold", "fails"),
@@ -132,22 +161,25 @@ def _rows_html(header: list[str], rows: list[list[str]]) -> str:
     lines = [f"<tr>{cells}</tr>"]
     for row in rows:
         tds = "".join(
-            f"<td class='{'num' if _is_number(c) else 'text'}'>{html.escape(_cell(c))}</td>"
+            (
+                f"<td class='num'>{html.escape(_cell(c))}</td>"
+                if _is_number(c)
+                else f"<td>{html.escape(c)}</td>"
+            )
             for c in row
         )
         lines.append(f"<tr>{tds}</tr>")
     return "<div class='table-wrap'><table>" + "".join(lines) + "</table></div>"
 
 
-def table_html(path: Path, key: bool = False) -> str:
+def table_html(path: Path, key: bool = False, caption: str = "") -> str:
     """A CSV as HTML: ``KEY_ROWS`` (key table) or ``PREVIEW_ROWS`` rows shown, the rest folded
-    into ``<details>`` (up to ``MAX_TABLE_ROWS`` rows in the page; the CSV has them all)."""
+    into ``<details>`` (up to ``MAX_TABLE_ROWS`` rows in the page; the CSV has them all).
+    ``caption`` (HTML) goes above it, with a note when the table scrolls sideways."""
     header, body = read_table(path)
-    hint = (
-        f"<p class='meta'>{len(header)} columns: the table scrolls sideways</p>"
-        if len(header) > WIDE_COLUMNS
-        else ""
-    )
+    if len(header) > WIDE_COLUMNS:
+        caption += f" <span class='meta'>({len(header)} columns: it scrolls sideways)</span>"
+    hint = f"<p class='reading'>{caption.strip()}</p>" if caption.strip() else ""
     shown = KEY_ROWS if key else PREVIEW_ROWS
     if len(body) <= shown + SLACK_ROWS:
         return hint + _rows_html(header, body)
@@ -184,50 +216,63 @@ def study_findings(manifest: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def _held_html(holds: bool | None) -> str:
+    """The verdict, "not assessed at this scale" shortened to fit the findings' column."""
     text, css = HELD_TEXT[holds if holds in (True, False) else None]
-    return f"<span class='{css}'>{text}</span>"
+    short = text.removesuffix(" at this scale")
+    return f"<span class='{css}' title='{text}'>{short}</span>"
+
+
+def _measured_html(finding: dict[str, Any]) -> str:
+    """What the run measured on one line; opened, the whole of it, the dissertation's number
+    and the test."""
+    more = "".join(
+        f"<br><span class='meta'>{label}: {html.escape(finding[key])}</span>"
+        for label, key in (("dissertation", "dissertation"), ("test", "test"))
+        if finding[key]
+    )
+    return f"<details><summary>{html.escape(finding['measured'])}</summary>{more}</details>"
 
 
 def summary_html(studies: list[dict[str, Any]]) -> str:
-    """The summary table: per study, each finding beside the dissertation's, held or not."""
+    """The findings table: per study, each finding on one line, held or not."""
     lines = [
-        "<tr><th>study</th><th>the dissertation's finding</th><th>this run</th><th>test</th>"
-        "<th>verdict</th></tr>"
+        "<tr><th>study</th><th>the dissertation's finding</th><th>this run (click for more)</th>"
+        "<th>test</th><th>verdict</th></tr>"
     ]
     tally = {True: 0, False: 0, None: 0}
     for entry in studies:
         name = html.escape(entry["name"])
         label = f"<a href='#{name}'>{name}</a>"
         if entry["synthetic"]:
-            label += " <span class='synthetic'>synthetic</span>"
+            label += f" <span class='synthetic' title='{SYNTHETIC}'>†</span>"
         findings = entry["findings"]
         if not findings:
             headline = html.escape(entry["headline"] or "(no headline)")
             lines.append(
-                f"<tr><td>{label}</td><td class='open'>not compared</td><td>{headline}</td>"
-                "<td></td><td class='open'>—</td></tr>"
+                f"<tr><td class='study'>{label}</td><td class='open'>not compared</td>"
+                f"<td><details><summary>{headline}</summary></details></td><td></td>"
+                "<td class='open'>—</td></tr>"
             )
             continue
         for index, finding in enumerate(findings):
-            first = f"<td rowspan='{len(findings)}'>{label}</td>" if index == 0 else ""
-            claim = html.escape(finding["claim"])
-            if finding["dissertation"]:
-                claim += f"<br><span class='meta'>({html.escape(finding['dissertation'])})</span>"
+            first = (
+                f"<td class='study' rowspan='{len(findings)}'>{label}</td>" if index == 0 else ""
+            )
+            claim, test = html.escape(finding["claim"]), html.escape(finding["test"])
             tally[finding["holds"] if finding["holds"] in (True, False) else None] += 1
             lines.append(
-                f"<tr>{first}<td>{claim}</td><td>{html.escape(finding['measured'])}</td>"
-                f"<td>{html.escape(finding['test'])}</td><td>{_held_html(finding['holds'])}</td></tr>"
+                f"<tr>{first}<td title='{claim}'>{claim}</td><td>{_measured_html(finding)}</td>"
+                f"<td title='{test}'>{test}</td><td>{_held_html(finding['holds'])}</td></tr>"
             )
     counts = (
         f"{tally[True]} of the dissertation's findings hold here, {tally[False]} do not, "
         f"{tally[None]} not assessed at this scale"
     )
     return (
-        f"<h2 id='summary'>Summary</h2><p class='meta'>{counts}; each study's section below "
-        "has its figures and tables.</p><div class='table-wrap'><table class='summary'>"
-        "<colgroup><col><col style='width: 30%'><col><col><col style='width: 7em'></colgroup>"
-        + "".join(lines)
-        + "</table></div>"
+        f"<h2 id='summary'>Findings</h2><p class='meta'>{counts}; † {SYNTHETIC}</p>"
+        "<div class='table-wrap'><table class='summary'><colgroup><col style='width: 13em'>"
+        "<col style='width: 28%'><col><col style='width: 15%'><col style='width: 9.5em'>"
+        "</colgroup>" + "".join(lines) + "</table></div>"
     )
 
 
@@ -245,38 +290,108 @@ def _key_table(folder: Path, artifacts: list[dict[str, Any]]) -> str | None:
     return min(tables, key=lambda path: lengths[path])  # min keeps the first of equals
 
 
+def png_size(path: Path) -> tuple[int, int] | None:
+    """A PNG's ``(width, height)`` in pixels from its header; None for any other file."""
+    with path.open("rb") as handle:
+        head = handle.read(24)
+    if len(head) < 24 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
+        return None
+    return struct.unpack(">II", head[16:24])
+
+
+def _scale(size: tuple[int, int], height: float | None = None) -> float:
+    """The share of its native width a figure of ``size`` is shown at in the page at 1280 px:
+    no wider than the page, no taller than ``height`` if given, never below ``MIN_SCALE``."""
+    width, native_height = size
+    fits = min(1.0, PAGE_WIDTH / width, height / native_height if height else 1.0)
+    return max(MIN_SCALE, fits)
+
+
+def _lead_figure(folder: Path, artifacts: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The figure a study's section shows unfolded: its first that reproduces one of the
+    dissertation's figures, else its first, leaving out any taller than ``TALL_FIGURE`` as
+    shown."""
+    figures = [a for a in artifacts if a["kind"] == "figure"]
+    ranked = [a for a in figures if DISSERTATION_FIGURE.search(a["reading"])] + figures
+    for artifact in ranked:
+        size = png_size(folder / artifact["path"])
+        if size is None or size[1] * _scale(size, LEAD_FIGURE_HEIGHT) <= TALL_FIGURE:
+            return artifact
+    return None
+
+
+def _figure_html(folder: Path, artifact: dict[str, Any], lead: bool = False) -> str:
+    """A figure at its native size, shrunk to the page's width (a lead figure also towards
+    ``LEAD_FIGURE_HEIGHT``) but never below ``MIN_SCALE``: wider ones scroll sideways in
+    their own box."""
+    href = f"{folder.name}/{artifact['path']}"
+    size = png_size(folder / artifact["path"])
+    dimensions = ""
+    if size:
+        least = math.ceil(size[0] * MIN_SCALE)
+        width = f"width: {size[0] * _scale(size, LEAD_FIGURE_HEIGHT):.0f}px; " if lead else ""
+        dimensions = f" width='{size[0]}' height='{size[1]}' style='{width}min-width: {least}px'"
+    return (
+        f"<figure><a href='{href}'><img src='{href}' alt='{html.escape(artifact['path'])}'"
+        f"{dimensions}></a><figcaption class='reading'>{html.escape(artifact['reading'])}"
+        "</figcaption></figure>"
+    )
+
+
+def _artifact_html(
+    folder: Path, artifact: dict[str, Any], key: str | None, lead: bool = False
+) -> str:
+    href = f"{folder.name}/{artifact['path']}"
+    reading = html.escape(artifact["reading"])
+    link = f"<a href='{href}'>{html.escape(artifact['path'])}</a>"
+    if artifact["kind"] == "figure":
+        return _figure_html(folder, artifact, lead)
+    if artifact["kind"] == "table":
+        if artifact["path"].endswith(".csv"):  # other files (JSON Lines logs) stay links
+            return table_html(
+                folder / artifact["path"], artifact["path"] == key, f"{reading} · {link}"
+            )
+        return f"<p class='reading'>{reading} · {link}</p>"
+    if artifact["kind"] == "netcdf":
+        return f"<p class='reading'>{reading} · posterior: {link}</p>"
+    if artifact["path"]:  # any other file a study attached (a grammar, a log)
+        return f"<p class='reading'>{reading} · {link}</p>"
+    return f"<p class='reading'>{reading}</p>"  # a note
+
+
+def _counted(artifacts: list[dict[str, Any]]) -> str:
+    """ "3 figures, 5 tables, 2 notes, 1 file" for the folded part of a section."""
+    kinds = {"figure": 0, "table": 0, "note": 0, "file": 0}
+    for artifact in artifacts:
+        kind = artifact["kind"] if artifact["kind"] in ("figure", "table") else "file"
+        kinds["note" if not artifact["path"] else kind] += 1
+    return ", ".join(f"{n} {kind}{'s' if n > 1 else ''}" for kind, n in kinds.items() if n)
+
+
 def _study_html(folder: Path, manifest: dict[str, Any], results: dict[str, Any]) -> str:
     name = folder.name
     parts = [f"<h2 id='{html.escape(name)}'>{html.escape(manifest['title'])}</h2>"]
     meta = f"{manifest['chapter']} · study <code>{name}</code> · {manifest['seconds']} s"
+    synthetic = f" · <span class='synthetic'>{SYNTHETIC}</span>" if manifest["synthetic"] else ""
     parts.append(
         f"<p class='meta'>{meta} · <a href='{name}/results.json'>results.json</a>"
-        " · <a href='#summary'>summary</a></p>"
+        f" · <a href='#summary'>findings</a>{synthetic}</p>"
     )
-    if manifest["synthetic"]:
-        parts.append("<p class='synthetic'>Synthetic / simulated data: not human results.</p>")
-    if results.get("headline"):
-        parts.append(f"<p><strong>{html.escape(str(results['headline']))}</strong></p>")
-    key = _key_table(folder, manifest["artifacts"])
-    for artifact in manifest["artifacts"]:
-        reading = f"<p class='reading'>{html.escape(artifact['reading'])}</p>"
-        href = f"{name}/{artifact['path']}"
-        if artifact["kind"] == "figure":
-            parts.append(
-                f"<figure><a href='{href}'><img src='{href}' alt='{artifact['path']}'></a>"
-                f"<figcaption class='reading'>{html.escape(artifact['reading'])}</figcaption>"
-                "</figure>"
-            )
-        elif artifact["kind"] == "table":
-            parts.append(reading + f"<p class='meta'><a href='{href}'>{artifact['path']}</a></p>")
-            if artifact["path"].endswith(".csv"):  # other files (JSON Lines logs) stay links
-                parts.append(table_html(folder / artifact["path"], key=artifact["path"] == key))
-        elif artifact["kind"] == "netcdf":
-            parts.append(reading + f"<p class='meta'>posterior: <a href='{href}'>{href}</a></p>")
-        elif artifact["path"]:  # any other file a study attached (a grammar, a log)
-            parts.append(reading + f"<p class='meta'><a href='{href}'>{artifact['path']}</a></p>")
-        else:
-            parts.append(reading)
+    if results.get("headline"):  # two lines of it, the rest a click away
+        headline = html.escape(str(results["headline"]))
+        parts.append(f"<details class='headline'><summary>{headline}</summary></details>")
+    artifacts = manifest["artifacts"]
+    key = _key_table(folder, artifacts)
+    lead = _lead_figure(folder, artifacts)
+    shown = [a for a in (lead, next((a for a in artifacts if a["path"] == key), None)) if a]
+    parts += [_artifact_html(folder, a, key, lead=a is lead) for a in shown]
+    rest = [a for a in artifacts if not any(a is s for s in shown)]
+    if rest:
+        parts.append(
+            f"<details class='more'><summary>more of this study: {_counted(rest)}</summary>"
+            + "\n".join(_artifact_html(folder, a, key) for a in rest)
+            + "</details>"
+        )
     return "\n".join(parts)
 
 
