@@ -95,7 +95,9 @@ function drawMap(map, proposals) {
                                     "font-weight": 700, fill }, svg);
     label.textContent = text;
   };
-  // each proposal's target square, marked with its scout's number (the explanations name it)
+  // each proposal's target square, marked with its scout's number (the explanations name it);
+  // scouts heading for the same square share one label ("2,3")
+  const labels = new Map();
   for (const proposal of proposals) {
     if (!proposal.target) continue;
     const [r, c] = proposal.target;
@@ -103,10 +105,8 @@ function drawMap(map, proposals) {
                       fill: "none", stroke: TARGET, "stroke-width": 2.5,
                       "stroke-dasharray": "4 2", class: "target",
                       "data-scout": proposal.scout }, svg);
-    const label = element("text", { x: c * cell + 3, y: r * cell + 10, "font-size": 9,
-                                    "font-weight": 700, fill: TARGET, class: "target-label" },
-                          svg);
-    label.textContent = proposal.scout;
+    const key = `${r},${c}`;
+    labels.set(key, [...(labels.get(key) || []), proposal.scout]);
   }
   mark(map.base, "B", "#1f4e99", "base");
   mark(map.destination, "D", "#b8860b", "destination");
@@ -119,6 +119,17 @@ function drawMap(map, proposals) {
                                     "font-weight": 700 }, g);
     label.textContent = i + 1;
   });
+  // the target labels last, so that no scout covers them
+  for (const [key, scouts] of labels) {
+    const [r, c] = key.split(",").map(Number);
+    // above the square (below it on the top row), clear of the device or resource drawn in it
+    const y = r > 0 ? r * cell - 2 : (r + 1) * cell + 9;
+    const label = element("text", { x: c * cell + cell / 2, y, "text-anchor": "middle",
+                                    "font-size": 10, "font-weight": 700, fill: TARGET,
+                                    stroke: "#fff", "stroke-width": 2.5,
+                                    "paint-order": "stroke", class: "target-label" }, svg);
+    label.textContent = scouts.join(",");
+  }
 }
 
 function drawLegend() {
