@@ -103,8 +103,8 @@ def test_summary_comes_first_and_links_each_study(demo_report):
     # number and the test), the test beside the verdict
     assert "<td title='CE4 harder than CC4'>CE4 harder than CC4</td>" in head
     assert (
-        "<details><summary>CE4 8.6 vs CC4 4.5</summary><br><span class='meta'>dissertation: "
-        "t(79) = 3.0</span><br><span class='meta'>test: Welch t(70) = 9.1, p = 1e-12</span>"
+        "<details><summary>CE4 8.6 vs CC4 4.5</summary><div class='meta'>dissertation: "
+        "t(79) = 3.0</div><div class='meta'>test: Welch t(70) = 9.1, p = 1e-12</div>"
     ) in head
     assert "<td title='Welch t(70) = 9.1, p = 1e-12'>Welch t(70) = 9.1, p = 1e-12</td>" in head
     assert re.search(r"class='holds' title='holds'>holds<", head)

@@ -9,12 +9,13 @@ finding states and the run's scale can assess it. A study without findings shows
 "not compared".
 
 A study's section shows its headline, its lead figure (the first that reproduces one of the
-dissertation's, else its first, unless taller than a screen) and the first rows of its key table
-(``ctx.table(..., key=True)``, else its shortest); every other figure, table, note and file
-is folded into one ``<details>``. Every table shows its first rows, folds the rest and links
-its CSV. A figure is never shown below ``MIN_SCALE`` of its native width: one wider than the
-page scrolls sideways in its own box, as wide tables do, so the page itself never scrolls
-sideways at 1280 px; words wrap only between words (a token longer than a line excepted).
+dissertation's, else its first, none taller than ``TALL_FIGURE``) and the first rows of its
+key table (``ctx.table(..., key=True)``, else its shortest); every other figure, table, note
+and file is folded into one ``<details>``. Every table shows its first rows, folds the rest
+and links its CSV. A figure is never shown below ``MIN_SCALE`` of its native width: one wider
+than the page scrolls sideways in its own box, as wide tables do, so the page itself never
+scrolls sideways at 1280 px; words wrap only between words (a token longer than a line
+excepted).
 """
 
 from __future__ import annotations
@@ -37,9 +38,8 @@ SLACK_ROWS = 2  # a table this many rows over its limit is shown whole rather th
 WIDE_COLUMNS = 14  # more columns than fit 1280 px: the page says the table scrolls sideways
 PAGE_WIDTH = 1216  # px of the page's column at 1280 px (STYLE's 76em of 16 px)
 MIN_SCALE = 0.85  # no figure is shown narrower than this share of its native width
-LEAD_FIGURE_HEIGHT = 360  # px: a taller lead figure is shrunk towards it, down to MIN_SCALE
+LEAD_FIGURE_HEIGHT = 400  # px: a taller lead figure is shrunk towards it, down to MIN_SCALE
 TALL_FIGURE = 450  # px: a lead figure still taller than this is folded with the rest
-
 # a figure's reading that names one of the dissertation's ("Figure 2.6", "fig. 3.4a,c")
 DISSERTATION_FIGURE = re.compile(r"\bfig(?:ure|\.)\s*\d+\.\d+", re.IGNORECASE)
 
@@ -73,7 +73,7 @@ table.summary td.study { vertical-align: top; }
 table.summary details { margin: 0; }
 table.summary summary { overflow: hidden; text-overflow: ellipsis; color: inherit; }
 table.summary details[open], table.summary details[open] summary { white-space: normal; }
-table.summary td:has(details[open]) { white-space: normal; }
+table.summary tr:has(details[open]) td { white-space: normal; }
 details.headline > summary { font-weight: bold; color: inherit; display: -webkit-box;
   -webkit-box-orient: vertical; -webkit-line-clamp: 2; overflow: hidden; }
 details.headline[open] > summary { display: block; }
@@ -226,7 +226,7 @@ def _measured_html(finding: dict[str, Any]) -> str:
     """What the run measured on one line; opened, the whole of it, the dissertation's number
     and the test."""
     more = "".join(
-        f"<br><span class='meta'>{label}: {html.escape(finding[key])}</span>"
+        f"<div class='meta'>{label}: {html.escape(finding[key])}</div>"
         for label, key in (("dissertation", "dissertation"), ("test", "test"))
         if finding[key]
     )
