@@ -58,11 +58,11 @@ def diagnostics_demo(ctx):
             {
                 "sentence": sentence,
                 "count": int(counts[k]),
-                "exact_mean": round(float(exact_mean[k]), 4),
-                "nuts_mean": round(float(row["mean"]), 4),
-                "exact_sd": round(float(exact_sd[k]), 4),
-                "nuts_sd": round(float(row["sd"]), 4),
-                "r_hat": round(float(row["r_hat"]), 4),
+                "exact_mean": float(exact_mean[k]),
+                "nuts_mean": float(row["mean"]),
+                "exact_sd": float(exact_sd[k]),
+                "nuts_sd": float(row["sd"]),
+                "r_hat": float(row["r_hat"]),
                 "ess_bulk": int(row["ess_bulk"]),
             }
         )

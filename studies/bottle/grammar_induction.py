@@ -144,7 +144,7 @@ def branch_posterior(grammar, counts, seed: int, warmup: int, samples: int):
 
 
 def _finite(x: float):
-    return round(x, 4) if np.isfinite(x) else str(x)
+    return float(x) if np.isfinite(x) else str(x)  # full precision; "-inf" for no parse
 
 
 @study(
@@ -202,10 +202,8 @@ def grammar_induction(ctx):
                 "and_nodes": counts["and_nodes"],
                 "or_nodes": counts["or_nodes"],
                 "description_length": grammar.size,
-                "log_likelihood": round(log_likelihood, 4),
-                "log_posterior": round(
-                    log_posterior(grammar.size, log_likelihood, DEFAULT_ALPHA), 4
-                ),
+                "log_likelihood": log_likelihood,
+                "log_posterior": log_posterior(grammar.size, log_likelihood, DEFAULT_ALPHA),
                 "loo_mean_log_likelihood": _finite(mean),
                 "loo_zero_probability": zero,
             }
@@ -241,8 +239,8 @@ def grammar_induction(ctx):
             "and_nodes": u["and_nodes"],
             "or_nodes": u["or_nodes"],
             "fragments": u["fragments"],
-            "log_likelihood": round(u["log_likelihood"], 4),
-            "log_posterior": round(u["log_posterior"], 4),
+            "log_likelihood": u["log_likelihood"],
+            "log_posterior": u["log_posterior"],
             "loo_mean": _finite(u["loo_mean"]),
             "loo_zero_probability": u["loo_zero_probability"],
             "loo_mean_over_generated": _finite(u["loo_mean_over_generated"]),
@@ -335,11 +333,11 @@ def grammar_induction(ctx):
                     "or_node": name,
                     "branch": str(induced.rules[index]).split(" [")[0],
                     "parse_count": int(counts.counts[k][b]),
-                    "exact_mean": round(float(means[k][b]), 4),
-                    "nuts_mean": round(float(row["mean"]), 4),
-                    "exact_sd": round(float(sds[k][b]), 4),
-                    "nuts_sd": round(float(row["sd"]), 4),
-                    "r_hat": round(float(row["r_hat"]), 4),
+                    "exact_mean": float(means[k][b]),
+                    "nuts_mean": float(row["mean"]),
+                    "exact_sd": float(sds[k][b]),
+                    "nuts_sd": float(row["sd"]),
+                    "r_hat": float(row["r_hat"]),
                 }
             )
     gap = max(abs(r["exact_mean"] - r["nuts_mean"]) for r in posterior_rows)
