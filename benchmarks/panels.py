@@ -4,7 +4,7 @@
    ``howwhy.studies.bottle.panels.haptic_panel`` does) against drawing the whole panel with
    matplotlib every frame.
 2. GIF encoding of a 60-frame familiarisation video: fast-octree quantisation (what
-   ``howwhy.studies.bottle.stimuli.write_video`` does) against Pillow's default median cut.
+   ``howwhy.studies.bottle.video_encoding.write_video`` does) against Pillow's default median cut.
 """
 
 from __future__ import annotations
