@@ -2,5 +2,5 @@
 
 PLANNERS = ("symbolic", "haptic", "gep")
 # The trust-study stimuli also take "auto": GEP when a trained haptic model films well, else
-# the symbolic planner (studies/bottle/stimuli.py decides).
+# the symbolic planner (studies/bottle/filming.py decides).
 STIMULUS_PLANNERS = ("auto", *PLANNERS)
