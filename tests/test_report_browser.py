@@ -142,11 +142,12 @@ def wide_study(ctx):
 
 def test_wide_tables_scroll_inside_the_page(page, tmp_path):
     """A 30-column table scrolls in its own container: the page does not, and scrolling the
-    container brings the last column fully into view."""
+    container brings the last column fully into view. So does a 2,200 px figure, shown at 85%
+    of its width rather than shrunk to the page's 55%, and its long unbroken note wraps."""
     import matplotlib.pyplot as plt
 
     def study_fn(ctx):
-        fig, axes = plt.subplots(figsize=(20, 3))  # wider than the page: scaled to fit
+        fig, axes = plt.subplots(figsize=(20, 3))  # wider than the page
         axes.plot([0, 1], [1, 0])
         ctx.figure("wide", fig, "a figure wider than the page")
         return wide_study(ctx)
@@ -156,11 +157,13 @@ def test_wide_tables_scroll_inside_the_page(page, tmp_path):
     page.goto((tmp_path / "report.html").as_uri())
     page.wait_for_load_state("load")
     _check_page(page, tmp_path)
+    assert "(2200 px wide: it scrolls sideways)" in page.locator("figcaption").inner_text()
     last = page.locator("#wide-study ~ .table-wrap th").last
     assert last.inner_text().replace("\u200b", "").replace("\n", "") == "incongruent_mean_gap_sd"
     last.scroll_into_view_if_needed()
     box = last.bounding_box()
     assert box["x"] >= 0 and box["x"] + box["width"] <= WIDTH
+    _check_reads(page, tmp_path)
 
 
 def _check_reads(page, folder: Path):

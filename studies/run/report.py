@@ -326,15 +326,17 @@ def _figure_html(folder: Path, artifact: dict[str, Any], lead: bool = False) -> 
     their own box."""
     href = f"{folder.name}/{artifact['path']}"
     size = png_size(folder / artifact["path"])
-    dimensions = ""
+    dimensions, hint = "", ""
     if size:
         least = math.ceil(size[0] * MIN_SCALE)
         width = f"width: {size[0] * _scale(size, LEAD_FIGURE_HEIGHT):.0f}px; " if lead else ""
         dimensions = f" width='{size[0]}' height='{size[1]}' style='{width}min-width: {least}px'"
+        if least > PAGE_WIDTH:
+            hint = f" <span class='meta'>({size[0]} px wide: it scrolls sideways)</span>"
     return (
         f"<figure><a href='{href}'><img src='{href}' alt='{html.escape(artifact['path'])}'"
         f"{dimensions}></a><figcaption class='reading'>{html.escape(artifact['reading'])}"
-        "</figcaption></figure>"
+        f"{hint}</figcaption></figure>"
     )
 
 
