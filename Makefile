@@ -70,6 +70,8 @@ test: install browser
 lint: install
 	$(BIN)/ruff format --check .
 	$(BIN)/ruff check .
+	# the Protocols and their implementations ([tool.mypy] in pyproject.toml lists the modules)
+	$(BIN)/mypy
 
 # The manual (mkdocs.yml) into site/; --strict makes every warning an error, as in CI. Run as
 # `python -m mkdocs` so that .venv/bin, whose `howwhy` script griffe would take for the package,

@@ -54,6 +54,10 @@ def test_wheel_has_one_top_level_package_and_imports_from_an_empty_directory(tmp
     assert "howwhy/models/data/openbottle.pcfg" in names
     assert "howwhy/sims/bottle/data/openbottle/LICENSE" in names
     assert any(name.endswith(".dist-info/licenses/LICENSE") for name in names)
+    # PEP 561: every code package of the wheel (a folder with an __init__.py) is marked typed
+    packages = {name.rpartition("/")[0] for name in names if name.endswith("/__init__.py")}
+    assert len(packages) >= 15
+    assert sorted(p for p in packages if f"{p}/py.typed" not in names) == []
 
     target = tmp_path / "site"
     subprocess.run(
@@ -133,3 +137,36 @@ def test_the_project_has_a_licence_and_a_citation_of_the_dissertation():
     assert thesis["title"].startswith("Learning How and Why: Causal Learning and Explanation")
     assert thesis["authors"] == [{"family-names": "Edmonds", "given-names": "Mark"}]
     assert thesis["institution"]["name"] == "University of California, Los Angeles"
+
+
+# Modules that declare a Protocol but are not type-checked yet, with the reason.
+NOT_TYPE_CHECKED = {
+    "howwhy.studies.scout.game": "mypy finds 15 errors there (Optional values used unchecked)",
+}
+
+
+def test_every_module_declaring_a_protocol_is_type_checked():
+    import ast
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["mypy"]["modules"])
+    declaring = set()
+    for package in ("models", "inference", "sims", "studies"):
+        for path in (ROOT / package).rglob("*.py"):
+            tree = ast.parse(path.read_text())
+            bases = [
+                base
+                for node in ast.walk(tree)
+                if isinstance(node, ast.ClassDef)
+                for base in node.bases
+            ]
+            if any(
+                getattr(base, "id", getattr(base, "attr", None)) == "Protocol" for base in bases
+            ):
+                parts = path.relative_to(ROOT).with_suffix("").parts
+                declaring.add(".".join(("howwhy", *parts)))
+    assert {"howwhy.inference.planners", "howwhy.studies.run.executor"} <= declaring
+    assert sorted(declaring - listed - set(NOT_TYPE_CHECKED)) == []
+    # the checker finds the namespace through these links (the editable install's hook it cannot)
+    for package in ("models", "inference", "sims", "studies"):
+        assert (ROOT / ".ci/typecheck/howwhy" / package).resolve() == ROOT / package

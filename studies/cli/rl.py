@@ -119,25 +119,34 @@ def sweep_subsets() -> dict[str, tuple[str, ...]]:
 
 
 def configure(parser):
+    from howwhy.studies.openlock.trials import ProtocolConfig
+
+    cell = ProtocolConfig  # a protocol run's defaults: its cell
     subsets = sweep_subsets()
     sub = parser.add_subparsers(dest="rl_command", required=True, metavar="ACTION")
     run = sub.add_parser("run", help="run one agent through the protocol and print its curves")
-    run.add_argument("--algo", choices=ALGORITHMS, default="ppo", help="learner (default ppo)")
     run.add_argument(
-        "--reward", choices=subsets["rewards"], default="U", help="reward strategy (default U)"
+        "--algo", choices=ALGORITHMS, default=cell.algo, help=f"learner (default {cell.algo})"
+    )
+    run.add_argument(
+        "--reward",
+        choices=subsets["rewards"],
+        default=cell.reward,
+        help=f"reward strategy (default {cell.reward})",
     )
     run.add_argument(
         "--schema",
         choices=subsets["schemas"],
-        default="CE4",
-        help="4-lever target schema (default CE4)",
+        default=cell.schema,
+        help=f"4-lever target schema (default {cell.schema})",
     )
     run.add_argument(
         "--phase",
         choices=PHASES,
-        default="baseline",
+        default=cell.phase,
         help="baseline: 4-lever rooms from scratch; transfer: the congruent 3-lever rooms then "
-        "the 4-lever rooms; incongruent: the other 3-lever schema's rooms first",
+        f"the 4-lever rooms; incongruent: the other 3-lever schema's rooms first (default "
+        f"{cell.phase})",
     )
     run.add_argument(
         "--transfer",
@@ -324,7 +333,7 @@ def _config_error(error: ValueError) -> UsageError:
 def _run(args) -> int:
     """Agents of one cell, one per seed, printed (files only with --save)."""
     from howwhy.studies.openlock.rl import Matrix
-    from howwhy.studies.openlock.rl_protocol import ProtocolConfig, run_protocol
+    from howwhy.studies.openlock.rl_protocol import BACKEND_RUNNERS, ProtocolConfig, run_protocol
     from howwhy.studies.openlock.trials import parse_condition
     from howwhy.studies.run.seeds import derive_seed
 
@@ -373,11 +382,9 @@ def _run(args) -> int:
     results = []
     with progress_display() as progress:
         task = progress.add_task("trials", total=rooms * config.iterations * len(configs))
-        if backend == "jax":  # every seed in one lockstep batch
-            from howwhy.studies.openlock.rl_protocol import run_protocol_jax
-
-            results = run_protocol_jax(configs, on_trial=lambda: progress.advance(task))
-        for each in configs if backend == "sb3" else ():
+        if not args.tensorboard:  # jax: every seed in one lockstep batch
+            results = BACKEND_RUNNERS[backend](configs, on_trial=lambda: progress.advance(task))
+        for each in configs if args.tensorboard else ():  # SB3's logs, run by run
             try:
                 result = run_protocol(
                     each,

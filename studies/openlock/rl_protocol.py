@@ -21,6 +21,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict
+from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -229,14 +230,14 @@ def _run_learners(config: ProtocolConfig, env_factory: EnvFactory, on_trial, ten
             decay = iteration_decay(model, hyper, config.iterations)
         else:
             model.set_env(schedule)  # fine-tune: same networks, optimiser state and replay
-        hooks = [] if updates is None else [updates.trial_finished]
+        hooks: list[Callable[[], None]] = [] if updates is None else [updates.trial_finished]
         if decay is not None:
             # each part is one run of the reference script, its iteration count from 0 again
             decay.iteration = 0
             # at a trial's end the vector env has already opened the next trial: its iteration
-            hooks.append(lambda d=decay, s=schedule: setattr(d, "iteration", s.iteration))
+            hooks.append(functools.partial(_follow_iteration, decay, schedule))
         if config.algo.startswith("dqn"):
-            hooks.append(lambda m=model, s=schedule, p=part: trace.append(dqn_trace_point(m, s, p)))
+            hooks.append(functools.partial(_trace_dqn, trace, model, schedule, part))
         bound = len(schedule.trials) * config.attempt_limit * 3 + 2 * hyper.batch_size
         model.learn(
             bound,
@@ -267,6 +268,14 @@ def _run_learners(config: ProtocolConfig, env_factory: EnvFactory, on_trial, ten
 
 
 AGENT_NOTE = "howwhy.json"  # inside the SB3 zips that runs wrote before agent files: the run
+
+
+def _follow_iteration(decay, schedule: TrialSchedule) -> None:
+    decay.iteration = schedule.iteration
+
+
+def _trace_dqn(trace: list, model, schedule: TrialSchedule, part: str) -> None:
+    trace.append(dqn_trace_point(model, schedule, part))
 
 
 def agent_bytes(model, config: ProtocolConfig, hyper) -> dict:
@@ -511,7 +520,9 @@ def jax_parts(config: ProtocolConfig) -> list[list[int]]:
     ]
 
 
-def run_protocol_jax(configs: list[ProtocolConfig], on_trial=None) -> list[dict]:
+def run_protocol_jax(
+    configs: list[ProtocolConfig], on_trial: Callable[[], None] | None = None
+) -> list[dict]:
     """Play each of ``configs`` (one learner, one set of hyper-parameters) with the jitted
     learner, all agents in lockstep (`howwhy.inference.rl.jax_learners.run_lockstep`); returns
     one result per config, with the keys of the SB3 path's and its agent file.
@@ -553,7 +564,7 @@ def run_protocol_jax(configs: list[ProtocolConfig], on_trial=None) -> list[dict]
     total_steps = max(sum(o["env_steps"] for o in outcomes), 1)
     results = []
     for config, outcome in zip(configs, outcomes, strict=True):
-        parts = {}
+        parts: dict[str, dict[str, Any]] = {}
         for index, (part, schema, _) in enumerate(config.parts()):
             records = outcome["parts"][index]
             order = [JAX_ROOMS[i][1] for i in jax_parts(config)[index]]
@@ -610,6 +621,29 @@ def jax_agent_bytes(params, config: ProtocolConfig, hyper) -> dict:
         run={**asdict(config), "backend": "jax"},
     )
     return {"format": FORMAT, "base64": base64.b64encode(data).decode("ascii")}
+
+
+class Backend(Protocol):
+    """An RL backend (one of `BACKEND_RUNNERS`): plays each of ``configs`` through its protocol
+    and returns one result per config, in order, with `run_protocol`'s keys (the curves,
+    ``env_steps``, ``seconds``, ``backend`` and the agent file); ``on_trial()`` is called after
+    every trial of every agent. A result depends on its config alone (its seed included), not
+    on which configs share the call."""
+
+    def __call__(
+        self, configs: list[ProtocolConfig], on_trial: Callable[[], None] | None = None
+    ) -> list[dict]: ...
+
+
+def run_protocols_sb3(
+    configs: list[ProtocolConfig], on_trial: Callable[[], None] | None = None
+) -> list[dict]:
+    """The SB3 backend: `run_protocol` on each config in turn."""
+    return [run_protocol(config, on_trial=on_trial, backend="sb3") for config in configs]
+
+
+# The backends of `howwhy.inference.rl.names.BACKENDS`, by name.
+BACKEND_RUNNERS: dict[str, Backend] = {"sb3": run_protocols_sb3, "jax": run_protocol_jax}
 
 
 # ---- the jitted learners validated against SB3's

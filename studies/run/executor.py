@@ -23,7 +23,7 @@ import traceback
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 EXECUTOR_KINDS = ("local", "ray")
 # The distribution's four packages: what `RayExecutor` ships to nodes that lack the project.
@@ -56,19 +56,23 @@ class UnitsFailed(RuntimeError):
         )
 
 
-class Executor:
-    """Runs ``fn(*args)`` for each argument tuple and yields ``(index, result)``."""
+class Executor(Protocol):
+    """Where a study's units run (`LocalExecutor`, `RayExecutor`; `make_executor` picks one).
 
-    kind = "abstract"
+    ``run`` calls ``fn(*args)`` for each argument tuple and yields ``(index, result)`` as each
+    finishes, in any order (index: the tuple's position); a unit that still fails after its
+    retries is reported, once the others have finished, as `UnitsFailed`. ``close`` releases
+    the workers (the executor may not be used afterwards); ``describe`` is what config.json
+    records of it (its ``kind`` and settings).
+    """
 
-    def run(self, fn: Callable[..., Any], arguments: Iterable[tuple]) -> Iterator[tuple[int, Any]]:
-        raise NotImplementedError
+    def run(
+        self, fn: Callable[..., Any], arguments: Iterable[tuple]
+    ) -> Iterator[tuple[int, Any]]: ...
 
-    def close(self) -> None:
-        """Release workers; the executor may not be used afterwards."""
+    def close(self) -> None: ...
 
-    def describe(self) -> dict:
-        return {"kind": self.kind}
+    def describe(self) -> dict[str, Any]: ...
 
 
 def _describe_error(error: BaseException) -> str:
@@ -288,7 +292,7 @@ class RayExecutor(Executor):
 
 
 def _is_loopback(host: str | None) -> bool:
-    return bool(host) and (host == "localhost" or host.startswith("127.") or host == "::1")
+    return host is not None and (host == "localhost" or host.startswith("127.") or host == "::1")
 
 
 def _host_port(address: str) -> tuple[str, int] | None:

@@ -14,26 +14,16 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Protocol, Self, runtime_checkable
+from typing import Any, ClassVar, Self
 
 from howwhy.studies.run.atomic import json_safe
-from howwhy.studies.run.registry import SCALES
-
-
-@runtime_checkable
-class OptionsType(Protocol):
-    """What the run machinery needs of a study's options class (``StudyOptions`` or any other,
-    ``openlock.rl.Matrix``): resolution from the user's options at a scale, and a record."""
-
-    @classmethod
-    def from_options(cls, scale: str, given: Mapping[str, Any]) -> Self: ...
-
-    def record(self) -> dict[str, Any]: ...
+from howwhy.studies.run.registry import SCALES, OptionsType
 
 
 @dataclass(frozen=True)
 class StudyOptions:
-    """Base of a study's options dataclass (subclass it with ``@dataclass(frozen=True)``).
+    """Base of a study's options dataclass (subclass it with ``@dataclass(frozen=True)``), a
+    `registry.OptionsType`.
 
     A field whose default depends on another field defaults to None and is filled in the
     subclass's ``__post_init__`` (with ``object.__setattr__``); ``__post_init__`` also refuses
@@ -84,7 +74,9 @@ def _shown(value: Any) -> str:
     return ",".join(map(str, value)) if isinstance(value, tuple) else str(value)
 
 
-def resolve_options(options_type: type | None, scale: str, given: Mapping[str, Any]) -> Any:
+def resolve_options(
+    options_type: type[OptionsType] | None, scale: str, given: Mapping[str, Any]
+) -> Any:
     """A study's resolved options: its options type's ``from_options``, or ``given`` itself
     (a dict) for a study that declares none."""
     if options_type is None:

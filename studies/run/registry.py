@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol, Self
 
 # One line per study module; each module registers its studies with @study on import.
 STUDY_MODULES: tuple[str, ...] = (
@@ -48,6 +48,17 @@ COMMAND_SECONDS: dict[str, dict[str, tuple[float, float]]] = {
 }
 
 
+class OptionsType(Protocol):
+    """What a study's options class offers the run (`options.StudyOptions` does, and so does
+    `openlock.rl.Matrix`): its options at a scale from those the user gave, and their record
+    (JSON-able, for config.json and the units' identities)."""
+
+    @classmethod
+    def from_options(cls, scale: str, given: Mapping[str, Any]) -> Self: ...
+
+    def record(self) -> dict[str, Any]: ...
+
+
 @dataclass(frozen=True)
 class Study:
     name: str
@@ -55,15 +66,19 @@ class Study:
     chapter: str
     run: Callable[..., dict[str, Any]]  # run(ctx: folder.StudyContext) -> results
     synthetic: bool = False  # True when the study's data are simulated / synthetic
-    # its options dataclass (`options.StudyOptions`); None: ``ctx.options`` is the given dict
-    options: type | None = None
+    # its options class; None: ``ctx.options`` is the dict of the options given
+    options: type[OptionsType] | None = None
 
 
 _STUDIES: dict[str, Study] = {}
 
 
 def study(
-    name: str, title: str, chapter: str, synthetic: bool = False, options: type | None = None
+    name: str,
+    title: str,
+    chapter: str,
+    synthetic: bool = False,
+    options: type[OptionsType] | None = None,
 ):
     """Register ``fn(ctx) -> results dict`` as the study ``name`` for `howwhy reproduce`;
     ``options`` is its options dataclass (`howwhy.studies.run.options`), resolved from what the
