@@ -22,8 +22,8 @@ Larger deviations are an error unless ``renormalize=True``, which rescales any p
 Sums within 1e-9 of 1 are float rounding: kept as they are and not listed.
 
 The grammar posterior (eq. 2.4), p(G|X) = exp(-alpha |G|) prod_i p(x_i|G) / Z, is declared in
-numpyro by :func:`grammar_posterior_model`, with Dirichlet priors on each Or-node's branch
-probabilities; :func:`exact_branch_posterior` gives its conjugate closed form.  Its log score
+numpyro in :mod:`howwhy.models.grammar_posterior` (re-exported here), with Dirichlet priors on
+each Or-node's branch probabilities, beside its conjugate closed form.  Its log score
 for the structure search, -alpha |G| + log p(X|G), is ``howwhy.inference.induction``'s
 (``log_posterior``, ``corpus_log_likelihood``), with p(x|G) from the Earley-Stolcke parser.
 """
@@ -39,6 +39,30 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
+
+from howwhy.models.grammar_posterior import (
+    BranchCounts,
+    exact_branch_posterior,
+    grammar_posterior_model,
+)
+
+__all__ = [  # the grammar, and eq. 2.4's numpyro model (its own module) for its callers
+    "AND_COST",
+    "END",
+    "EXACT_SUM",
+    "OR_COST",
+    "SUM_TOLERANCE",
+    "BranchCounts",
+    "Grammar",
+    "GrammarError",
+    "ProbabilitySumError",
+    "Rule",
+    "branch_counts",
+    "exact_branch_posterior",
+    "grammar_posterior_model",
+    "load_bottle_grammar",
+    "read_text_file",
+]
 
 END = "<end>"  # reserved: the sentence-end symbol of next-symbol distributions
 SUM_TOLERANCE = 0.01  # NLTK's PCFG.EPSILON: sums within it of 1 are rescaled to 1
@@ -587,52 +611,8 @@ def load_bottle_grammar() -> Grammar:
     return Grammar.from_string(text, source="models/data/openbottle.pcfg")
 
 
-# ----- the grammar posterior of eq. 2.4 in numpyro ----------------------------------------------
-@dataclass(frozen=True)
-class BranchCounts:
-    """Parse counts of each Or-node's branches (rule indices in grammar order)."""
-
-    or_nodes: tuple[str, ...]
-    rule_indices: tuple[tuple[int, ...], ...]
-    counts: tuple[np.ndarray, ...]
-
-
 def branch_counts(grammar: Grammar, corpus) -> BranchCounts:
     """Viterbi parse counts of every Or-node's branches over ``corpus``."""
     used = grammar.rule_counts(corpus)
     indices = tuple(tuple(grammar.rule_indices(n)) for n in grammar.or_nodes)
     return BranchCounts(grammar.or_nodes, indices, tuple(used[list(i)] for i in indices))
-
-
-def grammar_posterior_model(counts: BranchCounts, size: float, alpha: float, concentration=1.0):
-    """numpyro model of eq. 2.4 for a fixed structure G.
-
-    theta_A ~ Dirichlet(concentration) per Or-node A (its branch probabilities);
-    log p(X|G, theta) = sum_A sum_b n_Ab log theta_Ab from the parse counts n (unique
-    derivations; Viterbi counts otherwise); the size prior exp(-alpha |G|) enters as
-    ``numpyro.factor`` (constant in theta, it ranks structures).
-    """
-    import jax.numpy as jnp
-    import numpyro
-    import numpyro.distributions as dist
-
-    numpyro.factor("size_prior", -alpha * size)
-    for k, (name, n) in enumerate(zip(counts.or_nodes, counts.counts, strict=True)):
-        theta = numpyro.sample(f"theta_{k}", dist.Dirichlet(jnp.full(len(n), float(concentration))))
-        numpyro.factor(f"parses_{name}", jnp.sum(jnp.asarray(n) * jnp.log(theta)))
-
-
-def exact_branch_posterior(counts: BranchCounts, concentration: float = 1.0):
-    """Conjugate posterior Dirichlet(concentration + n) per Or-node: (mean, sd, MAP) lists.
-
-    MAP is (n + c - 1) / (N + K(c - 1)), defined for c >= 1.
-    """
-    means, sds, maps = [], [], []
-    for n in counts.counts:
-        a = concentration + np.asarray(n, dtype=float)
-        total = a.sum()
-        mean = a / total
-        means.append(mean)
-        sds.append(np.sqrt(mean * (1 - mean) / (total + 1)))
-        maps.append((a - 1) / (total - len(a)) if concentration >= 1 else None)
-    return means, sds, maps
