@@ -52,21 +52,21 @@ def _space_help(learners) -> str:
 
 
 LEVERS_HELP = (
-    "4 (default): the human protocol of section 3.3.2 (3-lever training rooms 1-6, 4-lever "
+    "4: the human protocol of section 3.3.2 (3-lever training rooms 1-6, 4-lever "
     "rooms 7-11); 5: this toolkit's 5-lever extension, not the dissertation's: the baseline "
     "conditions CC5 and CE5, each agent the 5-lever rooms 12-16 in random order, with the "
     "sampled learner (the authors' space does not enumerate there); --json prints "
     "{baseline: {CC5: [...], CE5: [...]}, transfer: {}, ttests: {}}"
 )
 TOP_DOWN_HELP = (
-    "text (default): exp(-GED) mixture over atomic schemas at the room's size (eq. 3.9-3.10) "
+    "text: exp(-GED) mixture over atomic schemas at the room's size (eq. 3.9-3.10) "
     "and 1/|class| within each abstract schema (eq. 3.11); authors: each abstract schema takes "
     "its nearest atomic schema's belief, no division by class size (their code). Both are "
     "uniform over chains until the room's first solution (g^I are built then). Faithful "
     "and sampled spaces only"
 )
 LIKELIHOOD_HELP = (
-    "sample (default): each factor of eq. 3.8 is a multinomial drawn from its Dirichlet, "
+    "sample: each factor of eq. 3.8 is a multinomial drawn from its Dirichlet, "
     "redrawn whenever the Dirichlet is updated (the text); mean: the Dirichlet's mean"
 )
 
@@ -148,7 +148,7 @@ def configure(parser):
     study.add_argument(
         "--levers",
         type=integer(4, 5, why="4: the human protocol; 5: the 5-lever baselines"),
-        help=LEVERS_HELP,
+        help=f"{LEVERS_HELP} (default {default('levers')})",
     )
     # the names are the causal agent's (checked when the study runs: its module is heavy)
     study.add_argument("--ablation", default="none", help=ABLATION_HELP)
@@ -161,15 +161,23 @@ def configure(parser):
         "changed the space, shared out in proportion to p(g^A) and split over the placements "
         f"of the solutions found (default {DEFAULT_SAMPLES})",
     )
-    study.add_argument("--top-down", choices=("text", "authors"), help=TOP_DOWN_HELP)
-    study.add_argument("--likelihood", choices=("sample", "mean"), help=LIKELIHOOD_HELP)
+    study.add_argument(
+        "--top-down",
+        choices=("text", "authors"),
+        help=f"{TOP_DOWN_HELP} (default {default('top_down')})",
+    )
+    study.add_argument(
+        "--likelihood",
+        choices=("sample", "mean"),
+        help=f"{LIKELIHOOD_HELP} (default {default('likelihood')})",
+    )
     study.add_argument(
         "--scoring",
         choices=SCORING,
-        help="chain (default, as the authors' code scores, ModelBasedRL.greedy_action_policy): "
+        help="chain (as the authors' code scores, ModelBasedRL.greedy_action_policy): "
         "each goal chain's whole likelihood x top-down belief, summed by the next action; "
         "subchain (the text's reading of eq. 3.14-3.15): the next action's likelihood x its "
-        "top-down subchain prior",
+        f"top-down subchain prior (default {default('scoring')})",
     )
     study.add_argument(
         "--study-seeds",
