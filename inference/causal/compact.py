@@ -61,13 +61,23 @@ def _first_appearance_codes(flat: np.ndarray) -> np.ndarray:
 
 
 def canonical_codes(pairs: np.ndarray) -> np.ndarray:
-    """Label-free codes of chain sets, shape (S, N, 2) -> (S,): equal exactly when isomorphic.
+    """Return label-free codes of chain sets: equal exactly when the sets are isomorphic.
 
     For every order of a set's chains, positions are relabelled by first appearance in the
     flattened sequence p1, p2, p1', p2', ...; the code is the smallest such sequence (as a
     base-2N integer). Two sets are isomorphic iff some relabelling maps one onto the other,
     i.e. iff their smallest sequences agree. The minimum depends only on the set's pattern of
     equal positions, so it is taken once per distinct pattern.
+
+    Parameters
+    ----------
+    pairs : array_like of int
+        (S, N, 2) the (p1, p2) positions of each set's N chains.
+
+    Returns
+    -------
+    numpy.ndarray
+        (S,) int64 codes.
     """
     pairs = np.asarray(pairs)
     count, chains = pairs.shape[:2]
@@ -86,7 +96,21 @@ def canonical_codes(pairs: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class SchemaSpace:
-    """Instantiated and abstract schemas for rooms with ``num_solutions`` solutions."""
+    """Instantiated and abstract schemas for rooms with ``num_solutions`` solutions.
+
+    Attributes
+    ----------
+    num_solutions : int
+        N, the chains of each instantiated schema.
+    schema_chains : numpy.ndarray
+        (I, N) chain indices ``p1 * 7 + p2`` of each g^I.
+    abstract_of : numpy.ndarray
+        (I,) abstract schema of each g^I.
+    representatives : tuple
+        One chain-pair set per abstract schema.
+    distances : numpy.ndarray
+        (A, 3) graph edit distance to CC, CE, chain (eq. 3.10).
+    """
 
     num_solutions: int
     schema_chains: np.ndarray  # (I, N) chain indices
@@ -96,11 +120,25 @@ class SchemaSpace:
 
     @property
     def num_abstract(self) -> int:
+        """The number of abstract schemas g^A."""
         return len(self.representatives)
 
 
 def combinations(n: int, k: int) -> np.ndarray:
-    """All k-subsets of range(n) as rows, in itertools.combinations order, built with numpy."""
+    """Return all k-subsets of range(n) as rows, in itertools.combinations order, built with numpy.
+
+    Parameters
+    ----------
+    n : int
+        The size of the set.
+    k : int
+        The size of each subset (>= 1).
+
+    Returns
+    -------
+    numpy.ndarray
+        (n choose k, k) ascending rows.
+    """
     rows = np.arange(n)[:, None]
     for _ in range(k - 1):
         last = rows[:, -1]
@@ -113,7 +151,23 @@ def combinations(n: int, k: int) -> np.ndarray:
 
 @lru_cache(maxsize=8)
 def schema_space(num_solutions: int) -> SchemaSpace:
-    """Enumerate g^I and group them into g^A (cached per process)."""
+    """Enumerate g^I and group them into g^A (cached per process).
+
+    Parameters
+    ----------
+    num_solutions : int
+        N, 1-4 for a 7-position room.
+
+    Returns
+    -------
+    SchemaSpace
+        The instantiated schemas, their classes and the classes' distances to the atomic schemas.
+
+    Raises
+    ------
+    ValueError
+        When ``num_solutions`` is outside 1-4.
+    """
     if not 1 <= num_solutions <= 4:
         raise ValueError(f"num_solutions must be 1-4 for a 7-position room, got {num_solutions}")
     pairs = np.array(CHAIN_PAIRS, dtype=np.int32)[combinations(len(CHAIN_PAIRS), num_solutions)]
@@ -142,7 +196,29 @@ def schema_space(num_solutions: int) -> SchemaSpace:
 
 
 class CompactCausalAgent:
-    """The compact learner (a `learners.Learner`): the causal theory on 42 push-push-door chains."""
+    """The compact learner (a `learners.Learner`): the causal theory on 42 push-push-door chains.
+
+    Parameters
+    ----------
+    ablation : str
+        One of `names.ABLATIONS`: "none", "top-down", "bottom-up" or "no-learning".
+    seed : int
+        Seeds the agent's generator (likelihood draws and ties).
+    low : float
+        The floor of a room's local Dirichlet parameters (`models.causal.local_from_global`).
+    high : float
+        The value the largest global parameter maps to in a room's local Dirichlet.
+    atomic_alpha : sequence of float
+        The gamma Dirichlet's starting parameters over CC, CE, chain.
+    likelihood : {"mean", "sample"}
+        Eq. 3.8 from the Dirichlets' means (this learner's default), or multinomials drawn from
+        them as the text does.
+
+    Raises
+    ------
+    ValueError
+        Naming the option, when a choice is not one of those allowed.
+    """
 
     MAX_SOLUTIONS = 3  # its g^I are enumerated and tested for the 3- and 4-lever rooms
 
@@ -165,6 +241,20 @@ class CompactCausalAgent:
 
     # -- room and attempt bookkeeping -------------------------------------------------------
     def begin_room(self, observation, info) -> None:
+        """Enter a room: its schema space, a fresh pruning and the room's local Dirichlets.
+
+        Parameters
+        ----------
+        observation : numpy.ndarray
+            The env's first observation (its lever colours are read).
+        info : dict
+            The env's ``info``; ``num_solutions`` is read.
+
+        Raises
+        ------
+        ValueError
+            When the room's number of solutions is outside 1-4.
+        """
         self.space = schema_space(int(info["num_solutions"]))
         self.colours = np.asarray(observation[NUM_POSITIONS : 2 * NUM_POSITIONS], dtype=int)
         self.chain_ok = np.ones(NUM_CHAINS, dtype=bool)  # not pruned
@@ -182,7 +272,13 @@ class CompactCausalAgent:
         self.theta = self.beta.draw(self.rng if self.likelihood == "sample" else None)
 
     def lever_likelihood(self) -> np.ndarray:
-        """Eq. 3.8 for pushing each of the 7 levers (with its observed colour)."""
+        """Return eq. 3.8 for pushing each of the 7 levers (with its observed colour).
+
+        Returns
+        -------
+        numpy.ndarray
+            (7,) likelihoods.
+        """
         position, colour, action = self.theta
         return position * colour[self.colours] * action[PUSH_LEVER]
 
@@ -190,13 +286,25 @@ class CompactCausalAgent:
         self.moved: list[int] = []  # levers pushed with a state change in this attempt
 
     def end_room(self, info) -> None:
-        """Move the gamma Dirichlet toward the atomic schema nearest the solutions found."""
+        """Move the gamma Dirichlet toward the atomic schema nearest the solutions found.
+
+        Parameters
+        ----------
+        info : dict
+            The env's last ``info`` (unused: the agent kept the solutions itself).
+        """
         if len(self.found) >= 2:  # one path matches every atomic schema equally: no evidence
             self.atomic_alpha = self.atomic_alpha + graphs.nearest_atomic(self.found)
 
     # -- beliefs -------------------------------------------------------------------------
     def chain_prior(self) -> np.ndarray:
-        """Eq. 3.9-3.12: p(c | do(q); gamma) over the 49 chain slots (0 if pruned or found)."""
+        """Return eq. 3.9-3.12: p(c | do(q); gamma) over the 49 chain slots.
+
+        Returns
+        -------
+        numpy.ndarray
+            (49,) probabilities, 0 for a pruned or found chain; cached until the next update.
+        """
         if self._chain_prior is None:
             schema_prior = causal.instantiated_schema_prior(
                 self.space.abstract_of, self.schema_ok, self.abstract_prior
@@ -212,7 +320,14 @@ class CompactCausalAgent:
         return open_chains
 
     def subchain_prior(self) -> np.ndarray:
-        """Eq. 3.13: the top-down belief in pushing each lever next, given this attempt so far."""
+        """Return eq. 3.13: the top-down belief in pushing each lever next, given the attempt.
+
+        Returns
+        -------
+        numpy.ndarray
+            (7,) unnormalised weights; with the top-down term ablated (or no schema left), each
+            chain still possible counts 1.
+        """
         if self.ablation in ("top-down", "no-learning"):
             chains = self._open_chains().astype(float)  # the ablated term is 1 where plausible
         else:
@@ -225,7 +340,13 @@ class CompactCausalAgent:
         return table[self.moved[0]].copy()
 
     def action_posterior(self) -> np.ndarray:
-        """Eq. 3.14-3.15 over the 15 actions (door only once two levers moved)."""
+        """Return eq. 3.14-3.15 over the 15 actions.
+
+        Returns
+        -------
+        numpy.ndarray
+            (15,) posterior; only lever pushes until two levers moved, then only the door.
+        """
         posterior = np.zeros(PUSH_DOOR + 1)
         if len(self.moved) >= 2:
             posterior[PUSH_DOOR] = 1.0
@@ -240,7 +361,22 @@ class CompactCausalAgent:
         return posterior
 
     def act(self, observation, info) -> int:
-        """Eq. 3.16: the best action among those in chains that can still reach the goal."""
+        """Choose eq. 3.16's best action among those in chains that can still reach the goal.
+
+        Where none can, the likeliest unpushed lever; ties are broken by the agent's generator.
+
+        Parameters
+        ----------
+        observation : numpy.ndarray
+            The env's current observation (its lever states are read in that case).
+        info : dict
+            The env's ``info`` (unused).
+
+        Returns
+        -------
+        int
+            The environment action, 0-14.
+        """
         posterior = self.action_posterior()
         if posterior.max() <= 0:  # nothing plausible left: explore the unpushed levers
             likelihood = self.lever_likelihood()
@@ -249,7 +385,21 @@ class CompactCausalAgent:
         return int(self.rng.choice(best))
 
     def update(self, action, observation, reward, terminated, info) -> None:
-        """Learn from one outcome: bottom-up counts, pruning, found solutions."""
+        """Learn from one outcome: bottom-up counts, pruning, found solutions.
+
+        Parameters
+        ----------
+        action : int
+            The action taken.
+        observation : numpy.ndarray
+            The env's observation after it (unused).
+        reward : float
+            Its reward (unused).
+        terminated : bool
+            Whether the attempt ended.
+        info : dict
+            The env's ``info``; ``state_changed`` is read.
+        """
         changed = bool(info["state_changed"])
         if action == PUSH_DOOR:
             if changed:

@@ -69,8 +69,23 @@ from howwhy.models import causal
 
 @dataclass
 class SchemaIndex:
-    """Collapsed g^I of the room in canonical sequence ids, with an inverted index by sequence
-    so that pruning removes rows without scanning them all."""
+    """Collapsed g^I of a room in canonical sequence ids, with an inverted index by sequence.
+
+    The index lets pruning remove rows without scanning them all.
+
+    Attributes
+    ----------
+    collapsed : CollapsedSchemas
+        The collapsed g^I.
+    order : numpy.ndarray
+        Flattened (row, slot) cells sorted by sequence id.
+    starts : numpy.ndarray
+        (NUM_SEQUENCES + 1,) CSR boundaries into ``order``.
+    goal_mass : numpy.ndarray
+        (A, NUM_SEQUENCES) sum of the counts of goal slots, every row alive.
+    rows_per_abstract : numpy.ndarray
+        (A,) instantiations of each abstract schema.
+    """
 
     collapsed: hs.CollapsedSchemas
     order: np.ndarray  # flattened (row, slot) cells sorted by sequence id
@@ -81,7 +96,22 @@ class SchemaIndex:
 
 @lru_cache(maxsize=16)
 def schema_index(colours: tuple, solutions: tuple, num_solutions: int) -> SchemaIndex:
-    """The index of a canonical room's g^I (``solutions``: its chain rows)."""
+    """Build the index of a canonical room's g^I, cached.
+
+    Parameters
+    ----------
+    colours : tuple of int
+        The canonical room's colours.
+    solutions : tuple of int
+        The found solutions, as chain rows of the canonical room.
+    num_solutions : int
+        The room's number of solutions.
+
+    Returns
+    -------
+    SchemaIndex
+        The collapsed g^I and their index.
+    """
     collapsed = hs.collapsed_instantiation(colours, solutions, num_solutions)
     flat = collapsed.sequences.ravel()
     order = np.argsort(flat, kind="stable").astype(np.int64)
@@ -107,7 +137,30 @@ def schema_index(colours: tuple, solutions: tuple, num_solutions: int) -> Schema
 
 
 class FaithfulCausalAgent:
-    """An OpenLock agent (sims.openlock.protocol interface) on the authors' hypothesis space."""
+    """An OpenLock agent (the `Learner` protocol) on the authors' hypothesis space.
+
+    Parameters
+    ----------
+    ablation : str
+        One of `names.ABLATIONS`: "none", "top-down", "bottom-up" or "no-learning".
+    seed : int
+        Seeds the agent's generator (likelihood draws and ties).
+    top_down : {"text", "authors"}
+        The top-down semantics (see the module's description).
+    likelihood : {"sample", "mean"}
+        Eq. 3.8's multinomials drawn from their Dirichlets, or their means.
+    scoring : {"chain", "subchain"}
+        The decision rule of eq. 3.14-3.16.
+    low : float
+        The floor of a room's local Dirichlet parameters (`models.causal.local_from_global`).
+    high : float
+        The value the largest global parameter maps to in a room's local Dirichlet.
+
+    Raises
+    ------
+    ValueError
+        Naming the option, when a choice is not one of those allowed.
+    """
 
     # the most solutions a room may have for its g^I to be enumerated (3: 13.5 million g^I
     # after a 4-lever room's first solution; a 5-lever room's would be ~10^4 times more)
@@ -139,6 +192,20 @@ class FaithfulCausalAgent:
 
     # -- room and attempt bookkeeping ------------------------------------------------------
     def begin_room(self, observation, info) -> None:
+        """Enter a room: prune its chains by the colours it shows and reset the room's beliefs.
+
+        Parameters
+        ----------
+        observation : numpy.ndarray
+            The env's first observation (its lever colours are read).
+        info : dict
+            The env's ``info``; ``num_solutions`` is read.
+
+        Raises
+        ------
+        ValueError
+            When the room has more solutions than `MAX_ENUMERATED_SOLUTIONS`.
+        """
         grey = np.asarray(observation[hs.NUM_LEVERS : 2 * hs.NUM_LEVERS], dtype=bool)
         self.lever_colours = (~grey).astype(int)  # 0 grey, 1 white: BottomUpBelief's indices
         self.room = hs.room_chains(grey)
@@ -167,7 +234,13 @@ class FaithfulCausalAgent:
         self._scores = None
 
     def end_room(self, info) -> None:
-        """Move the gamma Dirichlet toward the atomic schema nearest the solutions found."""
+        """Move the gamma Dirichlet toward the atomic schema nearest the solutions found.
+
+        Parameters
+        ----------
+        info : dict
+            The env's last ``info`` (unused: the agent kept the solutions itself).
+        """
         if len(self.found) < 2:  # one path matches every atomic schema equally: no evidence
             return
         pairs = [(a, b) for a, b, _ in self.found]
@@ -182,7 +255,13 @@ class FaithfulCausalAgent:
         self._theta = self.beta.draw(self.rng if self.likelihood == "sample" else None)
 
     def action_likelihood(self) -> np.ndarray:
-        """Eq. 3.8 for each of the 15 actions: p(action kind) p(position) p(colour)."""
+        """Return eq. 3.8 for each of the 15 actions: p(action kind) p(position) p(colour).
+
+        Returns
+        -------
+        numpy.ndarray
+            (15,) likelihoods, pushes 0-6, pulls 7-13, the door push 14.
+        """
         position, colour, kind = self._theta
         lever = position * colour[self.lever_colours]
         return np.concatenate(
@@ -190,7 +269,13 @@ class FaithfulCausalAgent:
         )
 
     def abstract_belief(self) -> np.ndarray:
-        """The top-down weight of each abstract schema (eq. 3.9-3.10, or the authors' rule)."""
+        """Return the top-down weight of each abstract schema (eq. 3.9-3.10, or the authors' rule).
+
+        Returns
+        -------
+        numpy.ndarray
+            (A,) weights summing to 1.
+        """
         gamma = causal.dirichlet_mean(self.atomic_alpha)
         if self.top_down == "text":
             return causal.abstract_schema_prior(graphs.text_distances(self.num_solutions), gamma)
@@ -198,7 +283,14 @@ class FaithfulCausalAgent:
         return belief / belief.sum()
 
     def sequence_top_down(self) -> np.ndarray:
-        """Eq. 3.11-3.12 summed over each action sequence's goal chains (unnormalised)."""
+        """Return eq. 3.11-3.12 summed over each action sequence's goal chains (unnormalised).
+
+        Returns
+        -------
+        numpy.ndarray
+            (NUM_SEQUENCES,) weights in the room's sequence ids; each goal chain counts 1 before the
+            room's first solution or when the top-down term is ablated.
+        """
         if self.schemas is None or self.ablation in ("top-down", "no-learning"):
             return self.multiplicity  # uniform over chains: each goal chain counts 1
         if self.top_down == "text":
@@ -216,7 +308,13 @@ class FaithfulCausalAgent:
         return canonical[self.to_canonical]
 
     def action_scores(self) -> np.ndarray:
-        """Eq. 3.13-3.15 over the 15 actions for the attempt so far (0: cannot reach the goal)."""
+        """Return eq. 3.13-3.15 over the 15 actions for the attempt so far.
+
+        Returns
+        -------
+        numpy.ndarray
+            (15,) scores, 0 for an action that cannot reach the goal; cached until the next update.
+        """
         if self._scores is not None:
             return self._scores
         step = len(self.causal)
@@ -240,7 +338,22 @@ class FaithfulCausalAgent:
         return scores
 
     def act(self, observation, info) -> int:
-        """Eq. 3.16: the best action among those in chains that can still reach the goal."""
+        """Choose eq. 3.16's best action among those in chains that can still reach the goal.
+
+        Where none can, any unpruned action; ties are broken by the agent's generator.
+
+        Parameters
+        ----------
+        observation : numpy.ndarray
+            The env's current observation (unused: the agent tracks the attempt itself).
+        info : dict
+            The env's ``info`` (unused).
+
+        Returns
+        -------
+        int
+            The environment action, 0-14.
+        """
         scores = self.action_scores()
         if scores.max() <= 0:  # nothing can reach the goal from here: any unpruned action
             step = len(self.causal)
@@ -257,7 +370,21 @@ class FaithfulCausalAgent:
 
     # -- learning from outcomes --------------------------------------------------------------
     def update(self, action, observation, reward, terminated, info) -> None:
-        """Bottom-up counts, pruning by action prefix, solutions and their g^I."""
+        """Learn from an action: bottom-up counts, pruning by prefix, solutions and their g^I.
+
+        Parameters
+        ----------
+        action : int
+            The action taken.
+        observation : numpy.ndarray
+            The env's observation after it (unused).
+        reward : float
+            Its reward (unused).
+        terminated : bool
+            Whether the attempt ended.
+        info : dict
+            The env's ``info``; ``state_changed`` and ``new_solution`` are read.
+        """
         action = int(action)
         self.actions.append(action)
         if info["state_changed"]:

@@ -32,7 +32,25 @@ Graph = tuple[np.ndarray, np.ndarray]
 
 
 def atomic_pairs(name: str, num_solutions: int) -> list[tuple[str, str]]:
-    """The chains of atomic schema ``name`` (CC, CE, chain) with ``num_solutions`` paths."""
+    """Return the chains of an atomic schema g^M as lever pairs.
+
+    Parameters
+    ----------
+    name : str
+        The atomic schema: "CC", "CE" or "chain".
+    num_solutions : int
+        Its number of paths (the room's number of solutions).
+
+    Returns
+    -------
+    list of tuple of str
+        The ``(first, second)`` lever of each chain, levers named "l0", "l1", ...
+
+    Raises
+    ------
+    ValueError
+        Naming the known atomic schemas, when ``name`` is not one.
+    """
     if name == "CC":
         return [("l0", f"l{i}") for i in range(1, num_solutions + 1)]
     if name == "CE":
@@ -43,8 +61,20 @@ def atomic_pairs(name: str, num_solutions: int) -> list[tuple[str, str]]:
 
 
 def graph(edges, kinds: dict | None = None) -> Graph:
-    """(kinds, adjacency) of the graph with these directed ``edges`` (any hashable node ids);
-    ``kinds`` maps a node to its kind (0 for nodes not named)."""
+    """Build a graph from its directed edges.
+
+    Parameters
+    ----------
+    edges : iterable of (hashable, hashable)
+        The directed edges, over any hashable node ids.
+    kinds : dict, optional
+        Maps a node to its kind (0 for nodes not named).
+
+    Returns
+    -------
+    Graph
+        (kinds, adjacency), nodes sorted by their ids' strings.
+    """
     nodes = sorted({v for edge in edges for v in edge}, key=str)
     index = {v: i for i, v in enumerate(nodes)}
     adjacency = np.zeros((len(nodes), len(nodes)), dtype=np.int8)
@@ -55,25 +85,74 @@ def graph(edges, kinds: dict | None = None) -> Graph:
 
 
 def chains_graph(pairs, typed_door: bool = True) -> Graph:
-    """The graph p1 -> p2 -> door of each chain ``(p1, p2)``; with ``typed_door`` the door is a
-    node of its own kind (substituting it for a lever costs 1)."""
+    """Draw each chain ``(p1, p2)`` as the path p1 -> p2 -> door.
+
+    Parameters
+    ----------
+    pairs : iterable of (str, str)
+        The chains' lever pairs (as `atomic_pairs` gives them).
+    typed_door : bool
+        Give the door a kind of its own, so that substituting it for a lever costs 1.
+
+    Returns
+    -------
+    Graph
+        The chains' union.
+    """
     edges = {e for first, second in pairs for e in ((first, second), (second, DOOR))}
     return graph(sorted(edges, key=str), {DOOR: 1} if typed_door else None)
 
 
 def levers_graph(pairs) -> Graph:
-    """The lever edges p1 -> p2 of each chain, no door: the authors' schema and solution graphs."""
+    """Draw the lever edges p1 -> p2 of each chain, no door: the authors' schema and solution graph.
+
+    Parameters
+    ----------
+    pairs : iterable of (str, str)
+        The chains' lever pairs.
+
+    Returns
+    -------
+    Graph
+        The edges' graph, all nodes of one kind.
+    """
     return graph(sorted(set(map(tuple, pairs)), key=str))
 
 
 def abstract_graph(schemas: hs.AbstractSchemas, index: int) -> Graph:
-    """An abstract schema's unlabelled graph (its node ids as `hypothesis_space` builds them)."""
+    """Return an abstract schema's unlabelled graph (node ids as `hypothesis_space` builds them).
+
+    Parameters
+    ----------
+    schemas : AbstractSchemas
+        The abstract schemas.
+    index : int
+        The schema's index in ``schemas``.
+
+    Returns
+    -------
+    Graph
+        Its adjacency, all nodes of one kind.
+    """
     return graph([tuple(e) for e in np.argwhere(schemas.adjacency[index])])
 
 
 @lru_cache(maxsize=64)
 def partial_injections(n1: int, n2: int) -> np.ndarray:
-    """Every map of n1 nodes into n2 nodes that is one-to-one where defined (-1: deleted)."""
+    """Return every map of n1 nodes into n2 nodes that is one-to-one where defined.
+
+    Parameters
+    ----------
+    n1 : int
+        The source graph's nodes.
+    n2 : int
+        The target graph's nodes.
+
+    Returns
+    -------
+    numpy.ndarray
+        (maps, n1) target node per source node (-1: deleted), cached.
+    """
     maps = np.zeros((1, 0), dtype=np.int64)
     for _ in range(n1):  # extend every map by one source node: deleted, or an unused target
         grown = [np.hstack([maps, np.full((len(maps), 1), -1)])]
@@ -85,12 +164,24 @@ def partial_injections(n1: int, n2: int) -> np.ndarray:
 
 
 def graph_edit_distance(first: Graph, second: Graph) -> int:
-    """The exact graph edit distance between two graphs (unit costs, see the module docstring).
+    """Return the exact graph edit distance of two graphs (unit costs, see the module docstring).
 
-    With 0/1 adjacency and no self-loops the edge cost of a node map is |E1| + |E2| - 2 x (edges
-    of the first graph whose image is an edge of the second), so each map needs one lookup per
-    edge, not its whole image: what keeps the 9-node graphs of 5-lever rooms (124 x 3
-    distances) to seconds.
+    With 0/1 adjacency and no self-loops the edge cost of a node map is |E1| + |E2| - 2 x (edges of
+    the first graph whose image is an edge of the second), so each map needs one lookup per edge,
+    not its whole image: what keeps the 9-node graphs of 5-lever rooms (124 x 3 distances) to
+    seconds.
+
+    Parameters
+    ----------
+    first : Graph
+        (kinds, adjacency).
+    second : Graph
+        (kinds, adjacency).
+
+    Returns
+    -------
+    int
+        The least cost of node and edge edits that turn ``first`` into ``second``.
     """
     (kinds1, a1), (kinds2, a2) = first, second
     maps = partial_injections(len(kinds1), len(kinds2))
@@ -107,9 +198,22 @@ def graph_edit_distance(first: Graph, second: Graph) -> int:
 
 
 def nearest_atomic(pairs) -> np.ndarray:
-    """Weights over the atomic schemas (CC, CE, chain) for a room's solution structure: 1 for
-    the nearest by graph edit distance, drawn at the solutions' size with a typed door (split
-    evenly on ties); the count the text's top-down Dirichlet gains after a room."""
+    """Return the count the text's top-down Dirichlet gains after a room.
+
+    The atomic schema (CC, CE, chain) nearest the room's solution structure by graph edit
+    distance gets 1, split evenly on ties; the schemas are drawn at the solutions' size with a
+    typed door.
+
+    Parameters
+    ----------
+    pairs : sequence of (str, str)
+        The room's solutions as lever pairs.
+
+    Returns
+    -------
+    numpy.ndarray
+        (3,) weights over CC, CE, chain, summing to 1.
+    """
     solutions = chains_graph(pairs)
     distances = np.array(
         [
@@ -123,8 +227,21 @@ def nearest_atomic(pairs) -> np.ndarray:
 
 @lru_cache(maxsize=4)
 def text_distances(num_solutions: int) -> np.ndarray:
-    """D(g^A, g^M) of eq. 3.10, shape (abstract, CC/CE/chain): each abstract schema of the
-    authors' space against the atomic schemas drawn at the room's size, unlabelled."""
+    """Return D(g^A, g^M) of eq. 3.10 for every abstract schema and atomic schema.
+
+    Each abstract schema of the authors' space is compared with the atomic schemas drawn at the
+    room's size, unlabelled.
+
+    Parameters
+    ----------
+    num_solutions : int
+        The room's number of solutions.
+
+    Returns
+    -------
+    numpy.ndarray
+        (abstract, 3) float distances, columns CC, CE, chain; cached.
+    """
     schemas = hs.abstract_schemas(num_solutions)
     atomic = [
         chains_graph(atomic_pairs(m, num_solutions), typed_door=False)
@@ -145,8 +262,20 @@ def _authors_atomic() -> list[Graph]:
 
 @lru_cache(maxsize=4)
 def authors_nearest(num_solutions: int) -> np.ndarray:
-    """The authors' nearest atomic schema (index into `AUTHORS_ATOMIC`, the first on ties) of
-    each abstract schema, against their three-node CC and CE graphs."""
+    """Return the authors' nearest atomic schema of each abstract schema.
+
+    The abstract schemas are compared with the authors' three-node CC and CE graphs.
+
+    Parameters
+    ----------
+    num_solutions : int
+        The room's number of solutions.
+
+    Returns
+    -------
+    numpy.ndarray
+        (abstract,) index into `AUTHORS_ATOMIC`, the first on ties; cached.
+    """
     schemas = hs.abstract_schemas(num_solutions)
     atomic = _authors_atomic()
     return np.array(
@@ -158,8 +287,20 @@ def authors_nearest(num_solutions: int) -> np.ndarray:
 
 
 def authors_solution_atomic(pairs) -> int:
-    """The authors' room-end update: the atomic schema (CC, CE) nearest the graph of the
-    solutions' lever edges (their door pushes dropped, as their code truncates them), the first
-    on ties."""
+    """Return the authors' room-end update: the atomic schema nearest a room's solutions.
+
+    The solutions are drawn by their lever edges (their door pushes dropped, as the authors'
+    code truncates them) and compared with CC and CE.
+
+    Parameters
+    ----------
+    pairs : sequence of (str, str)
+        The room's solutions as lever pairs.
+
+    Returns
+    -------
+    int
+        Index into `AUTHORS_ATOMIC`, the first on ties.
+    """
     solutions = levers_graph(pairs)
     return int(np.argmin([graph_edit_distance(solutions, m) for m in _authors_atomic()]))

@@ -76,18 +76,33 @@ NO_PRECONDITION = -1
 
 @dataclass(frozen=True)
 class RelationTable:
-    """The 1,980 causal relations: precondition code (-1: none) and atom of each."""
+    """The 1,980 causal relations (eq. 3.2-3.4), one row each.
+
+    Attributes
+    ----------
+    precondition : numpy.ndarray
+        (1980,) int16 precondition code, attribute * 2 + state (-1: none).
+    atom : numpy.ndarray
+        (1980,) int16 row of `ATOMS`: the relation's (position, colour, action, transition).
+    """
 
     precondition: np.ndarray
     atom: np.ndarray
 
     def __len__(self) -> int:
+        """Return the number of relations."""
         return len(self.atom)
 
 
 @lru_cache(maxsize=1)
 def causal_relations() -> RelationTable:
-    """Every (precondition, atom) pair: 33 preconditions x 60 atoms (eq. 3.2-3.4)."""
+    """Return every (precondition, atom) pair: 33 preconditions x 60 atoms (eq. 3.2-3.4).
+
+    Returns
+    -------
+    RelationTable
+        The 1,980 relations, cached: built once per process.
+    """
     preconditions = np.arange(NO_PRECONDITION, 2 * len(np.unique(ATOM_ATTRIBUTE)))
     pre, atom = np.meshgrid(preconditions, np.arange(len(ATOMS)), indexing="ij")
     return RelationTable(pre.ravel().astype(np.int16), atom.ravel().astype(np.int16))
@@ -111,7 +126,13 @@ def _join_by_precondition(prefix_last_atom: np.ndarray, relations: RelationTable
 
 @lru_cache(maxsize=1)
 def causal_chains() -> np.ndarray:
-    """(216000, 3) relation indices of every three-step chain, joined by precondition (eq. 3.5)."""
+    """Return every three-step chain, its relations joined by precondition (eq. 3.5).
+
+    Returns
+    -------
+    numpy.ndarray
+        (216000, 3) int16 relation indices into `causal_relations()`, cached.
+    """
     relations = causal_relations()
     chains = np.flatnonzero(relations.precondition == NO_PRECONDITION)[:, None]
     for _ in range(CHAIN_LENGTH - 1):
@@ -121,7 +142,25 @@ def causal_chains() -> np.ndarray:
 
 
 def observed_colours(lever_colours, door_colour: int = GREY) -> np.ndarray:
-    """Colour per attribute position (7 levers + door) from the observation's grey flags."""
+    """Return the colour of each attribute position (7 levers + door) as the room shows it.
+
+    Parameters
+    ----------
+    lever_colours : array_like of bool
+        The observation's 7 grey flags, one per lever position.
+    door_colour : int
+        `GREY` or `WHITE`; the learner takes the door to be grey.
+
+    Returns
+    -------
+    numpy.ndarray
+        (8,) int16 colours, `GREY` or `WHITE`.
+
+    Raises
+    ------
+    ValueError
+        When ``lever_colours`` does not hold 7 flags.
+    """
     grey = np.asarray(lever_colours, dtype=bool)
     if grey.shape != (NUM_LEVERS,):
         raise ValueError(f"lever_colours: expected {NUM_LEVERS} flags, got shape {grey.shape}")
@@ -132,9 +171,20 @@ def observed_colours(lever_colours, door_colour: int = GREY) -> np.ndarray:
 class RoomChains:
     """The chains that survive one room's colour pruning, with their derived columns.
 
-    ``chain_ids`` index `causal_chains()`; ``relations`` (C, 3) and ``atoms`` (C, 3) are their
-    relation and atom tables; ``sequence`` the action-sequence id a0 * 225 + a1 * 15 + a2 of
-    each chain; ``goal`` whether the chain opens the door.
+    Attributes
+    ----------
+    colours : tuple of int
+        The room's colour per attribute position (see `observed_colours`).
+    chain_ids : numpy.ndarray
+        (C,) indices into `causal_chains()`.
+    relations : numpy.ndarray
+        (C, 3) relation indices of each chain.
+    atoms : numpy.ndarray
+        (C, 3) atom rows of each chain.
+    sequence : numpy.ndarray
+        (C,) action-sequence id a0 * 225 + a1 * 15 + a2 of each chain.
+    goal : numpy.ndarray
+        (C,) whether the chain opens the door.
     """
 
     colours: tuple
@@ -145,17 +195,30 @@ class RoomChains:
     goal: np.ndarray
 
     def __len__(self) -> int:
+        """Return the number of chains kept."""
         return len(self.chain_ids)
 
     @property
     def nbytes(self) -> int:
+        """Bytes held by the tables (what `howwhy openlock space` reports)."""
         return sum(
             a.nbytes for a in (self.chain_ids, self.relations, self.atoms, self.sequence, self.goal)
         )
 
 
 def sequence_ids(actions: np.ndarray) -> np.ndarray:
-    """Action-sequence ids of (..., 3) environment actions."""
+    """Return the action-sequence ids of environment action triples.
+
+    Parameters
+    ----------
+    actions : array_like of int
+        (..., 3) environment actions (0-14).
+
+    Returns
+    -------
+    numpy.ndarray
+        (...) ids a0 * 225 + a1 * 15 + a2, the index into `SEQUENCE_ACTIONS`.
+    """
     actions = np.asarray(actions, dtype=np.int32)
     return (actions[..., 0] * NUM_ACTIONS + actions[..., 1]) * NUM_ACTIONS + actions[..., 2]
 
@@ -184,13 +247,46 @@ def _room_chains(colours: tuple) -> RoomChains:
 
 
 def room_chains(lever_colours, door_colour: int = GREY) -> RoomChains:
-    """The room-entry colour pruning (REF): chains whose bound colours the room shows."""
+    """Apply the room-entry colour pruning (REF): keep chains whose bound colours the room shows.
+
+    Parameters
+    ----------
+    lever_colours : array_like of bool
+        The observation's 7 grey flags.
+    door_colour : int
+        The colour the door is taken to have (either leaves the same count).
+
+    Returns
+    -------
+    RoomChains
+        The 27,000 chains kept, cached per colour pattern.
+    """
     return _room_chains(tuple(int(c) for c in observed_colours(lever_colours, door_colour)))
 
 
 def solution_chain(room: RoomChains, actions) -> int:
-    """Row in ``room`` of the chain a found solution executes: levers go 1 -> 0 when pushed
-    (REF's convention: pulled = 1), the door 0 -> 1 when it opens."""
+    """Return the row in ``room`` of the chain that a found solution executes.
+
+    Levers go 1 -> 0 when pushed (REF's convention: pulled = 1), the door 0 -> 1 when it opens,
+    so one chain matches the actions.
+
+    Parameters
+    ----------
+    room : RoomChains
+        The room's chains.
+    actions : array_like of int
+        The solution's three environment actions.
+
+    Returns
+    -------
+    int
+        The chain's row in ``room``.
+
+    Raises
+    ------
+    ValueError
+        Naming the actions, when not exactly one chain matches them.
+    """
     actions = np.asarray(actions)
     transitions = np.where(actions == PUSH_DOOR_ACTION, ZERO_TO_ONE, ONE_TO_ZERO)
     match = (ATOM_ENV_ACTION[room.atoms] == actions).all(axis=1) & (
@@ -208,13 +304,24 @@ def solution_chain(room: RoomChains, actions) -> int:
 
 @dataclass(frozen=True)
 class AbstractSchemas:
-    """Abstract schemas for rooms with N solutions: chains (A,) tuples of (k, 3) node ids."""
+    """The abstract schemas g^A for rooms with N solutions.
+
+    Attributes
+    ----------
+    num_solutions : int
+        N.
+    chains : tuple of numpy.ndarray
+        Per schema, (k, 3) node ids of its three-node chains, the base chain first.
+    adjacency : tuple of numpy.ndarray
+        Per schema, its (nodes, nodes) int8 adjacency matrix.
+    """
 
     num_solutions: int
     chains: tuple
     adjacency: tuple  # (nodes, nodes) int8 per schema
 
     def __len__(self) -> int:
+        """Return the number of abstract schemas."""
         return len(self.chains)
 
 
@@ -255,17 +362,28 @@ def _valid_graphs(adjacency: np.ndarray, present: np.ndarray, num_solutions: int
 
 
 def grown_schemas(num_solutions: int) -> AbstractSchemas:
-    """This toolkit's generator for N = 4 (5-lever rooms; not the dissertation's or REF's).
+    """Generate the abstract schemas for N = 4 (5-lever rooms), this toolkit's generator.
 
-    REF's generator tries every combination of N - 1 extra chains over 2N + 1 node ids, which
-    is 31.6 million combinations for N = 4. The same classes come from growing graphs one
-    chain at a time, deduplicated up to isomorphism after each step: a graph first reached
-    with k chains is kept with those k chains (REF: fewer chains first), and a graph that
-    is cyclic or has a four-node path is dropped as it appears (adding chains never removes
-    either). The final checks are REF's. For N = 2 and 3 this gives REF's 6 and 21 classes
-    in REF's order with REF's chain counts (tested); for N = 4 it gives 124 classes, 117 of
-    them represented by four chains. Where a graph has more root-to-leaf paths than chains,
-    the chains kept are the first found by this growth, not necessarily REF's choice.
+    Neither the dissertation nor REF defines N = 4. REF's generator tries every combination of
+    N - 1 extra chains over 2N + 1 node ids, which is 31.6 million combinations for N = 4. The
+    same classes come from growing graphs one chain at a time, deduplicated up to isomorphism
+    after each step: a graph first reached with k chains is kept with those k chains (REF: fewer
+    chains first), and a graph that is cyclic or has a four-node path is dropped as it appears
+    (adding chains never removes either). The final checks are REF's. For N = 2 and 3 this gives
+    REF's 6 and 21 classes in REF's order with REF's chain counts (tested); for N = 4 it gives 124
+    classes, 117 of them represented by four chains. Where a graph has more root-to-leaf paths
+    than chains, the chains kept are the first found by this growth, not necessarily REF's
+    choice.
+
+    Parameters
+    ----------
+    num_solutions : int
+        N, the room's number of solutions.
+
+    Returns
+    -------
+    AbstractSchemas
+        The classes, fewer chains first.
     """
     import networkx as nx  # only here: the generator runs once per process
 
@@ -319,8 +437,27 @@ def grown_schemas(num_solutions: int) -> AbstractSchemas:
 
 @lru_cache(maxsize=4)
 def abstract_schemas(num_solutions: int) -> AbstractSchemas:
-    """REF's generator: connected, acyclic, equal-depth graphs up to isomorphism (6, 21); for
-    N = 4 (5-lever rooms) this toolkit's equivalent growth, `grown_schemas` (124)."""
+    """Generate the abstract schemas g^A as REF does.
+
+    REF's generator keeps connected, acyclic, equal-depth graphs up to isomorphism (6 for N = 2,
+    21 for N = 3); for N = 4 (5-lever rooms) this toolkit's equivalent growth, `grown_schemas`,
+    gives 124.
+
+    Parameters
+    ----------
+    num_solutions : int
+        N: 2, 3 or 4.
+
+    Returns
+    -------
+    AbstractSchemas
+        The classes in REF's order, cached.
+
+    Raises
+    ------
+    ValueError
+        When ``num_solutions`` is not 2, 3 or 4.
+    """
     import networkx as nx  # only here: the generator runs once per process
 
     if num_solutions == 4:
@@ -368,7 +505,20 @@ def abstract_schemas(num_solutions: int) -> AbstractSchemas:
 
 
 def placements(num_slots: int, num_found: int) -> list[tuple[int, ...]]:
-    """REF's mappings: every way to put the found solutions (0..F-1) into slots, -1 = free."""
+    """Return REF's mappings: every way to put the found solutions into a schema's chain slots.
+
+    Parameters
+    ----------
+    num_slots : int
+        The schema's chain slots (N).
+    num_found : int
+        The solutions found so far (F).
+
+    Returns
+    -------
+    list of tuple of int
+        Sorted; per slot, the found solution (0..F-1) it holds, or -1 for a free slot.
+    """
     seen = set()
     for order in itertools.permutations(range(num_slots)):
         seen.add(tuple(s if s < num_found else -1 for s in order))
@@ -388,9 +538,12 @@ def _expand(counts: np.ndarray):
 
 
 def _candidate_order(room: RoomChains, candidates, positions: tuple, cache: dict):
-    """Candidates sorted by their atoms at ``positions``, with the sorted keys and the inverted
-    index (relation * C + place in that order); cached per build: a few position sets recur.
-    The index is built only for joins large enough to need it (see `_fill_slot`)."""
+    """Return the candidates sorted by their atoms at ``positions``, with the sorted keys.
+
+    Cached per build: a few position sets recur. The inverted index (relation * C + place in
+    that order) is built separately, by `_relation_index`, only for joins large enough to need
+    it (see `_fill_slot`).
+    """
     if positions not in cache:
         if positions:
             columns = room.atoms[candidates][:, list(positions)].astype(np.int64)
@@ -483,7 +636,26 @@ def _fill_slot(table, slot, filled, schema_chains, room: RoomChains, candidates,
 
 
 def instantiation_tables(schemas: AbstractSchemas, room: RoomChains, solutions, excluded):
-    """Yield (abstract schema id, (M, N) chain rows) for every abstract schema and placement."""
+    """Yield the instantiated schemas g^I, one table per abstract schema and placement.
+
+    Parameters
+    ----------
+    schemas : AbstractSchemas
+        The room's abstract schemas.
+    room : RoomChains
+        The room's chains.
+    solutions : sequence of int
+        The found solutions, as rows of ``room``.
+    excluded : array_like of bool or None
+        Mask of pruned chains, never used in a free slot.
+
+    Yields
+    ------
+    index : int
+        The abstract schema's id.
+    table : numpy.ndarray
+        (M, N) chain rows of ``room``, one g^I per row.
+    """
     solutions = [int(s) for s in solutions]
     allowed = np.ones(len(room), dtype=bool) if excluded is None else ~np.asarray(excluded)
     candidates = np.flatnonzero(allowed).astype(np.int32)
@@ -505,12 +677,29 @@ def instantiation_tables(schemas: AbstractSchemas, room: RoomChains, solutions, 
 
 
 def instantiate(schemas: AbstractSchemas, room: RoomChains, solutions, excluded=None):
-    """Every g^I consistent with the found ``solutions`` (rows of ``room``), as in REF.
+    """Return every g^I consistent with the found ``solutions``, as in REF.
 
-    Returns (rows (M, N) of chain rows, abstract schema id per row). ``excluded``: a boolean
-    mask of pruned chains (never used in a free slot; REF excludes the trial's pruned chains).
     Abstract schemas represented by fewer than N chains are skipped, as REF does; a g^I reached
     through two placements is listed twice, as REF lists it.
+
+    Parameters
+    ----------
+    schemas : AbstractSchemas
+        The room's abstract schemas.
+    room : RoomChains
+        The room's chains.
+    solutions : sequence of int
+        The found solutions, as rows of ``room``.
+    excluded : array_like of bool, optional
+        Mask of pruned chains, never used in a free slot (REF excludes the trial's pruned
+        chains).
+
+    Returns
+    -------
+    rows : numpy.ndarray
+        (M, N) int32 chain rows of ``room``.
+    owners : numpy.ndarray
+        (M,) int16 abstract schema id of each row.
     """
     tables, owners = [], []
     for index, table in instantiation_tables(schemas, room, solutions, excluded):
@@ -522,15 +711,48 @@ def instantiate(schemas: AbstractSchemas, room: RoomChains, solutions, excluded=
 
 
 def count_instantiated(schemas: AbstractSchemas, room: RoomChains, solutions, excluded=None):
-    """len(instantiate(...)[0]) without holding every table at once."""
+    """Count ``len(instantiate(...)[0])`` without holding every table at once.
+
+    Parameters
+    ----------
+    schemas : AbstractSchemas
+        The room's abstract schemas.
+    room : RoomChains
+        The room's chains.
+    solutions : sequence of int
+        The found solutions, as rows of ``room``.
+    excluded : array_like of bool, optional
+        Mask of pruned chains, as for `instantiate`.
+
+    Returns
+    -------
+    int
+        The number of g^I.
+    """
     return sum(len(t) for _, t in instantiation_tables(schemas, room, solutions, excluded))
 
 
 @dataclass(frozen=True)
 class CollapsedSchemas:
-    """Instantiated schemas collapsed by (abstract schema, action sequence and goal flag of
-    each slot), with multiplicity: exact for the learner, whose pruning, bottom-up likelihood
-    and planner see a chain only through its action sequence and whether it opens the door."""
+    """Instantiated schemas collapsed by what the learner can see of them, with multiplicity.
+
+    Rows group g^I by abstract schema and, per slot, action sequence and goal flag: exact for the
+    learner, whose pruning, bottom-up likelihood and planner see a chain only through its action
+    sequence and whether it opens the door.
+
+    Attributes
+    ----------
+    abstract : numpy.ndarray
+        (R,) abstract schema id.
+    sequences : numpy.ndarray
+        (R, N) action-sequence id per slot.
+    goal : numpy.ndarray
+        (R, N) bool, whether the slot's chain opens the door.
+    count : numpy.ndarray
+        (R,) instantiated schemas behind each row.
+    total : int
+        The number of g^I, ``count.sum()``.
+    """
 
     abstract: np.ndarray  # (R,) abstract schema id
     sequences: np.ndarray  # (R, N) action-sequence id per slot
@@ -540,6 +762,7 @@ class CollapsedSchemas:
 
     @property
     def nbytes(self) -> int:
+        """Bytes held by the tables."""
         return sum(a.nbytes for a in (self.abstract, self.sequences, self.goal, self.count))
 
 
@@ -558,8 +781,22 @@ def _collapse_keys(code: np.ndarray, index: int, table: np.ndarray) -> np.ndarra
 def collapse_tables(room: RoomChains, tables, num_slots: int) -> CollapsedSchemas:
     """Group instantiated schemas that no decision of the learner can tell apart.
 
-    ``tables`` yields (abstract id, rows); each is reduced to unique keys with counts as it
-    comes, so the full list of g^I is never held at once.
+    Each table is reduced to unique keys with counts as it comes, so the full list of g^I is
+    never held at once.
+
+    Parameters
+    ----------
+    room : RoomChains
+        The room the tables' chain rows refer to.
+    tables : iterable of (int, numpy.ndarray)
+        (abstract id, rows) pairs, as `instantiation_tables` yields them.
+    num_slots : int
+        N, the chain slots per row.
+
+    Returns
+    -------
+    CollapsedSchemas
+        The groups and their counts.
     """
     keys, counts, total = [], [], 0
     code = room.sequence.astype(np.int64) * 2 + room.goal
@@ -592,9 +829,25 @@ def collapse_tables(room: RoomChains, tables, num_slots: int) -> CollapsedSchema
 
 @lru_cache(maxsize=16)
 def collapsed_instantiation(colours: tuple, solutions: tuple, num_solutions: int):
-    """The collapsed g^I of a room's colours after its found solutions (chain rows), cached:
-    every agent that finds the same solutions in the same room shares it. Chains pruned before
-    a solution are applied afterwards, by masking rows: the same rows as excluding them."""
+    """Return the collapsed g^I of a room's colours after its found solutions, cached.
+
+    Every agent that finds the same solutions in the same room shares the build. Chains pruned
+    before a solution are applied afterwards, by masking rows: the same rows as excluding them.
+
+    Parameters
+    ----------
+    colours : tuple of int
+        The room's colours (see `observed_colours`).
+    solutions : tuple of int
+        The found solutions, as chain rows of that room.
+    num_solutions : int
+        N, the room's number of solutions.
+
+    Returns
+    -------
+    CollapsedSchemas
+        The collapsed g^I, sequence ids in that room's labelling.
+    """
     room = _room_chains(colours)
     tables = instantiation_tables(abstract_schemas(num_solutions), room, solutions, None)
     return collapse_tables(room, tables, num_solutions)
@@ -608,7 +861,17 @@ def _action_map(position_map: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Relabelling:
-    """A room mapped onto its canonical room (see `canonical_relabelling`)."""
+    """A room mapped onto its canonical room (see `canonical_relabelling`).
+
+    Attributes
+    ----------
+    colours : tuple of int
+        The canonical room's colours.
+    solutions : tuple of int
+        The found solutions as chain rows of the canonical room.
+    room_to_canonical : numpy.ndarray
+        (NUM_SEQUENCES,) the canonical sequence id of each of the room's sequence ids.
+    """
 
     colours: tuple  # the canonical room's colours
     solutions: tuple  # the found solutions as chain rows of the canonical room
@@ -618,9 +881,21 @@ class Relabelling:
 def canonical_relabelling(colours, solutions) -> Relabelling:
     """Relabel lever positions so that rooms with the same pattern share one g^I build.
 
-    Rooms differ only in which positions are grey; relabelling positions (solution levers
-    first in order of appearance, then the other grey ones, then the white ones) maps the
-    room's chain space onto a canonical room's. ``solutions``: found solutions' action triples.
+    Rooms differ only in which positions are grey; relabelling positions (solution levers first
+    in order of appearance, then the other grey ones, then the white ones) maps the room's chain
+    space onto a canonical room's.
+
+    Parameters
+    ----------
+    colours : array_like of int
+        The room's colour per attribute position.
+    solutions : sequence of sequence of int
+        The found solutions' environment action triples.
+
+    Returns
+    -------
+    Relabelling
+        The canonical room and the map onto it.
     """
     colours = np.asarray(colours, dtype=np.int16)
     order: list[int] = []
@@ -645,7 +920,22 @@ def canonical_relabelling(colours, solutions) -> Relabelling:
 
 
 def room_instantiation(colours, solutions, num_solutions: int) -> CollapsedSchemas:
-    """`collapsed_instantiation` for a room (room sequence ids), built on its canonical room."""
+    """Return `collapsed_instantiation` for a room, built on its canonical room.
+
+    Parameters
+    ----------
+    colours : array_like of int
+        The room's colour per attribute position.
+    solutions : sequence of sequence of int
+        The found solutions' environment action triples.
+    num_solutions : int
+        N, the room's number of solutions.
+
+    Returns
+    -------
+    CollapsedSchemas
+        The collapsed g^I, sequence ids in the room's own labelling.
+    """
     relabelling = canonical_relabelling(colours, solutions)
     canonical = collapsed_instantiation(relabelling.colours, relabelling.solutions, num_solutions)
     back = np.empty(NUM_SEQUENCES, dtype=np.int32)
@@ -666,8 +956,27 @@ def clear_caches() -> None:
 
 
 def space_sizes(lever_colours, num_solutions: int, first_solution) -> dict:
-    """The sizes `howwhy openlock space` prints; g^I counted after the room's first solution
-    with only the room-entry colour pruning applied before it."""
+    """Return the sizes that `howwhy openlock space` prints.
+
+    g^I is counted after the room's first solution, with only the room-entry colour pruning
+    applied before it.
+
+    Parameters
+    ----------
+    lever_colours : array_like of bool
+        The room's 7 grey flags.
+    num_solutions : int
+        N, the room's number of solutions.
+    first_solution : sequence of int
+        The first solution's three environment actions.
+
+    Returns
+    -------
+    dict
+        ``relations``, ``chains``, ``chains_after_colour_pruning``, ``goal_chains``,
+        ``goal_action_sequences``, ``abstract_schemas``, ``instantiated_schemas``, ``seconds``
+        (the build's wall time, cold caches included) and ``bytes`` (the tables held).
+    """
     import time
 
     started = time.perf_counter()

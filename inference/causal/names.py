@@ -18,6 +18,21 @@ SCORING = ("chain", "subchain")
 
 
 def check_choice(name: str, value, allowed: tuple) -> None:
-    """ValueError naming the option when ``value`` is not one of ``allowed``."""
+    """Check an option against its vocabulary.
+
+    Parameters
+    ----------
+    name : str
+        The option, for the error.
+    value : object
+        The value given.
+    allowed : tuple of str
+        The known values.
+
+    Raises
+    ------
+    ValueError
+        Naming the option and the known values, when ``value`` is not one of ``allowed``.
+    """
     if value not in allowed:
         raise ValueError(f"{name}: unknown {value!r} (known: {', '.join(allowed)})")

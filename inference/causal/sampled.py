@@ -61,8 +61,24 @@ class SamplingPlans:
 
     A sample's chains are held in fill order: columns 0..F-1 the found solutions (column f is
     found solution ``solution[p, f]``), then the free slots in the exact learner's order.
-    ``source_column[t, p, j, k]`` / ``source_position`` name the k-th filled (column, node
-    position) that free column F + t shares at its node position j (-1: none).
+
+    Attributes
+    ----------
+    num_solutions : int
+        N.
+    num_found : int
+        F.
+    abstract : numpy.ndarray
+        (P,) abstract schema of each plan.
+    solution : numpy.ndarray
+        (P, F) found-solution index per filled column.
+    source_column : numpy.ndarray
+        (T, P, 3, K): the column of the k-th filled (column, node position) that free column
+        F + t shares at its node position j (-1: none).
+    source_position : numpy.ndarray
+        (T, P, 3, K): that filled chain's node position.
+    placements : numpy.ndarray
+        (A,) plans per abstract schema.
     """
 
     num_solutions: int
@@ -74,12 +90,31 @@ class SamplingPlans:
     placements: np.ndarray  # (A,) plans per abstract schema
 
     def __len__(self) -> int:
+        """Return the number of plans."""
         return len(self.abstract)
 
 
 @lru_cache(maxsize=8)
 def sampling_plans(num_solutions: int, num_found: int) -> SamplingPlans:
-    """The plans for rooms with ``num_solutions`` after ``num_found`` solutions (1..N-1)."""
+    """Return the sampling plans for a room's abstract schemas after some of its solutions.
+
+    Parameters
+    ----------
+    num_solutions : int
+        N, the room's number of solutions.
+    num_found : int
+        F, the solutions found so far, 1..N-1.
+
+    Returns
+    -------
+    SamplingPlans
+        The plans, cached.
+
+    Raises
+    ------
+    ValueError
+        When ``num_found`` is outside 1..N-1.
+    """
     if not 1 <= num_found < num_solutions:
         raise ValueError(
             f"num_found: g^I are sampled after 1 to {num_solutions - 1} solutions, got {num_found}"
@@ -137,8 +172,22 @@ def sampling_plans(num_solutions: int, num_found: int) -> SamplingPlans:
 class SchemaEstimate:
     """Monte Carlo estimates over abstract schemas (A) and action sequences (NUM_SEQUENCES).
 
-    ``marginal`` and ``marginal_se``: sum_a belief[a] goal_mass[a, s] and its standard error,
-    when a ``belief`` was given (the authors' top-down marginal; unbiased)."""
+    Attributes
+    ----------
+    alive : numpy.ndarray
+        (A,) estimated g^I of each abstract schema consistent with the solutions and the pruning.
+    alive_se : numpy.ndarray
+        (A,) their standard errors.
+    goal_mass : numpy.ndarray
+        (A, NUM_SEQUENCES) estimated (g^I, goal slot) pairs per action sequence.
+    samples : int
+        The rows drawn.
+    marginal : numpy.ndarray or None
+        sum_a belief[a] goal_mass[a, s], when a ``belief`` was given (the authors' top-down
+        marginal; unbiased).
+    marginal_se : numpy.ndarray or None
+        Its standard error.
+    """
 
     alive: np.ndarray  # (A,)
     alive_se: np.ndarray  # (A,)
@@ -157,7 +206,7 @@ class _CandidateIndex:
         self._by_pattern: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def lookup(self, pattern: int, required: np.ndarray):
-        """(start, count, order) of the candidates matching ``required`` atoms on ``pattern``."""
+        """Return (start, count, order) of the candidates with ``required`` atoms on ``pattern``."""
         if pattern not in self._by_pattern:
             keys = _keys(self.atoms, pattern)
             order = np.argsort(keys, kind="stable")
@@ -186,13 +235,39 @@ def estimate_schemas(
     belief: np.ndarray | None = None,
     guide: np.ndarray | None = None,
 ) -> SchemaEstimate:
-    """Sample g^I of every abstract schema of a room after its found ``solutions`` (chain rows
-    of ``room``), free slots filled only with chains where ``unpruned`` (a (len(room),) mask).
+    """Sample g^I of every abstract schema of a room after its found solutions.
 
-    ``samples`` draws per abstract schema on average; ``guide`` (p(g^A), optional) shares
-    them out in proportion to it, at least one per placement, so that the schemas that carry
-    the marginal get the draws (uniform without it). The allocation changes only the
-    variance: every schema's estimate stays unbiased."""
+    Parameters
+    ----------
+    room : RoomChains
+        The room's chains.
+    solutions : array_like of int
+        The found solutions, as chain rows of ``room``.
+    num_solutions : int
+        N, the room's number of solutions.
+    unpruned : numpy.ndarray
+        (len(room),) mask of the chains a free slot may take.
+    samples : int
+        Draws per abstract schema on average.
+    rng : numpy.random.Generator
+        The draws' generator.
+    belief : numpy.ndarray, optional
+        p(g^A): also estimate the marginal sum_a belief[a] goal_mass[a, s].
+    guide : numpy.ndarray, optional
+        p(g^A): share the draws out in proportion to it, at least one per placement, so that the
+        schemas that carry the marginal get the draws (uniform without it). The allocation changes
+        only the variance: every schema's estimate stays unbiased.
+
+    Returns
+    -------
+    SchemaEstimate
+        The estimates and their standard errors.
+
+    Raises
+    ------
+    ValueError
+        When ``unpruned`` is not a (len(room),) mask, or ``solutions`` number outside 1..N-1.
+    """
     solutions = np.asarray(solutions, dtype=np.int64)
     plans = sampling_plans(num_solutions, len(solutions))
     unpruned = np.asarray(unpruned, dtype=bool)
@@ -300,14 +375,45 @@ def _with_marginal(estimate, room, table, goal, weight, plan_of_row, per_plan, p
 
 
 def check_samples(samples, source: str = "samples") -> int:
-    """``samples`` as an int >= 2, or ValueError naming ``source``."""
+    """Check a number of samples.
+
+    Parameters
+    ----------
+    samples : int
+        The value given.
+    source : str
+        Where it came from, for the error.
+
+    Returns
+    -------
+    int
+        ``samples``.
+
+    Raises
+    ------
+    ValueError
+        Naming ``source``, when ``samples`` is not a whole number >= 2.
+    """
     if isinstance(samples, bool) or not isinstance(samples, Integral) or samples < 2:
         raise ValueError(f"{source}: {samples!r} is not a whole number of samples >= 2")
     return int(samples)
 
 
 class SampledCausalAgent(FaithfulCausalAgent):
-    """`FaithfulCausalAgent` with g^I sampled instead of enumerated (``--space sampled``)."""
+    """`FaithfulCausalAgent` with g^I sampled instead of enumerated (``--space sampled``).
+
+    Parameters
+    ----------
+    ablation : str
+        As for `FaithfulCausalAgent`.
+    seed : int
+        Seeds the agent's generator, which also draws the samples.
+    samples : int
+        Draws per abstract schema per estimate on average (>= 2).
+    **options
+        ``top_down``, ``likelihood``, ``scoring``, ``low`` and ``high``, as for
+        `FaithfulCausalAgent`.
+    """
 
     MAX_ENUMERATED_SOLUTIONS = 4  # nothing is enumerated: as far as the abstract schemas go
 
@@ -324,10 +430,20 @@ class SampledCausalAgent(FaithfulCausalAgent):
         self._stale = True
 
     def _kill(self, sequences: np.ndarray) -> None:
+        """Mark the estimate stale: pruning changed since it was drawn."""
         if self.schemas is not None and len(sequences):
             self._stale = True
 
     def sequence_top_down(self) -> np.ndarray:
+        """Return eq. 3.11-3.12 as for the exact learner, on the sampled estimate.
+
+        The estimate is redrawn, guided by p(g^A), when pruning changed since the last one.
+
+        Returns
+        -------
+        numpy.ndarray
+            (NUM_SEQUENCES,) unnormalised weights in the room's sequence ids.
+        """
         ablated = self.ablation in ("top-down", "no-learning")
         if self.schemas is not None and self._stale and not ablated:
             estimate = estimate_schemas(

@@ -19,7 +19,30 @@ from howwhy.sims.openlock.rewards import RewardValues, check_strategy, flag_inde
 
 
 class BatchedOpenLock:
-    """``num_envs`` OpenLock trials over the rooms ``configs`` (a list of (schema, room))."""
+    """``num_envs`` independent OpenLock trials, stepped together.
+
+    Parameters
+    ----------
+    configs : sequence of (str or Schema, int or Room)
+        The rooms an env may play, as (schema, room) pairs (see `core.compile_room`); they must
+        share the attempt length.
+    num_envs : int
+        The number of trials.
+    attempt_limit : int
+        The attempts each trial allows.
+    reward_strategy : str
+        One of the reward strategies of section 3.3.3.1 (see `rewards.STRATEGIES`).
+    reward_values : RewardValues or dict, optional
+        The rewards' values (default: `RewardValues()`).
+    room_of : array_like of int, optional
+        (num_envs,) the index into ``configs`` each env plays (default: all the first).
+
+    Raises
+    ------
+    ValueError
+        For an empty ``configs``, rooms of different attempt lengths, an unknown strategy, a
+        count that is not a whole number, or ``room_of`` out of range.
+    """
 
     def __init__(
         self,
@@ -60,7 +83,18 @@ class BatchedOpenLock:
         self.reset()
 
     def reset(self, mask=None) -> np.ndarray:
-        """Start fresh trials (all envs, or those where ``mask`` is True); return observations."""
+        """Start fresh trials: levers pulled, door locked, no attempts, no solutions found.
+
+        Parameters
+        ----------
+        mask : array_like of bool, optional
+            (num_envs,) the envs to reset (default: all).
+
+        Returns
+        -------
+        numpy.ndarray
+            (num_envs, 16) int8 observations of every env.
+        """
         mask = slice(None) if mask is None else np.asarray(mask, dtype=bool)
         if not hasattr(self, "state"):
             n = self.num_envs
@@ -77,13 +111,43 @@ class BatchedOpenLock:
         return self.observe()
 
     def observe(self) -> np.ndarray:
+        """Return every env's current observation.
+
+        Returns
+        -------
+        numpy.ndarray
+            (num_envs, 16) int8, as `core.OpenLockCore.observe` gives for one.
+        """
         return self._observation[self.room_of, self.state]
 
     def step(self, actions: np.ndarray):
-        """Step every env; returns (final_obs, reward, attempt_done, room_finished, solution).
+        """Step every env by one action.
 
-        ``final_obs`` is each env's observation right after its action; envs whose attempt
-        ended are reset (and start a new trial when their room finished), see `observe`.
+        Envs whose attempt ended are reset (and start a new trial when their room finished), so
+        `observe` afterwards gives the next attempt's first observation.
+
+        Parameters
+        ----------
+        actions : numpy.ndarray
+            (num_envs,) integer actions, 0-14.
+
+        Returns
+        -------
+        final_obs : numpy.ndarray
+            (num_envs, 16) each env's observation right after its action.
+        reward : numpy.ndarray
+            (num_envs,) the reward strategy's values.
+        attempt_done : numpy.ndarray
+            (num_envs,) bool, the attempt ended.
+        room_finished : numpy.ndarray
+            (num_envs,) bool, the trial ended (every solution found or the attempt limit reached).
+        solution : numpy.ndarray
+            (num_envs,) the solution the attempt completed, or -1.
+
+        Raises
+        ------
+        ValueError
+            For actions of the wrong shape or dtype (floats, even 1.0; bools), or out of range.
         """
         actions = np.asarray(actions)
         if actions.shape != (self.num_envs,):
@@ -134,6 +198,21 @@ class OpenLockVectorEnv(VectorEnv):
     An episode is an attempt, as in `OpenLockEnv`. When an attempt ends, the returned
     observation is already the next attempt's first one and ``info["final_obs"]`` holds the
     observation the action reached; ``info["room_finished"]`` says the trial ended too.
+
+    Parameters
+    ----------
+    num_envs : int
+        The number of trials.
+    configs : sequence of (str or Schema, int or Room), optional
+        The rooms, as for `BatchedOpenLock` (default: ``[(schema, room)]``).
+    room_of : array_like of int, optional
+        The index into ``configs`` each env plays.
+    schema : str or Schema
+        The one schema when ``configs`` is not given (as `gymnasium.make_vec` passes it).
+    room : int or Room
+        The one room when ``configs`` is not given.
+    **kwargs
+        ``attempt_limit``, ``reward_strategy`` and ``reward_values``, as for `BatchedOpenLock`.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
@@ -150,6 +229,27 @@ class OpenLockVectorEnv(VectorEnv):
         self.observation_space = spaces.MultiBinary((num_envs, OBS_SIZE))
 
     def reset(self, *, seed=None, options=None):
+        """Start fresh trials in every env.
+
+        Parameters
+        ----------
+        seed : int, optional
+            Seeds ``np_random`` (the rooms themselves are deterministic).
+        options : dict, optional
+            Must be empty: this env takes no reset options.
+
+        Returns
+        -------
+        observation : numpy.ndarray
+            (num_envs, 16).
+        info : dict
+            Empty.
+
+        Raises
+        ------
+        ValueError
+            When ``options`` is not empty.
+        """
         if seed is not None:
             self._np_random, self._np_random_seed = np.random.default_rng(seed), seed
         if options is not None and options != {}:
@@ -157,6 +257,26 @@ class OpenLockVectorEnv(VectorEnv):
         return self.core.reset(), {}
 
     def step(self, actions):
+        """Take one action in every env.
+
+        Parameters
+        ----------
+        actions : numpy.ndarray
+            (num_envs,) integer actions, 0-14.
+
+        Returns
+        -------
+        observation : numpy.ndarray
+            (num_envs, 16), the next attempt's first observation where an attempt ended.
+        reward : numpy.ndarray
+            (num_envs,).
+        terminated : numpy.ndarray
+            (num_envs,) bool, the attempt ended.
+        truncated : numpy.ndarray
+            (num_envs,) bool, always False.
+        info : dict
+            ``final_obs``, ``room_finished``, ``solution`` and ``attempts`` (per env).
+        """
         final_obs, reward, done, finished, solution = self.core.step(actions)
         info = {
             "final_obs": final_obs,

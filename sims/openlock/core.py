@@ -33,9 +33,25 @@ SLOT_EMPTY = 15  # an attempt's action sequence is coded in base 16, empty slots
 
 
 def check_action(action, source: str = "action") -> int:
-    """The action as an int in 0..14: a Python or numpy integer, or a 0-d integer array.
+    """Check an action index.
 
-    Anything else (a float, even 3.0; a string; a bool) raises ValueError naming ``source``.
+    Parameters
+    ----------
+    action : int, numpy.integer or 0-d integer array
+        The action, 0-14 (what SB3 and ``action_space.sample()`` give passes too).
+    source : str
+        Where it came from, for the error.
+
+    Returns
+    -------
+    int
+        The action as a Python int in 0..14.
+
+    Raises
+    ------
+    ValueError
+        Naming ``source``, for anything else (a float, even 3.0; a string; a bool) or an index
+        out of range.
     """
     if type(action) is not int:  # the common case costs one type() call
         action = _action_index(action, source)
@@ -58,7 +74,20 @@ def _action_index(action, source: str) -> int:
 
 
 def sequence_code(actions, length: int) -> int:
-    """The base-16 code of an action sequence (slot k holds action k, empty slots 15)."""
+    """Return the base-16 code of an action sequence (slot k holds action k, empty slots 15).
+
+    Parameters
+    ----------
+    actions : sequence of int
+        Up to ``length`` actions.
+    length : int
+        The attempt length (the code's number of slots).
+
+    Returns
+    -------
+    int
+        The code, an index into `RoomTables.solution_index` and `RoomTables.prefix_mask`.
+    """
     code = 16**length - 1
     for k, action in enumerate(actions):
         code += (action - SLOT_EMPTY) * 16**k
@@ -67,7 +96,29 @@ def sequence_code(actions, length: int) -> int:
 
 @dataclass(frozen=True)
 class RoomTables:
-    """Everything about one (schema, room) pair, tabulated for constant-time stepping."""
+    """Everything about one (schema, room) pair, tabulated for constant-time stepping.
+
+    Attributes
+    ----------
+    schema : Schema
+        The room's causal schema.
+    room : Room
+        The room configuration.
+    next_state : numpy.ndarray
+        (256, 15) int16: the state after each action.
+    changed : numpy.ndarray
+        (256, 15) bool: the action moved something.
+    door_unlocked : numpy.ndarray
+        (256,) bool.
+    observation : numpy.ndarray
+        (256, 16) int8 observation of each state (see `OpenLockCore.observe`).
+    solutions : tuple of tuple of int
+        The solutions as action-index sequences, in canonical order.
+    solution_index : numpy.ndarray
+        (16**L,) int16: the solution number of a sequence code, or -1.
+    prefix_mask : numpy.ndarray
+        (16**L,) int32: bit j set when the code is a proper prefix of solution j.
+    """
 
     schema: Schema
     room: Room
@@ -81,10 +132,12 @@ class RoomTables:
 
     @property
     def attempt_length(self) -> int:
+        """The most actions an attempt takes (the schema's)."""
         return self.schema.attempt_length
 
     @property
     def num_solutions(self) -> int:
+        """The number of solutions the room has."""
         return len(self.solutions)
 
 
@@ -178,12 +231,54 @@ def _compile(schema: Schema, room: Room) -> RoomTables:
 
 
 def compile_room(schema: str | Schema = "CE4", room: int | Room = 7) -> RoomTables:
-    """The lookup tables of ``schema`` in ``room`` (cached; unknown names raise ValueError)."""
+    """Tabulate ``schema`` in ``room`` (cached).
+
+    Parameters
+    ----------
+    schema : str or Schema
+        A built-in schema's name (see `schemas.get_schema`) or a Schema.
+    room : int or Room
+        A room number 1-16 or a Room.
+
+    Returns
+    -------
+    RoomTables
+        The room's lookup tables, read-only.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name or number, or a room whose lever roles are not the schema's.
+    """
     return _compile(get_schema(schema), get_room(room))
 
 
 class Outcome(NamedTuple):
-    """What one action did."""
+    """What one action did.
+
+    Attributes
+    ----------
+    changed : bool
+        The action moved a lever or the door.
+    unlocked : bool
+        The door went from locked to unlocked.
+    opened : bool
+        The door opened.
+    prefix : bool
+        The attempt so far is a proper prefix of a solution of the room.
+    prefix_new : bool
+        ... of a solution not found yet in this trial.
+    solution : int
+        The index of the solution the attempt completed, or -1.
+    new_solution : bool
+        ... and it had not been found before in this trial.
+    attempt_done : bool
+        The attempt ended with this action (the room's state was reset).
+    room_finished : bool
+        All solutions found, or the attempt limit reached.
+    state : int
+        The state the action reached (before the reset that ends an attempt).
+    """
 
     changed: bool  # the action moved a lever or the door
     unlocked: bool  # the door went from locked to unlocked
@@ -201,7 +296,17 @@ _new_outcome = tuple.__new__  # builds an Outcome without NamedTuple's keyword h
 
 
 class Attempt(NamedTuple):
-    """The record of one finished attempt."""
+    """The record of one finished attempt.
+
+    Attributes
+    ----------
+    actions : tuple of int
+        The attempt's actions.
+    changed : tuple of bool
+        Whether each moved something.
+    solution : int
+        The solution the attempt completed, or -1 when the door did not open with one.
+    """
 
     actions: tuple[int, ...]
     changed: tuple[bool, ...]
@@ -209,13 +314,38 @@ class Attempt(NamedTuple):
 
 
 class OpenLockCore:
-    """One OpenLock trial: state, attempts, solutions found. No rewards, no rendering."""
+    """One OpenLock trial: state, attempts, solutions found. No rewards, no rendering.
+
+    Parameters
+    ----------
+    schema : str or Schema
+        The room's causal schema (see `compile_room`).
+    room : int or Room
+        The room configuration.
+    attempt_limit : int
+        The attempts the trial allows.
+    """
 
     def __init__(self, schema: str | Schema = "CE4", room: int | Room = 7, attempt_limit: int = 30):
         self.configure(schema, room, attempt_limit)
 
     def configure(self, schema, room, attempt_limit: int) -> None:
-        """Switch to ``schema`` in ``room`` and start a fresh trial."""
+        """Switch to ``schema`` in ``room`` and start a fresh trial.
+
+        Parameters
+        ----------
+        schema : str or Schema
+            The room's causal schema (see `compile_room`).
+        room : int or Room
+            The room configuration.
+        attempt_limit : int
+            The attempts the trial allows.
+
+        Raises
+        ------
+        ValueError
+            For an unknown schema or room, or an attempt limit that is not a whole number.
+        """
         attempt_limit = whole_number(attempt_limit, "attempt_limit")
         self.tables = compile_room(schema, room)
         self.attempt_limit = attempt_limit
@@ -242,7 +372,7 @@ class OpenLockCore:
         self.start_trial()
 
     def start_trial(self) -> None:
-        """A fresh trial: no attempts, no solutions found."""
+        """Start a fresh trial: no attempts, no solutions found."""
         self.attempts: list[Attempt] = []
         self.found: list[int] = []  # solution indices in the order they were found
         self._found_mask = 0
@@ -263,18 +393,42 @@ class OpenLockCore:
 
     @property
     def solutions_found(self) -> list[tuple[int, ...]]:
+        """The solutions found in this trial, as action sequences, in the order found."""
         return [self.tables.solutions[i] for i in self.found]
 
     @property
     def door_unlocked(self) -> bool:
+        """Whether the door is unlocked in the current state."""
         return self._unlocked[self.state]
 
     def observe(self) -> np.ndarray:
-        """The 16-bit observation: pushed levers, active colours, door unlocked, door open."""
+        """Return the 16-bit observation: pushed levers, active colours, door unlocked, door open.
+
+        Returns
+        -------
+        numpy.ndarray
+            (16,) int8, a copy.
+        """
         return self.tables.observation[self.state].copy()
 
     def step(self, action: int) -> Outcome:
-        """Apply ``action`` (an int 0-14; checked by the caller) and return its outcome."""
+        """Apply one action of the attempt.
+
+        Parameters
+        ----------
+        action : int
+            The action, an int 0-14 (checked by the caller: `check_action`).
+
+        Returns
+        -------
+        Outcome
+            What the action did.
+
+        Raises
+        ------
+        RuntimeError
+            When the trial is finished.
+        """
         if self._finished:
             raise RuntimeError("the trial is finished; call start_trial() or configure()")
         after, changed, opened, unlocked = self._transitions[self.state * NUM_ACTIONS + action]

@@ -31,10 +31,27 @@ from howwhy.sims.openlock.names import (
 
 
 def condition_rooms(condition: str, rng: np.random.Generator) -> list[tuple[str, int]]:
-    """The (schema, room) sequence of one agent in a human-protocol condition (section 3.3.1).
+    """Return the (schema, room) sequence of an agent in a human-protocol condition (section 3.3.1).
 
     Baselines: the five 4-lever rooms of the schema in random order. Transfer ``A-B``: the six
     3-lever rooms of schema A in random order, then room 7 with schema B.
+
+    Parameters
+    ----------
+    condition : str
+        One of `names.CONDITIONS`, for example "CE4" or "CC3-CE4".
+    rng : numpy.random.Generator
+        Draws the room order.
+
+    Returns
+    -------
+    list of (str, int)
+        The rooms in the order the agent plays them.
+
+    Raises
+    ------
+    ValueError
+        Naming the known conditions, for an unknown one.
     """
     if condition not in CONDITIONS:
         raise ValueError(f"condition: unknown {condition!r} (known: {', '.join(CONDITIONS)})")
@@ -52,6 +69,13 @@ class ActionLog:
     Keys: time (ISO-8601 UTC), elapsed_s, agent, room_index, schema, room, attempt, step,
     action, action_name, reward, state_changed, terminated, solution, new_solution,
     solutions_found, room_finished.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file; lines are appended to what it holds.
+    agent : str
+        The agent's name, written on every line.
     """
 
     def __init__(self, path: str | Path, agent: str):
@@ -63,6 +87,23 @@ class ActionLog:
     def write(
         self, room_index: int, step: int, action: int, reward, terminated, info: dict
     ) -> None:
+        """Append one action's line and flush it, so that an interrupted run keeps every line.
+
+        Parameters
+        ----------
+        room_index : int
+            The room's place in the agent's sequence.
+        step : int
+            The action's step within the attempt.
+        action : int
+            The action.
+        reward : float
+            What it paid.
+        terminated : bool
+            Whether it ended the attempt.
+        info : dict
+            The env's ``info`` after the action.
+        """
         record = {
             "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "elapsed_s": round(time.perf_counter() - self._started, 4),
@@ -86,11 +127,28 @@ class ActionLog:
         self._file.flush()
 
     def close(self) -> None:
+        """Close the file."""
         self._file.close()
 
 
 @dataclass
 class RoomResult:
+    """How one agent did in one room (one trial).
+
+    Attributes
+    ----------
+    schema : str
+        The room's causal schema.
+    room : int
+        The room number.
+    attempts : int
+        The attempts the trial took.
+    solutions_found : int
+        The solutions found.
+    num_solutions : int
+        The solutions the room has.
+    """
+
     schema: str
     room: int
     attempts: int
@@ -99,6 +157,7 @@ class RoomResult:
 
     @property
     def solved(self) -> bool:
+        """Whether every solution of the room was found."""
         return self.solutions_found == self.num_solutions
 
 
@@ -111,7 +170,31 @@ def run_rooms(
     log: ActionLog | None = None,
     seed: int | None = None,
 ) -> list[RoomResult]:
-    """Play ``agent`` through ``rooms`` ((schema, room) pairs), one trial per room, in order."""
+    """Play an agent through rooms, one trial per room, in order.
+
+    Parameters
+    ----------
+    agent : object
+        Has ``act(observation, info) -> action``, and may have ``begin_room``, ``update`` and
+        ``end_room`` (see the module's description).
+    rooms : sequence of (str, int)
+        The (schema, room) pairs.
+    attempt_limit : int
+        The attempts each trial allows.
+    reward_strategy : str
+        The rewards the agent sees (see `rewards`).
+    physics : bool
+        Run every action in the pymunk world too (see `OpenLockEnv`).
+    log : ActionLog, optional
+        Where to write every action.
+    seed : int, optional
+        Seeds the env at the first room.
+
+    Returns
+    -------
+    list of RoomResult
+        One per room, in order.
+    """
     env = OpenLockEnv(
         rooms[0][0],
         rooms[0][1],

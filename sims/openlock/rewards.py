@@ -30,6 +30,32 @@ from howwhy.sims.openlock.names import STRATEGIES
 
 @dataclass(frozen=True)
 class RewardValues:
+    """The values the reward strategies pay (the authors' code's, spec "Reward strategies").
+
+    Attributes
+    ----------
+    unlock : float
+        Paid when the door becomes unlocked.
+    open : float
+        Paid when the door opens (the largest).
+    state_change : float
+        Paid by strategy C for every action that moves something.
+    no_change : float
+        The penalty of the +N strategies for an action that moves nothing.
+    partial_sequence : float
+        Paid by N+M+P whenever the attempt so far is a proper prefix of a solution.
+    solution_multiplier : float
+        Multiplies the N+M strategies' ``open`` for a new solution (10 in the authors' code, 1.5
+        in the earlier paper).
+
+    Raises
+    ------
+    TypeError
+        Naming the field, for a value that is not a number.
+    ValueError
+        Naming the field, for NaN or infinity (either would make every reward of a table NaN).
+    """
+
     unlock: float = 10.0
     open: float = 50.0
     state_change: float = 0.5
@@ -38,6 +64,7 @@ class RewardValues:
     solution_multiplier: float = 10.0
 
     def __post_init__(self):
+        """Store each value as a finite float, or refuse it (see the class's Raises)."""
         for f in fields(self):  # NaN or infinity would make every reward of a table NaN
             object.__setattr__(
                 self, f.name, finite_number(getattr(self, f.name), f"RewardValues.{f.name}")
@@ -45,10 +72,26 @@ class RewardValues:
 
 
 def reward_values(values, source: str = "reward_values") -> RewardValues:
-    """``values`` (None, a RewardValues, or a dict of some of its fields) as a RewardValues.
+    """Read reward values from None, a RewardValues, or a dict of some of its fields.
 
-    Unknown keys and non-finite numbers raise ValueError, other types TypeError, naming
-    ``source`` and the key.
+    Parameters
+    ----------
+    values : None, RewardValues or dict
+        The values; a dict's missing fields keep their defaults.
+    source : str
+        Where they came from, for the error.
+
+    Returns
+    -------
+    RewardValues
+        The values.
+
+    Raises
+    ------
+    ValueError
+        Naming ``source`` and the key, for an unknown key or a non-finite number.
+    TypeError
+        Naming ``source`` (and the key), for a value of another type.
     """
     if values is None:
         return RewardValues()
@@ -68,6 +111,25 @@ def reward_values(values, source: str = "reward_values") -> RewardValues:
 
 
 def check_strategy(strategy: str, source: str = "reward_strategy") -> str:
+    """Check a reward strategy's name.
+
+    Parameters
+    ----------
+    strategy : str
+        One of `names.STRATEGIES`.
+    source : str
+        Where it came from, for the error.
+
+    Returns
+    -------
+    str
+        ``strategy``.
+
+    Raises
+    ------
+    ValueError
+        Naming ``source`` and the known strategies, for an unknown name.
+    """
     if strategy not in STRATEGIES:
         raise ValueError(f"{source}: unknown reward strategy {strategy!r} (known: {STRATEGIES})")
     return strategy
@@ -76,7 +138,34 @@ def check_strategy(strategy: str, source: str = "reward_strategy") -> str:
 def reward(
     strategy: str, values: RewardValues, changed, unlocked, opened, new_solution, prefix, prefix_new
 ):
-    """The reward of one action from its outcome flags (bools or same-shape bool arrays)."""
+    """Compute the reward of one action from its outcome flags.
+
+    The flags are bools or bool arrays of one shape; `reward_table` evaluates every combination.
+
+    Parameters
+    ----------
+    strategy : str
+        The reward strategy (see the module's description).
+    values : RewardValues
+        The values it pays.
+    changed : bool or numpy.ndarray
+        The action moved a lever or the door.
+    unlocked : bool or numpy.ndarray
+        The door became unlocked.
+    opened : bool or numpy.ndarray
+        The door opened.
+    new_solution : bool or numpy.ndarray
+        It opened with a solution not found yet in the trial.
+    prefix : bool or numpy.ndarray
+        The attempt so far is a proper prefix of a solution.
+    prefix_new : bool or numpy.ndarray
+        ... of a solution not found yet.
+
+    Returns
+    -------
+    float or numpy.ndarray
+        The reward, the flags' shape.
+    """
     unique = strategy in ("U", "U+N")
     open_gate = new_solution if unique else True
     unlock_gate = prefix_new if unique else True
@@ -99,14 +188,53 @@ FLAGS = ("changed", "unlocked", "opened", "new_solution", "prefix", "prefix_new"
 
 
 def flag_index(changed, unlocked, opened, new_solution, prefix, prefix_new):
-    """Index into `reward_table` of an outcome (bit k is ``FLAGS[k]``; works on arrays too)."""
+    """Return the index into `reward_table` of an outcome (bit k is ``FLAGS[k]``).
+
+    Parameters
+    ----------
+    changed : bool or numpy.ndarray
+        The action moved something (bit 0).
+    unlocked : bool or numpy.ndarray
+        The door became unlocked (bit 1).
+    opened : bool or numpy.ndarray
+        The door opened (bit 2).
+    new_solution : bool or numpy.ndarray
+        With a solution not found yet (bit 3).
+    prefix : bool or numpy.ndarray
+        The attempt so far is a proper prefix of a solution (bit 4).
+    prefix_new : bool or numpy.ndarray
+        ... of a solution not found yet (bit 5).
+
+    Returns
+    -------
+    int or numpy.ndarray
+        Indices 0-63; arrays of flags give an array of indices.
+    """
     return (
         changed * 1 + unlocked * 2 + opened * 4 + new_solution * 8 + prefix * 16 + prefix_new * 32
     )
 
 
 def reward_table(strategy: str, values: RewardValues | dict | None = None) -> np.ndarray:
-    """The reward of every outcome-flag combination, shape (64,), indexed by `flag_index`."""
+    """Tabulate the reward of every outcome-flag combination.
+
+    Parameters
+    ----------
+    strategy : str
+        The reward strategy.
+    values : RewardValues or dict, optional
+        The values it pays (see `reward_values`).
+
+    Returns
+    -------
+    numpy.ndarray
+        (64,) float64 rewards, read-only, indexed by `flag_index`.
+
+    Raises
+    ------
+    ValueError
+        For an unknown strategy or a bad value.
+    """
     check_strategy(strategy)
     values = reward_values(values)
     index = np.arange(1 << len(FLAGS))

@@ -39,12 +39,26 @@ INACTIVE_COLOUR = (0.9, 0.9, 0.9)  # white
 
 @dataclass(frozen=True)
 class Room:
-    """A room configuration: ``roles[i]`` is the role at position i, or None when inactive."""
+    """A room configuration: which lever role stands at each of the seven positions.
+
+    Attributes
+    ----------
+    name : str
+        Its name (the room number, for the built-in rooms).
+    roles : tuple of (str or None)
+        ``roles[i]`` is the role at position i, or None when the lever there is inactive.
+
+    Raises
+    ------
+    ValueError
+        Naming the room, when it has not 7 positions or a role stands at two of them.
+    """
 
     name: str
     roles: tuple[str | None, ...]
 
     def __post_init__(self):
+        """Refuse a room with the wrong number of positions or a role twice."""
         if len(self.roles) != NUM_POSITIONS:
             raise ValueError(
                 f"room {self.name!r}: {len(self.roles)} positions, expected {NUM_POSITIONS}"
@@ -55,6 +69,7 @@ class Room:
 
     @property
     def active(self) -> tuple[bool, ...]:
+        """Whether each position's lever takes part in the room (grey), or not (white)."""
         return tuple(r is not None for r in self.roles)
 
 
@@ -85,10 +100,25 @@ ROOMS: dict[int, Room] = {
 
 
 def get_room(room: int | str | Room, source: str = "room") -> Room:
-    """A room configuration by number 1-16 (or a Room passed through).
+    """Look up a room configuration by number 1-16 (a Room passes through).
 
-    The number is an int (numpy's too) or its decimal string; anything else (7.5, True) is
-    refused, never truncated: ValueError naming ``source``.
+    Parameters
+    ----------
+    room : int, str or Room
+        The number as an int (numpy's too) or its decimal string; anything else (7.5, True) is
+        refused, never truncated.
+    source : str
+        Where it came from, for the error.
+
+    Returns
+    -------
+    Room
+        The room.
+
+    Raises
+    ------
+    ValueError
+        Naming ``source``, for a value that is not a room number or an unknown number.
     """
     if isinstance(room, Room):
         return room

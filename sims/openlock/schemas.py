@@ -19,7 +19,15 @@ GATES = ("any", "all")
 
 @dataclass(frozen=True)
 class Node:
-    """One lever role (or the door): what must be pushed before it can move."""
+    """One lever role (or the door): what must be pushed before it can move.
+
+    Attributes
+    ----------
+    parents : tuple of str
+        The lever roles it waits for (none: always free).
+    gate : {"any", "all"}
+        Whether one pushed parent suffices or all are needed.
+    """
 
     parents: tuple[str, ...] = ()
     gate: str = "any"
@@ -29,8 +37,21 @@ class Node:
 class Schema:
     """A causal schema: lever roles, their lock conditions and the door's unlock condition.
 
-    ``attempt_length`` is the number of actions an attempt may take before the room resets
-    (3 in the dissertation); it must be long enough for the schema's solutions.
+    Attributes
+    ----------
+    name : str
+        Its name, as logs and results give it.
+    nodes : dict of str to Node
+        The lever roles ``l0..lk`` and the door, each with its condition.
+    attempt_length : int
+        The number of actions an attempt may take before the room resets (3 in the
+        dissertation); it must be long enough for the schema's solutions.
+
+    Raises
+    ------
+    ValueError
+        Naming the schema, for a missing door, an unknown gate, a parent that is not a lever
+        role, an attempt length below 1, or lock conditions that form a cycle.
     """
 
     name: str
@@ -38,9 +59,11 @@ class Schema:
     attempt_length: int = 3
 
     def __hash__(self):  # nodes is a dict; schemas key the compiled-table cache
+        """Hash by content: ``nodes`` is a dict, and schemas key the compiled-table cache."""
         return hash((self.name, tuple(sorted(self.nodes.items())), self.attempt_length))
 
     def __post_init__(self):
+        """Refuse a schema that no room could compile (see the class's Raises)."""
         if DOOR not in self.nodes:
             raise ValueError(f"schema {self.name!r}: no {DOOR!r} node")
         for node_name, node in self.nodes.items():
@@ -89,21 +112,60 @@ def _role_number(role: str) -> int:
 
 
 def common_cause(name: str, followers: int) -> Schema:
-    """CC: l0 frees every follower; pushing any follower unlocks the door."""
+    """Build a common cause CC: l0 frees every follower; pushing any follower unlocks the door.
+
+    Parameters
+    ----------
+    name : str
+        The schema's name.
+    followers : int
+        The number of follower levers (the schema has one more lever).
+
+    Returns
+    -------
+    Schema
+        The schema, attempt length 3.
+    """
     roles = [f"l{i}" for i in range(1, followers + 1)]
     nodes = {"l0": Node()} | {r: Node(("l0",)) for r in roles} | {DOOR: Node(tuple(roles))}
     return Schema(name, nodes)
 
 
 def common_effect(name: str, leaders: int) -> Schema:
-    """CE: l0 moves once any leader is pushed; pushing l0 unlocks the door."""
+    """Build a common effect CE: l0 moves once any leader is pushed; pushing l0 unlocks the door.
+
+    Parameters
+    ----------
+    name : str
+        The schema's name.
+    leaders : int
+        The number of leader levers (the schema has one more lever).
+
+    Returns
+    -------
+    Schema
+        The schema, attempt length 3.
+    """
     roles = [f"l{i}" for i in range(1, leaders + 1)]
     nodes = {r: Node() for r in roles} | {"l0": Node(tuple(roles))} | {DOOR: Node(("l0",))}
     return Schema(name, nodes)
 
 
 def chain(name: str, levers: int) -> Schema:
-    """A plain causal chain l0 -> l1 -> ... -> door (one solution, levers + 1 actions)."""
+    """Build a plain causal chain l0 -> l1 -> ... -> door (one solution, levers + 1 actions).
+
+    Parameters
+    ----------
+    name : str
+        The schema's name.
+    levers : int
+        The number of levers.
+
+    Returns
+    -------
+    Schema
+        The schema, attempt length ``levers + 1``.
+    """
     nodes = {"l0": Node()}
     for i in range(1, levers):
         nodes[f"l{i}"] = Node((f"l{i - 1}",))
@@ -112,7 +174,23 @@ def chain(name: str, levers: int) -> Schema:
 
 
 def schema_from_name(name: str) -> Schema:
-    """The schema a name says: CC / CE / CH (common cause, common effect, chain) + lever count."""
+    """Build the schema a name says: CC / CE / CH (common cause, effect, chain) + lever count.
+
+    Parameters
+    ----------
+    name : str
+        For example "CE4"; the lever count is at least 2.
+
+    Returns
+    -------
+    Schema
+        The schema.
+
+    Raises
+    ------
+    ValueError
+        When ``name`` is not CC<n>, CE<n> or CH<n> with n >= 2.
+    """
     kind, levers = name[:2], name[2:]
     if kind not in ("CC", "CE", "CH") or not levers.isdigit() or int(levers) < 2:
         raise ValueError(f"schema name {name!r} is not CC<n>, CE<n> or CH<n> with n >= 2 levers")
@@ -126,7 +204,25 @@ SCHEMAS: dict[str, Schema] = {name: schema_from_name(name) for name in SCHEMA_NA
 
 
 def get_schema(schema: str | Schema, source: str = "schema") -> Schema:
-    """A built-in schema by name (or a Schema passed through); unknown names raise ValueError."""
+    """Look up a built-in schema by name (a Schema passes through).
+
+    Parameters
+    ----------
+    schema : str or Schema
+        A name of `SCHEMAS` or a Schema.
+    source : str
+        Where it came from, for the error.
+
+    Returns
+    -------
+    Schema
+        The schema.
+
+    Raises
+    ------
+    ValueError
+        Naming ``source`` and the known schemas, for an unknown name.
+    """
     if isinstance(schema, Schema):
         return schema
     try:
