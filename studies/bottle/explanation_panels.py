@@ -9,11 +9,8 @@ Its options are :class:`PanelsOptions` (`howwhy bottle stimuli`'s flags).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import ClassVar
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from howwhy.models.grammar import load_bottle_grammar
 from howwhy.studies.bottle.filming import (
@@ -22,53 +19,15 @@ from howwhy.studies.bottle.filming import (
     frames_per_second,
     load_haptic,
 )
+from howwhy.studies.bottle.options import QUICK_REPLAYS, PanelsOptions
 from howwhy.studies.bottle.stimuli import (
-    LOOK_AHEAD,
     PanelRenderer,
     PanelStyle,
     demonstration_max_force,
     step_images,
     write_stimuli,
 )
-from howwhy.studies.bottle.video_encoding import VIDEO_FORMATS
-from howwhy.studies.run.options import StudyOptions
 from howwhy.studies.run.registry import study
-
-# `howwhy bottle stimuli` films "auto" unless told otherwise: stimuli for people should show the
-# GEP planner once a haptic model is trained. The study itself films "symbolic" (PanelsOptions),
-# so that `howwhy reproduce` does not depend on what this machine's cache holds.
-COMMAND_PLANNER = "auto"
-QUICK_REPLAYS = 5  # demonstration sentences per bottle replayed for the force scale at quick
-
-
-@dataclass(frozen=True)
-class PanelsOptions(StudyOptions):
-    """Options of ``explanation-panels``: the bottle filmed, the planner ("symbolic" needs only
-    the shipped grammar; "auto" is GEP when a trained haptic model exists), the video format,
-    the panels' look-ahead (planning steps shown below the current action), physics frames per
-    video frame, robot runs tried for a success, a failure and a second success, and the force
-    shown pure red (None: the demonstrations' largest, replaying ``QUICK_REPLAYS`` sentences
-    per bottle at quick scale and all of them at paper scale)."""
-
-    study: ClassVar[str] = "explanation-panels"
-
-    bottle: str = "2"
-    planner: str = "symbolic"
-    format: str = "gif"
-    look_ahead: int = LOOK_AHEAD
-    every: int = 8
-    max_tries: int = 40
-    max_force: float | None = None
-
-    def __post_init__(self):
-        object.__setattr__(self, "bottle", str(self.bottle))
-        if self.format not in VIDEO_FORMATS:
-            raise ValueError(f"format: {self.format!r} is not one of {', '.join(VIDEO_FORMATS)}")
-        for name, least in (("look_ahead", 0), ("every", 1), ("max_tries", 1)):
-            if getattr(self, name) < least:
-                raise ValueError(f"{name}: must be at least {least}, got {getattr(self, name)}")
-        if self.max_force is not None and not self.max_force > 0:
-            raise ValueError(f"max_force: must be positive, got {self.max_force}")
 
 
 def step_sheet(
@@ -83,6 +42,8 @@ def step_sheet(
     Each image is drawn at ``zoom`` times its pixel size when saved at ``dpi``
     (atomic.write_figure's), one per row: the panels' 6-7 pt labels, drawn for the videos' 320 px
     panels, are too small to read at their own size, and two columns were wider than the page."""
+    from matplotlib.figure import Figure  # 0.8 s to import: `bottle --help` reads this module
+
     rows = -(-len(images) // columns)
     height, width = (zoom * n for n in images[0][1].shape[:2])
     title_inches = 0.3  # each step's title above its image
