@@ -24,17 +24,42 @@ HORIZON_ROUNDS = 4
 
 
 def joint_plans(n_scouts: int) -> np.ndarray:
-    """The joint plan space T as a (4^K, K) array of sub-goal indices."""
+    """Return the joint plan space T: every sub-goal for every scout.
+
+    Parameters
+    ----------
+    n_scouts : int
+        K.
+
+    Returns
+    -------
+    numpy.ndarray
+        (4^K, K) sub-goal indices into `names.SUBGOALS`.
+    """
     return np.array(list(itertools.product(range(len(SUBGOALS)), repeat=n_scouts)), dtype=np.intp)
 
 
 def sample_world(state: GameState, rng: np.random.Generator, max_draws: int = 50) -> np.ndarray:
-    """One state sample s ~ b(s): seen tiles as seen, unknown tiles drawn from the generator.
+    """Draw one state sample s ~ b(s): seen tiles as seen, unknown tiles drawn from the generator.
 
     Unknown tiles are obstacles with the generator's density, redrawn until the destination is
     reachable from the first scout (the generator only makes connected maps); after
     ``max_draws`` failures the unknown tiles are left obstacle-free. The devices and resources
     not yet seen (the generator places a known number of each) go to random unknown free tiles.
+
+    Parameters
+    ----------
+    state : GameState
+        The game now.
+    rng : numpy.random.Generator
+        The draws' generator.
+    max_draws : int
+        The obstacle draws tried before giving up on them.
+
+    Returns
+    -------
+    numpy.ndarray
+        (n_tiles,) int8, a full map.
     """
     config = state.config
     near = neighbour_table(config.size)
@@ -64,13 +89,29 @@ def sample_world(state: GameState, rng: np.random.Generator, max_draws: int = 50
 def plan_fluents(
     state: GameState, kinds: np.ndarray, plans: np.ndarray, horizon: int = HORIZON_ROUNDS
 ) -> np.ndarray:
-    """f(tau, s) for every plan in ``plans`` (P, K) on the sampled full map ``kinds``: (P, 4).
+    """Return f(tau, s) for every plan on a sampled full map.
 
     Each plan is followed for ``horizon`` rounds; the fluents are those of the game at that
     point, with time estimated as the rounds used plus the team's remaining shortest distance
     to the destination. A scout reaching the destination ends the game for all scouts.
     Compiled (numba): the 4 K rollouts and the combination into the P plans run in one call,
-    the same arithmetic as the step-by-step oracle ``howwhy.sims.scout.reference``.
+    the same arithmetic as the step-by-step oracle `howwhy.sims.scout.reference`.
+
+    Parameters
+    ----------
+    state : GameState
+        The game now.
+    kinds : numpy.ndarray
+        (n_tiles,) the sampled full map (`sample_world`).
+    plans : numpy.ndarray
+        (P, K) sub-goal index per scout of each joint plan.
+    horizon : int
+        The rounds each plan is followed.
+
+    Returns
+    -------
+    numpy.ndarray
+        (P, 4) fluents per plan, in the order of `names.FLUENTS`.
     """
     config: GameConfig = state.config
     out = np.empty((len(plans), 4))
@@ -129,8 +170,11 @@ _SUBGOAL_TILES, _FRONTIER, _HOME = 0, 1, 2
 
 @numba.njit(cache=True, nogil=True)
 def _count_unknown_near(unknown, passable, windows, unknown_near):  # pragma: no cover
-    """``unknown_near[c]`` = unknown tiles in tile c's window (the frontier test's
-    ``windows @ unknown``); returns the number of frontier tiles."""
+    """Count the unknown tiles in every tile's window (the frontier test's ``windows @ unknown``).
+
+    ``unknown_near[c]`` receives tile c's count; the return value is the number of frontier
+    tiles.
+    """
     frontier = 0
     for centre in range(unknown.shape[0]):
         unknown_near[centre] = 0
@@ -156,13 +200,13 @@ def _rollout(
     windows,
     tiles,
 ):  # pragma: no cover
-    """``reference.rollout`` into ``tiles`` (n_steps); ``investigated``, ``collected`` and
-    ``unknown`` are this rollout's own copies, updated as the scout moves.
+    """Run `reference.rollout` into ``tiles`` (n_steps), compiled.
 
-    The target set of ``paths.subgoal_targets`` is kept up to date as tiles leave it (a device
-    investigated, a frontier seen) instead of being recomputed at every replan, and rebuilt
-    only when it falls back to the next case (sub-goal tiles, frontier, destination). The
-    unknown tiles around each tile are counted only from the first replan where the frontier
+    ``investigated``, ``collected`` and ``unknown`` are this rollout's own copies, updated as
+    the scout moves. The target set of `paths.subgoal_targets` is kept up to date as tiles leave
+    it (a device investigated, a frontier seen) instead of being recomputed at every replan, and
+    rebuilt only when it falls back to the next case (sub-goal tiles, frontier, destination).
+    The unknown tiles around each tile are counted only from the first replan where the frontier
     can matter (never for the destination; for a device or resource once none is left).
     """
     n_tiles = kinds.shape[0]
@@ -285,9 +329,11 @@ def _plan_fluents(
     windows,
     out,
 ):  # pragma: no cover
-    """The 4 K rollouts, then every plan's fluents from its scouts' rollouts: the tiles its
-    scouts visited and saw up to the step the first of them arrives (or the horizon's end),
-    as unions of per-step cumulative bitsets."""
+    """Run the 4 K rollouts, then every plan's fluents from its scouts' rollouts, into ``out``.
+
+    A plan's fluents count the tiles its scouts visited and saw up to the step the first of them
+    arrives (or the horizon's end), as unions of per-step cumulative bitsets.
+    """
     n_tiles, k = kinds.shape[0], positions.shape[0]
     n_steps = horizon * steps_per_round
     never = n_steps + 1
@@ -368,7 +414,31 @@ def sampled_plan_fluents(
     n_samples: int,
     horizon: int = HORIZON_ROUNDS,
 ) -> np.ndarray:
-    """f(tau, s_n) for ``n_samples`` state samples s_n ~ b(s): (n_samples, P, 4)."""
+    """Return f(tau, s_n) for state samples s_n ~ b(s).
+
+    Parameters
+    ----------
+    state : GameState
+        The game now.
+    plans : numpy.ndarray
+        (P, K) sub-goal index per scout of each joint plan.
+    rng : numpy.random.Generator
+        Draws the samples.
+    n_samples : int
+        The number of samples (at least 1).
+    horizon : int
+        The rounds each plan is followed.
+
+    Returns
+    -------
+    numpy.ndarray
+        (n_samples, P, 4) fluents.
+
+    Raises
+    ------
+    ValueError
+        When ``n_samples`` is below 1.
+    """
     if n_samples < 1:
         raise ValueError(f"n_samples must be at least 1, got {n_samples}")
     return np.stack(

@@ -30,15 +30,44 @@ FRONTIER_MIN_UNKNOWN = 3
 
 @lru_cache(maxsize=8)
 def geometry(size: int, radius: int) -> tuple[list[tuple[int, ...]], np.ndarray, np.ndarray]:
-    """Neighbour lists, boolean sensing windows and the same windows as float32 (cached)."""
+    """Return a map's neighbour lists and sensing windows, boolean and float32 (cached).
+
+    Parameters
+    ----------
+    size : int
+        The map's side.
+    radius : int
+        The sensing radius.
+
+    Returns
+    -------
+    near : list of tuple of int
+        `world.neighbours`.
+    windows : numpy.ndarray
+        (n_tiles, n_tiles) bool, `world.sensing_windows`.
+    windows_f : numpy.ndarray
+        The same windows as float32, for the frontier counts' matrix products.
+    """
     windows = sensing_windows(size, radius)
     return neighbours(size), windows, windows.astype(np.float32)
 
 
 @lru_cache(maxsize=8)
 def window_table(size: int, radius: int) -> np.ndarray:
-    """Every tile's sensing window as an (n_tiles, width) array of tiles, -1 padding (for the
-    compiled rollouts; rows in the order of the window mask)."""
+    """Return every tile's sensing window as an array of tiles, for the compiled rollouts.
+
+    Parameters
+    ----------
+    size : int
+        The map's side.
+    radius : int
+        The sensing radius.
+
+    Returns
+    -------
+    numpy.ndarray
+        (n_tiles, width) int64 tiles in the order of the window mask, -1 padding; cached.
+    """
     windows = sensing_windows(size, radius)
     table = np.full((size * size, int(windows.sum(1).max())), -1, dtype=np.int64)
     for tile in range(size * size):
@@ -50,10 +79,23 @@ def window_table(size: int, radius: int) -> np.ndarray:
 def path_to_nearest(
     passable: np.ndarray, start: int, targets: np.ndarray, near: np.ndarray
 ) -> list[int]:
-    """Tiles from ``start`` (exclusive) to the nearest target by breadth-first search
-    (``near``: ``world.neighbour_table``).
+    """Return the tiles from ``start`` (exclusive) to the nearest target by breadth-first search.
 
-    Empty when ``start`` is a target or no target is reachable.
+    Parameters
+    ----------
+    passable : numpy.ndarray
+        (n_tiles,) bool, which tiles may be crossed.
+    start : int
+        The flat tile to start from.
+    targets : numpy.ndarray
+        (n_tiles,) bool.
+    near : numpy.ndarray
+        `world.neighbour_table` of the map's size.
+
+    Returns
+    -------
+    list of int
+        The path, empty when ``start`` is a target or no target is reachable.
     """
     n_tiles = passable.shape[0]
     path = np.empty(n_tiles, dtype=np.int64)
@@ -71,12 +113,33 @@ def path_to_nearest(
 
 @numba.njit(cache=True, nogil=True)
 def shortest_path_into(passable, start, targets, near, parent, queue, path):  # pragma: no cover
-    """Compiled ``path_to_nearest``: writes the path into ``path`` and returns its length.
+    """Compile `path_to_nearest`: write the path into ``path`` and return its length.
 
-    Breadth-first from ``start``, neighbours in ``near``'s order, a target recognised when it
-    is first reached and the path read back through first parents, so that ties between equally
-    near targets and equally short paths go the same way in every caller. ``parent`` (-2
-    everywhere on entry, and so again on return) and ``queue`` are scratch arrays of n_tiles.
+    Breadth-first from ``start``, neighbours in ``near``'s order, a target recognised when it is
+    first reached and the path read back through first parents, so that ties between equally
+    near targets and equally short paths go the same way in every caller.
+
+    Parameters
+    ----------
+    passable : numpy.ndarray
+        (n_tiles,) bool.
+    start : int
+        The flat tile to start from.
+    targets : numpy.ndarray
+        (n_tiles,) bool.
+    near : numpy.ndarray
+        `world.neighbour_table` of the map's size.
+    parent : numpy.ndarray
+        (n_tiles,) int64 scratch, -2 everywhere on entry, and so again on return.
+    queue : numpy.ndarray
+        (n_tiles,) int64 scratch.
+    path : numpy.ndarray
+        (n_tiles,) int64 output; its first ``length`` entries are the path.
+
+    Returns
+    -------
+    int
+        The path's length (0 when ``start`` is a target or no target is reachable).
     """
     if targets[start]:
         return 0
@@ -118,8 +181,33 @@ def subgoal_targets(
     windows_f: np.ndarray,
     destination: int,
 ) -> np.ndarray:
-    """Target tiles of one sub-goal; device/resource fall back to exploring, exploring to
-    the destination, so that every sub-goal always moves the scout somewhere useful."""
+    """Return the target tiles of one sub-goal.
+
+    Device and resource fall back to exploring, exploring to the destination, so that every
+    sub-goal always moves the scout somewhere useful.
+
+    Parameters
+    ----------
+    subgoal : int
+        An index into `names.SUBGOALS`.
+    kinds : numpy.ndarray
+        (n_tiles,) the tiles the scout plans on (its view, or a sampled full map).
+    investigated : numpy.ndarray
+        (n_tiles,) bool, devices investigated.
+    collected : numpy.ndarray
+        (n_tiles,) bool, resources collected.
+    unknown : numpy.ndarray
+        (n_tiles,) bool, tiles not revealed yet.
+    windows_f : numpy.ndarray
+        The float32 sensing windows of `geometry`.
+    destination : int
+        The destination's tile.
+
+    Returns
+    -------
+    numpy.ndarray
+        (n_tiles,) bool, never all False.
+    """
     name = SUBGOALS[subgoal]
     targets = np.zeros(kinds.shape[0], dtype=bool)
     if name == "device":
@@ -137,8 +225,23 @@ def subgoal_targets(
 
 
 def execute_round(state: GameState, subgoals) -> None:
-    """The transition s_{t+1} ~ T(s_t, a_t): every scout moves ``steps_per_round`` tiles toward
-    its sub-goal, sensing after each step; the round counter advances once."""
+    """Play one round, the transition s_{t+1} ~ T(s_t, a_t).
+
+    Every scout moves ``steps_per_round`` tiles toward its sub-goal, sensing after each step;
+    the round counter advances once.
+
+    Parameters
+    ----------
+    state : GameState
+        Updated in place.
+    subgoals : array_like of int
+        One sub-goal index per scout.
+
+    Raises
+    ------
+    ValueError
+        When ``subgoals`` is not one valid index per scout.
+    """
     config = state.config
     subgoals = check_subgoals(subgoals, config.n_scouts, "execute_round subgoals")
     _, windows, windows_f = geometry(config.size, config.sensing_radius)
@@ -156,7 +259,27 @@ def execute_round(state: GameState, subgoals) -> None:
 
 
 def check_subgoals(subgoals, n_scouts: int, source: str) -> np.ndarray:
-    """Sub-goal indices, one per scout, or a ValueError naming ``source`` and the bad value."""
+    """Check the sub-goals of a joint plan.
+
+    Parameters
+    ----------
+    subgoals : array_like of int
+        One index into `names.SUBGOALS` per scout.
+    n_scouts : int
+        The number of scouts.
+    source : str
+        Where they came from, for the error.
+
+    Returns
+    -------
+    numpy.ndarray
+        (n_scouts,) int.
+
+    Raises
+    ------
+    ValueError
+        Naming ``source`` and the bad value.
+    """
     values = np.asarray(subgoals)
     if values.shape != (n_scouts,) or not np.issubdtype(values.dtype, np.integer):
         raise ValueError(f"{source}: need {n_scouts} integer sub-goals, got {subgoals!r}")
@@ -169,7 +292,22 @@ def check_subgoals(subgoals, n_scouts: int, source: str) -> np.ndarray:
 
 
 def subgoal_target(state: GameState, scout: int, subgoal: int) -> int | None:
-    """The tile scout ``scout`` is heading for under ``subgoal`` (None when it cannot move)."""
+    """Return the tile a scout is heading for under a sub-goal.
+
+    Parameters
+    ----------
+    state : GameState
+        The game.
+    scout : int
+        The scout's index.
+    subgoal : int
+        An index into `names.SUBGOALS`.
+
+    Returns
+    -------
+    int or None
+        The flat tile, or None when the scout cannot move.
+    """
     config = state.config
     _, _, windows_f = geometry(config.size, config.sensing_radius)
     path = _path_toward(state, scout, subgoal, neighbour_table(config.size), windows_f)

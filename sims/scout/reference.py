@@ -18,9 +18,23 @@ from howwhy.sims.scout.world import GameConfig, GameState
 
 
 def path_to_nearest(passable: np.ndarray, start: int, targets: np.ndarray, near) -> list[int]:
-    """Tiles from ``start`` (exclusive) to the nearest target by breadth-first search.
+    """Return the tiles from ``start`` (exclusive) to the nearest target by breadth-first search.
 
-    Empty when ``start`` is a target or no target is reachable.
+    Parameters
+    ----------
+    passable : numpy.ndarray
+        (n_tiles,) bool, which tiles may be crossed.
+    start : int
+        The flat tile to start from.
+    targets : numpy.ndarray
+        (n_tiles,) bool.
+    near : sequence of sequence of int
+        The neighbours of each tile (`world.neighbours`).
+
+    Returns
+    -------
+    list of int
+        The path, empty when ``start`` is a target or no target is reachable.
     """
     if targets[start]:
         return []
@@ -42,7 +56,22 @@ def path_to_nearest(passable: np.ndarray, start: int, targets: np.ndarray, near)
 
 
 def reachable(passable: np.ndarray, start: int, near) -> np.ndarray:
-    """Tiles reachable from ``start`` through passable tiles (``near``: neighbour lists)."""
+    """Return the tiles reachable from ``start`` through passable tiles.
+
+    Parameters
+    ----------
+    passable : numpy.ndarray
+        (n_tiles,) bool.
+    start : int
+        The flat tile to start from.
+    near : sequence of sequence of int
+        The neighbours of each tile.
+
+    Returns
+    -------
+    numpy.ndarray
+        (n_tiles,) bool.
+    """
     seen = np.zeros(passable.shape[0], dtype=bool)
     seen[start] = True
     stack = [start]
@@ -65,7 +94,32 @@ def rollout(
     n_steps: int,
     config: GameConfig,
 ) -> np.ndarray:
-    """The ``n_steps`` tiles one scout visits pursuing ``subgoal`` on a full (sampled) map."""
+    """Return the tiles one scout visits pursuing ``subgoal`` on a full (sampled) map.
+
+    Parameters
+    ----------
+    kinds : numpy.ndarray
+        (n_tiles,) the map's tiles, unknown ones sampled.
+    start : int
+        The scout's tile.
+    subgoal : int
+        An index into `names.SUBGOALS`.
+    investigated : numpy.ndarray
+        (n_tiles,) bool, devices investigated so far.
+    collected : numpy.ndarray
+        (n_tiles,) bool, resources collected so far.
+    unknown : numpy.ndarray
+        (n_tiles,) bool, tiles not revealed yet.
+    n_steps : int
+        The steps to simulate.
+    config : GameConfig
+        The game's constants.
+
+    Returns
+    -------
+    numpy.ndarray
+        (n_steps,) the tile after each step; a stuck or arrived scout stays put.
+    """
     near, windows, windows_f = geometry(config.size, config.sensing_radius)
     passable = kinds != OBSTACLE
     investigated, collected, unknown = investigated.copy(), collected.copy(), unknown.copy()
@@ -88,7 +142,22 @@ def rollout(
 
 
 def distance_field(passable: np.ndarray, source: int, near) -> np.ndarray:
-    """Breadth-first distance from ``source`` to every tile (a large number where unreachable)."""
+    """Return the breadth-first distance from ``source`` to every tile.
+
+    Parameters
+    ----------
+    passable : numpy.ndarray
+        (n_tiles,) bool.
+    source : int
+        The flat tile distances are measured from.
+    near : sequence of sequence of int
+        The neighbours of each tile.
+
+    Returns
+    -------
+    numpy.ndarray
+        (n_tiles,) int64 steps, ``4 * n_tiles`` where unreachable.
+    """
     far = passable.shape[0] * 4
     distance = np.full(passable.shape[0], far, dtype=np.int64)
     distance[source] = 0
@@ -105,7 +174,24 @@ def distance_field(passable: np.ndarray, source: int, near) -> np.ndarray:
 def reference_plan_fluents(
     state: GameState, kinds: np.ndarray, plans: np.ndarray, horizon: int
 ) -> np.ndarray:
-    """f(tau, s) of every plan (P, 4), as ``forecast.plan_fluents`` defines it (the oracle)."""
+    """Return f(tau, s) of every plan, as `forecast.plan_fluents` defines it (the oracle).
+
+    Parameters
+    ----------
+    state : GameState
+        The game now.
+    kinds : numpy.ndarray
+        (n_tiles,) the map's tiles, unknown ones sampled.
+    plans : numpy.ndarray
+        (P, K) sub-goal index per scout of each joint plan.
+    horizon : int
+        The rounds forecast.
+
+    Returns
+    -------
+    numpy.ndarray
+        (P, 4) fluents per plan, in the order of `names.FLUENTS`.
+    """
     config: GameConfig = state.config
     near, windows, _ = geometry(config.size, config.sensing_radius)
     n_steps = horizon * config.steps_per_round

@@ -30,8 +30,20 @@ def _grid(state: GameState, tiles: np.ndarray) -> list[list[str]]:
 
 
 def ascii_map(state: GameState, truth: bool = False) -> str:
-    """The map as the scouts see it (unknown tiles as '?') and, with ``truth``, beside it the
-    true map."""
+    """Draw the map as text, as the scouts see it and, with ``truth``, beside it the true map.
+
+    Parameters
+    ----------
+    state : GameState
+        The game.
+    truth : bool
+        Also draw the true map, to the right.
+
+    Returns
+    -------
+    str
+        One line per map row (unknown tiles as '?'; `LEGEND` names the symbols).
+    """
     seen = _grid(state, state.observed_tiles())
     rows = [" ".join(row) for row in seen]
     if truth:
@@ -43,7 +55,20 @@ def ascii_map(state: GameState, truth: bool = False) -> str:
 
 
 def plot_map(state: GameState, title: str = ""):
-    """A matplotlib figure with two panels: the scouts' view and the true map."""
+    """Draw a matplotlib figure with two panels: the scouts' view and the true map.
+
+    Parameters
+    ----------
+    state : GameState
+        The game.
+    title : str
+        The figure's title (default: the round).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure, with its legend below the panels.
+    """
     import matplotlib.pyplot as plt
     from matplotlib.colors import ListedColormap
 
