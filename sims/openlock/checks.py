@@ -15,7 +15,27 @@ import numpy as np
 
 
 def whole_number(value, name: str, minimum: int = 1) -> int:
-    """``value`` as an int >= ``minimum``; a float (even 7.0), bool or string raises ValueError."""
+    """Check a count.
+
+    Parameters
+    ----------
+    value : int
+        A Python or numpy integer.
+    name : str
+        The argument's name, for the error.
+    minimum : int
+        The least value allowed.
+
+    Returns
+    -------
+    int
+        ``value``.
+
+    Raises
+    ------
+    ValueError
+        Naming the argument, for a float (even 7.0), bool or string, or a value below ``minimum``.
+    """
     if isinstance(value, Integral) and not isinstance(value, bool | np.bool_):
         if value >= minimum:
             return int(value)
@@ -24,14 +44,52 @@ def whole_number(value, name: str, minimum: int = 1) -> int:
 
 
 def flag(value, name: str) -> bool:
-    """``value`` as a bool; anything but True/False (numpy's included) raises TypeError."""
+    """Check a flag.
+
+    Parameters
+    ----------
+    value : bool
+        True or False (numpy's too).
+    name : str
+        The argument's name, for the error.
+
+    Returns
+    -------
+    bool
+        ``value``.
+
+    Raises
+    ------
+    TypeError
+        Naming the argument, for anything else.
+    """
     if isinstance(value, bool | np.bool_):
         return bool(value)
     raise TypeError(f"{name}: {value!r} is not a bool (True or False)")
 
 
 def finite_number(value, name: str) -> float:
-    """``value`` as a finite float: TypeError for a non-number, ValueError for NaN/infinity."""
+    """Check a finite number.
+
+    Parameters
+    ----------
+    value : float
+        Any real number but a bool.
+    name : str
+        The argument's name, for the error.
+
+    Returns
+    -------
+    float
+        ``value``.
+
+    Raises
+    ------
+    TypeError
+        Naming the argument, for a non-number.
+    ValueError
+        Naming the argument, for NaN or infinity.
+    """
     if not isinstance(value, Real) or isinstance(value, bool | np.bool_):
         raise TypeError(f"{name}: {value!r} is not a number")
     value = float(value)

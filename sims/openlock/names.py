@@ -25,7 +25,18 @@ PUSH_DOOR = 2 * NUM_POSITIONS  # 14
 
 
 def action_name(action: int) -> str:
-    """'push UPPER', 'pull LEFT', 'push door'."""
+    """Name an action as logs and the terminal game print it.
+
+    Parameters
+    ----------
+    action : int
+        The action, 0-14.
+
+    Returns
+    -------
+    str
+        For example 'push UPPER', 'pull LEFT', 'push door'.
+    """
     if action == PUSH_DOOR:
         return "push door"
     verb = "push" if action < NUM_POSITIONS else "pull"

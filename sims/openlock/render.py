@@ -46,7 +46,22 @@ class _Canvas:
 
 
 def render_rgb(tables: RoomTables, scene: dict, size: int = 256) -> np.ndarray:
-    """An (size, size, 3) uint8 image of ``scene`` (`PhysicsWorld.scene` or `resting_scene`)."""
+    """Draw a scene as an RGB image.
+
+    Parameters
+    ----------
+    tables : RoomTables
+        The room (its active levers are drawn grey, the others white).
+    scene : dict
+        Lever, arm, door and lock positions (`PhysicsWorld.scene` or `resting_scene`).
+    size : int
+        The image's side, in pixels.
+
+    Returns
+    -------
+    numpy.ndarray
+        (size, size, 3) uint8.
+    """
     canvas = _Canvas(size)
     for position in range(NUM_POSITIONS):
         start = np.array(LEVER_POSES[position][:2])
@@ -71,7 +86,20 @@ def render_rgb(tables: RoomTables, scene: dict, size: int = 256) -> np.ndarray:
 
 
 def describe_state(tables: RoomTables, state: int) -> str:
-    """A text view of FSM ``state``: one line per lever, then the door."""
+    """Describe an FSM state as text: one line per lever, then the door.
+
+    Parameters
+    ----------
+    tables : RoomTables
+        The room.
+    state : int
+        The FSM state (bit i: lever i pushed; bit 7: door open).
+
+    Returns
+    -------
+    str
+        The lines, joined.
+    """
     lines = []
     for position, name in enumerate(POSITIONS):
         colour = "grey " if tables.room.active[position] else "white"
