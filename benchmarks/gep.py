@@ -18,7 +18,8 @@ Command line (``python benchmarks/gep.py cli``): the whole `howwhy gep parse --p
 --json` call, a fresh process each time (best of 3 wall-clock runs), at T = 1,200 and 100,000
 frames of the bottle grammar, against the command's former code path run the same way
 (benchmarks/gep_cli_baseline.py: the csv module's reader, the numba row-sum check, every
-per-frame table in the JSON); also with ``--frames`` (the tables written, as before).
+per-frame table in the JSON); also with ``--frames`` (the tables written, as before), and
+for a matrix with a malformed row, which both refuse.
 Online: one planning step (eq. 2.7) of howwhy.inference.gep_online.OnlinePlanner with its
 prefix cache, against the same step recomputing the Earley chart of the whole history.
 """
@@ -325,16 +326,19 @@ def online(grammar):
     )
 
 
-_CLI = "import sys; from howwhy.studies.cli.main import main; sys.argv[0] = 'howwhy'; main()"
+_CLI = "import sys; from howwhy.studies.cli.main import main; sys.exit(main(sys.argv[1:]))"
 
 
-def _wall(command: list[str], repeat: int = 3) -> float:
-    """The fastest of ``repeat`` wall-clock runs of a command, output discarded."""
+def _wall(command: list[str], repeat: int = 3, refused: bool = False) -> float:
+    """The fastest of ``repeat`` wall-clock runs of a command, output discarded; ``refused``:
+    the command must fail (a malformed input), else succeed."""
     best = float("inf")
     for _ in range(repeat):
         started = time.perf_counter()
-        subprocess.run(command, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        done = subprocess.run(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         best = min(best, time.perf_counter() - started)
+        if (done.returncode != 0) != refused:
+            raise SystemExit(f"{' '.join(command)}: exit status {done.returncode}")
     return best
 
 
@@ -363,6 +367,20 @@ def cli(grammar: Grammar) -> None:
                 "former path",
                 f"T = {frames:,}, per-frame tables written",
             )
+        # a malformed row (sums to 1.5) is refused: now before the compiled kernels load
+        bad = Path(folder) / "bad.csv"
+        rows = probs.read_text().splitlines()
+        rows[len(rows) // 2] = ",".join(["0.5"] * 3 + ["0"] * (len(grammar.terminals) - 3))
+        bad.write_text("\n".join(rows) + "\n")
+        command = [sys.executable, "-c", _CLI, "gep", "parse", "--probs", str(bad), "--json"]
+        baseline = [sys.executable, str(here / "gep_cli_baseline.py"), str(bad)]
+        harness.report(
+            "gep parse, a malformed row refused",
+            _wall(command, refused=True),
+            _wall(baseline, refused=True),
+            "former path",
+            f"T = {frames:,}",
+        )
     print(_load())
 
 

@@ -1,11 +1,11 @@
 """The baseline of ``python benchmarks/gep.py cli``: `howwhy gep parse --json` as it was.
 
-``python benchmarks/gep_cli_baseline.py P.csv`` runs the command's former code path with the
-shipped grammar: the csv module's reader building lists of floats, the parser imported up
-front, the row-sum check compiled with numba (whose start-up also imports scipy.linalg), and
-the JSON with every per-frame table (the parse's own, now numpy, check runs too: some 10 ms
-at 100,000 frames).  Kept only to time against; it prints what the command
-printed.
+``python benchmarks/gep_cli_baseline.py P.csv`` runs the command (its argument parsing
+included) with its former code path in place of today's: the csv module's reader building
+lists of floats, the parser imported up front, the row-sum check compiled with numba (whose
+start-up also imports scipy.linalg), and the JSON with every per-frame table (the parse's
+own check, numpy now, runs too: some 10 ms at 100,000 frames).  Kept only to time against;
+it prints what the command printed.
 """
 
 from __future__ import annotations
@@ -13,16 +13,15 @@ from __future__ import annotations
 import csv
 import math
 import sys
-from pathlib import Path
 
 import harness  # noqa: F401  (puts the checkout on sys.path)
 import numba
 import numpy as np
 
-import howwhy.studies.cli.main  # noqa: F401  (the command's own start-up, paid by both)
 from howwhy.inference.gep import GeneralizedEarleyParser
 from howwhy.models.grammar import load_bottle_grammar
-from howwhy.studies.cli import print_json
+from howwhy.studies.cli import gep, print_json
+from howwhy.studies.cli.main import main
 
 
 @numba.njit(cache=True, nogil=True)
@@ -40,7 +39,7 @@ def row_sums(matrix, sums) -> int:  # pragma: no cover
     return bad
 
 
-def read_rows(path: Path) -> tuple[list[str], list[list[float]], list[int]]:
+def read_rows(path) -> tuple[list[str], list[list[float]], list[int]]:
     """The former reader: one csv row at a time, a Python float per cell."""
     labels = None
     matrix, lines = [], []
@@ -58,17 +57,22 @@ def read_rows(path: Path) -> tuple[list[str], list[list[float]], list[int]]:
     return labels, matrix, lines
 
 
-def main(path: Path) -> None:
-    labels, matrix, lines = read_rows(path)
-    grammar = load_bottle_grammar()
+def former_parse(args) -> int:
+    """What `howwhy gep parse --json` ran before, on the shipped grammar."""
+    labels, matrix, lines = read_rows(args.probs)
     checked = np.asarray(matrix, dtype=float)
     if row_sums(checked, np.empty(len(checked))) >= 0:
-        raise SystemExit(f"{path}: a bad value")
-    result = GeneralizedEarleyParser(grammar).parse(
-        matrix, labels, source=str(path), row_lines=lines
-    )
+        return 2
+    try:
+        result = GeneralizedEarleyParser(load_bottle_grammar()).parse(
+            matrix, labels, source=str(args.probs), row_lines=lines
+        )
+    except ValueError:
+        return 2
     print_json({**result.to_json(), "frames_per_second": None})
+    return 0
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]))
+    gep._parse = former_parse  # the command's own start-up, its former work
+    sys.exit(main(["gep", "parse", "--probs", sys.argv[1], "--json"]))
