@@ -349,6 +349,8 @@ def test_cli_parse(tmp_path, capsys):
     short = json.loads(capsys.readouterr().out)
     assert set(payload) - set(short) == {"parsing_probability"}
     assert short["log_prefix_probability"] == payload["log_prefix_probability"]
+    assert main(["gep", "parse", "--grammar", str(grammar), "--probs", str(probs), "--frames"]) == 2
+    assert "--frames: the per-frame table is part of the JSON output" in capsys.readouterr().err
     bad.write_text("grasp,open\n0.5,0.5\n")
     assert main(["gep", "parse", "--grammar", str(grammar), "--probs", str(bad)]) == 2
     assert "'open' is not a terminal" in capsys.readouterr().err

@@ -201,6 +201,8 @@ def _parse(args) -> int:
         save_figure,
     )
 
+    if args.frames and not args.json:
+        raise UsageError("--frames: the per-frame table is part of the JSON output: add --json")
     check_output(args.tree_png, "--tree-png")
     grammar = load_grammar(args.grammar, args.renormalize, command="gep")
     labels, matrix, lines = read_probability_csv(args.probs)
