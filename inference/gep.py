@@ -163,13 +163,13 @@ class GeneralizedEarleyParser:
     """Offline GEP over a grammar; grammar transitions come from a cached Earley parser.
 
     ``kernel="compiled"`` (the default) evaluates all children of a prefix in one compiled
-    pass per child; ``kernel="numpy"`` is the earlier vectorised implementation, the reference
-    that gives the same results to float rounding.  Between parses the compiled kernel keeps
-    its temporaries (about 8 (K + 2 + n / 2) bytes per frame for K terminals and a best
-    sentence of n labels) and, once a result is dropped, its rows (8 bytes per frame and
-    evaluated prefix), each up to 64 MiB, so that parsing again at the same length writes
-    into memory already mapped (a first touch of fresh memory costs about as much as the
-    arithmetic on it).
+    pass per child; ``kernel="numpy"`` runs the oracle (:mod:`howwhy.inference.gep_oracle`,
+    the earlier vectorised implementation) that gives the same results to float rounding.
+    Between parses the compiled kernel keeps its temporaries (about 8 (K + 2 + n / 2) bytes
+    per frame for K terminals and a best sentence of n labels) and, once a result is dropped,
+    its rows (8 bytes per frame and evaluated prefix), each up to 64 MiB, so that parsing
+    again at the same length writes into memory already mapped (a first touch of fresh
+    memory costs about as much as the arithmetic on it).
     """
 
     def __init__(
