@@ -30,7 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -54,6 +54,7 @@ class Decision:
     note: str | None = None  # why this step departed from the planner's rule, if it did
 
 
+@runtime_checkable
 class Planner(Protocol):
     """What an episode calls: ``reset()`` before it, then ``choose`` once per step with the
     actions executed so far (a tuple), the robot's 4-d post-condition of the last one and the
@@ -68,6 +69,7 @@ class Planner(Protocol):
     ) -> Decision: ...
 
 
+@runtime_checkable
 class LookAheadPlanner(Planner, Protocol):
     """A planner with a grammar, whose explanation panels show the next planning steps."""
 

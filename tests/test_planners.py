@@ -15,6 +15,8 @@ from howwhy.inference.planners import (
     GEPPlanner,
     HapticPlanner,
     HapticPolicy,
+    LookAheadPlanner,
+    Planner,
     SymbolicPlanner,
     as_chooser,
     make_planner,
@@ -144,6 +146,13 @@ def test_make_planner_and_chooser(grammar):
     choose = as_chooser(make_planner("symbolic", grammar), seed=1)
     action, law = choose((), REST)
     assert action == "approach" and law["approach"] == pytest.approx(1.0)
+    # every registered planner is built against the Planner Protocol, and those with a
+    # grammar against LookAheadPlanner (the panels' look-ahead)
+    model = FixedModel(lambda current: prefer("approach"))
+    for name in PLANNERS:
+        planner = make_planner(name, grammar, model)
+        assert isinstance(planner, Planner) and planner.name == name
+        assert isinstance(planner, LookAheadPlanner) == (name != "haptic")
 
 
 def test_symbolic_planner_argmax_sampling_and_choice_agree(grammar):
