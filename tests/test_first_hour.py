@@ -151,12 +151,28 @@ def test_a_command_with_options_of_its_own_announces_its_own_estimate(tmp_path, 
 
     announce_command("bottle train", "training the haptic model")
     low, high = registry.command_estimate("bottle train", None)
-    assert capsys.readouterr().err.strip() == (
+    assert capsys.readouterr().err.splitlines()[0] == (
         f"bottle train: training the haptic model: about {format_range(low, high)} on 2 cores "
         "(longer on a loaded machine)"
     )
     announce_command("bottle train", "training the haptic model", quiet=True)
     assert capsys.readouterr().err == ""
+
+
+def test_a_busy_machine_is_named_beside_the_estimate(monkeypatch, capsys):
+    import os
+
+    from howwhy.studies.run.driver import announce_command
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(os, "getloadavg", lambda: (9.5, 8.0, 7.0))
+    announce_command("bottle train", "training the haptic model")
+    assert capsys.readouterr().err.splitlines()[1] == (
+        "  (the load average here is 9.5 on 2 cores: expect longer)"
+    )
+    monkeypatch.setattr(os, "getloadavg", lambda: (2.5, 2.0, 2.0))
+    announce_command("bottle train", "training the haptic model")
+    assert len(capsys.readouterr().err.splitlines()) == 1
 
 
 def test_the_bottle_world_keeps_pybullet_s_build_banner_out_of_the_output():

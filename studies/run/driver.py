@@ -7,6 +7,7 @@ config.json, results.json, manifest, report.html and resumable units.
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -246,12 +247,21 @@ def progress_display(quiet: bool = False, force: bool = False, interval: float =
 
 def announce(console, what: str, estimate: tuple[float, float] | None, note: str = "") -> None:
     """Say on ``console`` (stderr), before long work starts, what it will do and how long it
-    took on a 2-core machine (``estimate``: seconds, low and high; None: not measured)."""
+    took on a 2-core machine (``estimate``: seconds, low and high; None: not measured), and
+    when this machine is busy (a load average above 1.5 per core), that it will take longer."""
     if estimate is None:
         when = "no measured time estimate"
     else:
         when = f"about {format_range(*estimate)} on 2 cores (longer on a loaded machine)"
     console.print(f"{what}: {when}{note}", markup=False, highlight=False)
+    cores = os.cpu_count() or 1
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
+    if estimate is not None and load > 1.5 * cores:
+        console.print(
+            f"  (the load average here is {load:.1f} on {cores} cores: expect longer)",
+            markup=False,
+            highlight=False,
+        )
 
 
 def run_studies(
