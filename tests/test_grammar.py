@@ -180,6 +180,8 @@ def test_figure_draws_and_or_nodes():
     labels = {t.get_text() for t in fig.axes[0].texts}
     assert {"S", "approach", "pull", "0.49"} <= labels
     assert "And-nodes" in fig.axes[0].get_title()
+    # the report shows it at 80% of its width or more: at 110 dpi it fits 1,216 / 0.8 px
+    assert fig.get_size_inches()[0] * 110 <= 1216 / 0.8
     plt.close(fig)
 
 

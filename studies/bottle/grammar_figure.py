@@ -118,7 +118,9 @@ def grammar_figure(grammar: Grammar, title: str = "", highlight=None):
         node["xy"] = (x, -depth)
         placed.append((node, x, depth))
     depth = max(d for _, _, d in placed) + 1
-    fig, ax = plt.subplots(figsize=(max(8.0, 0.45 * columns[0]), max(3.0, 0.9 * depth)))
+    # 0.34 in per leaf column holds a rotated 6 pt terminal: the induced grammars' 35 leaves
+    # fit the report's width (about 1,300 px at the run folder's 110 dpi)
+    fig, ax = plt.subplots(figsize=(max(8.0, 0.34 * columns[0]), max(3.0, 0.9 * depth)))
     colours = {"and": "#74c476", "or": "#6baed6", "terminal": "#f0f0f0", "reference": "#ffffff"}
     for node, x, d in placed:
         for child, label, on_parse in node["children"]:
@@ -131,9 +133,9 @@ def grammar_figure(grammar: Grammar, title: str = "", highlight=None):
                 zorder=1,
             )
             if label:
-                ax.text(
-                    x + 0.6 * (cx - x),
-                    -d + 0.6 * (cy + d),
+                ax.text(  # 3/4 of the way down: neighbouring branches' labels do not touch
+                    x + 0.75 * (cx - x),
+                    -d + 0.75 * (cy + d),
                     label,
                     fontsize=6,
                     ha="center",
