@@ -50,16 +50,20 @@ def test_progress_lines_report_start_rate_limited_updates_completion_and_interru
     lines = ProgressLines(console, interval=10, clock=clock)
     task = lines.add_task("study: runs", total=4)
     assert console.lines == ["study: runs: started (4 to do)"]
-    lines.advance(task)  # within the interval: no line
-    assert len(console.lines) == 1
-    clock.now += 12
-    lines.advance(task)  # 2 of 4 after 12 s: a line with the share and time left
-    assert console.lines[-1] == "study: runs: 2/4 (50%), 12s elapsed, about 12s left"
+    clock.now += 50  # set-up before the first unit (data, compilation) is not its rate
+    lines.advance(task)
+    assert console.lines[-1] == "study: runs: 1/4 (25%), 50s elapsed"  # no rate yet
+    clock.now += 5
+    lines.update(task, completed=1)  # within the interval: no line
+    assert len(console.lines) == 2
+    clock.now += 7
+    lines.advance(task)  # 2 of 4: one unit per 12 s since the first, 2 left
+    assert console.lines[-1] == "study: runs: 2/4 (50%), 1m02s elapsed, about 24s left"
     clock.now += 3
     lines.update(task, completed=4)
-    assert console.lines[-1] == "study: runs: done, 4/4 in 15s"
+    assert console.lines[-1] == "study: runs: done, 4/4 in 1m05s"
     lines.advance(task)  # a finished task prints nothing more
-    assert len(console.lines) == 3
+    assert len(console.lines) == 4
 
     other = lines.add_task("study: fit", total=10)
     lines.advance(other, 3)
@@ -95,6 +99,7 @@ def test_durations_are_written_for_people():
     assert format_seconds(75) == "1m15s" and format_seconds(3 * 3600 + 120) == "3h02m"
     assert format_range(5, 11) == "5-11 s" and format_range(90, 300) == "2-5 min"
     assert format_range(100 * 3600, 259 * 3600) == "100-259 h"
+    assert format_range(25, 160) == "25 s-3 min" and format_range(0, 1) == "0-1 s"
 
 
 def test_every_registered_study_has_a_measured_estimate_at_every_scale():

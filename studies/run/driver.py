@@ -93,17 +93,27 @@ def format_seconds(seconds: float) -> str:
     return f"{hours}h{minutes:02d}m"
 
 
+def _in_unit(seconds: float) -> tuple[str, str]:
+    """``seconds`` as (number, unit) in seconds below 90 s, minutes below 90 min, else hours."""
+    if seconds < 90:
+        return f"{seconds:.0f}", "s"
+    if seconds < 90 * 60:
+        return f"{seconds / 60:.0f}", "min"
+    return f"{seconds / 3600:.{1 if seconds < 10 * 3600 else 0}f}", "h"
+
+
 def format_range(low: float, high: float) -> str:
-    """``(90, 300)`` -> ``"2-5 min"``: an estimate in the unit of its upper end."""
-    if high < 90:
-        unit, scale = "s", 1
-    elif high < 90 * 60:
-        unit, scale = "min", 60
-    else:
-        unit, scale = "h", 3600
-    digits = 1 if unit == "h" and high < 10 * 3600 else 0
-    ends = [f"{value / scale:.{digits}f}" for value in (low, high)]
-    return f"{ends[0]}-{ends[1]} {unit}" if ends[0] != ends[1] else f"{ends[1]} {unit}"
+    """``(90, 300)`` -> ``"2-5 min"``, ``(25, 160)`` -> ``"25 s-3 min"``: an estimate in the
+    unit of its upper end, the lower end in its own when that one would read 0."""
+    high_number, unit = _in_unit(high)
+    low_number, low_unit = _in_unit(low)
+    if low_unit == unit or low == 0:
+        scale = {"s": 1, "min": 60, "h": 3600}[unit]
+        low_number = f"{low / scale:.{1 if unit == 'h' and high < 10 * 3600 else 0}f}"
+        if low_number == high_number:
+            return f"{high_number} {unit}"
+        return f"{low_number}-{high_number} {unit}"
+    return f"{low_number} {low_unit}-{high_number} {unit}"
 
 
 @dataclass
@@ -115,6 +125,7 @@ class _Line:
     shown: float  # when its last line was printed
     shown_state: tuple = ()  # (description, completed) of that line
     finished: bool = False
+    first: tuple | None = None  # (time, completed) of its first update: the rate starts there
 
 
 class ProgressLines:
@@ -206,6 +217,8 @@ class ProgressLines:
                 line.completed = completed
             if advance:
                 line.completed += advance
+            if line.first is None:
+                line.first = (self._clock(), line.completed)
             if line.finished:
                 return
             line.finished = line.total is not None and line.completed >= line.total
@@ -222,8 +235,11 @@ class ProgressLines:
         elif total and total != 1:
             text = f"{line.description}: {done:g}/{total:g} ({100 * done / total:.0f}%)"
             text += f", {elapsed} elapsed"
-            if done > 0:
-                left = (now - line.started) * (total - done) / done
+            # the rate since the first update: set-up before it (data, compilation) and
+            # units reused from disk would make the time left look longer or shorter
+            since, before = line.first or (now, done)
+            if done > before and now > since:
+                left = (now - since) * (total - done) / (done - before)
                 text += f", about {format_seconds(left)} left"
         elif total is None and done:
             text = f"{line.description}: {done:g} so far, {elapsed} elapsed"

@@ -23,28 +23,34 @@ SCALES = ("quick", "paper")
 
 MINUTE, HOUR = 60, 3600
 # How long each study runs with its scale's defaults on a 2-core machine: (low, high) wall
-# seconds, announced before a run starts (driver.announce_run). quick: the span of two
-# `howwhy reproduce --scale quick` runs at load average 3-7; paper: the measured runs quoted
-# in the manual, or the extrapolation named beside them. A study missing here is announced
-# as not measured.
+# seconds, announced before a run starts (driver.announce_run); a study missing here is
+# announced as not measured. quick: two `howwhy reproduce --scale quick` runs, 3.1 min at
+# load average 3-7 and 9.9 min at 8-12 (the low and high ends). paper: `reproduce --scale
+# paper --only` runs at load 3 and 7-11 for the four short studies; for the others the
+# manual's measured runs on the loaded machine: bottle-robot 16 min with an ablation's extra
+# training that the default leaves out, scout-alignment 5-6 min (load 6-14), openlock-transfer
+# 18-23 min (load 4-10); openlock-rl's full matrix is the manual's CPU-time bound of 259 h,
+# its low end that bound scaled by the share of it a measured part used (33 of 84 CPU-min).
 STUDY_SECONDS: dict[str, dict[str, tuple[float, float]]] = {
-    "diagnostics-demo": {"quick": (5, 10), "paper": (10, 20)},
-    "grammar-induction": {"quick": (8, 15), "paper": (15, 30)},
-    "bottle-robot": {"quick": (25, 45), "paper": (10 * MINUTE, 16 * MINUTE)},
-    "scout-alignment": {"quick": (25, 45), "paper": (5 * MINUTE, 6 * MINUTE)},
+    "diagnostics-demo": {"quick": (8, 65), "paper": (9, 65)},
+    "grammar-induction": {"quick": (10, 60), "paper": (10, 60)},
+    "bottle-robot": {"quick": (35, 180), "paper": (10 * MINUTE, 16 * MINUTE)},
+    "scout-alignment": {"quick": (40, 90), "paper": (4 * MINUTE, 6 * MINUTE)},
     "trust-study-synthetic": {"quick": (0, 1), "paper": (1, 5)},
-    "explanation-panels": {"quick": (8, 15), "paper": (8, 15)},
-    "openlock-rl": {"quick": (8, 15), "paper": (100 * HOUR, 259 * HOUR)},
-    "openlock-transfer": {"quick": (50, 80), "paper": (18 * MINUTE, 23 * MINUTE)},
+    "explanation-panels": {"quick": (10, 25), "paper": (15, 80)},
+    "openlock-rl": {"quick": (10, 35), "paper": (100 * HOUR, 259 * HOUR)},
+    "openlock-transfer": {"quick": (65, 125), "paper": (18 * MINUTE, 23 * MINUTE)},
+    # `bottle analyze` on responses: the analysis part of trust-study-synthetic
+    "trust-analysis": {"quick": (0, 1), "paper": (1, 5)},
 }
 # The same for commands whose work is not their studies at the defaults (a study run with
 # options of the command's own, or no study at all), by command name, for
 # `run_study_command(..., command=...)` and `driver.announce_command`; "default" is a
-# command without --scale.
+# command without --scale. Each measured twice, at load 2-4 and at 9-11.
 COMMAND_SECONDS: dict[str, dict[str, tuple[float, float]]] = {
-    "bottle stimuli": {"quick": (20, 60), "paper": (1 * MINUTE, 5 * MINUTE)},
-    "bottle train": {"default": (3 * MINUTE, 7 * MINUTE)},
-    "rl run": {"quick": (5, 15), "paper": (1 * HOUR, 3 * HOUR)},
+    "bottle stimuli": {"quick": (10, 40), "paper": (15, 90)},
+    "bottle train": {"default": (25, 160)},
+    "rl run": {"quick": (10, 45)},  # paper: not measured (minutes to hours, by learner)
 }
 
 
