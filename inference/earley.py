@@ -113,7 +113,13 @@ def _log_scaled(value: float, exponent: int) -> float:
 
 
 class EarleyParser:
-    """Stolcke's probabilistic Earley parser over a :class:`howwhy.models.grammar.Grammar`."""
+    """Stolcke's probabilistic Earley parser over a ``howwhy.models.grammar.Grammar``.
+
+    Parameters
+    ----------
+    grammar : Grammar
+        The grammar G to parse with.
+    """
 
     def __init__(self, grammar: Grammar):
         self.grammar = grammar
@@ -189,7 +195,25 @@ class EarleyParser:
 
     # ----- public API -------------------------------------------------------------------
     def encode(self, symbols: Sequence[str], what: str = "symbol") -> tuple[int, ...]:
-        """Terminal ids of ``symbols``; an unknown one raises ValueError naming it."""
+        """Return the terminal ids of ``symbols``.
+
+        Parameters
+        ----------
+        symbols : sequence of str or str
+            Terminals (a string is split on whitespace).
+        what : str
+            What a symbol is called in the error message.
+
+        Returns
+        -------
+        tuple of int
+            One id per symbol, indices into ``terminals``.
+
+        Raises
+        ------
+        ValueError
+            Naming the first symbol that is not a terminal of the grammar, and its position.
+        """
         if isinstance(symbols, str):
             symbols = symbols.split()
         codes = []
@@ -204,29 +228,129 @@ class EarleyParser:
         return tuple(codes)
 
     def prefix_probability(self, symbols: Sequence[str]) -> float:
-        """p(symbols ... | G): the probability that a sentence of G starts with ``symbols``."""
+        """Return p(symbols ... | G): the probability that a sentence of G starts with ``symbols``.
+
+        Parameters
+        ----------
+        symbols : sequence of str or str
+            The prefix's terminals.
+
+        Returns
+        -------
+        float
+            The prefix probability.
+
+        Raises
+        ------
+        ValueError
+            When a symbol is not a terminal of the grammar.
+        """
         return self._chart(self.encode(symbols)).prefix_probability
 
     def sentence_probability(self, symbols: Sequence[str]) -> float:
-        """p(symbols | G): the probability that G generates exactly ``symbols``."""
+        """Return p(symbols | G): the probability that G generates exactly ``symbols``.
+
+        Parameters
+        ----------
+        symbols : sequence of str or str
+            The sentence's terminals.
+
+        Returns
+        -------
+        float
+            The sentence probability (0 for the empty sentence).
+
+        Raises
+        ------
+        ValueError
+            When a symbol is not a terminal of the grammar.
+        """
         codes = self.encode(symbols)
         return self._chart(codes).end_probability if codes else 0.0
 
     def log_prefix_probability(self, symbols: Sequence[str]) -> float:
-        """log p(symbols ... | G), finite however long the prefix (-inf when ungrammatical)."""
+        """Return log p(symbols ... | G), finite however long the prefix.
+
+        Parameters
+        ----------
+        symbols : sequence of str or str
+            The prefix's terminals.
+
+        Returns
+        -------
+        float
+            The log prefix probability; -inf when the prefix is ungrammatical.
+
+        Raises
+        ------
+        ValueError
+            When a symbol is not a terminal of the grammar.
+        """
         return self._chart(self.encode(symbols)).log_prefix_probability
 
     def log_sentence_probability(self, symbols: Sequence[str]) -> float:
-        """log p(symbols | G), finite however long the sentence (-inf when not in the language)."""
+        """Return log p(symbols | G), finite however long the sentence.
+
+        Parameters
+        ----------
+        symbols : sequence of str or str
+            The sentence's terminals.
+
+        Returns
+        -------
+        float
+            The log sentence probability; -inf when the sentence is not in the language.
+
+        Raises
+        ------
+        ValueError
+            When a symbol is not a terminal of the grammar.
+        """
         codes = self.encode(symbols)
         return self._chart(codes).log_end_probability if codes else -math.inf
 
     def next_symbol_distribution(self, prefix: Sequence[str]) -> dict[str, float]:
-        """p(next | prefix, G) over the terminals and END (the sentence ends); sums to 1."""
+        """Return p(next | prefix, G) over the terminals and END (the sentence ends).
+
+        Parameters
+        ----------
+        prefix : sequence of str or str
+            The terminals read so far.
+
+        Returns
+        -------
+        dict of str to float
+            One probability per terminal and ``END``; they sum to 1.
+
+        Raises
+        ------
+        ValueError
+            When a symbol is not a terminal of the grammar.
+        UngrammaticalPrefixError
+            When the prefix has probability 0.
+        """
         return self.next_distribution_codes(self.encode(prefix), labelled=True)
 
     def next_distribution_codes(self, prefix: tuple[int, ...], labelled: bool = False):
-        """The next-symbol law of an encoded prefix: an array (terminals..., END) or a dict."""
+        """Return the next-symbol law of an encoded prefix.
+
+        Parameters
+        ----------
+        prefix : tuple of int
+            Terminal ids (``encode``).
+        labelled : bool
+            Return a dict keyed by symbol instead of an array.
+
+        Returns
+        -------
+        numpy.ndarray or dict of str to float
+            p(next | prefix, G) over (terminals..., END), a fresh array or a dict.
+
+        Raises
+        ------
+        UngrammaticalPrefixError
+            When the prefix has probability 0.
+        """
         chart = self._chart(prefix)
         if chart.scaled_prefix <= 0.0:
             words = " ".join(self.terminals[c] for c in prefix)
@@ -248,12 +372,38 @@ class EarleyParser:
         return {name: float(p) for name, p in zip(names, law, strict=True)}
 
     def chart_probabilities(self, prefix: tuple[int, ...]) -> tuple[float, float]:
-        """(prefix probability, sentence probability) of an encoded prefix."""
+        """Return the prefix and sentence probabilities of an encoded prefix.
+
+        Parameters
+        ----------
+        prefix : tuple of int
+            Terminal ids (``encode``).
+
+        Returns
+        -------
+        prefix_probability : float
+            p(prefix ... | G).
+        sentence_probability : float
+            p(prefix | G).
+        """
         chart = self._chart(prefix)
         return chart.prefix_probability, chart.end_probability
 
     def log_chart_probabilities(self, prefix: tuple[int, ...]) -> tuple[float, float]:
-        """(log prefix probability, log sentence probability) of an encoded prefix."""
+        """Return the log prefix and log sentence probabilities of an encoded prefix.
+
+        Parameters
+        ----------
+        prefix : tuple of int
+            Terminal ids (``encode``).
+
+        Returns
+        -------
+        log_prefix_probability : float
+            log p(prefix ... | G).
+        log_sentence_probability : float
+            log p(prefix | G).
+        """
         chart = self._chart(prefix)
         return chart.log_prefix_probability, chart.log_end_probability
 
@@ -264,7 +414,7 @@ class EarleyParser:
 
     # ----- the algorithm ----------------------------------------------------------------
     def _chart(self, prefix: tuple[int, ...]) -> _ChartSet:
-        """The chart set after ``prefix``: walk the cache trie, stepping where it ends.
+        """Return the chart set after ``prefix``: walk the cache trie, stepping where it ends.
 
         Short prefixes (the action sentences planners and GEP query) are also memoised by their
         tuple, one dict look-up instead of a walk; long ones are only in the trie.
@@ -325,9 +475,12 @@ class EarleyParser:
         return chart.source_alpha @ self._r_left[chart.sources]
 
     def _predicted_states(self, chart: _ChartSet, terminal: bool, code: int, origin: int):
-        """(key, alpha, gamma) of the states predicted at ``chart`` (position ``origin``) whose
-        rule starts with terminal / nonterminal ``code``, with forward mass, their dot moved
-        past that symbol; made once per chart set and symbol."""
+        """Make the states predicted at ``chart`` whose rule starts with ``code``.
+
+        They are the (key, alpha, gamma) of the states predicted at ``chart`` (position
+        ``origin``) whose rule starts with terminal / nonterminal ``code``, with forward mass,
+        their dot moved past that symbol; made once per chart set and symbol.
+        """
         made = chart.made.get((terminal, code))
         if made is not None:
             return made
@@ -347,8 +500,10 @@ class EarleyParser:
         return made
 
     def _step(self, previous: _ChartSet, code: int, path: list[_ChartSet]) -> _ChartSet:
-        """Scan ``code`` from ``previous`` (the last of ``path``, the chart sets of the prefix),
-        then complete and predict (Stolcke 1995, sec. 4)."""
+        """Scan ``code`` from ``previous``, then complete and predict (Stolcke 1995, sec. 4).
+
+        ``previous`` is the last of ``path``, the chart sets of the prefix.
+        """
         position = len(path)
         chart = _ChartSet()
         chart.exponent = previous.exponent

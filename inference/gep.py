@@ -15,20 +15,20 @@ language), the search stops once the best parsing probability found beats every 
 
 Nothing underflows at 100,000 frames.  Per prefix, the recursion over t is a first-order
 linear recurrence h_t = a_t h_{t-1} + b_t.  All children of a prefix are evaluated by one
-compiled (numba) kernel of :mod:`howwhy.inference.gep_kernels`, a single pass over t per
+compiled (numba) kernel of ``howwhy.inference.gep_kernels``, a single pass over t per
 child that computes P(l, t) and Pre(l) together in scaled linear space: each block of 32
 frames of a row shares one power-of-two exponent, so a frame costs three products and two
 sums, with no exp or log, and every scaling is exact.  A child whose values would leave
 float64's range within a block (rows sharper than about 20 nats per frame) is recomputed by
 an exact log-space kernel, as is everything below it; rows are turned into log P(l, t) only
 when looked up.  ``kernel="numpy"`` runs the oracle of
-:mod:`howwhy.inference.gep_oracle` (vectorised log-space scans), the reference the tests and
+``howwhy.inference.gep_oracle`` (vectorised log-space scans), the reference the tests and
 ``benchmarks/gep.py`` compare against.  The input is checked by
-:mod:`howwhy.inference.gep_validation` (numpy only).  Memory is one length-T array per
+``howwhy.inference.gep_validation`` (numpy only).  Memory is one length-T array per
 evaluated prefix, never K x T x T; the segmentation of the best sentence is a Viterbi pass of
 the same form (max instead of sum).
 
-The robot's online use (eq. 2.7) is :mod:`howwhy.inference.gep_online`.
+The robot's online use (eq. 2.7) is ``howwhy.inference.gep_online``.
 """
 
 from __future__ import annotations
@@ -92,9 +92,26 @@ KERNELS = ("compiled", "numpy")
 # ----- offline parsing ------------------------------------------------------------------------
 @dataclass
 class GEPResult:
-    """The outcome of :meth:`GeneralizedEarleyParser.parse` (log-space inside, floats outside).
+    """The outcome of ``GeneralizedEarleyParser.parse`` (log-space inside, floats outside).
 
-    ``segmentation`` lists ``[label, start, end]`` with frames ``start .. end-1``.
+    Attributes
+    ----------
+    best : tuple of str
+        The best label sentence.
+    log_probability : float
+        Its log parsing probability.
+    log_prefix_probability : dict of str to float
+        log Pre(l) of every evaluated prefix, keyed by its labels joined by spaces.
+    log_parsing_probability : Mapping of str to numpy.ndarray
+        log P(l, t) of every evaluated prefix, a length-T array per key.
+    segmentation : list of list
+        ``[label, start, end]`` per label of ``best``, with frames ``start .. end-1``.
+    frames : int
+        T, the number of frames.
+    exhausted : bool
+        False when ``max_prefixes`` stopped the search early.
+    renormalized_rows : tuple of int
+        The rows of the input rescaled to sum to 1.
     """
 
     best: tuple[str, ...]
@@ -110,20 +127,36 @@ class GEPResult:
 
     @property
     def probability(self) -> float:
+        """The parsing probability of ``best`` (underflows to 0 for long matrices)."""
         return float(np.exp(self.log_probability))
 
     @property
     def prefix_probability(self) -> dict[str, float]:
+        """Pre(l) of every evaluated prefix."""
         return {k: float(np.exp(v)) for k, v in self.log_prefix_probability.items()}
 
     @property
     def parsing_probability(self) -> dict[str, list[float]]:
+        """P(l, t) of every evaluated prefix, T values each."""
         return {k: np.exp(v).tolist() for k, v in self.log_parsing_probability.items()}
 
     def to_json(self, frames: bool = True) -> dict:
-        """The result as JSON values; ``frames=False`` leaves out the per-frame table
-        ``parsing_probability`` (T values per evaluated prefix: most of a long matrix's
-        output and of the time spent writing it)."""
+        """Return the result as JSON values.
+
+        Parameters
+        ----------
+        frames : bool
+            Include the per-frame table ``parsing_probability``; False leaves it out (T values
+            per evaluated prefix: most of a long matrix's output and of the time spent
+            writing it).
+
+        Returns
+        -------
+        dict
+            ``best``, ``probability``, ``prefix_probability``, ``parsing_probability`` (if
+            ``frames``), ``log_probability``, ``log_prefix_probability``, ``segmentation``
+            and ``renormalized_rows``.
+        """
         payload = {
             "best": list(self.best),
             "probability": self.probability,
@@ -141,7 +174,13 @@ class GEPResult:
         return payload
 
     def prefix_tree(self) -> PrefixTree:
-        """Figure 2.8C: evaluated prefixes with prefix probabilities; e leaves with P(l, T-1)."""
+        """Build figure 2.8C's tree: evaluated prefixes with prefix probabilities.
+
+        Returns
+        -------
+        PrefixTree
+            One node per evaluated prefix, with its Pre(l), and an END leaf with P(l, T-1).
+        """
         tree = PrefixTree.empty(f"GEP prefix tree over {self.frames} frames")
         nodes: dict[tuple[str, ...], PrefixNode] = {(): tree.root}
         for key in sorted(self.log_prefix_probability, key=lambda k: (len(k.split()), k)):
@@ -163,13 +202,27 @@ class GeneralizedEarleyParser:
     """Offline GEP over a grammar; grammar transitions come from a cached Earley parser.
 
     ``kernel="compiled"`` (the default) evaluates all children of a prefix in one compiled
-    pass per child; ``kernel="numpy"`` runs the oracle (:mod:`howwhy.inference.gep_oracle`,
+    pass per child; ``kernel="numpy"`` runs the oracle (``howwhy.inference.gep_oracle``,
     the earlier vectorised implementation) that gives the same results to float rounding.
     Between parses the compiled kernel keeps its temporaries (about 8 (K + 2 + n / 2) bytes
     per frame for K terminals and a best sentence of n labels) and, once a result is dropped,
     its rows (8 bytes per frame and evaluated prefix), each up to 64 MiB, so that parsing
     again at the same length writes into memory already mapped (a first touch of fresh
     memory costs about as much as the arithmetic on it).
+
+    Parameters
+    ----------
+    grammar : Grammar
+        The grammar G.
+    parser : EarleyParser, optional
+        The Earley parser whose cache gives the grammar transitions; None: a new one.
+    kernel : {"compiled", "numpy"}
+        Which kernel evaluates the prefixes.
+
+    Raises
+    ------
+    ValueError
+        When ``kernel`` is not one of ``KERNELS``.
     """
 
     def __init__(
@@ -201,18 +254,50 @@ class GeneralizedEarleyParser:
         row_lines: Sequence[int] | None = None,
         progress: Callable[[int], None] | None = None,
     ) -> GEPResult:
-        """Best label sentence of the frames in ``probs`` (T x K, columns named ``labels``).
+        """Find the best label sentence of the frames in ``probs``.
 
-        ``complete=False`` (the GEP's default, figure 2.8) lets the best sentence be a
-        grammatical prefix, as for a video that is still running; ``complete=True`` multiplies
-        in the probability that the sentence ends.  ``exhaustive=True`` evaluates every
-        grammatical prefix with non-zero prefix probability (the whole table of figure 2.8B).
-        At most ``max_prefixes`` prefixes are evaluated (each keeps a length-T array); when
-        that stops the search, ``result.exhausted`` is False and ``best`` is the best so far.
-        ``tolerance``, ``renormalize``, ``missing`` and ``row_lines`` are those of
-        :func:`validate_probabilities`; ``result.renormalized_rows`` lists the rows rescaled.
-        ``progress(evaluated)`` is called after each prefix is expanded with the number of
-        prefixes evaluated so far (at most ``max_prefixes``), for a progress display.
+        Parameters
+        ----------
+        probs : array_like
+            The T x K matrix y of per-frame label probabilities.
+        labels : sequence of str, optional
+            The label of each column; None: the grammar's terminals, in order.
+        complete : bool
+            False (the GEP's default, figure 2.8) lets the best sentence be a grammatical
+            prefix, as for a video that is still running; True multiplies in the probability
+            that the sentence ends.
+        exhaustive : bool
+            Evaluate every grammatical prefix with non-zero prefix probability (the whole
+            table of figure 2.8B).
+        max_prefixes : int
+            At most this many prefixes are evaluated (each keeps a length-T array); when that
+            stops the search, ``result.exhausted`` is False and ``best`` is the best so far.
+        source : str
+            Where the matrix came from, for error messages.
+        tolerance : float
+            As for ``validate_probabilities``.
+        renormalize : bool
+            As for ``validate_probabilities``; ``result.renormalized_rows`` lists the rows
+            rescaled.
+        missing : {"error", "zero"}
+            As for ``validate_probabilities``.
+        row_lines : sequence of int, optional
+            As for ``validate_probabilities``.
+        progress : callable, optional
+            ``progress(evaluated)`` is called after each prefix is expanded with the number of
+            prefixes evaluated so far (at most ``max_prefixes``), for a progress display.
+
+        Returns
+        -------
+        GEPResult
+            The best sentence, its probability and segmentation, and every evaluated prefix.
+
+        Raises
+        ------
+        ProbabilityMatrixError
+            When the matrix or its labels are malformed (``validate_probabilities``).
+        ValueError
+            When ``max_prefixes`` is below 1.
         """
         if max_prefixes < 1:
             raise ValueError(f"max_prefixes must be at least 1, got {max_prefixes}")
@@ -313,7 +398,7 @@ class _LinearRow(NamedTuple):
 
 
 def _as_log(row, count: int) -> np.ndarray:
-    """log P(l, .) of a row in any of the parser's forms (None: the empty prefix, all 0)."""
+    """Return log P(l, .) of a row in any of the parser's forms (None: the empty prefix, all 0)."""
     if row is None:
         return np.full(count, -np.inf)
     if isinstance(row, _LinearRow):
@@ -342,14 +427,14 @@ class _LogRows(Mapping):
 
 
 class _CompiledFrames:
-    """One parse's matrix in the grammar's terminal order (as the oracle's ``NumpyFrames``),
-    every child of a prefix evaluated by the compiled :func:`linear_kernel`.
+    """One parse's matrix in the grammar's terminal order (as the oracle's ``NumpyFrames``).
 
-    Keeps the probabilities y in linear space (T floats per label) and the rows in the scaled
-    linear form of :class:`_LinearRow`.  A child that the linear kernel cannot represent to
-    float64 rounding (a value below 1e-290 of its block's scale: rows sharper than about
-    20 nats per frame) is recomputed by the exact log-space :func:`expand_kernel`, and so is
-    every prefix below it.  log y is made only where the log-space kernel needs it.
+    Every child of a prefix is evaluated by the compiled ``linear_kernel``.  Keeps the
+    probabilities y in linear space (T floats per label) and the rows in the scaled linear
+    form of ``_LinearRow``.  A child that the linear kernel cannot represent to float64
+    rounding (a value below 1e-290 of its block's scale: rows sharper than about 20 nats per
+    frame) is recomputed by the exact log-space ``expand_kernel``, and so is every prefix
+    below it.  log y is made only where the log-space kernel needs it.
     """
 
     def __init__(
@@ -416,7 +501,7 @@ class _CompiledFrames:
         return bounds, finals, rows
 
     def _new_rows(self, n: int) -> np.ndarray:
-        """An (n x T) block for the mantissas of n children: a dropped result's if one fits."""
+        """Return an (n x T) block for n children's mantissas: a dropped result's if one fits."""
         rows = None
         spare = self.spare_rows.get((n, self.count))
         if spare:
@@ -430,7 +515,7 @@ class _CompiledFrames:
         return rows
 
     def _expand_log(self, parent: np.ndarray, children: np.ndarray, log_g: np.ndarray):
-        """The exact log-space kernel; ``parent`` is a log row (empty for the empty prefix)."""
+        """Run the exact log-space kernel; ``parent`` is a log row (empty for the empty prefix)."""
         rows = np.empty((len(children), self.count))
         bounds = np.empty(len(children))
         expand_kernel(parent, self.log_y, children, log_g, rows, bounds)
@@ -470,10 +555,12 @@ _SCRATCH_KEPT = 64 * 2**20  # bytes: a parser keeps its scratch between parses u
 
 
 def _give_back(spare_rows: dict, blocks: list[np.ndarray]) -> None:
-    """The finaliser of a result's rows: its row blocks replace the parser's spare ones (up to
-    _SCRATCH_KEPT bytes), so that parsing again at the same length writes into memory already
-    mapped.  Nothing else refers to a block by then: a lookup in ``log_parsing_probability``
-    returns a new array for every linear row."""
+    """Finalise a result's rows: its row blocks replace the parser's spare ones.
+
+    Up to _SCRATCH_KEPT bytes, so that parsing again at the same length writes into memory
+    already mapped.  Nothing else refers to a block by then: a lookup in
+    ``log_parsing_probability`` returns a new array for every linear row.
+    """
     if sum(block.nbytes for block in blocks) > _SCRATCH_KEPT:
         return
     spare_rows.clear()
@@ -482,16 +569,18 @@ def _give_back(spare_rows: dict, blocks: list[np.ndarray]) -> None:
 
 
 class _Scratch:
-    """A parse's temporaries (the transposed y, the Viterbi rows), kept by its parser so that
-    the next parse of the same length writes into memory already mapped: a first touch of
+    """A parse's temporaries (the transposed y, the Viterbi rows), kept by its parser.
+
+    So the next parse of the same length writes into memory already mapped: a first touch of
     fresh memory costs about as much as the kernel's arithmetic on it.  Nothing a result
-    keeps lives here."""
+    keeps lives here.
+    """
 
     def __init__(self):
         self._arrays: dict[str, np.ndarray] = {}
 
     def rows(self, name: str, count: int, frames: int, dtype) -> np.ndarray:
-        """A (count x frames) array (its old contents, if any, are garbage)."""
+        """Return a (count x frames) array (its old contents, if any, are garbage)."""
         array = self._arrays.get(name)
         if array is None or array.shape[1] != frames or len(array) < count or array.dtype != dtype:
             array = np.empty((count, frames), dtype=dtype)

@@ -1,10 +1,10 @@
 """The generalized Earley parser's compiled (numba) kernels: figure 2.8B's recursions per frame.
 
-:func:`linear_kernel` evaluates every child of one prefix in scaled linear space (blocks of
+``linear_kernel`` evaluates every child of one prefix in scaled linear space (blocks of
 LINEAR_BLOCK frames sharing a power-of-two exponent: three products and two sums a frame, no
-exp or log); :func:`expand_kernel` is its exact log-space fallback for rows too sharp for the
-blocks; :func:`viterbi_kernel` is one label of the best sentence's segmentation.  The driver
-that calls them is :class:`howwhy.inference.gep.GeneralizedEarleyParser`.  Importing this
+exp or log); ``expand_kernel`` is its exact log-space fallback for rows too sharp for the
+blocks; ``viterbi_kernel`` is one label of the best sentence's segmentation.  The driver
+that calls them is ``howwhy.inference.gep.GeneralizedEarleyParser``.  Importing this
 module imports numba (some 0.4 s) and the first call loads the cached machine code (0.5 s
 more, numba's own start-up): nothing else in the parser's package needs it.
 """
@@ -37,14 +37,30 @@ def _log_add(a: float, b: float) -> float:
 
 @numba.njit(cache=True, nogil=True)
 def expand_kernel(parent, log_y, children, log_g, parsing, bounds):  # pragma: no cover
-    """log P(l, t) (into ``parsing[i]``) and log Pre(l) (into ``bounds[i]``) of every child
-    l = parent + children[i], with log grammar transition log_g[i] (figure 2.8B), exactly in
-    log space: the fallback of :func:`linear_kernel` for rows too sharp for its blocks.
+    """Compute log P(l, t) and log Pre(l) of every child l = parent + children[i] exactly.
+
+    Figure 2.8B's recursion in log space, with log grammar transition log_g[i]: the fallback
+    of ``linear_kernel`` for rows too sharp for its blocks.
 
     x_t = log g + log y[t, k] + log P(l^-, t-1),  log P(l, t) = logaddexp(log P(l, t-1) +
     log y[t, k], x_t),  log Pre(l) = logsumexp_{t >= 1} x_t.
 
     An empty ``parent`` is the empty prefix: P(l, t) = g y[0..t, k] and Pre(l) = g y[0, k].
+
+    Parameters
+    ----------
+    parent : numpy.ndarray
+        log P(l^-, .) of the parent, length T; empty for the empty prefix.
+    log_y : numpy.ndarray
+        log y by label, shape (K, T).
+    children : numpy.ndarray
+        The children's last labels k, int64.
+    log_g : numpy.ndarray
+        log g(k | l^-) of each child.
+    parsing : numpy.ndarray
+        Output: log P(l, t) of child i in row i, shape (n, T).
+    bounds : numpy.ndarray
+        Output: log Pre(l) of each child.
     """
     frames = log_y.shape[1]
     for i in range(children.shape[0]):
@@ -93,7 +109,7 @@ _RESCALE_BELOW = 2.0**-30
 
 @numba.njit(inline="always")
 def _times_pow2(x: float, k: float) -> float:
-    """x * 2^k for an integer-valued k <= 1023 (0 below 2^-1074: negligible where used)."""
+    """Return x * 2^k for an integer-valued k <= 1023 (0 below 2^-1074: negligible where used)."""
     if k < -1074.0:
         return 0.0
     return x * _POW2[int(k) + 1074]
@@ -103,12 +119,12 @@ def _times_pow2(x: float, k: float) -> float:
 def linear_kernel(  # pragma: no cover
     parent_m, parent_e, y, children, g, out_m, out_e, bounds, finals, failed
 ):
-    """The recursion of figure 2.8B in scaled linear space, every child of one prefix:
+    """Run the recursion of figure 2.8B in scaled linear space for every child of one prefix.
 
     P(l, t) = y[t, k] (P(l, t-1) + g(k | l^-) P(l^-, t-1)),  Pre(l) = sum_{t>=1} g y[t, k]
     P(l^-, t-1),  P(l, 0) = g y[0, k] and Pre(l) = g y[0, k] for the empty parent.
 
-    Rows are :class:`_LinearRow` (mantissas ``out_m[i]``, block exponents ``out_e[i]``);
+    Rows are ``_LinearRow`` (mantissas ``out_m[i]``, block exponents ``out_e[i]``);
     ``parent_m`` / ``parent_e`` are the parent's (empty for the empty prefix).  A block's
     exponent is the largest of the carried value's and the parent's two blocks' (frame t reads
     parent frame t-1), so every factor is at most 1 and, with every stored mantissa below
@@ -118,6 +134,29 @@ def linear_kernel(  # pragma: no cover
     log P(l, T-1); ``failed[i]`` is set when a nonzero value fell below _TINY_MANTISSA of its
     block (or underflowed to 0), where float64 could lose digits: the caller redoes that child
     in log space.
+
+    Parameters
+    ----------
+    parent_m : numpy.ndarray
+        The parent's mantissas, length T; empty for the empty prefix.
+    parent_e : numpy.ndarray
+        The parent's block exponents; empty for the empty prefix.
+    y : numpy.ndarray
+        y by label, shape (K, T).
+    children : numpy.ndarray
+        The children's last labels k, int64.
+    g : numpy.ndarray
+        g(k | l^-) of each child.
+    out_m : numpy.ndarray
+        Output: the children's mantissas, shape (n, T).
+    out_e : numpy.ndarray
+        Output: their block exponents, shape (n, blocks).
+    bounds : numpy.ndarray
+        Output: log Pre(l) of each child.
+    finals : numpy.ndarray
+        Output: log P(l, T-1) of each child.
+    failed : numpy.ndarray
+        Output, bool: the children to redo in log space.
     """
     frames = y.shape[1]
     blocks = out_e.shape[1]
@@ -225,13 +264,26 @@ def linear_kernel(  # pragma: no cover
 
 @numba.njit(cache=True, nogil=True)
 def viterbi_kernel(y, previous, start_here, best, start):  # pragma: no cover
-    """One label of the Viterbi segmentation (a label without zero probabilities):
+    """Run one label of the Viterbi segmentation (a label without zero probabilities).
 
     best[t] = A_t + max_{s<=t} (log b_s - A_s), A the cumulative log y, log b_s the segment
     starting at s (``start_here``: only s = 0, as the first label; else log y[s] + previous[s-1]);
     start[t] the first s that attains the max (numpy's argmax, the reference's tie rule).  log y
     and A are made here frame by frame, the same float64 operations as ``np.log`` and
     ``np.cumsum`` (bit for bit), so ties resolve as in the reference.
+
+    Parameters
+    ----------
+    y : numpy.ndarray
+        The label's probabilities, length T.
+    previous : numpy.ndarray
+        The previous label's ``best`` row; ignored for the first label.
+    start_here : bool
+        This is the first label (its segment starts at frame 0).
+    best : numpy.ndarray
+        Output: the best log probability of a segmentation ending at each frame.
+    start : numpy.ndarray
+        Output, int32: the segment's first frame s attaining ``best[t]``.
     """
     running = -math.inf
     where = 0

@@ -7,8 +7,8 @@ segment), so with the executed rows one-hot the GEP parse of the rows reduces to
     p(a_{t+1} = k | a_{0:t}, f_t, G)  proportional to  g(k | a_{0:t}) * q_k      (eq. 2.7)
 
 with g the grammar's next-symbol law and q the newest row.  This is the one home of eq. 2.7:
-:class:`howwhy.inference.planners.GEPPlanner` (the robot's planner) steps an
-:class:`OnlinePlanner`.
+``howwhy.inference.planners.GEPPlanner`` (the robot's planner) steps an
+``OnlinePlanner``.
 """
 
 from __future__ import annotations
@@ -33,10 +33,24 @@ class OnlinePlanner:
     absent, as from the robot's haptic model), so ending wins only once the grammar allows
     nothing else.  When every grammatical action's haptic probability is below
     ``haptic_floor`` the row carries no usable evidence: the step takes the grammar's law alone
-    and :attr:`note` says so (None on a step that used the row).  A step costs one cached
+    and ``note`` says so (None on a step that used the row).  A step costs one cached
     Earley step for the executed prefix: its work is bounded by the grammar, not by the
     history, whenever the chart stays bounded (no right recursion, as in the bottle grammar;
     a right-recursive grammar makes Earley completion grow with the prefix).
+
+    Parameters
+    ----------
+    grammar : Grammar
+        The grammar G.
+    parser : EarleyParser, optional
+        The Earley parser whose cache gives g; None: a new one.
+    haptic_floor : float
+        In [0, 1): below it for every grammatical action, a haptic row is not used.
+
+    Raises
+    ------
+    ValueError
+        When ``haptic_floor`` is not in [0, 1).
     """
 
     def __init__(
@@ -51,6 +65,7 @@ class OnlinePlanner:
         self.reset()
 
     def reset(self) -> None:
+        """Start a new sequence: nothing executed, no pending row."""
         self.executed: tuple[str, ...] = ()
         self._codes: tuple[int, ...] = ()
         self._rows: list[np.ndarray] = []
@@ -64,16 +79,39 @@ class OnlinePlanner:
         return np.array(rows).reshape(len(rows), len(self.grammar.terminals))
 
     def grammar_law(self) -> dict[str, float]:
-        """g(. | a_{0:t}): the symbolic planner's next-action law for the executed prefix."""
+        """Return g(. | a_{0:t}): the symbolic planner's next-action law for the executed prefix.
+
+        Returns
+        -------
+        dict of str to float
+            One probability per terminal and "<end>".
+        """
         names = self.grammar.terminals + (END,)
         law = self.parser.next_distribution_codes(self._codes)
         return dict(zip(names, law.tolist(), strict=True))
 
     def next_action_distribution(self, haptic_probs: Mapping[str, float]) -> dict[str, float]:
-        """p(a_{t+1} | a_{0:t}, f_t, G) over the terminals and "<end>" (eq. 2.7); sums to 1.
+        """Return p(a_{t+1} | a_{0:t}, f_t, G) over the terminals and "<end>" (eq. 2.7).
 
-        Computed in log space (:meth:`next_action_log_distribution`); a value is 0 here only
+        Computed in log space (``next_action_log_distribution``); a value is 0 here only
         where its log-probability is below float64's range (about -745).
+
+        Parameters
+        ----------
+        haptic_probs : Mapping of str to float
+            q: the haptic model's probability of each next action (and "<end>"); a name
+            left out has probability 0.
+
+        Returns
+        -------
+        dict of str to float
+            One probability per terminal and "<end>"; they sum to 1.
+
+        Raises
+        ------
+        ValueError
+            When a name is not a terminal or a value not a probability, or when no next
+            action is possible.
         """
         q = np.zeros(len(self.grammar.terminals) + 1)
         for name, value in haptic_probs.items():
@@ -88,11 +126,28 @@ class OnlinePlanner:
     def next_action_log_distribution(
         self, haptic_log_probs: Mapping[str, float]
     ) -> dict[str, float]:
-        """log p(a_{t+1} | a_{0:t}, f_t, G) over the terminals and "<end>" (eq. 2.7 in log
-        space, float64): log g(k | a_{0:t}) + log q_k - log Z from the haptic model's
+        """Return log p(a_{t+1} | a_{0:t}, f_t, G) over the terminals and "<end>" (eq. 2.7).
+
+        In log space, float64: log g(k | a_{0:t}) + log q_k - log Z from the haptic model's
         log-probabilities (a log-softmax straight from its logits), so a grammatical action
-        keeps a finite value however far below the others it is.  A name left out has log q
-        = -inf ("<end>" included)."""
+        keeps a finite value however far below the others it is.
+
+        Parameters
+        ----------
+        haptic_log_probs : Mapping of str to float
+            log q of each next action (and "<end>"); a name left out has log q = -inf.
+
+        Returns
+        -------
+        dict of str to float
+            One log-probability per terminal and "<end>".
+
+        Raises
+        ------
+        ValueError
+            When a name is not a terminal or a value is not a log-probability, or when no
+            next action is possible.
+        """
         log_q = np.full(len(self.grammar.terminals) + 1, -np.inf)
         for name, value in haptic_log_probs.items():
             slot = self._slot(name, "haptic_log_probs")
@@ -118,8 +173,10 @@ class OnlinePlanner:
         return repr(" ".join(self.executed) or "the empty prefix")
 
     def _combine(self, log_q: np.ndarray) -> dict[str, float]:
-        """Eq. 2.7 in log space: log g + log q (END last), or log g alone below the haptic
-        floor, normalised by a log-sum-exp over the finite terms."""
+        """Combine eq. 2.7 in log space: log g + log q (END last), or log g alone below the floor.
+
+        Normalised by a log-sum-exp over the finite terms.
+        """
         law = self.parser.next_distribution_codes(self._codes)
         log_g = _log(law)
         grammatical = law[:-1] > 0
@@ -153,12 +210,39 @@ class OnlinePlanner:
         return {n: float(v - log_z) for n, v in zip(names, log_w, strict=True)}
 
     def next_action(self, haptic_probs: Mapping[str, float]) -> str:
-        """a*_{t+1} = argmax p(a_{t+1} | a_{0:t}, f_t, G) (eq. 2.7)."""
+        """Choose a*_{t+1} = argmax p(a_{t+1} | a_{0:t}, f_t, G) (eq. 2.7).
+
+        Parameters
+        ----------
+        haptic_probs : Mapping of str to float
+            As for ``next_action_distribution``.
+
+        Returns
+        -------
+        str
+            The most probable next action, or "<end>".
+
+        Raises
+        ------
+        ValueError
+            As for ``next_action_distribution``.
+        """
         law = self.next_action_distribution(haptic_probs)
         return max(law, key=law.__getitem__)
 
     def observe(self, action: str) -> None:
-        """Record the executed action: its row becomes one-hot."""
+        """Record the executed action: its row becomes one-hot.
+
+        Parameters
+        ----------
+        action : str
+            The action the robot executed.
+
+        Raises
+        ------
+        ValueError
+            When ``action`` is not a terminal of the grammar or is ungrammatical here.
+        """
         if action not in self._index:
             raise ValueError(
                 f"step {len(self.executed)}: action {action!r} is not a terminal of the grammar"

@@ -3,8 +3,8 @@
 ``GeneralizedEarleyParser(grammar, kernel="numpy")`` runs it: vectorised log-space scans over t
 (``cumsum`` and a blocked log-space running sum, or an associative scan when a frame has
 probability exactly 0), the implementation before the compiled kernels of
-:mod:`howwhy.inference.gep_kernels`.  The tests and ``benchmarks/gep.py`` compare the compiled
-parse against it.  :func:`log_max_scan` also serves the compiled parse, for the Viterbi
+``howwhy.inference.gep_kernels``.  The tests and ``benchmarks/gep.py`` compare the compiled
+parse against it.  ``log_max_scan`` also serves the compiled parse, for the Viterbi
 segmentation of a label with zero-probability frames.
 """
 
@@ -16,16 +16,39 @@ import numpy as np
 
 
 def safe_log(x: np.ndarray) -> np.ndarray:
-    """np.log with log 0 = -inf and no warning."""
+    """Take np.log with log 0 = -inf and no warning.
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Non-negative values.
+
+    Returns
+    -------
+    numpy.ndarray
+        log x.
+    """
     with np.errstate(divide="ignore"):
         return np.log(x)
 
 
 def log_linear_scan(log_a: np.ndarray, log_b: np.ndarray) -> np.ndarray:
-    """log h_t for h_t = a_t h_{t-1} + b_t, h_{-1} = 0, all t at once.
+    """Compute log h_t for h_t = a_t h_{t-1} + b_t, h_{-1} = 0, all t at once.
 
     h_t = sum_{s<=t} b_s exp(A_t - A_s) with A the cumulative sum of log a; a frame with
     a_t = 0 breaks that identity, so then an associative (Hillis-Steele) scan is used.
+
+    Parameters
+    ----------
+    log_a : numpy.ndarray
+        log a_t, length T.
+    log_b : numpy.ndarray
+        log b_t, length T.
+
+    Returns
+    -------
+    numpy.ndarray
+        log h_t, length T.
     """
     if np.isfinite(log_a).all():
         cumulative = np.cumsum(log_a)
@@ -46,7 +69,7 @@ _TINY = 1e-290  # a scaled running sum below this may have lost digits to underf
 
 
 def log_cumsum_exp(x: np.ndarray) -> np.ndarray:
-    """log sum_{s<=t} exp(x_s) for all t: ``np.logaddexp.accumulate(x)``, about 3x faster.
+    """Compute log sum_{s<=t} exp(x_s) for all t: ``np.logaddexp.accumulate(x)``, about 3x faster.
 
     logaddexp.accumulate costs an exp and a log1p per element, one element after another.
     Here the sum runs in linear space instead, per block of _BLOCK frames: each block is
@@ -56,6 +79,16 @@ def log_cumsum_exp(x: np.ndarray) -> np.ndarray:
     below _TINY (terms more than ~650 nats under ref, which may underflow) is recomputed with
     logaddexp.accumulate, so the result stays exact to rounding for any input, T = 100,000
     included.  Runs of -inf (zero probability) give exact -inf.
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        The log terms, length T.
+
+    Returns
+    -------
+    numpy.ndarray
+        The running log-sum-exp, length T.
     """
     n = len(x)
     if n <= _BLOCK:
@@ -92,9 +125,23 @@ def log_cumsum_exp(x: np.ndarray) -> np.ndarray:
 
 
 def log_max_scan(log_a: np.ndarray, log_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """h_t = max(a_t + h_{t-1}, b_t) in log space, with the s that attains each h_t.
+    """Compute h_t = max(a_t + h_{t-1}, b_t) in log space, with the s that attains each h_t.
 
     h_t = max_{s<=t} (b_s + a_{s+1} + ... + a_t): s is where the segment ending at t starts.
+
+    Parameters
+    ----------
+    log_a : numpy.ndarray
+        log a_t, length T.
+    log_b : numpy.ndarray
+        log b_t, length T.
+
+    Returns
+    -------
+    h : numpy.ndarray
+        h_t, length T.
+    start : numpy.ndarray
+        The s that attains each h_t.
     """
     n = len(log_a)
     if np.isfinite(log_a).all():
@@ -115,11 +162,19 @@ def log_max_scan(log_a: np.ndarray, log_b: np.ndarray) -> tuple[np.ndarray, np.n
 
 
 class NumpyFrames:
-    """The numpy reference kernel (an oracle): one parse's matrix in the grammar's terminal
-    order, with per-label sums.
+    """The numpy reference kernel (an oracle): one parse's matrix, with per-label sums.
 
-    ``log_y[k]`` and its cumulative sum are computed once per parse and shared by every prefix
-    ending in k.
+    The matrix is held in the grammar's terminal order; ``log_y[k]`` and its cumulative sum
+    are computed once per parse and shared by every prefix ending in k.
+
+    Parameters
+    ----------
+    matrix : numpy.ndarray
+        The checked T x K matrix y.
+    labels : sequence of str
+        Its column labels.
+    terminals : sequence of str
+        The grammar's terminals (a terminal without a column has probability 0).
     """
 
     def __init__(self, matrix: np.ndarray, labels: Sequence[str], terminals: Sequence[str]):
@@ -134,7 +189,22 @@ class NumpyFrames:
         self.cumulative = np.cumsum(self.log_y, axis=1)
 
     def parsing_probabilities(self, parent: np.ndarray | None, k: int, log_g: float):
-        """log P(l, t) for all t, l = parent's prefix + k (the recursion of figure 2.8B)."""
+        """Compute log P(l, t) for all t, l = parent's prefix + k (the recursion of figure 2.8B).
+
+        Parameters
+        ----------
+        parent : numpy.ndarray or None
+            log P(l^-, .) of the parent; None for the empty prefix.
+        k : int
+            The child's last label.
+        log_g : float
+            log g(k | l^-).
+
+        Returns
+        -------
+        numpy.ndarray
+            log P(l, .), length T.
+        """
         log_y, cumulative = self.log_y[k], self.cumulative[k]
         if not self.finite[k]:
             log_b = np.full(self.count, -np.inf)
@@ -154,8 +224,26 @@ class NumpyFrames:
         return offset
 
     def expand(self, parent: np.ndarray | None, children: np.ndarray, log_g: np.ndarray):
-        """(log Pre(l), log P(l, T-1), log P(l, .)) of every child l = parent's prefix + k,
-        k in ``children``."""
+        """Evaluate every child l = parent's prefix + k, k in ``children``.
+
+        Parameters
+        ----------
+        parent : numpy.ndarray or None
+            log P(l^-, .) of the parent; None for the empty prefix.
+        children : numpy.ndarray
+            The children's last labels.
+        log_g : numpy.ndarray
+            log g(k | l^-) of each child.
+
+        Returns
+        -------
+        bounds : numpy.ndarray
+            log Pre(l) of each child.
+        finals : numpy.ndarray
+            log P(l, T-1) of each child.
+        rows : list of numpy.ndarray
+            log P(l, .) of each child.
+        """
         bounds = self.prefix_probabilities(parent, children, log_g)
         rows = [
             self.parsing_probabilities(parent, k, g)
@@ -166,7 +254,22 @@ class NumpyFrames:
         return bounds, np.array([row[-1] for row in rows]), rows
 
     def prefix_probabilities(self, parent: np.ndarray | None, children, log_g) -> np.ndarray:
-        """log Pre(l) of every child l = parent + k, as one matrix-vector product over t."""
+        """Compute log Pre(l) of every child l = parent + k, as one matrix-vector product over t.
+
+        Parameters
+        ----------
+        parent : numpy.ndarray or None
+            log P(l^-, .) of the parent; None for the empty prefix.
+        children : numpy.ndarray
+            The children's last labels.
+        log_g : numpy.ndarray
+            log g(k | l^-) of each child.
+
+        Returns
+        -------
+        numpy.ndarray
+            log Pre(l) of each child.
+        """
         if parent is None:
             return log_g + self.log_y[children, 0]
         top = float(np.max(parent[:-1])) if self.count > 1 else -np.inf
@@ -179,7 +282,22 @@ class NumpyFrames:
             return log_g + top + np.log(sums)
 
     def segment(self, sentence: tuple[int, ...], terminals) -> list[list]:
-        """Viterbi frames -> labels of ``sentence`` (n length-T arrays, never K x T x T)."""
+        """Segment the frames into the labels of ``sentence`` by Viterbi.
+
+        Memory is n length-T arrays, never K x T x T.
+
+        Parameters
+        ----------
+        sentence : tuple of int
+            The labels, as terminal indices.
+        terminals : sequence of str
+            The grammar's terminals, to name the labels.
+
+        Returns
+        -------
+        list of list
+            ``[label, start, end]`` per label, with frames ``start .. end-1``.
+        """
         backtrack = []
         previous = np.empty(0)  # read only from the second label on
         for position, k in enumerate(sentence):

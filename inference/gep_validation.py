@@ -1,8 +1,8 @@
 """Checks of a GEP input: a T x K matrix of per-frame label probabilities and its column labels.
 
 numpy only (no numba, no scipy): a command line can refuse a malformed matrix before it loads
-the parser's compiled kernels.  :func:`validate_probabilities` is what
-:meth:`howwhy.inference.gep.GeneralizedEarleyParser.parse` runs first.
+the parser's compiled kernels.  ``validate_probabilities`` is what
+``howwhy.inference.gep.GeneralizedEarleyParser.parse`` runs first.
 """
 
 from __future__ import annotations
@@ -23,8 +23,15 @@ class ProbabilityMatrixError(ValueError):
     """A malformed probability matrix; the message names the row or column.
 
     ``detail`` is the message without a closing remedy that names a parameter of
-    :func:`validate_probabilities` (empty when there is none), so that a command line can name
+    ``validate_probabilities`` (empty when there is none), so that a command line can name
     its own option instead.
+
+    Parameters
+    ----------
+    message : str
+        The full message.
+    detail : str
+        The message without its remedy; empty: the same as ``message``.
     """
 
     def __init__(self, message: str, detail: str = ""):
@@ -33,7 +40,15 @@ class ProbabilityMatrixError(ValueError):
 
 
 class RowSumError(ProbabilityMatrixError):
-    """A row does not sum to 1 within the tolerance (``renormalize=True`` rescales it)."""
+    """A row does not sum to 1 within the tolerance (``renormalize=True`` rescales it).
+
+    Parameters
+    ----------
+    detail : str
+        What is wrong, naming the row and its sum.
+    tolerance : float
+        The tolerance the sum was checked against.
+    """
 
     def __init__(self, detail: str, tolerance: float):
         super().__init__(
@@ -43,7 +58,15 @@ class RowSumError(ProbabilityMatrixError):
 
 
 class MissingTerminalsError(ProbabilityMatrixError):
-    """No column for some terminals of the grammar (``missing="zero"`` gives them 0)."""
+    """No column for some terminals of the grammar (``missing="zero"`` gives them 0).
+
+    Parameters
+    ----------
+    detail : str
+        What is wrong, naming the terminals.
+    terminals : tuple of str
+        The terminals without a column.
+    """
 
     def __init__(self, detail: str, terminals: tuple[str, ...]):
         super().__init__(f"{detail} (missing='zero' gives them probability 0)", detail)
@@ -51,7 +74,17 @@ class MissingTerminalsError(ProbabilityMatrixError):
 
 
 class CheckedProbabilities(NamedTuple):
-    """The outcome of :func:`validate_probabilities`."""
+    """The outcome of ``validate_probabilities``.
+
+    Attributes
+    ----------
+    matrix : numpy.ndarray
+        float64, rows rescaled where reported in ``renormalized``.
+    labels : tuple of str
+        The column labels.
+    renormalized : tuple of int
+        The rows that were rescaled to sum to 1.
+    """
 
     # float64, rows rescaled where reported in ``renormalized``; the input array itself (not a
     # copy) when it is a float64 array that needs no rescaling, so treat it as read-only
@@ -80,6 +113,39 @@ def validate_probabilities(
     (``missing="zero"``: a terminal without a column has probability 0 in every frame).
     ``row_lines`` (the file line of each row, for a matrix read from a file) makes the
     messages name ``source:line``.
+
+    Parameters
+    ----------
+    probs : array_like
+        The T x K matrix y of per-frame label probabilities.
+    labels : sequence of str or None
+        The label of each column; None: the grammar's terminals, in order.
+    grammar : Grammar
+        The grammar whose terminals the labels must be.
+    source : str
+        Where the matrix came from, for the messages.
+    tolerance : float
+        How far from 1 a row may sum and still be rescaled, in [0, 1).
+    renormalize : bool
+        Rescale any row with a positive sum.
+    missing : {"error", "zero"}
+        What a terminal without a column is: an error, or probability 0 in every frame.
+    row_lines : sequence of int, optional
+        The file line of each row.
+
+    Returns
+    -------
+    CheckedProbabilities
+        The matrix (the input array itself, not a copy, when it is a float64 array that
+        needs no rescaling: treat it as read-only), its labels and the rows rescaled.
+
+    Raises
+    ------
+    ProbabilityMatrixError
+        Naming the row or column, when the matrix is malformed (``RowSumError``: a row's
+        sum outside the tolerance; ``MissingTerminalsError``: terminals without a column).
+    ValueError
+        When ``tolerance``, ``missing`` or ``row_lines`` is invalid.
     """
     tolerance = float(tolerance)
     if not (np.isfinite(tolerance) and 0 <= tolerance < 1):
@@ -152,9 +218,11 @@ def validate_probabilities(
 
 
 def _row_sums(matrix: np.ndarray) -> np.ndarray:
-    """Each row's sum, its values added left to right (one vectorised pass per column): the
-    order of a plain loop, so that a rescaled row is the same to the last bit whatever the
-    matrix's size (numpy's pairwise ``sum`` groups the terms differently)."""
+    """Sum each row, its values added left to right (one vectorised pass per column).
+
+    That is the order of a plain loop, so that a rescaled row is the same to the last bit
+    whatever the matrix's size (numpy's pairwise ``sum`` groups the terms differently).
+    """
     sums = matrix[:, 0].copy()
     for column in range(1, matrix.shape[1]):
         sums += matrix[:, column]

@@ -54,7 +54,23 @@ CONNECTIVE_WORDS = 1
 
 
 def attribute_vector(names) -> np.ndarray:
-    """The 0/1 attribute vector a^E of an explanation using the slots ``names``."""
+    """Build the 0/1 attribute vector a^E of an explanation using the slots ``names``.
+
+    Parameters
+    ----------
+    names : iterable of str
+        Slots of ``ATTRIBUTES``.
+
+    Returns
+    -------
+    numpy.ndarray
+        a^E, shape (len(ATTRIBUTES),).
+
+    Raises
+    ------
+    ValueError
+        Naming the first slot that is not in ``ATTRIBUTES``.
+    """
     unknown = [n for n in names if n not in ATTRIBUTES]
     if unknown:
         raise ValueError(f"unknown explanation attribute {unknown[0]!r} (known: {ATTRIBUTES})")
@@ -62,13 +78,25 @@ def attribute_vector(names) -> np.ndarray:
 
 
 def full_forms() -> np.ndarray:
-    """Candidates of the explanation group: every fluent slot, with or without each context slot."""
+    """List the explanation group's candidates: every fluent slot, with or without each context.
+
+    Returns
+    -------
+    numpy.ndarray
+        One attribute vector a^E per row.
+    """
     context = list(itertools.product((0.0, 1.0), repeat=len(ATTRIBUTES) - N_FLUENT_ATTRIBUTES))
     return np.array([[1.0] * N_FLUENT_ATTRIBUTES + list(c) for c in context])
 
 
 def ritualized_forms() -> np.ndarray:
-    """Candidates of the ritualised group (section 4.2.4): every non-empty subset of slots."""
+    """List the ritualised group's candidates (section 4.2.4): every non-empty subset of slots.
+
+    Returns
+    -------
+    numpy.ndarray
+        One attribute vector a^E per row.
+    """
     subsets = itertools.product((0.0, 1.0), repeat=len(ATTRIBUTES))
     return np.array([s for s in subsets if any(s)])
 
@@ -77,10 +105,23 @@ def ritualized_forms() -> np.ndarray:
 class Proposal:
     """One scout's proposed sub-goal and where it leads on the commander's map.
 
-    ``scout`` 1-based; ``subgoal`` one of the scouts' sub-goals; ``heading`` (``HEADINGS``)
-    what the map shows where the scout would go (a device sub-goal with no device in sight
-    heads for the frontier); ``target`` the [row, col] square the map marks with the scout's
-    number, or None (the destination, or the unknown area around the scout itself).
+    Attributes
+    ----------
+    scout : int
+        The scout, 1-based.
+    subgoal : str
+        One of the scouts' sub-goals.
+    heading : str
+        One of ``HEADINGS``: what the map shows where the scout would go (a device sub-goal
+        with no device in sight heads for the frontier).
+    target : tuple of (int, int) or None
+        The [row, col] square the map marks with the scout's number, or None (the
+        destination, or the unknown area around the scout itself).
+
+    Raises
+    ------
+    ValueError
+        When ``heading`` is unknown, or ``target`` does not fit it.
     """
 
     scout: int
@@ -89,6 +130,7 @@ class Proposal:
     target: tuple[int, int] | None = None
 
     def __post_init__(self):
+        """Refuse an unknown heading or a target that does not fit it."""
         if self.heading not in HEADINGS:
             raise ValueError(f"unknown proposal heading {self.heading!r} (known: {HEADINGS})")
         if self.heading == "destination" and self.target is not None:
@@ -101,9 +143,21 @@ class Proposal:
 class FluentClause:
     """A "what" clause of the plan: the proposal's consequence for one fluent.
 
-    ``amount`` the signed change in the clause's unit (``UNITS``: rounds saved, devices
-    investigated, tiles revealed, resources collected more), as stated: rounded to
-    ``decimals``, the precision the clause carries (``resolution``).
+    Attributes
+    ----------
+    fluent : str
+        A key of ``UNITS``.
+    amount : float
+        The signed change in the clause's unit (``UNITS``: rounds saved, devices
+        investigated, tiles revealed, resources collected more), as stated: rounded to
+        ``decimals``.
+    decimals : int
+        The precision the clause carries (``resolution``).
+
+    Raises
+    ------
+    ValueError
+        When ``fluent`` is unknown.
     """
 
     fluent: str
@@ -111,6 +165,7 @@ class FluentClause:
     decimals: int
 
     def __post_init__(self):
+        """Refuse an unknown fluent; round the amount to the clause's precision."""
         if self.fluent not in UNITS:
             raise ValueError(f"unknown fluent clause {self.fluent!r} (known: {tuple(UNITS)})")
         object.__setattr__(self, "amount", round(float(self.amount), self.decimals) + 0.0)
@@ -125,10 +180,25 @@ class FluentClause:
 class Explanation:
     """An explanation m^E (section 4.2.3): a proposal and the clauses its attributes select.
 
-    ``fluents`` the fluent clauses in ``ATTRIBUTES`` order; ``observation`` (devices,
-    resources) the scouts have seen; ``belief`` thetabar. A clause whose amount is zero stays
-    in the message (the reader takes its absence from the words as "about none", which the
-    page's instructions say) but is not worded. ``render`` gives the words.
+    A clause whose amount is zero stays in the message (the reader takes its absence from
+    the words as "about none", which the page's instructions say) but is not worded.
+    ``render`` gives the words.
+
+    Attributes
+    ----------
+    proposal : Proposal
+        What the scout proposes.
+    fluents : tuple of FluentClause
+        The fluent clauses, in ``ATTRIBUTES`` order.
+    observation : tuple of (int, int) or None
+        The (devices, resources) the scouts have seen; None: not said.
+    belief : tuple of float or None
+        thetabar; None: not said.
+
+    Raises
+    ------
+    ValueError
+        When the fluent clauses repeat or are out of order.
     """
 
     proposal: Proposal
@@ -137,6 +207,7 @@ class Explanation:
     belief: tuple[float, ...] | None = None
 
     def __post_init__(self):
+        """Refuse fluent clauses that repeat or are out of ``ATTRIBUTES`` order."""
         names = [c.fluent for c in self.fluents]
         if names != [a for a in ATTRIBUTES[:N_FLUENT_ATTRIBUTES] if a in names]:
             raise ValueError(f"fluent clauses must be distinct and in {ATTRIBUTES} order: {names}")
@@ -149,13 +220,21 @@ class Explanation:
         return attribute_vector(used)
 
     def stated(self) -> dict[str, tuple[float, float]]:
-        """``{fluent: (amount, resolution)}`` of every fluent clause (what a reader is told)."""
+        """Return what a reader is told of every fluent clause.
+
+        Returns
+        -------
+        dict of str to tuple of (float, float)
+            ``{fluent: (amount, resolution)}``.
+        """
         return {c.fluent: (c.amount, c.resolution) for c in self.fluents}
 
 
 def _count(number: float, decimals: int, unit: tuple[str, str], comparison: str = "") -> str:
-    """ "1 tile", "12 more tiles", "0.5 fewer resources": the noun agrees with the printed
-    number (singular for a whole 1 only)."""
+    """Word a count: "1 tile", "12 more tiles", "0.5 fewer resources".
+
+    The noun agrees with the printed number (singular for a whole 1 only).
+    """
     printed = f"{abs(number):.{decimals}f}"
     return f"{printed} {comparison}{unit[0] if printed == '1' else unit[1]}"
 
@@ -175,7 +254,7 @@ def _proposal_text(p: Proposal) -> str:
 
 
 def _fluent_text(clause: FluentClause) -> str | None:
-    """One fluent clause's words, or None for an amount of zero (nothing to say)."""
+    """Word one fluent clause, or return None for an amount of zero (nothing to say)."""
     if clause.amount == 0:
         return None
     unit = UNITS[clause.fluent]
@@ -200,7 +279,18 @@ def _observation_text(devices: int, resources: int) -> str:
 
 
 def render(explanation: Explanation) -> str:
-    """The words of an explanation: its proposal, then ", because" and its clauses."""
+    """Word an explanation: its proposal, then ", because" and its clauses.
+
+    Parameters
+    ----------
+    explanation : Explanation
+        The structured message.
+
+    Returns
+    -------
+    str
+        One sentence.
+    """
     clauses = [_fluent_text(c) for c in explanation.fluents]
     if explanation.observation is not None:
         clauses.append(_observation_text(*explanation.observation))
@@ -215,7 +305,18 @@ def render(explanation: Explanation) -> str:
 
 
 def explanation_cost(attributes: np.ndarray) -> float:
-    """cost(m^E) of eq. 4.7 for the attribute vector a^E (``CLAUSE_WORDS``)."""
+    """Return cost(m^E) of eq. 4.7 for the attribute vector a^E (``CLAUSE_WORDS``).
+
+    Parameters
+    ----------
+    attributes : numpy.ndarray
+        a^E, shape (len(ATTRIBUTES),).
+
+    Returns
+    -------
+    float
+        The explanation's length in words.
+    """
     attributes = np.asarray(attributes, dtype=float)
     words = np.array([CLAUSE_WORDS[a] for a in ATTRIBUTES], dtype=float)
     return float(attributes @ words + CONNECTIVE_WORDS * attributes.any())
@@ -240,10 +341,27 @@ TYPICAL_EXPLANATION = Explanation(
 class UtilityHMM:
     """Parameters of the mental-utility HMM (arrays as nested lists in JSON).
 
-    ``initial`` (V,) p(v_1); ``transition`` (V, V) base p(v_t | v_{t-1}); ``drift`` (2, V)
-    log-weights by which the transition features x = (share of slots used by a^E_{t-1},
-    common-mind level o_t) tilt the next state; ``weights`` (V, A) and ``bias`` (V,) the
-    ordered-logistic predictor of ss per state; ``cutpoints`` (4,) increasing.
+    Attributes
+    ----------
+    initial : numpy.ndarray
+        p(v_1), shape (V,).
+    transition : numpy.ndarray
+        The base p(v_t | v_{t-1}), shape (V, V).
+    drift : numpy.ndarray
+        Log-weights by which the transition features x = (share of slots used by a^E_{t-1},
+        common-mind level o_t) tilt the next state, shape (2, V).
+    weights : numpy.ndarray
+        The ordered-logistic predictor of ss per state, shape (V, A).
+    bias : numpy.ndarray
+        Its bias per state, shape (V,).
+    cutpoints : numpy.ndarray
+        The ordered logistic's cutpoints, increasing, shape (4,).
+
+    Raises
+    ------
+    ValueError
+        Naming the field, when a shape is wrong, a row is not a probability vector or the
+        cutpoints do not increase.
     """
 
     initial: np.ndarray
@@ -254,6 +372,7 @@ class UtilityHMM:
     cutpoints: np.ndarray
 
     def __post_init__(self):
+        """Store each field as a float array, or refuse it (see the class's Raises)."""
         v, a = len(UTILITY_STATES), len(ATTRIBUTES)
         shapes = {
             "initial": (v,),
@@ -275,6 +394,13 @@ class UtilityHMM:
             raise ValueError(f"UtilityHMM.cutpoints must increase, got {self.cutpoints}")
 
     def as_dict(self) -> dict:
+        """Return the parameters as nested lists, for JSON.
+
+        Returns
+        -------
+        dict of str to list
+            One entry per field.
+        """
         return {f.name: np.asarray(getattr(self, f.name)).tolist() for f in fields(self)}
 
 
@@ -292,20 +418,61 @@ DEFAULT_EXPLAINER = UtilityHMM(
 
 
 def transition_features(previous_attributes, common_mind):
-    """x(a^E_{t-1}, o_t): the share of slots the previous explanation used, and o_t."""
+    """Compute x(a^E_{t-1}, o_t): the share of slots the previous explanation used, and o_t.
+
+    Parameters
+    ----------
+    previous_attributes : array_like
+        a^E_{t-1}, shape (..., A).
+    common_mind : array_like
+        o_t, shape (...).
+
+    Returns
+    -------
+    jax.Array
+        x, shape (..., 2).
+    """
     share = jnp.sum(previous_attributes, axis=-1) / len(ATTRIBUTES)
     return jnp.stack([share, common_mind], axis=-1)
 
 
 def log_transition(params, previous_attributes, common_mind):
-    """log K(a^E_{t-1}, o_t): (..., V, V), rows v_{t-1}, columns v_t."""
+    """Compute log K(a^E_{t-1}, o_t), the transition's log probabilities.
+
+    Parameters
+    ----------
+    params : UtilityHMM or UtilityHMMArrays
+        The HMM's parameters.
+    previous_attributes : array_like
+        a^E_{t-1}, shape (..., A).
+    common_mind : array_like
+        o_t, shape (...).
+
+    Returns
+    -------
+    jax.Array
+        Shape (..., V, V), rows v_{t-1}, columns v_t.
+    """
     return _log_transition(
         jnp.asarray(params.transition), jnp.asarray(params.drift), previous_attributes, common_mind
     )
 
 
 def log_emission(params, attributes):
-    """log F(a^E) = log p(ss | v, a^E): (..., V, S) by an ordered logistic per state."""
+    """Compute log F(a^E) = log p(ss | v, a^E) by an ordered logistic per state.
+
+    Parameters
+    ----------
+    params : UtilityHMM or UtilityHMMArrays
+        The HMM's parameters.
+    attributes : array_like
+        a^E, shape (..., A).
+
+    Returns
+    -------
+    jax.Array
+        Shape (..., V, S).
+    """
     return _log_emission(
         jnp.asarray(params.weights),
         jnp.asarray(params.bias),
@@ -327,7 +494,15 @@ def _log_emission(weights, bias, cutpoints, attributes):
 
 
 def utility_prior():
-    """Priors of the HMM parameters for fitting: sticky Dirichlet rows, normal weights."""
+    """Sample the HMM parameters from their priors: sticky Dirichlet rows, normal weights.
+
+    Call it inside a numpyro model (it declares the parameters' sample sites) to fit them.
+
+    Returns
+    -------
+    UtilityHMMArrays
+        The sampled parameters.
+    """
     v, a = len(UTILITY_STATES), len(ATTRIBUTES)
     cut_base = numpyro.sample("cut_base", dist.Normal(-1.5, 1.0))
     cut_gaps = numpyro.sample(
@@ -351,7 +526,7 @@ class UtilityHMMArrays:
 
     @staticmethod
     def shape() -> tuple[int, int]:
-        """(number of utility states V, number of attribute slots A)."""
+        """Return (number of utility states V, number of attribute slots A)."""
         return len(UTILITY_STATES), len(ATTRIBUTES)
 
     initial: jnp.ndarray
@@ -363,12 +538,23 @@ class UtilityHMMArrays:
 
 
 def explanation_hmm(attributes, common_mind, scores, lengths, params=None):
-    """Sequences of (a^E_t, o_t, ss_t) with the utility state v_t enumerated (eq. 4.9-4.10).
+    """Declare sequences of (a^E_t, o_t, ss_t) with the utility state v_t enumerated (eq. 4.9-4.10).
 
-    ``attributes`` (N, T, A), ``common_mind`` (N, T) o_t, ``scores`` (N, T) ss - 1 in 0..4,
-    ``lengths`` (N,) valid steps per sequence. ``params`` fixed (a UtilityHMM) or None to
-    sample them from ``utility_prior``. Run it under ``numpyro.contrib.funsor`` enumeration
-    (as NUTS/SVI with TraceEnum_ELBO do) to sum v out.
+    Run it under ``numpyro.contrib.funsor`` enumeration (as NUTS/SVI with TraceEnum_ELBO do)
+    to sum v out.
+
+    Parameters
+    ----------
+    attributes : jax.Array
+        a^E_t, shape (N, T, A).
+    common_mind : jax.Array
+        o_t, shape (N, T).
+    scores : jax.Array
+        ss - 1 in 0..4, shape (N, T).
+    lengths : jax.Array
+        The valid steps per sequence, shape (N,).
+    params : UtilityHMM, optional
+        Fixed parameters; None: sample them from ``utility_prior``.
     """
     n, t_max, _ = attributes.shape
     params = utility_prior() if params is None else params

@@ -22,7 +22,7 @@ Larger deviations are an error unless ``renormalize=True``, which rescales any p
 Sums within 1e-9 of 1 are float rounding: kept as they are and not listed.
 
 The grammar posterior (eq. 2.4), p(G|X) = exp(-alpha |G|) prod_i p(x_i|G) / Z, is declared in
-numpyro in :mod:`howwhy.models.grammar_posterior` (re-exported here), with Dirichlet priors on
+numpyro in ``howwhy.models.grammar_posterior`` (re-exported here), with Dirichlet priors on
 each Or-node's branch probabilities, beside its conjugate closed form.  Its log score
 for the structure search, -alpha |G| + log p(X|G), is ``howwhy.inference.induction``'s
 (``log_posterior``, ``corpus_log_likelihood``), with p(x|G) from the Earley-Stolcke parser.
@@ -85,6 +85,13 @@ class ProbabilitySumError(GrammarError):
 
     ``detail`` is the message without the closing remedy (which names the ``renormalize``
     parameter), so that a command line can name its own option instead.
+
+    Parameters
+    ----------
+    detail : str
+        What is wrong, naming the source, line and nonterminal.
+    tolerance : float
+        The tolerance the sum was checked against.
     """
 
     def __init__(self, detail: str, tolerance: float):
@@ -94,7 +101,27 @@ class ProbabilitySumError(GrammarError):
 
 
 def read_text_file(path: Path, what: str, error: type[ValueError]) -> str:
-    """The text of ``path``, or ``error`` naming the file when it is unreadable or binary."""
+    """Read the text of ``path``, raising ``error`` naming the file when it is unreadable or binary.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file to read.
+    what : str
+        What the file holds, for the message ("grammar").
+    error : type of ValueError
+        The exception class to raise.
+
+    Returns
+    -------
+    str
+        The file's text.
+
+    Raises
+    ------
+    ValueError
+        ``error``, when the file cannot be read or is not text.
+    """
     try:
         return Path(path).read_text()
     except OSError as failure:
@@ -114,6 +141,7 @@ class Rule:
     line: int = 0
 
     def __str__(self) -> str:
+        """Return the rule in the file format, ``lhs -> rhs [probability]``."""
         body = " ".join(f"'{s}'" if t else s for s, t in zip(self.rhs, self.terminal, strict=True))
         return f"{self.lhs} -> {body} [{float(self.probability)!r}]"
 
@@ -166,7 +194,7 @@ def _logical_lines(text: str):
 
 
 def _parse_rules(text: str, source: str) -> tuple[list[Rule], tuple[str, int] | None]:
-    """The rules of ``text`` and the ``%start`` directive (symbol, line) if there is one."""
+    """Parse the rules of ``text`` and the ``%start`` directive (symbol, line) if there is one."""
     rules: list[Rule] = []
     lhs = None
     start = None
@@ -247,6 +275,27 @@ class Grammar:
     probabilities sum to within ``tolerance`` of 1 (default ``SUM_TOLERANCE``) are
     rescaled to sum to 1, and so is any positive sum with ``renormalize=True``;
     ``renormalized`` lists (nonterminal, sum as given) for each one rescaled.
+
+    Parameters
+    ----------
+    rules : iterable of Rule
+        The productions, in file order.
+    source : str
+        Where the rules came from (a file name), for error messages.
+    start : str, optional
+        The start symbol; None: the first rule's left side.
+    tolerance : float
+        How far from 1 a nonterminal's probabilities may sum and still be rescaled, in [0, 1).
+    renormalize : bool
+        Rescale any positive sum to 1.
+
+    Raises
+    ------
+    GrammarError
+        When the rules are empty, the start symbol has no rule, or a rule is invalid
+        (``ProbabilitySumError`` for a sum outside the tolerance).
+    ValueError
+        When ``tolerance`` is not in [0, 1).
     """
 
     def __init__(
@@ -291,6 +340,29 @@ class Grammar:
         tolerance: float = SUM_TOLERANCE,
         renormalize: bool = False,
     ) -> Grammar:
+        """Read a grammar from NLTK PCFG text.
+
+        Parameters
+        ----------
+        text : str
+            The grammar text (module docstring: the format).
+        source : str
+            Where the text came from, for error messages.
+        tolerance : float
+            As for ``Grammar``.
+        renormalize : bool
+            As for ``Grammar``.
+
+        Returns
+        -------
+        Grammar
+            The validated grammar.
+
+        Raises
+        ------
+        GrammarError
+            When the text is malformed or the grammar invalid; the message names the line.
+        """
         rules, start = _parse_rules(text, source)
         return cls(
             rules,
@@ -304,6 +376,27 @@ class Grammar:
     def from_file(
         cls, path, *, tolerance: float = SUM_TOLERANCE, renormalize: bool = False
     ) -> Grammar:
+        """Read a grammar from a PCFG file.
+
+        Parameters
+        ----------
+        path : str or pathlib.Path
+            The grammar file.
+        tolerance : float
+            As for ``Grammar``.
+        renormalize : bool
+            As for ``Grammar``.
+
+        Returns
+        -------
+        Grammar
+            The validated grammar.
+
+        Raises
+        ------
+        GrammarError
+            When the file is unreadable, malformed or the grammar invalid.
+        """
         path = Path(path)
         return cls.from_string(
             read_text_file(path, "grammar", GrammarError),
@@ -313,7 +406,13 @@ class Grammar:
         )
 
     def to_string(self) -> str:
-        """NLTK PCFG text; ``Grammar.from_string(g.to_string())`` gives the same grammar."""
+        """Write the grammar as NLTK PCFG text.
+
+        Returns
+        -------
+        str
+            The text; ``Grammar.from_string(g.to_string())`` gives the same grammar.
+        """
         lines = [] if self.start == self.nonterminals[0] else [f"%start {self.start}"]
         for lhs in self.nonterminals:
             bodies = []
@@ -327,12 +426,15 @@ class Grammar:
         return "\n".join(lines) + "\n"
 
     def __eq__(self, other) -> bool:
+        """Compare grammars by their text (same rules, probabilities and start)."""
         return isinstance(other, Grammar) and self.to_string() == other.to_string()
 
     def __hash__(self) -> int:
+        """Hash the grammar's text, consistent with ``__eq__``."""
         return hash(self.to_string())
 
     def __repr__(self) -> str:
+        """Return a one-line summary: start symbol, rule and terminal counts, size."""
         return (
             f"Grammar(start={self.start!r}, {len(self.rules)} rules, "
             f"{len(self.terminals)} terminals, size {self.size:g})"
@@ -424,6 +526,18 @@ class Grammar:
 
     # ----- structure ----------------------------------------------------------------------
     def index(self, nonterminal: str) -> int:
+        """Return the position of ``nonterminal`` in ``nonterminals``.
+
+        Parameters
+        ----------
+        nonterminal : str
+            A left-side symbol of the grammar.
+
+        Returns
+        -------
+        int
+            Its index (rows and columns of ``mean_matrix``).
+        """
         return self._nonterminal_index[nonterminal]
 
     @cached_property
@@ -431,9 +545,33 @@ class Grammar:
         return {name: i for i, name in enumerate(self.nonterminals)}
 
     def rules_for(self, lhs: str) -> list[Rule]:
+        """Return the alternatives of ``lhs``, in file order.
+
+        Parameters
+        ----------
+        lhs : str
+            A nonterminal.
+
+        Returns
+        -------
+        list of Rule
+            Its rules; empty for a symbol with no rule.
+        """
         return [self.rules[i] for i in self._by_lhs[lhs]]
 
     def rule_indices(self, lhs: str) -> list[int]:
+        """Return the indices in ``rules`` of the alternatives of ``lhs``.
+
+        Parameters
+        ----------
+        lhs : str
+            A nonterminal.
+
+        Returns
+        -------
+        list of int
+            Positions in ``rules``, in file order.
+        """
         return list(self._by_lhs[lhs])
 
     @cached_property
@@ -452,10 +590,15 @@ class Grammar:
         return tuple(n for n in self.nonterminals if len(self._by_lhs[n]) > 1)
 
     def node_counts(self) -> dict[str, int]:
-        """And-nodes, Or-nodes and terminals of the grammar read as an And-Or graph.
+        """Count the And-nodes, Or-nodes and terminals of the grammar read as an And-Or graph.
 
         An And-node is a sequence of two or more symbols: a single-rule nonterminal with such
         a right side, or one such branch of an Or-node.
+
+        Returns
+        -------
+        dict of str to int
+            The count of each kind of node.
         """
         and_nodes = sum(1 for r in self.rules if len(r.rhs) > 1)
         return {
@@ -466,10 +609,22 @@ class Grammar:
         }
 
     def description_length(self, and_cost: float = AND_COST, or_cost: float = OR_COST) -> float:
-        """|G| of eq. 2.4: ``and_cost`` per And-child plus ``or_cost`` per Or-branch.
+        """Return |G| of eq. 2.4: ``and_cost`` per And-child plus ``or_cost`` per Or-branch.
 
         Every right-side symbol is a child of an And-node (or the single child of a one-symbol
         branch), and every alternative of an Or-node is one branch.
+
+        Parameters
+        ----------
+        and_cost : float
+            The length of one And-child.
+        or_cost : float
+            The length of one Or-branch.
+
+        Returns
+        -------
+        float
+            The description length.
         """
         children = sum(len(r.rhs) for r in self.rules)
         branches = sum(len(self._by_lhs[n]) for n in self.or_nodes)
@@ -482,9 +637,12 @@ class Grammar:
 
     # ----- Viterbi parses (the parse counts of eq. 2.4's numpyro model) ---------------------
     def _chart(self, sentence):
-        """Viterbi chart[i][j][A]: the most probable derivation of sentence[i:j] from A, with
-        back-pointers.  p(x | G) itself (all derivations summed) is the Earley-Stolcke parser's
-        (``howwhy.inference.earley``; ``howwhy.inference.induction.corpus_log_likelihood``)."""
+        """Fill the Viterbi chart[i][j][A], with back-pointers.
+
+        chart[i][j][A] is the probability of the most probable derivation of sentence[i:j]
+        from A.  p(x | G) itself (all derivations summed) is the Earley-Stolcke parser's
+        (``howwhy.inference.earley``; ``howwhy.inference.induction.corpus_log_likelihood``).
+        """
         n, names = len(sentence), self.nonterminals
         count = len(names)
         chart = [[np.zeros(count) for _ in range(n + 1)] for _ in range(n + 1)]
@@ -545,10 +703,24 @@ class Grammar:
         return chart, back
 
     def posterior_model(self, corpus, alpha: float, concentration: float = 1.0):
-        """The numpyro model of eq. 2.4 for this structure and ``corpus`` (no arguments).
+        """Build the numpyro model of eq. 2.4 for this structure and ``corpus``.
 
         ``howwhy.inference.mcmc.run_nuts(grammar.posterior_model(X, alpha))`` samples the Or-node
-        branch probabilities; see :func:`grammar_posterior_model`.
+        branch probabilities; see ``grammar_posterior_model``.
+
+        Parameters
+        ----------
+        corpus : iterable of str or of sequence of str
+            The sentences X (a string is split on whitespace).
+        alpha : float
+            The weight of the size prior exp(-alpha |G|).
+        concentration : float
+            The Dirichlet concentration of each Or-node's branch probabilities.
+
+        Returns
+        -------
+        callable
+            The model, a function of no arguments.
         """
         counts = branch_counts(self, corpus)
         size = self.size
@@ -559,9 +731,24 @@ class Grammar:
         return model
 
     def viterbi_derivation(self, sentence) -> tuple[list[int], list[tuple[int, int]]]:
-        """The most probable derivation of ``sentence``: rules used (pre-order) and leaves.
+        """Find the most probable derivation of ``sentence``.
 
-        ``leaves[t]`` is the (rule index, right-side position) that produced sentence[t].
+        Parameters
+        ----------
+        sentence : sequence of str
+            The terminals.
+
+        Returns
+        -------
+        used : list of int
+            The rules used, in pre-order.
+        leaves : list of tuple of (int, int)
+            ``leaves[t]`` is the (rule index, right-side position) that produced sentence[t].
+
+        Raises
+        ------
+        GrammarError
+            When the sentence is empty or ungrammatical.
         """
         sentence = tuple(sentence)
         chart, back = self._chart(sentence)
@@ -586,12 +773,44 @@ class Grammar:
         return used, leaves
 
     def viterbi_rule_counts(self, sentence) -> np.ndarray:
-        """How often each rule is used in the most probable derivation of ``sentence``."""
+        """Count how often each rule is used in the most probable derivation of ``sentence``.
+
+        Parameters
+        ----------
+        sentence : sequence of str
+            The terminals.
+
+        Returns
+        -------
+        numpy.ndarray
+            One count per rule, shape (len(rules),).
+
+        Raises
+        ------
+        GrammarError
+            When the sentence is ungrammatical.
+        """
         used, _ = self.viterbi_derivation(sentence)
         return np.bincount(used, minlength=len(self.rules)).astype(float)
 
     def rule_counts(self, corpus) -> np.ndarray:
-        """Rule usage summed over the Viterbi derivations of a corpus (the parse counts)."""
+        """Sum rule usage over the Viterbi derivations of a corpus (the parse counts).
+
+        Parameters
+        ----------
+        corpus : iterable of str or of sequence of str
+            The sentences (a string is split on whitespace).
+
+        Returns
+        -------
+        numpy.ndarray
+            One count per rule, shape (len(rules),).
+
+        Raises
+        ------
+        GrammarError
+            When a sentence is ungrammatical.
+        """
         total = np.zeros(len(self.rules))
         for sentence, count in _count_sentences(corpus).items():
             total += count * self.viterbi_rule_counts(sentence)
@@ -606,13 +825,37 @@ def _count_sentences(corpus) -> dict[tuple[str, ...], int]:
 
 
 def load_bottle_grammar() -> Grammar:
-    """The T-AOG induced from the 65 real OpenBottle demonstrations (data/openbottle.pcfg)."""
+    """Load the T-AOG induced from the 65 real OpenBottle demonstrations (data/openbottle.pcfg).
+
+    Returns
+    -------
+    Grammar
+        The shipped grammar.
+    """
     text = resources.files("howwhy.models").joinpath("data/openbottle.pcfg").read_text()
     return Grammar.from_string(text, source="models/data/openbottle.pcfg")
 
 
 def branch_counts(grammar: Grammar, corpus) -> BranchCounts:
-    """Viterbi parse counts of every Or-node's branches over ``corpus``."""
+    """Count, by Viterbi parses, how often ``corpus`` takes each Or-node's branches.
+
+    Parameters
+    ----------
+    grammar : Grammar
+        The grammar whose Or-nodes are counted.
+    corpus : iterable of str or of sequence of str
+        The sentences.
+
+    Returns
+    -------
+    BranchCounts
+        The Or-nodes, their rule indices and each branch's count.
+
+    Raises
+    ------
+    GrammarError
+        When a sentence is ungrammatical.
+    """
     used = grammar.rule_counts(corpus)
     indices = tuple(tuple(grammar.rule_indices(n)) for n in grammar.or_nodes)
     return BranchCounts(grammar.or_nodes, indices, tuple(used[list(i)] for i in indices))
