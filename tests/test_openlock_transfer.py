@@ -248,7 +248,10 @@ def test_study_help_says_which_options_apply_to_which_space(howwhy):
     assert "compact: a teaching simplification, not the dissertation's model" in text
     assert "takes --likelihood, --top-down, --scoring, --samples" in text  # sampled
     assert "a flag a learner does not take is refused" in text
-    assert "chain (default, as the authors' code scores" in text
+    assert "chain (as the authors' code scores" in text
+    # the defaults shown are the study's own (TransferOptions), by scale where they differ
+    assert "subchain prior (default chain)" in text
+    assert "(default 16 at quick scale, 40 at paper scale; at most 10,000)" in text
 
 
 def test_study_rejects_unknown_space_and_names_no_learning(tmp_path, howwhy):
