@@ -187,3 +187,24 @@ def test_participants_export_json_summarises_the_files_written(tmp_path):
     }
     assert all(os.path.exists(path) for path in (out, *summary["codebook"]))
     assert "table attempts, 0 rows" in result.stderr
+
+
+def test_study_options_have_one_set_of_defaults_that_help_shows():
+    from howwhy.studies.openlock.rl import MATRICES
+    from howwhy.studies.scout.alignment import AlignmentOptions
+
+    quick, paper = (AlignmentOptions.from_options(s, {}) for s in ("quick", "paper"))
+    assert (quick.participants, quick.posterior_games, quick.variants) == (10, 1, False)
+    assert (paper.participants, paper.posterior_games, paper.variants) == (35, 3, True)
+    given = {"commander": "boltzmann", "participants": 2, "posterior_games": 5}
+    resolved = AlignmentOptions.from_options("quick", given)
+    assert resolved.commander == "noisy" and resolved.posterior_games == 2  # at most participants
+    assert resolved.sweep_horizons == (4,)  # --horizon's alone
+    with pytest.raises(ValueError, match="^scout-alignment option update: 'exact'"):
+        AlignmentOptions.from_options("quick", {"update": "exact"})
+    text = " ".join(run_cli("scout", "study", "--help").stdout.split())
+    assert "(default 10 at quick scale, 35 at paper scale)" in text
+    assert "(default: off at quick scale, on at paper scale)" in text
+    text = " ".join(run_cli("rl", "sweep", "--help").stdout.split())
+    quick, paper = MATRICES["quick"], MATRICES["paper"]
+    assert f"(quick {quick.iterations}, paper {paper.iterations}; at most 2000)" in text
