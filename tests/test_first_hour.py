@@ -68,6 +68,7 @@ def test_progress_lines_report_start_rate_limited_updates_completion_and_interru
     other = lines.add_task("study: fit", total=10)
     lines.advance(other, 3)
     lines.update(other, description="study: fit (interrupted)")
+    lines.add_task("study: nothing to fit", total=0)  # says nothing
     lines.stop()  # its last state, not yet shown, is printed
     assert console.lines[-1].startswith("study: fit (interrupted): 3/10 (30%)")
 

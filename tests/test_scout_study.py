@@ -365,10 +365,10 @@ def test_study_shows_progress_bars_when_asked_and_keeps_stdout_json(tmp_path, ca
     captured = capsys.readouterr()
     assert json.loads(captured.out)["data"] == "synthetic"  # bars go to stderr only
     assert "scout-alignment: games" in captured.err and "6/6" in captured.err
-    # stderr is not a terminal here: without --progress no bars (the headline still shows)
+    # stderr is not a terminal here: without --progress plain lines, not bars
     assert main([*argv, "--out", str(tmp_path / "b")]) == 0
     captured = capsys.readouterr()
-    assert "scout-alignment: games" not in captured.err and "scout-alignment" in captured.err
+    assert "scout-alignment: games: done, 6/6" in captured.err and "━" not in captured.err
     assert main([*argv, "--out", str(tmp_path / "c"), "--progress", "--quiet"]) == 0
     assert capsys.readouterr().err == ""
 

@@ -189,6 +189,9 @@ class ProgressLines:
             now = self._clock()
             task = len(self._tasks)
             line = self._tasks[task] = _Line(description, total, completed, now, now)
+            if total == 0:  # nothing to do: nothing to say
+                line.finished = True
+                return task
             to_do = f" ({total:g} to do)" if total is not None and total != 1 else ""
             self.console.print(f"{description}: started{to_do}", markup=False, highlight=False)
             line.shown_state = (description, completed)
