@@ -285,7 +285,8 @@ def test_every_comparison_gives_t_d_and_an_exact_interval_for_d():
     assert high == pytest.approx(result["d"] + 1.96 * se, abs=0.02)
     # reversed groups: the same test with the sign flipped
     flipped = compare(b, a)
-    assert flipped["t"] == -result["t"] and flipped["d_ci"] == [-high, -low]
+    assert flipped["t"] == -result["t"]
+    assert flipped["d_ci"] == pytest.approx([-high, -low], abs=1e-8)  # brentq's tolerance
     paired = compare(a, b, paired=True)
     assert paired["test"] == "paired" and paired["df"] == 39
     assert paired["t"] == pytest.approx(stats.ttest_rel(b, a).statistic, abs=1e-3)

@@ -460,10 +460,10 @@ def _runs(results: dict, algo: str, reward: str, schema: str, phase: str) -> dic
 def _spread(values) -> dict:
     values = np.asarray(values, dtype=float)
     return {
-        "mean": round(float(values.mean()), 4),
-        "sd": round(float(values.std(ddof=1)), 4) if len(values) > 1 else 0.0,
-        "min": round(float(values.min()), 4),
-        "max": round(float(values.max()), 4),
+        "mean": float(values.mean()),
+        "sd": float(values.std(ddof=1)) if len(values) > 1 else 0.0,
+        "min": float(values.min()),
+        "max": float(values.max()),
     }
 
 

@@ -419,8 +419,8 @@ def evaluate_agent(
         "attempt_limit": attempt_limit,
         "attempts": attempts,
         "solutions_found": found,
-        "mean_attempts": round(float(np.mean(attempts)), 4),
-        "mean_solutions_found": round(float(np.mean(found)), 4),
+        "mean_attempts": float(np.mean(attempts)),
+        "mean_solutions_found": float(np.mean(found)),
     }
 
 
@@ -453,11 +453,11 @@ def dqn_trace_point(model, schedule: TrialSchedule, part: str) -> dict:
         "part": part,
         "iteration": record.iteration,
         "room": record.room,
-        "epsilon": round(float(model.exploration_rate), 5),
-        "q_max": round(float(q.max()), 5),
-        "q_spread": round(float(q.max() - q.min()), 5),
+        "epsilon": float(model.exploration_rate),
+        "q_max": float(q.max()),
+        "q_spread": float(q.max() - q.min()),
         "greedy_action": int(q.argmax()),
-        "played_entropy_bits": round(_entropy_bits(counts), 4),
+        "played_entropy_bits": float(_entropy_bits(counts)),
         "attempts": record.attempts,
         "solutions_found": record.solutions_found,
     }
@@ -704,20 +704,16 @@ def compare_backends(reference: dict, candidate: dict, every: int = 10) -> list[
                 "phase": cell[3],
                 "seeds": [len(a), len(b)],
                 "checkpoints": [
-                    (i, round(float(a[:, i].mean()), 1), round(float(b[:, i].mean()), 1))
-                    for i in checkpoints
+                    (i, float(a[:, i].mean()), float(b[:, i].mean())) for i in checkpoints
                 ],
-                "final": [round(float(final_a.mean()), 1), round(float(final_b.mean()), 1)],
-                "final_sd": [
-                    round(float(final_a.std(ddof=1)), 1),
-                    round(float(final_b.std(ddof=1)), 1),
-                ],
-                "worst_gap_in_pooled_sd": round(float(worst), 2),
-                "lowest_checkpoint_p": round(lowest, 4),
-                "welch_p": round(final_p, 4),
+                "final": [float(final_a.mean()), float(final_b.mean())],
+                "final_sd": [float(final_a.std(ddof=1)), float(final_b.std(ddof=1))],
+                "worst_gap_in_pooled_sd": float(worst),
+                "lowest_checkpoint_p": float(lowest),
+                "welch_p": float(final_p),
                 "mann_whitney_p": 1.0
                 if same
-                else round(float(stats.mannwhitneyu(final_a, final_b).pvalue), 4),
+                else float(stats.mannwhitneyu(final_a, final_b).pvalue),
                 "agree": bool(lowest >= 0.05 / len(checkpoints) and final_p >= 0.05),
             }
         )

@@ -50,7 +50,7 @@ def attempts_matrix(units: list[dict], condition: str) -> np.ndarray:
 def _sd(matrix: np.ndarray) -> list[float | None]:
     if len(matrix) < 2:
         return [None] * matrix.shape[1]
-    return [round(float(v), 3) for v in matrix.std(axis=0, ddof=1)]
+    return [float(v) for v in matrix.std(axis=0, ddof=1)]
 
 
 def summarise(units: list[dict]) -> dict:
@@ -62,12 +62,12 @@ def summarise(units: list[dict]) -> dict:
     for condition in ("CC4", "CE4", *FIVE_LEVER_CONDITIONS):
         if condition in present:
             matrix = attempts_matrix(units, condition)
-            summary["baseline"][condition] = [round(float(m), 3) for m in matrix.mean(axis=0)]
+            summary["baseline"][condition] = [float(m) for m in matrix.mean(axis=0)]
             summary["baseline_sd"][condition] = _sd(matrix)
     for condition in CONDITIONS[2:]:
         if condition in present:
             matrix = attempts_matrix(units, condition)[:, -1:]
-            summary["transfer"][condition] = round(float(matrix.mean()), 3)
+            summary["transfer"][condition] = float(matrix.mean())
             summary["transfer_sd"][condition] = _sd(matrix)[0]
     summary["ttests"] = {
         target: compare(
@@ -233,7 +233,7 @@ def per_room_rows(by_seed: list[dict[str, list[dict]]]) -> list[dict]:
                             "condition": condition,
                             "room_index": room,
                             "n": len(matrix),
-                            "mean": round(float(mean), 3),
+                            "mean": float(mean),
                             "sd": sd,
                         }
                     )

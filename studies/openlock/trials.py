@@ -158,11 +158,11 @@ def iteration_curves(records: list[TrialRecord], iterations: int) -> dict[str, l
         if not trials:
             raise RuntimeError(f"protocol ended before iteration {iteration} was played")
         for key in curves:
-            curves[key].append(round(float(np.mean([getattr(r, key) for r in trials])), 4))
+            curves[key].append(float(np.mean([getattr(r, key) for r in trials])))
     return curves
 
 
 def final_value(curve: list[float]) -> float:
     """Mean over the last 10% of iterations (at least one): the 'end of training' level."""
     tail = max(1, len(curve) // 10)
-    return round(float(np.mean(curve[-tail:])), 4)
+    return float(np.mean(curve[-tail:]))

@@ -444,8 +444,8 @@ def _posterior_comparison(ctx, games: dict, exact: dict, per_format: int) -> dic
             {
                 "format": g,
                 "percent_of_game": d,
-                "l2_theta_bar": _round(r["l2_theta_bar_by_decile"][i]),
-                "l2_exact_posterior_mean": _round(r["l2_exact_by_decile"][i]),
+                "l2_theta_bar": _float(r["l2_theta_bar_by_decile"][i]),
+                "l2_exact_posterior_mean": _float(r["l2_exact_by_decile"][i]),
                 "games": r["games"],
             }
             for g, r in result.items()
@@ -549,18 +549,18 @@ def comparison_row(analysis: dict) -> dict:
 
 
 def _flat(row: dict) -> dict:
-    """A result row as CSV columns: the interval and the spreads spelled out, floats rounded."""
+    """A result row as CSV columns: the interval and the spreads spelled out."""
     flat = {}
     for key, value in row.items():
         if key == "ci95":
             low, high = value or (None, None)
-            flat["ci95_low"], flat["ci95_high"] = _round(low), _round(high)
+            flat["ci95_low"], flat["ci95_high"] = _float(low), _float(high)
         elif key == "forecast_spread":
             for part in ("sd", "r"):
                 for name, v in ((value or {}).get(part) or {}).items():
-                    flat[f"{part}_{name}"] = _round(v)
+                    flat[f"{part}_{name}"] = _float(v)
         else:
-            flat[key] = _round(value) if isinstance(value, float) else value
+            flat[key] = _float(value) if isinstance(value, float) else value
     return flat
 
 
@@ -628,14 +628,14 @@ def _write_tables(ctx, analysis) -> None:
                 {
                     "format": group,
                     "percent_of_game": d,
-                    "l2_mean": round(mean, 4),
-                    "l2_sd": None if sd is None else round(sd, 4),
+                    "l2_mean": float(mean),
+                    "l2_sd": _float(sd),
                     "n": analysis["n"][group],
                 }
             )
     ctx.table("l2_by_decile", rows, "Mean L2 distance between thetabar and theta* per decile")
     rows = [
-        {"comparison": name, "percent_of_game": d, "t": _round(test["t"]), "p": _round(test["p"])}
+        {"comparison": name, "percent_of_game": d, "t": _float(test["t"]), "p": _float(test["p"])}
         for name, tests in analysis["ttests"].items()
         for d, test in zip(DECILES, tests, strict=True)
     ]
@@ -647,10 +647,10 @@ def _write_tables(ctx, analysis) -> None:
     rows = [
         {
             "format": g,
-            "score": _round(analysis["score"][g]),
-            "value_error": _round(analysis["value_error"][g]),
-            "behavior_accuracy": _round(analysis["behavior_accuracy"][g]),
-            "satisfaction": _round(analysis["satisfaction"][g]),
+            "score": _float(analysis["score"][g]),
+            "value_error": _float(analysis["value_error"][g]),
+            "behavior_accuracy": _float(analysis["behavior_accuracy"][g]),
+            "satisfaction": _float(analysis["satisfaction"][g]),
             "rounds": analysis["rounds"][g],
         }
         for g in analysis["l2"]
@@ -663,8 +663,9 @@ def _write_tables(ctx, analysis) -> None:
     )
 
 
-def _round(value, digits: int = 4):
-    return None if value is None else round(value, digits)
+def _float(value) -> float | None:
+    """A CSV cell at full precision (None stays empty)."""
+    return None if value is None else float(value)
 
 
 def _plot_l2(analysis):
