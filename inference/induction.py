@@ -38,22 +38,48 @@ Symbol = str | int  # a terminal (str) or a fragment index (int)
 
 
 class CorpusError(ValueError):
-    """An unusable corpus (sentence files are read by
-    :func:`howwhy.sims.bottle.openbottle.read_sentences`)."""
+    """An unusable corpus.
+
+    Sentence files are read by ``howwhy.sims.bottle.openbottle.read_sentences``.
+    """
 
 
 @dataclass(frozen=True)
 class Fragment:
-    """F -> (left Or-node) (right Or-node); branch counts from the reduction."""
+    """F -> (left Or-node) (right Or-node); branch counts from the reduction.
+
+    Attributes
+    ----------
+    left : tuple of tuple of (Symbol, int)
+        The left Or-node's branches, each a symbol and its count.
+    right : tuple of tuple of (Symbol, int)
+        The right Or-node's branches, each a symbol and its count.
+    """
 
     left: tuple[tuple[Symbol, int], ...]
     right: tuple[tuple[Symbol, int], ...]
 
     @property
     def uses(self) -> int:
+        """How often the fragment occurs in the reduced corpus."""
         return sum(c for _, c in self.left)
 
     def size(self, and_cost: float, or_cost: float) -> float:
+        """Return the fragment's share of |G| (eq. 2.4).
+
+        Parameters
+        ----------
+        and_cost : float
+            The length of one And-child.
+        or_cost : float
+            The length of one Or-branch.
+
+        Returns
+        -------
+        float
+            Two And-children, plus an And-child and an Or-branch per branch of an Or-node
+            with more than one.
+        """
         size = 2 * and_cost
         for side in (self.left, self.right):
             if len(side) > 1:
@@ -61,6 +87,13 @@ class Fragment:
         return size
 
     def log_likelihood(self) -> float:
+        """Return the log-likelihood of the fragment's branch counts at their ML probabilities.
+
+        Returns
+        -------
+        float
+            sum_b n_b log(n_b / N) over both Or-nodes.
+        """
         total = 0.0
         for side in (self.left, self.right):
             counts = np.array([c for _, c in side], dtype=float)
@@ -86,6 +119,22 @@ class _State:
 
 @dataclass
 class InductionStep:
+    """One fragment added by the search, and the grammar's scores after it.
+
+    Attributes
+    ----------
+    fragment : str
+        The fragment, written ``F<n> -> (a | ...) (b | ...)``.
+    gain : float
+        Its gain in the log posterior (eq. 2.4).
+    size : float
+        |G| after it.
+    log_likelihood : float
+        log p(X | G) after it, from the reduction derivations.
+    log_posterior : float
+        The unnormalised log p(G | X) after it.
+    """
+
     fragment: str
     gain: float
     size: float
@@ -100,9 +149,20 @@ STOPPED = ("max_fragments", "time_budget")
 class InductionResult:
     """The induced grammar, the sentence-list grammar it started from, and every step.
 
-    ``stopped`` is None when the search ended because no fragment had a positive gain (a local
-    optimum of eq. 2.4); "max_fragments" or "time_budget" when that bound ended it first, so
-    that ``grammar`` is the best found so far.
+    Attributes
+    ----------
+    grammar : Grammar
+        The induced grammar.
+    initial : Grammar
+        The sentence-list grammar the search started from.
+    alpha : float
+        The weight of the size prior.
+    steps : list of InductionStep
+        The fragments added, in order.
+    stopped : str or None
+        None when the search ended because no fragment had a positive gain (a local optimum
+        of eq. 2.4); "max_fragments" or "time_budget" when that bound ended it first, so that
+        ``grammar`` is the best found so far.
     """
 
     grammar: Grammar
@@ -113,13 +173,25 @@ class InductionResult:
 
     @property
     def converged(self) -> bool:
+        """Whether the search reached a local optimum (no bound stopped it)."""
         return self.stopped is None
 
     def summary(self, corpus) -> dict:
-        """|G|, log p(X|G) and the log posterior (eq. 2.4) of the initial and induced grammars.
+        """Score the initial and induced grammars: |G|, log p(X|G) and the log posterior (eq. 2.4).
 
         The likelihoods come from the Earley-Stolcke parser (all derivations summed, in time
         linear in a sentence's length for these grammars), so 1,500-word sentences are cheap.
+
+        Parameters
+        ----------
+        corpus : iterable of str or of sequence of str
+            The sentences X.
+
+        Returns
+        -------
+        dict
+            ``{"initial": row, "induced": row}``, each row with ``size``, ``log_likelihood``,
+            ``log_posterior`` and the grammar's node counts.
         """
         rows = {}
         for name, grammar in (("initial", self.initial), ("induced", self.grammar)):
@@ -134,8 +206,21 @@ class InductionResult:
 
 
 def sentence_log_probability(parser: EarleyParser, sentence) -> float:
-    """log p(x | G) from the Earley-Stolcke parser (all derivations summed, in log space):
-    -inf for a sentence the grammar cannot generate, one with a symbol it lacks included."""
+    """Return log p(x | G) from the Earley-Stolcke parser (all derivations summed, in log space).
+
+    Parameters
+    ----------
+    parser : EarleyParser
+        The parser of G.
+    sentence : sequence of str
+        The sentence x.
+
+    Returns
+    -------
+    float
+        log p(x | G); -inf for a sentence the grammar cannot generate, one with a symbol it
+        lacks included.
+    """
     sentence = tuple(sentence)
     if not sentence or not set(sentence) <= set(parser.grammar.terminals):
         return float("-inf")
@@ -143,8 +228,22 @@ def sentence_log_probability(parser: EarleyParser, sentence) -> float:
 
 
 def corpus_log_likelihood(grammar: Grammar, corpus, parser: EarleyParser | None = None) -> float:
-    """log p(X | G) = sum_i log p(x_i | G), the likelihood of eq. 2.4; -inf if a sentence is
-    ungrammatical.  Sentences are tuples of symbols or space-separated strings."""
+    """Return log p(X | G) = sum_i log p(x_i | G), the likelihood of eq. 2.4.
+
+    Parameters
+    ----------
+    grammar : Grammar
+        The grammar G.
+    corpus : iterable of str or of sequence of str
+        The sentences: tuples of symbols or space-separated strings.
+    parser : EarleyParser, optional
+        A parser of G to reuse; None: a new one.
+
+    Returns
+    -------
+    float
+        The log-likelihood; -inf if a sentence is ungrammatical.
+    """
     parser = parser or EarleyParser(grammar)
     counts = Counter(tuple(s.split() if isinstance(s, str) else s) for s in corpus)
     total = 0.0
@@ -157,8 +256,24 @@ def corpus_log_likelihood(grammar: Grammar, corpus, parser: EarleyParser | None 
 
 
 def log_posterior(size: float, log_likelihood: float, alpha: float) -> float:
-    """Unnormalised log p(G | X) = -alpha |G| + sum_i log p(x_i | G) (eq. 2.4, without log Z),
-    from |G| and log p(X | G) (:func:`corpus_log_likelihood`): the score the search climbs."""
+    """Return the unnormalised log p(G | X) = -alpha |G| + sum_i log p(x_i | G) (eq. 2.4).
+
+    Without log Z: the score the search climbs.
+
+    Parameters
+    ----------
+    size : float
+        |G|.
+    log_likelihood : float
+        log p(X | G) (``corpus_log_likelihood``).
+    alpha : float
+        The weight of the size prior.
+
+    Returns
+    -------
+    float
+        -alpha |G| + log p(X | G).
+    """
     return -alpha * size + log_likelihood
 
 
@@ -212,7 +327,7 @@ def _best_fragment(
     deadline: float = float("inf"),
     progress: Callable[[int, int], None] | None = None,
 ):
-    """The bicluster with the largest posterior gain, grown greedily from each bigram.
+    """Find the bicluster with the largest posterior gain, grown greedily from each bigram.
 
     Raises _OutOfTime once ``time.monotonic()`` passes ``deadline`` (checked per seed bigram);
     ``progress(seeds done, seeds)`` follows the search.
@@ -270,7 +385,7 @@ def _name(symbol: Symbol) -> str:
 
 
 def _grammar(state: _State, source: str) -> Grammar:
-    """The grammar of a search state: S over the reduced sentences, then the fragments."""
+    """Build the grammar of a search state: S over the reduced sentences, then the fragments."""
     rules: list[Rule] = []
     total = sum(c for _, c in state.corpus)
 
@@ -301,7 +416,25 @@ def _grammar(state: _State, source: str) -> Grammar:
 
 
 def sentence_list_grammar(corpus, source: str = "<sentence list>") -> Grammar:
-    """S -> one alternative per distinct sentence, probability = its relative frequency."""
+    """Build S -> one alternative per distinct sentence, probability = its relative frequency.
+
+    Parameters
+    ----------
+    corpus : iterable of sequence of str
+        The sentences.
+    source : str
+        The grammar's source name.
+
+    Returns
+    -------
+    Grammar
+        The sentence-list grammar.
+
+    Raises
+    ------
+    CorpusError
+        When the corpus is empty.
+    """
     return _grammar(_start_state(corpus), source)
 
 
@@ -322,7 +455,37 @@ def induce_grammar(
     stops adding once that much time has passed, abandoning a fragment search still under way;
     either way the result is the grammar after the last fragment added, and
     ``result.stopped`` names the bound that ended the search (None: it converged).
-    ``progress(fragments added, seed bigrams searched, seed bigrams)`` follows the search.
+
+    Parameters
+    ----------
+    corpus : iterable of sequence of str
+        The sentences X.
+    alpha : float
+        The weight of the size prior exp(-alpha |G|), non-negative.
+    and_cost : float
+        The length of one And-child in |G|.
+    or_cost : float
+        The length of one Or-branch in |G|.
+    max_fragments : int
+        At most this many fragments are added.
+    time_budget : float, optional
+        Seconds after which no fragment is added; None: no limit.
+    progress : callable, optional
+        ``progress(fragments added, seed bigrams searched, seed bigrams)`` follows the search.
+    source : str
+        The induced grammar's source name.
+
+    Returns
+    -------
+    InductionResult
+        The induced grammar, the initial one and every step.
+
+    Raises
+    ------
+    ValueError
+        When ``alpha``, ``max_fragments`` or ``time_budget`` is invalid.
+    CorpusError
+        When the corpus is empty.
     """
     if not np.isfinite(alpha) or alpha < 0:
         raise ValueError(f"alpha must be a non-negative number, got {alpha!r}")
@@ -368,12 +531,33 @@ def induce_grammar(
 
 
 def leave_one_out(corpus, alpha: float = 1.0, *, learn=None, **options) -> dict:
-    """Held-out log p(x_i | G_{-i}) with G_{-i} induced without sentence i, for every i.
+    """Compute held-out log p(x_i | G_{-i}) with G_{-i} induced without sentence i, for every i.
 
-    ``learn(rest) -> Grammar`` replaces the induction (for example
-    :func:`sentence_list_grammar` as a baseline).  Identical sentences share one grammar.
-    Returns the per-sentence values (``-inf`` where the held-out grammar cannot generate the
-    sentence) and their summaries.
+    Identical sentences share one grammar.
+
+    Parameters
+    ----------
+    corpus : iterable of sequence of str
+        The sentences.
+    alpha : float
+        As for ``induce_grammar``.
+    learn : callable, optional
+        ``learn(rest) -> Grammar`` replaces the induction (for example
+        ``sentence_list_grammar`` as a baseline).
+    **options
+        Passed on to ``induce_grammar``.
+
+    Returns
+    -------
+    dict
+        ``per_sentence`` (``-inf`` where the held-out grammar cannot generate the sentence),
+        and the summaries ``total``, ``mean``, ``zero_probability``, ``mean_over_generated``
+        and ``sentences``.
+
+    Raises
+    ------
+    ValueError
+        When the corpus has fewer than two sentences.
     """
     if learn is None:
 

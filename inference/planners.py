@@ -1,29 +1,29 @@
 """The robot's three planners of chapter 2: symbolic (eq. 2.6), haptic (eq. 2.1), GEP (eq. 2.7).
 
-Each planner is a small stateful object with one call per step (the :class:`Planner`
-Protocol; :data:`howwhy.inference.planner_names.PLANNERS` lists them, :func:`make_planner`
+Each planner is a small stateful object with one call per step (the ``Planner``
+Protocol; ``howwhy.inference.planner_names.PLANNERS`` lists them, ``make_planner``
 builds one by name)::
 
     decision = planner.choose(executed, condition, rng)
 
 ``executed`` is the tuple of actions done so far, ``condition`` the robot's 4-d post-condition of
 the last action ([opening, squeeze, tangential, axial]; the rest reading before the first
-action). The :class:`Decision` holds the chosen action (``None`` = stop) and the distribution it
+action). The ``Decision`` holds the chosen action (``None`` = stop) and the distribution it
 was chosen from, which the explanation panels draw. Planners know nothing of the simulator, and
-load nothing: the caller passes the grammar and the trained haptic model to :func:`make_planner`.
+load nothing: the caller passes the grammar and the trained haptic model to ``make_planner``.
 
-- :class:`SymbolicPlanner`: a_{t+1} ~ p(. | a_{0:t}, G) from the Earley-Stolcke parser (eq. 2.6);
+- ``SymbolicPlanner``: a_{t+1} ~ p(. | a_{0:t}, G) from the Earley-Stolcke parser (eq. 2.6);
   "<end>" stops.
-- :class:`HapticPlanner`: a_{t+1} ~ p(. | f_t, a_t) from the embodied haptic model (eq. 2.1); it
+- ``HapticPlanner``: a_{t+1} ~ p(. | f_t, a_t) from the embodied haptic model (eq. 2.1); it
   has no notion of ending, so the episode's action limit or success ends it.
-- :class:`GEPPlanner`: the generalized Earley parser online (eq. 2.7): each step's matrix row is
+- ``GEPPlanner``: the generalized Earley parser online (eq. 2.7): each step's matrix row is
   the haptic softmax, executed rows become one-hot, and the robot takes the argmax of
   p(a_{t+1} | a_{0:t}, f_t, G); "<end>" stops (chosen only once the grammar allows nothing else,
   since the haptic model gives "<end>" no mass). The product g(k | a_{0:t}) q_k is formed in
   log space, in float64, from the haptic model's log-softmax: a sharp model's tiny row entries
   stay positive instead of rounding to 0. When every grammatical action's haptic probability is
   below ``haptic_floor`` the haptic row carries no usable evidence: the step takes the grammar's
-  law alone and says so in :attr:`GEPPlanner.notes` (the episode record's ``planner_notes``).
+  law alone and says so in ``GEPPlanner.notes`` (the episode record's ``planner_notes``).
 """
 
 from __future__ import annotations
@@ -49,6 +49,18 @@ HAPTIC_FLOOR = 1e-12  # below this for every grammatical action, GEP falls back 
 
 @dataclass
 class Decision:
+    """One step's choice and what it was chosen from.
+
+    Attributes
+    ----------
+    action : str or None
+        The chosen action; None: the planner stops.
+    distribution : dict of str to float
+        The law the action was chosen from (sums to 1), which the explanation panels draw.
+    note : str or None
+        Why this step departed from the planner's rule, if it did.
+    """
+
     action: str | None  # None: the planner stops
     distribution: dict[str, float]  # what the action was chosen from (sums to 1)
     note: str | None = None  # why this step departed from the planner's rule, if it did
@@ -56,17 +68,44 @@ class Decision:
 
 @runtime_checkable
 class Planner(Protocol):
-    """What an episode calls: ``reset()`` before it, then ``choose`` once per step with the
-    actions executed so far (a tuple), the robot's 4-d post-condition of the last one and the
-    episode's generator; ``decision.action`` None ends the episode."""
+    """What an episode calls: ``reset()`` before it, then ``choose`` once per step.
+
+    ``choose`` gets the actions executed so far (a tuple), the robot's 4-d post-condition of
+    the last one and the episode's generator; ``decision.action`` None ends the episode.
+
+    Attributes
+    ----------
+    name : str
+        The planner's name (``howwhy.inference.planner_names.PLANNERS``).
+    """
 
     name: str
 
-    def reset(self) -> None: ...
+    def reset(self) -> None:
+        """Forget the previous episode."""
+        ...
 
     def choose(
         self, executed: Sequence[str], condition: np.ndarray, rng: np.random.Generator
-    ) -> Decision: ...
+    ) -> Decision:
+        """Choose the next action.
+
+        Parameters
+        ----------
+        executed : sequence of str
+            The actions executed so far.
+        condition : numpy.ndarray
+            The robot's 4-d post-condition of the last action (the rest reading before the
+            first).
+        rng : numpy.random.Generator
+            The episode's generator.
+
+        Returns
+        -------
+        Decision
+            The action (None: stop) and the law it was chosen from.
+        """
+        ...
 
 
 @runtime_checkable
@@ -75,7 +114,24 @@ class LookAheadPlanner(Planner, Protocol):
 
     def look_ahead(
         self, executed: Sequence[str], distribution: Mapping[str, float], depth: int = 3
-    ) -> PrefixTree: ...
+    ) -> PrefixTree:
+        """Show the next ``depth`` planning steps below ``executed`` (section 2.3).
+
+        Parameters
+        ----------
+        executed : sequence of str
+            The actions executed so far.
+        distribution : Mapping of str to float
+            The first step's law, what ``choose`` returned.
+        depth : int
+            How many steps to show.
+
+        Returns
+        -------
+        PrefixTree
+            The look-ahead tree with path probabilities.
+        """
+        ...
 
 
 def _sample(distribution: Mapping[str, float], rng: np.random.Generator) -> str:
@@ -85,7 +141,20 @@ def _sample(distribution: Mapping[str, float], rng: np.random.Generator) -> str:
 
 
 class HapticPolicy:
-    """Eq. 2.1 over named actions: the haptic model's softmax given (f_t, a_t)."""
+    """Eq. 2.1 over named actions: the haptic model's softmax given (f_t, a_t).
+
+    Parameters
+    ----------
+    model : HapticModel
+        The trained haptic model.
+    actions : sequence of str, optional
+        The names of the model's outputs; None: its config's ``action_names``.
+
+    Raises
+    ------
+    ValueError
+        When the number of names differs from the model's number of actions.
+    """
 
     def __init__(self, model: HapticModel, actions: Sequence[str] | None = None):
         actions = tuple(actions or model.config.action_names)
@@ -99,11 +168,48 @@ class HapticPolicy:
         self._index = {a: i for i, a in enumerate(self.actions)}
 
     def distribution(self, executed: Sequence[str], condition: np.ndarray) -> dict[str, float]:
-        """p(a_{t+1} | f_t, a_t) by action name (eq. 2.1)."""
+        """Return p(a_{t+1} | f_t, a_t) by action name (eq. 2.1).
+
+        Parameters
+        ----------
+        executed : sequence of str
+            The actions executed so far (the last one is a_t).
+        condition : numpy.ndarray
+            f_t, the robot's 4-d post-condition.
+
+        Returns
+        -------
+        dict of str to float
+            One probability per action.
+
+        Raises
+        ------
+        ValueError
+            As for ``log_distribution``.
+        """
         return {a: float(np.exp(v)) for a, v in self.log_distribution(executed, condition).items()}
 
     def log_distribution(self, executed: Sequence[str], condition: np.ndarray) -> dict[str, float]:
-        """log p(a_{t+1} | f_t, a_t) by action name, float64 from the model's log-softmax."""
+        """Return log p(a_{t+1} | f_t, a_t) by action name, float64 from the model's log-softmax.
+
+        Parameters
+        ----------
+        executed : sequence of str
+            The actions executed so far (the last one is a_t).
+        condition : numpy.ndarray
+            f_t, the robot's 4-d post-condition.
+
+        Returns
+        -------
+        dict of str to float
+            One log-probability per action.
+
+        Raises
+        ------
+        ValueError
+            When ``condition`` is not 4 finite numbers or the last action is unknown to the
+            model.
+        """
         condition = np.asarray(condition, dtype=float)
         if condition.shape != (4,) or not np.isfinite(condition).all():
             raise ValueError(
@@ -125,9 +231,16 @@ class HapticPolicy:
 class SymbolicPlanner(LookAheadPlanner):
     """The pure symbolic planner of section 2.2.2 on an Earley-Stolcke parser.
 
-    p(a_{t+1} | a_{0:t}, G) = prefix(a_{0:t+1}) / prefix(a_{0:t}); :meth:`next_action` is the
-    argmax of eq. 2.5, :meth:`sample` draws from it (eq. 2.6) and :meth:`choose`, the robot's
+    p(a_{t+1} | a_{0:t}, G) = prefix(a_{0:t+1}) / prefix(a_{0:t}); ``next_action`` is the
+    argmax of eq. 2.5, ``sample`` draws from it (eq. 2.6) and ``choose``, the robot's
     step, samples it; END means "stop".
+
+    Parameters
+    ----------
+    grammar : Grammar
+        The grammar G.
+    parser : EarleyParser, optional
+        A parser of G to reuse; None: a new one.
     """
 
     name = "symbolic"
@@ -140,20 +253,72 @@ class SymbolicPlanner(LookAheadPlanner):
         """Stateless between steps: the parser caches prefixes itself."""
 
     def distribution(self, executed: Sequence[str]) -> dict[str, float]:
+        """Return p(a_{t+1} | a_{0:t}, G) over the terminals and END.
+
+        Parameters
+        ----------
+        executed : sequence of str
+            a_{0:t}.
+
+        Returns
+        -------
+        dict of str to float
+            One probability per terminal and END.
+        """
         return self.parser.next_symbol_distribution(tuple(executed))
 
     def next_action(self, executed: Sequence[str]) -> str:
-        """a*_{t+1} = argmax p(a_{t+1} | a_{0:t}, G) (eq. 2.5); ties go to grammar order."""
+        """Choose a*_{t+1} = argmax p(a_{t+1} | a_{0:t}, G) (eq. 2.5); ties go to grammar order.
+
+        Parameters
+        ----------
+        executed : sequence of str
+            a_{0:t}.
+
+        Returns
+        -------
+        str
+            The most probable next action, or END.
+        """
         law = self.distribution(executed)
         return max(law, key=law.__getitem__)
 
     def sample(self, executed: Sequence[str], rng: np.random.Generator) -> str:
-        """a_{t+1} ~ p(. | a_{0:t}, G) (eq. 2.6)."""
+        """Sample a_{t+1} ~ p(. | a_{0:t}, G) (eq. 2.6).
+
+        Parameters
+        ----------
+        executed : sequence of str
+            a_{0:t}.
+        rng : numpy.random.Generator
+            The generator to draw with.
+
+        Returns
+        -------
+        str
+            The next action, or END.
+        """
         return _sample(self.distribution(executed), rng)
 
     def choose(
         self, executed: Sequence[str], condition: np.ndarray, rng: np.random.Generator
     ) -> Decision:
+        """Sample the next action from the grammar (eq. 2.6); END stops.
+
+        Parameters
+        ----------
+        executed : sequence of str
+            The actions executed so far.
+        condition : numpy.ndarray
+            The robot's post-condition (unused: the grammar alone decides).
+        rng : numpy.random.Generator
+            The episode's generator.
+
+        Returns
+        -------
+        Decision
+            The action (None at END) and the grammar's law.
+        """
         law = self.distribution(executed)
         action = _sample(law, rng)
         return Decision(None if action == END else action, law)
@@ -161,16 +326,41 @@ class SymbolicPlanner(LookAheadPlanner):
     def look_ahead(
         self, executed: Sequence[str], distribution: Mapping[str, float], depth: int = 3
     ) -> PrefixTree:
-        """Section 2.3's look-ahead: the next ``depth`` planning steps below ``executed`` with
-        their path probabilities under the grammar (``distribution`` is the first step's law,
-        what :meth:`choose` returned)."""
+        """Show section 2.3's look-ahead: the next ``depth`` planning steps below ``executed``.
+
+        Parameters
+        ----------
+        executed : sequence of str
+            The actions executed so far.
+        distribution : Mapping of str to float
+            The first step's law, what ``choose`` returned.
+        depth : int
+            How many steps to show.
+
+        Returns
+        -------
+        PrefixTree
+            The steps with their path probabilities under the grammar.
+        """
         return look_ahead_tree(self.parser, executed, distribution, depth, "symbolic")
 
     def prefix_tree(self, executed: Sequence[str] = (), depth: int = 8) -> PrefixTree:
-        """Figure 2.7B: the grammar prefix tree below ``executed``, up to ``depth`` levels.
+        """Build figure 2.7B: the grammar prefix tree below ``executed``, up to ``depth`` levels.
 
         An action node carries the prefix probability p(path ... | G); an END leaf (the parsing
         terminal e) carries the sentence probability p(path | G).
+
+        Parameters
+        ----------
+        executed : sequence of str
+            The path to start from, drawn as executed nodes.
+        depth : int
+            How many levels to grow below it.
+
+        Returns
+        -------
+        PrefixTree
+            The tree.
         """
         tree = PrefixTree.empty("grammar prefix tree: prefix probabilities, e = sentence ends")
         node = tree.root
@@ -193,7 +383,13 @@ class SymbolicPlanner(LookAheadPlanner):
 
 
 class HapticPlanner(Planner):
-    """Samples the next action from the haptic model alone (eq. 2.1)."""
+    """Samples the next action from the haptic model alone (eq. 2.1).
+
+    Parameters
+    ----------
+    policy : HapticPolicy
+        The haptic model over named actions.
+    """
 
     name = "haptic"
 
@@ -206,6 +402,22 @@ class HapticPlanner(Planner):
     def choose(
         self, executed: Sequence[str], condition: np.ndarray, rng: np.random.Generator
     ) -> Decision:
+        """Sample the next action from p(. | f_t, a_t) (eq. 2.1); it never stops by itself.
+
+        Parameters
+        ----------
+        executed : sequence of str
+            The actions executed so far.
+        condition : numpy.ndarray
+            f_t, the robot's 4-d post-condition.
+        rng : numpy.random.Generator
+            The episode's generator.
+
+        Returns
+        -------
+        Decision
+            The action and the haptic law.
+        """
         law = self.policy.distribution(tuple(executed), condition)
         return Decision(_sample(law, rng), law)
 
@@ -214,8 +426,24 @@ class GEPPlanner(LookAheadPlanner):
     """The online generalized Earley parser over haptic rows (eq. 2.7), argmax action.
 
     log p(k | a_{0:t}, f_t, G) = log g(k | a_{0:t}) + log q_k - log Z, in float64; ``notes``
-    lists the steps (since :meth:`reset`) that fell back to the grammar's law because every
+    lists the steps (since ``reset``) that fell back to the grammar's law because every
     grammatical action had haptic probability below ``haptic_floor``.
+
+    Parameters
+    ----------
+    grammar : Grammar
+        The grammar G.
+    policy : HapticPolicy
+        The haptic model, whose actions must include every terminal of G.
+    parser : EarleyParser, optional
+        A parser of G to reuse; None: a new one.
+    haptic_floor : float
+        As for ``howwhy.inference.gep_online.OnlinePlanner``.
+
+    Raises
+    ------
+    ValueError
+        When a terminal of G is not an action of the haptic model.
     """
 
     name = "gep"
@@ -237,6 +465,7 @@ class GEPPlanner(LookAheadPlanner):
         self.notes: list[str] = []
 
     def reset(self) -> None:
+        """Start a new episode: nothing executed, no notes."""
         self.online.reset()
         self.notes = []
 
@@ -252,8 +481,22 @@ class GEPPlanner(LookAheadPlanner):
     def log_distribution(
         self, executed: Sequence[str], condition: np.ndarray
     ) -> tuple[dict[str, float], str | None]:
-        """Eq. 2.7 in log space over the terminals and "<end>" (:class:`OnlinePlanner`), with
-        the fallback note (None when the haptic row was used)."""
+        """Compute eq. 2.7 in log space over the terminals and "<end>" (``OnlinePlanner``).
+
+        Parameters
+        ----------
+        executed : sequence of str
+            The actions executed so far.
+        condition : numpy.ndarray
+            f_t, the robot's 4-d post-condition.
+
+        Returns
+        -------
+        log_law : dict of str to float
+            log p(a_{t+1} | a_{0:t}, f_t, G).
+        note : str or None
+            The fallback note; None when the haptic row was used.
+        """
         executed = tuple(executed)
         self._catch_up(executed)
         haptic = self.policy.log_distribution(executed, condition)
@@ -265,6 +508,22 @@ class GEPPlanner(LookAheadPlanner):
     def choose(
         self, executed: Sequence[str], condition: np.ndarray, rng: np.random.Generator
     ) -> Decision:
+        """Take the argmax of eq. 2.7; "<end>" stops.
+
+        Parameters
+        ----------
+        executed : sequence of str
+            The actions executed so far.
+        condition : numpy.ndarray
+            f_t, the robot's 4-d post-condition.
+        rng : numpy.random.Generator
+            The episode's generator (unused: the choice is the argmax).
+
+        Returns
+        -------
+        Decision
+            The action (None at "<end>"), the law, and the fallback note if any.
+        """
         log_law, note = self.log_distribution(executed, condition)
         if note is not None:
             self.notes.append(note)
@@ -275,10 +534,26 @@ class GEPPlanner(LookAheadPlanner):
     def look_ahead(
         self, executed: Sequence[str], distribution: Mapping[str, float], depth: int = 3
     ) -> PrefixTree:
-        """Section 2.3's look-ahead: the candidates of the next step with their eq. 2.7
-        probabilities (``distribution``, what :meth:`choose` returned), each followed
-        ``depth - 1`` further planning steps down the grammar's prefix tree with the path
-        probability (candidate probability x p(next | path, G) ...)."""
+        """Show section 2.3's look-ahead: the next step's candidates, then the grammar's steps.
+
+        Each candidate carries its eq. 2.7 probability and is followed ``depth - 1`` further
+        planning steps down the grammar's prefix tree with the path probability (candidate
+        probability x p(next | path, G) ...).
+
+        Parameters
+        ----------
+        executed : sequence of str
+            The actions executed so far.
+        distribution : Mapping of str to float
+            The candidates' eq. 2.7 law, what ``choose`` returned.
+        depth : int
+            How many steps to show.
+
+        Returns
+        -------
+        PrefixTree
+            The look-ahead tree.
+        """
         return look_ahead_tree(self.online.parser, executed, distribution, depth, "GEP")
 
 
@@ -290,11 +565,39 @@ def look_ahead_tree(
     who: str,
     min_probability: float = 1e-3,
 ) -> PrefixTree:
-    """A prefix tree below ``executed``: its first level carries ``distribution`` (what the
-    planner chose the next action from), each deeper level the path probability times the
-    grammar's next-symbol law, for ``depth`` levels in all; paths below ``min_probability``
-    are left out (a panel cannot show them), and a path the grammar does not allow (a
-    scripted or haptic run may leave it) has no look-ahead below it."""
+    """Build a look-ahead prefix tree below ``executed``.
+
+    Its first level carries ``distribution`` (what the planner chose the next action from),
+    each deeper level the path probability times the grammar's next-symbol law, for ``depth``
+    levels in all; paths below ``min_probability`` are left out (a panel cannot show them),
+    and a path the grammar does not allow (a scripted or haptic run may leave it) has no
+    look-ahead below it.
+
+    Parameters
+    ----------
+    parser : EarleyParser
+        The grammar's parser.
+    executed : sequence of str
+        The actions executed so far.
+    distribution : Mapping of str to float
+        The first level's law.
+    depth : int
+        How many levels in all, at least 1.
+    who : str
+        The planner's name, for the title.
+    min_probability : float
+        Paths below it are left out.
+
+    Returns
+    -------
+    PrefixTree
+        The tree.
+
+    Raises
+    ------
+    ValueError
+        When ``depth`` is below 1.
+    """
     if depth < 1:
         raise ValueError(f"look-ahead depth must be at least 1, got {depth}")
     tree = PrefixTree.empty(f"{who} planner look-ahead: next {depth} steps, path probabilities")
@@ -340,9 +643,31 @@ def make_planner(
     actions: Sequence[str] | None = None,
     parser: EarleyParser | None = None,
 ) -> Planner:
-    """A planner by name: ``grammar`` is needed for symbolic and GEP, ``haptic`` (a trained
-    model) for haptic and GEP; ``actions`` names the model's outputs when its config carries no
-    ``action_names``."""
+    """Build a planner by name.
+
+    Parameters
+    ----------
+    name : str
+        One of ``PLANNERS``: symbolic, haptic or gep.
+    grammar : Grammar, optional
+        Needed for symbolic and GEP.
+    haptic : HapticModel, optional
+        A trained model, needed for haptic and GEP.
+    actions : sequence of str, optional
+        The model's output names, when its config carries no ``action_names``.
+    parser : EarleyParser, optional
+        A parser of ``grammar`` to reuse.
+
+    Returns
+    -------
+    Planner
+        The planner.
+
+    Raises
+    ------
+    ValueError
+        When the name is unknown or what the planner needs is missing.
+    """
     if name not in PLANNERS:
         raise ValueError(f"unknown planner {name!r} (known: {', '.join(PLANNERS)})")
     if name == "haptic":
@@ -364,7 +689,20 @@ Chooser = Callable[[tuple[str, ...], np.ndarray], tuple[str | None, dict[str, fl
 
 
 def as_chooser(planner: Planner, seed: int) -> Chooser:
-    """The planner as ``(executed, condition) -> (action or None, distribution)``, seeded."""
+    """Wrap the planner as ``(executed, condition) -> (action or None, distribution)``, seeded.
+
+    Parameters
+    ----------
+    planner : Planner
+        The planner; it is reset here.
+    seed : int
+        The seed of the generator its choices use.
+
+    Returns
+    -------
+    callable
+        The chooser.
+    """
     rng = np.random.default_rng(seed)
     planner.reset()
 

@@ -18,7 +18,21 @@ KINDS = ("root", "prefix", "executed", "candidate", "lookahead", "end")
 
 @dataclass
 class PrefixNode:
-    """One node: ``prefix`` is the path from the root; ``symbol`` its last action (or END)."""
+    """One node of a prefix tree.
+
+    Attributes
+    ----------
+    prefix : tuple of str
+        The path from the root.
+    symbol : str
+        Its last action (or END).
+    probability : float
+        The node's probability (what it is, the tree's ``title`` says).
+    kind : str
+        One of ``KINDS``, which colours the node in a figure.
+    children : list of PrefixNode
+        The nodes below it, in order.
+    """
 
     prefix: tuple[str, ...]
     symbol: str
@@ -27,6 +41,27 @@ class PrefixNode:
     children: list[PrefixNode] = field(default_factory=list)
 
     def add(self, symbol: str, probability: float, kind: str = "prefix") -> PrefixNode:
+        """Add a child below this node.
+
+        Parameters
+        ----------
+        symbol : str
+            The child's action, or END for a parsing leaf (its prefix stays this node's).
+        probability : float
+            The child's probability.
+        kind : str
+            One of ``KINDS``.
+
+        Returns
+        -------
+        PrefixNode
+            The new child.
+
+        Raises
+        ------
+        ValueError
+            When ``kind`` is not one of ``KINDS``.
+        """
         if kind not in KINDS:
             raise ValueError(f"node kind {kind!r} is not one of {KINDS}")
         prefix = self.prefix if symbol == END else self.prefix + (symbol,)
@@ -35,6 +70,14 @@ class PrefixNode:
         return child
 
     def to_dict(self) -> dict:
+        """Return the node and everything below it as JSON values.
+
+        Returns
+        -------
+        dict
+            ``prefix`` (space-separated), ``symbol``, ``probability``, ``kind`` and
+            ``children``.
+        """
         return {
             "prefix": " ".join(self.prefix),
             "symbol": self.symbol,
@@ -46,16 +89,43 @@ class PrefixNode:
 
 @dataclass
 class PrefixTree:
-    """A rooted prefix tree; ``title`` says what the probabilities are."""
+    """A rooted prefix tree.
+
+    Attributes
+    ----------
+    root : PrefixNode
+        The empty prefix.
+    title : str
+        What the probabilities are.
+    """
 
     root: PrefixNode
     title: str = ""
 
     @classmethod
     def empty(cls, title: str = "") -> PrefixTree:
+        """Make a tree of the root alone (epsilon, probability 1).
+
+        Parameters
+        ----------
+        title : str
+            What the probabilities will be.
+
+        Returns
+        -------
+        PrefixTree
+            The new tree.
+        """
         return cls(PrefixNode((), "ε", 1.0, "root"), title)
 
     def nodes(self) -> Iterator[PrefixNode]:
+        """Iterate over the nodes depth first, in pre-order, the root first.
+
+        Yields
+        ------
+        PrefixNode
+            Each node of the tree.
+        """
         stack = [self.root]
         while stack:
             node = stack.pop()
@@ -63,16 +133,46 @@ class PrefixTree:
             stack.extend(reversed(node.children))
 
     def find(self, prefix: tuple[str, ...]) -> PrefixNode | None:
+        """Find the action node whose path is ``prefix``.
+
+        Parameters
+        ----------
+        prefix : tuple of str
+            The path from the root.
+
+        Returns
+        -------
+        PrefixNode or None
+            The first such node in pre-order (END leaves excluded), or None.
+        """
         for node in self.nodes():
             if node.prefix == tuple(prefix) and node.symbol != END:
                 return node
         return None
 
     def to_dict(self) -> dict:
+        """Return the tree as JSON values.
+
+        Returns
+        -------
+        dict
+            ``title`` and ``root`` (``PrefixNode.to_dict``).
+        """
         return {"title": self.title, "root": self.root.to_dict()}
 
     def figure(self, highlight: tuple[str, ...] | None = None):
-        """A matplotlib figure of the tree: edges labelled with probabilities."""
+        """Draw the tree as a matplotlib figure, edges labelled with probabilities.
+
+        Parameters
+        ----------
+        highlight : tuple of str, optional
+            A sentence whose path (and END leaf) is drawn bold.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure.
+        """
         import matplotlib.pyplot as plt
 
         positions: dict[int, tuple[float, float]] = {}
@@ -147,5 +247,16 @@ class PrefixTree:
 
 
 def format_probability(p: float) -> str:
-    """Three decimals, or scientific notation below 1e-3 (as in figure 2.8)."""
+    """Format a probability with three decimals, or scientific notation below 1e-3 (figure 2.8).
+
+    Parameters
+    ----------
+    p : float
+        The probability.
+
+    Returns
+    -------
+    str
+        The label.
+    """
     return f"{p:.3f}" if p >= 1e-3 or p == 0 else f"{p:.1e}"

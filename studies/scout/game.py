@@ -126,15 +126,33 @@ ANSWER_SUBGOALS = {
 
 @dataclass(frozen=True)
 class TeamSettings:
-    """The scouts' constants (identical in every group): N_S state samples, horizon, ToM
-    update, explanation cost weight lambda_c of eq. 4.7 and the explainer's HMM.
+    """The scouts' constants, identical in every group.
 
-    ``horizon``: rounds of the forward simulation of eq. 4.1, or "end" for a receding
-    horizon to the game's end (every plan followed until a scout reaches the destination or
-    the round limit; the dissertation's f(tau, s) is the fluent "when the game terminates").
-    ``update``: "gradient" (the projected-gradient BU of eq. 4.4 / 4.6) or "posterior" (the
-    exact posterior over theta from all feedback so far, ``GridPosterior`` with
-    ``posterior_resolution``).
+    Attributes
+    ----------
+    n_samples : int
+        N_S, the state samples of the forward simulation.
+    horizon : int or "end"
+        Rounds of the forward simulation of eq. 4.1, or "end" for a receding horizon to the
+        game's end (every plan followed until a scout reaches the destination or the round
+        limit; the dissertation's f(tau, s) is the fluent "when the game terminates").
+    tom : ToMConfig
+        The theory-of-mind update's constants.
+    cost_weight : float
+        The explanation cost weight lambda_c of eq. 4.7.
+    explainer : UtilityHMM
+        The explainer's HMM.
+    update : str
+        "gradient" (the projected-gradient BU of eq. 4.4 / 4.6) or "posterior" (the exact
+        posterior over theta from all feedback so far, ``GridPosterior`` with
+        ``posterior_resolution``).
+    posterior_resolution : int
+        The grid resolution of the exact posterior.
+
+    Raises
+    ------
+    ValueError
+        When ``horizon`` or ``update`` is invalid.
     """
 
     n_samples: int = 4
@@ -146,6 +164,7 @@ class TeamSettings:
     posterior_resolution: int = 30
 
     def __post_init__(self):
+        """Refuse an invalid horizon or update (see the class's Raises)."""
         if self.horizon != "end" and not (
             isinstance(self.horizon, int)
             and not isinstance(self.horizon, bool)
@@ -161,7 +180,18 @@ class TeamSettings:
             )
 
     def horizon_rounds(self, state: GameState) -> int:
-        """The forward simulation's rounds from ``state`` (eq. 4.1)."""
+        """Return the forward simulation's rounds from ``state`` (eq. 4.1).
+
+        Parameters
+        ----------
+        state : GameState
+            The game now.
+
+        Returns
+        -------
+        int
+            ``horizon``, or the rounds left (at least 1) for "end".
+        """
         if self.horizon == "end":
             return max(state.config.max_rounds - state.round, 1)
         return self.horizon
@@ -169,7 +199,37 @@ class TeamSettings:
 
 @dataclass
 class RoundView:
-    """What one round puts in front of the commander (and what a synthetic one may use)."""
+    """What one round puts in front of the commander (and what a synthetic one may use).
+
+    Attributes
+    ----------
+    state : GameState
+        The game.
+    round : int
+        The round, 1-based.
+    group : str
+        The explanation format.
+    plans : numpy.ndarray
+        The joint plans, one sub-goal index per scout each.
+    fbar : numpy.ndarray
+        The scouts' forecast, (P, 4); a synthetic commander sees it with noise.
+    theta_bar : numpy.ndarray
+        The scouts' belief thetabar.
+    proposal : numpy.ndarray or None
+        The proposed sub-goal index per scout; None: nothing proposed.
+    explanations : list of Explanation or None
+        Structured; ``render`` gives the words shown.
+    attributes : numpy.ndarray or None
+        The explanations' attribute vector a^E.
+    common_mind : float
+        o_t.
+    explained_counts : numpy.ndarray
+        The rounds each fluent attribute was explained so far.
+    feedback : list of int or None
+        The commander's accept (1) / reject (0) per scout, once given.
+    places : list of Proposal or None
+        Where each proposal leads on the map, every format.
+    """
 
     state: GameState
     round: int
@@ -189,15 +249,67 @@ class RoundView:
 class Commander(Protocol):
     """A commander: gives feedback and, in explanation groups, a satisfaction score."""
 
-    def feedback(self, view: RoundView) -> list[int]: ...
+    def feedback(self, view: RoundView) -> list[int]:
+        """Accept (1) or reject (0) each scout's proposal.
 
-    def satisfaction(self, view: RoundView) -> int: ...
+        Parameters
+        ----------
+        view : RoundView
+            The round.
 
-    def answer(self, view: RoundView, executed: np.ndarray) -> dict | None: ...
+        Returns
+        -------
+        list of int
+            One 0/1 per scout.
+        """
+        ...
+
+    def satisfaction(self, view: RoundView) -> int:
+        """Score the round's explanations.
+
+        Parameters
+        ----------
+        view : RoundView
+            The round.
+
+        Returns
+        -------
+        int
+            The satisfaction score ss, 1-5.
+        """
+        ...
+
+    def answer(self, view: RoundView, executed: np.ndarray) -> dict | None:
+        """Answer the round's question.
+
+        Parameters
+        ----------
+        view : RoundView
+            The round.
+        executed : numpy.ndarray
+            The sub-goals the scouts executed.
+
+        Returns
+        -------
+        dict or None
+            The answer (as ``ScoutGame.close_round`` takes it).
+        """
+        ...
 
 
 def common_mind_level(explained_counts: np.ndarray) -> float:
-    """o_t: how far each fluent's consequences have become common ground, averaged."""
+    """Return o_t: how far each fluent's consequences have become common ground, averaged.
+
+    Parameters
+    ----------
+    explained_counts : numpy.ndarray
+        The rounds each fluent attribute was explained so far.
+
+    Returns
+    -------
+    float
+        o_t in [0, 1].
+    """
     return float(np.mean(np.minimum(explained_counts / COMMON_MIND_ROUNDS, 1.0)))
 
 
@@ -206,8 +318,21 @@ CLAUSE_DECIMALS = {"time": 0, "devices": 1, "explored": 0, "resources": 1}
 
 
 def proposal_places(state: GameState, proposal) -> list[Proposal]:
-    """Each scout's proposal as the commander's map shows it: the target square the scout
-    heads for under its sub-goal (``subgoal_target``) and what the map shows there."""
+    """Place each scout's proposal as the commander's map shows it.
+
+    Parameters
+    ----------
+    state : GameState
+        The game now.
+    proposal : array_like of int
+        The proposed sub-goal index per scout.
+
+    Returns
+    -------
+    list of Proposal
+        Per scout, the target square it heads for under its sub-goal (``subgoal_target``)
+        and what the map shows there.
+    """
     view = state.observed_tiles()
     size, destination = state.config.size, state.config.destination
     places = []
@@ -226,8 +351,19 @@ def proposal_places(state: GameState, proposal) -> list[Proposal]:
 
 
 def square_note(place: Proposal) -> str:
-    """Where a proposal's marked square lies, for a map drawn without the marks (the
-    terminal's): " (square 2: row 12, column 5, from 0 at the top left)", or ""."""
+    """Say where a proposal's marked square lies, for a map drawn without the marks.
+
+    Parameters
+    ----------
+    place : Proposal
+        The proposal.
+
+    Returns
+    -------
+    str
+        " (square 2: row 12, column 5, from 0 at the top left)", or "" when no square is
+        marked (the terminal's map).
+    """
     if place.target is None:
         return ""
     row, col = place.target
@@ -237,11 +373,31 @@ def square_note(place: Proposal) -> str:
 def explain_proposals(
     state: GameState, theta, fbar, plans, places: list[Proposal], attributes
 ) -> list[Explanation]:
-    """Algorithm 2's fill step: one explanation per scout with the clauses ``attributes`` select.
+    """Fill algorithm 2: one explanation per scout with the clauses ``attributes`` select.
 
     The fluent clauses state each scout's gain (its sub-goal's expected fluents against the
     other sub-goals', eq. 4.4's conditional fluents under thetabar) in the clause units; the
     observation counts the devices and resources the scouts have seen; the belief is thetabar.
+
+    Parameters
+    ----------
+    state : GameState
+        The game now.
+    theta : array_like
+        thetabar.
+    fbar : numpy.ndarray
+        The forecast, (P, 4).
+    plans : numpy.ndarray
+        The joint plans.
+    places : list of Proposal
+        Each scout's proposal (``proposal_places``).
+    attributes : array_like
+        a^E: which slots to fill.
+
+    Returns
+    -------
+    list of Explanation
+        One per scout.
     """
     used = dict(zip(ATTRIBUTES, np.asarray(attributes) > 0, strict=True))
     _, inside, outside, _ = conditional_fluents(theta, fbar, plans)
@@ -269,7 +425,24 @@ def explain_proposals(
 
 
 class ScoutTeam:
-    """The robot scouts' mental state x^R = (b(s) via samples, thetabar, alpha over v)."""
+    """The robot scouts' mental state x^R = (b(s) via samples, thetabar, alpha over v).
+
+    Parameters
+    ----------
+    group : str
+        The explanation format, one of ``GROUPS``.
+    settings : TeamSettings
+        The scouts' constants.
+    n_scouts : int
+        The number of scouts.
+    seed : int
+        The seed of the state samples.
+
+    Raises
+    ------
+    ValueError
+        When ``group`` is unknown.
+    """
 
     def __init__(self, group: str, settings: TeamSettings, n_scouts: int, seed: int):
         if group not in GROUPS:
@@ -295,7 +468,18 @@ class ScoutTeam:
             )
 
     def forecast(self, state: GameState) -> np.ndarray:
-        """fbar(tau) of eq. 4.1 for every joint plan."""
+        """Forecast fbar(tau) of eq. 4.1 for every joint plan.
+
+        Parameters
+        ----------
+        state : GameState
+            The game now.
+
+        Returns
+        -------
+        numpy.ndarray
+            fbar, (P, 4).
+        """
         return monte_carlo_fluents(
             lambda: plan_fluents(
                 state,
@@ -307,7 +491,20 @@ class ScoutTeam:
         )
 
     def propose(self, fbar: np.ndarray, t: int) -> np.ndarray | None:
-        """Section 4.2.2.3: the joint plan to propose, or None under the threshold."""
+        """Choose the joint plan to propose (section 4.2.2.3).
+
+        Parameters
+        ----------
+        fbar : numpy.ndarray
+            The forecast, (P, 4).
+        t : int
+            The round.
+
+        Returns
+        -------
+        numpy.ndarray or None
+            The plan, or None when no plan's expected belief change passes the threshold.
+        """
         if self.posterior is None:
             best, _ = choose_proposal(self.theta, fbar, self.plans, t, self.settings.tom)
         else:
@@ -317,7 +514,19 @@ class ScoutTeam:
         return None if best is None else self.plans[best]
 
     def update(self, fbar: np.ndarray, proposal, feedback, t: int) -> None:
-        """BU: thetabar after the commander's feedback (eq. 4.4 / 4.6, or the posterior)."""
+        """Update thetabar after the commander's feedback (BU: eq. 4.4 / 4.6, or the posterior).
+
+        Parameters
+        ----------
+        fbar : numpy.ndarray
+            The forecast, (P, 4).
+        proposal : numpy.ndarray
+            The proposed plan.
+        feedback : list of int
+            Accept (1) / reject (0) per scout.
+        t : int
+            The round.
+        """
         if self.posterior is None:
             self.theta = belief_update(
                 self.theta, fbar, self.plans, proposal, feedback, t, self.settings.tom
@@ -327,14 +536,48 @@ class ScoutTeam:
             self.theta = self.posterior.mean()
 
     def explain(self, state: GameState, fbar: np.ndarray, places: list[Proposal]):
-        """Algorithm 2: pick the attribute form (eq. 4.7) and fill one explanation per scout."""
+        """Pick the attribute form (eq. 4.7) and fill one explanation per scout (algorithm 2).
+
+        Parameters
+        ----------
+        state : GameState
+            The game now.
+        fbar : numpy.ndarray
+            The forecast, (P, 4).
+        places : list of Proposal
+            Each scout's proposal.
+
+        Returns
+        -------
+        index : int
+            The chosen candidate form.
+        attributes : numpy.ndarray
+            Its attribute vector a^E.
+        explanations : list of Explanation
+            One per scout.
+        """
         index = self.chooser.choose(common_mind_level(self.explained))
         attributes = self.chooser.candidates[index]
         explanations = explain_proposals(state, self.theta, fbar, self.plans, places, attributes)
         return index, attributes, explanations
 
     def act(self, fbar: np.ndarray, proposal, feedback) -> np.ndarray:
-        """The best plan under thetabar among those the feedback allows (pi of algorithm 1)."""
+        """Choose the best plan under thetabar among those the feedback allows (pi of algorithm 1).
+
+        Parameters
+        ----------
+        fbar : numpy.ndarray
+            The forecast, (P, 4).
+        proposal : numpy.ndarray or None
+            The proposed plan.
+        feedback : list of int or None
+            Accept (1) / reject (0) per scout.
+
+        Returns
+        -------
+        numpy.ndarray
+            The plan: a sub-goal index per scout.
+        """
         p = plan_probabilities(self.theta, fbar, self.settings.tom.beta1)
         if proposal is not None:
             allowed = np.all(
@@ -346,7 +589,19 @@ class ScoutTeam:
 
 
 def map_json(state: GameState) -> dict:
-    """The map as the commander sees it (the scouts' revealed tiles), JSON-able."""
+    """Return the map as the commander sees it (the scouts' revealed tiles), JSON-able.
+
+    Parameters
+    ----------
+    state : GameState
+        The game now.
+
+    Returns
+    -------
+    dict
+        ``size``, ``tiles`` (row-major, -1 unknown), ``legend``, ``scouts``, ``base``,
+        ``destination``, ``investigated``, ``collected``, ``round`` and ``max_rounds``.
+    """
     size = state.config.size
 
     def cells(mask) -> list[list[int]]:
@@ -378,6 +633,36 @@ class ScoutGame:
     The scouts' side (forecast, proposal, explanation, belief update, action) runs here; the
     commander's side comes in through ``give_feedback`` / ``rate`` / ``close_round`` or
     ``apply``. Deterministic given ``map_seed`` and ``team_seed``.
+
+    Parameters
+    ----------
+    group : str
+        The explanation format, one of ``GROUPS``.
+    theta_star : array_like
+        The commander's true values theta*, for the score.
+    map_seed : int
+        The seed of the map.
+    team_seed : int
+        The seed of the scouts' state samples.
+    participant : str
+        The commander's id, in the records.
+    question : str, optional
+        The question each round asks (one of ``QUESTIONS``); None: none.
+    config : GameConfig, optional
+        The game's configuration; None: the default.
+    settings : TeamSettings, optional
+        The scouts' constants; None: the default.
+    synthetic : bool
+        The records' "synthetic" flag.
+    source : str
+        The records' "source" key, one of ``SOURCES``.
+    include_forecast : bool
+        Add each round's fbar to its record as "forecast".
+
+    Raises
+    ------
+    ValueError
+        When ``group``, ``question`` or ``source`` is unknown.
     """
 
     def __init__(
@@ -415,6 +700,7 @@ class ScoutGame:
 
     @property
     def finished(self) -> bool:
+        """Whether the game is over."""
         return self.state.done
 
     @property
@@ -456,13 +742,30 @@ class ScoutGame:
         self._view = view
 
     def view(self) -> RoundView:
-        """The current round's ``RoundView`` (a ValueError once the game is over)."""
+        """Return the current round's ``RoundView``.
+
+        Returns
+        -------
+        RoundView
+            The round waiting for the commander.
+
+        Raises
+        ------
+        ValueError
+            Once the game is over.
+        """
         if self._view is None:
             raise ValueError(f"participant {self.participant}: the game is over")
         return self._view
 
     def asks(self) -> list[str]:
-        """What the current round asks of the commander besides accept/reject."""
+        """List what the current round asks of the commander besides accept/reject.
+
+        Returns
+        -------
+        list of str
+            "rating" when explanations are shown, and the question if any.
+        """
         view = self.view()
         ask = []
         if view.proposal is not None and self.team.chooser is not None:
@@ -472,8 +775,14 @@ class ScoutGame:
         return ask
 
     def round_json(self) -> dict:
-        """The current round for a browser: ``{"round", "map", "proposals", "ask", "finished"}``;
-        once the game is over only ``round`` (the rounds played) and ``finished``."""
+        """Return the current round for a browser.
+
+        Returns
+        -------
+        dict
+            ``{"round", "map", "proposals", "ask", "finished"}`` (module docstring); once the
+            game is over only ``round`` (the rounds played) and ``finished``.
+        """
         if self.finished:
             return {"round": len(self.records), "finished": True}
         view = self.view()
@@ -499,7 +808,13 @@ class ScoutGame:
         }
 
     def explanation_texts(self) -> list[str] | None:
-        """The current round's explanations as the commander reads them (``render``)."""
+        """Word the current round's explanations as the commander reads them (``render``).
+
+        Returns
+        -------
+        list of str or None
+            One text per scout; None when the round shows none.
+        """
         view = self.view()
         return None if view.explanations is None else [render(e) for e in view.explanations]
 
@@ -513,7 +828,18 @@ class ScoutGame:
         return view
 
     def give_feedback(self, accept) -> None:
-        """Accept/reject per scout (None when nothing was proposed), then BU (eq. 4.4 / 4.6)."""
+        """Take the commander's accept/reject per scout, then update the belief (eq. 4.4 / 4.6).
+
+        Parameters
+        ----------
+        accept : list of bool or int, or None
+            Accept/reject per scout; None (or []) when nothing was proposed.
+
+        Raises
+        ------
+        ValueError
+            When the round is not waiting for feedback or ``accept`` does not fit it.
+        """
         view = self._expect("feedback")
         if view.proposal is None:
             if accept not in (None, []):
@@ -529,7 +855,18 @@ class ScoutGame:
         self._stage = "rating" if "rating" in self.asks() else "act"
 
     def rate(self, score) -> None:
-        """The explanation-satisfaction score ss (1-5), folded into alpha (eq. 4.10)."""
+        """Fold the explanation-satisfaction score ss into alpha (eq. 4.10).
+
+        Parameters
+        ----------
+        score : int
+            ss, a whole number 1-5.
+
+        Raises
+        ------
+        ValueError
+            When the round is not waiting for a rating or ``score`` is not 1-5.
+        """
         view = self._expect("rating")
         if isinstance(score, bool) or score not in (1, 2, 3, 4, 5):
             raise ValueError(
@@ -542,7 +879,18 @@ class ScoutGame:
         self._stage = "act"
 
     def act(self) -> np.ndarray:
-        """pi of algorithm 1 and the transition: the scouts move; returns their sub-goals."""
+        """Act (pi of algorithm 1) and make the transition: the scouts move.
+
+        Returns
+        -------
+        numpy.ndarray
+            The sub-goal index each scout executed.
+
+        Raises
+        ------
+        ValueError
+            When the round is not waiting for the action.
+        """
         view = self._expect("act")
         executed = self.team.act(self._fbar, view.proposal, self._feedback)
         execute_round(self.state, executed)
@@ -552,8 +900,25 @@ class ScoutGame:
         return executed
 
     def close_round(self, answer) -> dict:
-        """The answer to the round's question (None when none is asked); returns the record
-        and opens the next round."""
+        """Take the answer to the round's question, record the round and open the next one.
+
+        Parameters
+        ----------
+        answer : dict or list or None
+            The answer (None when no question is asked): for "value" four non-negative
+            numbers summing to 1, for "behavior" one sub-goal per scout, either bare or as
+            ``{question: ...}``.
+
+        Returns
+        -------
+        dict
+            The round's record (``ROUND_KEYS``, plus "source" and, if asked, "forecast").
+
+        Raises
+        ------
+        ValueError
+            When the round is not waiting for the answer or the answer does not fit.
+        """
         view = self._expect("answer")
         answer = _check_answer(answer, self.question, self.config.n_scouts, view.round)
         record = {
@@ -595,10 +960,26 @@ class ScoutGame:
         return record
 
     def apply(self, feedback: dict) -> dict:
-        """One whole round from ``{"accept", "rating", "answer"}``; returns its record.
+        """Play one whole round from ``{"accept", "rating", "answer"}``.
 
         Everything is checked before anything changes, so a refused round leaves the game as
         it was (a server can answer 4xx and wait for a corrected one).
+
+        Parameters
+        ----------
+        feedback : dict
+            "accept", "rating" and "answer" as ``give_feedback``, ``rate`` and
+            ``close_round`` take them; an optional "round" must be the current one.
+
+        Returns
+        -------
+        dict
+            The round's record.
+
+        Raises
+        ------
+        ValueError
+            Naming the round and the key, when the feedback does not fit the round.
         """
         view = self.view()
         if not isinstance(feedback, dict):
@@ -631,15 +1012,40 @@ class ScoutGame:
         return self.close_round(answer)
 
     def feedback_log(self) -> list[dict]:
-        """Every round's ``{"round", "accept", "rating", "answer"}`` so far (for ``replay``)."""
+        """Return every round's ``{"round", "accept", "rating", "answer"}`` so far (for ``replay``).
+
+        Returns
+        -------
+        list of dict
+            One copy per round played.
+        """
         return [dict(entry) for entry in self._log]
 
     @classmethod
     def replay(cls, log, *args, **kwargs) -> ScoutGame:
-        """A new game (``ScoutGame(*args, **kwargs)``) with every logged round applied again.
+        """Rebuild a game: ``ScoutGame(*args, **kwargs)`` with every logged round applied again.
 
-        ``log`` is ``feedback_log()``'s list or a game's round records (their "feedback",
-        "satisfaction" and "answer"); the rebuilt state, records and beliefs equal the original.
+        The rebuilt state, records and beliefs equal the original.
+
+        Parameters
+        ----------
+        log : iterable of dict
+            ``feedback_log()``'s list or a game's round records (their "feedback",
+            "satisfaction" and "answer").
+        *args
+            ``ScoutGame``'s arguments.
+        **kwargs
+            ``ScoutGame``'s keyword arguments.
+
+        Returns
+        -------
+        ScoutGame
+            The game after the logged rounds.
+
+        Raises
+        ------
+        ValueError
+            When a logged round does not fit the game.
         """
         game = cls(*args, **kwargs)
         for entry in log:
@@ -655,7 +1061,7 @@ class ScoutGame:
 
 
 def _check_accept(accept, n_scouts: int, round_: int) -> list[int]:
-    """accept/reject per scout as 0/1 (bools or 0/1 integers), or a ValueError."""
+    """Check accept/reject per scout: 0/1 (bools or 0/1 integers), or a ValueError."""
     if (
         not isinstance(accept, list | tuple)
         or len(accept) != n_scouts
@@ -668,7 +1074,7 @@ def _check_accept(accept, n_scouts: int, round_: int) -> list[int]:
 
 
 def _check_answer(answer, question: str | None, n_scouts: int, round_: int) -> dict | None:
-    """The record's answer object from what a commander gave, or a ValueError."""
+    """Make the record's answer object from what a commander gave, or raise a ValueError."""
     if question is None:
         if answer is not None:
             raise ValueError(f"round {round_}: answer must be null (no question), got {answer!r}")
@@ -721,12 +1127,43 @@ def play_game(
     include_forecast: bool = False,
     source: str | None = None,
 ) -> list[dict]:
-    """Play one game to the end against ``commander``; returns one record per round.
+    """Play one game to the end against ``commander``.
 
-    ``on_round(record, state)`` is called after every round (the play command prints there).
-    ``include_forecast`` adds the round's fbar (P, 4) as "forecast", which the NUTS posterior
-    over theta needs. ``source`` (default "synthetic" when ``synthetic``, else "terminal")
-    is the records' optional "source" key (``SOURCES``).
+    Parameters
+    ----------
+    commander : Commander
+        Gives the feedback, ratings and answers.
+    group : str
+        The explanation format.
+    theta_star : array_like
+        The commander's true values theta*.
+    map_seed : int
+        The seed of the map.
+    team_seed : int
+        The seed of the scouts' state samples.
+    participant : str
+        The commander's id, in the records.
+    question : str, optional
+        The question each round asks; None: none.
+    config : GameConfig, optional
+        The game's configuration.
+    settings : TeamSettings, optional
+        The scouts' constants.
+    synthetic : bool
+        The records' "synthetic" flag.
+    on_round : callable, optional
+        ``on_round(record, state)`` is called after every round (the play command prints
+        there).
+    include_forecast : bool
+        Add the round's fbar (P, 4) as "forecast", which the NUTS posterior over theta needs.
+    source : str, optional
+        The records' optional "source" key (``SOURCES``); None: "synthetic" when
+        ``synthetic``, else "terminal".
+
+    Returns
+    -------
+    list of dict
+        One record per round.
     """
     game = ScoutGame(
         group,
