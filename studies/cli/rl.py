@@ -405,7 +405,7 @@ def _run(args) -> int:
         mean = {
             "attempts": _mean_curve([r["attempts"] for r in results]),
             "solutions_found": _mean_curve([r["solutions_found"] for r in results]),
-            "final_attempts": round(sum(r["final_attempts"] for r in results) / len(results), 4),
+            "final_attempts": sum(r["final_attempts"] for r in results) / len(results),
         }
         print_json({"seeds": seeds, "mean": mean})
         return 0
@@ -421,7 +421,7 @@ def _run(args) -> int:
 
 
 def _mean_curve(curves: list[list[float]]) -> list[float]:
-    return [round(sum(values) / len(values), 4) for values in zip(*curves, strict=True)]
+    return [sum(values) / len(values) for values in zip(*curves, strict=True)]
 
 
 def _save_agent(folder: Path, result: dict) -> None:
