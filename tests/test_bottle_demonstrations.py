@@ -204,8 +204,6 @@ def test_study_table_header_lines_up_with_its_columns():
 
 
 def test_study_passes_progress_and_quiet_to_the_run(tmp_path, monkeypatch):
-    import howwhy.studies.cli as cli
-
     seen = []
 
     class Stop(Exception):
@@ -215,7 +213,7 @@ def test_study_passes_progress_and_quiet_to_the_run(tmp_path, monkeypatch):
         seen.append((quiet, progress))
         raise Stop
 
-    monkeypatch.setattr(cli, "run_study_command", fake)
+    monkeypatch.setattr("howwhy.studies.cli.bottle_study.run_study_command", fake)
     argv = ["bottle", "study", "--planners", "symbolic", "--out", str(tmp_path / "run")]
     for extra, expected in [([], (False, False)), (["--progress"], (False, True))]:
         with pytest.raises(Stop):

@@ -32,8 +32,6 @@ def test_help_shows_the_dataclass_defaults(capsys):
 
 
 def _captured_options(monkeypatch, argv):
-    import howwhy.studies.cli as cli
-
     seen = []
 
     class Stop(Exception):
@@ -43,7 +41,8 @@ def _captured_options(monkeypatch, argv):
         seen.append(options)
         raise Stop
 
-    monkeypatch.setattr(cli, "run_study_command", fake)
+    # `howwhy bottle study` runs through howwhy.studies.cli.bottle_study, and so on
+    monkeypatch.setattr(f"howwhy.studies.cli.bottle_{argv[1]}.run_study_command", fake)
     with pytest.raises(Stop):
         main(argv)
     return seen[-1]

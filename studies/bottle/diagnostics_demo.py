@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from collections import Counter
 
+import matplotlib.pyplot as plt
 import numpy as np
 
+from howwhy.sims.bottle.openbottle import load_sentences
 from howwhy.studies.run import atomic
 from howwhy.studies.run.registry import study
 
@@ -14,6 +16,7 @@ def sentence_posterior(counts, sentences, seed: int, samples: int):
     """NUTS over the frequencies ``pi`` of the distinct ``sentences`` seen ``counts`` times
     (2 chains, ``samples`` warm-up and draws): InferenceData whose ``pi`` and ``counts`` run
     over the dimension ``sentence``, each position labelled with its sentence."""
+    # numpyro and JAX: 1 s; every study command imports this module (registry.all_studies)
     from howwhy.inference.mcmc import run_nuts
     from howwhy.models.sentence_frequencies import sentence_frequency_model
 
@@ -35,11 +38,9 @@ def sentence_posterior(counts, sentences, seed: int, samples: int):
     chapter="toolkit",
 )
 def diagnostics_demo(ctx):
-    import matplotlib.pyplot as plt
-
+    # arviz, numpyro and JAX: 1.6 s (see sentence_posterior)
     from howwhy.inference import diagnostics
     from howwhy.models.sentence_frequencies import exact_posterior
-    from howwhy.sims.bottle.openbottle import load_sentences
 
     corpus = Counter(" ".join(s) for s in load_sentences())
     sentences, counts = zip(*corpus.most_common(), strict=True)

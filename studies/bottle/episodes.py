@@ -17,6 +17,7 @@ import numpy as np
 
 from howwhy.inference.planners import Chooser, as_chooser, make_planner
 from howwhy.models.grammar import load_bottle_grammar
+from howwhy.sims.bottle.world import BottleWorld, Variation
 from howwhy.studies.bottle.haptic_training import load_haptic_model
 from howwhy.studies.bottle.options import MAX_ACTIONS
 from howwhy.studies.run.seeds import derive_seed
@@ -61,8 +62,6 @@ def rollout(
 ) -> Rollout:
     """Run ``choose`` on ``bottle`` in a world seeded with ``seed`` (the bottle's pose, friction
     and sensor noise); ``recorder`` sees the run frame by frame."""
-    from howwhy.sims.bottle.world import BottleWorld, Variation
-
     recorder = recorder or Recorder()
     with BottleWorld(bottle, variation or Variation(), seed=seed) as world:
         run = Rollout(str(bottle), world.bottle.lock, int(seed))

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from matplotlib.figure import Figure
 
 from howwhy.models.grammar import load_bottle_grammar
 from howwhy.studies.bottle.filming import (
@@ -42,8 +43,6 @@ def step_sheet(
     Each image is drawn at ``zoom`` times its pixel size when saved at ``dpi``
     (atomic.write_figure's), one per row: the panels' 6-7 pt labels, drawn for the videos' 320 px
     panels, are too small to read at their own size, and two columns were wider than the page."""
-    from matplotlib.figure import Figure  # 0.8 s to import: `bottle --help` reads this module
-
     rows = -(-len(images) // columns)
     height, width = (zoom * n for n in images[0][1].shape[:2])
     title_inches = 0.3  # each step's title above its image

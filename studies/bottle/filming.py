@@ -20,6 +20,7 @@ import numpy as np
 from howwhy.inference.planner_names import STIMULUS_PLANNERS
 from howwhy.inference.planners import Chooser, as_chooser
 from howwhy.sims.bottle.bottles import get_bottle
+from howwhy.sims.bottle.world import TIME_STEP
 from howwhy.studies.bottle.episodes import Recorder, load_planner, rollout
 from howwhy.studies.bottle.haptic_training import default_haptic_weights, load_haptic_model
 from howwhy.studies.bottle.options import MAX_ACTIONS
@@ -271,6 +272,4 @@ def find_planned_executions(
 
 def frames_per_second(every: int) -> int:
     """The video rate when one frame is kept per ``every`` physics frames."""
-    from howwhy.sims.bottle.world import TIME_STEP  # loads pybullet: only when filming
-
     return max(1, round(1 / (TIME_STEP * every)))

@@ -13,6 +13,23 @@ import re
 
 import numpy as np
 
+from howwhy.inference.earley import EarleyParser
+from howwhy.inference.induction import (
+    corpus_log_likelihood,
+    induce_grammar,
+    leave_one_out,
+    log_posterior,
+    sentence_list_grammar,
+    sentence_log_probability,
+)
+from howwhy.inference.planners import SymbolicPlanner
+from howwhy.models.grammar import (
+    Grammar,
+    branch_counts,
+    exact_branch_posterior,
+    grammar_posterior_model,
+)
+from howwhy.sims.bottle.openbottle import DATA_DIR, load_sentences
 from howwhy.studies.run import atomic
 from howwhy.studies.run.registry import study
 from howwhy.studies.run.report import verdict
@@ -53,9 +70,6 @@ def reference_grammar():
     Its terminal numbering is not published, so it can be sized but not scored on the corpus.
     Returns (grammar, its own node counts).
     """
-    from howwhy.models.grammar import Grammar
-    from howwhy.sims.bottle.openbottle import DATA_DIR
-
     path = DATA_DIR / "jaog_grammar_reference.txt"
     counts = {"and_nodes": 0, "or_nodes": 0, "or_nodes_with_branches": 0}
     section, start, rules = None, None, {}
@@ -94,9 +108,6 @@ def reference_grammar():
 
 def alpha_unit(alpha: float) -> dict:
     """Induce at ``alpha`` from all 65 sentences, and leave-one-out held-out log-likelihoods."""
-    from howwhy.inference.induction import induce_grammar, leave_one_out
-    from howwhy.sims.bottle.openbottle import load_sentences
-
     corpus = load_sentences()
     result = induce_grammar(corpus, alpha)
     held_out = leave_one_out(corpus, alpha)
@@ -117,8 +128,8 @@ def branch_posterior(grammar, counts, seed: int, warmup: int, samples: int):
     """NUTS on eq. 2.4 over the branch probabilities of ``grammar``'s Or-nodes (``counts``:
     ``branch_counts(grammar, corpus)``; 2 chains): InferenceData in which ``theta_k`` runs over
     the dimension ``<or-node>_branch``, each position labelled with its rule."""
+    # numpyro and JAX: 1 s; every study command imports this module (registry.all_studies)
     from howwhy.inference.mcmc import run_nuts
-    from howwhy.models.grammar import grammar_posterior_model
 
     dims = {f"theta_{k}": [f"{name}_branch"] for k, name in enumerate(counts.or_nodes)}
     # numpyro stores each factor as an empty observation: name its (zero-length) axis too
@@ -153,26 +164,12 @@ def _finite(x: float):
     chapter="chapter 2",
 )
 def grammar_induction(ctx):
+    # arviz and JAX 1.5 s, numba 0.1 s, pyplot 0.25 s: paid by every study command
+    # (registry.all_studies) and by each worker spawned for alpha_unit, were they at the top
     import matplotlib.pyplot as plt
 
     from howwhy.inference import diagnostics
-    from howwhy.inference.earley import EarleyParser
     from howwhy.inference.gep import GeneralizedEarleyParser
-    from howwhy.inference.induction import (
-        corpus_log_likelihood,
-        induce_grammar,
-        leave_one_out,
-        log_posterior,
-        sentence_list_grammar,
-        sentence_log_probability,
-    )
-    from howwhy.inference.planners import SymbolicPlanner
-    from howwhy.models.grammar import (
-        Grammar,
-        branch_counts,
-        exact_branch_posterior,
-    )
-    from howwhy.sims.bottle.openbottle import load_sentences
     from howwhy.studies.bottle.grammar_figure import grammar_figure
 
     corpus = load_sentences()

@@ -9,11 +9,15 @@ the simulated robot feels). `howwhy bottle train` keeps the simulated-data model
 
 from __future__ import annotations
 
+import base64
 import os
 from pathlib import Path
 
 import numpy as np
 
+from howwhy.sims.bottle import demonstrations as demo
+from howwhy.sims.bottle import openbottle as ob
+from howwhy.sims.bottle.names import ACTIONS
 from howwhy.studies.run.seeds import derive_rng, derive_seed
 
 PAPER_EPOCHS, QUICK_EPOCHS = 150, 100  # table 2.4 (the real-data evaluation keeps them)
@@ -41,6 +45,7 @@ def load_haptic_model(path: Path | None = None):
 
     FileNotFoundError names the path and how to make it; ValueError: not a weights file.
     """
+    # torch: 1.2 s; `howwhy bottle --help` imports this module (through bottle.options)
     from howwhy.models.haptic import HapticModel
 
     path = Path(path) if path is not None else default_haptic_weights()
@@ -54,6 +59,7 @@ def load_haptic_model(path: Path | None = None):
 
 def _one_thread() -> None:
     """Studies run torch on one thread (DESIGN: units share the machine's cores)."""
+    # torch: 1.2 s (see load_haptic_model)
     import torch
 
     torch.set_num_threads(1)
@@ -90,8 +96,8 @@ def simulated_haptic_data(
     held-out HapticData: whole demonstrations (and their replays) are held out, ``share`` per
     bottle. Returns ``(train, validation or None, split)`` where ``split`` holds the
     demonstrations, executions and per-row bottles of each part."""
+    # torch: 1.2 s (see load_haptic_model)
     from howwhy.models.haptic import HapticData
-    from howwhy.sims.bottle import demonstrations as demo
 
     demos = demo.simulate_demonstrations(
         counts, glove_size=glove_size, seed=derive_seed(seed, "demonstrations")
@@ -117,8 +123,6 @@ def held_out_accuracy(model, data, bottles) -> dict:
     (mapping + predictor, what the planners use) and on the human path, with the mean
     probability of each true next action; ``grasp_rows`` calls out the grasp -> pinch / push
     decision per bottle (mean p(pinch), p(push) after a grasp)."""
-    from howwhy.sims.bottle.names import ACTIONS
-
     human_bottle, robot_bottle = bottles
     names = ("start", *ACTIONS)
     cells = []
@@ -180,8 +184,8 @@ def train_simulated_haptic(
     (``counts`` per bottle, 29 / 23 / 12 by default), ``validation_share`` of them held out
     for early stopping (``patience`` epochs, at most ``epochs``) and the held-out figures;
     ``on_epoch`` as in train_haptic_model. Returns ``(model, history, info)``."""
+    # torch: 1.2 s (see load_haptic_model)
     from howwhy.models.haptic import HapticConfig, held_out_losses, train_haptic_model
-    from howwhy.sims.bottle.names import ACTIONS
 
     _one_thread()
     data, validation, split = simulated_haptic_data(seed, glove_size, counts, validation_share)
@@ -235,8 +239,6 @@ def real_haptic_data(data_dir: Path | None = None):
     segment's 4-d post-condition (gripper, force x, y, z; mean of the last 10 frames), its
     label and the next segment's label (0 after the last).
     """
-    from howwhy.sims.bottle import openbottle as ob
-
     labels = {name: i for i, name in enumerate(ob.GLOVE_LABELS)}
     windows = ob.load_all_glove_windows(data_dir)
     human_post = np.concatenate([w.post for w in windows.values()])
@@ -281,10 +283,10 @@ def evaluate_real_haptic(
     error against a majority-class and a current-action-only baseline (and, for
     reconstruction, the training mean).
     """
+    # torch: 1.2 s (see load_haptic_model)
     import torch
 
     from howwhy.models.haptic import HapticConfig, HapticData, train_haptic_model
-    from howwhy.sims.bottle import openbottle as ob
 
     _one_thread()
     (post, action, following), robot = real_haptic_data()
@@ -344,8 +346,6 @@ def training_unit(kind: str, seed: int, epochs: int, prediction_loss: str = "bot
     """One training as an executor unit: "real" returns the evaluation; "simulated" returns
     its summary with the per-epoch losses and the model itself as base64 text under
     ``"weights"`` (by value: a unit may run on a machine that shares no disk with the study)."""
-    import base64
-
     if kind == "real":
         return evaluate_real_haptic(seed=seed, epochs=epochs)
     model, history, info = train_simulated_haptic(

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from howwhy.inference.planner_names import PLANNERS
+from howwhy.sims.bottle import demonstrations as demo
 from howwhy.sims.bottle.names import (
     BOTTLES,
     CHI_SQUARE_BOTTLES,
@@ -40,6 +41,7 @@ from howwhy.sims.bottle.names import (
     GENERALISATION_BOTTLES,
     MODIFIED_CAP_BOTTLES,
 )
+from howwhy.sims.bottle.world import BottleWorld
 from howwhy.studies.bottle.episodes import load_planner, run_episode
 from howwhy.studies.bottle.haptic_training import PAPER_EPOCHS, QUICK_EPOCHS, training_unit
 from howwhy.studies.bottle.options import MAX_ACTIONS, PREDICTION_LOSSES, RobotOptions
@@ -74,7 +76,8 @@ def _cached_planner(name: str, weights: str):
     none), built once per process and model."""
     if not weights:
         return load_planner(name)
-    import torch  # only units of the haptic and GEP planners need torch
+    # torch: 1.2 s; only units of the haptic and GEP planners need it
+    import torch
 
     from howwhy.models.haptic import HapticModel
 
@@ -154,6 +157,7 @@ def chi_square_tests(
 ) -> dict[str, dict[str, float]]:
     """Pearson chi-square (no continuity correction) on the 2x2 table success/failure x
     planner, pooled over ``bottles``, for each pair of planners (as in section 2.4.1)."""
+    # scipy.stats: 0.6 s; each worker spawned for episode_unit imports this module
     from scipy.stats import chi2_contingency
 
     counts: dict[str, list[int]] = {}
@@ -181,7 +185,7 @@ def chi_square_tests(
 
 def success_figure(rates: dict[str, dict[str, float]], runs: int):
     """Figure 2.10 A/B and 2.11: success rate per bottle and planner."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # 0.25 s; workers import this module (see chi_square_tests)
 
     groups = [
         ("A: demonstration bottles", DEMONSTRATION_BOTTLES),
@@ -212,9 +216,6 @@ def success_figure(rates: dict[str, dict[str, float]], runs: int):
 def force_traces(bottle: str = "2", sentence: Sequence[str] | None = None, seed: int = 0):
     """Per-frame SIMULATED forces of one sentence on ``bottle``: the demonstrator's 26 glove
     force readings and the robot's 3-d gripper force, each with its action segments."""
-    from howwhy.sims.bottle import demonstrations as demo
-    from howwhy.sims.bottle.world import BottleWorld
-
     sentence = tuple(sentence or "approach grasp push twist unpush pull".split())
     glove, rng = demo.GloveModel(), derive_rng(seed, "glove-noise")
     world_seed = derive_seed(seed, "world")  # both embodiments face the same bottle
@@ -239,7 +240,7 @@ def force_traces(bottle: str = "2", sentence: Sequence[str] | None = None, seed:
 
 def force_figure(traces):
     """Figure 2.5 A and C: glove forces and robot forces, background colour = action."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # 0.25 s (see success_figure)
 
     fig, axes = plt.subplots(2, 1, figsize=(8, 4.6), sharex=False)
     palette = plt.get_cmap("tab10")
@@ -335,7 +336,7 @@ def trend_findings(episodes: dict[str, dict], rates, by_seed: list[dict]) -> lis
     (`report.verdict`), the success rates and counts it rests on, and its test: Fisher's exact
     test (two-sided) on the pooled runs where a trend compares two planners on one bottle, else
     the criterion of `trends` on the pooled rates; with how many training seeds show it."""
-    from scipy.stats import fisher_exact
+    from scipy.stats import fisher_exact  # 0.6 s (see chi_square_tests)
 
     pooled = trends(rates)
     found = []
@@ -396,7 +397,7 @@ def headline(rates, tests) -> str:
 def curves_figure(trainings: dict[str, dict]):
     """Training (solid) and validation (dashed) curves per loss term of every simulated-data
     training; the epoch whose weights were kept is marked."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # 0.25 s (see success_figure)
 
     terms = ("reconstruct", "mapping", "prediction_human", "prediction_robot")
     fig, axes = plt.subplots(1, len(terms), figsize=(3.1 * len(terms), 3.0))

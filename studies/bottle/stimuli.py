@@ -52,7 +52,10 @@ import numpy as np
 
 from howwhy.inference.earley import EarleyParser
 from howwhy.inference.planners import look_ahead_tree
+from howwhy.sims.bottle.demonstrations import assign_sentences
 from howwhy.sims.bottle.gripper import FINGER_OPEN
+from howwhy.sims.bottle.openbottle import load_sentences
+from howwhy.sims.bottle.world import BottleWorld
 from howwhy.studies.bottle import panels as ep
 from howwhy.studies.bottle.filming import Execution, StimulusError, VideoFrame
 from howwhy.studies.bottle.options import LOOK_AHEAD
@@ -79,11 +82,6 @@ def demonstration_max_force(seed: int = 0, counts: Mapping[str, int] | None = No
     corpus sentences assigned to bottles 1-3 (``howwhy.sims.bottle.demonstrations``), replayed with
     the robot's own gains so that the forces are in the panel's units; SIMULATED.
     """
-    # these load pybullet (0.2 s): only when the demonstrations are replayed
-    from howwhy.sims.bottle.demonstrations import assign_sentences
-    from howwhy.sims.bottle.openbottle import load_sentences
-    from howwhy.sims.bottle.world import BottleWorld
-
     plan = assign_sentences(load_sentences(), dict(counts) if counts else None)
     largest = 0.0
     for bottle, sentences in plan.items():

@@ -292,7 +292,7 @@ def headline(analysis: dict[str, Any]) -> str:
 
 def plot_figure_2_15(analysis: dict[str, Any]):
     """Figure 2.15: (A) mean trust rating, (B) mean prediction accuracy, 95% CI error bars."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # 0.28 s; `bottle analyze` without --out draws nothing
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
     panels = (
@@ -362,7 +362,7 @@ OUTPUT_FILES = {
 
 def write_analysis(responses: Responses, folder: str | Path) -> dict[str, Any]:
     """Analyse ``responses`` and write ``OUTPUT_FILES`` into ``folder``; return the analysis."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # 0.28 s (see plot_figure_2_15)
 
     folder = Path(folder)
     analysis = analyze(responses)

@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+import imageio_ffmpeg
 import numpy as np
 from PIL import Image
 
@@ -89,8 +90,6 @@ def _even(frame: np.ndarray, height: int, width: int) -> np.ndarray:
 def _write_mp4(frames: Sequence[np.ndarray], target: Path, fps: int, hold: float) -> Path:
     """H.264 (libx264, yuv420p) MP4 through imageio-ffmpeg: yuv420p needs even sizes, so the
     frames are padded white to the largest even size; the last frame repeats for ``hold`` s."""
-    import imageio_ffmpeg  # 50 ms to import, and only MP4 needs it
-
     height = max(f.shape[0] for f in frames)
     width = max(f.shape[1] for f in frames)
     height, width = height + height % 2, width + width % 2

@@ -4,13 +4,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from howwhy.studies.cli import UsageError, integer, print_json
+from howwhy.studies.cli import (
+    UsageError,
+    add_run_options,
+    integer,
+    print_json,
+    run_options,
+    run_study_command,
+)
 from howwhy.studies.cli.bottle_arguments import MAX_SYNTHETIC
 
 
 def configure(parser):
-    from howwhy.studies.cli import add_run_options
-
     # without --out (or --resume) nothing is written
     add_run_options(
         parser, out_help="run folder to write the tables and figure 2.15 into (default: none)"
@@ -46,9 +51,9 @@ def configure(parser):
 def run(args) -> int:
     """With --out (or --resume): the study ``trust-analysis`` (a CSV) or
     ``trust-study-synthetic`` (--synthetic N), files in RUN/<study>/; without: print only."""
+    # the trust study's modules (scipy.stats): 0.5 s; `howwhy --help` imports this module
     from howwhy.studies.bottle import trust_responses, trust_study
     from howwhy.studies.bottle.trust_analysis import analyze, headline
-    from howwhy.studies.cli import run_options, run_study_command
     from howwhy.studies.run.registry import all_studies
 
     if (args.responses is None) == (args.synthetic is None):

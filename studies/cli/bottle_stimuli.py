@@ -4,15 +4,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from howwhy.studies.cli import UsageError, integer
+from howwhy.inference.planner_names import STIMULUS_PLANNERS
+from howwhy.studies.cli import UsageError, add_run_options, integer, run_options, run_study_command
 from howwhy.studies.cli.bottle_arguments import positive_number
 
 
 def configure(parser):
-    from howwhy.inference.planner_names import STIMULUS_PLANNERS
+    # the bottle studies' options (numpy, PIL): 0.07 s, for `bottle --help` but not `howwhy --help`
     from howwhy.studies.bottle.options import COMMAND_PLANNER, QUICK_REPLAYS, PanelsOptions
     from howwhy.studies.bottle.video_encoding import VIDEO_FORMATS
-    from howwhy.studies.cli import add_run_options
 
     default = PanelsOptions.default_text
     # quick stimuli serve `howwhy serve --stimuli` as well; the scales differ in the force scale
@@ -78,7 +78,7 @@ def _check_stimuli_folder(folder: Path, out: Path, overwrite: bool) -> None:
     """Refuse stimuli already in ``folder`` unless ``overwrite``; then the study deletes them
     (``stimuli.clear_stimuli``), and files that are not stimuli are refused now, not after
     the robot runs."""
-    from howwhy.studies.bottle import stimuli
+    from howwhy.studies.bottle import stimuli  # 0.4 s; `howwhy --help` imports this module
 
     if not stimuli.stimuli_entries(folder):
         return
@@ -95,9 +95,9 @@ def _check_stimuli_folder(folder: Path, out: Path, overwrite: bool) -> None:
 def run(args) -> int:
     """The study ``explanation-panels`` with these options; the stimuli land in
     RUN/explanation-panels/stimuli/ (RUN = --out)."""
+    # the filming study and the registry: 0.2 s; `howwhy --help` imports this module
     from howwhy.studies.bottle import filming
     from howwhy.studies.bottle.options import PanelsOptions
-    from howwhy.studies.cli import run_options, run_study_command
     from howwhy.studies.run.registry import all_studies
 
     # the planner always: this command's default (auto) is not the study's (symbolic)

@@ -5,7 +5,17 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from howwhy.studies.cli import COUNT, UsageError, integer, print_json
+from howwhy.inference.planner_names import PLANNERS
+from howwhy.sims.bottle.names import ACTIONS, BOTTLES
+from howwhy.studies.cli import (
+    COUNT,
+    UsageError,
+    add_run_options,
+    integer,
+    print_json,
+    run_options,
+    run_study_command,
+)
 from howwhy.studies.cli.bottle_arguments import MAX_RUNS, writable_file
 
 
@@ -20,11 +30,9 @@ def _names(text: str, known, option: str) -> list[str]:
 def _check_robot_weights(weights: Path) -> None:
     """The robot's planners need a model over the world's 10 actions (not the 13 glove labels
     of a real-data model)."""
+    # torch: 1.1 s; `howwhy --help` imports this module
     from howwhy.models.haptic import HapticModel
-    from howwhy.sims.bottle.names import ACTIONS
 
-    if weights.is_dir():
-        raise UsageError(f"--weights {weights}: a directory, not a weights file")
     try:
         names = HapticModel.load(weights).config.action_names
     except (ValueError, FileNotFoundError) as error:
@@ -56,10 +64,8 @@ def rates_table(
 
 
 def configure(parser):
-    from howwhy.inference.planner_names import PLANNERS
-    from howwhy.sims.bottle.names import BOTTLES
+    # the bottle studies' options (numpy, PIL): 0.07 s, for `bottle --help` but not `howwhy --help`
     from howwhy.studies.bottle.options import PREDICTION_LOSSES, RobotOptions
-    from howwhy.studies.cli import add_run_options
 
     default = RobotOptions.default_text
     parser.add_argument(
@@ -127,12 +133,10 @@ def configure(parser):
 def run(args) -> int:
     """The registered study "bottle-robot" with the options given (the rest are
     ``RobotOptions``' defaults at the run's scale)."""
-    from howwhy.inference.planner_names import PLANNERS
-    from howwhy.sims.bottle.names import BOTTLES
+    # the robot study and the registry: 0.1-0.2 s; `howwhy --help` imports this module
     from howwhy.studies.bottle import haptic_training
     from howwhy.studies.bottle.options import RobotOptions
     from howwhy.studies.bottle.robot import install_trained_model
-    from howwhy.studies.cli import run_options, run_study_command
     from howwhy.studies.run.registry import all_studies
 
     study_options = {"real_haptic": False}  # the command skips the real-data evaluation

@@ -16,6 +16,7 @@ from howwhy.studies.cli.bottle_arguments import (
 
 
 def configure(parser):
+    # haptic_training (numpy): 0.06 s, for `bottle --help` but not `howwhy --help`
     from howwhy.studies.bottle.haptic_training import (
         LEARNING_RATE,
         PAPER_EPOCHS,
@@ -118,6 +119,7 @@ def configure(parser):
 def _epoch_bars(args):
     """``bar(description, total)``: a context giving an ``on_epoch`` callback that advances a
     bar of ``total`` epochs on stderr (the progress of `reproduce`: bars, plain lines or none)."""
+    # the run driver: 0.1 s; `howwhy --help` imports this module
     from howwhy.studies.run.driver import progress_display
 
     progress = progress_display(args.quiet, args.progress)
@@ -138,6 +140,7 @@ def _epoch_bars(args):
 def run(args) -> int:
     """A file tool, not a study: it writes one weights file (atomically) that `bottle study`
     and `bottle stimuli` read."""
+    # haptic_training and the run driver: 0.1 s; `howwhy --help` imports this module
     from howwhy.studies.bottle import haptic_training
     from howwhy.studies.run import atomic
     from howwhy.studies.run.driver import announce_command
