@@ -7,10 +7,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from howwhy.inference.rl.names import ALGORITHMS
 from howwhy.sims.openlock.names import FOUR_LEVER_ROOMS
 from howwhy.studies.cli import UsageError
 from howwhy.studies.cli import rl as rl_command
-from howwhy.studies.openlock.rl import MATRICES, Matrix, assess, final_table, smooth
+from howwhy.studies.openlock.rl import MATRICES, Matrix, assess, figure_3_6, final_table, smooth
 from howwhy.studies.openlock.rl_protocol import TrialSchedule, run_protocol
 from howwhy.studies.openlock.trials import (
     ProtocolConfig,
@@ -855,3 +856,31 @@ def test_save_into_a_read_only_folder_fails_before_training(nothing_runs, tmp_pa
     code, _, err = howwhy("rl", "run", "--save", str(folder))
     assert code == 2
     assert err == f"howwhy rl: error: --save {folder}: cannot write there (Permission denied)"
+
+
+def test_figure_3_6_wraps_the_algorithms_to_a_readable_width():
+    """At paper scale (6 algorithms x 2 schemas) the panels wrap three a row: the figure fits
+    a 1,216 px page at 80% of its native width (110 dpi), and every cell has its panel."""
+    import matplotlib.pyplot as plt
+
+    matrix = Matrix(algos=ALGORITHMS, rewards=("U",), iterations=4, attempt_limit=10, seeds=1)
+    results = {
+        (algo, "U", schema, phase): {
+            "algo": algo,
+            "reward": "U",
+            "schema": schema,
+            "phase": phase,
+            "seed": 0,
+            "attempts": [10, 8, 6, 5],
+        }  # fmt: skip
+        for algo in matrix.algos
+        for schema in matrix.schemas
+        for phase in matrix.phases
+    }
+    fig = figure_3_6(results, matrix)
+    shown = [ax for ax in fig.axes if ax.get_visible()]
+    assert fig.get_size_inches()[0] * 110 <= 1216 / 0.8
+    assert sorted(ax.get_title() for ax in shown) == sorted(
+        f"{algo} {schema}" for algo in matrix.algos for schema in matrix.schemas
+    )
+    plt.close(fig)

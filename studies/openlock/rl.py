@@ -515,22 +515,33 @@ def smoothing_window(matrix: Matrix) -> int:
     return max(1, matrix.iterations // 20)
 
 
+FIGURE_COLUMNS = 3  # panels per row of figure 3.6
+
+
 def figure_3_6(results: dict, matrix: Matrix):
     import matplotlib.pyplot as plt
 
     reward = "U" if "U" in matrix.rewards else matrix.rewards[0]
     algos = matrix.algos
+    # at most FIGURE_COLUMNS panels a row (each schema's algorithms wrap onto further rows),
+    # so that the paper scale's 6 algorithms stay readable at a page's width
+    columns = min(FIGURE_COLUMNS, len(algos))
+    per_schema = -(-len(algos) // columns)
     fig, axes = plt.subplots(
-        len(matrix.schemas),
-        len(algos),
-        figsize=(2.6 * len(algos) + 1, 2.4 * len(matrix.schemas)),
+        len(matrix.schemas) * per_schema,
+        columns,
+        figsize=(2.6 * columns + 1, 2.4 * len(matrix.schemas) * per_schema),
         sharey=True,
         squeeze=False,
     )
     window = smoothing_window(matrix)
     colours = {"baseline": "tab:blue", "transfer": "tab:red", "incongruent": "tab:orange"}
-    for row, schema in enumerate(matrix.schemas):
-        for col, algo in enumerate(algos):
+    for schema_index in range(len(matrix.schemas)):  # each schema's last row may have gaps
+        for index in range(len(algos), per_schema * columns):
+            axes[schema_index * per_schema + index // columns, index % columns].set_visible(False)
+    for schema_index, schema in enumerate(matrix.schemas):
+        for index, algo in enumerate(algos):
+            row, col = schema_index * per_schema + index // columns, index % columns
             ax = axes[row, col]
             for phase in PHASES:
                 runs = _runs(results, algo, reward, schema, phase)
@@ -548,7 +559,7 @@ def figure_3_6(results: dict, matrix: Matrix):
             ax.axhline(4, color="green", ls=":", lw=0.8)  # optimal: N + 1 for 3 solutions
             ax.set_ylim(0, 1.05 * matrix.attempt_limit)
             ax.set_title(f"{algo} {schema}", fontsize=9)
-            if row == len(matrix.schemas) - 1:
+            if row == len(axes) - 1 or index + columns >= len(algos):
                 ax.set_xlabel("iteration")
             if col == 0:
                 ax.set_ylabel("attempts per room")
