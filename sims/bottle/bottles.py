@@ -89,6 +89,7 @@ class BottleSpec:
     pinch_span: float = 0.6  # turn after which pinch lugs no longer engage
 
     def __post_init__(self):
+        """Refuse a lock or spring constants that no bottle could have."""
         if self.lock not in LOCKS:
             raise ValueError(f"bottle {self.name}: lock {self.lock!r} not one of {LOCKS}")
         if not 0 < self.press_threshold <= self.press_travel:
@@ -168,6 +169,23 @@ SPECS: dict[str, BottleSpec] = {
 
 
 def get_bottle(name: str | int) -> BottleSpec:
+    """Look a bottle up by name.
+
+    Parameters
+    ----------
+    name : str or int
+        The bottle's name, or its number.
+
+    Returns
+    -------
+    BottleSpec
+        The bottle.
+
+    Raises
+    ------
+    KeyError
+        Naming the bottle, when it is unknown.
+    """
     key = str(name)
     if key not in SPECS:
         raise KeyError(f"unknown bottle {name!r} (known: {', '.join(SPECS)})")
@@ -200,10 +218,20 @@ def _joint(name, kind, parent, child, axis, low, high, xyz="0 0 0"):
 
 
 def bottle_urdf(spec: BottleSpec) -> str:
-    """URDF: body (fixed base) -> twist -> lift -> inner -> press -> ratchet -> cap [-> 2 tabs].
+    """Write the URDF: body -> twist -> lift -> inner -> press -> ratchet -> cap [-> 2 tabs].
 
-    ``press`` and ``ratchet`` are fixed joints unless the cap is a push cap, so the joint (and
-    link) indices are the same for every bottle.
+    The body is the fixed base.  ``press`` and ``ratchet`` are fixed joints unless the cap is
+    a push cap, so the joint (and link) indices are the same for every bottle.
+
+    Parameters
+    ----------
+    spec : BottleSpec
+        The bottle.
+
+    Returns
+    -------
+    str
+        The URDF text.
     """
     h, ch = spec.body_height, spec.cap_height
     # A pinch cap's wall sits tab_protrusion inside the tabs' outer faces (at cap_radius).

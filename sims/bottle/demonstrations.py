@@ -39,9 +39,26 @@ RAW_FORCE_SCALE = 25.0  # glove force units per newton (the real glove reads 0 t
 def assign_sentences(
     sentences: list[tuple[str, ...]], counts: dict[str, int] | None = None
 ) -> dict[str, list[tuple[str, ...]]]:
-    """Corpus sentences per demonstration bottle (see the module docstring for the rule).
+    """Assign corpus sentences to each demonstration bottle (the module docstring gives the rule).
 
     A count larger than the sentences available for that bottle cycles through them.
+
+    Parameters
+    ----------
+    sentences : list of tuple of str
+        The corpus.
+    counts : dict of str to int, optional
+        Demonstrations per bottle ("1", "2", "3"); None: ``DEMONSTRATION_COUNTS``.
+
+    Returns
+    -------
+    dict of str to list of tuple of str
+        The sentences of each bottle's demonstrations.
+
+    Raises
+    ------
+    ValueError
+        When a bottle is unknown, a count negative, or no sentence fits a bottle.
     """
     counts = dict(DEMONSTRATION_COUNTS if counts is None else counts)
     unknown = set(counts) - set(DEMONSTRATION_COUNTS)
@@ -73,7 +90,23 @@ class GloveModel:
 
     Force sensors respond (rectified, with per-sensor gains) to the squeeze, twist and push/pull
     forces on the hand, grouped like finger-tip, palm and side sensors; the pose values are
-    smooth functions of aperture, wrist turn and hand height. ``seed`` fixes the sensor layout.
+    smooth functions of aperture, wrist turn and hand height.
+
+    Attributes
+    ----------
+    size : int
+        The glove vector's length, more than the ``FORCE_SENSORS`` force sensors.
+    seed : int
+        Fixes the sensor layout.
+    noise : float
+        The relative std of the sensors' noise.
+    weights : dict
+        The sensor layout drawn from ``seed`` (made, not given).
+
+    Raises
+    ------
+    ValueError
+        When ``size`` does not exceed ``FORCE_SENSORS``.
     """
 
     size: int = GLOVE_SIZE
@@ -82,6 +115,7 @@ class GloveModel:
     weights: dict = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
+        """Refuse a glove too small for its force sensors; draw the sensor layout."""
         if self.size <= FORCE_SENSORS:
             raise ValueError(f"glove size must exceed the {FORCE_SENSORS} force sensors")
         rng = np.random.default_rng(self.seed)
@@ -93,8 +127,21 @@ class GloveModel:
         object.__setattr__(self, "weights", {"force": force, "pose": pose})
 
     def reading(self, hand: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Glove vectors (n, size) from hand states (n, 6): opening, squeeze, tangential,
-        axial, wrist turn, height above the cap."""
+        """Read glove vectors from hand states.
+
+        Parameters
+        ----------
+        hand : numpy.ndarray
+            Hand states (n, 6): opening, squeeze, tangential, axial, wrist turn, height
+            above the cap.
+        rng : numpy.random.Generator
+            Draws the sensor noise.
+
+        Returns
+        -------
+        numpy.ndarray
+            Glove vectors (n, size).
+        """
         hand = np.atleast_2d(hand)
         loads = np.stack(
             [
@@ -125,6 +172,18 @@ class GloveModel:
 
 @dataclass
 class DemonstrationStep:
+    """One action of a SIMULATED human demonstration, as the glove recorded it.
+
+    Attributes
+    ----------
+    action : str
+        The action.
+    pre : numpy.ndarray
+        The glove vector before the action.
+    post : numpy.ndarray
+        The glove vector: the mean of the action's last ``GLOVE_POST_FRAMES`` frames.
+    """
+
     action: str
     pre: np.ndarray  # glove vector before the action
     post: np.ndarray  # glove vector: mean of the action's last GLOVE_POST_FRAMES frames
@@ -132,7 +191,21 @@ class DemonstrationStep:
 
 @dataclass
 class Demonstration:
-    """One SIMULATED human demonstration: a sentence on a bottle, glove records per action."""
+    """One SIMULATED human demonstration: a sentence on a bottle, glove records per action.
+
+    Attributes
+    ----------
+    bottle : str
+        The bottle.
+    sentence : tuple of str
+        The actions performed.
+    steps : list of DemonstrationStep
+        The glove records, one per action.
+    success : bool
+        Whether the bottle opened.
+    simulated : bool
+        Always True: these are not recordings.
+    """
 
     bottle: str
     sentence: tuple[str, ...]
@@ -143,7 +216,23 @@ class Demonstration:
 
 @dataclass
 class RobotExecution:
-    """The robot's 4-d post-condition after each action of one successful SIMULATED run."""
+    """The robot's 4-d post-condition after each action of one successful SIMULATED run.
+
+    Attributes
+    ----------
+    bottle : str
+        The bottle.
+    sentence : tuple of str
+        The actions replayed.
+    post_conditions : numpy.ndarray
+        (len(sentence), 4), one post-condition per action.
+    success : bool
+        Whether the bottle opened.
+    rest : numpy.ndarray
+        (4,) the reading before the first action.
+    simulated : bool
+        Always True.
+    """
 
     bottle: str
     sentence: tuple[str, ...]
@@ -168,7 +257,26 @@ def demonstrate(
     glove: GloveModel,
     variation: Variation | None = None,
 ) -> Demonstration:
-    """A simulated demonstrator performs ``sentence`` on ``bottle``, wearing ``glove``."""
+    """Have a simulated demonstrator perform ``sentence`` on ``bottle``, wearing ``glove``.
+
+    Parameters
+    ----------
+    bottle : str
+        The bottle.
+    sentence : tuple of str
+        The actions to perform.
+    seed : int
+        The episode seed.
+    glove : GloveModel
+        The glove that records the hand.
+    variation : Variation, optional
+        The per-run variation; None: the default.
+
+    Returns
+    -------
+    Demonstration
+        The glove records and whether the bottle opened.
+    """
     rng = np.random.default_rng(seed)
     with BottleWorld(bottle, variation or Variation(), HUMAN_GAINS, seed=seed) as world:
         cap_top = world.bottle.body_height + world.bottle.cap_height
@@ -193,7 +301,24 @@ def simulate_demonstrations(
     seed: int = 0,
     variation: Variation | None = None,
 ) -> list[Demonstration]:
-    """SIMULATED human demonstrations per bottle (29 / 23 / 12 by default)."""
+    """Simulate human demonstrations per bottle (29 / 23 / 12 by default).
+
+    Parameters
+    ----------
+    counts : dict of str to int, optional
+        Demonstrations per bottle; None: ``DEMONSTRATION_COUNTS``.
+    glove_size : int
+        The glove vector's length.
+    seed : int
+        The seed of the demonstrations' episodes (the glove's layout has its own).
+    variation : Variation, optional
+        The per-run variation.
+
+    Returns
+    -------
+    list of Demonstration
+        The SIMULATED demonstrations.
+    """
     glove = GloveModel(size=glove_size)
     plan = assign_sentences(load_sentences(), counts)
     seeds = np.random.SeedSequence(seed).generate_state(sum(len(v) for v in plan.values()))
@@ -208,10 +333,24 @@ def simulate_demonstrations(
 def robot_executions(
     demonstrations: list[Demonstration], seed: int = 1, variation: Variation | None = None
 ) -> list[RobotExecution]:
-    """The robot replays each demonstration's sentence on the same bottle (its own gains).
+    """Replay each demonstration's sentence with the robot on the same bottle (its own gains).
 
     Only runs that open the bottle are kept: the embodiment mapping pairs robot and human
     post-conditions of actions that produced the correct end state (section 2.2.1).
+
+    Parameters
+    ----------
+    demonstrations : list of Demonstration
+        The demonstrations to replay.
+    seed : int
+        The seed of the robot's runs.
+    variation : Variation, optional
+        The per-run variation.
+
+    Returns
+    -------
+    list of RobotExecution
+        The successful runs.
     """
     seeds = np.random.SeedSequence(seed).generate_state(len(demonstrations))
     runs = []
@@ -244,6 +383,24 @@ def training_arrays(
     sentence, and the rest reading with action -1. Indices are into ACTIONS.
     Keys pair a robot step with human post-conditions of the same step of the same sentence on
     the same bottle (the states the dissertation calls equivalent).
+
+    Parameters
+    ----------
+    demonstrations : list of Demonstration
+        The human side.
+    executions : list of RobotExecution
+        The robot side.
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        ``human_post``, ``human_action``, ``human_next``, ``robot_post``, ``robot_action``,
+        ``human_key``, ``robot_key`` and ``robot_next``.
+
+    Raises
+    ------
+    ValueError
+        When there is no successful demonstration or robot execution to train on.
     """
     index = {a: i for i, a in enumerate(ACTIONS)}
     human_post, human_action, human_next, human_key = [], [], [], []
@@ -290,7 +447,22 @@ def training_arrays(
 def row_bottles(
     demonstrations: list[Demonstration], executions: list[RobotExecution]
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The bottle of every human and robot row of :func:`training_arrays` (same order)."""
+    """Return the bottle of every human and robot row of ``training_arrays`` (same order).
+
+    Parameters
+    ----------
+    demonstrations : list of Demonstration
+        The human side.
+    executions : list of RobotExecution
+        The robot side.
+
+    Returns
+    -------
+    human : numpy.ndarray
+        The bottle of each human row.
+    robot : numpy.ndarray
+        The bottle of each robot row.
+    """
     human = [d.bottle for d in demonstrations if d.success for _ in range(len(d.steps) + 1)]
     robot = [run.bottle for run in executions for _ in range(len(run.post_conditions) + 1)]
     return np.asarray(human), np.asarray(robot)

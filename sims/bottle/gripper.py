@@ -64,7 +64,13 @@ def _joint(name, kind, parent, child, axis, low, high):
 
 
 def gripper_urdf() -> str:
-    """URDF of the gantry gripper (load with useFixedBase=True)."""
+    """Write the URDF of the gantry gripper (load with useFixedBase=True).
+
+    Returns
+    -------
+    str
+        The URDF text.
+    """
     palm_z = PALM_SIZE[2] / 2
     finger_x = FINGER_THICKNESS / 2
     finger_z = -FINGER_LENGTH / 2

@@ -1,7 +1,7 @@
 """The pybullet bottle world: a gantry gripper, one bottle with a real lock, 10 action controllers.
 
-The world knows nothing of planners. A caller picks an action; :meth:`BottleWorld.execute` (or
-:meth:`BottleWorld.frames`, one physics frame at a time) drives the gripper's motors through that
+The world knows nothing of planners. A caller picks an action; ``BottleWorld.execute`` (or
+``BottleWorld.frames``, one physics frame at a time) drives the gripper's motors through that
 action's controller and records the robot's sensors every frame. Whether the action achieves
 anything is up to the physics: twisting a locked pinch cap stalls the wrist (or the fingers
 slip), twisting an unpushed push cap turns its shell over the ratchet without the thread,
@@ -22,7 +22,7 @@ under the fingers (the squeeze reads only the tabs' spring force); a push cap's 
 under the palm (the axial channel reads only its spring's force at the shell's travel). So the
 squeeze and axial channels of a grasp's post-condition carry the lock's give, whatever the
 cap's diameter. The push cap's mechanism (spring, drive lugs, ratchet) and
-its sources are in :mod:`.bottles`.
+its sources are in ``howwhy.sims.bottle.bottles``.
 """
 
 from __future__ import annotations
@@ -47,9 +47,11 @@ from howwhy.sims.bottle.names import ACTIONS
 
 @contextmanager
 def _quiet_c_output():
-    """pybullet's C code writes past Python's streams (its build banner, to fd 2, on import):
-    keep its import and connect off fds 1 and 2, where a command's JSON and progress go; a
-    failure still arrives as a Python exception."""
+    """Keep pybullet's import and connect off fds 1 and 2, where a command's JSON and progress go.
+
+    pybullet's C code writes past Python's streams (its build banner, to fd 2, on import); a
+    failure still arrives as a Python exception.
+    """
     sys.stdout.flush()
     sys.stderr.flush()
     saved = {fd: os.dup(fd) for fd in (1, 2)}
@@ -102,7 +104,25 @@ GRASP_CONTACT_SHARE = 0.68
 
 @dataclass(frozen=True)
 class Variation:
-    """Per-run variation, all drawn from the episode seed (0 turns a source off)."""
+    """Per-run variation, all drawn from the episode seed (0 turns a source off).
+
+    Attributes
+    ----------
+    position_noise : float
+        The std of the bottle's xy placement (m).
+    yaw_noise : float
+        The std of the bottle's yaw (rad).
+    perception_noise : float
+        The std of the robot's estimate of the cap position (m).
+    perception_yaw_noise : float
+        The std of its estimate of the cap's yaw (rad).
+    friction_spread : float
+        Finger and cap friction are scaled by U(1 - s, 1 + s).
+    force_noise : float
+        The std of the force sensor's noise (N).
+    opening_noise : float
+        The std of the opening sensor's noise (m).
+    """
 
     position_noise: float = 0.002  # std of the bottle's xy placement (m)
     yaw_noise: float = 0.05  # std of the bottle's yaw (rad)
@@ -115,7 +135,19 @@ class Variation:
 
 @dataclass
 class Frame:
-    """One physics frame of sensor readings."""
+    """One physics frame of sensor readings.
+
+    Attributes
+    ----------
+    index : int
+        The frame number within the episode.
+    action : str
+        The action being executed.
+    opening : float
+        The gripper opening (m).
+    force : numpy.ndarray
+        (3,) squeeze, tangential, axial (N).
+    """
 
     index: int  # frame number within the episode
     action: str
@@ -125,7 +157,24 @@ class Frame:
 
 @dataclass
 class ActionRecord:
-    """What one executed action left behind (its sensor trace and post-condition)."""
+    """What one executed action left behind (its sensor trace and post-condition).
+
+    Attributes
+    ----------
+    action : str
+        The action.
+    opening : numpy.ndarray
+        The opening per frame, (frames,).
+    force : numpy.ndarray
+        The force vector per frame, (frames, 3).
+    post_condition : numpy.ndarray
+        (4,) the mean of the last ``post_frames`` frames of [opening, squeeze, tangential,
+        axial].
+    cap_turn : float
+        The cap's twist angle after the action (rad).
+    cap_lift : float
+        The cap's lift after the action (m).
+    """
 
     action: str
     opening: np.ndarray  # (frames,)
@@ -151,7 +200,7 @@ _URDF_DIR: Path | None = None
 
 
 def _urdf_file(text: str) -> str:
-    """pybullet loads URDF from files: write each generated one once per process."""
+    """Write a generated URDF to a file once per process (pybullet loads URDF from files)."""
     global _URDF_DIR
     if _URDF_DIR is None:
         _URDF_DIR = Path(tempfile.mkdtemp(prefix="howwhy-bottle-"))
@@ -166,8 +215,26 @@ def _urdf_file(text: str) -> str:
 class BottleWorld:
     """One bottle and the gripper in a headless (DIRECT) pybullet world.
 
-    ``gains`` are the embodiment's motor limits (the robot's by default; the demonstration
-    generator uses a human hand's). ``post_frames`` is N of the post-condition mean.
+    Attributes
+    ----------
+    bottle : BottleSpec or str or int
+        The bottle, or its name or index (``get_bottle``); a ``BottleSpec`` after construction.
+    variation : Variation
+        The per-run variation.
+    gains : GripperGains
+        The embodiment's motor limits (the robot's by default; the demonstration generator
+        uses a human hand's).
+    post_frames : int
+        N of the post-condition mean, at least 1.
+    seed : int
+        The episode seed (``reset`` changes it).
+
+    Raises
+    ------
+    ValueError
+        When ``post_frames`` is below 1.
+    KeyError
+        When the bottle is unknown.
     """
 
     bottle: BottleSpec | str | int
@@ -177,6 +244,7 @@ class BottleWorld:
     seed: int = 0
 
     def __post_init__(self):
+        """Resolve the bottle, connect a DIRECT pybullet client and build the scene."""
         if not isinstance(self.bottle, BottleSpec):
             self.bottle = get_bottle(self.bottle)
         if self.post_frames < 1:
@@ -187,7 +255,13 @@ class BottleWorld:
 
     # ----------------------------------------------------------------- episode
     def reset(self, seed: int | None = None) -> None:
-        """Rebuild the scene with this seed's bottle pose, friction and sensor noise."""
+        """Rebuild the scene with this seed's bottle pose, friction and sensor noise.
+
+        Parameters
+        ----------
+        seed : int, optional
+            The new episode seed; None: keep ``seed``.
+        """
         if seed is not None:
             self.seed = int(seed)
         spec, v = self.bottle, self.variation
@@ -266,12 +340,15 @@ class BottleWorld:
             self._physics_step()
 
     def close(self) -> None:
+        """Disconnect the pybullet client."""
         self._client.disconnect()
 
     def __enter__(self):
+        """Return the world, for ``with BottleWorld(...) as world``."""
         return self
 
     def __exit__(self, *exc):
+        """Close the world."""
         self.close()
 
     # ----------------------------------------------------------------- state
@@ -282,6 +359,7 @@ class BottleWorld:
 
     @property
     def cap_lift(self) -> float:
+        """How far the cap has been lifted (m)."""
         return float(self._client.getJointState(self.bottle_id, LIFT)[0])
 
     @property
@@ -295,13 +373,26 @@ class BottleWorld:
         return float(self._client.getJointState(self.bottle_id, RATCHET)[0])
 
     def tab_travel(self) -> tuple[float, float]:
+        """Return how far each pinch tab is pressed in.
+
+        Returns
+        -------
+        tuple of (float, float)
+            The left and right tabs' travel (m); (0, 0) on a bottle without tabs.
+        """
         if self.bottle.lock != "pinch":
             return (0.0, 0.0)
         states = self._client.getJointStates(self.bottle_id, [TAB_LEFT, TAB_RIGHT])
         return (float(states[0][0]), float(states[1][0]))
 
     def lugs_engaged(self) -> bool:
-        """Whether the lock's lugs hold the twist joint right now (from the joint positions)."""
+        """Tell whether the lock's lugs hold the twist joint right now (from the joint positions).
+
+        Returns
+        -------
+        bool
+            True while the lock holds.
+        """
         return self._engaged(self.press_travel, self.cap_turn, self.tab_travel())
 
     def _engaged(self, press_travel: float, turn: float, tabs: tuple[float, float]) -> bool:
@@ -318,18 +409,33 @@ class BottleWorld:
         return self.cap_lift >= self.bottle.off_height
 
     def gripper_force(self) -> np.ndarray:
-        """The latest force vector [squeeze, tangential, axial] (N), as the sensor reads it."""
+        """Return the latest force vector, as the sensor reads it.
+
+        Returns
+        -------
+        numpy.ndarray
+            [squeeze, tangential, axial] (N).
+        """
         return self._last_sensors[1].copy()
 
     def gripper_pose(self) -> np.ndarray:
-        """[x, y, z, yaw] of the palm (z = the palm's underside)."""
+        """Return the palm's pose.
+
+        Returns
+        -------
+        numpy.ndarray
+            [x, y, z, yaw] (z = the palm's underside).
+        """
         states = self._client.getJointStates(self.gripper_id, [g.X, g.Y, g.Z, g.YAW])
         return np.array([s[0] for s in states])
 
     # ----------------------------------------------------------------- physics
     def _apply_mechanism(self) -> None:
-        """The push cap's spring and ratchet, the pinch tabs' springs, the lugs' hold on the
-        thread, the thread's hold on the lift."""
+        """Apply the lock's mechanism for one frame.
+
+        The push cap's spring and ratchet, the pinch tabs' springs, the lugs' hold on the
+        thread, the thread's hold on the lift.
+        """
         c, spec, bid = self._client, self.bottle, self.bottle_id
         state = c.getJointStates(self.bottle_id, self._bottle_joints)
         press = state[PRESS][0]
@@ -374,10 +480,13 @@ class BottleWorld:
             )
 
     def _work_ratchet(self, angle: float, velocity: float, driven: bool) -> None:
-        """A push cap's shell on its inner cap: meshed drive lugs while pushed in; otherwise
-        spring members on ramps, resisting the opening turn in proportion to how far up the
-        ramp they are (up to ``ratchet_torque`` at the crest), snapping into the next notch
-        past it (a click: the torque drops to nothing), and blocking the closing turn."""
+        """Work a push cap's shell on its inner cap.
+
+        Meshed drive lugs while pushed in; otherwise spring members on ramps, resisting the
+        opening turn in proportion to how far up the ramp they are (up to ``ratchet_torque``
+        at the crest), snapping into the next notch past it (a click: the torque drops to
+        nothing), and blocking the closing turn.
+        """
         c, spec, bid = self._client, self.bottle, self.bottle_id
         pitch = 2.0 * np.pi / spec.ratchet_teeth
         if driven:
@@ -458,7 +567,7 @@ class BottleWorld:
 
     # ----------------------------------------------------------------- actions
     def _controller(self, action: str) -> Callable[[float], None]:
-        """The target schedule of one action primitive: fn(progress in [0, 1]) sets targets."""
+        """Make the target schedule of one action primitive: fn(progress in [0, 1]) sets targets."""
         ref, gains, t = self._reference, self.gains, self._targets
         if action in ("approach", "pinch", "unpinch", "ungrasp"):
             t.finger_pair = None  # the grasp's per-finger closure holds until the hand changes
@@ -517,10 +626,13 @@ class BottleWorld:
         raise ValueError(f"unknown action {action!r} (known: {', '.join(ACTIONS)})")
 
     def _two_set_point_grasp(self) -> Callable[[float], None]:
-        """Fingers at ``contact_force`` until touching and the palm down to the cap's top at
+        """Schedule the grasp's two set-points.
+
+        Fingers at ``contact_force`` until touching and the palm down to the cap's top at
         that force, then the fingers ``grasp_closure`` past contact and the palm as far into
         the top, each with at most ``grasp_force`` (the module docstring says what the squeeze
-        and axial channels then read)."""
+        and axial channels then read).
+        """
         t, gains = self._targets, self.gains
         # The palm comes down by at most the approach's gap: away from the cap it closes on air.
         above = t.z
@@ -550,6 +662,21 @@ class BottleWorld:
         """Run ``action``'s controller one physics frame at a time, yielding the sensors.
 
         Exhausting the iterator finishes the action and appends its record to ``history``.
+
+        Parameters
+        ----------
+        action : str
+            One of ``ACTIONS``.
+
+        Yields
+        ------
+        Frame
+            Each frame's sensor readings.
+
+        Raises
+        ------
+        ValueError
+            When the action is unknown.
         """
         schedule = self._controller(action)
         count = ACTION_FRAMES[action]
@@ -567,13 +694,35 @@ class BottleWorld:
         )
 
     def execute(self, action: str) -> ActionRecord:
-        """Run one action to its end; returns its record (also kept in ``history``)."""
+        """Run one action to its end.
+
+        Parameters
+        ----------
+        action : str
+            One of ``ACTIONS``.
+
+        Returns
+        -------
+        ActionRecord
+            Its record (also kept in ``history``).
+
+        Raises
+        ------
+        ValueError
+            When the action is unknown.
+        """
         for _ in self.frames(action):
             pass
         return self.history[-1]
 
     def rest_condition(self) -> np.ndarray:
-        """The 4-d sensor vector before any action (what a planner sees at t = 0)."""
+        """Return the 4-d sensor vector before any action (what a planner sees at t = 0).
+
+        Returns
+        -------
+        numpy.ndarray
+            [opening, squeeze, tangential, axial].
+        """
         opening, force = self._last_sensors
         return np.concatenate([[opening], force])
 
@@ -586,7 +735,26 @@ class BottleWorld:
         yaw: float = 35.0,
         pitch: float = -25.0,
     ) -> np.ndarray:
-        """An RGB frame (height, width, 3) uint8 from pybullet's software TinyRenderer."""
+        """Render an RGB frame with pybullet's software TinyRenderer.
+
+        Parameters
+        ----------
+        width : int
+            The image width (pixels).
+        height : int
+            The image height (pixels).
+        distance : float
+            The camera's distance from the bottle's shoulder (m).
+        yaw : float
+            The camera's yaw (degrees).
+        pitch : float
+            The camera's pitch (degrees).
+
+        Returns
+        -------
+        numpy.ndarray
+            (height, width, 3) uint8.
+        """
         c = self._client
         target = (*self._bottle_xy, self.bottle.body_height)
         view = c.computeViewMatrixFromYawPitchRoll(target, distance, yaw, pitch, 0, 2)
