@@ -41,7 +41,18 @@ _SB3_MEMBERS = ("data", "policy.pth", "howwhy.json")  # SB3's zip, and the note 
 
 
 def one_line(error: BaseException) -> str:
-    """An exception's message on one line (SB3's and torch's can span several)."""
+    """Put an exception's message on one line (SB3's and torch's can span several).
+
+    Parameters
+    ----------
+    error : BaseException
+        The exception.
+
+    Returns
+    -------
+    str
+        Its message, whitespace runs joined by single spaces.
+    """
     return " ".join(str(error).split())
 
 
@@ -51,7 +62,21 @@ class AgentFileError(ValueError):
 
 @dataclass
 class LoadedAgent:
-    """A learner rebuilt from an agent file: ``policy`` is the SB3 model, or MAML's network."""
+    """A learner rebuilt from an agent file.
+
+    Attributes
+    ----------
+    algorithm : str
+        The learner's algorithm.
+    policy : Any
+        The SB3 model, or MAML's network.
+    observation_space : gymnasium.Space
+        The observation space.
+    action_space : gymnasium.Space
+        The action space.
+    description : dict
+        The file's checked description.
+    """
 
     algorithm: str
     policy: Any
@@ -61,7 +86,18 @@ class LoadedAgent:
 
 
 def file_kind(path) -> str | None:
-    """ "howwhy-agent", "sb3-zip" (pickles inside), "torch" (a ``torch.save`` zip) or None."""
+    """Tell what kind of file ``path`` is, without unpickling anything.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file.
+
+    Returns
+    -------
+    str or None
+        "howwhy-agent", "sb3-zip" (pickles inside), "torch" (a ``torch.save`` zip) or None.
+    """
     if not zipfile.is_zipfile(path):
         return None
     with zipfile.ZipFile(path) as archive:
@@ -79,7 +115,23 @@ def file_kind(path) -> str | None:
 
 
 def space_description(space: gym.Space) -> dict:
-    """A gymnasium space as JSON (Discrete, MultiBinary, MultiDiscrete, Box)."""
+    """Describe a gymnasium space as JSON (Discrete, MultiBinary, MultiDiscrete, Box).
+
+    Parameters
+    ----------
+    space : gymnasium.Space
+        The space.
+
+    Returns
+    -------
+    dict
+        Its ``type`` and sizes (a Box's unbounded sides as the strings "inf" / "-inf").
+
+    Raises
+    ------
+    ValueError
+        For any other kind of space.
+    """
     if isinstance(space, gym.spaces.Discrete):
         return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
     if isinstance(space, gym.spaces.MultiBinary):
@@ -114,7 +166,23 @@ def _versions() -> dict:
 
 
 def hyperparameters_json(h) -> dict:
-    """`Hyperparameters` as JSON (a ValueError for a value JSON cannot hold: a Python schedule)."""
+    """Describe `Hyperparameters` as JSON.
+
+    Parameters
+    ----------
+    h : Hyperparameters
+        The hyper-parameters.
+
+    Returns
+    -------
+    dict
+        Their fields.
+
+    Raises
+    ------
+    ValueError
+        For a value JSON cannot hold (a Python schedule).
+    """
     described = asdict(h)
     try:
         json.dumps(described, allow_nan=False)
@@ -134,7 +202,35 @@ def agent_file_bytes(
     settings: dict | None = None,
     run: dict | None = None,
 ) -> bytes:
-    """The agent file of a learner: its description and its policy's ``state_dict``."""
+    """Write the agent file of a learner: its description and its policy's ``state_dict``.
+
+    Parameters
+    ----------
+    algorithm : str
+        The learner's algorithm.
+    observation_space : gymnasium.Space
+        The observation space.
+    action_space : gymnasium.Space
+        The action space.
+    hyperparameters : Hyperparameters
+        The learner's hyper-parameters.
+    state_dict : dict
+        The policy's tensors by name.
+    settings : dict, optional
+        The learner's settings beyond the hyper-parameters.
+    run : dict, optional
+        Where the agent was trained (study, seed, ...).
+
+    Returns
+    -------
+    bytes
+        The zip: the JSON description and the weights.
+
+    Raises
+    ------
+    ValueError
+        When a space or a hyper-parameter cannot be described as JSON.
+    """
     import torch
 
     description = {
@@ -158,8 +254,26 @@ def agent_file_bytes(
 
 
 def sb3_agent_file(model, algorithm: str, hyperparameters, run: dict | None = None) -> bytes:
-    """The agent file of an SB3 model built by `make_agent` (networks only: no optimiser state,
-    no replay buffer)."""
+    """Write the agent file of an SB3 model built by `make_agent`.
+
+    Networks only: no optimiser state, no replay buffer.
+
+    Parameters
+    ----------
+    model : stable_baselines3.common.base_class.BaseAlgorithm
+        The model.
+    algorithm : str
+        Its algorithm.
+    hyperparameters : Hyperparameters
+        Its hyper-parameters.
+    run : dict, optional
+        Where it was trained.
+
+    Returns
+    -------
+    bytes
+        The agent file.
+    """
     return agent_file_bytes(
         algorithm,
         model.observation_space,
@@ -247,8 +361,29 @@ class _Reader:
 
 
 def read_agent_file(source, name: str | None = None) -> tuple[dict, dict]:
-    """(description, state dict) of an agent file, a path or its bytes, both checked for shape;
-    nothing is unpickled (``weights_only=True``)."""
+    """Read an agent file's description and state dict, both checked for shape.
+
+    Nothing is unpickled (``weights_only=True``).
+
+    Parameters
+    ----------
+    source : str or pathlib.Path or bytes
+        The file, or its bytes.
+    name : str, optional
+        What to call it in messages; None: the path.
+
+    Returns
+    -------
+    description : dict
+        The checked JSON description.
+    state_dict : dict
+        The weights by name.
+
+    Raises
+    ------
+    AgentFileError
+        Naming the file and the key, when the file is not a readable agent file.
+    """
     import torch
 
     name = str(source if name is None else name)
@@ -304,7 +439,25 @@ def read_agent_file(source, name: str | None = None) -> tuple[dict, dict]:
 
 
 def load_agent_file(source, name: str | None = None) -> LoadedAgent:
-    """The learner of an agent file (a path or its bytes), rebuilt and loaded; see the module."""
+    """Rebuild and load the learner of an agent file (the module docstring says how).
+
+    Parameters
+    ----------
+    source : str or pathlib.Path or bytes
+        The file, or its bytes.
+    name : str, optional
+        What to call it in messages; None: the path.
+
+    Returns
+    -------
+    LoadedAgent
+        The learner.
+
+    Raises
+    ------
+    AgentFileError
+        Naming the file and the key, when the file cannot be loaded.
+    """
     from howwhy.inference.rl.agents import Hyperparameters
 
     name = str(source if name is None else name)
@@ -385,12 +538,26 @@ class _SpacesOnly(gym.Env):
 
 
 def read_sb3_zip(path) -> dict:
-    """The parts of an SB3 ``.zip`` an agent file needs: ``observation_space``,
-    ``action_space``, ``state_dict`` (the policy's) and ``attributes`` (the model's saved
-    attributes).
+    """Read the parts of an SB3 ``.zip`` an agent file needs.
 
     This UNPICKLES the file (SB3 stores spaces and settings with cloudpickle): a crafted file
     runs code here. Call it only on a file the user has said they trust.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The trusted SB3 zip.
+
+    Returns
+    -------
+    dict
+        ``observation_space``, ``action_space``, ``state_dict`` (the policy's) and
+        ``attributes`` (the model's saved attributes).
+
+    Raises
+    ------
+    AgentFileError
+        When the zip is unreadable or lacks a part.
     """
     from stable_baselines3.common.save_util import load_from_zip_file
 
@@ -418,7 +585,29 @@ def read_sb3_zip(path) -> dict:
 
 
 def sb3_zip_to_agent_file(path, algorithm: str, hyperparameters, run: dict | None = None) -> bytes:
-    """A trusted SB3 ``.zip`` as an agent file (see `read_sb3_zip`: this unpickles it)."""
+    """Convert a trusted SB3 ``.zip`` to an agent file (see `read_sb3_zip`: this unpickles it).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The trusted SB3 zip.
+    algorithm : str
+        The model's algorithm.
+    hyperparameters : Hyperparameters
+        Its hyper-parameters.
+    run : dict, optional
+        Where it was trained.
+
+    Returns
+    -------
+    bytes
+        The agent file, checked as any agent file is loaded.
+
+    Raises
+    ------
+    AgentFileError
+        When the zip is unreadable or the converted file does not load.
+    """
     parts = read_sb3_zip(path)
     converted = agent_file_bytes(
         algorithm,

@@ -43,7 +43,70 @@ class Hyperparameters:
     """Table 3.2 values as defaults; a quick scale overrides the batch-like sizes only.
 
     Every value is checked when built (its type, its range, SB3 arguments against SB3's
-    signature): a ValueError naming the key, before any learner exists."""
+    signature): a ValueError naming the key, before any learner exists.  Each field's comment
+    in the source says where its value comes from.
+
+    Attributes
+    ----------
+    learning_rate : float
+        Adam's learning rate.
+    gamma : float
+        The discount factor.
+    hidden : tuple of int
+        The policy and value networks' hidden widths (tanh).
+    batch_size : int
+        Environment steps per policy update (A2C, PPO, TRPO ``n_steps``); DQN's replay
+        minibatch.
+    l2 : float
+        The L2 weight on the value network (DQN: the Q-network) only.
+    replay_size : int
+        DQN's replay buffer.
+    epsilon_start : float
+        DQN's first exploration rate.
+    epsilon_end : float
+        DQN's last exploration rate.
+    epsilon_interval : float
+        The interval of its exponential decay.
+    learning_starts : int
+        DQN steps of random play before training (not in table 3.2).
+    dqn_target_update : int
+        DQN's target sync period, in gradient updates.
+    dqn_exploration : str
+        "table" (table 3.2's decaying epsilon) or "authors" (the reference script as it runs).
+    max_kl : float
+        TRPO's KL bound.
+    damping : float
+        TRPO's damping.
+    trpo_line_search_shrink : float
+        TRPO's line-search step fractions 0.5^k.
+    gae_lambda : float
+        GAE lambda (A2C, PPO, TRPO).
+    max_grad_norm : float
+        The policy-gradient clip norm (A2C, PPO).
+    ppo_minibatch : int
+        PPO's minibatch.
+    ppo_epochs : int
+        PPO's epochs per update.
+    ppo_clip : float
+        PPO's clip range.
+    ppo_linear_decay : bool
+        Decay PPO's learning rate and clip range linearly over the iterations
+        (``IterationDecay``); False: both constant.
+    maml_inner_lr : float
+        MAML's inner learning rate.
+    maml_support_steps : int
+        MAML's support steps per task.
+    maml_query_steps : int
+        MAML's query steps per task.
+    sb3 : dict
+        Per-algorithm SB3 constructor arguments, ``{"ppo": {"batch_size": 64}}``; they win
+        over the values built from the fields above.
+
+    Raises
+    ------
+    ValueError
+        Naming the key, when a value has the wrong type or range.
+    """
 
     learning_rate: float = 3e-4
     gamma: float = 0.99
@@ -82,6 +145,7 @@ class Hyperparameters:
     sb3: dict = field(default_factory=dict)
 
     def __post_init__(self):
+        """Check every value (see the class's Raises)."""
         for name, rule in _FIELD_RULES.items():
             object.__setattr__(self, name, rule.check(getattr(self, name), name))
         object.__setattr__(self, "hidden", _check_hidden(self.hidden))
@@ -100,8 +164,24 @@ class Hyperparameters:
         object.__setattr__(self, "sb3", sb3)
 
     def with_overrides(self, **overrides: Any) -> Hyperparameters:
-        """These parameters with ``overrides``: field names, or "ALGO.ARGUMENT" for an SB3
-        constructor argument of one algorithm (``"ppo.batch_size": 64``: SB3's minibatch)."""
+        """Return these parameters with ``overrides``.
+
+        Parameters
+        ----------
+        **overrides
+            Field names, or "ALGO.ARGUMENT" for an SB3 constructor argument of one algorithm
+            (``"ppo.batch_size": 64``: SB3's minibatch).
+
+        Returns
+        -------
+        Hyperparameters
+            The new, checked parameters.
+
+        Raises
+        ------
+        ValueError
+            Naming the key, when it is unknown or its value invalid.
+        """
         fields = set(asdict(self)) - {"sb3"}
         sb3 = {algo: dict(kwargs) for algo, kwargs in self.sb3.items()}
         flat = {}
@@ -143,7 +223,7 @@ class _Rule:
     above: bool = False  # ``low`` itself refused: a rate of 0 learns nothing
 
     def check(self, value, key: str):
-        """``value`` as ``kind`` (ints as floats for float), or a ValueError naming ``key``."""
+        """Return ``value`` as ``kind`` (ints as floats for float); a ValueError names ``key``."""
         if self.kind is bool:
             if not isinstance(value, bool):
                 raise ValueError(f"hyper-parameter {key!r}: {value!r} is not true or false")
@@ -249,7 +329,23 @@ def _check_hidden(hidden) -> tuple[int, ...]:
 
 
 def sb3_class(algo: str):
-    """The SB3 / sb3-contrib class that ``algo`` builds on."""
+    """Return the SB3 / sb3-contrib class that ``algo`` builds on.
+
+    Parameters
+    ----------
+    algo : str
+        dqn, dqn-per, a2c, ppo or trpo.
+
+    Returns
+    -------
+    type
+        The class.
+
+    Raises
+    ------
+    ValueError
+        When ``algo`` is unknown.
+    """
     if algo in ("dqn", "dqn-per"):
         from stable_baselines3 import DQN
 
@@ -270,8 +366,11 @@ def sb3_class(algo: str):
 
 
 def _check_sb3_argument(algo: str, argument: str, value, key: str):
-    """``value`` for SB3 argument ``argument`` of ``algo``, checked against SB3's annotation
-    and `_SB3_RULES` (a list becomes a tuple where SB3 wants one, as JSON has no tuples)."""
+    """Check ``value`` for SB3 argument ``argument`` of ``algo``.
+
+    Checked against SB3's annotation and `_SB3_RULES` (a list becomes a tuple where SB3 wants
+    one, as JSON has no tuples).
+    """
     if algo not in SB3_ALGORITHMS:
         raise ValueError(
             f"hyper-parameter {key!r}: {algo!r} is not an SB3 learner ({', '.join(SB3_ALGORITHMS)})"
@@ -313,7 +412,7 @@ def _union_members(annotation) -> tuple:
 
 
 def _as_annotated(value, annotation):
-    """A list as a tuple where the annotation takes a tuple and no list (``train_freq``)."""
+    """Turn a list into a tuple where the annotation takes a tuple and no list (``train_freq``)."""
     origins = [typing.get_origin(member) or member for member in _union_members(annotation)]
     if isinstance(value, list) and tuple in origins and list not in origins:
         return tuple(value)
@@ -321,7 +420,7 @@ def _as_annotated(value, annotation):
 
 
 def _fits(value, annotation) -> bool:
-    """Whether ``value`` has an SB3 annotation's type; True where it names no checkable type."""
+    """Tell whether ``value`` has an SB3 annotation's type (True where none is checkable)."""
     if annotation in (inspect.Parameter.empty, typing.Any):
         return True
     members = _union_members(annotation)
@@ -377,7 +476,18 @@ def _policy_kwargs(h: Hyperparameters, on_policy: bool) -> dict:
 
 
 def value_parameters(policy) -> list[nn.Parameter]:
-    """The value head's parameters of an SB3 actor-critic policy (separate pi / vf networks)."""
+    """Return the value head's parameters of an SB3 actor-critic policy.
+
+    Parameters
+    ----------
+    policy : stable_baselines3.common.policies.ActorCriticPolicy
+        A policy with separate pi / vf networks.
+
+    Returns
+    -------
+    list of torch.nn.Parameter
+        The value network's and value head's parameters.
+    """
     return [*policy.mlp_extractor.value_net.parameters(), *policy.value_net.parameters()]
 
 
@@ -404,37 +514,74 @@ class IterationDecay:
     trials are played (`rl_protocol`). SB3's own schedules run on ``progress_remaining``, the
     share left of a step budget that the protocol only bounds (an attempt ends early once a
     room is solved), so `DecayedValue` ignores it.
+
+    Attributes
+    ----------
+    iterations : int
+        The iterations the decay runs over, at least 1.
+    iteration : int
+        The iteration being played.
+
+    Raises
+    ------
+    ValueError
+        When ``iterations`` is below 1.
     """
 
     iterations: int
     iteration: int = 0
 
     def __post_init__(self):
+        """Refuse fewer than one iteration."""
         if self.iterations < 1:
             raise ValueError(f"IterationDecay: iterations must be >= 1, got {self.iterations}")
 
     def factor(self) -> float:
+        """Return max(1 - iteration / iterations, 0)."""
         return max(1.0 - self.iteration / self.iterations, 0.0)
 
 
 @dataclass(frozen=True)
 class DecayedValue:
-    """An SB3 schedule (``progress_remaining -> value``): ``base`` x the decay's factor."""
+    """An SB3 schedule (``progress_remaining -> value``): ``base`` x the decay's factor.
+
+    Attributes
+    ----------
+    base : float
+        The value at factor 1.
+    decay : IterationDecay
+        The decay whose factor scales it.
+    """
 
     base: float
     decay: IterationDecay
 
     def __call__(self, progress_remaining: float) -> float:
+        """Return ``base`` x the decay's factor; SB3's ``progress_remaining`` is ignored."""
         return self.base * self.decay.factor()
 
 
 def iteration_decay(model, h: Hyperparameters, iterations: int) -> IterationDecay | None:
-    """Make a PPO model's learning rate and clip range decay linearly over ``iterations``
-    (``h.ppo_linear_decay``); None, and nothing changed, for other learners or when it is off.
+    """Make a PPO model's learning rate and clip range decay linearly over ``iterations``.
 
     The bases are the model's own values, so ``ppo.learning_rate`` / ``ppo.clip_range``
     overrides decay too. SB3 applies the rate to every parameter group of the optimiser at
     each ``train()``, as the reference scales both its policy and value optimisers.
+
+    Parameters
+    ----------
+    model : stable_baselines3.common.base_class.BaseAlgorithm
+        The SB3 model.
+    h : Hyperparameters
+        Its hyper-parameters (``h.ppo_linear_decay`` switches the decay).
+    iterations : int
+        The iterations the decay runs over.
+
+    Returns
+    -------
+    IterationDecay or None
+        The decay, whose ``iteration`` the protocol sets; None, and nothing changed, for
+        other learners or when it is off.
     """
     from stable_baselines3 import PPO
 
@@ -447,10 +594,31 @@ def iteration_decay(model, h: Hyperparameters, iterations: int) -> IterationDeca
 
 
 def make_agent(algo: str, env, seed: int, h: Hyperparameters = Hyperparameters()):
-    """A fresh SB3 model of ``algo`` on ``env`` with table 3.2 hyper-parameters.
+    """Build a fresh SB3 model of ``algo`` on ``env`` with table 3.2 hyper-parameters.
 
     The model logs nowhere: left to itself SB3 creates an empty ``SB3-<time>`` folder in the
     temp directory at every ``learn()`` call, even with verbose 0.
+
+    Parameters
+    ----------
+    algo : str
+        dqn, dqn-per, a2c, ppo or trpo.
+    env : gymnasium.Env
+        The environment.
+    seed : int
+        The model's seed.
+    h : Hyperparameters
+        The hyper-parameters.
+
+    Returns
+    -------
+    stable_baselines3.common.base_class.BaseAlgorithm
+        The model.
+
+    Raises
+    ------
+    ValueError
+        When ``algo`` is unknown.
     """
     from stable_baselines3.common.logger import Logger
 

@@ -53,7 +53,49 @@ CRITIC_MINIBATCH = 128  # sb3-contrib TRPO's batch_size, as `agents` leaves it
 
 @dataclass(frozen=True)
 class Settings:
-    """What one compiled iteration needs (hashable: a batch compiles once per settings)."""
+    """What one compiled iteration needs (hashable: a batch compiles once per settings).
+
+    The fields are `agents.Hyperparameters`' of the same names (``line_search_shrink``:
+    ``trpo_line_search_shrink``; ``ppo_minibatch`` at most ``batch_size``), plus the env's
+    sizes.
+
+    Attributes
+    ----------
+    algo : str
+        ppo, a2c or trpo.
+    observation_size : int
+        The observation's length.
+    actions : int
+        The number of actions.
+    hidden : tuple of int
+        The networks' hidden widths.
+    batch_size : int
+        Env steps per update.
+    learning_rate : float
+        Adam's learning rate.
+    gamma : float
+        The discount factor.
+    gae_lambda : float
+        GAE lambda.
+    l2 : float
+        The L2 weight on the value network.
+    max_grad_norm : float
+        The global gradient-norm clip (PPO, A2C).
+    ppo_minibatch : int
+        PPO's minibatch.
+    ppo_epochs : int
+        PPO's epochs per update.
+    ppo_clip : float
+        PPO's clip range.
+    ppo_linear_decay : bool
+        Decay PPO's learning rate and clip linearly over the iterations.
+    max_kl : float
+        TRPO's KL bound.
+    damping : float
+        TRPO's damping.
+    line_search_shrink : float
+        TRPO's line-search factor.
+    """
 
     algo: str
     observation_size: int
@@ -75,8 +117,30 @@ class Settings:
 
     @classmethod
     def from_hyperparameters(cls, algo: str, h, observation_size: int, actions: int) -> Settings:
-        """The settings of ``algo`` from `agents.Hyperparameters` ``h`` (SB3 constructor
-        arguments of ``algo`` have no meaning here: a ValueError names them)."""
+        """Make the settings of ``algo`` from `agents.Hyperparameters` ``h``.
+
+        Parameters
+        ----------
+        algo : str
+            ppo, a2c or trpo.
+        h : Hyperparameters
+            The hyper-parameters.
+        observation_size : int
+            The observation's length.
+        actions : int
+            The number of actions.
+
+        Returns
+        -------
+        Settings
+            The settings.
+
+        Raises
+        ------
+        ValueError
+            When ``algo`` has no jitted learner, or ``h`` sets SB3 constructor arguments of
+            ``algo`` (they have no meaning here: the message names them).
+        """
         if algo not in JAX_ALGORITHMS:
             raise ValueError(f"algo: {algo!r} has no jitted learner ({', '.join(JAX_ALGORITHMS)})")
         given = [f"{algo}.{key}" for key in h.sb3.get(algo, {})]
@@ -122,7 +186,20 @@ def _mlp_init(key, sizes, head_gain):
 
 
 def init_params(key, s: Settings) -> dict:
-    """Policy ("actor") and value ("critic") networks, each a tuple of (weight, bias) layers."""
+    """Initialise the policy ("actor") and value ("critic") networks.
+
+    Parameters
+    ----------
+    key : jax.Array
+        The PRNG key.
+    s : Settings
+        The sizes.
+
+    Returns
+    -------
+    dict
+        ``{"actor": layers, "critic": layers}``, each a tuple of (weight, bias) layers.
+    """
     actor_key, critic_key = jax.random.split(key)
     sizes = (s.observation_size, *s.hidden)
     return {
@@ -139,15 +216,54 @@ def _forward(layers, x):
 
 
 def logits(params, observation):
+    """Return the policy's action logits.
+
+    Parameters
+    ----------
+    params : dict
+        The networks (``init_params``).
+    observation : jax.Array
+        One observation, or a batch.
+
+    Returns
+    -------
+    jax.Array
+        The logits, (..., actions).
+    """
     return _forward(params["actor"], observation)
 
 
 def value(params, observation):
+    """Return the value network's estimate.
+
+    Parameters
+    ----------
+    params : dict
+        The networks (``init_params``).
+    observation : jax.Array
+        One observation, or a batch.
+
+    Returns
+    -------
+    jax.Array
+        The values, (...).
+    """
     return _forward(params["critic"], observation)[..., 0]
 
 
 def sb3_state_dict(params) -> dict[str, np.ndarray]:
-    """The networks under SB3's ``MlpPolicy`` names (torch's (out, in) weights)."""
+    """Name the networks' arrays as SB3's ``MlpPolicy`` does (torch's (out, in) weights).
+
+    Parameters
+    ----------
+    params : dict
+        The networks (``init_params``).
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        An SB3 policy state dict.
+    """
     names = {}
     for network, extractor, head in (
         ("actor", "policy_net", "action_net"),
@@ -176,7 +292,18 @@ def _value_l2(l2: float):
 
 
 def optimiser(s: Settings) -> optax.GradientTransformation:
-    """Adam without its step size (the caller scales by the, maybe decayed, learning rate)."""
+    """Make Adam without its step size (the caller scales by the, maybe decayed, learning rate).
+
+    Parameters
+    ----------
+    s : Settings
+        The learner's settings (TRPO's Adam trains the critic only).
+
+    Returns
+    -------
+    optax.GradientTransformation
+        The optimiser.
+    """
     if s.algo == "trpo":  # Adam trains the critic only: the policy moves by line search
         return optax.chain(optax.add_decayed_weights(2 * s.l2), optax.scale_by_adam(eps=1e-8))
     return optax.chain(
@@ -188,6 +315,28 @@ def optimiser(s: Settings) -> optax.GradientTransformation:
 
 
 class Agent(NamedTuple):
+    """One agent's learner and protocol state, a pytree that vmaps over agents.
+
+    Attributes
+    ----------
+    params : Any
+        The networks.
+    opt_state : Any
+        The optimiser's state.
+    key : jax.Array
+        The agent's PRNG key.
+    env_state : Any
+        The env state.
+    schedule : Schedule
+        The agent's protocol.
+    observation : jax.Array
+        The observation in play.
+    episode_start : jax.Array
+        Whether it opens an attempt.
+    updates : jax.Array
+        int32, updates made.
+    """
+
     params: Any
     opt_state: Any
     key: jax.Array
@@ -199,6 +348,24 @@ class Agent(NamedTuple):
 
 
 class Batch(NamedTuple):
+    """One rollout, ``batch_size`` steps on the leading axis.
+
+    Attributes
+    ----------
+    observation : jax.Array
+        The observations.
+    action : jax.Array
+        The actions taken.
+    log_prob : jax.Array
+        Their log-probabilities under the rollout's policy.
+    value : jax.Array
+        The value estimates.
+    reward : jax.Array
+        The rewards.
+    episode_start : jax.Array
+        Whether each step opened an attempt.
+    """
+
     observation: jax.Array
     action: jax.Array
     log_prob: jax.Array
@@ -208,6 +375,26 @@ class Batch(NamedTuple):
 
 
 def new_agent(s: Settings, env: jax_protocol.JaxEnv, config, schedule, seed: int) -> Agent:
+    """Make a fresh agent at the start of its schedule.
+
+    Parameters
+    ----------
+    s : Settings
+        The learner's settings.
+    env : JaxEnv
+        The env.
+    config : Any
+        The agent's env settings.
+    schedule : Schedule
+        The agent's protocol (``jax_protocol.new_schedule``).
+    seed : int
+        The agent's seed, from which its PRNG key is made.
+
+    Returns
+    -------
+    Agent
+        The agent.
+    """
     key = jax.random.key(seed)
     key, init_key = jax.random.split(key)
     params = init_params(init_key, s)
@@ -226,8 +413,11 @@ def new_agent(s: Settings, env: jax_protocol.JaxEnv, config, schedule, seed: int
 
 
 def _rollout(s: Settings, env, config, agent: Agent):
-    """``batch_size`` steps of the agent's policy; values and log-probabilities are computed
-    for the whole batch afterwards (the networks do not change within a rollout)."""
+    """Play ``batch_size`` steps of the agent's policy.
+
+    Values and log-probabilities are computed for the whole batch afterwards (the networks do
+    not change within a rollout).
+    """
 
     def one(carry: Agent, _):
         key, sample_key = jax.random.split(carry.key)
@@ -271,8 +461,10 @@ def _advantages(s: Settings, batch: Batch, last_value, last_done):
 
 
 def _normalised(advantages, weights):
-    """(a - mean) / (sd + 1e-8) over the weighted entries (torch's sd: n - 1), unchanged for
-    a single entry as SB3 leaves it."""
+    """Normalise: (a - mean) / (sd + 1e-8) over the weighted entries (torch's sd: n - 1).
+
+    A single entry is left unchanged, as SB3 leaves it.
+    """
     count = weights.sum()
     mean = (advantages * weights).sum() / count
     sd = jnp.sqrt(((advantages - mean) ** 2 * weights).sum() / jnp.maximum(count - 1, 1))
@@ -424,8 +616,27 @@ def _where(condition, new, old):
 
 
 def iterate(s: Settings, env: jax_protocol.JaxEnv, agent: Agent, config) -> Agent:
-    """One iteration of one agent: a rollout of ``batch_size`` steps and, when the protocol
-    part did not end within it, an update; at a part's end the next part begins."""
+    """Run one iteration of one agent: a rollout of ``batch_size`` steps, then an update.
+
+    The update is made when the protocol part did not end within the rollout; at a part's
+    end the next part begins.
+
+    Parameters
+    ----------
+    s : Settings
+        The learner's settings.
+    env : JaxEnv
+        The env.
+    agent : Agent
+        The agent.
+    config : Any
+        The agent's env settings.
+
+    Returns
+    -------
+    Agent
+        The agent after the iteration (unchanged once its schedule is finished).
+    """
     active = ~agent.schedule.finished
     after, batch = _rollout(s, env, config, agent)
     key, update_key = jax.random.split(after.key)
@@ -468,8 +679,19 @@ def iterate(s: Settings, env: jax_protocol.JaxEnv, agent: Agent, config) -> Agen
 
 @dataclass(frozen=True)
 class AgentSpec:
-    """One agent of a lockstep batch: its seed, rooms per part (env room indices, in play
-    order), iterations per part and env config (a pytree of numpy scalars)."""
+    """One agent of a lockstep batch.
+
+    Attributes
+    ----------
+    seed : int
+        The agent's seed.
+    parts : list of list of int
+        Its rooms per part (env room indices, in play order).
+    iterations : int
+        Iterations per part.
+    config : Any
+        Its env config (a pytree of numpy scalars).
+    """
 
     seed: int
     parts: list[list[int]]
@@ -490,12 +712,27 @@ MAX_PARTS = 2
 def run_lockstep(
     s: Settings, env: jax_protocol.JaxEnv, agents: list[AgentSpec], on_iteration=None
 ) -> list[dict]:
-    """Train ``agents``, each on its own protocol, `LOCKSTEP_WIDTH` at a time in lockstep,
-    until every schedule is finished.
+    """Train ``agents``, each on its own protocol, `LOCKSTEP_WIDTH` at a time in lockstep.
 
-    Returns per agent: ``parts`` (each part's trial records, `jax_protocol.part_records`),
-    ``env_steps``, ``updates`` and ``params`` (numpy). ``on_iteration(trials)`` is called
-    after each compiled iteration with the trials each agent has recorded so far.
+    Training runs until every schedule is finished.
+
+    Parameters
+    ----------
+    s : Settings
+        The learner's settings.
+    env : JaxEnv
+        The env.
+    agents : list of AgentSpec
+        The agents.
+    on_iteration : callable, optional
+        ``on_iteration(trials)`` is called after each compiled iteration with the trials each
+        agent has recorded so far.
+
+    Returns
+    -------
+    list of dict
+        Per agent: ``parts`` (each part's trial records, `jax_protocol.part_records`),
+        ``env_steps``, ``updates`` and ``params`` (numpy).
     """
     max_rooms = max(len(p) for a in agents for p in a.parts)
     max_iterations = max(a.iterations for a in agents)

@@ -25,9 +25,22 @@ import numpy as np
 
 
 class JaxEnv(NamedTuple):
-    """An episodic env of trials as pure functions (``config``: the agent's env settings, a
-    pytree; ``outcome``: any object with ``reward``, ``attempt_done``, ``room_finished``,
-    ``attempts`` and ``solutions_found``)."""
+    """An episodic env of trials as pure functions.
+
+    ``config`` is the agent's env settings, a pytree; ``outcome`` any object with ``reward``,
+    ``attempt_done``, ``room_finished``, ``attempts`` and ``solutions_found``.
+
+    Attributes
+    ----------
+    start_trial : callable
+        (room, config) -> env state.
+    step : callable
+        (env state, action) -> (state, outcome).
+    observe : callable
+        env state -> observation.
+    num_solutions : callable
+        env state -> the room's number of solutions.
+    """
 
     start_trial: Callable[[jax.Array, Any], Any]  # (room, config) -> env state
     step: Callable[[Any, jax.Array], tuple[Any, Any]]  # (env state, action) -> (state, outcome)
@@ -36,7 +49,40 @@ class JaxEnv(NamedTuple):
 
 
 class Schedule(NamedTuple):
-    """One agent's protocol: its rooms per part, where it is, and the trials recorded."""
+    """One agent's protocol: its rooms per part, where it is, and the trials recorded.
+
+    Attributes
+    ----------
+    rooms : jax.Array
+        (parts, max rooms) int32, the agent's order; padding unused.
+    num_rooms : jax.Array
+        (parts,) int32.
+    num_parts : jax.Array
+        int32: 1 (baseline) or 2 (transfer).
+    iterations : jax.Array
+        int32, per part.
+    part : jax.Array
+        int32, the part in play.
+    trial : jax.Array
+        int32, the trial in play within the part.
+    trial_reward : jax.Array
+        float32, the reward of the trial in play so far.
+    attempts : jax.Array
+        (parts, max trials) int32, per recorded trial.
+    found : jax.Array
+        (parts, max trials) int32, solutions found.
+    solutions : jax.Array
+        (parts, max trials) int32, the room's solutions.
+    reward : jax.Array
+        (parts, max trials) float32, the trial's total reward (exact: the rewards are
+        multiples of 0.5 far below 2**23).
+    part_over : jax.Array
+        bool: every trial of the part is recorded.
+    finished : jax.Array
+        bool: every part is over.
+    steps : jax.Array
+        (parts,) int32, env steps played in each part.
+    """
 
     rooms: jax.Array  # (parts, max rooms) int32, the agent's order; padding unused
     num_rooms: jax.Array  # (parts,) int32
@@ -58,8 +104,31 @@ class Schedule(NamedTuple):
 def new_schedule(
     parts: list[list[int]], iterations: int, max_parts: int, max_rooms: int, max_iterations: int
 ) -> Schedule:
-    """A fresh schedule of ``parts`` (room indices of the env per part, in play order), padded
-    to the given maxima so that schedules of different agents stack."""
+    """Make a fresh schedule of ``parts``, padded so that schedules of different agents stack.
+
+    Parameters
+    ----------
+    parts : list of list of int
+        The room indices of the env per part, in play order.
+    iterations : int
+        Loops over its rooms per part.
+    max_parts : int
+        The parts every stacked schedule has room for.
+    max_rooms : int
+        The rooms per part every stacked schedule has room for.
+    max_iterations : int
+        The iterations every stacked schedule has room for.
+
+    Returns
+    -------
+    Schedule
+        The schedule at its first trial (numpy arrays).
+
+    Raises
+    ------
+    ValueError
+        When a count is outside 1 and its maximum.
+    """
     if not 1 <= len(parts) <= max_parts:
         raise ValueError(f"schedule: {len(parts)} parts, expected 1 to {max_parts}")
     if not 1 <= iterations <= max_iterations:
@@ -90,17 +159,55 @@ def new_schedule(
 
 
 def current_room(schedule: Schedule) -> jax.Array:
+    """Return the room of the trial in play.
+
+    Parameters
+    ----------
+    schedule : Schedule
+        The agent's schedule.
+
+    Returns
+    -------
+    jax.Array
+        The room index, int32.
+    """
     part = schedule.part
     return schedule.rooms[part, schedule.trial % schedule.num_rooms[part]]
 
 
 def iteration(schedule: Schedule) -> jax.Array:
-    """The iteration (within its part) of the trial in play."""
+    """Return the iteration (within its part) of the trial in play.
+
+    Parameters
+    ----------
+    schedule : Schedule
+        The agent's schedule.
+
+    Returns
+    -------
+    jax.Array
+        The iteration, int32.
+    """
     return schedule.trial // schedule.num_rooms[schedule.part]
 
 
 def begin(env: JaxEnv, config, schedule: Schedule):
-    """The env state that opens the schedule's current trial."""
+    """Open the schedule's current trial.
+
+    Parameters
+    ----------
+    env : JaxEnv
+        The env.
+    config : Any
+        The agent's env settings.
+    schedule : Schedule
+        The agent's schedule.
+
+    Returns
+    -------
+    Any
+        The env state at the trial's start.
+    """
     return env.start_trial(current_room(schedule), config)
 
 
@@ -109,6 +216,20 @@ def _where(condition, new, old):
 
 
 class StepResult(NamedTuple):
+    """What one step gives the learner.
+
+    Attributes
+    ----------
+    observation : jax.Array
+        The next observation (a new attempt's or trial's first after one ended).
+    reward : jax.Array
+        The step's reward (0 when the step was not played).
+    terminated : jax.Array
+        The attempt ended (an episode of the learner).
+    live : jax.Array
+        The step was played (False once the part is over: nothing moved).
+    """
+
     observation: (
         jax.Array
     )  # the next observation (a new attempt's or trial's first after one ended)
@@ -118,8 +239,30 @@ class StepResult(NamedTuple):
 
 
 def schedule_step(env: JaxEnv, config, schedule: Schedule, env_state, action):
-    """Play ``action``: (schedule, env state, `StepResult`). Records the trial it ends and opens
-    the next one (or marks the part over)."""
+    """Play ``action``; record the trial it ends and open the next one (or mark the part over).
+
+    Parameters
+    ----------
+    env : JaxEnv
+        The env.
+    config : Any
+        The agent's env settings.
+    schedule : Schedule
+        The agent's schedule.
+    env_state : Any
+        The env state.
+    action : jax.Array
+        The learner's action.
+
+    Returns
+    -------
+    schedule : Schedule
+        The schedule after the step.
+    env_state : Any
+        The env state after it.
+    result : StepResult
+        What the learner sees.
+    """
     live = ~(schedule.part_over | schedule.finished)
     stepped, outcome = env.step(env_state, action)
     trial_reward = schedule.trial_reward + outcome.reward
@@ -152,7 +295,28 @@ def schedule_step(env: JaxEnv, config, schedule: Schedule, env_state, action):
 
 
 def next_part(env: JaxEnv, config, schedule: Schedule, env_state):
-    """After a part is over: the next part's first trial, or the schedule finished."""
+    """Move on after a part is over: to the next part's first trial, or finish the schedule.
+
+    Nothing changes while the part is not over.
+
+    Parameters
+    ----------
+    env : JaxEnv
+        The env.
+    config : Any
+        The agent's env settings.
+    schedule : Schedule
+        The agent's schedule.
+    env_state : Any
+        The env state.
+
+    Returns
+    -------
+    schedule : Schedule
+        The schedule after the move.
+    env_state : Any
+        The env state that opens the next part's first trial (or as it was).
+    """
     more = schedule.part_over & (schedule.part + 1 < schedule.num_parts)
     moved = schedule._replace(
         part=schedule.part + 1, trial=jnp.int32(0), part_over=jnp.bool_(False)
@@ -164,7 +328,21 @@ def next_part(env: JaxEnv, config, schedule: Schedule, env_state):
 
 
 def part_records(schedule, part: int) -> dict[str, np.ndarray]:
-    """One agent's recorded trials of ``part`` (a host-side schedule of numpy arrays)."""
+    """Return one agent's recorded trials of ``part``.
+
+    Parameters
+    ----------
+    schedule : Schedule
+        A host-side schedule of numpy arrays.
+    part : int
+        The part.
+
+    Returns
+    -------
+    dict
+        ``attempts``, ``solutions_found`` (a fraction), ``reward_per_attempt`` per trial,
+        and ``steps``.
+    """
     count = int(schedule.iterations) * int(schedule.num_rooms[part])
     attempts = np.asarray(schedule.attempts[part, :count])
     found = np.asarray(schedule.found[part, :count]) / np.asarray(schedule.solutions[part, :count])

@@ -32,7 +32,30 @@ LossFn = Callable[[nn.Module, Params, Any], torch.Tensor]
 
 
 class MAML:
-    """Meta-learns ``model``'s initial parameters for ``loss_fn(model, params, batch)``."""
+    """Meta-learns ``model``'s initial parameters for ``loss_fn(model, params, batch)``.
+
+    Parameters
+    ----------
+    model : torch.nn.Module
+        The model whose parameters are theta.
+    loss_fn : callable
+        ``loss_fn(model, params, batch)``, the task loss L_T.
+    inner_lr : float
+        The inner step size, above 0.
+    inner_steps : int
+        Inner gradient steps per adaptation, at least 1.
+    outer_lr : float
+        Adam's learning rate for the meta step, above 0.
+    weight_decay : float
+        Adam's weight decay for the meta step.
+    first_order : bool
+        Drop the second-order term (FOMAML).
+
+    Raises
+    ------
+    ValueError
+        When ``inner_steps`` or a learning rate is out of range.
+    """
 
     def __init__(
         self,
@@ -58,11 +81,32 @@ class MAML:
         )
 
     def params(self) -> Params:
-        """The current meta-parameters theta, detached."""
+        """Return the current meta-parameters theta, detached.
+
+        Returns
+        -------
+        dict of str to torch.Tensor
+            theta by parameter name.
+        """
         return {name: p.detach() for name, p in self.model.named_parameters()}
 
     def adapt(self, params: Params, support, steps: int | None = None) -> Params:
-        """theta' after ``steps`` inner gradient steps on ``support`` (Finn et al. eq. 1)."""
+        """Adapt: theta' after ``steps`` inner gradient steps on ``support`` (Finn et al. eq. 1).
+
+        Parameters
+        ----------
+        params : dict of str to torch.Tensor
+            theta.
+        support : Any
+            The task's support batch, as ``loss_fn`` takes it.
+        steps : int, optional
+            Inner steps; None: ``inner_steps``.
+
+        Returns
+        -------
+        dict of str to torch.Tensor
+            theta'.
+        """
         inner_grad = grad(lambda p: self.loss_fn(self.model, p, support))
         for _ in range(self.inner_steps if steps is None else steps):
             grads = inner_grad(params)
@@ -72,18 +116,55 @@ class MAML:
         return params
 
     def meta_loss(self, params: Params, tasks: Sequence[tuple[Any, Any]]) -> torch.Tensor:
-        """Mean post-adaptation query loss over ``tasks`` = [(support, query), ...] (eq. 2)."""
+        """Compute the mean post-adaptation query loss over ``tasks`` (Finn et al. eq. 2).
+
+        Parameters
+        ----------
+        params : dict of str to torch.Tensor
+            theta.
+        tasks : sequence of tuple
+            [(support, query), ...].
+
+        Returns
+        -------
+        torch.Tensor
+            The meta loss, a scalar.
+        """
         losses = [self.loss_fn(self.model, self.adapt(params, s), q) for s, q in tasks]
         return torch.stack(losses).mean()
 
     def meta_gradient(self, tasks: Sequence[tuple[Any, Any]]) -> tuple[Params, float]:
-        """grad_theta of `meta_loss` at the current theta, and the loss itself."""
+        """Compute grad_theta of `meta_loss` at the current theta, and the loss itself.
+
+        Parameters
+        ----------
+        tasks : sequence of tuple
+            [(support, query), ...].
+
+        Returns
+        -------
+        grads : dict of str to torch.Tensor
+            The meta-gradient by parameter name.
+        loss : float
+            The meta loss.
+        """
         value_and_grad = torch.func.grad_and_value(self.meta_loss)
         grads, loss = value_and_grad(self.params(), tasks)
         return grads, float(loss)
 
     def meta_step(self, tasks: Sequence[tuple[Any, Any]]) -> float:
-        """One outer update of theta (Adam on the meta-gradient); returns the meta loss."""
+        """Make one outer update of theta (Adam on the meta-gradient).
+
+        Parameters
+        ----------
+        tasks : sequence of tuple
+            [(support, query), ...].
+
+        Returns
+        -------
+        float
+            The meta loss before the update.
+        """
         grads, loss = self.meta_gradient(tasks)
         self.optimizer.zero_grad()
         for name, p in self.model.named_parameters():
@@ -100,15 +181,33 @@ class MAML:
         backtracks: int = 10,
         shrink: float = 0.8,
     ) -> dict:
-        """One TRPO update of theta on the MAML objective (Schulman et al. 2015, Finn et al. 2017).
+        """Make one TRPO update of theta on the MAML objective (Schulman 2015, Finn 2017).
 
-        ``tasks`` are (support, query) policy batches (observations, actions, advantages) and
         ``model`` gives action logits. Maximises the importance-weighted query advantage of the
         adapted policies subject to mean KL(pi_old' || pi') <= ``max_kl``: direction
         x = (F + damping I)^-1 g by conjugate gradients, step sqrt(2 max_kl / x'Fx) x, then a
         backtracking line search (steps shrink**k) that needs an improvement and the KL bound.
-        Returns the surrogate loss before / after, the KL reached, whether a step was taken and
-        the fraction of the full step used.
+
+        Parameters
+        ----------
+        tasks : sequence of tuple
+            (support, query) policy batches, each (observations, actions, advantages).
+        max_kl : float
+            The KL bound.
+        damping : float
+            The damping added to the Fisher matrix F.
+        cg_iterations : int
+            Conjugate-gradient iterations.
+        backtracks : int
+            Line-search steps at most.
+        shrink : float
+            The line search's step factor.
+
+        Returns
+        -------
+        dict
+            ``loss_before`` / ``loss_after`` (the surrogate loss), ``kl`` (the KL reached),
+            ``step`` (whether a step was taken) and ``fraction`` (of the full step used).
         """
         theta = self.params()
         names = list(theta)
@@ -188,7 +287,24 @@ class MAML:
 
 
 def conjugate_gradient(matvec, b: torch.Tensor, iterations: int = 10, tolerance=1e-10):
-    """Approximate solution x of A x = b for symmetric positive-definite A given as matvec."""
+    """Solve A x = b approximately for symmetric positive-definite A given as matvec.
+
+    Parameters
+    ----------
+    matvec : callable
+        x -> A x.
+    b : torch.Tensor
+        The right side.
+    iterations : int
+        Conjugate-gradient iterations at most.
+    tolerance : float
+        Stop once the squared residual is below it.
+
+    Returns
+    -------
+    torch.Tensor
+        x.
+    """
     x = torch.zeros_like(b)
     residual = b.clone()
     direction = b.clone()
@@ -207,7 +323,22 @@ def conjugate_gradient(matvec, b: torch.Tensor, iterations: int = 10, tolerance=
 
 
 def mlp_policy(observation_size: int, actions: int, hidden=(128, 128)) -> nn.Module:
-    """The table 3.2 network: tanh MLP giving action logits."""
+    """Build the table 3.2 network: a tanh MLP giving action logits.
+
+    Parameters
+    ----------
+    observation_size : int
+        The observation's length.
+    actions : int
+        The number of actions.
+    hidden : tuple of int
+        The hidden widths.
+
+    Returns
+    -------
+    torch.nn.Module
+        The network.
+    """
     layers: list[nn.Module] = []
     size = observation_size
     for width in hidden:
@@ -218,7 +349,22 @@ def mlp_policy(observation_size: int, actions: int, hidden=(128, 128)) -> nn.Mod
 
 
 def policy_gradient_loss(model: nn.Module, params: Params, batch) -> torch.Tensor:
-    """REINFORCE surrogate -mean(log pi(a|s) * advantage) for a batch (obs, actions, adv)."""
+    """Compute the REINFORCE surrogate -mean(log pi(a|s) * advantage) for a batch.
+
+    Parameters
+    ----------
+    model : torch.nn.Module
+        The policy network.
+    params : dict of str to torch.Tensor
+        Its parameters.
+    batch : tuple
+        (observations, actions, advantages).
+
+    Returns
+    -------
+    torch.Tensor
+        The loss, a scalar.
+    """
     observations, actions, advantages = batch
     logits = functional_call(model, params, (observations,))
     log_probs = torch.log_softmax(logits, dim=-1).gather(1, actions[:, None]).squeeze(1)
@@ -226,7 +372,24 @@ def policy_gradient_loss(model: nn.Module, params: Params, batch) -> torch.Tenso
 
 
 def sample_actions(model, params: Params, observations: np.ndarray, rng: np.random.Generator):
-    """Draw actions from the categorical policy for a batch of observations."""
+    """Draw actions from the categorical policy for a batch of observations.
+
+    Parameters
+    ----------
+    model : torch.nn.Module
+        The policy network.
+    params : dict of str to torch.Tensor
+        Its parameters.
+    observations : numpy.ndarray
+        The observations, one per row.
+    rng : numpy.random.Generator
+        The generator to draw with.
+
+    Returns
+    -------
+    numpy.ndarray
+        One action per observation.
+    """
     with torch.no_grad():
         logits = functional_call(
             model, params, (torch.as_tensor(observations, dtype=torch.float32),)
@@ -238,10 +401,28 @@ def sample_actions(model, params: Params, observations: np.ndarray, rng: np.rand
 
 
 def episode_batch(observations, actions, rewards, episode_ids, gamma: float):
-    """Policy-gradient batch from flat step arrays: discounted return-to-go minus its mean.
+    """Build a policy-gradient batch from flat step arrays: discounted return-to-go minus its mean.
 
     The mean-return baseline and unit scaling keep the inner step size meaningful across
     reward strategies whose magnitudes differ by 100x.
+
+    Parameters
+    ----------
+    observations : array_like
+        One observation per step.
+    actions : array_like
+        One action per step.
+    rewards : array_like
+        One reward per step.
+    episode_ids : array_like
+        The episode of each step (consecutive steps of one episode share it).
+    gamma : float
+        The discount factor.
+
+    Returns
+    -------
+    tuple of torch.Tensor
+        (observations, actions, advantages), advantages scaled to unit std.
     """
     rewards = np.asarray(rewards, dtype=np.float64)
     episode_ids = np.asarray(episode_ids)
