@@ -55,18 +55,56 @@ COMMAND_SECONDS: dict[str, dict[str, tuple[float, float]]] = {
 
 
 class OptionsType(Protocol):
-    """What a study's options class offers the run (`options.StudyOptions` does, and so does
-    `openlock.rl.Matrix`): its options at a scale from those the user gave, and their record
-    (JSON-able, for config.json and the units' identities)."""
+    """What a study's options class offers the run.
+
+    `options.StudyOptions` offers it, and so does `openlock.rl.Matrix`: its options at a
+    scale from those the user gave, and their record (JSON-able, for config.json and the
+    units' identities).
+    """
 
     @classmethod
-    def from_options(cls, scale: str, given: Mapping[str, Any]) -> Self: ...
+    def from_options(cls, scale: str, given: Mapping[str, Any]) -> Self:
+        """Resolve the options at ``scale`` from those the user gave.
 
-    def record(self) -> dict[str, Any]: ...
+        Parameters
+        ----------
+        scale : str
+            One of ``SCALES``.
+        given : Mapping of str to Any
+            The options the user gave.
+
+        Returns
+        -------
+        Self
+            The options.
+        """
+        ...
+
+    def record(self) -> dict[str, Any]:
+        """Return the options' record, JSON-able (config.json, the units' identities)."""
+        ...
 
 
 @dataclass(frozen=True)
 class Study:
+    """A registered study.
+
+    Attributes
+    ----------
+    name : str
+        The study's name (``howwhy reproduce --only``).
+    title : str
+        Its title, for the report.
+    chapter : str
+        The dissertation's chapter it belongs to.
+    run : callable
+        ``run(ctx: folder.StudyContext) -> results``.
+    synthetic : bool
+        True when the study's data are simulated / synthetic.
+    options : type or None
+        Its options class; None: ``ctx.options`` is the dict of the options given.
+    """
+
     name: str
     title: str
     chapter: str
@@ -86,9 +124,32 @@ def study(
     synthetic: bool = False,
     options: type[OptionsType] | None = None,
 ):
-    """Register ``fn(ctx) -> results dict`` as the study ``name`` for `howwhy reproduce`;
-    ``options`` is its options dataclass (`howwhy.studies.run.options`), resolved from what the
-    user gave and handed to ``fn`` as ``ctx.options``."""
+    """Register ``fn(ctx) -> results dict`` as the study ``name`` for `howwhy reproduce`.
+
+    Parameters
+    ----------
+    name : str
+        The study's name.
+    title : str
+        Its title.
+    chapter : str
+        Its chapter.
+    synthetic : bool
+        True when its data are simulated / synthetic.
+    options : type, optional
+        Its options dataclass (`howwhy.studies.run.options`), resolved from what the user
+        gave and handed to ``fn`` as ``ctx.options``.
+
+    Returns
+    -------
+    callable
+        The decorator; it returns ``fn`` unchanged.
+
+    Raises
+    ------
+    ValueError
+        When another function is already registered under ``name``.
+    """
 
     def register(fn):
         if name in _STUDIES and _STUDIES[name].run is not fn:
@@ -100,14 +161,36 @@ def study(
 
 
 def all_studies() -> dict[str, Study]:
-    """Every registered study, in STUDY_MODULES order."""
+    """Import the study modules and return every registered study, in STUDY_MODULES order.
+
+    Returns
+    -------
+    dict of str to Study
+        The studies by name.
+    """
     for module in STUDY_MODULES:
         importlib.import_module(module)
     return dict(_STUDIES)
 
 
 def select_studies(only: list[str] | None) -> list[Study]:
-    """The studies named in ``only`` (all when None); unknown names raise ValueError."""
+    """Select the studies named in ``only``.
+
+    Parameters
+    ----------
+    only : list of str or None
+        Study names; None or empty: all.
+
+    Returns
+    -------
+    list of Study
+        The studies, in the order named.
+
+    Raises
+    ------
+    ValueError
+        Naming the unknown studies.
+    """
     studies = all_studies()
     if not only:
         return list(studies.values())
@@ -120,11 +203,36 @@ def select_studies(only: list[str] | None) -> list[Study]:
 
 
 def study_estimate(name: str, scale: str) -> tuple[float, float] | None:
-    """The study's measured (low, high) wall seconds at ``scale``; None when not measured."""
+    """Return the study's measured (low, high) wall seconds at ``scale``.
+
+    Parameters
+    ----------
+    name : str
+        The study.
+    scale : str
+        One of ``SCALES``.
+
+    Returns
+    -------
+    tuple of (float, float) or None
+        ``STUDY_SECONDS``' range; None when not measured.
+    """
     return STUDY_SECONDS.get(name, {}).get(scale)
 
 
 def command_estimate(command: str, scale: str | None) -> tuple[float, float] | None:
-    """The command's measured (low, high) wall seconds at ``scale`` (None: a command without
-    --scale); None when not measured."""
+    """Return the command's measured (low, high) wall seconds at ``scale``.
+
+    Parameters
+    ----------
+    command : str
+        The command's name, as ``COMMAND_SECONDS`` keys it ("bottle train").
+    scale : str or None
+        One of ``SCALES``; None: a command without --scale.
+
+    Returns
+    -------
+    tuple of (float, float) or None
+        ``COMMAND_SECONDS``' range; None when not measured.
+    """
     return COMMAND_SECONDS.get(command, {}).get(scale or "default")

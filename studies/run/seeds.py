@@ -23,7 +23,27 @@ def _word(name: Name) -> int:
 
 
 def derive_seed(seed: int, *names: Name) -> int:
-    """A 32-bit seed for the stream ``names`` of a run seeded with ``seed``."""
+    """Derive a 32-bit seed for the stream ``names`` of a run seeded with ``seed``.
+
+    Parameters
+    ----------
+    seed : int
+        The run's seed, non-negative.
+    *names : int or str
+        The stream's names (strings are hashed with CRC-32).
+
+    Returns
+    -------
+    int
+        The stream's seed.
+
+    Raises
+    ------
+    ValueError
+        When ``seed`` is negative.
+    TypeError
+        When a name is neither an int nor a string.
+    """
     if seed < 0:
         raise ValueError(f"seeds are non-negative integers, got {seed}")
     words = [seed, *(_word(n) for n in names)]
@@ -31,5 +51,18 @@ def derive_seed(seed: int, *names: Name) -> int:
 
 
 def derive_rng(seed: int, *names: Name) -> np.random.Generator:
-    """A numpy Generator for the stream ``names`` (see ``derive_seed``)."""
+    """Make a numpy Generator for the stream ``names`` (see ``derive_seed``).
+
+    Parameters
+    ----------
+    seed : int
+        The run's seed, non-negative.
+    *names : int or str
+        The stream's names.
+
+    Returns
+    -------
+    numpy.random.Generator
+        The stream's generator.
+    """
     return np.random.default_rng(derive_seed(seed, *names))
