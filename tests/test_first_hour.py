@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import importlib.resources
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -237,3 +238,23 @@ def test_make_install_names_the_torch_index_and_how_to_reach_howwhy(target):
     assert "source .venv/bin/activate" in result.stdout and ".venv/bin/howwhy" in result.stdout
     default = subprocess.run(["make", "-n", target, "-B"], cwd=ROOT, capture_output=True, text=True)
     assert "pip install torch==2.13.0\n" in default.stdout
+
+
+def test_writing_an_mp4_after_jax_started_forks_no_python(tmp_path):
+    """imageio-ffmpeg's preexec_fn would run Python in a fork of this JAX process."""
+    code = (
+        "import jax.numpy as jnp, numpy as np, pathlib; jnp.ones(1).block_until_ready()\n"
+        "from howwhy.studies.bottle.video_encoding import write_video\n"
+        f"write_video([np.zeros((8, 8, 3), np.uint8)] * 3, pathlib.Path({str(tmp_path)!r}) / 'v',"
+        " 'mp4', 30, 0.1)\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "IMAGEIO_FFMPEG_NO_PREVENT_SIGINT"}
+    result = subprocess.run(
+        [sys.executable, "-W", "default", "-c", code],
+        capture_output=True,
+        text=True,
+        env={**env, "JAX_PLATFORMS": "cpu"},
+    )
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "v.mp4").exists()
+    assert "os.fork() was called" not in result.stderr

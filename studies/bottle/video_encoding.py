@@ -9,6 +9,7 @@ frame shows for 1/fps s and the last for its hold time.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -17,6 +18,11 @@ import numpy as np
 from PIL import Image
 
 from howwhy.studies.run import atomic
+
+# imageio-ffmpeg starts ffmpeg in a process group of its own through a preexec_fn, which runs
+# Python in a fork of this multithreaded process (JAX warns of a deadlock); without it the
+# child is forked and exec'd at once, and Ctrl-C stops ffmpeg with the run.
+os.environ.setdefault("IMAGEIO_FFMPEG_NO_PREVENT_SIGINT", "1")
 
 VIDEO_FPS = 30
 VIDEO_FORMATS = ("gif", "mp4", "frames")
