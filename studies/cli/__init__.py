@@ -118,7 +118,8 @@ def add_run_options(
         "--progress",
         action="store_true",
         help="progress bars on stderr even when it is not a terminal (default: bars at a "
-        "terminal, else a plain line per unit of work or every 10 s; --quiet wins)",
+        "terminal, else plain lines: each step's start and end, its count at most every 10 s; "
+        "--quiet wins)",
     )
 
 
