@@ -20,6 +20,7 @@ from howwhy.sims.openlock import OpenLockCore, OpenLockEnv, compile_room
 from howwhy.sims.openlock.batched import BatchedOpenLock
 from howwhy.sims.openlock.names import POSITIONS
 from howwhy.sims.openlock.physics import PhysicsWorld
+from howwhy.sims.openlock.rooms import get_room
 from howwhy.sims.openlock.schemas import DOOR, get_schema
 
 
@@ -31,8 +32,6 @@ class NaiveOpenLock:
     """
 
     def __init__(self, schema: str, room: int):
-        from howwhy.sims.openlock.rooms import get_room
-
         self.schema = get_schema(schema)
         self.roles = dict(zip(POSITIONS, get_room(room).roles, strict=True))
         self.solutions = [list(s) for s in compile_room(schema, room).solutions]

@@ -22,18 +22,30 @@ whether the cost per step grows with the length of the run.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
+from pathlib import Path
 
 import harness
 import numpy as np
 import torch
+from stable_baselines3.common.env_util import make_vec_env
 
 torch.set_num_threads(1)
 
-from howwhy.sims.openlock import OpenLockEnv  # noqa: E402
+from howwhy.inference.rl.agents import Hyperparameters, make_agent  # noqa: E402
+from howwhy.sims.openlock import NUM_ACTIONS, OBS_SIZE, OpenLockEnv  # noqa: E402
 from howwhy.sims.openlock.names import FOUR_LEVER_ROOMS, THREE_LEVER_ROOMS  # noqa: E402
 from howwhy.studies.openlock.rl import MATRICES  # noqa: E402
+from howwhy.studies.openlock.rl_protocol import (  # noqa: E402
+    compare_backends,
+    jax_env_config,
+    jax_parts,
+    openlock_jax_env,
+    run_protocol,
+)
+from howwhy.studies.openlock.trials import ProtocolConfig  # noqa: E402
 
 PAPER = MATRICES["paper"]
 
@@ -54,8 +66,6 @@ def bare_env_step_s(steps: int = 20_000) -> float:
 
 def dqn_window_ms(steps: int, windows: int, flush: bool) -> list[float]:
     """ms per env step of each of ``windows`` consecutive windows of one DQN training run."""
-    from howwhy.inference.rl.agents import make_agent
-
     env = OpenLockEnv(schema="CC4", room=7, attempt_limit=700)
     model = make_agent("dqn", env, seed=0)
     torch.set_flush_denormal(flush)
@@ -106,8 +116,6 @@ def dqn_trace(iterations: int, attempt_limit: int, schema: str = "CC4") -> None:
     actions with entropy log2(15) = 3.91 bits and finds a 4-lever solution about once per
     1,100 attempts.
     """
-    from howwhy.studies.openlock.rl_protocol import ProtocolConfig, run_protocol
-
     for mode in ("table", "authors"):
         config = ProtocolConfig(
             algo="dqn",
@@ -146,8 +154,6 @@ def print_trace(result: dict, every: int = 1) -> None:
 def trace_from(paths) -> None:
     """Print the DQN trace kept in finished sweep unit files (``units/dqn_*.json``), every 5th
     iteration, with the solutions opened over all trials (a 4-lever room has 3)."""
-    import json
-
     for path in paths:
         result = json.loads(open(path).read())["result"]
         if "dqn_trace" not in result:
@@ -169,10 +175,6 @@ def trace_from(paths) -> None:
 def sb3_rates(algo: str, steps: int = 4096) -> tuple[float, float]:
     """(env steps per CPU-second, per wall-second) of one SB3 learner at table 3.2 settings,
     after a warm-up of one update; this process's CPU time (torch on 1 thread)."""
-    from stable_baselines3.common.env_util import make_vec_env
-
-    from howwhy.inference.rl.agents import Hyperparameters, make_agent
-
     env = make_vec_env(OpenLockEnv, n_envs=1, seed=0,
                        env_kwargs={"schema": "CE4", "room": 7, "attempt_limit": 700})  # fmt: skip
     hyper = Hyperparameters()
@@ -187,14 +189,11 @@ def jax_rates(algo: str, agents: int, iterations: int = 3) -> tuple[float, float
     """(env steps per CPU-second, per wall-second) of ``agents`` jitted learners at table 3.2
     settings in lockstep (`LOCKSTEP_WIDTH` slots, empty ones idle), paper-size baseline runs
     that do not end within the timing; after the compile. All of XLA's threads are counted."""
+    # JAX and the jitted learners: 1.9 s; only the jax-backend rates need them
     import jax
 
-    from howwhy.inference.rl.agents import Hyperparameters
     from howwhy.inference.rl.jax_learners import LOCKSTEP_WIDTH, Settings, _iterate_all, new_agent
     from howwhy.inference.rl.jax_protocol import new_schedule
-    from howwhy.sims.openlock import NUM_ACTIONS, OBS_SIZE
-    from howwhy.studies.openlock.rl_protocol import jax_env_config, jax_parts, openlock_jax_env
-    from howwhy.studies.openlock.trials import ProtocolConfig
 
     settings = Settings.from_hyperparameters(algo, Hyperparameters(), OBS_SIZE, NUM_ACTIONS)
     env = openlock_jax_env()
@@ -228,10 +227,6 @@ def jax_rates(algo: str, agents: int, iterations: int = 3) -> tuple[float, float
 
 def validate(reference: str, candidate: str, every: int = 10) -> None:
     """Print `compare_backends` of two sweeps' run folders (the units finished so far)."""
-    import json
-    from pathlib import Path
-
-    from howwhy.studies.openlock.rl_protocol import compare_backends
 
     def units(folder):
         paths = sorted(Path(folder).glob("openlock-rl/units/*.json"))
@@ -308,8 +303,6 @@ def main():
 
 
 def maml_cpu_step_s(iterations: int = 2) -> float:
-    from howwhy.studies.openlock.rl_protocol import ProtocolConfig, run_protocol
-
     config = ProtocolConfig(algo="maml", schema="CE4", iterations=iterations, attempt_limit=700)
     cpu = time.process_time()
     result = run_protocol(config)

@@ -52,6 +52,12 @@ from howwhy.sims.scout.forecast import HORIZON_ROUNDS, sample_world
 from howwhy.sims.scout.paths import geometry
 from howwhy.sims.scout.reference import distance_field, reference_plan_fluents, rollout
 from howwhy.sims.scout.world import DEVICE, OBSTACLE, RESOURCE
+from howwhy.studies.run.executor import make_executor
+from howwhy.studies.scout import commander, game
+from howwhy.studies.scout.alignment import simulate_participant, study_arguments
+from howwhy.studies.scout.commander import SyntheticCommander
+from howwhy.studies.scout.game import play_game
+from howwhy.studies.scout.names import GROUPS
 
 
 def per_plan_fluents(state, kinds, plans):
@@ -102,7 +108,6 @@ def per_plan_fluents(state, kinds, plans):
 def python_kernels():
     """Games played with the Python oracle's forecast and searches, as before they were
     compiled: patched into the modules that call them, restored afterwards."""
-    from howwhy.studies.scout import commander, game
 
     def lists(passable):
         return world.neighbours(int(round(np.sqrt(passable.shape[0]))))
@@ -129,9 +134,6 @@ def python_kernels():
 
 def bayesian_games(horizon, participants: int = 2) -> list[list[dict]]:
     """The study's games (seed 0) of ``participants`` per format, Bayesian commander."""
-    from howwhy.studies.scout.alignment import simulate_participant
-    from howwhy.studies.scout.names import GROUPS
-
     return [
         simulate_participant(group, index, 0, "bayesian", False, horizon)
         for group in GROUPS
@@ -265,9 +267,6 @@ def main():
         "emission recomputed per candidate",
     )
 
-    from howwhy.studies.scout.commander import SyntheticCommander
-    from howwhy.studies.scout.game import play_game
-
     theta_star = [0.1, 0.4, 0.1, 0.4]
     started = time.perf_counter()
     records = play_game(SyntheticCommander(theta_star, 0), "ritualized", theta_star, 4, 4)
@@ -282,9 +281,6 @@ def main():
 
     compare_games("end")
     compare_games(4)
-
-    from howwhy.studies.run.executor import make_executor
-    from howwhy.studies.scout.alignment import simulate_participant, study_arguments
 
     timings = {}
     for workers in (1, 2):

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import contextlib
 import os
+import secrets
 import sys
 from pathlib import Path
 
 from howwhy.studies.cli import UsageError, integer, real
+from howwhy.studies.run.locks import LockHeld, exclusive_lock
 
 HELP = (
     "run the study server: participants' pages and the JSON API (OpenLock, scout game, trust"
@@ -122,8 +124,6 @@ def configure(parser):
 
 def _token(args) -> tuple[str, bool]:
     """The admin token and whether it was chosen by the user (else generated, then printed)."""
-    import secrets
-
     if args.admin_token_file is not None:
         try:
             token = args.admin_token_file.read_text().splitlines()[0].strip()
@@ -156,8 +156,6 @@ def run(args) -> int:
 def _one_server(data: Path):
     """Hold the lock that keeps a second server off ``data`` (a UsageError naming the holder);
     exports and backups do not take it."""
-    from howwhy.studies.run.locks import LockHeld, exclusive_lock
-
     lock = exclusive_lock(data / LOCK_FILE)
     try:
         data.mkdir(parents=True, exist_ok=True)
@@ -180,6 +178,8 @@ def _settings(args):
     said on stderr."""
     if args.study is None:
         return None
+    # OpenLock's names (they register the gymnasium env) and the participant studies: 1 s;
+    # `howwhy --help` imports this module
     from howwhy.sims.openlock.names import CONDITIONS
     from howwhy.studies.participants import study_file
     from howwhy.studies.participants.scout import CONDITIONS as SCOUT_CELLS
@@ -209,6 +209,7 @@ def _settings(args):
 
 
 def _serve(args, token: str, chosen: bool) -> None:
+    # uvicorn and the study server: 0.7 s; `howwhy --help` imports this module
     import uvicorn
 
     from howwhy.studies.participants.app import create_app

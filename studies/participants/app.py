@@ -17,7 +17,16 @@ from fastapi import FastAPI, Header, Query
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, PlainTextResponse, Response
 from fastapi.staticfiles import StaticFiles
 
-from howwhy.studies.participants import errors, export, guards, openlock, scout, study_file, tables
+from howwhy.studies.participants import (
+    errors,
+    export,
+    guards,
+    openlock,
+    scout,
+    study_file,
+    tables,
+    trust,
+)
 from howwhy.studies.participants.database import DEFAULT_BUSY_TIMEOUT, Database
 from howwhy.studies.participants.enrolment import ExclusionBody
 from howwhy.studies.participants.errors import ApiError
@@ -101,8 +110,6 @@ def create_app(
         app.include_router(scout.router(running["scout"]))
         scout.warm_up()
     if "trust" in settings.studies:
-        from howwhy.studies.participants import trust
-
         folder = stimuli if stimuli is not None else settings.study("trust").stimuli
         if folder is None:
             raise study_file.StudyFileError(

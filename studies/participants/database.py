@@ -18,10 +18,12 @@ when they were last seen; and to each event what the browser said of it (its clo
 
 from __future__ import annotations
 
+import asyncio
 import json
 import sqlite3
 import threading
 import time
+from datetime import datetime
 from pathlib import Path
 
 SCHEMA_VERSION = 2
@@ -95,7 +97,6 @@ def utc_stamp(seconds: float) -> str:
 
 def seconds_between(later: str, earlier: str) -> float:
     """Seconds from one database timestamp to another (ValueError for one that is not)."""
-    from datetime import datetime
 
     def parse(stamp: str) -> datetime:
         return datetime.fromisoformat(stamp.replace("Z", "+00:00"))
@@ -463,8 +464,6 @@ class GroupCommit:
 
     async def write(self, statements: list[tuple[str, tuple]]) -> None:
         """Commit ``statements`` (one item of the next batch); raises its sqlite3 error."""
-        import asyncio
-
         loop = asyncio.get_running_loop()
         future = loop.create_future()
         self._pending.append((statements, future))
@@ -474,8 +473,6 @@ class GroupCommit:
         await asyncio.shield(future)
 
     async def _drain(self) -> None:
-        import asyncio
-
         try:
             while self._pending:
                 batch, self._pending = self._pending, []

@@ -315,7 +315,6 @@ def add_arrival_routes(api, base: str, study, created: Callable, ended_statuses:
     status is in ``ended_statuses``), ``POST .../participants/decline`` and ``GET .../study``
     (the study file's texts). ``study`` has ``create``, ``database``, ``enrolment`` and
     ``settings``."""
-    from fastapi.responses import JSONResponse
 
     @api.post(f"{base}/participants", status_code=201)
     async def create_participant(body: ArrivalBody | None = None) -> JSONResponse:

@@ -33,8 +33,9 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from howwhy.studies.bottle.trust_responses import COLUMNS
 from howwhy.studies.openlock.human import HUMAN
-from howwhy.studies.participants import openlock
+from howwhy.studies.participants import openlock, trust
 from howwhy.studies.participants import status as st
 from howwhy.studies.participants.database import FILENAME, DamagedLog, Database, SchemaError
 from howwhy.studies.participants.recruitment import PLATFORMS
@@ -198,15 +199,12 @@ def trust_response_rows(
     """The trust survey's responses CSV rows and its columns: finished participants, one row
     per answered question; those excluded (the failed recognition check, or by the
     experimenter) only with ``include_excluded``, then marked in an ``excluded`` column."""
-    from howwhy.studies.bottle.trust_responses import COLUMNS
-    from howwhy.studies.participants.trust import STUDY, replay
-
     selection = selection or Selection(include_excluded=include_excluded)
     selection.include_unfinished = False  # an unfinished survey has no complete answers
     rows = []
-    for record, events in participant_logs(database, STUDY, selection):
+    for record, events in participant_logs(database, trust.STUDY, selection):
         try:
-            progress = replay(record, events)
+            progress = trust.replay(record, events)
         except DamagedLog as error:
             selection.left_out(record, error)
             continue
@@ -234,7 +232,7 @@ def trust_response_rows(
 
 
 def _games(database: Database, selection: Selection):
-    from howwhy.studies.participants.scout import STUDY, rebuild
+    from howwhy.studies.participants.scout import STUDY, rebuild  # 0.3 s; only scout exports
 
     for record, events in participant_logs(database, STUDY, selection):
         try:

@@ -21,6 +21,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from markdown_it import MarkdownIt
+
 STUDIES = ("openlock", "scout", "trust")
 SERVER_KEYS = {"abandon_after_minutes", "pilot", "allow_pilot_links"}
 STUDY_KEYS = {
@@ -101,8 +103,6 @@ def defaults(stimuli: Path | None = None) -> ServerSettings:
 
 def render_markdown(text: str) -> str:
     """Markdown as HTML with raw HTML escaped and unsafe links (javascript:, data:) refused."""
-    from markdown_it import MarkdownIt
-
     return MarkdownIt("commonmark", {"html": False}).render(text)
 
 

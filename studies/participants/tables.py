@@ -20,11 +20,12 @@ from __future__ import annotations
 import json
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import UTC, datetime
 
 from howwhy.sims.openlock.names import action_name
 from howwhy.sims.scout.names import FLUENTS
 from howwhy.studies.openlock.human import ATTEMPT_COLUMNS
-from howwhy.studies.participants import export
+from howwhy.studies.participants import export, openlock, trust
 from howwhy.studies.participants import status as st
 from howwhy.studies.participants.database import DamagedLog, Database, seconds_between
 
@@ -79,8 +80,6 @@ def codebook_markdown(table: Table) -> str:
 
 
 def _client_iso(milliseconds) -> str:
-    from datetime import UTC, datetime
-
     if not isinstance(milliseconds, int | float):
         return ""
     return datetime.fromtimestamp(milliseconds / 1000, UTC).isoformat(timespec="milliseconds")
@@ -91,9 +90,7 @@ def _event_names(study: str, record: dict, events: list[dict]) -> tuple[list[dic
     participant finished (OpenLock's come from one replay)."""
     if study == "openlock":
         try:
-            from howwhy.studies.participants.openlock import replay
-
-            session, replayed = replay(record, events)
+            session, replayed = openlock.replay(record, events)
             by_seq, finished = {r["seq"]: r for r in replayed}, session.finished
         except DamagedLog:
             by_seq, finished = {}, False
@@ -174,14 +171,10 @@ def event_rows(
 def _finished(study: str, record: dict, events: list[dict]) -> bool:
     try:
         if study == "openlock":
-            from howwhy.studies.participants.openlock import replay
-
-            return replay(record, events)[0].finished
+            return openlock.replay(record, events)[0].finished
         if study == "scout":
             return any(e["kind"] == "survey" for e in events)
-        from howwhy.studies.participants.trust import replay as trust_replay
-
-        return trust_replay(record, events).finished
+        return trust.replay(record, events).finished
     except DamagedLog:
         return False
 

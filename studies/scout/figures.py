@@ -8,15 +8,17 @@ curve per forecast horizon of eq. 4.1, with the 95% interval over participants a
 
 from __future__ import annotations
 
+import matplotlib.pyplot as plt
 import numpy as np
+from scipy import stats
+
+from howwhy.studies.scout.analysis import effect_size, pooled_summary
 
 
 def pool_sweeps(sweeps: list[list[dict]]) -> list[dict]:
     """The ``noise_sweep`` rows of several runs joined per (horizon, ratio): L2 mean, SD and n
     of the union of their games per format (``pooled_summary``), and explanation vs proposal
     recomputed on them (``effect_size``); ``runs`` says how many runs a row joins."""
-    from howwhy.studies.scout.analysis import effect_size, pooled_summary
-
     joined: dict[tuple, list[dict]] = {}
     for rows in sweeps:
         for row in rows:
@@ -43,9 +45,6 @@ def plot_noise_effect(rows: list[dict], title: str | None = None, runs=()):
     ``ratio``, ``difference``, ``ci95``, ``t``, ``n_proposal``, ``n_explanation``), or
     ``pool_sweeps``' of several runs, whose own rows ``runs`` (one list per run) are then
     drawn as small dots beside the pooled curves."""
-    import matplotlib.pyplot as plt
-    from scipy import stats
-
     fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.6))
     horizons = list(dict.fromkeys(row["horizon"] for row in rows))
     for colour, horizon in zip(("C0", "C3", "C2", "C1"), horizons, strict=False):

@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from howwhy.inference.tom import GridPosterior
+from howwhy.models.scout import value_model
+from howwhy.sims.scout.forecast import joint_plans
+from howwhy.sims.scout.names import FLUENTS, SUBGOALS
+from howwhy.studies.scout.analysis import decile_rows
+
 
 def value_posterior_inputs(game: list[dict]):
     """(fbars, plans, proposals, feedbacks) of the rounds of ``game`` that had a proposal."""
-    from howwhy.sims.scout.forecast import joint_plans
-    from howwhy.sims.scout.names import SUBGOALS
-
     rounds = [r for r in game if r.get("proposal") and "forecast" in r]
     if not rounds:
         raise ValueError(f"participant {game[0]['participant']}: no rounds with a forecast")
@@ -33,10 +36,9 @@ def value_posterior(game: list[dict], seed: int, num_samples: int = 500):
     theta*, both L2 distances to theta*, max R-hat), arviz's summary table and the samples.
     Raises ValueError when the game logged no forecasts.
     """
+    # NUTS and arviz: 1.6 s; the study's workers import this module for exact_posterior_l2 only
     from howwhy.inference import diagnostics
     from howwhy.inference.mcmc import run_nuts
-    from howwhy.models.scout import value_model
-    from howwhy.sims.scout.names import FLUENTS
 
     fbars, plans, proposals, feedbacks = value_posterior_inputs(game)
     _, idata = run_nuts(
@@ -77,11 +79,6 @@ def exact_posterior_l2(game: list[dict], resolution: int = 30) -> dict:
     game (the rounds of figure 4.6) and the final posterior mean. Rounds without a proposal
     keep the previous posterior. Needs the game's logged forecasts.
     """
-    from howwhy.inference.tom import GridPosterior
-    from howwhy.sims.scout.forecast import joint_plans
-    from howwhy.sims.scout.names import SUBGOALS
-    from howwhy.studies.scout.analysis import decile_rows
-
     value_posterior_inputs(game)  # a clear error when there is nothing to condition on
     plans = joint_plans(len(game[0]["executed"]))
     posterior = GridPosterior(len(game[0]["theta_star"]), resolution)
