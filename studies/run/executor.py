@@ -45,7 +45,13 @@ SETTINGS_FRAME = 4
 
 
 class UnitsFailed(RuntimeError):
-    """Units that failed after their retries; every other unit's result was yielded first."""
+    """Units that failed after their retries; every other unit's result was yielded first.
+
+    Parameters
+    ----------
+    failures : dict of int to str
+        Each failed unit's index and its error (a traceback).
+    """
 
     def __init__(self, failures: dict[int, str]):
         self.failures = failures
@@ -66,13 +72,35 @@ class Executor(Protocol):
     records of it (its ``kind`` and settings).
     """
 
-    def run(
-        self, fn: Callable[..., Any], arguments: Iterable[tuple]
-    ) -> Iterator[tuple[int, Any]]: ...
+    def run(self, fn: Callable[..., Any], arguments: Iterable[tuple]) -> Iterator[tuple[int, Any]]:
+        """Run ``fn(*args)`` for each argument tuple.
 
-    def close(self) -> None: ...
+        Parameters
+        ----------
+        fn : callable
+            The unit function (picklable for a pool or Ray).
+        arguments : iterable of tuple
+            One argument tuple per unit.
 
-    def describe(self) -> dict[str, Any]: ...
+        Yields
+        ------
+        tuple of (int, Any)
+            ``(index, result)`` as each unit finishes, in any order.
+
+        Raises
+        ------
+        UnitsFailed
+            Once the others have finished, when units still fail after their retries.
+        """
+        ...
+
+    def close(self) -> None:
+        """Release the workers; the executor may not be used afterwards."""
+        ...
+
+    def describe(self) -> dict[str, Any]:
+        """Return what config.json records of the executor: its ``kind`` and settings."""
+        ...
 
 
 def _describe_error(error: BaseException) -> str:
@@ -84,6 +112,18 @@ class LocalExecutor(Executor):
 
     Workers are spawned rather than forked: forking a process that has already started JAX's or
     torch's thread pools can deadlock.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Worker processes, at least 1; None: the machine's CPU count.
+    retries : int
+        How often a unit that raises is rerun, at least 0.
+
+    Raises
+    ------
+    ValueError
+        When ``workers`` or ``retries`` is out of range.
     """
 
     kind = "local"
@@ -100,6 +140,25 @@ class LocalExecutor(Executor):
         self._pool: ProcessPoolExecutor | None = None
 
     def run(self, fn, arguments):
+        """Run the units here or in the pool (see ``Executor.run``).
+
+        Parameters
+        ----------
+        fn : callable
+            The unit function.
+        arguments : iterable of tuple
+            One argument tuple per unit.
+
+        Yields
+        ------
+        tuple of (int, Any)
+            ``(index, result)`` as each unit finishes.
+
+        Raises
+        ------
+        UnitsFailed
+            When units still fail after their retries.
+        """
         arguments = list(arguments)
         failures: dict[int, str] = {}
         if self.workers == 1 or len(arguments) <= 1:
@@ -139,11 +198,13 @@ class LocalExecutor(Executor):
                     failures[index] = _describe_error(error)
 
     def close(self):
+        """Shut the process pool down, cancelling what has not started."""
         if self._pool is not None:
             self._pool.shutdown(cancel_futures=True)
             self._pool = None
 
     def describe(self):
+        """Return ``kind``, ``workers`` and ``retries``, for config.json."""
         return {"kind": self.kind, "workers": self.workers, "retries": self.retries}
 
 
@@ -152,6 +213,16 @@ def stage_project(folder: Path) -> Path:
 
     Works for an editable install (the four packages live in the checkout's top-level folders)
     and a wheel install alike; bytecode caches are left out.
+
+    Parameters
+    ----------
+    folder : pathlib.Path
+        Where to stage the packages.
+
+    Returns
+    -------
+    pathlib.Path
+        ``folder/howwhy``.
     """
     staged = Path(folder) / "howwhy"
     for name in PACKAGES:
@@ -175,6 +246,29 @@ class RayExecutor(Executor):
     connect attempt. ``retries``: how often a unit that raises is rerun (Ray's
     ``max_retries`` with ``retry_exceptions``; a node that dies is retried too). ``close``
     disconnects (and stops a Ray started here) when this executor started or joined Ray.
+
+    Parameters
+    ----------
+    address : str, optional
+        A cluster's address, "auto" for the one Ray finds (RAY_ADDRESS, else the latest
+        `ray start` here); None: start a local Ray.
+    num_cpus : int, optional
+        The CPUs of a local Ray.
+    node_ip_address : str, optional
+        The address this driver gives the cluster.
+    ship : {"code", "installed"}
+        How the nodes get howwhy.
+    retries : int
+        How often a unit that raises is rerun.
+    connect_timeout : float
+        Seconds a cluster address has to answer, a positive number.
+
+    Raises
+    ------
+    RuntimeError
+        When Ray is not installed, or the cluster cannot be reached or joined (one line).
+    ValueError
+        When ``ship`` or ``connect_timeout`` is invalid.
     """
 
     kind = "ray"
@@ -243,10 +337,16 @@ class RayExecutor(Executor):
         self._connected = True
 
     def runtime_env(self) -> dict | None:
-        """The job's ``runtime_env``: the staged packages, or None when nodes have howwhy.
+        """Return the job's ``runtime_env``, staging the packages on the first call.
 
         Given to ``ray.init`` when this executor connects; a driver that connected Ray itself
         passes it (or its own) there, since Ray uploads local folders at the job level only.
+
+        Returns
+        -------
+        dict or None
+            ``{"py_modules": [staged folder]}``, or None when the nodes have howwhy
+            (``ship="installed"``).
         """
         if self.ship == "installed":
             return None
@@ -257,6 +357,25 @@ class RayExecutor(Executor):
         return self._runtime_env
 
     def run(self, fn, arguments):
+        """Run the units as Ray tasks (see ``Executor.run``).
+
+        Parameters
+        ----------
+        fn : callable
+            The unit function.
+        arguments : iterable of tuple
+            One argument tuple per unit.
+
+        Yields
+        ------
+        tuple of (int, Any)
+            ``(index, result)`` as each unit finishes.
+
+        Raises
+        ------
+        UnitsFailed
+            When units still fail after their retries.
+        """
         ray = self._ray
         remote = ray.remote(fn).options(max_retries=self.retries, retry_exceptions=True)
         refs = {remote.remote(*args): index for index, args in enumerate(arguments)}
@@ -275,6 +394,7 @@ class RayExecutor(Executor):
             raise UnitsFailed(failures)
 
     def close(self):
+        """Disconnect from Ray (stopping a Ray started here) and remove the staged packages."""
         if self._connected:
             self._ray.shutdown()
             self._connected = False
@@ -283,6 +403,7 @@ class RayExecutor(Executor):
             self._staging = None
 
     def describe(self):
+        """Return ``kind``, ``address``, ``ship`` and ``retries``, for config.json."""
         return {
             "kind": self.kind,
             "address": self.address,
@@ -296,8 +417,10 @@ def _is_loopback(host: str | None) -> bool:
 
 
 def _host_port(address: str) -> tuple[str, int] | None:
-    """``host:port`` (``[::1]:port``, or a Ray Client ``ray://host:port``) split; None for
-    an address Ray resolves itself ("auto")."""
+    """Split ``host:port`` (``[::1]:port``, or a Ray Client ``ray://host:port``).
+
+    None for an address Ray resolves itself ("auto").
+    """
     host, colon, port = address.removeprefix("ray://").rpartition(":")
     if not colon or not port.isdigit():
         return None
@@ -305,8 +428,11 @@ def _host_port(address: str) -> tuple[str, int] | None:
 
 
 def _find_cluster(ray) -> str:
-    """The cluster address "auto" stands for (RAY_ADDRESS, else the latest `ray start` on this
-    machine), found as Ray would, so that it is checked and dialled like one given."""
+    """Find the cluster address "auto" stands for, as Ray would.
+
+    RAY_ADDRESS, else the latest `ray start` on this machine; found here so that it is
+    checked and dialled like one given.
+    """
     try:
         return ray._private.services.get_ray_address_from_environment("auto", None)
     except ConnectionError as error:
@@ -314,9 +440,19 @@ def _find_cluster(ray) -> str:
 
 
 def driver_node_ip(address: str) -> str | None:
-    """The address a driver names itself to the cluster at ``address`` by default: 127.0.0.1
-    for a loopback address (whose nodes listen on loopback), Ray's own choice (None) for other
-    addresses and for Ray Client (``ray://``) ones."""
+    """Return the address a driver names itself to the cluster at ``address`` by default.
+
+    Parameters
+    ----------
+    address : str
+        The cluster's address.
+
+    Returns
+    -------
+    str or None
+        127.0.0.1 for a loopback address (whose nodes listen on loopback); None (Ray's own
+        choice) for other addresses and for Ray Client (``ray://``) ones.
+    """
     parts = _host_port(address)
     if address.startswith("ray://") or parts is None or not _is_loopback(parts[0]):
         return None
@@ -324,9 +460,24 @@ def driver_node_ip(address: str) -> str | None:
 
 
 def check_reachable(address: str, timeout: float) -> None:
-    """Refuse (RuntimeError, one line) a cluster address that does not answer as a gRPC
-    server within ``timeout`` seconds: Ray itself retries a dead address for many minutes
-    without a word. "auto" is left to Ray; with TLS (RAY_USE_TLS) only the port is tried."""
+    """Refuse a cluster address that does not answer as a gRPC server within ``timeout``.
+
+    Ray itself retries a dead address for many minutes without a word. "auto" is left to Ray;
+    with TLS (RAY_USE_TLS) only the port is tried.
+
+    Parameters
+    ----------
+    address : str
+        The cluster's address.
+    timeout : float
+        Seconds it has to answer.
+
+    Raises
+    ------
+    RuntimeError
+        In one line, when the address cannot be reached, does not answer in time, or does
+        not answer as a Ray cluster.
+    """
     parts = _host_port(address)
     if parts is None:
         return
@@ -354,8 +505,7 @@ def check_reachable(address: str, timeout: float) -> None:
 
 @contextlib.contextmanager
 def _loopback_as_given(ray):
-    """Let ``ray.init`` use 127.0.0.1 / localhost as given, for this node and the cluster
-    address alike.
+    """Let ``ray.init`` use 127.0.0.1 / localhost as given, for this node and the cluster alike.
 
     Ray rewrites a loopback node or bootstrap address to this machine's outward address
     (``ray._private.services.resolve_ip_for_localhost``, also behind `ray start
@@ -374,9 +524,11 @@ def _loopback_as_given(ray):
 
 @contextlib.contextmanager
 def _one_connect_attempt():
-    """One GCS connect attempt (Ray's ``RAY_gcs_server_port_wait_time_s``, unless set) for
-    an address that has just answered, so that a failure surfaces after one of Ray's 30 s
-    connect windows instead of twenty."""
+    """Allow one GCS connect attempt (Ray's ``RAY_gcs_server_port_wait_time_s``, unless set).
+
+    For an address that has just answered, so that a failure surfaces after one of Ray's
+    30 s connect windows instead of twenty.
+    """
     variable = "RAY_gcs_server_port_wait_time_s"
     if variable in os.environ:
         yield
@@ -389,7 +541,18 @@ def _one_connect_attempt():
 
 
 def connect_timeout_from_environment() -> float:
-    """HOWWHY_RAY_CONNECT_TIMEOUT in seconds (default 30), a positive finite number."""
+    """Read HOWWHY_RAY_CONNECT_TIMEOUT in seconds (default 30), a positive finite number.
+
+    Returns
+    -------
+    float
+        The timeout.
+
+    Raises
+    ------
+    ValueError
+        Naming the variable, when its value is not a positive number.
+    """
     text = os.environ.get(CONNECT_TIMEOUT_VARIABLE)
     if text is None:
         return CONNECT_TIMEOUT
@@ -403,9 +566,32 @@ def connect_timeout_from_environment() -> float:
 
 
 def make_executor(kind: str = "local", workers: int | None = None, address: str | None = None):
-    """The executor named by `--executor`, `--workers` and `--address` (Ray: the driver's node
-    address, the shipping mode and the connect timeout from HOWWHY_RAY_NODE_IP,
-    HOWWHY_RAY_SHIP and HOWWHY_RAY_CONNECT_TIMEOUT)."""
+    """Make the executor named by `--executor`, `--workers` and `--address`.
+
+    For Ray, the driver's node address, the shipping mode and the connect timeout come from
+    HOWWHY_RAY_NODE_IP, HOWWHY_RAY_SHIP and HOWWHY_RAY_CONNECT_TIMEOUT.
+
+    Parameters
+    ----------
+    kind : {"local", "ray"}
+        The executor.
+    workers : int, optional
+        Worker processes (local) or CPUs of a local Ray.
+    address : str, optional
+        A Ray cluster's address.
+
+    Returns
+    -------
+    Executor
+        The executor.
+
+    Raises
+    ------
+    ValueError
+        When ``kind`` or an environment variable is invalid.
+    RuntimeError
+        As ``RayExecutor`` raises it.
+    """
     if kind == "local":
         return LocalExecutor(workers)
     if kind == "ray":

@@ -57,6 +57,13 @@ PACKAGES = (
 
 
 def package_versions() -> dict[str, str | None]:
+    """Return the installed version of each package a run records in config.json.
+
+    Returns
+    -------
+    dict of str to str or None
+        Each package's version; None when it is not installed.
+    """
     versions = {}
     for name in PACKAGES:
         try:
@@ -68,6 +75,20 @@ def package_versions() -> dict[str, str | None]:
 
 @dataclass
 class Artifact:
+    """One item of a study's report.
+
+    Attributes
+    ----------
+    kind : str
+        "table", "figure", "netcdf" or "note".
+    path : str
+        Relative to the study folder ("" for notes).
+    reading : str
+        One line saying what the artifact shows.
+    key : bool
+        The study's key table: the report shows more of its rows before folding.
+    """
+
     kind: str  # "table" | "figure" | "netcdf" | "note"
     path: str  # relative to the study folder ("" for notes)
     reading: str  # one line saying what the artifact shows
@@ -76,7 +97,21 @@ class Artifact:
 
 @dataclass
 class Finding:
-    """One of the dissertation's findings, checked on this run (the report's summary rows)."""
+    """One of the dissertation's findings, checked on this run (the report's summary rows).
+
+    Attributes
+    ----------
+    claim : str
+        The dissertation's finding, in words ("CE4 harder than CC4").
+    holds : bool or None
+        Whether it holds here; None: not assessed at this scale.
+    measured : str
+        What this run measured ("CE4 8.65 vs CC4 4.55 attempts per room").
+    dissertation : str
+        The dissertation's own figures, where it gives them ("t(79) = 3.0").
+    test : str
+        The test that decided ``holds`` and its numbers ("t(78) = 10.9, p = 1e-16").
+    """
 
     claim: str  # the dissertation's finding, in words ("CE4 harder than CC4")
     holds: bool | None  # whether it holds here; None: not assessed at this scale
@@ -87,7 +122,30 @@ class Finding:
 
 @dataclass
 class StudyContext:
-    """What a study function gets: its folder, scale, seed, executor and artifact writers."""
+    """What a study function gets: its folder, scale, seed, executor and artifact writers.
+
+    Attributes
+    ----------
+    study : Study
+        The study being run.
+    folder : pathlib.Path
+        Its folder in the run folder.
+    scale : str
+        The run's scale.
+    seed : int
+        The run's seed.
+    executor : Executor
+        Where its units run.
+    progress : rich.progress.Progress or None
+        The run's progress display; None when running silently.
+    options : Any
+        The study's resolved options (its options dataclass), or the given dict for a study
+        that declares none.
+    artifacts : list of Artifact
+        What the study has written for the report so far.
+    findings : list of Finding
+        The findings it has checked so far.
+    """
 
     study: Study
     folder: Path
@@ -103,22 +161,49 @@ class StudyContext:
 
     @property
     def name(self) -> str:
+        """The study's name."""
         return self.study.name
 
     @property
     def quick(self) -> bool:
+        """Whether the run is at the quick scale."""
         return self.scale == "quick"
 
     def seed_for(self, *names: int | str) -> int:
-        """The seed of this study's stream ``names`` (the one seed rule, ``seeds.derive_seed``)."""
+        """Return the seed of this study's stream ``names`` (the one seed rule, ``derive_seed``).
+
+        Parameters
+        ----------
+        *names : int or str
+            The stream's names.
+
+        Returns
+        -------
+        int
+            The stream's seed.
+        """
         return derive_seed(self.seed, self.name, *names)
 
     def rng(self, *names: int | str) -> np.random.Generator:
+        """Make a generator for this study's stream ``names`` (see ``seed_for``).
+
+        Parameters
+        ----------
+        *names : int or str
+            The stream's names.
+
+        Returns
+        -------
+        numpy.random.Generator
+            The stream's generator.
+        """
         return np.random.default_rng(self.seed_for(*names))
 
     def _synthetic(self, synthetic: bool | None) -> bool:
-        """Whether an artifact shows synthetic data: ``synthetic`` when given, else the study's
-        flag (a synthetic study may show real data: bottle-robot's real-data haptic table)."""
+        """Tell whether an artifact shows synthetic data: ``synthetic`` if given, else the study's.
+
+        A synthetic study may show real data: bottle-robot's real-data haptic table.
+        """
         return self.study.synthetic if synthetic is None else bool(synthetic)
 
     def _label(self, text: str, synthetic: bool | None = None) -> str:
@@ -134,10 +219,31 @@ class StudyContext:
     ) -> Path:
         """Write ``rows`` (dicts with the same keys) as ``<name>.csv``.
 
-        ``synthetic`` (here and in ``figure``, ``netcdf``, ``attach``, ``note``) says whether
-        the artifact shows synthetic data; None, the default, takes the study's flag. ``key``
-        marks the study's key table, which the report shows at more length before folding
-        (without one, its shortest table is the key table)."""
+        Parameters
+        ----------
+        name : str
+            The file's name, without ``.csv``.
+        rows : list of dict
+            The rows, with the same keys.
+        reading : str
+            One line saying what the table shows.
+        synthetic : bool, optional
+            Whether the artifact shows synthetic data (so in ``figure``, ``netcdf``,
+            ``attach``, ``note``); None, the default, takes the study's flag.
+        key : bool
+            Marks the study's key table, which the report shows at more length before
+            folding (without one, its shortest table is the key table).
+
+        Returns
+        -------
+        pathlib.Path
+            The CSV file.
+
+        Raises
+        ------
+        ValueError
+            When ``rows`` is empty.
+        """
         if not rows:
             raise ValueError(f"study {self.name}: table {name!r} has no rows")
         path = atomic.write_csv(self.folder / f"{name}.csv", rows)
@@ -149,7 +255,24 @@ class StudyContext:
         """Save a matplotlib figure as ``<name>.png`` (and close it).
 
         A synthetic figure is marked "synthetic data" in its top-right corner, in a strip
-        added above the plot so that it covers no title or panel."""
+        added above the plot so that it covers no title or panel.
+
+        Parameters
+        ----------
+        name : str
+            The file's name, without ``.png``.
+        fig : matplotlib.figure.Figure
+            The figure.
+        reading : str
+            One line saying what the figure shows.
+        synthetic : bool, optional
+            As for ``table``.
+
+        Returns
+        -------
+        pathlib.Path
+            The PNG file.
+        """
         import matplotlib.pyplot as plt
 
         if self._synthetic(synthetic):
@@ -180,7 +303,24 @@ class StudyContext:
         return path
 
     def netcdf(self, name: str, idata, reading: str, synthetic: bool | None = None) -> Path:
-        """Save an arviz InferenceData as ``<name>.nc``."""
+        """Save an arviz InferenceData as ``<name>.nc``.
+
+        Parameters
+        ----------
+        name : str
+            The file's name, without ``.nc``.
+        idata : arviz.InferenceData
+            The samples.
+        reading : str
+            One line saying what they are.
+        synthetic : bool, optional
+            As for ``table``.
+
+        Returns
+        -------
+        pathlib.Path
+            The netCDF file.
+        """
         path = atomic.write_atomically(
             self.folder / f"{name}.nc", lambda tmp: idata.to_netcdf(str(tmp), engine="h5netcdf")
         )
@@ -188,13 +328,38 @@ class StudyContext:
         return path
 
     def attach(self, kind: str, filename: str, reading: str, synthetic: bool | None = None) -> None:
-        """List a file some other code already wrote into the study folder in the report."""
+        """List a file some other code already wrote into the study folder in the report.
+
+        Parameters
+        ----------
+        kind : str
+            The artifact's kind ("table", "figure", ...).
+        filename : str
+            The file, relative to the study folder.
+        reading : str
+            One line saying what it shows.
+        synthetic : bool, optional
+            As for ``table``.
+
+        Raises
+        ------
+        FileNotFoundError
+            When the file was not written.
+        """
         if not (self.folder / filename).exists():
             raise FileNotFoundError(f"study {self.name}: {filename} was not written")
         self.artifacts.append(Artifact(kind, filename, self._label(reading, synthetic)))
 
     def note(self, reading: str, synthetic: bool | None = None) -> None:
-        """A line of the study's reading in the report (a finding, a caveat)."""
+        """Add a line of the study's reading to the report (a finding, a caveat).
+
+        Parameters
+        ----------
+        reading : str
+            The line.
+        synthetic : bool, optional
+            As for ``table``.
+        """
         self.artifacts.append(Artifact("note", "", self._label(reading, synthetic)))
 
     def finding(
@@ -205,11 +370,30 @@ class StudyContext:
         dissertation: str = "",
         test: str = "",
     ) -> None:
-        """Record one of the dissertation's findings as checked here: the report's summary
-        puts ``claim`` (the dissertation's finding) beside ``measured``, the ``test`` that
-        decided it and whether it ``holds`` (`report.verdict` decides: None is not assessed at
-        this scale); ``dissertation`` gives the text's own figures where it has them. Stored
-        in manifest.json under "findings"."""
+        """Record one of the dissertation's findings as checked here.
+
+        The report's summary puts ``claim`` beside ``measured``, the ``test`` that decided it
+        and whether it ``holds`` (`report.verdict` decides). Stored in manifest.json under
+        "findings".
+
+        Parameters
+        ----------
+        claim : str
+            The dissertation's finding, in words.
+        holds : bool or None
+            Whether it holds here; None: not assessed at this scale.
+        measured : str
+            What this run measured.
+        dissertation : str
+            The text's own figures, where it has them.
+        test : str
+            The test that decided ``holds`` and its numbers.
+
+        Raises
+        ------
+        TypeError
+            When ``holds`` is not True, False or None.
+        """
         if holds is not None:
             if not isinstance(holds, (bool, np.bool_)):
                 raise TypeError(
@@ -221,11 +405,24 @@ class StudyContext:
 
     @contextmanager
     def bar(self, total: int, description: str):
-        """A progress bar for this study; yields ``advance(n=1)``.
+        """Show a progress bar for this study while the block runs.
 
         The bar counts what was really done: when the block ends by an exception (Ctrl-C
         included) it stays at that count and says "interrupted"; a block that ends normally
-        fills it (a bar of work that is not counted unit by unit)."""
+        fills it (a bar of work that is not counted unit by unit).
+
+        Parameters
+        ----------
+        total : int
+            What a full bar counts.
+        description : str
+            The bar's label, after the study's name.
+
+        Yields
+        ------
+        callable
+            ``advance(n=1)``, which moves the bar (does nothing when running silently).
+        """
         if self.progress is None:
             yield lambda n=1: None
             return
@@ -264,6 +461,31 @@ class StudyContext:
         ``size``, ``batch_fn([args, ...])`` returning their results in order (a study whose
         units run faster together, lockstep agents); each unit is still identified, written
         and resumed on its own, as if ``fn`` had run it.
+
+        Parameters
+        ----------
+        fn : callable
+            The unit function.
+        arguments : dict of str to tuple
+            Each unit's key and arguments.
+        description : str
+            The progress bar's label.
+        store : callable, optional
+            ``store(key, result)``, as above.
+        reuse : callable, optional
+            ``reuse(key, stored_result)``, as above.
+        batch : tuple of (callable, int), optional
+            ``(batch_fn, size)``, as above.
+
+        Returns
+        -------
+        dict of str to Any
+            Each unit's result (as stored), by key.
+
+        Raises
+        ------
+        UnitsFailed
+            When units fail after their retries; the others are kept for a resume.
         """
         folder = self.folder / "units"
         results: dict[str, Any] = {}
@@ -306,8 +528,11 @@ class StudyContext:
         return {key: results[key] for key in arguments}
 
     def _unit_identity(self, function: dict[str, str], args: tuple) -> str:
-        """Everything that determines a unit's result, hashed: study, scale, seed, the study's
-        options, the unit function (``_function_identity``) and its arguments."""
+        """Hash everything that determines a unit's result.
+
+        That is study, scale, seed, the study's options, the unit function
+        (``_function_identity``) and its arguments.
+        """
         identity = {
             "study": self.name,
             "scale": self.scale,
@@ -321,7 +546,7 @@ class StudyContext:
 
 
 def _ungrouped(executor, batch, arguments: list[tuple]):
-    """(index, result) of each of ``arguments``, run by ``batch_fn`` in groups of ``size``."""
+    """Yield (index, result) of each of ``arguments``, run by ``batch_fn`` in groups of ``size``."""
     batch_fn, size = batch
     starts = range(0, len(arguments), size)
     groups = ((arguments[start : start + size],) for start in starts)
@@ -331,7 +556,7 @@ def _ungrouped(executor, batch, arguments: list[tuple]):
 
 
 def _function_identity(fn: Callable[..., Any]) -> dict[str, str]:
-    """A unit function by name and its module's source (read once per ``units`` call)."""
+    """Identify a unit function by name and its module's source (read once per ``units`` call)."""
     module = sys.modules.get(fn.__module__)
     source = Path(module.__file__).read_bytes() if getattr(module, "__file__", None) else b""
     return {
@@ -341,7 +566,7 @@ def _function_identity(fn: Callable[..., Any]) -> dict[str, str]:
 
 
 def _read_unit(path: Path) -> dict | None:
-    """A stored unit, or None when absent or not a unit file of this format."""
+    """Read a stored unit, or return None when absent or not a unit file of this format."""
     try:
         stored = json.loads(path.read_text(), object_hook=_decode_float)
     except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
@@ -365,6 +590,32 @@ class RunError(ValueError):
 
 @dataclass
 class RunOptions:
+    """What the user asked of a run (`howwhy reproduce` and the study subcommands).
+
+    Attributes
+    ----------
+    scale : str
+        quick or paper.
+    seed : int
+        The run's seed.
+    out : pathlib.Path
+        The run folder.
+    only : list of str or None
+        The studies to run; None: all.
+    executor : str
+        local or ray.
+    workers : int or None
+        Worker processes (local) or CPUs of a local Ray.
+    address : str or None
+        A Ray cluster's address.
+    resume : bool
+        Resume a run in ``out``.
+    study_options : dict
+        Options of a study run by its own subcommand ({} under `howwhy reproduce`):
+        JSON-able, only those the user gave; each study resolves them over its defaults
+        (`resolved_options`).
+    """
+
     scale: str
     seed: int
     out: Path
@@ -378,6 +629,14 @@ class RunOptions:
     study_options: dict[str, Any] = field(default_factory=dict)
 
     def as_config(self) -> dict[str, Any]:
+        """Return the options as config.json records them (``out`` and ``resume`` left out).
+
+        Returns
+        -------
+        dict
+            ``scale``, ``seed``, ``only``, ``executor``, ``workers``, ``address`` and
+            ``study_options``.
+        """
         return {
             "scale": self.scale,
             "seed": self.seed,
@@ -395,8 +654,25 @@ IDENTITY_OPTIONS = ("scale", "seed", "only")
 
 
 def resolved_options(options: RunOptions, studies: Iterable[Study]) -> dict[str, dict[str, Any]]:
-    """Each study's options resolved over its defaults at the run's scale, as config.json
-    records them (RunError naming the study when they are refused)."""
+    """Resolve each study's options over its defaults at the run's scale.
+
+    Parameters
+    ----------
+    options : RunOptions
+        The run's options.
+    studies : iterable of Study
+        The studies.
+
+    Returns
+    -------
+    dict of str to dict
+        Each study's options, as config.json records them.
+
+    Raises
+    ------
+    RunError
+        Naming the study, when its options are refused.
+    """
     resolved = {}
     for study in studies:
         try:
@@ -408,7 +684,23 @@ def resolved_options(options: RunOptions, studies: Iterable[Study]) -> dict[str,
 
 
 def read_config(folder: Path) -> dict | None:
-    """The run folder's config.json (None when there is none); RunError when unreadable."""
+    """Read the run folder's config.json.
+
+    Parameters
+    ----------
+    folder : pathlib.Path
+        The run folder.
+
+    Returns
+    -------
+    dict or None
+        The configuration; None when there is none.
+
+    Raises
+    ------
+    RunError
+        When it is unreadable.
+    """
     path = Path(folder) / "config.json"
     try:
         config = json.loads(path.read_text())
@@ -422,10 +714,27 @@ def read_config(folder: Path) -> dict | None:
 
 
 def check_folder_config(folder: Path, options: RunOptions, studies: Iterable[Study]) -> None:
-    """Refuse to mix runs: a folder that holds a run of another configuration is written only by
-    nothing (RunError); a resumed run must match the configuration it started with, its
-    studies' resolved options included. A folder of an older howwhy, whose config.json does
-    not record them, is refused whole: its units were identified otherwise."""
+    """Refuse to mix runs in one folder.
+
+    A folder that holds a run of another configuration is written only by nothing; a resumed
+    run must match the configuration it started with, its studies' resolved options included.
+    A folder of an older howwhy, whose config.json does not record them, is refused whole:
+    its units were identified otherwise.
+
+    Parameters
+    ----------
+    folder : pathlib.Path
+        The run folder.
+    options : RunOptions
+        The run's options.
+    studies : iterable of Study
+        The studies to run.
+
+    Raises
+    ------
+    RunError
+        Naming the differences, when the folder holds another run.
+    """
     studies = list(studies)
     config = read_config(folder)
     if config is None:
@@ -466,8 +775,25 @@ def check_folder_config(folder: Path, options: RunOptions, studies: Iterable[Stu
 
 @contextmanager
 def folder_lock(folder: Path):
-    """Hold an exclusive lock on the run folder (``<folder>/.lock``) while a run writes it
-    (RunError if another process holds it; one left by a killed run is taken over)."""
+    """Hold an exclusive lock on the run folder (``<folder>/.lock``) while a run writes it.
+
+    A lock left by a killed run is taken over.
+
+    Parameters
+    ----------
+    folder : pathlib.Path
+        The run folder.
+
+    Yields
+    ------
+    None
+        While the lock is held.
+
+    Raises
+    ------
+    RunError
+        When another process holds it.
+    """
     path = Path(folder) / ".lock"
     try:
         with exclusive_lock(path):
@@ -480,6 +806,24 @@ def folder_lock(folder: Path):
 
 
 def write_config(folder: Path, options: RunOptions, executor: Executor, studies: Iterable[Study]):
+    """Write the run's config.json: options, resolved options, executor, studies, environment.
+
+    Parameters
+    ----------
+    folder : pathlib.Path
+        The run folder.
+    options : RunOptions
+        The run's options.
+    executor : Executor
+        Where the units run.
+    studies : iterable of Study
+        The studies.
+
+    Raises
+    ------
+    RunError
+        When a study's options are refused.
+    """
     studies = list(studies)
     config = {
         "options": options.as_config(),
@@ -496,7 +840,26 @@ def write_config(folder: Path, options: RunOptions, executor: Executor, studies:
 
 
 def run_study(study: Study, folder: Path, options: RunOptions, executor, progress) -> dict:
-    """Run one study into ``folder`` unless a resumed run already finished it."""
+    """Run one study into ``folder`` unless a resumed run already finished it.
+
+    Parameters
+    ----------
+    study : Study
+        The study.
+    folder : pathlib.Path
+        Its folder.
+    options : RunOptions
+        The run's options.
+    executor : Executor
+        Where its units run.
+    progress : rich.progress.Progress or None
+        The run's progress display.
+
+    Returns
+    -------
+    dict
+        Its results, as results.json holds them.
+    """
     results_path = folder / "results.json"
     if options.resume and results_path.exists():
         return json.loads(results_path.read_text())
