@@ -100,18 +100,32 @@ def verdict(
     null: bool = False,
     passed: bool | None = None,
 ) -> bool | None:
-    """Whether a finding holds here (True), does not (False) or is not assessed (None): the one
-    rule every study's verdicts go through.
+    """Decide whether a finding holds here: the one rule every study's verdicts go through.
 
-    - ``assessable``: whether the run's scale can test the finding at all (the study says:
-      RL claims below the dissertation's attempts per room, a claim of no difference below its
-      number of agents). If not: None, whatever the numbers.
-    - A significance claim gives the ``level`` the finding states (0.01 for "p < .01", the
-      conventional 0.05 where it states none) and the test's two-sided ``p``: it holds when
-      p < level and the effect has the claimed sign (``direction``); a claim of no significant
-      difference (``null``) holds when p >= level. A test that could not be computed (p None,
-      e.g. no spread at all) is not assessed.
-    - A criterion without a p-value (a threshold, an exact match) gives ``passed``.
+    Parameters
+    ----------
+    assessable : bool
+        Whether the run's scale can test the finding at all (the study says: RL claims
+        below the dissertation's attempts per room, a claim of no difference below its number
+        of agents). If not: None, whatever the numbers.
+    p : float, optional
+        A significance claim's two-sided p-value. A test that could not be computed (p None,
+        e.g. no spread at all) is not assessed.
+    level : float, optional
+        The level the finding states (0.01 for "p < .01", the conventional 0.05 where it
+        states none).
+    direction : bool, optional
+        Whether the effect has the claimed sign: a significance claim holds when p < level
+        and it has.
+    null : bool
+        The claim is of no significant difference: it holds when p >= level.
+    passed : bool, optional
+        A criterion without a p-value (a threshold, an exact match).
+
+    Returns
+    -------
+    bool or None
+        True (holds), False (does not) or None (not assessed).
     """
     if not assessable:
         return None
@@ -125,7 +139,25 @@ def verdict(
 
 
 def read_table(path: Path) -> tuple[list[str], list[list[str]]]:
-    """A CSV's header and rows (ValueError naming the file when it has no header)."""
+    """Read a CSV's header and rows.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The CSV file.
+
+    Returns
+    -------
+    header : list of str
+        The column names.
+    rows : list of list of str
+        The rows.
+
+    Raises
+    ------
+    ValueError
+        Naming the file, when it has no header.
+    """
     with path.open(newline="") as handle:
         rows = list(csv.reader(handle))
     if not rows:
@@ -134,7 +166,7 @@ def read_table(path: Path) -> tuple[list[str], list[list[str]]]:
 
 
 def _cell(text: str) -> str:
-    """Long floats shown to 4 significant digits (the CSV keeps full precision)."""
+    """Show a long float to 4 significant digits (the CSV keeps full precision)."""
     if "." in text or "e" in text.lower():
         try:
             return f"{float(text):.4g}"
@@ -152,7 +184,7 @@ def _is_number(text: str) -> bool:
 
 
 def _header(text: str) -> str:
-    """A column name that may wrap after its underscores (``baseline_<wbr>attempts``)."""
+    """Let a column name wrap after its underscores (``baseline_<wbr>attempts``)."""
     return html.escape(text).replace("_", "_<wbr>")
 
 
@@ -173,9 +205,30 @@ def _rows_html(header: list[str], rows: list[list[str]]) -> str:
 
 
 def table_html(path: Path, key: bool = False, caption: str = "") -> str:
-    """A CSV as HTML: ``KEY_ROWS`` (key table) or ``PREVIEW_ROWS`` rows shown, the rest folded
-    into ``<details>`` (up to ``MAX_TABLE_ROWS`` rows in the page; the CSV has them all).
-    ``caption`` (HTML) goes above it, with a note when the table scrolls sideways."""
+    """Render a CSV as HTML, ``KEY_ROWS`` or ``PREVIEW_ROWS`` rows shown, the rest folded.
+
+    The rest goes into ``<details>`` (up to ``MAX_TABLE_ROWS`` rows in the page; the CSV has
+    them all).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The CSV file.
+    key : bool
+        The study's key table (``KEY_ROWS`` shown).
+    caption : str
+        HTML that goes above it, with a note when the table scrolls sideways.
+
+    Returns
+    -------
+    str
+        The HTML.
+
+    Raises
+    ------
+    ValueError
+        When the CSV has no header.
+    """
     header, body = read_table(path)
     if len(header) > WIDE_COLUMNS:
         caption += f" <span class='meta'>({len(header)} columns: it scrolls sideways)</span>"
@@ -202,7 +255,18 @@ def table_html(path: Path, key: bool = False, caption: str = "") -> str:
 
 
 def study_findings(manifest: dict[str, Any]) -> list[dict[str, Any]]:
-    """The study's findings as ``{claim, holds, measured, dissertation, test}`` rows."""
+    """List the study's findings as ``{claim, holds, measured, dissertation, test}`` rows.
+
+    Parameters
+    ----------
+    manifest : dict
+        The study's manifest.json.
+
+    Returns
+    -------
+    list of dict
+        One row per finding (empty strings where a key is missing).
+    """
     return [
         {
             "claim": f["claim"],
@@ -216,15 +280,17 @@ def study_findings(manifest: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def _held_html(holds: bool | None) -> str:
-    """The verdict, "not assessed at this scale" shortened to fit the findings' column."""
+    """Render the verdict, "not assessed at this scale" shortened to fit the findings' column."""
     text, css = HELD_TEXT[holds if holds in (True, False) else None]
     short = text.removesuffix(" at this scale")
     return f"<span class='{css}' title='{text}'>{short}</span>"
 
 
 def _measured_html(finding: dict[str, Any]) -> str:
-    """What the run measured on one line; opened, the whole of it, the dissertation's number
-    and the test."""
+    """Render what the run measured on one line.
+
+    Opened, it shows the whole of it, the dissertation's number and the test.
+    """
     more = "".join(
         f"<div class='meta'>{label}: {html.escape(finding[key])}</div>"
         for label, key in (("dissertation", "dissertation"), ("test", "test"))
@@ -234,7 +300,19 @@ def _measured_html(finding: dict[str, Any]) -> str:
 
 
 def summary_html(studies: list[dict[str, Any]]) -> str:
-    """The findings table: per study, each finding on one line, held or not."""
+    """Render the findings table: per study, each finding on one line, held or not.
+
+    Parameters
+    ----------
+    studies : list of dict
+        Per study: ``name``, ``synthetic``, ``findings`` (``study_findings``) and
+        ``headline``.
+
+    Returns
+    -------
+    str
+        The HTML, with its heading and the count of verdicts.
+    """
     lines = [
         "<tr><th>study</th><th>the dissertation's finding</th><th>this run (click for more)</th>"
         "<th>test</th><th>verdict</th></tr>"
@@ -277,8 +355,10 @@ def summary_html(studies: list[dict[str, Any]]) -> str:
 
 
 def _key_table(folder: Path, artifacts: list[dict[str, Any]]) -> str | None:
-    """The path of the study's key table: the one marked ``key``, else its shortest CSV table
-    (the first of those): a study's summary table is short, its raw dumps are long."""
+    """Find the study's key table: the one marked ``key``, else its shortest CSV table.
+
+    The first of the shortest: a study's summary table is short, its raw dumps are long.
+    """
     tables = [a["path"] for a in artifacts if a["kind"] == "table" and a["path"].endswith(".csv")]
     marked = [a["path"] for a in artifacts if a["kind"] == "table" and a.get("key")]
     if marked or not tables:
@@ -291,7 +371,18 @@ def _key_table(folder: Path, artifacts: list[dict[str, Any]]) -> str | None:
 
 
 def png_size(path: Path) -> tuple[int, int] | None:
-    """A PNG's ``(width, height)`` in pixels from its header; None for any other file."""
+    """Read a PNG's ``(width, height)`` in pixels from its header.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file.
+
+    Returns
+    -------
+    tuple of (int, int) or None
+        The size; None for any other kind of file.
+    """
     with path.open("rb") as handle:
         head = handle.read(24)
     if len(head) < 24 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
@@ -300,17 +391,21 @@ def png_size(path: Path) -> tuple[int, int] | None:
 
 
 def _scale(size: tuple[int, int], height: float | None = None) -> float:
-    """The share of its native width a figure of ``size`` is shown at in the page at 1280 px:
-    no wider than the page, no taller than ``height`` if given, never below ``MIN_SCALE``."""
+    """Return the share of its native width a figure of ``size`` is shown at in a 1280 px page.
+
+    No wider than the page, no taller than ``height`` if given, never below ``MIN_SCALE``.
+    """
     width, native_height = size
     fits = min(1.0, PAGE_WIDTH / width, height / native_height if height else 1.0)
     return max(MIN_SCALE, fits)
 
 
 def _lead_figure(folder: Path, artifacts: list[dict[str, Any]]) -> dict[str, Any] | None:
-    """The figure a study's section shows unfolded: its first that reproduces one of the
-    dissertation's figures, else its first, leaving out any taller than ``TALL_FIGURE`` as
-    shown."""
+    """Pick the figure a study's section shows unfolded.
+
+    Its first that reproduces one of the dissertation's figures, else its first, leaving out
+    any taller than ``TALL_FIGURE`` as shown.
+    """
     figures = [a for a in artifacts if a["kind"] == "figure"]
     ranked = [a for a in figures if DISSERTATION_FIGURE.search(a["reading"])] + figures
     for artifact in ranked:
@@ -321,9 +416,11 @@ def _lead_figure(folder: Path, artifacts: list[dict[str, Any]]) -> dict[str, Any
 
 
 def _figure_html(folder: Path, artifact: dict[str, Any], lead: bool = False) -> str:
-    """A figure at its native size, shrunk to the page's width (a lead figure also towards
-    ``LEAD_FIGURE_HEIGHT``) but never below ``MIN_SCALE``: wider ones scroll sideways in
-    their own box."""
+    """Render a figure at its native size, shrunk to the page's width.
+
+    A lead figure is also shrunk towards ``LEAD_FIGURE_HEIGHT``, but none below
+    ``MIN_SCALE``: wider ones scroll sideways in their own box.
+    """
     href = f"{folder.name}/{artifact['path']}"
     size = png_size(folder / artifact["path"])
     dimensions, hint = "", ""
@@ -362,7 +459,7 @@ def _artifact_html(
 
 
 def _counted(artifacts: list[dict[str, Any]]) -> str:
-    """ "3 figures, 5 tables, 2 notes, 1 file" for the folded part of a section."""
+    """Count the folded part of a section: "3 figures, 5 tables, 2 notes, 1 file"."""
     kinds = {"figure": 0, "table": 0, "note": 0, "file": 0}
     for artifact in artifacts:
         kind = artifact["kind"] if artifact["kind"] in ("figure", "table") else "file"
@@ -405,7 +502,20 @@ def _read_json(path: Path) -> dict[str, Any]:
 
 
 def write_report(run_folder: Path, study_names: list[str]) -> Path:
-    """Write ``report.html`` over the studies of ``run_folder`` that have finished."""
+    """Write ``report.html`` over the studies of ``run_folder`` that have finished.
+
+    Parameters
+    ----------
+    run_folder : pathlib.Path
+        The run folder (its config.json and study folders).
+    study_names : list of str
+        The studies, in the report's order; those without a manifest.json are left out.
+
+    Returns
+    -------
+    pathlib.Path
+        The report.
+    """
     config = json.loads((run_folder / "config.json").read_text())
     options = config["options"]
     finished = [n for n in study_names if (run_folder / n / "manifest.json").exists()]
