@@ -1,6 +1,6 @@
 """Figure 2.6: a T-AOG drawn as an And-Or graph, with one parse graph highlighted.
 
-Plotting only: the grammar itself (format, parsing, posterior) is :mod:`howwhy.models.grammar`.
+Plotting only: the grammar itself (format, parsing, posterior) is ``howwhy.models.grammar``.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ MAX_DRAWN_RULES = 200  # grammar_figure refuses larger grammars: the picture wou
 
 
 class GrammarTooLargeError(GrammarError):
-    """A grammar with too many rules to draw readably (:func:`grammar_figure`)."""
+    """A grammar with too many rules to draw readably (``grammar_figure``)."""
 
     def __init__(self, rules: int):
         self.rules = rules

@@ -4,7 +4,7 @@ Two trainings: on the REAL OpenBottle glove windows and Baxter runs (held-out ne
 accuracy and reconstruction error against baselines), and on SIMULATED demonstrations (the model
 the robot's planners use, since the real glove's 159-d vectors and Baxter's forces are not what
 the simulated robot feels). `howwhy bottle train` keeps the simulated-data model at
-:func:`default_haptic_weights`; studies load it with :func:`load_haptic_model` and pass it on.
+``default_haptic_weights``; studies load it with ``load_haptic_model`` and pass it on.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def default_haptic_weights() -> Path:
 
 
 def load_haptic_model(path: Path | None = None):
-    """The trained haptic model at ``path`` (default :func:`default_haptic_weights`).
+    """The trained haptic model at ``path`` (default ``default_haptic_weights``).
 
     FileNotFoundError names the path and how to make it; ValueError: not a weights file.
     """
