@@ -25,7 +25,27 @@ DEFAULT_BACKEND = {
 
 
 def resolve_backend(algo: str, backend: str | None, source: str = "backend") -> str:
-    """``backend`` for ``algo`` (None: its default), or a ValueError starting with ``source``."""
+    """Resolve the backend that runs ``algo``.
+
+    Parameters
+    ----------
+    algo : str
+        One of ``ALGORITHMS``.
+    backend : str or None
+        One of ``BACKENDS``; None: the learner's ``DEFAULT_BACKEND``.
+    source : str
+        Where the backend was named (an option), for the message.
+
+    Returns
+    -------
+    str
+        The backend.
+
+    Raises
+    ------
+    ValueError
+        Starting with ``source``, when the backend is unknown or has no such learner.
+    """
     if backend is None:
         return DEFAULT_BACKEND[algo]
     if backend not in BACKENDS:

@@ -15,7 +15,13 @@ MAX_DRAWN_RULES = 200  # grammar_figure refuses larger grammars: the picture wou
 
 
 class GrammarTooLargeError(GrammarError):
-    """A grammar with too many rules to draw readably (``grammar_figure``)."""
+    """A grammar with too many rules to draw readably (``grammar_figure``).
+
+    Parameters
+    ----------
+    rules : int
+        The grammar's number of rules (more than ``MAX_DRAWN_RULES``).
+    """
 
     def __init__(self, rules: int):
         self.rules = rules
@@ -27,12 +33,33 @@ class GrammarTooLargeError(GrammarError):
 
 
 def grammar_figure(grammar: Grammar, title: str = "", highlight=None):
-    """The grammar as an And-Or graph (figure 2.6): And-nodes green, Or-nodes blue.
+    """Draw the grammar as an And-Or graph (figure 2.6): And-nodes green, Or-nodes blue.
 
     Or-edges are labelled with branch probabilities.  The graph is drawn as its spanning
     tree from the start symbol: a nonterminal is expanded where it first appears, and later
-    uses are drawn as a dashed reference to it.  ``highlight`` (a sentence) draws its most
-    probable parse graph in red, with red numbers giving the order of its actions (2.6C).
+    uses are drawn as a dashed reference to it.
+
+    Parameters
+    ----------
+    grammar : Grammar
+        The grammar, at most ``MAX_DRAWN_RULES`` rules.
+    title : str
+        The figure's title.
+    highlight : sequence of str, optional
+        A sentence whose most probable parse graph is drawn in red, with red numbers giving
+        the order of its actions (2.6C).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure.
+
+    Raises
+    ------
+    GrammarTooLargeError
+        When the grammar has more than ``MAX_DRAWN_RULES`` rules.
+    GrammarError
+        When ``highlight`` is ungrammatical.
     """
     if len(grammar.rules) > MAX_DRAWN_RULES:
         raise GrammarTooLargeError(len(grammar.rules))

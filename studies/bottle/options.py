@@ -1,5 +1,6 @@
-"""The options of chapter 2's studies: one frozen dataclass per study, the one home of its
-defaults (``howwhy.studies.run.options``).
+"""The options of chapter 2's studies: one frozen dataclass per study, the home of its defaults.
+
+Each is a ``howwhy.studies.run.options.StudyOptions``.
 
 This module imports no study, so that `howwhy bottle --help` shows the defaults quickly; each
 study registers its class (``@study(..., options=...)``) and reads ``ctx.options`` as one.
@@ -30,8 +31,10 @@ COMMAND_PLANNER = "auto"
 
 
 def _check_counts(study: str, **counts) -> None:
-    """ValueError naming the first option that is not a whole number >= 1 (before any work:
-    ``epochs`` 0 would train nothing and hand that model to the planners)."""
+    """Refuse, naming it, the first option that is not a whole number >= 1.
+
+    Before any work: ``epochs`` 0 would train nothing and hand that model to the planners.
+    """
     for name, value in counts.items():
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{study} option {name} must be a whole number >= 1, got {value!r}")
@@ -39,14 +42,39 @@ def _check_counts(study: str, **counts) -> None:
 
 @dataclass(frozen=True)
 class RobotOptions(StudyOptions):
-    """Options of ``bottle-robot`` (section 2.4.1): the bottles and planners run, ``runs`` per
-    bottle and planner, ``epochs`` (most epochs of a simulated-data training),
-    ``training_seeds`` (haptic trainings, each running the whole matrix), ``max_actions`` per
-    run, ``prediction_loss`` (the reading of eq. 2.3 of the main models), ``ablation`` (also
-    train the other reading and run the haptic and GEP planners with it), ``weights`` (a
-    trained haptic model's file: no simulated training, one replicate, no ablation) and
-    ``real_haptic`` (False: skip the real-data evaluation). Quick scale: 4 runs, one training
-    seed, at most 150 epochs."""
+    """Options of ``bottle-robot`` (section 2.4.1).
+
+    Quick scale: 4 runs, one training seed, at most 150 epochs.
+
+    Attributes
+    ----------
+    bottles : tuple of str
+        The bottles run.
+    planners : tuple of str
+        The planners run.
+    runs : int
+        Runs per bottle and planner.
+    epochs : int
+        The most epochs of a simulated-data training.
+    training_seeds : int
+        Haptic trainings, each running the whole matrix.
+    max_actions : int
+        Actions per run at most.
+    prediction_loss : str
+        The reading of eq. 2.3 of the main models ("both" or "human").
+    ablation : bool
+        Also train the other reading and run the haptic and GEP planners with it.
+    weights : str or None
+        A trained haptic model's file: no simulated training, one replicate, no ablation.
+    real_haptic : bool
+        False: skip the real-data evaluation.
+
+    Raises
+    ------
+    ValueError
+        Naming the option, when a count is not a whole number >= 1 or the prediction loss
+        is unknown.
+    """
 
     study: ClassVar[str] = "bottle-robot"
 
@@ -63,6 +91,18 @@ class RobotOptions(StudyOptions):
 
     @classmethod
     def scale_defaults(cls, scale: str) -> dict[str, Any]:
+        """Return the quick scale's runs, epochs and training seeds (nothing at paper scale).
+
+        Parameters
+        ----------
+        scale : str
+            quick or paper.
+
+        Returns
+        -------
+        dict of str to Any
+            The defaults that differ at ``scale``.
+        """
         if scale == "quick":
             return {
                 "runs": QUICK_RUNS,
@@ -72,6 +112,7 @@ class RobotOptions(StudyOptions):
         return {}
 
     def __post_init__(self):
+        """Store the bottles and planners as tuples; refuse bad counts or loss."""
         object.__setattr__(self, "bottles", tuple(self.bottles))
         object.__setattr__(self, "planners", tuple(self.planners))
         _check_counts(
@@ -90,12 +131,32 @@ class RobotOptions(StudyOptions):
 
 @dataclass(frozen=True)
 class PanelsOptions(StudyOptions):
-    """Options of ``explanation-panels`` (section 2.3): the bottle filmed, the planner
-    ("symbolic" needs only the shipped grammar; "auto" is GEP when a trained haptic model
-    exists), the video format, the panels' look-ahead (planning steps shown below the current
-    action), physics frames per video frame, robot runs tried for a success, a failure and a
-    second success, and the force shown pure red (None: the demonstrations' largest, replaying
-    ``QUICK_REPLAYS`` sentences per bottle at quick scale and all of them at paper scale)."""
+    """Options of ``explanation-panels`` (section 2.3).
+
+    Attributes
+    ----------
+    bottle : str
+        The bottle filmed.
+    planner : str
+        The planner ("symbolic" needs only the shipped grammar; "auto" is GEP when a trained
+        haptic model exists).
+    format : str
+        The video format.
+    look_ahead : int
+        The panels' look-ahead: planning steps shown below the current action.
+    every : int
+        Physics frames per video frame.
+    max_tries : int
+        Robot runs tried for a success, a failure and a second success.
+    max_force : float or None
+        The force shown pure red (None: the demonstrations' largest, replaying
+        ``QUICK_REPLAYS`` sentences per bottle at quick scale and all of them at paper scale).
+
+    Raises
+    ------
+    ValueError
+        Naming the option, when a value is out of range or the format unknown.
+    """
 
     study: ClassVar[str] = "explanation-panels"
 
@@ -108,6 +169,7 @@ class PanelsOptions(StudyOptions):
     max_force: float | None = None
 
     def __post_init__(self):
+        """Store the bottle as a string; refuse values out of range."""
         object.__setattr__(self, "bottle", str(self.bottle))
         if self.format not in VIDEO_FORMATS:
             raise ValueError(f"format: {self.format!r} is not one of {', '.join(VIDEO_FORMATS)}")
@@ -120,10 +182,22 @@ class PanelsOptions(StudyOptions):
 
 @dataclass(frozen=True)
 class SyntheticOptions(StudyOptions):
-    """Options of ``trust-study-synthetic``, named like `howwhy bottle analyze`'s flags:
-    ``synthetic``, participants per group (30, the dissertation's group size, cheap at either
-    scale), and ``questions``, the path of a stimuli's ``prediction/questions.csv`` for them to
-    answer (None: the clips of ``synthetic_participants.DEFAULT_EXECUTION``)."""
+    """Options of ``trust-study-synthetic``, named like `howwhy bottle analyze`'s flags.
+
+    Attributes
+    ----------
+    synthetic : int
+        Participants per group (30, the dissertation's group size, cheap at either scale),
+        at least 2.
+    questions : str or None
+        The path of a stimuli's ``prediction/questions.csv`` for them to answer (None: the
+        clips of ``synthetic_participants.DEFAULT_EXECUTION``).
+
+    Raises
+    ------
+    ValueError
+        When ``synthetic`` is not a whole number of at least 2.
+    """
 
     study: ClassVar[str] = SYNTHETIC_STUDY
 
@@ -131,6 +205,7 @@ class SyntheticOptions(StudyOptions):
     questions: str | None = None
 
     def __post_init__(self):
+        """Refuse fewer than 2 participants per group."""
         if isinstance(self.synthetic, bool) or not isinstance(self.synthetic, int):
             raise ValueError(f"synthetic: a whole number of participants, got {self.synthetic!r}")
         if self.synthetic < 2:
@@ -139,8 +214,20 @@ class SyntheticOptions(StudyOptions):
 
 @dataclass(frozen=True)
 class AnalysisOptions(StudyOptions):
-    """Options of ``trust-analysis``: ``responses``, the participant-response CSV's path, and
-    ``questions``, the stimuli's ``questions.csv`` to check it against (None: not checked)."""
+    """Options of ``trust-analysis``.
+
+    Attributes
+    ----------
+    responses : str
+        The participant-response CSV's path (required).
+    questions : str or None
+        The stimuli's ``questions.csv`` to check it against (None: not checked).
+
+    Raises
+    ------
+    ValueError
+        When ``responses`` is empty.
+    """
 
     study: ClassVar[str] = "trust-analysis"
 
@@ -148,5 +235,6 @@ class AnalysisOptions(StudyOptions):
     questions: str | None = None
 
     def __post_init__(self):
+        """Refuse an empty response path."""
         if not self.responses:
             raise ValueError("responses: the trust analysis needs a response CSV path")
