@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 
-from howwhy.sims.bottle import demonstrations as demo
 from howwhy.sims.bottle import openbottle as ob
 from howwhy.sims.bottle.names import ACTIONS
 from howwhy.studies.run.seeds import derive_rng, derive_seed
@@ -96,8 +95,10 @@ def simulated_haptic_data(
     held-out HapticData: whole demonstrations (and their replays) are held out, ``share`` per
     bottle. Returns ``(train, validation or None, split)`` where ``split`` holds the
     demonstrations, executions and per-row bottles of each part."""
-    # torch: 1.2 s (see load_haptic_model)
+    # torch 1.2 s (see load_haptic_model); the simulated demonstrations (with the bottle world's
+    # modules) 10-18 ms of `howwhy bottle --help`'s 130
     from howwhy.models.haptic import HapticData
+    from howwhy.sims.bottle import demonstrations as demo
 
     demos = demo.simulate_demonstrations(
         counts, glove_size=glove_size, seed=derive_seed(seed, "demonstrations")

@@ -13,7 +13,6 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-import imageio_ffmpeg
 import numpy as np
 from PIL import Image
 
@@ -96,6 +95,9 @@ def _even(frame: np.ndarray, height: int, width: int) -> np.ndarray:
 def _write_mp4(frames: Sequence[np.ndarray], target: Path, fps: int, hold: float) -> Path:
     """H.264 (libx264, yuv420p) MP4 through imageio-ffmpeg: yuv420p needs even sizes, so the
     frames are padded white to the largest even size; the last frame repeats for ``hold`` s."""
+    # 8-16 ms of `howwhy bottle --help`'s 130 (bottle.options imports this module): MP4 only
+    import imageio_ffmpeg
+
     height = max(f.shape[0] for f in frames)
     width = max(f.shape[1] for f in frames)
     height, width = height + height % 2, width + width % 2

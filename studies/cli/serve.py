@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import secrets
 import sys
 from pathlib import Path
 
@@ -124,6 +123,8 @@ def configure(parser):
 
 def _token(args) -> tuple[str, bool]:
     """The admin token and whether it was chosen by the user (else generated, then printed)."""
+    import secrets  # with hashlib: 4 ms of `howwhy --help`'s 60
+
     if args.admin_token_file is not None:
         try:
             token = args.admin_token_file.read_text().splitlines()[0].strip()
