@@ -48,6 +48,23 @@ class TrialSchedule(gym.Wrapper):
 
     ``reset`` continues the current trial with a new attempt, or opens the next trial once
     the current one is finished; after the last trial ``done`` is True.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        The OpenLock env (its ``reset`` takes the room in ``options``).
+    part : str
+        The protocol part, "source" or "target", recorded with each trial.
+    schema : str
+        The rooms' schema.
+    rooms : sequence of int
+        The rooms, in the agent's order.
+    iterations : int
+        Loops over the rooms.
+    attempt_limit : int
+        Attempts per trial at most.
+    seed : int, optional
+        Seeds the env's first reset.
     """
 
     def __init__(
@@ -77,16 +94,32 @@ class TrialSchedule(gym.Wrapper):
 
     @property
     def iteration(self) -> int:
-        """The iteration of the trial in play (before the first reset: 0; after the last: the
-        last)."""
+        """The iteration in play (0 before the first reset; after the last trial, the last)."""
         return self.trials[min(max(self._next - 1, 0), len(self.trials) - 1)][0]
 
     @property
     def done(self) -> bool:
+        """Whether every trial has been recorded."""
         # not "no trial open": a vector env resets (opening a trial) before callbacks run
         return len(self.records) >= len(self.trials)
 
     def reset(self, *, seed=None, options=None):
+        """Start the next attempt of the trial in play, or open the next trial.
+
+        Parameters
+        ----------
+        seed : int, optional
+            Ignored: the schedule seeds the env's first reset itself.
+        options : dict, optional
+            Ignored: the schedule sets the room.
+
+        Returns
+        -------
+        observation : numpy.ndarray
+            The attempt's first observation.
+        info : dict
+            The env's info.
+        """
         if self._in_trial:
             return self.env.reset()
         # after the last trial the learner stops at its next step; replay the last room meanwhile
@@ -107,6 +140,18 @@ class TrialSchedule(gym.Wrapper):
         return observation, info
 
     def step(self, action):
+        """Step the env; record the trial when its last attempt ends.
+
+        Parameters
+        ----------
+        action : int
+            The learner's action.
+
+        Returns
+        -------
+        tuple
+            The env's (observation, reward, terminated, truncated, info).
+        """
         observation, reward, terminated, truncated, info = self.env.step(action)
         self.steps += 1
         self._counts[int(action)] += 1
@@ -132,7 +177,17 @@ class TrialSchedule(gym.Wrapper):
 
 
 class StopWhenScheduleDone(BaseCallback):
-    """Stops SB3's learn() once every trial of the schedule has been played."""
+    """Stops SB3's learn() once every trial of the schedule has been played.
+
+    Parameters
+    ----------
+    schedule : TrialSchedule
+        The schedule the learner plays.
+    on_trial : callable, optional
+        Called after every trial.
+    trial_hooks : tuple of callable
+        Run at each trial's end, before ``on_trial``.
+    """
 
     def __init__(
         self,
@@ -164,12 +219,33 @@ def run_protocol(
     *,
     backend: str | None = None,
 ) -> dict:
-    """Play ``config``'s protocol; returns the target-room curves (and the source ones).
+    """Play ``config``'s protocol with one learner.
 
-    ``tensorboard``: a folder for SB3's TensorBoard logs (needs the tensorboard package).
-    ``backend``: "sb3" or "jax" (the jitted learners, `run_protocol_jax`; OpenLock only, so
-    ``env_factory`` must be the default); None: the learner's `names.DEFAULT_BACKEND`, or sb3 for
-    another env or with ``tensorboard``.
+    Parameters
+    ----------
+    config : ProtocolConfig
+        The learner, condition, seed and protocol.
+    env_factory : callable
+        Makes the env of a schema and room.
+    on_trial : callable, optional
+        Called after every trial.
+    tensorboard : str, optional
+        A folder for SB3's TensorBoard logs (needs the tensorboard package).
+    backend : str, optional
+        "sb3" or "jax" (the jitted learners, `run_protocol_jax`; OpenLock only, so
+        ``env_factory`` must be the default); None: the learner's `names.DEFAULT_BACKEND`, or
+        sb3 for another env or with ``tensorboard``.
+
+    Returns
+    -------
+    dict
+        The target-room curves (and the source ones), ``env_steps``, ``seconds``,
+        ``backend`` and the agent file.
+
+    Raises
+    ------
+    ValueError
+        When the backend is unknown, or jax is asked for another env or TensorBoard logs.
     """
     if backend is None and (env_factory is not openlock_env or tensorboard):
         backend = "sb3"  # the jitted learners play OpenLock's JAX step only, and log nothing
@@ -279,8 +355,25 @@ def _trace_dqn(trace: list, model, schedule: TrialSchedule, part: str) -> None:
 
 
 def agent_bytes(model, config: ProtocolConfig, hyper) -> dict:
-    """An SB3 model as an agent file (`howwhy.inference.rl.agent_file`: description, policy
-    weights; no optimiser state or replay buffer), base64, with the run's configuration."""
+    """Write an SB3 model as an agent file, base64, with the run's configuration.
+
+    The agent file (`howwhy.inference.rl.agent_file`) holds the description and the policy
+    weights; no optimiser state or replay buffer.
+
+    Parameters
+    ----------
+    model : stable_baselines3.common.base_class.BaseAlgorithm
+        The trained model.
+    config : ProtocolConfig
+        The run's configuration.
+    hyper : Hyperparameters
+        The model's hyper-parameters.
+
+    Returns
+    -------
+    dict
+        ``{"format", "base64"}``.
+    """
     from howwhy.inference.rl.agent_file import FORMAT, sb3_agent_file
 
     data = sb3_agent_file(model, config.algo, hyper, run=asdict(config))
@@ -288,11 +381,28 @@ def agent_bytes(model, config: ProtocolConfig, hyper) -> dict:
 
 
 def load_agent(path, trust_pickle: bool = False) -> LoadedAgent:
-    """The agent of a file saved by a run: an agent file, loaded as data. Older runs' files are
-    converted on the way: MAML's ``agent.pt`` (a weights-only torch file) always, an SB3 ``.zip``
-    only with ``trust_pickle`` (SB3 unpickles it, which runs any code a crafted file holds).
+    """Load the agent of a file saved by a run: an agent file, loaded as data.
 
-    Every error is a ValueError "model: <path>: ..." on one line.
+    Older runs' files are converted on the way: MAML's ``agent.pt`` (a weights-only torch
+    file) always, an SB3 ``.zip`` only with ``trust_pickle`` (SB3 unpickles it, which runs any
+    code a crafted file holds).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file.
+    trust_pickle : bool
+        Convert an SB3 ``.zip`` (unpickling it).
+
+    Returns
+    -------
+    LoadedAgent
+        The learner.
+
+    Raises
+    ------
+    ValueError
+        "model: <path>: ..." on one line, for every error.
     """
     from pathlib import Path
 
@@ -310,8 +420,26 @@ def load_agent(path, trust_pickle: bool = False) -> LoadedAgent:
 
 
 def convert_agent(path, trust_pickle: bool = False) -> bytes:
-    """An older run's agent file as an agent file: an SB3 ``.zip`` with its ``howwhy.json``
-    note (only with ``trust_pickle``: it is unpickled) or MAML's ``agent.pt`` state dict."""
+    """Convert an older run's agent file to an agent file.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        An SB3 ``.zip`` with its ``howwhy.json`` note (only with ``trust_pickle``: it is
+        unpickled) or MAML's ``agent.pt`` state dict.
+    trust_pickle : bool
+        Allow the SB3 ``.zip``.
+
+    Returns
+    -------
+    bytes
+        The agent file.
+
+    Raises
+    ------
+    AgentFileError
+        When the file is of neither kind, or an SB3 zip without ``trust_pickle``.
+    """
     import json
     import zipfile
 
@@ -383,6 +511,38 @@ def evaluate_agent(
     Actions are drawn as in training: the categorical policy of A2C / PPO / TRPO / MAML,
     epsilon-greedy with the saved epsilon for DQN (a greedy policy repeats one attempt for ever,
     and reward U pays only new solutions).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The saved agent.
+    schema : str
+        The room's schema.
+    room : int
+        The room.
+    trials : int
+        Trials to play.
+    attempt_limit : int
+        Attempts per trial at most.
+    reward : str
+        The reward strategy.
+    seed : int
+        Seeds torch, the env and the action draws.
+    env_factory : callable
+        Makes the env of a schema and room.
+    trust_pickle : bool
+        As for ``load_agent``.
+
+    Returns
+    -------
+    dict
+        The model, room and settings played, each trial's ``attempts`` and
+        ``solutions_found``, and their means.
+
+    Raises
+    ------
+    ValueError
+        When the agent cannot be loaded or its spaces differ from the room's.
     """
     import torch
 
@@ -435,11 +595,25 @@ def _act(algo: str, policy, observation, rng) -> int:
 
 
 def dqn_trace_point(model, schedule: TrialSchedule, part: str) -> dict:
-    """What a DQN agent does after a trial: its epsilon, Q-values at the room's start state,
-    the entropy of the actions it played and of its greedy choice, and the solutions found.
+    """Trace what a DQN agent does after a trial.
 
     Measures why a DQN can do worse than random: a greedy policy that has collapsed onto one
     action (greedy entropy 0) plays it with probability 1 - epsilon + epsilon / 15.
+
+    Parameters
+    ----------
+    model : stable_baselines3.DQN
+        The agent.
+    schedule : TrialSchedule
+        The schedule it plays (its last recorded trial is traced).
+    part : str
+        The protocol part.
+
+    Returns
+    -------
+    dict
+        Its epsilon, Q-values at the room's start state, the entropy of the actions it
+        played, its greedy choice, and the attempts and solutions found.
     """
     import torch
 
@@ -490,9 +664,16 @@ JAX_ROOMS = tuple((s, r) for s in ("CC3", "CE3") for r in THREE_LEVER_ROOMS) + t
 
 @functools.cache
 def openlock_jax_env():
-    """OpenLock's pure JAX step as the protocol's env (`howwhy.inference.rl.jax_protocol`):
-    rooms are indices into `JAX_ROOMS`, an agent's env config is (attempt limit, reward
-    strategy index). One object per process: the compiled learners are cached by it."""
+    """Return OpenLock's pure JAX step as the protocol's env (`howwhy.inference.rl.jax_protocol`).
+
+    Rooms are indices into `JAX_ROOMS`, an agent's env config is (attempt limit, reward
+    strategy index). One object per process: the compiled learners are cached by it.
+
+    Returns
+    -------
+    JaxEnv
+        The env.
+    """
     from howwhy.inference.rl.jax_protocol import JaxEnv
     from howwhy.sims.openlock import jax_core
 
@@ -506,14 +687,38 @@ def openlock_jax_env():
 
 
 def jax_env_config(config: ProtocolConfig) -> tuple:
+    """Return an agent's env config for `openlock_jax_env`.
+
+    Parameters
+    ----------
+    config : ProtocolConfig
+        The agent's configuration.
+
+    Returns
+    -------
+    tuple
+        (attempt limit, reward strategy index), numpy int32 scalars.
+    """
     from howwhy.sims.openlock.jax_core import strategy_index
 
     return (np.int32(config.attempt_limit), np.int32(strategy_index(config.reward)))
 
 
 def jax_parts(config: ProtocolConfig) -> list[list[int]]:
-    """The agent's rooms per part as indices into `JAX_ROOMS`, in its order (`room_order`, the
-    same as the SB3 path's)."""
+    """Return the agent's rooms per part as indices into `JAX_ROOMS`, in its order.
+
+    The order is `room_order`'s, the same as the SB3 path's.
+
+    Parameters
+    ----------
+    config : ProtocolConfig
+        The agent's configuration.
+
+    Returns
+    -------
+    list of list of int
+        Per part, its rooms.
+    """
     return [
         [JAX_ROOMS.index((schema, room)) for room in room_order(rooms, config.seed, part)]
         for part, schema, rooms in config.parts()
@@ -523,13 +728,29 @@ def jax_parts(config: ProtocolConfig) -> list[list[int]]:
 def run_protocol_jax(
     configs: list[ProtocolConfig], on_trial: Callable[[], None] | None = None
 ) -> list[dict]:
-    """Play each of ``configs`` (one learner, one set of hyper-parameters) with the jitted
-    learner, all agents in lockstep (`howwhy.inference.rl.jax_learners.run_lockstep`); returns
-    one result per config, with the keys of the SB3 path's and its agent file.
+    """Play each of ``configs`` with the jitted learner, all agents in lockstep.
 
-    Each agent's randomness comes from its own seed, so a result does not depend on which
-    configs share the call. ``seconds`` is the agent's share of the batch's wall time (by its
-    env steps); ``lockstep`` holds the batch's size, wall and CPU seconds.
+    Lockstep is `howwhy.inference.rl.jax_learners.run_lockstep`'s. Each agent's randomness
+    comes from its own seed, so a result does not depend on which configs share the call.
+
+    Parameters
+    ----------
+    configs : list of ProtocolConfig
+        The agents: one learner, one set of hyper-parameters.
+    on_trial : callable, optional
+        Called after every trial of every agent.
+
+    Returns
+    -------
+    list of dict
+        One result per config, with the keys of the SB3 path's and its agent file;
+        ``seconds`` is the agent's share of the batch's wall time (by its env steps),
+        ``lockstep`` holds the batch's size, wall and CPU seconds.
+
+    Raises
+    ------
+    ValueError
+        When the configs do not share one learner and its hyper-parameters.
     """
     from howwhy.inference.rl.agent_file import hyperparameters_json
     from howwhy.inference.rl.agents import Hyperparameters
@@ -603,8 +824,24 @@ def run_protocol_jax(
 
 
 def jax_agent_bytes(params, config: ProtocolConfig, hyper) -> dict:
-    """A jitted learner's networks as an agent file, under SB3's names: it loads as the SB3
-    learner of the same algorithm (`rl evaluate` plays it like any other)."""
+    """Write a jitted learner's networks as an agent file, under SB3's names.
+
+    It loads as the SB3 learner of the same algorithm (`rl evaluate` plays it like any other).
+
+    Parameters
+    ----------
+    params : dict
+        The networks (`jax_learners.init_params`' layout).
+    config : ProtocolConfig
+        The run's configuration.
+    hyper : Hyperparameters
+        The learner's hyper-parameters.
+
+    Returns
+    -------
+    dict
+        ``{"format", "base64"}``.
+    """
     import torch
 
     from howwhy.inference.rl.agent_file import FORMAT, agent_file_bytes
@@ -624,21 +861,50 @@ def jax_agent_bytes(params, config: ProtocolConfig, hyper) -> dict:
 
 
 class Backend(Protocol):
-    """An RL backend (one of `BACKEND_RUNNERS`): plays each of ``configs`` through its protocol
-    and returns one result per config, in order, with `run_protocol`'s keys (the curves,
-    ``env_steps``, ``seconds``, ``backend`` and the agent file); ``on_trial()`` is called after
-    every trial of every agent. A result depends on its config alone (its seed included), not
-    on which configs share the call."""
+    """An RL backend (one of `BACKEND_RUNNERS`): plays configs through their protocol.
+
+    A result depends on its config alone (its seed included), not on which configs share the
+    call.
+    """
 
     def __call__(
         self, configs: list[ProtocolConfig], on_trial: Callable[[], None] | None = None
-    ) -> list[dict]: ...
+    ) -> list[dict]:
+        """Play each of ``configs`` through its protocol.
+
+        Parameters
+        ----------
+        configs : list of ProtocolConfig
+            The agents.
+        on_trial : callable, optional
+            ``on_trial()`` is called after every trial of every agent.
+
+        Returns
+        -------
+        list of dict
+            One result per config, in order, with `run_protocol`'s keys (the curves,
+            ``env_steps``, ``seconds``, ``backend`` and the agent file).
+        """
+        ...
 
 
 def run_protocols_sb3(
     configs: list[ProtocolConfig], on_trial: Callable[[], None] | None = None
 ) -> list[dict]:
-    """The SB3 backend: `run_protocol` on each config in turn."""
+    """Run the SB3 backend: `run_protocol` on each config in turn.
+
+    Parameters
+    ----------
+    configs : list of ProtocolConfig
+        The agents.
+    on_trial : callable, optional
+        Called after every trial.
+
+    Returns
+    -------
+    list of dict
+        One result per config, in order.
+    """
     return [run_protocol(config, on_trial=on_trial, backend="sb3") for config in configs]
 
 
@@ -650,8 +916,10 @@ BACKEND_RUNNERS: dict[str, Backend] = {"sb3": run_protocols_sb3, "jax": run_prot
 
 
 def compare_backends(reference: dict, candidate: dict, every: int = 10) -> list[dict]:
-    """Per cell (algorithm, reward, schema, phase) of two sweeps' unit results (key -> result,
-    seeds pooled per cell), whether ``candidate``'s learning agrees with ``reference``'s.
+    """Tell, per cell, whether ``candidate``'s learning agrees with ``reference``'s.
+
+    A cell is (algorithm, reward, schema, phase) of two sweeps' unit results (key -> result,
+    seeds pooled per cell).
 
     Checkpoints: every ``every``-th iteration and the last. A cell agrees when at no checkpoint
     the mean attempts differ by Welch's t-test at 5% / k (Bonferroni over its k checkpoints)
@@ -661,6 +929,21 @@ def compare_backends(reference: dict, candidate: dict, every: int = 10) -> list[
     sd at every checkpoint" alone would flag about a third of comparisons between identical
     learners at 5 seeds per side: the sd of that gap is sqrt(2 / 5) = 0.63 pooled sds.)
     Cells with fewer than 2 seeds on either side are left out.
+
+    Parameters
+    ----------
+    reference : dict
+        The reference sweep's unit results, key -> result.
+    candidate : dict
+        The candidate sweep's unit results, key -> result.
+    every : int
+        The checkpoints' spacing, in iterations.
+
+    Returns
+    -------
+    list of dict
+        One row per cell both sweeps hold: the checkpoints' means, the final attempts, the
+        tests' p-values, ``worst_gap_in_pooled_sd`` and ``agree``.
     """
     from scipy import stats
 
