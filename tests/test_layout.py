@@ -78,12 +78,19 @@ def test_layers_import_only_downwards_and_chapters_keep_to_themselves():
 
 
 def test_every_package_folder_is_installed():
-    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
-    listed = set(config["tool"]["setuptools"]["packages"])
-    on_disk = {
+    """Every code package is listed; the other listed names are data folders (listed so that
+    setuptools installs them without a warning), each existing with package data declared."""
+    setuptools = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    listed = set(setuptools["packages"])
+    code = {
         module_name(init) for package in PACKAGES for init in (ROOT / package).rglob("__init__.py")
     }
-    assert listed == on_disk
+    assert code <= listed, f"not installed: {sorted(code - listed)}"
+    for name in listed - code:
+        top, *rest = name.split(".")[1:]
+        folder = ROOT / setuptools["package-dir"][f"howwhy.{top}"] / Path(*rest)
+        assert folder.is_dir() and not (folder / "__init__.py").exists(), name
+        assert name in setuptools["package-data"], f"data folder {name} declares no files"
 
 
 def test_studies_top_level_holds_only_folders():
