@@ -139,12 +139,6 @@ def test_the_project_has_a_licence_and_a_citation_of_the_dissertation():
     assert thesis["institution"]["name"] == "University of California, Los Angeles"
 
 
-# Modules that declare a Protocol but are not type-checked yet, with the reason.
-NOT_TYPE_CHECKED = {
-    "howwhy.studies.scout.game": "mypy finds 15 errors there (Optional values used unchecked)",
-}
-
-
 def test_every_module_declaring_a_protocol_is_type_checked():
     import ast
     import tomllib
@@ -166,7 +160,7 @@ def test_every_module_declaring_a_protocol_is_type_checked():
                 parts = path.relative_to(ROOT).with_suffix("").parts
                 declaring.add(".".join(("howwhy", *parts)))
     assert {"howwhy.inference.planners", "howwhy.studies.run.executor"} <= declaring
-    assert sorted(declaring - listed - set(NOT_TYPE_CHECKED)) == []
+    assert sorted(declaring - listed) == []
     # the checker finds the namespace through these links (the editable install's hook it cannot)
     for package in ("models", "inference", "sims", "studies"):
         assert (ROOT / ".ci/typecheck/howwhy" / package).resolve() == ROOT / package

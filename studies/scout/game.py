@@ -194,7 +194,7 @@ class TeamSettings:
         """
         if self.horizon == "end":
             return max(state.config.max_rounds - state.round, 1)
-        return self.horizon
+        return int(self.horizon)
 
 
 @dataclass
@@ -345,7 +345,7 @@ def proposal_places(state: GameState, proposal) -> list[Proposal]:
             kind = None if tile is None else view[tile]
             wanted = {"device": DEVICE, "resource": RESOURCE}.get(name)
             heading = name if wanted is not None and kind == wanted else "frontier"
-            target = None if tile is None else tuple(divmod(int(tile), size))
+            target = None if tile is None else divmod(int(tile), size)
         places.append(Proposal(scout + 1, name, heading, target))
     return places
 
@@ -556,6 +556,8 @@ class ScoutTeam:
         explanations : list of Explanation
             One per scout.
         """
+        if self.chooser is None:
+            raise ValueError(f"the {self.group!r} format gives no explanations")
         index = self.chooser.choose(common_mind_level(self.explained))
         attributes = self.chooser.candidates[index]
         explanations = explain_proposals(state, self.theta, fbar, self.plans, places, attributes)
@@ -696,6 +698,11 @@ class ScoutGame:
         self.team = ScoutTeam(group, self.settings, self.config.n_scouts, team_seed)
         self.records: list[dict] = []
         self._log: list[dict] = []
+        # the open round's stages fill these in order (feedback, rating, act; see _expect)
+        self._view: RoundView | None = None
+        self._index: int | None = None
+        self._satisfaction: int | None = None
+        self._executed: np.ndarray | None = None
         self._open_round()
 
     @property
@@ -711,13 +718,12 @@ class ScoutGame:
     def _open_round(self) -> None:
         """Observe, forecast, propose and explain: the round as the commander will see it."""
         self._stage = "feedback"
-        self._view = self._fbar = self._index = None
-        self._feedback = self._satisfaction = self._executed = None
+        self._view = self._index = self._satisfaction = self._executed = None
         if self.state.done:
             return
         t = self.round
         team = self.team
-        self._fbar = fbar = team.forecast(self.state)
+        fbar = team.forecast(self.state)
         self._before = team.theta.copy()
         proposal = team.propose(fbar, t)
         view = RoundView(
@@ -734,11 +740,11 @@ class ScoutGame:
             team.explained.copy(),
         )
         if proposal is not None:
-            view.places = proposal_places(self.state, proposal)
-        if proposal is not None and team.chooser is not None:
-            self._index, view.attributes, view.explanations = team.explain(
-                self.state, fbar, view.places
-            )
+            view.places = places = proposal_places(self.state, proposal)
+            if team.chooser is not None:
+                self._index, view.attributes, view.explanations = team.explain(
+                    self.state, fbar, places
+                )
         self._view = view
 
     def view(self) -> RoundView:
@@ -787,7 +793,7 @@ class ScoutGame:
             return {"round": len(self.records), "finished": True}
         view = self.view()
         proposals = []
-        if view.proposal is not None:
+        if view.places is not None:  # places are set whenever something is proposed
             texts = self.explanation_texts()
             proposals = [
                 {
@@ -850,8 +856,7 @@ class ScoutGame:
         else:
             feedback = _check_accept(accept, len(view.proposal), view.round)
             view.feedback = feedback
-            self.team.update(self._fbar, view.proposal, feedback, view.round)
-        self._feedback = feedback
+            self.team.update(view.fbar, view.proposal, feedback, view.round)
         self._stage = "rating" if "rating" in self.asks() else "act"
 
     def rate(self, score) -> None:
@@ -873,7 +878,10 @@ class ScoutGame:
                 f"round {view.round}: rating must be a whole number 1-5, got {score!r}"
             )
         score = int(score)
-        self.team.chooser.observe(self._index, score, view.common_mind)
+        chooser = self.team.chooser
+        # a rating is asked only of the explanation formats, whose rounds chose a form
+        assert chooser is not None and self._index is not None and view.attributes is not None
+        chooser.observe(self._index, score, view.common_mind)
         self.team.explained += view.attributes[:N_FLUENT_ATTRIBUTES]
         self._satisfaction = score
         self._stage = "act"
@@ -892,7 +900,7 @@ class ScoutGame:
             When the round is not waiting for the action.
         """
         view = self._expect("act")
-        executed = self.team.act(self._fbar, view.proposal, self._feedback)
+        executed = self.team.act(view.fbar, view.proposal, view.feedback)
         execute_round(self.state, executed)
         view.theta_bar = self.team.theta.copy()
         self._executed = executed
@@ -921,6 +929,7 @@ class ScoutGame:
         """
         view = self._expect("answer")
         answer = _check_answer(answer, self.question, self.config.n_scouts, view.round)
+        assert self._executed is not None  # the answer stage comes after act
         record = {
             "participant": self.participant,
             "group": self.group,
@@ -935,7 +944,7 @@ class ScoutGame:
             if view.attributes is None
             else [a for a, used in zip(ATTRIBUTES, view.attributes, strict=True) if used],
             "common_mind": view.common_mind,
-            "feedback": self._feedback,
+            "feedback": view.feedback,
             "satisfaction": self._satisfaction,
             "executed": [SUBGOALS[g] for g in self._executed],
             "answer": answer,
@@ -946,12 +955,12 @@ class ScoutGame:
             "source": self.source,
         }
         if self.include_forecast:
-            record["forecast"] = np.round(self._fbar, 6).tolist()
+            record["forecast"] = np.round(view.fbar, 6).tolist()
         self.records.append(record)
         self._log.append(
             {
                 "round": view.round,
-                "accept": self._feedback,
+                "accept": view.feedback,
                 "rating": self._satisfaction,
                 "answer": answer,
             }
