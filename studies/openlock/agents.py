@@ -10,6 +10,7 @@ import numpy as np
 
 from howwhy.inference.causal.learners import make_learner, registration
 from howwhy.sims.openlock.names import FIVE_LEVER_CONDITIONS, FIVE_LEVER_ROOMS, HUMAN_ATTEMPT_LIMIT
+from howwhy.sims.openlock.protocol import condition_rooms, run_rooms
 
 
 def learner_options(space: str, likelihood: str, top_down: str, scoring: str, samples) -> dict:
@@ -32,8 +33,6 @@ def run_agent(
     samples: int | None = None,
 ) -> dict:
     """One agent through its condition's rooms; JSON-able attempts per room."""
-    from howwhy.sims.openlock.protocol import run_rooms
-
     rng = np.random.default_rng(seed)
     rooms = study_rooms(condition, rng)
     options = learner_options(space, likelihood, top_down, scoring, samples)
@@ -62,8 +61,6 @@ def run_agent(
 def study_rooms(condition: str, rng: np.random.Generator) -> list[tuple[str, int]]:
     """The (schema, room) sequence of one agent: the human protocol's (`condition_rooms`), or
     for CC5 / CE5 the five 5-lever rooms 12-16 in random order (this toolkit's baselines)."""
-    from howwhy.sims.openlock.protocol import condition_rooms
-
     if condition in FIVE_LEVER_CONDITIONS:
         return [(condition, int(r)) for r in rng.permutation(FIVE_LEVER_ROOMS)]
     return condition_rooms(condition, rng)

@@ -42,6 +42,7 @@ def _finite(value) -> float | None:
 def d_interval(t: float, df: int, scale: float) -> tuple[float, float] | None:
     """The CONFIDENCE interval of an effect size d = ncp / ``scale`` from an observed ``t``
     with ``df`` degrees of freedom (``scale``: sqrt(n1 n2 / (n1 + n2)), or sqrt(n) paired)."""
+    # scipy.stats and optimize: 0.6 s; `howwhy openlock --help` imports this module (transfer's)
     from scipy import optimize, stats
 
     if not math.isfinite(t) or df < 1:
@@ -72,7 +73,7 @@ def compare(a, b, paired: bool = False, equal_var: bool = True) -> dict:
     Returns ``a`` and ``b`` (n, mean, sd), ``test`` (Student, Welch or paired), ``t``, ``df``,
     ``p`` (two-sided), ``d`` and ``d_ci`` (None where undefined: fewer
     than two values per group, or no spread at all)."""
-    from scipy import stats
+    from scipy import stats  # 0.6 s (see d_interval)
 
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     result = {"a": describe(a), "b": describe(b)}

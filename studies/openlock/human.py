@@ -22,6 +22,7 @@ from howwhy.studies.openlock.transfer import (
     plot_attempts,
     summarise,
 )
+from howwhy.studies.run import atomic
 
 HUMAN = "human"
 # the columns of the openlock-transfer study's attempts.csv (`transfer_study` writes them);
@@ -154,12 +155,11 @@ def model_attempts(run: str | Path) -> Path:
 def figure_3_4(path: str | Path, out: str | Path, model_run: str | Path | None = None) -> Path:
     """Fig. 3.4: the people's baseline and transfer curves; with ``model_run``, the model's
     (full model) beside them, in the dissertation's panel order (a, c model; b, d people)."""
+    # pyplot: 0.28 s; the study server and `participants export` import this module's columns
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from howwhy.studies.run import atomic
 
     variant, units = choose_units(read_attempts(path), str(path))
     people, _ = complete_units(units)

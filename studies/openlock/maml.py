@@ -33,6 +33,15 @@ from dataclasses import asdict
 import numpy as np
 import torch
 
+from howwhy.inference.rl.agent_file import FORMAT, agent_file_bytes, hyperparameters_json
+from howwhy.inference.rl.agents import Hyperparameters
+from howwhy.inference.rl.maml import (
+    MAML,
+    episode_batch,
+    mlp_policy,
+    policy_gradient_loss,
+    sample_actions,
+)
 from howwhy.sims.openlock.names import FOUR_LEVER_ROOMS, THREE_LEVER_ROOMS
 from howwhy.studies.openlock.trials import (
     TrialRecord,
@@ -48,8 +57,6 @@ def play_attempts(env, model, params, attempts: int, rng, options=None):
 
     Returns the flat step arrays (observations, actions, rewards, attempt ids) and the last info.
     """
-    from howwhy.inference.rl.maml import sample_actions
-
     observation, info = env.reset(options=options)
     observations, actions, rewards, ids = [], [], [], []
     for attempt in range(attempts):
@@ -94,8 +101,6 @@ class TaskMemory:
 
     def draw(self, support: int, query: int, gamma: float, rng) -> tuple:
         """Disjoint random (support, query) policy batches; empties the memory."""
-        from howwhy.inference.rl.maml import episode_batch
-
         observations, actions, rewards, ids = (
             np.concatenate(x) for x in zip(*self.parts, strict=True)
         )
@@ -108,10 +113,6 @@ class TaskMemory:
 
 def run_maml_protocol(config, env_factory, on_trial=None) -> dict:
     """Play ``config``'s protocol with MAML (a `trials.ProtocolConfig` with algo "maml")."""
-    from howwhy.inference.rl.agent_file import hyperparameters_json
-    from howwhy.inference.rl.agents import Hyperparameters
-    from howwhy.inference.rl.maml import MAML, mlp_policy, policy_gradient_loss
-
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     h = Hyperparameters().with_overrides(**config.hyperparameters)  # checks types and ranges
@@ -180,8 +181,6 @@ def run_maml_protocol(config, env_factory, on_trial=None) -> dict:
 
 def maml_agent_bytes(model, h, env, config) -> dict:
     """The meta-parameters theta as an agent file (`howwhy.inference.rl.agent_file`), base64."""
-    from howwhy.inference.rl.agent_file import FORMAT, agent_file_bytes
-
     data = agent_file_bytes(
         "maml", env.observation_space, env.action_space, h, model.state_dict(), run=asdict(config)
     )

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from howwhy.inference.rl.agent_file import FORMAT, one_line
 from howwhy.inference.rl.names import ALGORITHMS, resolve_backend
 from howwhy.sims.openlock.names import REWARD_STRATEGIES, TARGET_SCHEMAS
 from howwhy.studies.openlock.names import (
@@ -28,6 +29,7 @@ from howwhy.studies.openlock.names import (
     MAML_REWARD,
     PHASES,
 )
+from howwhy.studies.openlock.trials import openlock_env
 from howwhy.studies.run import atomic
 from howwhy.studies.run.registry import study
 from howwhy.studies.run.report import HELD_TEXT, verdict
@@ -172,11 +174,10 @@ def check_hyperparameters(
     when built with them on a real room (SB3 checks some arguments only in its constructor);
     that error names the keys of ``given`` (those the user set) that reach the learner. A
     learner on the jax backend (``backends``) refuses settings it has no use for."""
-    from howwhy.inference.rl.agent_file import one_line
+    # SB3, torch and JAX: 2 s; `howwhy rl --help` and every study command import this module
     from howwhy.inference.rl.agents import Hyperparameters, make_agent
     from howwhy.inference.rl.jax_learners import Settings
     from howwhy.inference.rl.maml import MAML, mlp_policy, policy_gradient_loss
-    from howwhy.studies.openlock.trials import openlock_env
 
     source = source.lstrip("-")
     try:
@@ -223,7 +224,7 @@ def cell_key(algo: str, reward: str, schema: str, phase: str, seed_index: int | 
 def run_cell(config: dict) -> dict:
     """Executor unit: one protocol run (module-level so that it pickles); the trained agent
     comes back inside the result as bytes, never as a path on the worker's disk."""
-    from howwhy.studies.openlock.rl_protocol import ProtocolConfig, run_protocol
+    from howwhy.studies.openlock.rl_protocol import ProtocolConfig, run_protocol  # SB3: 1.1 s
 
     config = dict(config)
     backend = config.pop("backend", None)
@@ -239,7 +240,7 @@ JAX_UNITS_PER_TASK = 16
 def run_cells(arguments: list[tuple[dict]]) -> list[dict]:
     """Executor unit of a group of jax units (``run_cell``'s arguments): each learner's agents
     in one lockstep batch, the results in order and the same as ``run_cell``'s one by one."""
-    from howwhy.studies.openlock.rl_protocol import ProtocolConfig, run_protocol_jax
+    from howwhy.studies.openlock.rl_protocol import ProtocolConfig, run_protocol_jax  # 1.1 s
 
     configs = []
     for (config,) in arguments:
@@ -282,8 +283,6 @@ def agent_file_problem(folder, key: str, result: dict) -> str | None:
     """Why a stored unit's agent file cannot be trusted (missing, in an older format that holds
     pickles or lacks a description, or not the bytes its unit file names by sha256), or None
     when it is intact."""
-    from howwhy.inference.rl.agent_file import FORMAT
-
     agent = result.get("agent")
     if not (isinstance(agent, dict) and {"file", "sha256"} <= set(agent)):
         return f"units/{key}.json names no agent file"
@@ -519,7 +518,7 @@ FIGURE_COLUMNS = 3  # panels per row of figure 3.6
 
 
 def figure_3_6(results: dict, matrix: Matrix):
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # 0.28 s (see check_hyperparameters)
 
     reward = "U" if "U" in matrix.rewards else matrix.rewards[0]
     algos = matrix.algos

@@ -17,18 +17,38 @@ from __future__ import annotations
 
 import base64
 import functools
+import json
 import math
 import time
+import zipfile
 from collections.abc import Callable
 from dataclasses import asdict
+from pathlib import Path
 from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
+import torch
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import configure
 
-from howwhy.inference.rl.agent_file import LoadedAgent
+from howwhy.inference.rl.agent_file import (
+    FORMAT,
+    AgentFileError,
+    LoadedAgent,
+    agent_file_bytes,
+    file_kind,
+    hyperparameters_json,
+    load_agent_file,
+    one_line,
+    sb3_agent_file,
+    sb3_zip_to_agent_file,
+)
+from howwhy.inference.rl.agents import Hyperparameters, iteration_decay, make_agent
+from howwhy.inference.rl.exploration import TrialUpdates
+from howwhy.inference.rl.maml import sample_actions
 from howwhy.inference.rl.names import resolve_backend
+from howwhy.sims.openlock import NUM_ACTIONS, OBS_SIZE
 from howwhy.sims.openlock.names import FOUR_LEVER_ROOMS, THREE_LEVER_ROOMS
 from howwhy.studies.openlock.maml import run_maml_protocol
 from howwhy.studies.openlock.trials import (
@@ -259,8 +279,6 @@ def run_protocol(
 
 
 def _run_sb3(config: ProtocolConfig, env_factory, on_trial, tensorboard) -> dict:
-    import torch
-
     torch.manual_seed(config.seed)
     # Long DQN runs drift into subnormal floats (weights and Adam moments that the L2 term
     # shrinks towards 0, tiny TD errors once rewards are rare), and CPU arithmetic on subnormals
@@ -277,10 +295,6 @@ def _run_sb3(config: ProtocolConfig, env_factory, on_trial, tensorboard) -> dict
 
 
 def _run_learners(config: ProtocolConfig, env_factory: EnvFactory, on_trial, tensorboard) -> dict:
-    from howwhy.inference.rl.agent_file import hyperparameters_json
-    from howwhy.inference.rl.agents import Hyperparameters, iteration_decay, make_agent
-    from howwhy.inference.rl.exploration import TrialUpdates
-
     hyper = Hyperparameters().with_overrides(**config.hyperparameters)
     hyperparameters_json(hyper)  # the agent file records them: fail now, not after training
     started = time.perf_counter()
@@ -374,8 +388,6 @@ def agent_bytes(model, config: ProtocolConfig, hyper) -> dict:
     dict
         ``{"format", "base64"}``.
     """
-    from howwhy.inference.rl.agent_file import FORMAT, sb3_agent_file
-
     data = sb3_agent_file(model, config.algo, hyper, run=asdict(config))
     return {"format": FORMAT, "base64": base64.b64encode(data).decode("ascii")}
 
@@ -404,10 +416,6 @@ def load_agent(path, trust_pickle: bool = False) -> LoadedAgent:
     ValueError
         "model: <path>: ..." on one line, for every error.
     """
-    from pathlib import Path
-
-    from howwhy.inference.rl.agent_file import FORMAT, AgentFileError, file_kind, load_agent_file
-
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"model: {path} is not a file")
@@ -440,21 +448,6 @@ def convert_agent(path, trust_pickle: bool = False) -> bytes:
     AgentFileError
         When the file is of neither kind, or an SB3 zip without ``trust_pickle``.
     """
-    import json
-    import zipfile
-
-    import torch
-
-    from howwhy.inference.rl.agent_file import (
-        AgentFileError,
-        agent_file_bytes,
-        file_kind,
-        load_agent_file,
-        one_line,
-        sb3_zip_to_agent_file,
-    )
-    from howwhy.inference.rl.agents import Hyperparameters
-
     kind = file_kind(path)
     if kind == "sb3-zip":
         if not trust_pickle:
@@ -544,8 +537,6 @@ def evaluate_agent(
     ValueError
         When the agent cannot be loaded or its spaces differ from the room's.
     """
-    import torch
-
     torch.manual_seed(seed)
     agent = load_agent(path, trust_pickle)
     algo, policy = agent.algorithm, agent.policy
@@ -586,8 +577,6 @@ def evaluate_agent(
 
 def _act(algo: str, policy, observation, rng) -> int:
     if algo == "maml":
-        from howwhy.inference.rl.maml import sample_actions
-
         params = {name: p.detach() for name, p in policy.named_parameters()}
         return int(sample_actions(policy, params, np.asarray(observation)[None], rng)[0])
     action, _ = policy.predict(observation, deterministic=False)
@@ -615,8 +604,6 @@ def dqn_trace_point(model, schedule: TrialSchedule, part: str) -> dict:
         Its epsilon, Q-values at the room's start state, the entropy of the actions it
         played, its greedy choice, and the attempts and solutions found.
     """
-    import torch
-
     record = schedule.records[-1]
     counts = schedule.action_counts[-1]
     # the trial's first observation: by now the vector env has already opened the next trial
@@ -643,9 +630,7 @@ def _entropy_bits(counts) -> float:
 
 
 def _log_to_tensorboard(model, folder: str, config: ProtocolConfig) -> None:
-    from stable_baselines3.common.logger import configure
-
-    try:
+    try:  # an optional package, looked for only when logs are asked for
         import tensorboard  # noqa: F401
     except ImportError:
         raise RuntimeError(
@@ -674,6 +659,7 @@ def openlock_jax_env():
     JaxEnv
         The env.
     """
+    # JAX: 1 s; only the jax backend needs it, and each SB3 worker imports this module
     from howwhy.inference.rl.jax_protocol import JaxEnv
     from howwhy.sims.openlock import jax_core
 
@@ -699,7 +685,7 @@ def jax_env_config(config: ProtocolConfig) -> tuple:
     tuple
         (attempt limit, reward strategy index), numpy int32 scalars.
     """
-    from howwhy.sims.openlock.jax_core import strategy_index
+    from howwhy.sims.openlock.jax_core import strategy_index  # JAX (see openlock_jax_env)
 
     return (np.int32(config.attempt_limit), np.int32(strategy_index(config.reward)))
 
@@ -752,10 +738,7 @@ def run_protocol_jax(
     ValueError
         When the configs do not share one learner and its hyper-parameters.
     """
-    from howwhy.inference.rl.agent_file import hyperparameters_json
-    from howwhy.inference.rl.agents import Hyperparameters
-    from howwhy.inference.rl.jax_learners import AgentSpec, Settings, run_lockstep
-    from howwhy.sims.openlock import NUM_ACTIONS, OBS_SIZE
+    from howwhy.inference.rl.jax_learners import AgentSpec, Settings, run_lockstep  # JAX, 1 s
 
     first = configs[0]
     for config in configs:
@@ -842,11 +825,7 @@ def jax_agent_bytes(params, config: ProtocolConfig, hyper) -> dict:
     dict
         ``{"format", "base64"}``.
     """
-    import torch
-
-    from howwhy.inference.rl.agent_file import FORMAT, agent_file_bytes
-    from howwhy.inference.rl.jax_learners import sb3_state_dict
-    from howwhy.sims.openlock import NUM_ACTIONS, OBS_SIZE
+    from howwhy.inference.rl.jax_learners import sb3_state_dict  # JAX, 1 s
 
     weights = {name: torch.from_numpy(np.array(w)) for name, w in sb3_state_dict(params).items()}
     data = agent_file_bytes(
@@ -945,7 +924,7 @@ def compare_backends(reference: dict, candidate: dict, every: int = 10) -> list[
         One row per cell both sweeps hold: the checkpoints' means, the final attempts, the
         tests' p-values, ``worst_gap_in_pooled_sd`` and ``agree``.
     """
-    from scipy import stats
+    from scipy import stats  # 0.4 s; each worker imports this module for its protocol runs
 
     def cells(results):
         grouped: dict[tuple, list[dict]] = {}

@@ -363,7 +363,7 @@ def _agent_seed(ctx, seed_index: int, condition: str, index: int) -> int:
 
 def transfer_study(ctx, options: TransferOptions) -> dict:
     """Run ``options.agents`` per condition for each variant and study seed; write outputs."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # 0.28 s; `howwhy openlock --help` imports this module
 
     agents, conditions, space = options.agents, options.conditions, options.space
     likelihood, top_down, scoring = options.likelihood, options.top_down, options.scoring

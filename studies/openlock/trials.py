@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from howwhy.inference.rl.names import ALGORITHMS
+from howwhy.sims.openlock import OpenLockEnv
 from howwhy.sims.openlock.names import (
     FOUR_LEVER_ROOMS,
     REWARD_STRATEGIES,
@@ -37,8 +38,6 @@ EnvFactory = Callable[..., gym.Env]
 
 def openlock_env(schema: str, room: int, attempt_limit: int, reward_strategy: str) -> gym.Env:
     """The symbolic OpenLock env for one protocol run."""
-    from howwhy.sims.openlock import OpenLockEnv
-
     return OpenLockEnv(
         schema=schema,
         room=room,
