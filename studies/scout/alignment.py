@@ -16,6 +16,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from howwhy.studies.run import atomic
 from howwhy.studies.run.options import StudyOptions
 from howwhy.studies.run.registry import study
 from howwhy.studies.run.report import verdict
@@ -73,6 +74,7 @@ def simulate_participant(
     (``TeamSettings``), ``noise_ratio`` the noisy commander's guessed / stated noise (None: the
     default ``PerceptionNoise``).
     """
+    # the game (numba, JAX): 2 s; `howwhy scout --help` imports this module
     from howwhy.studies.scout.commander import PerceptionNoise, SyntheticCommander
     from howwhy.studies.scout.game import TeamSettings, play_game
 
@@ -114,6 +116,7 @@ def study_unit(
     only when ``keep_forecast``), ``exact_posterior_l2`` of the game (the exact posterior over
     theta beside thetabar at every decile; None for the noise sweep's games) and the
     plan-to-plan spread of its forecasts (``analysis.forecast_spread``)."""
+    # scipy.stats and JAX: 1-2 s (see simulate_participant)
     from howwhy.studies.scout.analysis import forecast_spread
     from howwhy.studies.scout.posterior import exact_posterior_l2
 
@@ -224,6 +227,7 @@ def sweep_arguments(
 
 def satisfaction_sequences(games: list[list[dict]]):
     """Padded (attributes, common_mind, scores - 1, lengths) of the rounds with a score."""
+    # JAX: 1.4 s (see simulate_participant)
     from howwhy.models.explanation import ATTRIBUTES, attribute_vector
 
     sequences = [[r for r in game if r.get("satisfaction") is not None] for game in games]
@@ -302,7 +306,7 @@ class AlignmentOptions(StudyOptions):
 )
 def scout_alignment(ctx):
     """``ctx.options``: the study's `AlignmentOptions`."""
-    from howwhy.studies.run import atomic
+    # scipy.stats: 1 s (see simulate_participant)
     from howwhy.studies.scout.analysis import analyze, pooled_spread, split_games, summary_json
 
     options = ctx.options
@@ -396,7 +400,7 @@ def _posterior_comparison(ctx, games: dict, exact: dict, per_format: int) -> dic
     at every decile over all games, and of the NUTS posterior mean at game end for the first
     ``per_format`` games. Also returns participant 0 of the explanation format's NUTS result
     under the key "_first_explanation" (the study's "value_posterior", with its arviz files)."""
-    from howwhy.studies.run import atomic
+    # JAX and NUTS: 1-2 s (see simulate_participant)
     from howwhy.studies.scout.posterior import value_posterior
 
     result = {}
@@ -477,6 +481,7 @@ def _variants(ctx, participants, seed, commander, horizon, update, analysis, mai
     format (mean, SD, n), explanation vs proposal (``comparison_row``) and the plan-to-plan
     spread of the forecasts over all the pair's games (issue: report both commanders and both
     horizons of eq. 4.1)."""
+    # scipy.stats: 1 s (see simulate_participant)
     from howwhy.studies.scout.analysis import analyze, pooled_spread
 
     rows = []
@@ -525,6 +530,7 @@ def comparison_row(analysis: dict) -> dict:
     """L2 at 100% per format (mean ``l2_<format>``, SD ``sd_<format>``, ``n_<format>``) and
     explanation vs proposal there: ``difference`` (explanation - proposal) with its ``ci95``,
     Cohen's ``d`` and Student's ``t`` and ``p``."""
+    # scipy.stats: 1 s (see simulate_participant)
     from howwhy.studies.scout.analysis import effect_size
 
     row = {}
@@ -568,6 +574,7 @@ def _noise_sweep(ctx, participants: int, seed: int, ratios, horizons, horizon, u
     """Explanation vs proposal at 100% (``comparison_row``) for the noisy commander at each
     noise ratio and forecast horizon (unit keys "sweep-..." at the study's ``horizon``,
     "sweep-h<H>-..." at another)."""
+    # scipy.stats, the game and pyplot: 2-3 s (see simulate_participant)
     from howwhy.studies.scout.analysis import analyze
     from howwhy.studies.scout.commander import PerceptionNoise
     from howwhy.studies.scout.figures import plot_noise_effect
@@ -669,7 +676,7 @@ def _float(value) -> float | None:
 
 
 def _plot_l2(analysis):
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # 0.28 s (see simulate_participant)
 
     fig, ax = plt.subplots(figsize=(6, 3.8))
     for group, means in analysis["l2"].items():
@@ -683,7 +690,7 @@ def _plot_l2(analysis):
 
 
 def _plot_measures(analysis):
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # 0.28 s (see simulate_participant)
 
     groups = list(analysis["l2"])
     fig, axes = plt.subplots(1, 3, figsize=(9, 3))
@@ -703,6 +710,7 @@ def _plot_measures(analysis):
 
 def _fit_utility(ctx, games: list[list[dict]]) -> dict:
     """Fit the utility HMM to the logged scores; compare with the scouts' prior and the truth."""
+    # JAX: 1.2 s (see simulate_participant)
     from howwhy.inference.hmm import fit_utility_hmm, forward_filter
     from howwhy.models.explanation import DEFAULT_EXPLAINER
     from howwhy.studies.scout.commander import SYNTHETIC_UTILITY
@@ -730,6 +738,7 @@ def _fit_utility(ctx, games: list[list[dict]]) -> dict:
 
 
 def _map_figure(ctx) -> None:
+    # the scout sim and its renderer (numba, pyplot): 0.5 s (see simulate_participant)
     from howwhy.sims.scout import GameConfig, execute_round, new_game
     from howwhy.sims.scout.render import plot_map
 
