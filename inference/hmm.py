@@ -14,6 +14,11 @@ import jax.numpy as jnp
 import numpy as np
 import numpyro
 from jax.scipy.special import logsumexp
+from numpyro.handlers import block
+from numpyro.infer import SVI, Trace_ELBO, TraceEnum_ELBO
+from numpyro.infer.autoguide import AutoDelta
+from numpyro.infer.initialization import init_to_value
+from numpyro.optim import Adam
 
 from howwhy.models.explanation import (
     SCORES,
@@ -258,12 +263,6 @@ def fit_utility_hmm(
     loss : float
         The final loss, the negative log joint at the MAP.
     """
-    from numpyro.handlers import block
-    from numpyro.infer import SVI, Trace_ELBO, TraceEnum_ELBO
-    from numpyro.infer.autoguide import AutoDelta
-    from numpyro.infer.initialization import init_to_value
-    from numpyro.optim import Adam
-
     data = (
         jnp.asarray(attributes, dtype=jnp.float32),
         jnp.asarray(common_mind, dtype=jnp.float32),

@@ -5,6 +5,8 @@ from __future__ import annotations
 import jax
 from numpyro.infer import MCMC, NUTS
 
+from howwhy.inference.diagnostics import to_inference_data
+
 
 def run_nuts(
     model,
@@ -47,8 +49,6 @@ def run_nuts(
     idata : arviz.InferenceData
         The posterior (and sample statistics) with named dimensions.
     """
-    from howwhy.inference.diagnostics import to_inference_data
-
     mcmc = MCMC(
         NUTS(model),
         num_warmup=num_warmup,

@@ -173,7 +173,7 @@ class PrefixTree:
         matplotlib.figure.Figure
             The figure.
         """
-        import matplotlib.pyplot as plt
+        import matplotlib.pyplot as plt  # 0.25 s; `import howwhy.inference.gep` reads this module
 
         positions: dict[int, tuple[float, float]] = {}
         leaves = [0]

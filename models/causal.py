@@ -45,7 +45,9 @@ def bottom_up_model(
     position_counts, colour_counts, action_counts : array_like, optional
         How many causal events were observed with each value; None samples the prior only.
     """
-    import numpyro  # here, not at module level: the agent's exact path needs only numpy
+    # numpyro and JAX: 1.1 s, not at module level: the agent's exact path needs only numpy, and
+    # `howwhy openlock --help` reads this module
+    import numpyro
     import numpyro.distributions as dist
 
     for name, alpha, counts in (
@@ -69,7 +71,7 @@ def top_down_model(atomic_alpha, schema_counts=None):
     schema_counts : array_like, optional
         One count per finished room, on the atomic schema it was; None samples the prior only.
     """
-    import numpyro
+    import numpyro  # 1.1 s (see bottom_up_model)
     import numpyro.distributions as dist
 
     gamma = numpyro.sample("gamma", dist.Dirichlet(np.asarray(atomic_alpha, dtype=float)))

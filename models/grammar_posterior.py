@@ -51,6 +51,7 @@ def grammar_posterior_model(counts: BranchCounts, size: float, alpha: float, con
     concentration : float
         The Dirichlet concentration of each Or-node's branch probabilities.
     """
+    # JAX and numpyro: 1.1 s; `import howwhy.inference.gep` reads this module (models.grammar)
     import jax.numpy as jnp
     import numpyro
     import numpyro.distributions as dist

@@ -32,6 +32,7 @@ Every table here is a numpy array; nothing recurses over Python objects.
 from __future__ import annotations
 
 import itertools
+import time
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -385,7 +386,9 @@ def grown_schemas(num_solutions: int) -> AbstractSchemas:
     AbstractSchemas
         The classes, fewer chains first.
     """
-    import networkx as nx  # only here: the generator runs once per process
+    # networkx: 85 ms, which `howwhy openlock --help` (it reads this module) need not pay; the
+    # generator runs once per process
+    import networkx as nx
 
     max_nodes = 2 * num_solutions + 1
     seen: dict = {}
@@ -458,7 +461,7 @@ def abstract_schemas(num_solutions: int) -> AbstractSchemas:
     ValueError
         When ``num_solutions`` is not 2, 3 or 4.
     """
-    import networkx as nx  # only here: the generator runs once per process
+    import networkx as nx  # 85 ms (see grown_schemas)
 
     if num_solutions == 4:
         return grown_schemas(num_solutions)
@@ -977,8 +980,6 @@ def space_sizes(lever_colours, num_solutions: int, first_solution) -> dict:
         ``goal_action_sequences``, ``abstract_schemas``, ``instantiated_schemas``, ``seconds``
         (the build's wall time, cold caches included) and ``bytes`` (the tables held).
     """
-    import time
-
     started = time.perf_counter()
     relations = causal_relations()
     chains = causal_chains()

@@ -23,6 +23,7 @@ import json
 import math
 import zipfile
 from dataclasses import asdict, dataclass
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -154,13 +155,11 @@ def space_description(space: gym.Space) -> dict:
 
 
 def _versions() -> dict:
-    from importlib.metadata import PackageNotFoundError, version
-
     found = {}
     for package in ("howwhy", "torch", "stable-baselines3", "sb3-contrib", "gymnasium"):
         try:
-            found[package] = version(package)
-        except PackageNotFoundError:
+            found[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
             continue
     return found
 
@@ -231,6 +230,7 @@ def agent_file_bytes(
     ValueError
         When a space or a hyper-parameter cannot be described as JSON.
     """
+    # torch: 0.9 s; `howwhy rl --help` imports this module (through studies.openlock.rl)
     import torch
 
     description = {
@@ -384,7 +384,7 @@ def read_agent_file(source, name: str | None = None) -> tuple[dict, dict]:
     AgentFileError
         Naming the file and the key, when the file is not a readable agent file.
     """
-    import torch
+    import torch  # 0.9 s (see agent_file_bytes)
 
     name = str(source if name is None else name)
     reader = _Reader(name)
@@ -458,6 +458,7 @@ def load_agent_file(source, name: str | None = None) -> LoadedAgent:
     AgentFileError
         Naming the file and the key, when the file cannot be loaded.
     """
+    # the learners (SB3, torch): 1 s (see agent_file_bytes)
     from howwhy.inference.rl.agents import Hyperparameters
 
     name = str(source if name is None else name)
@@ -559,6 +560,7 @@ def read_sb3_zip(path) -> dict:
     AgentFileError
         When the zip is unreadable or lacks a part.
     """
+    # SB3: 1 s (see agent_file_bytes)
     from stable_baselines3.common.save_util import load_from_zip_file
 
     path = Path(path)

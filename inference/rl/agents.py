@@ -33,9 +33,14 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import torch
+from sb3_contrib import TRPO
+from stable_baselines3 import A2C, DQN, PPO
+from stable_baselines3.common.logger import Logger
 from torch import nn
 
+from howwhy.inference.rl.exploration import EpsilonDQN
 from howwhy.inference.rl.names import SB3_ALGORITHMS
+from howwhy.inference.rl.per import PrioritizedDQN
 
 
 @dataclass(frozen=True)
@@ -347,20 +352,12 @@ def sb3_class(algo: str):
         When ``algo`` is unknown.
     """
     if algo in ("dqn", "dqn-per"):
-        from stable_baselines3 import DQN
-
         return DQN
     if algo == "a2c":
-        from stable_baselines3 import A2C
-
         return A2C
     if algo == "ppo":
-        from stable_baselines3 import PPO
-
         return PPO
     if algo == "trpo":
-        from sb3_contrib import TRPO
-
         return TRPO
     raise ValueError(f"unknown algorithm {algo!r} (choose from {', '.join(SB3_ALGORITHMS)})")
 
@@ -583,8 +580,6 @@ def iteration_decay(model, h: Hyperparameters, iterations: int) -> IterationDeca
         The decay, whose ``iteration`` the protocol sets; None, and nothing changed, for
         other learners or when it is off.
     """
-    from stable_baselines3 import PPO
-
     if not (h.ppo_linear_decay and isinstance(model, PPO)):
         return None
     decay = IterationDecay(iterations)
@@ -620,8 +615,6 @@ def make_agent(algo: str, env, seed: int, h: Hyperparameters = Hyperparameters()
     ValueError
         When ``algo`` is unknown.
     """
-    from stable_baselines3.common.logger import Logger
-
     model = _build(algo, env, seed, h)
     if algo in ("a2c", "ppo", "trpo"):
         _value_only_l2(model, h)
@@ -633,9 +626,6 @@ def _build(algo: str, env, seed: int, h: Hyperparameters):
     common = {"learning_rate": h.learning_rate, "gamma": h.gamma, "seed": seed, "verbose": 0}
     cls = sb3_class(algo)
     if algo in ("dqn", "dqn-per"):
-        from howwhy.inference.rl.exploration import EpsilonDQN
-        from howwhy.inference.rl.per import PrioritizedDQN
-
         cls = PrioritizedDQN if algo == "dqn-per" else EpsilonDQN
         kwargs = {
             "buffer_size": h.replay_size,

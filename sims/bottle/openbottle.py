@@ -179,7 +179,7 @@ def load_glove_windows(action: str, data_dir: Path | None = None) -> GloveWindow
     OpenBottleDataError
         For an unknown action or a missing or malformed file.
     """
-    from scipy.io import loadmat
+    from scipy.io import loadmat  # 0.15 s; `howwhy bottle --help` reads this module
 
     if action not in GLOVE_FILES:
         raise OpenBottleDataError(

@@ -16,7 +16,7 @@ def sentence_posterior(counts, sentences, seed: int, samples: int):
     """NUTS over the frequencies ``pi`` of the distinct ``sentences`` seen ``counts`` times
     (2 chains, ``samples`` warm-up and draws): InferenceData whose ``pi`` and ``counts`` run
     over the dimension ``sentence``, each position labelled with its sentence."""
-    # numpyro and JAX: 1 s; every study command imports this module (registry.all_studies)
+    # numpyro, JAX and arviz: 2 s; every study command imports this module (registry.all_studies)
     from howwhy.inference.mcmc import run_nuts
     from howwhy.models.sentence_frequencies import sentence_frequency_model
 

@@ -128,7 +128,7 @@ def branch_posterior(grammar, counts, seed: int, warmup: int, samples: int):
     """NUTS on eq. 2.4 over the branch probabilities of ``grammar``'s Or-nodes (``counts``:
     ``branch_counts(grammar, corpus)``; 2 chains): InferenceData in which ``theta_k`` runs over
     the dimension ``<or-node>_branch``, each position labelled with its rule."""
-    # numpyro and JAX: 1 s; every study command imports this module (registry.all_studies)
+    # numpyro, JAX and arviz: 2 s; every study command imports this module (registry.all_studies)
     from howwhy.inference.mcmc import run_nuts
 
     dims = {f"theta_{k}": [f"{name}_branch"] for k, name in enumerate(counts.or_nodes)}
