@@ -95,6 +95,8 @@ class OpenLockEnv(gymnasium.Env):
     def world(self):
         """The pymunk world of the current room (built on first use)."""
         if self._world is None or self._world.tables is not self.core.tables:
+            # pymunk: 12-16 ms of `import howwhy.sims.openlock`'s 0.14 s; a core-only env never
+            # builds a world
             from howwhy.sims.openlock.physics import PhysicsWorld
 
             self._world = PhysicsWorld(self.core.tables)
@@ -255,6 +257,7 @@ class OpenLockEnv(gymnasium.Env):
         if self.render_mode is None:
             return None
         if self.render_mode == "ansi":
+            # the renderer (pymunk): 12-14 ms of `import howwhy.sims.openlock`'s 0.14 s
             from howwhy.sims.openlock.render import describe_state
 
             return describe_state(self.core.tables, self.core.state)

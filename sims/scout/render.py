@@ -69,6 +69,7 @@ def plot_map(state: GameState, title: str = ""):
     matplotlib.figure.Figure
         The figure, with its legend below the panels.
     """
+    # pyplot: 0.28 s, which the ASCII map (`howwhy scout play`, each round) need not pay
     import matplotlib.pyplot as plt
     from matplotlib.colors import ListedColormap
 
@@ -98,7 +99,7 @@ def plot_map(state: GameState, title: str = ""):
 
 def _map_legend(colours):
     """Legend handles of ``plot_map``: the tile colours, the markers, the letters."""
-    from matplotlib.lines import Line2D
+    from matplotlib.lines import Line2D  # loaded by plot_map (see there)
     from matplotlib.patches import Patch
 
     tiles = ("unknown", "free", "obstacle", "suspicious device", "resource")

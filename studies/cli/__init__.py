@@ -16,6 +16,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from howwhy.studies.run.atomic import json_safe, json_text
+
 
 class UsageError(Exception):
     """A bad option or input file: `howwhy` prints it on one line and exits 2."""
@@ -67,8 +69,6 @@ COUNT = integer(1)
 
 def print_json(obj: Any, indent: int | None = None) -> None:
     """Print valid JSON (NaN and infinities as null), built whole before anything is printed."""
-    from howwhy.studies.run.atomic import json_text
-
     text = json_text(obj, indent=indent)
     print(text)
 
@@ -80,6 +80,8 @@ def add_run_options(
 ) -> None:
     """--scale, --out, --resume, --seed, --executor, --workers, --address, --quiet,
     --progress."""
+    # the executor and the registry (multiprocessing, dataclasses, inspect): 20 ms of
+    # `howwhy --help`'s 60; main imports this module for it
     from howwhy.studies.run.executor import EXECUTOR_KINDS
     from howwhy.studies.run.registry import SCALES
 
@@ -135,7 +137,7 @@ def run_options(
     subcommand's option destinations (``args.<key>``) so that they can be checked so; it may be
     a function of the scale when its defaults depend on it.
     """
-    from howwhy.studies.run.atomic import json_safe
+    # the run folder (numpy): 0.17 s (see add_run_options)
     from howwhy.studies.run.folder import RunError, RunOptions, read_config
 
     if args.resume and args.out and args.resume != args.out:
@@ -206,6 +208,7 @@ def run_study_command(
     own, from ``registry.COMMAND_SECONDS``, when the command runs a study with options of its
     own), then bars on stderr at a terminal or with ``progress`` (--progress), plain lines
     otherwise, nothing with ``quiet``."""
+    # the run driver (numpy, rich): 0.17 s (see add_run_options)
     from howwhy.studies.run.driver import run_studies
     from howwhy.studies.run.folder import RunError
 

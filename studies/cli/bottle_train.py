@@ -13,6 +13,7 @@ from howwhy.studies.cli.bottle_arguments import (
     positive_number,
     writable_file,
 )
+from howwhy.studies.run import atomic
 
 
 def configure(parser):
@@ -142,7 +143,6 @@ def run(args) -> int:
     and `bottle stimuli` read."""
     # haptic_training and the run driver: 0.1 s; `howwhy --help` imports this module
     from howwhy.studies.bottle import haptic_training
-    from howwhy.studies.run import atomic
     from howwhy.studies.run.driver import announce_command
 
     out = args.out or haptic_training.default_haptic_weights()

@@ -10,7 +10,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from howwhy.studies.cli import UsageError, integer, print_json
-from howwhy.studies.cli.grammar import add_progress_options
+from howwhy.studies.cli.grammar import (
+    add_progress_options,
+    check_output,
+    delayed_progress,
+    load_grammar,
+    save_figure,
+)
 
 if TYPE_CHECKING:  # numpy is imported where a matrix is read: `howwhy --help` loads this module
     import numpy as np
@@ -185,20 +191,15 @@ def line_ranges(lines: list[int]) -> str:
 
 
 def _parse(args) -> int:
-    # the checks need numpy only: a malformed matrix is refused before the parser's compiled
-    # kernels load (numba's start-up, some 1 s)
+    # the checks (numpy): 0.15 s, which `howwhy --help` (it imports this module) need not pay;
+    # a malformed matrix is refused before the parser's compiled kernels load (numba's
+    # start-up, some 1 s)
     from howwhy.inference.gep_validation import (
         ROW_TOLERANCE,
         MissingTerminalsError,
         ProbabilityMatrixError,
         RowSumError,
         validate_probabilities,
-    )
-    from howwhy.studies.cli.grammar import (
-        check_output,
-        delayed_progress,
-        load_grammar,
-        save_figure,
     )
 
     if args.frames and not args.json:

@@ -9,6 +9,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from howwhy.studies.cli import UsageError, integer, print_json, real
+from howwhy.studies.run.atomic import write_figure, write_text
 
 HELP = "And-Or grammars: induce from a corpus, prefix probabilities, render"
 DESCRIPTION = (
@@ -45,6 +46,7 @@ def delayed_progress(args, description: str, total: int | None):
     """``update(completed, **fields)``: progress on stderr that appears only once the work has
     run PROGRESS_AFTER_S seconds (short runs print nothing), as
     :func:`howwhy.studies.run.driver.progress_display` shows it; an interrupted one says so."""
+    # the run driver (numpy, rich): 0.17 s; `howwhy --help` imports this module
     from howwhy.studies.run.driver import progress_display
 
     if args.quiet:
@@ -164,6 +166,7 @@ def load_grammar(path: Path | None, renormalize: bool = False, command: str = "g
 
     A grammar whose probabilities were rescaled gets one note on stderr saying which.
     """
+    # the grammar model (numpy): 0.14 s; `howwhy --help` imports this module
     from howwhy.models.grammar import (
         SUM_TOLERANCE,
         Grammar,
@@ -220,9 +223,7 @@ def check_output(path: Path | None, flag: str) -> None:
 
 def save_figure(fig, path: Path, flag: str = "--out") -> None:
     """Write ``fig`` as a PNG (atomically) and close it; an unwritable path is a UsageError."""
-    import matplotlib.pyplot as plt
-
-    from howwhy.studies.run.atomic import write_figure
+    import matplotlib.pyplot as plt  # 0.57 s; `howwhy --help` imports this module
 
     try:
         write_figure(path, fig)
@@ -234,8 +235,6 @@ def save_figure(fig, path: Path, flag: str = "--out") -> None:
 
 def write_output(path: Path, text: str, flag: str = "--out") -> None:
     """Write ``text`` (atomically); an unwritable path is a UsageError."""
-    from howwhy.studies.run.atomic import write_text
-
     try:
         write_text(path, text)
     except OSError as error:
@@ -249,6 +248,8 @@ STOP_REASONS = {
 
 
 def _induce(args) -> int:
+    # induction and the OpenBottle reader (numpy, scipy.io): 0.15 s, the figure (pyplot) 0.6 s;
+    # `howwhy --help` imports this module
     from howwhy.inference.induction import induce_grammar
     from howwhy.sims.bottle.openbottle import OpenBottleDataError, read_sentences
 
@@ -329,6 +330,7 @@ def _induce(args) -> int:
 
 
 def _prefix(args) -> int:
+    # the Earley parser (numpy): 0.15 s; `howwhy --help` imports this module
     from howwhy.inference.earley import EarleyParser
 
     grammar = load_grammar(args.grammar, args.renormalize)
@@ -380,6 +382,7 @@ def _log_note(linear: float, log: float) -> str:
 
 
 def _render(args) -> int:
+    # the grammar figure (pyplot): 0.6 s; `howwhy --help` imports this module
     from howwhy.models.grammar import GrammarError
     from howwhy.studies.bottle.grammar_figure import GrammarTooLargeError, grammar_figure
 

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from pathlib import Path
 
+from howwhy.inference.causal.names import ABLATIONS, SCORING
 from howwhy.studies.cli import (
     COUNT,
     UsageError,
@@ -87,10 +89,9 @@ def _study_description(conditions, attempt_limit: int) -> str:
 
 
 def configure(parser):
-    # the vocabulary is imported here, not at module level: importing the sim package registers
-    # its gymnasium env, which `howwhy --help` should not pay for when it only lists subcommands
+    # the sim (it registers its gymnasium env), the learners and the study: 0.2-0.25 s, which
+    # `howwhy --help` (it imports this module) need not pay when it only lists subcommands
     from howwhy.inference.causal.learners import LEARNERS
-    from howwhy.inference.causal.names import SCORING
     from howwhy.inference.causal.sampled import DEFAULT_SAMPLES
     from howwhy.sims.openlock.names import CONDITIONS, FIVE_LEVER_CONDITIONS, HUMAN_ATTEMPT_LIMIT
     from howwhy.sims.openlock.rooms import ROOMS
@@ -240,6 +241,7 @@ class TerminalPlayer:
         self._show(observation, info)
 
     def _show(self, observation, info) -> None:
+        # the sim: 0.2 s (see configure)
         from howwhy.sims.openlock.names import NUM_ACTIONS, POSITIONS, action_name
 
         lines = []
@@ -256,7 +258,7 @@ class TerminalPlayer:
         self.write("\n".join(lines) + "\n" + choices)
 
     def act(self, observation, info) -> int:
-        from howwhy.sims.openlock.core import check_action
+        from howwhy.sims.openlock.core import check_action  # 0.2 s (see configure)
 
         while True:
             try:
@@ -282,10 +284,9 @@ class TerminalPlayer:
 
 
 def run_study(args) -> int:
-    import json
-
+    # the learners, the sim and the study (scipy.stats): 0.25 s and more (see configure); the
+    # registry and the report (dataclasses, html): 13 ms of `howwhy --help`'s 60
     from howwhy.inference.causal.learners import LEARNERS, registration
-    from howwhy.inference.causal.names import ABLATIONS
     from howwhy.sims.openlock.names import CONDITIONS, FIVE_LEVER_CONDITIONS
     from howwhy.studies.openlock.comparisons import test_text
     from howwhy.studies.openlock.transfer import TransferOptions
@@ -380,6 +381,7 @@ def _with_sd(means, sds) -> str:
 def print_protocol_summary(summary: dict) -> None:
     """The human-protocol lines shared by `openlock study` and `openlock analyze`: per-room
     means with their SD across agents, and the transfer tests with d and its 95% CI."""
+    # numpy: 0.08 s (see configure)
     from howwhy.studies.openlock.comparisons import test_text
 
     for condition, means in summary["baseline"].items():
@@ -394,6 +396,7 @@ def print_protocol_summary(summary: dict) -> None:
 
 
 def run_analyze(args) -> int:
+    # the human data's analysis (the sim, pyplot): 0.25 s and more (see configure)
     from howwhy.studies.openlock.human import analyse, figure_3_4
 
     figure = args.figure or args.attempts.parent / "figure_3_4_human.png"
@@ -416,6 +419,7 @@ def run_analyze(args) -> int:
 
 
 def run_space(args) -> int:
+    # the hypothesis space and the sim: 0.2-0.25 s (see configure)
     from howwhy.inference.causal.hypothesis_space import space_sizes
     from howwhy.sims.openlock.core import compile_room
     from howwhy.sims.openlock.rooms import ROOMS
@@ -447,6 +451,7 @@ def run(args) -> int:
         return run_space(args)
     if args.openlock_command == "analyze":
         return run_analyze(args)
+    # the sim: 0.2 s (see configure)
     from howwhy.sims.openlock.core import compile_room
     from howwhy.sims.openlock.protocol import ActionLog, run_rooms
 

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from howwhy.studies.cli import UsageError, print_json
+from howwhy.studies.run import atomic
 
 HELP = "the study server's data: export it for the analyses, back it up; example study files"
 DESCRIPTION = (
@@ -136,6 +137,8 @@ def run(args) -> int:
 
 
 def _example(args) -> int:
+    # the study file (markdown_it, dataclasses): 30 ms of `howwhy --help`'s 60, which imports
+    # this module
     from howwhy.studies.participants.study_file import example_folder
 
     source = example_folder()
@@ -157,6 +160,7 @@ def _example(args) -> int:
 
 
 def _backup(args) -> int:
+    # the database (sqlite3, asyncio): 25 ms (see _example)
     from howwhy.studies.participants.backup import BackupError, backup
 
     try:
@@ -168,8 +172,8 @@ def _backup(args) -> int:
 
 
 def _export(args) -> int:
+    # the export and its tables (fastapi, numba, the OpenLock sim): 0.45-0.6 s (see _example)
     from howwhy.studies.participants import export, tables
-    from howwhy.studies.run import atomic
 
     table = _table(args)
     bonus = _bonus_rule(args) if table.name == "bonus" else None
@@ -244,7 +248,7 @@ def _export(args) -> int:
 
 def _table(args):
     """The table ``--table``, ``--format`` or ``--bonus`` name (one line for a mismatch)."""
-    from howwhy.studies.participants import tables
+    from howwhy.studies.participants import tables  # 0.6 s (see _export)
 
     if args.bonus:
         if args.table not in (None, "bonus"):
@@ -276,6 +280,7 @@ def _bonus_rule(args):
         raise UsageError(f"--bonus: the scout study pays by score; --study {args.study} does not")
     if args.study_file is None:
         raise UsageError("--bonus: give --study-file, the study file with the [scout.bonus] rule")
+    # the scout study's server module (fastapi, numpy): 0.7 s (see _example)
     from howwhy.studies.participants import study_file
     from howwhy.studies.participants.scout import CONDITIONS
 

@@ -9,6 +9,7 @@ from howwhy.studies.cli import (
     run_options,
     run_study_command,
 )
+from howwhy.studies.run.summary import run_summary
 
 JSON_HELP = (
     "print a summary of what was written on stdout: {run_folder, config, report, studies: "
@@ -42,6 +43,7 @@ def configure(parser):
 
 
 def run(args) -> int:
+    # the registry (dataclasses, inspect): 8 ms of `howwhy --help`'s 60, which imports this module
     from howwhy.studies.run.registry import all_studies, select_studies
 
     if args.list:
@@ -60,7 +62,5 @@ def run(args) -> int:
         raise UsageError(f"--only: {error}") from None
     results = run_study_command(options, studies, quiet=args.quiet, progress=args.progress)
     if args.json:
-        from howwhy.studies.run.summary import run_summary
-
         print_json(run_summary(options.out, results), indent=2)
     return 0

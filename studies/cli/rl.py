@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import tempfile
 from pathlib import Path
 
 from howwhy.inference.rl.names import ALGORITHMS
@@ -17,6 +18,8 @@ from howwhy.studies.cli import (
     run_study_command,
 )
 from howwhy.studies.openlock.names import PHASES
+from howwhy.studies.run.atomic import write_atomically
+from howwhy.studies.run.summary import run_summary
 
 MAX_SEEDS = 100
 
@@ -48,6 +51,7 @@ MAX_ATTEMPT_LIMIT = 10_000  # 14x the dissertation's 700; an iteration's time gr
 
 
 def _size_options(parser):
+    # the RL study (the sim, numpy): 0.28 s; `howwhy --help` imports this module
     from howwhy.studies.openlock.rl import MATRICES
 
     def default(name: str) -> str:  # the study's own defaults (`Matrix`), by scale
@@ -106,8 +110,8 @@ def _size_options(parser):
 
 def sweep_subsets() -> dict[str, tuple[str, ...]]:
     """The sweep's --algos/--rewards/--schemas/--phases and their names."""
-    # imported here, not at module level: importing the sim package registers its gymnasium
-    # env, which `howwhy --help` should not pay for when it only lists subcommands
+    # the sim (it registers its gymnasium env): 0.25 s, which `howwhy --help` (it imports this
+    # module) need not pay when it only lists subcommands
     from howwhy.sims.openlock.names import REWARD_STRATEGIES, TARGET_SCHEMAS
 
     return {
@@ -119,7 +123,9 @@ def sweep_subsets() -> dict[str, tuple[str, ...]]:
 
 
 def configure(parser):
-    from howwhy.studies.openlock.trials import ProtocolConfig
+    from howwhy.studies.openlock.trials import (
+        ProtocolConfig,
+    )  # the sim: 0.25 s; `howwhy --help` imports this module
 
     cell = ProtocolConfig  # a protocol run's defaults: its cell
     subsets = sweep_subsets()
@@ -274,8 +280,6 @@ def run(args) -> int:
 
 def _writable_folder(folder: Path, option: str) -> None:
     """Create ``folder`` and a file in it now, so that an unwritable one fails before training."""
-    import tempfile
-
     try:
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=folder, prefix=".howwhy-write-check-"):
@@ -332,6 +336,8 @@ def _config_error(error: ValueError) -> UsageError:
 
 def _run(args) -> int:
     """Agents of one cell, one per seed, printed (files only with --save)."""
+    # the RL protocol (SB3, torch, JAX): 2 s, the run driver (rich) 0.17 s; `howwhy --help`
+    # imports this module
     from howwhy.studies.openlock.rl import Matrix
     from howwhy.studies.openlock.rl_protocol import BACKEND_RUNNERS, ProtocolConfig, run_protocol
     from howwhy.studies.openlock.trials import parse_condition
@@ -425,7 +431,7 @@ def _mean_curve(curves: list[list[float]]) -> list[float]:
 
 
 def _save_agent(folder: Path, result: dict) -> None:
-    from howwhy.studies.openlock.rl import save_agents
+    from howwhy.studies.openlock.rl import save_agents  # 0.28 s (see _size_options)
 
     save_agents(folder.parent, {folder.name: result})
     print(f"agent written to {folder}", file=sys.stderr)
@@ -451,6 +457,7 @@ def _print_run(args, condition: str, result: dict) -> None:
 
 
 def _evaluate(args) -> int:
+    # the RL protocol (SB3, torch, JAX): 2 s (see _run)
     from howwhy.studies.openlock.rl_protocol import evaluate_agent
 
     try:
@@ -478,9 +485,9 @@ def _evaluate(args) -> int:
 
 
 def _convert(args) -> int:
+    # agent files (gymnasium) 0.22 s, the RL protocol (SB3, torch, JAX) 2 s (see _run)
     from howwhy.inference.rl.agent_file import FORMAT, file_kind, read_agent_file
     from howwhy.studies.openlock.rl_protocol import convert_agent
-    from howwhy.studies.run.atomic import write_atomically
 
     if not args.old.is_file():
         raise UsageError(f"OLD {args.old}: not a file")
@@ -510,7 +517,9 @@ def _subset(text: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]
 
 
 def _sweep(args) -> int:
-    from howwhy.studies.openlock.rl import Matrix
+    # the RL study 0.28 s (see _size_options); the registry and the executor: 20 ms of
+    # `howwhy --help`'s 60
+    from howwhy.studies.openlock.rl import AGENT_FILE, Matrix
     from howwhy.studies.run.registry import all_studies
 
     def matrix_options(scale: str) -> dict:
@@ -539,9 +548,6 @@ def _sweep(args) -> int:
         return 1
     print(f"tables, figure and agents: {options.out / STUDY}", file=sys.stderr)
     if args.json:
-        from howwhy.studies.openlock.rl import AGENT_FILE
-        from howwhy.studies.run.summary import run_summary
-
         summary = run_summary(options.out, results)
         units = options.out / STUDY / "units"
         summary["agents"] = sorted(str(path) for path in units.glob(f"*/{AGENT_FILE}"))

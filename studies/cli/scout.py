@@ -17,6 +17,7 @@ from howwhy.studies.cli import (
     run_options,
     run_study_command,
 )
+from howwhy.studies.run import atomic
 from howwhy.studies.scout.names import (
     COMMANDER_ALIASES,
     COMMANDERS,
@@ -84,6 +85,7 @@ def configure(parser):
     play.add_argument("--log", type=Path, help="append every round to this JSON Lines file")
     play.add_argument("--truth", action="store_true", help="also show the true map (cheating)")
 
+    # the study's options (numpy): 0.12 s, for `scout --help` but not `howwhy --help`
     from howwhy.studies.scout.alignment import AlignmentOptions
 
     default = AlignmentOptions.default_text  # the study's own defaults, by scale
@@ -251,6 +253,7 @@ def ratio_list(text: str) -> list[float]:
 
 def theta_percentages(text: str):
     """--theta: percentages (``parse_percentages``) rescaled onto the simplex, as fractions."""
+    # the scout sim (numpy): 0.4 s; `howwhy --help` imports this module
     import numpy as np
 
     from howwhy.sims.scout.world import check_value_function
@@ -306,6 +309,7 @@ class TerminalCommander:
                 print(f"  {error}", file=self.out)
 
     def feedback(self, view) -> list[int]:
+        # the explanation model (JAX) 1.4 s, the game 2 s (see _play)
         from howwhy.models.explanation import render
         from howwhy.sims.scout.names import SUBGOALS
         from howwhy.sims.scout.render import LEGEND, ascii_map
@@ -342,7 +346,7 @@ class TerminalCommander:
                 parse_percentages,
             )
             return {"value": value}
-        from howwhy.sims.scout.names import SUBGOALS
+        from howwhy.sims.scout.names import SUBGOALS  # the sim: 0.4 s (see theta_percentages)
 
         k = len(executed)
         keys = ", ".join(f"{key} {name}" for key, name in zip(SUBGOAL_KEYS, SUBGOALS, strict=True))
@@ -362,7 +366,7 @@ class BadAnswer(Exception):
 
 
 def _percent_text(theta) -> str:
-    from howwhy.sims.scout.names import FLUENTS
+    from howwhy.sims.scout.names import FLUENTS  # the sim: 0.4 s (see theta_percentages)
 
     return ", ".join(f"{f} {100 * w:.0f}%" for f, w in zip(FLUENTS, theta, strict=True))
 
@@ -381,7 +385,7 @@ def _parse_score(text: str) -> int:
 
 
 def _parse_subgoals(text: str, k: int) -> list[str]:
-    from howwhy.sims.scout.names import SUBGOALS
+    from howwhy.sims.scout.names import SUBGOALS  # the sim: 0.4 s (see theta_percentages)
 
     letters = text.replace(" ", "").lower()
     if len(letters) != k or any(c not in SUBGOAL_KEYS for c in letters):
@@ -390,7 +394,8 @@ def _parse_subgoals(text: str, k: int) -> list[str]:
 
 
 def _play(args) -> int:
-    from howwhy.studies.run import atomic
+    # the game (JAX, numpyro): 2 s, the seed rule (numpy) 0.13 s; `howwhy --help` imports
+    # this module
     from howwhy.studies.run.seeds import derive_seed
     from howwhy.studies.scout.game import play_game
 
@@ -459,7 +464,7 @@ def _play(args) -> int:
 
 def _study(args) -> int:
     """The registered study scout-alignment in a run folder; prints its results.json."""
-    from howwhy.studies.run import atomic
+    # the registry (dataclasses, inspect): 8 ms of `howwhy --help`'s 60
     from howwhy.studies.run.registry import all_studies
 
     study = all_studies()["scout-alignment"]
@@ -556,9 +561,9 @@ def _t_and_p(row: dict) -> str:
 
 def _figure(args) -> int:
     """`scout figure RUN... --png PATH`: the noise sweep of finished study runs, drawn."""
+    # pyplot 0.55 s, the figures (JAX) 1.6 s; `howwhy --help` imports this module
     import matplotlib.pyplot as plt
 
-    from howwhy.studies.run import atomic
     from howwhy.studies.scout.figures import plot_noise_effect, pool_sweeps
 
     sweeps, seeds, sizes = [], {}, set()
@@ -612,6 +617,7 @@ def _sweep_results(folder: Path) -> tuple[dict, object]:
 
 
 def _analyze(args) -> int:
+    # the analysis (scipy.stats, JAX): 1 s; `howwhy --help` imports this module
     from howwhy.studies.scout.analysis import analyze, read_log, summary_json
 
     try:
@@ -641,6 +647,7 @@ def _analyze(args) -> int:
 
 def _posteriors(records, seed: int) -> dict:
     """NUTS posterior over theta per game that logged its forecasts (own chains per game)."""
+    # the posterior (numpyro): 2 s (see _analyze)
     from howwhy.studies.run.seeds import derive_seed
     from howwhy.studies.scout.analysis import split_games
     from howwhy.studies.scout.posterior import value_posterior, value_posterior_inputs
@@ -693,9 +700,9 @@ def _print_analysis(payload: dict) -> None:
 
 
 def _map(args) -> int:
+    # the sim: 0.3-0.4 s, pyplot (only with --png) 0.3 s more; `howwhy --help` imports this module
     from howwhy.sims.scout import GameConfig, new_game
     from howwhy.sims.scout.render import LEGEND, ascii_map, plot_map
-    from howwhy.studies.run import atomic
 
     state = new_game(GameConfig(), args.seed)
     print(ascii_map(state, truth=True))

@@ -45,6 +45,7 @@ from fastapi import APIRouter
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictFloat, StrictInt, StrictStr
 
+from howwhy.sims.scout import GameConfig
 from howwhy.sims.scout.names import FLUENTS
 from howwhy.studies.participants.database import DamagedLog, Database, GroupCommit, utc_now
 from howwhy.studies.participants.enrolment import (
@@ -196,8 +197,6 @@ class SurveyBody(BaseModel):
 def game_config(max_rounds: int | None):
     """The game's constants: the simulated study's, with ``max_rounds`` (a short game for
     tests or a pilot) where given."""
-    from howwhy.sims.scout import GameConfig
-
     return GameConfig() if max_rounds is None else GameConfig(max_rounds=max_rounds)
 
 

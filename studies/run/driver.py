@@ -14,6 +14,16 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+from howwhy.studies.run.executor import make_executor
 from howwhy.studies.run.folder import (
     RunError,
     RunOptions,
@@ -23,7 +33,8 @@ from howwhy.studies.run.folder import (
     run_study,
     write_config,
 )
-from howwhy.studies.run.registry import Study
+from howwhy.studies.run.registry import Study, command_estimate, study_estimate
+from howwhy.studies.run.report import write_report
 
 
 def writable_folder(folder: Path) -> Path:
@@ -55,8 +66,6 @@ def show_progress(quiet: bool = False, force: bool = False, stream=None) -> bool
 
 def progress_columns() -> tuple:
     """The columns of every progress bar: description, bar, done/total, elapsed, ETA."""
-    from rich.progress import BarColumn, MofNCompleteColumn, TimeElapsedColumn, TimeRemainingColumn
-
     return (
         "{task.description}",
         BarColumn(),
@@ -70,8 +79,6 @@ def progress_columns() -> tuple:
 def progress_console(quiet: bool = False, force: bool = False):
     """The stderr console of a command's messages and bars (see :func:`show_progress`); its
     lines are not wrapped at a width, so a log holds each message on one line."""
-    from rich.console import Console
-
     forced = force and not quiet and not show_progress()  # --progress without a terminal
     return Console(
         stderr=True, quiet=quiet, force_terminal=True if forced else None, soft_wrap=True
@@ -256,8 +263,6 @@ def progress_display(quiet: bool = False, force: bool = False, interval: float =
     """A command's progress on stderr: rich bars at a terminal or with ``force``
     (--progress), plain lines (:class:`ProgressLines`) when stderr is not a terminal, so that
     a run under nohup, make or a notebook still reports, and nothing with ``quiet``."""
-    from rich.progress import Progress
-
     console = progress_console(quiet, force)
     if quiet or show_progress(quiet, force):
         return Progress(*progress_columns(), console=console, disable=quiet)
@@ -302,9 +307,6 @@ def run_studies(
     of another configuration is refused, and so is an executor that cannot start (RunError
     for each).
     """
-    from howwhy.studies.run.executor import make_executor
-    from howwhy.studies.run.report import write_report
-
     if not studies:
         raise RunError("no study selected: name at least one")
     folder = writable_folder(Path(options.out))
@@ -343,8 +345,6 @@ def announce_run(
 ) -> set[str]:
     """Say what the run will do, its measured duration and what it reuses; returns the names
     of the studies that a resumed run has already finished (their results are read back)."""
-    from howwhy.studies.run.registry import command_estimate, study_estimate
-
     finished = {
         study.name
         for study in studies
@@ -387,6 +387,4 @@ def announce_run(
 def announce_command(command: str, what: str, scale: str | None = None, quiet: bool = False):
     """One line on stderr before a long command that is not a study run starts: what it
     will do and its measured duration (``registry.COMMAND_SECONDS``); nothing with quiet."""
-    from howwhy.studies.run.registry import command_estimate
-
     announce(progress_console(quiet), f"{command}: {what}", command_estimate(command, scale))

@@ -282,7 +282,7 @@ class RayExecutor(Executor):
         retries: int = 1,
         connect_timeout: float = CONNECT_TIMEOUT,
     ):
-        try:
+        try:  # ray: 0.24 s, and optional; every study (so each local worker) imports this module
             import ray
         except ImportError as error:
             raise RuntimeError(

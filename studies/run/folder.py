@@ -273,6 +273,7 @@ class StudyContext:
         pathlib.Path
             The PNG file.
         """
+        # pyplot: 0.3 s; every study module (so each worker process) imports this module
         import matplotlib.pyplot as plt
 
         if self._synthetic(synthetic):
