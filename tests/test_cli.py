@@ -191,7 +191,7 @@ def test_participants_export_json_summarises_the_files_written(tmp_path):
 
 def test_study_options_have_one_set_of_defaults_that_help_shows():
     from howwhy.studies.openlock.rl import MATRICES
-    from howwhy.studies.scout.alignment import AlignmentOptions
+    from howwhy.studies.scout.options import AlignmentOptions
 
     quick, paper = (AlignmentOptions.from_options(s, {}) for s in ("quick", "paper"))
     assert (quick.participants, quick.posterior_games, quick.variants) == (10, 1, False)

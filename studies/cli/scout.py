@@ -29,6 +29,7 @@ from howwhy.studies.scout.names import (
     QUESTIONS,
     UPDATES,
 )
+from howwhy.studies.scout.options import AlignmentOptions
 
 HELP = "chapter 4: the robot scout game, value alignment and explanations"
 DESCRIPTION = (
@@ -84,9 +85,6 @@ def configure(parser):
     play.add_argument("--participant", default="human", help="participant id in the log")
     play.add_argument("--log", type=Path, help="append every round to this JSON Lines file")
     play.add_argument("--truth", action="store_true", help="also show the true map (cheating)")
-
-    # the study's options (numpy): 0.12 s, for `scout --help` but not `howwhy --help`
-    from howwhy.studies.scout.alignment import AlignmentOptions
 
     default = AlignmentOptions.default_text  # the study's own defaults, by scale
     study = sub.add_parser("study", help="the value-alignment study on SYNTHETIC commanders")
