@@ -11,6 +11,9 @@ import pytest
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # inherited by spawned study workers
 os.environ.setdefault("MPLBACKEND", "Agg")
+# numba colours its error messages through colorama, whose exit hook then writes to a stdout
+# that pytest's capture has closed ("Exception ignored in atexit callback")
+os.environ.setdefault("NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING", "1")
 warnings.filterwarnings("ignore", category=FutureWarning, module="arviz")
 
 try:
