@@ -12,12 +12,17 @@ from pathlib import Path
 PACKAGES = ("models", "inference", "sims", "studies")
 
 
-def on_config(config):
-    root = Path(config.config_file_path).parent
+def link_packages(root: Path) -> None:
+    """Make ``build/docs/howwhy/<package>`` links to the repository's package folders."""
     namespace = root / "build" / "docs" / "howwhy"
     namespace.mkdir(parents=True, exist_ok=True)
     for name in PACKAGES:
         link = namespace / name
         if not link.is_symlink():
             link.symlink_to(root / name, target_is_directory=True)
-    return config
+
+
+def on_startup(command, dirty):
+    # before any plugin's on_config: mkdocstrings reads its search path there, and a path that
+    # does not exist yet (a fresh clone) is dropped
+    link_packages(Path(__file__).resolve().parent.parent)
