@@ -17,7 +17,7 @@ np.logaddexp.accumulate, which it replaces.
 Command line (``python benchmarks/gep.py cli``): the whole `howwhy gep parse --probs P.csv
 --json` call, a fresh process each time (best of 3 wall-clock runs), at T = 1,200 and 100,000
 frames of the bottle grammar, against the command's former code path run the same way
-(benchmarks/gep_cli_baseline.py: the csv module's reader, the numba row-sum check, every
+(benchmarks/_gep_cli_baseline.py: the csv module's reader, the numba row-sum check, every
 per-frame table in the JSON); also with ``--frames`` (the tables written, as before), and
 for a matrix with a malformed row, which both refuse.
 Online: one planning step (eq. 2.7) of howwhy.inference.gep_online.OnlinePlanner with its
@@ -354,7 +354,7 @@ def cli(grammar: Grammar) -> None:
                 handle.write(",".join(grammar.terminals) + "\n")
                 np.savetxt(handle, y, delimiter=",", fmt="%.6f")
             command = [sys.executable, "-c", _CLI, "gep", "parse", "--probs", str(probs), "--json"]
-            baseline = [sys.executable, str(here / "gep_cli_baseline.py"), str(probs)]
+            baseline = [sys.executable, str(here / "_gep_cli_baseline.py"), str(probs)]
             _wall(baseline, 1)  # numba's cache of the baseline's row-sum check
             old = _wall(baseline)
             harness.report(
@@ -373,7 +373,7 @@ def cli(grammar: Grammar) -> None:
         rows[len(rows) // 2] = ",".join(["0.5"] * 3 + ["0"] * (len(grammar.terminals) - 3))
         bad.write_text("\n".join(rows) + "\n")
         command = [sys.executable, "-c", _CLI, "gep", "parse", "--probs", str(bad), "--json"]
-        baseline = [sys.executable, str(here / "gep_cli_baseline.py"), str(bad)]
+        baseline = [sys.executable, str(here / "_gep_cli_baseline.py"), str(bad)]
         harness.report(
             "gep parse, a malformed row refused",
             _wall(command, refused=True),

@@ -1,6 +1,6 @@
 """The baseline of ``python benchmarks/gep.py cli``: `howwhy gep parse --json` as it was.
 
-``python benchmarks/gep_cli_baseline.py P.csv`` runs the command (its argument parsing
+``python benchmarks/_gep_cli_baseline.py P.csv`` runs the command (its argument parsing
 included) with its former code path in place of today's: the csv module's reader building
 lists of floats, the parser imported up front, the row-sum check compiled with numba (whose
 start-up also imports scipy.linalg), and the JSON with every per-frame table (the parse's
