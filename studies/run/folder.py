@@ -490,8 +490,9 @@ class StudyContext:
         """
         folder = self.folder / "units"
         results: dict[str, Any] = {}
-        function = _function_identity(fn)
-        identities = {key: self._unit_identity(function, args) for key, args in arguments.items()}
+        # what every unit of this call shares: the function's identity and the options' record
+        shared = {**_function_identity(fn), "options": options_record(self.options)}
+        identities = {key: self._unit_identity(shared, args) for key, args in arguments.items()}
         todo: list[str] = []
         for key in arguments:
             stored = _read_unit(folder / f"{key}.json")
@@ -528,18 +529,17 @@ class StudyContext:
                 advance()
         return {key: results[key] for key in arguments}
 
-    def _unit_identity(self, function: dict[str, str], args: tuple) -> str:
+    def _unit_identity(self, shared: dict[str, Any], args: tuple) -> str:
         """Hash everything that determines a unit's result.
 
-        That is study, scale, seed, the study's options, the unit function
-        (``_function_identity``) and its arguments.
+        That is study, scale, seed, the study's options and the unit function (``shared``,
+        the same for every unit of a ``units`` call) and its arguments.
         """
         identity = {
             "study": self.name,
             "scale": self.scale,
             "seed": self.seed,
-            "options": options_record(self.options),
-            **function,
+            **shared,
             "arguments": list(args),
         }
         text = json.dumps(identity, sort_keys=True, default=atomic.to_builtin)
