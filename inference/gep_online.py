@@ -68,15 +68,16 @@ class OnlinePlanner:
         """Start a new sequence: nothing executed, no pending row."""
         self.executed: tuple[str, ...] = ()
         self._codes: tuple[int, ...] = ()
-        self._rows: list[np.ndarray] = []
         self._pending: np.ndarray | None = None
         self.note: str | None = None
 
     @property
     def matrix(self) -> np.ndarray:
         """The GEP rows so far (executed one-hot, then the pending haptic row if any)."""
-        rows = self._rows + ([self._pending] if self._pending is not None else [])
-        return np.array(rows).reshape(len(rows), len(self.grammar.terminals))
+        executed = np.eye(len(self.grammar.terminals))[list(self._codes)]
+        if self._pending is None:
+            return executed
+        return np.vstack([executed, self._pending])
 
     def grammar_law(self) -> dict[str, float]:
         """Return g(. | a_{0:t}): the symbolic planner's next-action law for the executed prefix.
@@ -254,9 +255,6 @@ class OnlinePlanner:
                 f"step {len(self.executed)}: action {action!r} is ungrammatical after "
                 f"{self._after()}"
             )
-        row = np.zeros(len(self.grammar.terminals))
-        row[code] = 1.0
-        self._rows.append(row)
         self._pending = None
         self.note = None
         self.executed += (action,)
