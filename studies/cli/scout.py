@@ -17,6 +17,7 @@ from howwhy.studies.cli import (
     run_options,
     run_study_command,
 )
+from howwhy.studies.cli.grammar import save_figure
 from howwhy.studies.run import atomic
 from howwhy.studies.scout.names import (
     COMMANDER_ALIASES,
@@ -560,8 +561,6 @@ def _t_and_p(row: dict) -> str:
 def _figure(args) -> int:
     """`scout figure RUN... --png PATH`: the noise sweep of finished study runs, drawn."""
     # pyplot 0.55 s, the figures (JAX) 1.6 s; `howwhy --help` imports this module
-    import matplotlib.pyplot as plt
-
     from howwhy.studies.scout.figures import plot_noise_effect, pool_sweeps
 
     sweeps, seeds, sizes = [], {}, set()
@@ -586,13 +585,9 @@ def _figure(args) -> int:
     title = f"SYNTHETIC commanders: noisy commander, {n} participants per format"
     if len(sweeps) > 1:
         title += f" and seed, seeds {', '.join(str(seed) for seed in seeds)} pooled"
-    fig = plot_noise_effect(rows, title, sweeps if len(sweeps) > 1 else ())
-    try:
-        atomic.write_figure(args.png, fig)
-    except OSError as error:
-        raise UsageError(f"--png {args.png}: cannot write ({error.strerror})") from None
-    finally:
-        plt.close(fig)
+    save_figure(
+        plot_noise_effect(rows, title, sweeps if len(sweeps) > 1 else ()), args.png, "--png"
+    )
     return 0
 
 
@@ -706,13 +701,5 @@ def _map(args) -> int:
     print(ascii_map(state, truth=True))
     print(LEGEND)
     if args.png:
-        import matplotlib.pyplot as plt
-
-        fig = plot_map(state, f"map seed {args.seed}")
-        try:
-            atomic.write_figure(args.png, fig)
-        except OSError as error:
-            raise UsageError(f"--png {args.png}: cannot write ({error.strerror})") from None
-        finally:
-            plt.close(fig)
+        save_figure(plot_map(state, f"map seed {args.seed}"), args.png, "--png")
     return 0
