@@ -100,27 +100,32 @@ def format_seconds(seconds: float) -> str:
     return f"{hours}h{minutes:02d}m"
 
 
-def _in_unit(seconds: float) -> tuple[str, str]:
-    """``seconds`` as (number, unit) in seconds below 90 s, minutes below 90 min, else hours."""
-    if seconds < 90:
-        return f"{seconds:.0f}", "s"
-    if seconds < 90 * 60:
-        return f"{seconds / 60:.0f}", "min"
-    return f"{seconds / 3600:.{1 if seconds < 10 * 3600 else 0}f}", "h"
+UNIT_SECONDS = {"s": 1, "min": 60, "h": 3600}
+
+
+def _unit(seconds: float) -> str:
+    """The unit ``seconds`` reads in: seconds below 90 s, minutes below 90 min, else hours."""
+    return "s" if seconds < 90 else "min" if seconds < 90 * 60 else "h"
+
+
+def _number(seconds: float, unit: str, upper: float) -> str:
+    """``seconds`` in ``unit``, to a tenth of an hour for a range whose ``upper`` end is under
+    10 h, else whole."""
+    digits = 1 if unit == "h" and upper < 10 * 3600 else 0
+    return f"{seconds / UNIT_SECONDS[unit]:.{digits}f}"
 
 
 def format_range(low: float, high: float) -> str:
     """``(90, 300)`` -> ``"2-5 min"``, ``(25, 160)`` -> ``"25 s-3 min"``: an estimate in the
     unit of its upper end, the lower end in its own when that one would read 0."""
-    high_number, unit = _in_unit(high)
-    low_number, low_unit = _in_unit(low)
+    unit, low_unit = _unit(high), _unit(low)
+    high_number = _number(high, unit, high)
     if low_unit == unit or low == 0:
-        scale = {"s": 1, "min": 60, "h": 3600}[unit]
-        low_number = f"{low / scale:.{1 if unit == 'h' and high < 10 * 3600 else 0}f}"
+        low_number = _number(low, unit, high)
         if low_number == high_number:
             return f"{high_number} {unit}"
         return f"{low_number}-{high_number} {unit}"
-    return f"{low_number} {low_unit}-{high_number} {unit}"
+    return f"{_number(low, low_unit, low)} {low_unit}-{high_number} {unit}"
 
 
 @dataclass
