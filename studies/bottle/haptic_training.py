@@ -56,7 +56,7 @@ def load_haptic_model(path: Path | None = None):
     return HapticModel.load(path)
 
 
-def _one_thread() -> None:
+def one_thread() -> None:
     """Studies run torch on one thread (DESIGN: units share the machine's cores)."""
     # torch: 1.2 s (see load_haptic_model)
     import torch
@@ -188,7 +188,7 @@ def train_simulated_haptic(
     # torch: 1.2 s (see load_haptic_model)
     from howwhy.models.haptic import HapticConfig, held_out_losses, train_haptic_model
 
-    _one_thread()
+    one_thread()
     data, validation, split = simulated_haptic_data(seed, glove_size, counts, validation_share)
     config = HapticConfig(
         input_size=glove_size,
@@ -289,7 +289,7 @@ def evaluate_real_haptic(
 
     from howwhy.models.haptic import HapticConfig, HapticData, train_haptic_model
 
-    _one_thread()
+    one_thread()
     (post, action, following), robot = real_haptic_data()
     rng = derive_rng(seed, "hold-out")
     test = np.zeros(len(post), dtype=bool)

@@ -43,7 +43,12 @@ from howwhy.sims.bottle.names import (
 )
 from howwhy.sims.bottle.world import BottleWorld
 from howwhy.studies.bottle.episodes import load_planner, run_episode
-from howwhy.studies.bottle.haptic_training import PAPER_EPOCHS, QUICK_EPOCHS, training_unit
+from howwhy.studies.bottle.haptic_training import (
+    PAPER_EPOCHS,
+    QUICK_EPOCHS,
+    one_thread,
+    training_unit,
+)
 from howwhy.studies.bottle.options import MAX_ACTIONS, PREDICTION_LOSSES, RobotOptions
 from howwhy.studies.run import atomic
 from howwhy.studies.run.registry import study
@@ -77,11 +82,9 @@ def _cached_planner(name: str, weights: str):
     if not weights:
         return load_planner(name)
     # torch: 1.2 s; only units of the haptic and GEP planners need it
-    import torch
-
     from howwhy.models.haptic import HapticModel
 
-    torch.set_num_threads(1)  # units share the machine's cores
+    one_thread()
     return load_planner(
         name, HapticModel.from_bytes(base64.b64decode(weights), "episode unit weights")
     )
