@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from howwhy.inference.earley import EarleyParser
-from howwhy.models.grammar import AND_COST, OR_COST, Grammar, Rule
+from howwhy.models.grammar import AND_COST, OR_COST, Grammar, Rule, count_sentences
 
 Symbol = str | int  # a terminal (str) or a fragment index (int)
 
@@ -245,9 +245,8 @@ def corpus_log_likelihood(grammar: Grammar, corpus, parser: EarleyParser | None 
         The log-likelihood; -inf if a sentence is ungrammatical.
     """
     parser = parser or EarleyParser(grammar)
-    counts = Counter(tuple(s.split() if isinstance(s, str) else s) for s in corpus)
     total = 0.0
-    for sentence, count in counts.items():
+    for sentence, count in count_sentences(corpus).items():
         log_p = sentence_log_probability(parser, sentence)
         if log_p == float("-inf"):
             return log_p

@@ -58,6 +58,7 @@ __all__ = [  # the grammar, and eq. 2.4's numpyro model (its own module) for its
     "ProbabilitySumError",
     "Rule",
     "branch_counts",
+    "count_sentences",
     "exact_branch_posterior",
     "grammar_posterior_model",
     "load_bottle_grammar",
@@ -812,12 +813,24 @@ class Grammar:
             When a sentence is ungrammatical.
         """
         total = np.zeros(len(self.rules))
-        for sentence, count in _count_sentences(corpus).items():
+        for sentence, count in count_sentences(corpus).items():
             total += count * self.viterbi_rule_counts(sentence)
         return total
 
 
-def _count_sentences(corpus) -> dict[tuple[str, ...], int]:
+def count_sentences(corpus) -> dict[tuple[str, ...], int]:
+    """Count the distinct sentences of a corpus.
+
+    Parameters
+    ----------
+    corpus : iterable of str or of sequence of str
+        The sentences (a string is split on whitespace).
+
+    Returns
+    -------
+    dict of tuple of str to int
+        How often each sentence occurs.
+    """
     counts: dict[tuple[str, ...], int] = defaultdict(int)
     for sentence in corpus:
         counts[tuple(sentence.split() if isinstance(sentence, str) else sentence)] += 1
