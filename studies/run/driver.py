@@ -264,14 +264,14 @@ class ProgressLines:
         line.shown, line.shown_state = now, (line.description, line.completed)
 
 
-def progress_display(quiet: bool = False, force: bool = False, interval: float = LINE_INTERVAL_S):
+def progress_display(quiet: bool = False, force: bool = False):
     """A command's progress on stderr: rich bars at a terminal or with ``force``
     (--progress), plain lines (:class:`ProgressLines`) when stderr is not a terminal, so that
     a run under nohup, make or a notebook still reports, and nothing with ``quiet``."""
     console = progress_console(quiet, force)
     if quiet or show_progress(quiet, force):
         return Progress(*progress_columns(), console=console, disable=quiet)
-    return ProgressLines(console, interval)
+    return ProgressLines(console)
 
 
 def announce(console, what: str, estimate: tuple[float, float] | None, note: str = "") -> None:
