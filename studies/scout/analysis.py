@@ -243,27 +243,14 @@ def effect_size(mean_a, sd_a, n_a, mean_b, sd_b, n_b) -> dict:
     (pooled SD) and Student's t and p (the same pooled variance as ``_ttest``). Null values
     and a "note" where the pooled SD is 0 or a group has fewer than 2 games."""
     difference = mean_a - mean_b
+    undefined = dict.fromkeys(("ci95", "d", "t", "p"))
     if n_a < 2 or n_b < 2:
         note = f"needs at least 2 games per format, got {n_a} and {n_b}"
-        return {
-            "difference": difference,
-            "ci95": None,
-            "d": None,
-            "t": None,
-            "p": None,
-            "note": note,
-        }
+        return {"difference": difference, **undefined, "note": note}
     dof = n_a + n_b - 2
     pooled = math.sqrt(((n_a - 1) * sd_a**2 + (n_b - 1) * sd_b**2) / dof)
     if pooled == 0:
-        return {
-            "difference": difference,
-            "ci95": None,
-            "d": None,
-            "t": None,
-            "p": None,
-            "note": "zero variance within both formats",
-        }
+        return {"difference": difference, **undefined, "note": "zero variance within both formats"}
     se = pooled * math.sqrt(1 / n_a + 1 / n_b)
     half = float(stats.t.ppf(0.975, dof)) * se
     t = difference / se
