@@ -338,8 +338,22 @@ def _run_learners(config: ProtocolConfig, env_factory: EnvFactory, on_trial, ten
         curves = iteration_curves(schedule.records, config.iterations)
         results[part] = {**curves, "room_order": list(rooms), "schema": schema}
         steps += schedule.steps
-    target = results.pop("target")
     result = {
+        **_protocol_result(config, results, steps, round(time.perf_counter() - started, 2)),
+        "agent": agent_bytes(model, config, hyper),
+    }
+    if trace:
+        result["dqn_trace"] = trace
+    return result
+
+
+def _protocol_result(config: ProtocolConfig, parts: dict, env_steps: int, seconds) -> dict:
+    """Build a run's result on either backend, its agent file aside.
+
+    The target part's curves, and the source part's (``parts``: part -> curves, room order).
+    """
+    target = parts["target"]
+    return {
         **asdict(config),
         "attempts": target["attempts"],
         "solutions_found": target["solutions_found"],
@@ -347,14 +361,10 @@ def _run_learners(config: ProtocolConfig, env_factory: EnvFactory, on_trial, ten
         "final_attempts": final_value(target["attempts"]),
         "final_solutions_found": final_value(target["solutions_found"]),
         "room_order": target["room_order"],
-        "source": results.get("source"),
-        "env_steps": steps,
-        "seconds": round(time.perf_counter() - started, 2),
-        "agent": agent_bytes(model, config, hyper),
+        "source": parts.get("source"),
+        "env_steps": env_steps,
+        "seconds": seconds,
     }
-    if trace:
-        result["dqn_trace"] = trace
-    return result
 
 
 AGENT_NOTE = "howwhy.json"  # inside the SB3 zips that runs wrote before agent files: the run
@@ -781,19 +791,10 @@ def run_protocol_jax(
             ]
             curves = iteration_curves(trial_records, config.iterations)
             parts[part] = {**curves, "room_order": order, "schema": schema}
-        target = parts.pop("target")
+        seconds = round(wall * outcome["env_steps"] / total_steps, 2)
         results.append(
             {
-                **asdict(config),
-                "attempts": target["attempts"],
-                "solutions_found": target["solutions_found"],
-                "reward_per_attempt": target["reward_per_attempt"],
-                "final_attempts": final_value(target["attempts"]),
-                "final_solutions_found": final_value(target["solutions_found"]),
-                "room_order": target["room_order"],
-                "source": parts.get("source"),
-                "env_steps": outcome["env_steps"],
-                "seconds": round(wall * outcome["env_steps"] / total_steps, 2),
+                **_protocol_result(config, parts, outcome["env_steps"], seconds),
                 "backend": "jax",
                 "lockstep": {
                     "agents": len(configs),
