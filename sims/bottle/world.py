@@ -456,15 +456,7 @@ class BottleWorld:
         if engaged:
             # Pinch lugs against the teeth, or a push cap's seated inner cap (which the ratchet
             # cannot turn): the thread holds its angle up to lock_torque.
-            c.setJointMotorControl2(
-                bid,
-                TWIST,
-                pybullet.POSITION_CONTROL,
-                targetPosition=self._hold_angle,
-                force=spec.lock_torque,
-                positionGain=1.0,
-                velocityGain=1.0,
-            )
+            self._hold_joint(TWIST, self._hold_angle, spec.lock_torque)
         else:
             self._hold_angle = turn
             c.setJointMotorControl2(
@@ -479,6 +471,18 @@ class BottleWorld:
                 bid, LIFT, pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=0.05
             )
 
+    def _hold_joint(self, joint: int, angle: float, torque: float, gain: float = 1.0) -> None:
+        """Hold a bottle joint at ``angle`` with a position motor of at most ``torque``."""
+        self._client.setJointMotorControl2(
+            self.bottle_id,
+            joint,
+            pybullet.POSITION_CONTROL,
+            targetPosition=angle,
+            force=torque,
+            positionGain=gain,
+            velocityGain=1.0,
+        )
+
     def _work_ratchet(self, angle: float, velocity: float, driven: bool) -> None:
         """Work a push cap's shell on its inner cap.
 
@@ -490,15 +494,7 @@ class BottleWorld:
         c, spec, bid = self._client, self.bottle, self.bottle_id
         pitch = 2.0 * np.pi / spec.ratchet_teeth
         if driven:
-            c.setJointMotorControl2(
-                bid,
-                RATCHET,
-                pybullet.POSITION_CONTROL,
-                targetPosition=self._drive_angle,
-                force=DRIVE_TORQUE,
-                positionGain=1.0,
-                velocityGain=1.0,
-            )
+            self._hold_joint(RATCHET, self._drive_angle, DRIVE_TORQUE)
             return
         self._drive_angle = angle
         rise = angle - self._notch
@@ -508,15 +504,7 @@ class BottleWorld:
             self.ratchet_clicks += clicks
             rise -= clicks * pitch
         if rise < 0:  # the closing turn: the shell drives the seated inner cap
-            c.setJointMotorControl2(
-                bid,
-                RATCHET,
-                pybullet.POSITION_CONTROL,
-                targetPosition=self._notch,
-                force=spec.lock_torque,
-                positionGain=0.1,
-                velocityGain=1.0,
-            )
+            self._hold_joint(RATCHET, self._notch, spec.lock_torque, gain=0.1)
             return
         # On the ramp: an explicit spring (a motor whose limit follows the rise chatters), off
         # the motor first so the torque acts alone.
