@@ -126,7 +126,7 @@ def grammar_figure(grammar: Grammar, title: str = "", highlight=None):
     pending.append(root)
     while pending:
         pending.extend(reversed(expand(pending.pop())))
-    columns = [0]  # the next free column for a leaf
+    columns = 0  # the next free column for a leaf
     placed: list[tuple[dict, float, int]] = []
     # post-order: a leaf takes the next column, a parent the mean of its children's
     stack: list[tuple[dict, int, bool]] = [(root, 0, False)]
@@ -140,14 +140,14 @@ def grammar_figure(grammar: Grammar, title: str = "", highlight=None):
             xs = [child["xy"][0] for child, _, _ in node["children"]]
             x = sum(xs) / len(xs)
         else:
-            x = float(columns[0])
-            columns[0] += 1
+            x = float(columns)
+            columns += 1
         node["xy"] = (x, -depth)
         placed.append((node, x, depth))
     depth = max(d for _, _, d in placed) + 1
     # 0.34 in per leaf column holds a rotated 6 pt terminal: the induced grammars' 35 leaves
     # fit the report's width (about 1,300 px at the run folder's 110 dpi)
-    fig, ax = plt.subplots(figsize=(max(8.0, 0.34 * columns[0]), max(3.0, 0.9 * depth)))
+    fig, ax = plt.subplots(figsize=(max(8.0, 0.34 * columns), max(3.0, 0.9 * depth)))
     colours = {"and": "#74c476", "or": "#6baed6", "terminal": "#f0f0f0", "reference": "#ffffff"}
     for node, x, d in placed:
         for child, label, on_parse in node["children"]:
@@ -193,7 +193,7 @@ def grammar_figure(grammar: Grammar, title: str = "", highlight=None):
             bbox={"boxstyle": "round", "fc": colours[node["kind"]], "ec": "0.3", "ls": style},
         )
     ax.set_axis_off()
-    ax.set_xlim(-1, columns[0])
+    ax.set_xlim(-1, columns)
     ax.set_ylim(-depth + 0.3, 0.7)
     counts = grammar.node_counts()
     ax.set_title(
