@@ -124,12 +124,6 @@ class Progress:
     def excluded(self) -> bool:
         return self.check_required and self.check != CHECK_ANSWER
 
-    def check_order(self) -> list[str]:
-        """The recognition check's choices in the participant's recorded order (plans from
-        before the order was drawn keep the written one)."""
-        question = {"question": CHECK_QUESTION, "choices": CHECK_CHOICES}
-        return shown_choices(question, self.plan.get("check_order"))["order"]
-
     def familiarisation_videos(self) -> list[str]:
         return [f"familiarisation/{self.plan['group']}/{slot}.mp4" for slot in self.plan["order"]]
 
@@ -209,11 +203,14 @@ class Progress:
         self.seq += 1
 
     def state(self) -> dict:
-        group, order, now = self.plan["group"], self.plan["order"], utc_now()
+        now = utc_now()
+        # the recognition check's choices in the participant's recorded order (plans from
+        # before the order was drawn keep the written one)
+        check = {"question": CHECK_QUESTION, "choices": CHECK_CHOICES}
         return {
-            "group": group,
-            "order": order,
-            "videos": [f"/stimuli/familiarisation/{group}/{slot}.mp4" for slot in order],
+            "group": self.plan["group"],
+            "order": self.plan["order"],
+            "videos": [f"/stimuli/{video}" for video in self.familiarisation_videos()],
             # the names `POST .../videos` takes, each video's length (timed ones only) and
             # those played to their end by now: a reload resumes at the first one not watched
             "video_names": self.familiarisation_videos(),
@@ -229,9 +226,7 @@ class Progress:
             "choices": list(CHOICES),
             "check": {
                 "required": self.check_required,
-                "question": CHECK_QUESTION,
-                "choices": {key: CHECK_CHOICES[key] for key in self.check_order()},
-                "order": self.check_order(),
+                **shown_choices(check, self.plan.get("check_order")),
                 "answered": self.check is not None,
             },
             "seq": self.seq,
