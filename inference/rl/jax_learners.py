@@ -599,8 +599,7 @@ def _trpo_update(s, params, opt_state, key, batch, advantages, returns):
     def minibatch(carry, x):
         critic, o = carry
         grads = jax.grad(critic_loss)(critic, *x)
-        updates, o = optimiser(s).update(grads, o, critic)
-        return (jax.tree.map(lambda p, u: p - s.learning_rate * u, critic, updates), o), None
+        return _apply(s, critic, o, grads, s.learning_rate), None
 
     def epoch(carry, k):
         size = min(CRITIC_MINIBATCH, s.batch_size)
