@@ -68,9 +68,7 @@ class Matrix:
             raise ValueError(
                 f"rewards: {MAML_DEFINED}, and {MAML_REWARD} is not among {list(self.rewards)}"
             )
-        for algo in self.algos:
-            resolve_backend(algo, self.backend)
-        self.backends()
+        self.backends()  # refuses an unknown backend, or jax for a learner it has not
 
     def backends(self) -> dict[str, str]:
         """The backend each chosen learner runs on: the given one, else its default, or sb3
