@@ -7,7 +7,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from howwhy.inference.rl.names import ALGORITHMS
+from howwhy.inference.rl.names import ALGORITHMS, BACKENDS
 from howwhy.studies.cli import (
     SEED,
     UsageError,
@@ -95,7 +95,7 @@ def _size_options(parser):
     )
     parser.add_argument(
         "--backend",
-        choices=("jax", "sb3"),
+        choices=BACKENDS,
         help="jax: the jitted PPO / A2C / TRPO, many agents in lockstep (several times faster); "
         "sb3: stable-baselines3 (every learner). Default: each learner's own (see README); "
         "recorded in the run",
