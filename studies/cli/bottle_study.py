@@ -150,8 +150,7 @@ def run(args) -> int:
     weights = args.weights or haptic_training.default_haptic_weights()
     if args.weights and not weights.exists():
         raise UsageError(f"--weights {weights}: no such file")
-    planners = study_options.get("planners", RobotOptions.planners)
-    needs_haptic = bool(set(planners) - {"symbolic"})
+    needs_haptic = bool(set(study_options.get("planners", RobotOptions.planners)) - {"symbolic"})
     train_into = None
     if args.train and args.weights:
         raise UsageError("--train trains the haptic models: it cannot be combined with --weights")
@@ -163,9 +162,12 @@ def run(args) -> int:
         train_into = weights
         writable_file(weights, "the haptic model cache")  # before the study trains it
     options = run_options(args, study_options=study_options, prefix="bottle-robot-")
+    # the run's options: a resumed run's are its config.json's, not only those given now
+    resolved = RobotOptions.from_options(options.scale, options.study_options)
     if train_into is not None:
-        epochs = RobotOptions.from_options(options.scale, options.study_options).epochs
-        print(f"training the haptic model ({epochs} epochs) into {weights}", file=sys.stderr)
+        print(
+            f"training the haptic model ({resolved.epochs} epochs) into {weights}", file=sys.stderr
+        )
     study = all_studies()["bottle-robot"]
     results = run_study_command(options, [study], quiet=args.quiet, progress=args.progress)
     results = results[study.name]
@@ -198,7 +200,7 @@ def run(args) -> int:
         + (" (mean [min-max over training seeds])" if seeds > 1 else "")
         + ":"
     )
-    bottles = study_options.get("bottles", RobotOptions.bottles)
+    bottles, planners = resolved.bottles, resolved.planners
     for line in rates_table(
         bottles, planners, rates, results["success_range"] if seeds > 1 else None
     ):
