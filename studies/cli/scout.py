@@ -312,7 +312,6 @@ class TerminalCommander:
         from howwhy.models.explanation import render
         from howwhy.sims.scout.names import SUBGOALS
         from howwhy.sims.scout.render import LEGEND, ascii_map
-        from howwhy.studies.scout.game import square_note
 
         state = view.state
         print(f"\n=== round {view.round} ===", file=self.out)
@@ -325,7 +324,7 @@ class TerminalCommander:
         )
         lines = [f"Scout {i + 1} proposes: {SUBGOALS[g]}" for i, g in enumerate(view.proposal)]
         if view.explanations:  # the terminal's map has no marks: say where each square is
-            lines = [render(e) + square_note(e.proposal) for e in view.explanations]
+            lines = [render(e) + _square_note(e.proposal) for e in view.explanations]
         for line in lines:
             print("  " + line, file=self.out)
         k = len(view.proposal)
@@ -362,6 +361,15 @@ class GameOver(Exception):
 
 class BadAnswer(Exception):
     """An answer that a non-interactive stdin cannot correct: names the line and the need."""
+
+
+def _square_note(place) -> str:
+    """Where a proposal's square lies (the terminal's map has no marks): " (square 2: row 12,
+    column 5, from 0 at the top left)", or "" when the proposal marks no square."""
+    if place.target is None:
+        return ""
+    row, col = place.target
+    return f" (square {place.scout}: row {row}, column {col}, from 0 at the top left)"
 
 
 def _percent_text(theta) -> str:

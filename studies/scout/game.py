@@ -350,26 +350,6 @@ def proposal_places(state: GameState, proposal) -> list[Proposal]:
     return places
 
 
-def square_note(place: Proposal) -> str:
-    """Say where a proposal's marked square lies, for a map drawn without the marks.
-
-    Parameters
-    ----------
-    place : Proposal
-        The proposal.
-
-    Returns
-    -------
-    str
-        " (square 2: row 12, column 5, from 0 at the top left)", or "" when no square is
-        marked (the terminal's map).
-    """
-    if place.target is None:
-        return ""
-    row, col = place.target
-    return f" (square {place.scout}: row {row}, column {col}, from 0 at the top left)"
-
-
 def explain_proposals(
     state: GameState, theta, fbar, plans, places: list[Proposal], attributes
 ) -> list[Explanation]:
