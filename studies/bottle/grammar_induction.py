@@ -182,15 +182,20 @@ def grammar_induction(ctx):
     reference, reference_counts = reference_grammar()
     parser = EarleyParser(induced)
     generated = sum(sentence_log_probability(parser, s) > -np.inf for s in corpus)
+    induced_log_likelihood = corpus_log_likelihood(induced, corpus, parser)
 
     # ----- sizes and fit beside the sentence list and the Java learner ----------------------
     rows = []
-    for label, grammar, loo in (
-        ("sentence list (start of the search)", listing, listing_loo),
-        (f"induced, alpha {DEFAULT_ALPHA:g} (shipped)", induced, chosen),
+    for label, grammar, loo, log_likelihood in (
+        (
+            "sentence list (start of the search)",
+            listing,
+            listing_loo,
+            corpus_log_likelihood(listing, corpus),
+        ),
+        (f"induced, alpha {DEFAULT_ALPHA:g} (shipped)", induced, chosen, induced_log_likelihood),
     ):
         counts = grammar.node_counts()
-        log_likelihood = corpus_log_likelihood(grammar, corpus)
         mean = loo["mean"] if "mean" in loo else loo["loo_mean"]
         zero = loo["zero_probability"] if "zero_probability" in loo else loo["loo_zero_probability"]
         rows.append(
@@ -411,7 +416,7 @@ def grammar_induction(ctx):
         "reference_size": reference.size,
         "reference_nodes": reference_counts,
         "corpus_sentences_generated": int(generated),
-        "log_likelihood": corpus_log_likelihood(induced, corpus),
+        "log_likelihood": induced_log_likelihood,
         "loo_mean_over_generated": held_mean,
         "loo_zero_probability": chosen["loo_zero_probability"],
         "sentence_list_loo_zero_probability": listing_loo["zero_probability"],
