@@ -461,7 +461,7 @@ def comparison_row(analysis: dict) -> dict:
     explanation vs proposal there: ``difference`` (explanation - proposal) with its ``ci95``,
     Cohen's ``d`` and Student's ``t`` and ``p``."""
     # scipy.stats: 1 s (see simulate_participant)
-    from howwhy.studies.scout.analysis import effect_size
+    from howwhy.studies.scout.analysis import row_effect
 
     row = {}
     for group in analysis["l2"]:
@@ -469,10 +469,7 @@ def comparison_row(analysis: dict) -> dict:
         row[f"l2_{group}"] = analysis["l2"][group][-1]
         row[f"sd_{group}"] = None if sd is None else sd[-1]
         row[f"n_{group}"] = analysis["n"][group]
-    effect = effect_size(
-        *(row[f"{key}_explanation"] or 0.0 for key in ("l2", "sd", "n")),
-        *(row[f"{key}_proposal"] or 0.0 for key in ("l2", "sd", "n")),
-    )
+    effect = row_effect(row)
     test = analysis["ttests"]["explanation_vs_proposal"][-1]
     return {
         **row,

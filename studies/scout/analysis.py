@@ -263,6 +263,15 @@ def effect_size(mean_a, sd_a, n_a, mean_b, sd_b, n_b) -> dict:
     }
 
 
+def row_effect(row: dict) -> dict:
+    """``effect_size`` of explanation vs proposal from a result row's ``l2_<format>``,
+    ``sd_<format>`` and ``n_<format>`` (a missing one read as 0)."""
+    return effect_size(
+        *(row[f"{key}_explanation"] or 0.0 for key in ("l2", "sd", "n")),
+        *(row[f"{key}_proposal"] or 0.0 for key in ("l2", "sd", "n")),
+    )
+
+
 def pooled_summary(groups) -> tuple[float, float | None, int]:
     """(mean, SD, n) of the union of samples given as (mean, SD, n) each: the same numbers as
     pooling the raw values (SD with ddof 1; None for a single value)."""

@@ -12,13 +12,13 @@ import matplotlib.pyplot as plt
 import numpy as np
 from scipy import stats
 
-from howwhy.studies.scout.analysis import effect_size, pooled_summary
+from howwhy.studies.scout.analysis import pooled_summary, row_effect
 
 
 def pool_sweeps(sweeps: list[list[dict]]) -> list[dict]:
     """The ``noise_sweep`` rows of several runs joined per (horizon, ratio): L2 mean, SD and n
     of the union of their games per format (``pooled_summary``), and explanation vs proposal
-    recomputed on them (``effect_size``); ``runs`` says how many runs a row joins."""
+    recomputed on them (``row_effect``); ``runs`` says how many runs a row joins."""
     joined: dict[tuple, list[dict]] = {}
     for rows in sweeps:
         for row in rows:
@@ -31,10 +31,7 @@ def pool_sweeps(sweeps: list[list[dict]]) -> list[dict]:
                 [(r[f"l2_{group}"], r[f"sd_{group}"], r[f"n_{group}"]) for r in rows]
             )
             row.update({f"l2_{group}": mean, f"sd_{group}": sd, f"n_{group}": n})
-        effect = effect_size(
-            *(row[f"{key}_explanation"] or 0.0 for key in ("l2", "sd", "n")),
-            *(row[f"{key}_proposal"] or 0.0 for key in ("l2", "sd", "n")),
-        )
+        effect = row_effect(row)
         pooled.append({**row, **{k: effect[k] for k in ("difference", "ci95", "d", "t", "p")}})
     return pooled
 
