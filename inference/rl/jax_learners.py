@@ -610,10 +610,6 @@ def _trpo_update(s, params, opt_state, key, batch, advantages, returns):
     return {"actor": params["actor"], "critic": critic}, opt_state
 
 
-def _where(condition, new, old):
-    return jax.tree.map(lambda a, b: jnp.where(condition, a, b), new, old)
-
-
 def iterate(s: Settings, env: jax_protocol.JaxEnv, agent: Agent, config) -> Agent:
     """Run one iteration of one agent: a rollout of ``batch_size`` steps, then an update.
 
@@ -656,7 +652,7 @@ def iterate(s: Settings, env: jax_protocol.JaxEnv, agent: Agent, config) -> Agen
         updated = _trpo_update(
             s, after.params, after.opt_state, update_key, batch, advantages, returns
         )
-    params, opt_state = _where(complete, updated, (after.params, after.opt_state))
+    params, opt_state = jax_protocol.tree_where(complete, updated, (after.params, after.opt_state))
     moved = after.schedule.part_over
     schedule, env_state = jax_protocol.next_part(env, config, after.schedule, after.env_state)
     observation = jnp.where(moved, env.observe(env_state), after.observation)
@@ -670,7 +666,7 @@ def iterate(s: Settings, env: jax_protocol.JaxEnv, agent: Agent, config) -> Agen
         episode_start=after.episode_start | moved,
         updates=after.updates + complete,
     )
-    return _where(active, after, agent)
+    return jax_protocol.tree_where(active, after, agent)
 
 
 # ---- many agents in lockstep

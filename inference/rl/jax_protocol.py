@@ -211,7 +211,8 @@ def begin(env: JaxEnv, config, schedule: Schedule):
     return env.start_trial(current_room(schedule), config)
 
 
-def _where(condition, new, old):
+def tree_where(condition, new, old):
+    """Pick ``new`` where ``condition`` holds, else ``old``, leaf by leaf of two like pytrees."""
     return jax.tree.map(lambda a, b: jnp.where(condition, a, b), new, old)
 
 
@@ -286,8 +287,8 @@ def schedule_step(env: JaxEnv, config, schedule: Schedule, env_state, action):
         part_over=schedule.part_over | part_over,
         steps=schedule.steps.at[part].add(live),
     )
-    opened = _where(trial_over & ~part_over, begin(env, config, after), stepped)
-    env_state = _where(live, opened, env_state)
+    opened = tree_where(trial_over & ~part_over, begin(env, config, after), stepped)
+    env_state = tree_where(live, opened, env_state)
     result = StepResult(
         env.observe(env_state), outcome.reward * live, outcome.attempt_done & live, live
     )
@@ -321,9 +322,9 @@ def next_part(env: JaxEnv, config, schedule: Schedule, env_state):
     moved = schedule._replace(
         part=schedule.part + 1, trial=jnp.int32(0), part_over=jnp.bool_(False)
     )
-    after = _where(more, moved, schedule)
+    after = tree_where(more, moved, schedule)
     after = after._replace(finished=schedule.finished | (schedule.part_over & ~more))
-    env_state = _where(more, begin(env, config, after), env_state)
+    env_state = tree_where(more, begin(env, config, after), env_state)
     return after, env_state
 
 
