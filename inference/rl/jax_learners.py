@@ -745,7 +745,7 @@ def run_lockstep(
     idle = (idle[0]._replace(schedule=idle[0].schedule._replace(finished=np.bool_(True))), idle[1])
     states = [fresh(agents[i]) if i is not None else idle for i in slots]
     batch, configs = jax.tree.map(lambda *x: jnp.stack(x), *states)
-    step = _compiled(s, env)
+    step = partial(_iterate_all, s, env)
     trials = np.zeros(len(agents), int)
     results: list[dict | None] = [None] * len(agents)
     while any(i is not None for i in slots):
@@ -787,7 +787,3 @@ def _into_slot(batch, slot, one):
 @partial(jax.jit, static_argnums=(0, 1))
 def _iterate_all(s: Settings, env, batch: Agent, configs) -> Agent:
     return jax.vmap(partial(iterate, s, env))(batch, configs)
-
-
-def _compiled(s: Settings, env):
-    return partial(_iterate_all, s, env)
