@@ -34,7 +34,6 @@ function play(video, src, name, button, onEnded) {
     api("POST", `api/trust/participants/${participant}/videos`, { video: name, client: clock() });
   };
   video.onended = onEnded;
-  video.onseeking = () => { /* no controls: only a reload restarts a video */ };
   video.src = src.replace(/^\//, "");  // relative: the app may sit under a sub-path
   video.load();
   button.onclick = () => video.play();
