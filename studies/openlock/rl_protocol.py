@@ -777,11 +777,11 @@ def run_protocol_jax(
     wall, cpu = time.perf_counter() - started, time.process_time() - cpu
     total_steps = max(sum(o["env_steps"] for o in outcomes), 1)
     results = []
-    for config, outcome in zip(configs, outcomes, strict=True):
+    for config, spec, outcome in zip(configs, specs, outcomes, strict=True):
         parts: dict[str, dict[str, Any]] = {}
         for index, (part, schema, _) in enumerate(config.parts()):
             records = outcome["parts"][index]
-            order = [JAX_ROOMS[i][1] for i in jax_parts(config)[index]]
+            order = [JAX_ROOMS[i][1] for i in spec.parts[index]]
             columns = (records[k] for k in ("attempts", "solutions_found", "reward_per_attempt"))
             trial_records = [
                 TrialRecord(
