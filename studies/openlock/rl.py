@@ -23,6 +23,7 @@ import numpy as np
 
 from howwhy.inference.rl.agent_file import FORMAT, one_line
 from howwhy.inference.rl.names import ALGORITHMS, resolve_backend
+from howwhy.sims.openlock import NUM_ACTIONS, OBS_SIZE
 from howwhy.sims.openlock.names import REWARD_STRATEGIES, TARGET_SCHEMAS
 from howwhy.studies.openlock.names import (
     MAML_DEFINED,
@@ -194,7 +195,7 @@ def check_hyperparameters(
     for algo in algos:
         if algo in on_jax:
             try:
-                Settings.from_hyperparameters(algo, h, 16, 15)
+                Settings.from_hyperparameters(algo, h, OBS_SIZE, NUM_ACTIONS)
             except ValueError as error:
                 raise ValueError(f"{source}: {error}") from None
             continue
