@@ -87,6 +87,15 @@ class CheckBody(BaseModel):
     client: ClientClock | None = None
 
 
+def _familiarisation_videos(plan: dict) -> list[str]:
+    return [f"familiarisation/{plan['group']}/{slot}.mp4" for slot in plan["order"]]
+
+
+def _plan_videos(plan: dict) -> list[str]:
+    """Every video of a participant's plan, in the order the survey shows them."""
+    return _familiarisation_videos(plan) + [q["clip"] for q in plan["questions"]]
+
+
 class Progress:
     """One participant's answers so far (rebuilt from their events)."""
 
@@ -125,11 +134,11 @@ class Progress:
         return self.check_required and self.check != CHECK_ANSWER
 
     def familiarisation_videos(self) -> list[str]:
-        return [f"familiarisation/{self.plan['group']}/{slot}.mp4" for slot in self.plan["order"]]
+        return _familiarisation_videos(self.plan)
 
     def videos(self) -> list[str]:
         """Every video in the order the survey shows them."""
-        return self.familiarisation_videos() + [q["clip"] for q in self.questions]
+        return _plan_videos(self.plan)
 
     def watched(self, video: str, now: str) -> bool:
         """Whether ``video`` has played its whole length by ``now`` (always, untimed)."""
@@ -285,15 +294,10 @@ class TrustStudy:
             "order": list(ORDERS[order]),
             "questions": questions,
             "check_order": check_order,
-            # kept with the participant, so a restart with another folder times them the same
-            "durations": {
-                video: self.durations[video]
-                for video in (
-                    *(f"familiarisation/{group}/{slot}.mp4" for slot in ORDERS[order]),
-                    *(q["clip"] for q in questions),
-                )
-                if video in self.durations
-            },
+        }
+        # kept with the participant, so a restart with another folder times them the same
+        plan["durations"] = {
+            video: self.durations[video] for video in _plan_videos(plan) if video in self.durations
         }
         self.orders_pending[group, order] += 1
         try:
